@@ -1,0 +1,258 @@
+//! SE(3): spatial rigid motions as a unit quaternion and a translation.
+
+use super::{EdgeLinearization, Matrix, Pose, Vector};
+use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
+
+/// A spatial pose `(R, t)`; the rotation is a unit quaternion.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SE3 {
+    pub rot: UnitQuaternion<f64>,
+    pub t: Vector3<f64>,
+}
+
+/// The skew-symmetric matrix `[v]×` with `[v]× w = v × w`.
+#[inline]
+pub fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
+    Matrix3::new(0.0, -v[2], v[1], v[2], 0.0, -v[0], -v[1], v[0], 0.0)
+}
+
+/// `Exp(φ)` of SO(3), accurate for small angles.
+pub fn so3_exp(phi: &Vector3<f64>) -> UnitQuaternion<f64> {
+    let theta = phi.norm();
+    let half = 0.5 * theta;
+    // sin(θ/2)/θ with its series near 0
+    let k = if theta < 1e-4 { 0.5 - theta * theta / 48.0 } else { half.sin() / theta };
+    UnitQuaternion::new_unchecked(Quaternion::new(half.cos(), k * phi[0], k * phi[1], k * phi[2]))
+}
+
+/// `Log(R)` of SO(3), the rotation vector with angle in `[0, π]`; robust near identity and π.
+pub fn so3_log(q: &UnitQuaternion<f64>) -> Vector3<f64> {
+    let (w, v) = if q.w < 0.0 { (-q.w, -q.imag()) } else { (q.w, q.imag()) };
+    let n = v.norm();
+    if n < 1e-8 {
+        // θ ≈ 2n, φ ≈ 2 v / w (first order is exact to 1e-16 here)
+        return v * (2.0 / w);
+    }
+    let theta = 2.0 * n.atan2(w);
+    v * (theta / n)
+}
+
+impl SE3 {
+    pub fn new(t: Vector3<f64>, rot: UnitQuaternion<f64>) -> Self {
+        SE3 { rot, t }
+    }
+    /// From `x y z qx qy qz qw` (the quaternion is normalised).
+    pub fn from_xyz_quat(v: [f64; 7]) -> Self {
+        let q = UnitQuaternion::from_quaternion(Quaternion::new(v[6], v[3], v[4], v[5]));
+        SE3 { rot: q, t: Vector3::new(v[0], v[1], v[2]) }
+    }
+    /// `x y z qx qy qz qw` with `qw ≥ 0`.
+    pub fn to_xyz_quat(&self) -> [f64; 7] {
+        let q = if self.rot.w < 0.0 { -*self.rot.quaternion() } else { *self.rot.quaternion() };
+        [self.t[0], self.t[1], self.t[2], q.i, q.j, q.k, q.w]
+    }
+}
+
+/// `V(φ)` of the SE(3) exponential and its inverse.
+fn v_matrix(phi: &Vector3<f64>) -> Matrix3<f64> {
+    let th2 = phi.norm_squared();
+    let th = th2.sqrt();
+    let k = skew(phi);
+    let (a, b) = if th < 1e-4 {
+        (0.5 - th2 / 24.0, 1.0 / 6.0 - th2 / 120.0)
+    } else {
+        ((1.0 - th.cos()) / th2, (th - th.sin()) / (th2 * th))
+    };
+    Matrix3::identity() + k * a + k * k * b
+}
+
+fn v_inverse(phi: &Vector3<f64>) -> Matrix3<f64> {
+    let th2 = phi.norm_squared();
+    let th = th2.sqrt();
+    let k = skew(phi);
+    // 1/θ² − cot(θ/2)/(2θ), finite on [0, π]
+    let c = if th < 1e-4 { 1.0 / 12.0 + th2 / 720.0 } else { 1.0 / th2 - 0.5 / (th * (0.5 * th).tan()) };
+    Matrix3::identity() - k * 0.5 + k * k * c
+}
+
+impl Pose<6> for SE3 {
+    const NAME: &'static str = "SE3";
+    const SPACE_DIM: usize = 3;
+
+    fn identity() -> Self {
+        SE3 { rot: UnitQuaternion::identity(), t: Vector3::zeros() }
+    }
+
+    fn compose(&self, o: &Self) -> Self {
+        let q = self.rot * o.rot;
+        // renormalise so that long compositions (dead reckoning) stay unit
+        SE3 { rot: UnitQuaternion::new_normalize(*q.quaternion()), t: self.t + self.rot * o.t }
+    }
+
+    fn inverse(&self) -> Self {
+        let ri = self.rot.inverse();
+        SE3 { rot: ri, t: -(ri * self.t) }
+    }
+
+    fn exp(xi: &Vector<6>) -> Self {
+        let rho = Vector3::new(xi[0], xi[1], xi[2]);
+        let phi = Vector3::new(xi[3], xi[4], xi[5]);
+        SE3 { rot: so3_exp(&phi), t: v_matrix(&phi) * rho }
+    }
+
+    fn log(&self) -> Vector<6> {
+        let phi = so3_log(&self.rot);
+        let rho = v_inverse(&phi) * self.t;
+        Vector::<6>::new(rho[0], rho[1], rho[2], phi[0], phi[1], phi[2])
+    }
+
+    fn retract(&self, d: &Vector<6>) -> Self {
+        let rho = Vector3::new(d[0], d[1], d[2]);
+        let phi = Vector3::new(d[3], d[4], d[5]);
+        let q = self.rot * so3_exp(&phi);
+        SE3 { rot: UnitQuaternion::new_normalize(*q.quaternion()), t: self.t + self.rot * rho }
+    }
+
+    fn edge_error(from: &Self, to: &Self, z: &Self) -> Vector<6> {
+        let e = z.inverse().compose(&from.between(to));
+        let q = e.rot.quaternion();
+        let s = if q.w < 0.0 { -1.0 } else { 1.0 };
+        Vector::<6>::new(e.t[0], e.t[1], e.t[2], s * q.i, s * q.j, s * q.k)
+    }
+
+    fn linearize_edge(from: &Self, to: &Self, z: &Self) -> EdgeLinearization<6> {
+        let ri_t = from.rot.inverse().to_rotation_matrix().into_inner();
+        let rz_t = z.rot.inverse().to_rotation_matrix().into_inner();
+        let a = ri_t * (to.t - from.t);
+        let qe = z.rot.inverse() * from.rot.inverse() * to.rot;
+        let qe = qe.quaternion();
+        let (w, v) = if qe.w < 0.0 { (-qe.w, -qe.imag()) } else { (qe.w, qe.imag()) };
+        let re = UnitQuaternion::new_unchecked(*qe).to_rotation_matrix().into_inner();
+        let et = rz_t * (a - z.t);
+        let vx = skew(&v);
+        let wi = Matrix3::identity() * w;
+
+        let mut j_from = Matrix::<6>::zeros();
+        let mut j_to = Matrix::<6>::zeros();
+        j_from.fixed_view_mut::<3, 3>(0, 0).copy_from(&(-rz_t));
+        j_from.fixed_view_mut::<3, 3>(0, 3).copy_from(&(rz_t * skew(&a)));
+        j_from.fixed_view_mut::<3, 3>(3, 3).copy_from(&(-(wi - vx) * rz_t * 0.5));
+        j_to.fixed_view_mut::<3, 3>(0, 0).copy_from(&re);
+        j_to.fixed_view_mut::<3, 3>(3, 3).copy_from(&((wi + vx) * 0.5));
+        EdgeLinearization {
+            error: Vector::<6>::new(et[0], et[1], et[2], v[0], v[1], v[2]),
+            j_from,
+            j_to,
+        }
+    }
+
+    fn position(&self) -> [f64; 3] {
+        [self.t[0], self.t[1], self.t[2]]
+    }
+
+    fn error_difference(a: &Vector<6>, b: &Vector<6>) -> Vector<6> {
+        a - b
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::testutil::Rng;
+    use super::super::numeric_edge_jacobians;
+    use super::*;
+    use std::f64::consts::PI;
+
+    fn random_axis(rng: &mut Rng) -> Vector3<f64> {
+        loop {
+            let v = Vector3::new(rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0));
+            if v.norm() > 0.1 && v.norm() <= 1.0 {
+                return v.normalize();
+            }
+        }
+    }
+
+    fn random_pose(rng: &mut Rng, angle: f64) -> SE3 {
+        let t = Vector3::new(rng.uniform(-10.0, 10.0), rng.uniform(-10.0, 10.0), rng.uniform(-10.0, 10.0));
+        SE3 { rot: so3_exp(&(random_axis(rng) * angle)), t }
+    }
+
+    fn dist(a: &SE3, b: &SE3) -> f64 {
+        (a.t - b.t).norm() + a.rot.angle_to(&b.rot)
+    }
+
+    #[test]
+    fn group_axioms() {
+        let mut rng = Rng(5);
+        for _ in 0..200 {
+            let a = { let th = rng.uniform(0.0, PI); random_pose(&mut rng, th) };
+            let b = { let th = rng.uniform(0.0, PI); random_pose(&mut rng, th) };
+            let c = { let th = rng.uniform(0.0, PI); random_pose(&mut rng, th) };
+            assert!(dist(&a.compose(&a.inverse()), &SE3::identity()) < 1e-12);
+            assert!(dist(&a.compose(&b).compose(&c), &a.compose(&b.compose(&c))) < 1e-10);
+            assert!(dist(&a.compose(&a.between(&b)), &b) < 1e-10);
+        }
+    }
+
+    #[test]
+    fn so3_exp_log_roundtrip_near_identity_and_pi() {
+        let mut rng = Rng(9);
+        for &angle in &[0.0, 1e-12, 1e-9, 1e-6, 1e-4, 0.3, 2.0, PI - 1e-4, PI - 1e-9] {
+            for _ in 0..20 {
+                let phi = random_axis(&mut rng) * angle;
+                let back = so3_log(&so3_exp(&phi));
+                assert!((back - phi).norm() < 1e-9 * (1.0 + angle), "angle {angle}: {phi} vs {back}");
+            }
+        }
+    }
+
+    #[test]
+    fn se3_exp_log_roundtrip() {
+        let mut rng = Rng(13);
+        for &angle in &[0.0, 1e-10, 1e-5, 1.0, 3.0, PI - 1e-6] {
+            for _ in 0..20 {
+                let phi = random_axis(&mut rng) * angle;
+                let rho = Vector3::new(rng.uniform(-3.0, 3.0), rng.uniform(-3.0, 3.0), rng.uniform(-3.0, 3.0));
+                let xi = Vector::<6>::new(rho[0], rho[1], rho[2], phi[0], phi[1], phi[2]);
+                let back = SE3::exp(&xi).log();
+                assert!((back - xi).norm() < 1e-8, "angle {angle}: {xi} vs {back}");
+            }
+        }
+    }
+
+    #[test]
+    fn quaternion_io_keeps_w_nonnegative_and_normalises() {
+        let p = SE3::from_xyz_quat([1.0, 2.0, 3.0, 0.0, 0.0, 2.0, -2.0]);
+        let v = p.to_xyz_quat();
+        assert!(v[6] >= 0.0);
+        let n = (v[3] * v[3] + v[4] * v[4] + v[5] * v[5] + v[6] * v[6]).sqrt();
+        assert!((n - 1.0).abs() < 1e-15);
+    }
+
+    #[test]
+    fn analytic_jacobians_match_numeric() {
+        let mut rng = Rng(77);
+        let angles = [1e-9, 1e-5, 0.7, 2.5, PI - 1e-3, PI - 1e-7];
+        for k in 0..300 {
+            let a = random_pose(&mut rng, angles[k % angles.len()]);
+            let b = random_pose(&mut rng, angles[(k / 6) % angles.len()]);
+            let z = match k % 3 {
+                // measurement near the truth: error near identity
+                0 => a.between(&b).compose(&SE3::exp(&Vector::<6>::new(0.01, -0.02, 0.03, 1e-3, 2e-3, -1e-3))),
+                // error rotation near π (w of the error quaternion near 0, both signs)
+                1 => a.between(&b).compose(&SE3 { rot: so3_exp(&(random_axis(&mut rng) * (PI - 1e-2))), t: Vector3::new(0.5, 0.1, -0.3) }),
+                _ => random_pose(&mut rng, angles[(k / 3) % angles.len()]),
+            };
+            let lin = SE3::linearize_edge(&a, &b, &z);
+            assert!((lin.error - SE3::edge_error(&a, &b, &z)).norm() < 1e-12);
+            // The error is discontinuous where the error rotation is exactly π (w = 0 flips
+            // the quaternion's sign); central differences straddling it are meaningless.
+            let w = (z.inverse().compose(&a.between(&b))).rot.w.abs();
+            if w < 1e-4 {
+                continue;
+            }
+            let (nf, nt) = numeric_edge_jacobians(&a, &b, &z, 1e-6);
+            assert!((lin.j_from - nf).abs().max() < 1e-6, "from {k}: {} vs {}", lin.j_from, nf);
+            assert!((lin.j_to - nt).abs().max() < 1e-6, "to {k}: {} vs {}", lin.j_to, nt);
+        }
+    }
+}

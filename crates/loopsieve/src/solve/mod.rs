@@ -1,0 +1,1 @@
+//! The sparse nonlinear least-squares solver.

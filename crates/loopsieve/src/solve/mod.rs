@@ -1,1 +1,10 @@
-//! The sparse nonlinear least-squares solver.
+//! The sparse nonlinear least-squares solver: a [`Problem`] over poses and scalar
+//! variables, assembled into sparse normal equations ([`linear`]) and minimised by
+//! Gauss–Newton or Levenberg–Marquardt ([`optimizer`]).
+
+pub mod linear;
+pub mod optimizer;
+pub mod problem;
+
+pub use optimizer::{optimize, Algorithm, IterationInfo, Observer, Options, Report, Silent, Timings};
+pub use problem::{Problem, ScalarFactor, SwitchFunction};

@@ -1,0 +1,222 @@
+//! The sparse symmetric positive-definite system `H δ = −g`, factorised with faer's sparse
+//! Cholesky. The sparsity pattern (upper triangle, compressed columns) is fixed when the
+//! system is built; the fill-reducing ordering and the symbolic factorisation are computed
+//! once and reused by every numeric factorisation.
+
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::cholesky::llt::factor::LltError;
+use faer::sparse::linalg::cholesky::{
+    factorize_symbolic_cholesky, CholeskySymbolicParams, SymbolicCholesky, SymbolicCholeskyRaw, SymmetricOrdering,
+};
+use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
+use faer::{Conj, MatMut, Par, Side};
+
+/// Why a factorisation failed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FactorError {
+    /// The matrix is not numerically positive definite; the variable (column of the
+    /// original ordering) where elimination broke down.
+    NotPositiveDefinite { column: usize },
+    /// faer could not allocate its workspace.
+    OutOfMemory,
+}
+
+pub struct SparseSystem {
+    n: usize,
+    col_ptr: Vec<usize>,
+    row_idx: Vec<usize>,
+    /// Values of the upper triangle, in compressed-column order.
+    pub values: Vec<f64>,
+    /// Index into `values` of each diagonal entry.
+    diag: Vec<usize>,
+    work: Vec<f64>,
+    symbolic: SymbolicCholesky<usize>,
+    l_values: Vec<f64>,
+    buffer: MemBuffer,
+}
+
+impl SparseSystem {
+    /// Builds the pattern from upper-triangle entries `(row, col)` with `row ≤ col`
+    /// (duplicates allowed; every diagonal entry must be present).
+    pub fn new(n: usize, mut entries: Vec<(usize, usize)>) -> Result<SparseSystem, FactorError> {
+        for k in 0..n {
+            entries.push((k, k));
+        }
+        entries.sort_unstable_by_key(|&(r, c)| (c, r));
+        entries.dedup();
+        let mut col_ptr = vec![0usize; n + 1];
+        let mut row_idx = Vec::with_capacity(entries.len());
+        for &(r, c) in &entries {
+            debug_assert!(r <= c && c < n);
+            col_ptr[c + 1] += 1;
+            row_idx.push(r);
+        }
+        for c in 0..n {
+            col_ptr[c + 1] += col_ptr[c];
+        }
+        let diag = (0..n).map(|c| col_ptr[c + 1] - 1).collect();
+        let pattern = SymbolicSparseColMatRef::new_checked(n, n, &col_ptr, None, &row_idx);
+        let symbolic = factorize_symbolic_cholesky(
+            pattern,
+            Side::Upper,
+            SymmetricOrdering::Amd,
+            CholeskySymbolicParams::default(),
+        )
+        .map_err(|_| FactorError::OutOfMemory)?;
+        let req = symbolic
+            .factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default())
+            .or(symbolic.solve_in_place_scratch::<f64>(1, Par::Seq));
+        let buffer = MemBuffer::try_new(req).map_err(|_| FactorError::OutOfMemory)?;
+        let nnz = row_idx.len();
+        Ok(SparseSystem {
+            n,
+            l_values: vec![0.0; symbolic.len_val()],
+            symbolic,
+            col_ptr,
+            row_idx,
+            values: vec![0.0; nnz],
+            work: vec![0.0; nnz],
+            diag,
+            buffer,
+        })
+    }
+
+    pub fn dim(&self) -> usize {
+        self.n
+    }
+
+    /// Number of stored entries of the upper triangle of `H`.
+    pub fn nnz(&self) -> usize {
+        self.row_idx.len()
+    }
+
+    /// Number of stored entries of the Cholesky factor.
+    pub fn factor_nnz(&self) -> usize {
+        self.l_values.len()
+    }
+
+    /// Index into [`SparseSystem::values`] of entry `(row, col)`, `row ≤ col`; `None` when
+    /// it is not in the pattern.
+    pub fn index(&self, row: usize, col: usize) -> Option<usize> {
+        let (r, c) = if row <= col { (row, col) } else { (col, row) };
+        let lo = self.col_ptr[c];
+        let hi = self.col_ptr[c + 1];
+        self.row_idx[lo..hi].binary_search(&r).ok().map(|k| lo + k)
+    }
+
+    pub fn clear(&mut self) {
+        self.values.iter_mut().for_each(|v| *v = 0.0);
+    }
+
+    pub fn diagonal(&self, k: usize) -> f64 {
+        self.values[self.diag[k]]
+    }
+
+    /// Factorises `H + λ·D` with `D = diag(max(H_kk, floor))` (Marquardt's scaling; λ = 0
+    /// is plain Gauss–Newton). Call [`SparseSystem::solve_in_place`] next.
+    pub fn factorize(&mut self, lambda: f64, floor: f64) -> Result<(), FactorError> {
+        self.work.copy_from_slice(&self.values);
+        if lambda > 0.0 {
+            for &d in &self.diag {
+                self.work[d] += lambda * self.values[d].max(floor);
+            }
+        }
+        let a = SparseColMatRef::new(
+            SymbolicSparseColMatRef::new_checked(self.n, self.n, &self.col_ptr, None, &self.row_idx),
+            &self.work,
+        );
+        let stack = MemStack::new(&mut self.buffer);
+        let res = self.symbolic.factorize_numeric_llt(
+            &mut self.l_values,
+            a,
+            Side::Upper,
+            Default::default(),
+            Par::Seq,
+            stack,
+            Default::default(),
+        );
+        match res {
+            Ok(_) => Ok(()),
+            Err(LltError::NonPositivePivot { index }) => {
+                // faer's simplicial factorisation reports the pivot 1-based, the
+                // supernodal one 0-based (both in the permuted order).
+                let index = match self.symbolic.raw() {
+                    SymbolicCholeskyRaw::Simplicial(_) => index.saturating_sub(1),
+                    SymbolicCholeskyRaw::Supernodal(_) => index,
+                }
+                .min(self.n.saturating_sub(1));
+                let column = match self.symbolic.perm() {
+                    Some(p) => p.arrays().0.get(index).copied().unwrap_or(index),
+                    None => index,
+                };
+                Err(FactorError::NotPositiveDefinite { column })
+            }
+        }
+    }
+
+    /// Solves with the last factorisation, overwriting `rhs` with the solution.
+    pub fn solve_in_place(&mut self, rhs: &mut [f64]) {
+        let llt = faer::sparse::linalg::cholesky::LltRef::new(&self.symbolic, &self.l_values);
+        let stack = MemStack::new(&mut self.buffer);
+        let m = MatMut::from_column_major_slice_mut(rhs, self.n, 1);
+        llt.solve_in_place_with_conj(Conj::No, m, Par::Seq, stack);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn solves_a_small_spd_system_and_reuses_the_symbolic_factorisation() {
+        // tridiagonal 2 −1 matrix, n = 5
+        let n = 5;
+        let entries: Vec<_> = (0..n - 1).map(|k| (k, k + 1)).collect();
+        let mut s = SparseSystem::new(n, entries).unwrap();
+        for round in 0..2 {
+            s.clear();
+            let scale = 1.0 + round as f64;
+            for k in 0..n {
+                let d = s.index(k, k).unwrap();
+                s.values[d] = 2.0 * scale;
+                if k + 1 < n {
+                    let o = s.index(k, k + 1).unwrap();
+                    s.values[o] = -scale;
+                }
+            }
+            s.factorize(0.0, 0.0).unwrap();
+            let x_true = [1.0, -2.0, 3.0, 0.5, 4.0];
+            let mut b = vec![0.0; n];
+            for i in 0..n {
+                b[i] = 2.0 * scale * x_true[i];
+                if i > 0 {
+                    b[i] -= scale * x_true[i - 1];
+                }
+                if i + 1 < n {
+                    b[i] -= scale * x_true[i + 1];
+                }
+            }
+            s.solve_in_place(&mut b);
+            for i in 0..n {
+                assert!((b[i] - x_true[i]).abs() < 1e-12);
+            }
+        }
+        assert_eq!(s.index(0, 2), None);
+    }
+
+    #[test]
+    fn reports_the_column_that_is_not_positive_definite() {
+        let mut s = SparseSystem::new(3, vec![(0, 1)]).unwrap();
+        for (r, c, v) in [(0, 0, 1.0), (1, 1, 1.0), (0, 1, 0.0)] {
+            let k = s.index(r, c).unwrap();
+            s.values[k] = v;
+        }
+        // column 2 left at zero
+        match s.factorize(0.0, 0.0) {
+            Err(FactorError::NotPositiveDefinite { column }) => assert_eq!(column, 2),
+            other => panic!("expected failure, got {other:?}"),
+        }
+        // damping with a floor makes it definite
+        assert!(s.factorize(1e-3, 1.0).is_ok());
+    }
+}

@@ -1,0 +1,689 @@
+//! Gauss–Newton and Levenberg–Marquardt on the sparse normal equations.
+
+use super::linear::{FactorError, SparseSystem};
+use super::problem::{EdgeTerms, Layout, Problem, ScalarFactor};
+use crate::geometry::{Pose, Vector};
+use crate::{Error, Result};
+use std::time::Instant;
+
+/// The iteration scheme.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Algorithm {
+    /// Undamped Gauss–Newton: every step is taken.
+    GaussNewton,
+    /// Levenberg–Marquardt with Marquardt's diagonal scaling and Nielsen's damping update.
+    LevenbergMarquardt,
+}
+
+impl Algorithm {
+    pub fn parse(name: &str) -> Result<Algorithm> {
+        match name.to_ascii_lowercase().as_str() {
+            "gn" | "gauss-newton" | "gauss_newton" => Ok(Algorithm::GaussNewton),
+            "lm" | "levenberg-marquardt" | "levenberg_marquardt" => Ok(Algorithm::LevenbergMarquardt),
+            _ => Err(Error::Parameter(format!("unknown solver {name:?}: expected \"lm\" or \"gn\""))),
+        }
+    }
+    pub fn name(self) -> &'static str {
+        match self {
+            Algorithm::GaussNewton => "gn",
+            Algorithm::LevenbergMarquardt => "lm",
+        }
+    }
+}
+
+/// Solver settings. Units: costs are χ² (dimensionless), steps are tangent-space norms
+/// (metres and radians mixed, ∞-norm).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Options {
+    pub algorithm: Algorithm,
+    /// Most linearisations (outer iterations). Default 100.
+    pub max_iterations: usize,
+    /// Stop when an accepted step lowers the cost by less than this fraction. Default 1e-10.
+    pub relative_cost_tolerance: f64,
+    /// Stop when the step's largest component is below this. Default 1e-10.
+    pub step_tolerance: f64,
+    /// Initial damping λ of LM (relative to the diagonal of H). Default 1e-5.
+    pub initial_lambda: f64,
+    /// Run exactly `max_iterations` iterations, ignoring the tolerances (e.g. the CPS
+    /// paper's 30 Gauss–Newton iterations). Default false.
+    pub fixed_iterations: bool,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Options {
+            algorithm: Algorithm::LevenbergMarquardt,
+            max_iterations: 100,
+            relative_cost_tolerance: 1e-10,
+            step_tolerance: 1e-10,
+            initial_lambda: 1e-5,
+            fixed_iterations: false,
+        }
+    }
+}
+
+/// Wall time per stage, in seconds.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Timings {
+    /// Sparsity pattern, ordering and symbolic factorisation (once per solve).
+    pub setup: f64,
+    /// Errors, Jacobians and assembly of H and g.
+    pub linearize: f64,
+    /// Numeric Cholesky factorisations.
+    pub factorize: f64,
+    /// Triangular solves.
+    pub solve: f64,
+    /// Cost evaluations of trial steps.
+    pub evaluate: f64,
+    pub total: f64,
+}
+
+/// Per-iteration information handed to an [`Observer`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct IterationInfo {
+    pub iteration: usize,
+    pub cost: f64,
+    pub lambda: f64,
+    pub step_norm: f64,
+}
+
+/// What happened during a solve.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Report {
+    pub initial_cost: f64,
+    pub final_cost: f64,
+    /// Linearisations performed.
+    pub iterations: usize,
+    /// LM steps rejected (cost went up).
+    pub rejected_steps: usize,
+    pub converged: bool,
+    /// Why the solver stopped.
+    pub termination: String,
+    pub timings: Timings,
+    /// Dimension of the linear system and nonzeros of H (upper) and of its factor.
+    pub system_dim: usize,
+    pub hessian_nnz: usize,
+    pub factor_nnz: usize,
+}
+
+/// Hooks into the iteration: robust methods reweight, the CLI shows progress.
+pub trait Observer<P: Pose<D>, const D: usize> {
+    /// Called before every linearisation; may change weights or scalar factors (but not the
+    /// set of variables).
+    fn before_iteration(&mut self, _iteration: usize, _problem: &mut Problem<'_, P, D>) {}
+    /// Called after every iteration; return false to stop.
+    fn after_iteration(&mut self, _info: &IterationInfo) -> bool {
+        true
+    }
+}
+
+/// An observer that does nothing.
+pub struct Silent;
+impl<P: Pose<D>, const D: usize> Observer<P, D> for Silent {}
+
+/// The assembled normal equations with precomputed scatter positions.
+struct Assembly {
+    system: SparseSystem,
+    gradient: Vec<f64>,
+    /// Per edge, `SLOTS(D)` value indices in a fixed block order (u32::MAX: not assembled).
+    edge_slots: Vec<u32>,
+    edge_cols: Vec<[Option<usize>; 3]>,
+    scalar_slots: Vec<[u32; 3]>,
+}
+
+const NONE: u32 = u32::MAX;
+
+const fn slots_per_edge(d: usize) -> usize {
+    (2 * d + 1) * (2 * d + 2) / 2
+}
+
+/// Visits the local upper-triangle entries of an edge's `[x_from, x_to, s]` block in the
+/// order the scatter uses, as global `(row, col)` pairs (`None` when either is absent).
+fn for_each_edge_entry<const D: usize>(cols: [Option<usize>; 3], mut visit: impl FnMut(Option<(usize, usize)>)) {
+    let pair = |a: Option<usize>, i: usize, b: Option<usize>, j: usize| match (a, b) {
+        (Some(a), Some(b)) => {
+            let (r, c) = (a + i, b + j);
+            Some(if r <= c { (r, c) } else { (c, r) })
+        }
+        _ => None,
+    };
+    let [f, t, s] = cols;
+    for a in 0..D {
+        for b in a..D {
+            visit(pair(f, a, f, b));
+        }
+    }
+    for a in 0..D {
+        for b in 0..D {
+            visit(pair(f, a, t, b));
+        }
+    }
+    for a in 0..D {
+        for b in a..D {
+            visit(pair(t, a, t, b));
+        }
+    }
+    for a in 0..D {
+        visit(pair(f, a, s, 0));
+    }
+    for a in 0..D {
+        visit(pair(t, a, s, 0));
+    }
+    visit(pair(s, 0, s, 0));
+}
+
+fn scalar_vars(f: &ScalarFactor) -> [usize; 2] {
+    match *f {
+        ScalarFactor::Prior { var, .. } => [var, var],
+        ScalarFactor::Difference { a, b, .. } => [a, b],
+    }
+}
+
+impl Assembly {
+    fn new<P: Pose<D>, const D: usize>(p: &Problem<'_, P, D>, layout: &Layout) -> Result<Assembly> {
+        let edge_cols: Vec<[Option<usize>; 3]> = p
+            .edges
+            .iter()
+            .zip(&p.edge_switch)
+            .map(|(e, s)| [layout.pose_offset[e.from], layout.pose_offset[e.to], s.map(|s| layout.scalar_offset[s])])
+            .collect();
+        let mut entries = Vec::with_capacity(p.edges.len() * slots_per_edge(D));
+        for cols in &edge_cols {
+            for_each_edge_entry::<D>(*cols, |rc| {
+                if let Some(rc) = rc {
+                    entries.push(rc)
+                }
+            });
+        }
+        for f in &p.scalar_factors {
+            let [a, b] = scalar_vars(f).map(|v| layout.scalar_offset[v]);
+            entries.push((a.min(b), a.max(b)));
+        }
+        let system = SparseSystem::new(layout.dim, entries).map_err(|_| Error::Singular("out of memory".into()))?;
+        let slot = |rc: Option<(usize, usize)>| match rc {
+            Some((r, c)) => system.index(r, c).map_or(NONE, |k| k as u32),
+            None => NONE,
+        };
+        let mut edge_slots = Vec::with_capacity(p.edges.len() * slots_per_edge(D));
+        for cols in &edge_cols {
+            for_each_edge_entry::<D>(*cols, |rc| edge_slots.push(slot(rc)));
+        }
+        let scalar_slots = p
+            .scalar_factors
+            .iter()
+            .map(|f| {
+                let [a, b] = scalar_vars(f).map(|v| layout.scalar_offset[v]);
+                [slot(Some((a, a))), slot(Some((a.min(b), a.max(b)))), slot(Some((b, b)))]
+            })
+            .collect();
+        Ok(Assembly { gradient: vec![0.0; layout.dim], system, edge_slots, edge_cols, scalar_slots })
+    }
+
+    /// Assembles H and g at the problem's current state; returns the cost there.
+    fn assemble<P: Pose<D>, const D: usize>(&mut self, p: &Problem<'_, P, D>) -> f64 {
+        self.system.clear();
+        self.gradient.iter_mut().for_each(|g| *g = 0.0);
+        let scalar_base = self.system.dim() - p.scalars.len();
+        let values = &mut self.system.values;
+        let grad = &mut self.gradient;
+        let mut cost = 0.0;
+        let per = slots_per_edge(D);
+        for k in 0..p.edges.len() {
+            if p.weights[k] == 0.0 {
+                continue;
+            }
+            let t: EdgeTerms<D> = p.linearize_edge(k);
+            cost += t.cost;
+            let slots = &self.edge_slots[k * per..(k + 1) * per];
+            let mut c = 0;
+            let mut add = |v: f64| {
+                let s = slots[c];
+                if s != NONE {
+                    values[s as usize] += v;
+                }
+                c += 1;
+            };
+            for a in 0..D {
+                for b in a..D {
+                    add(t.h_ff[(a, b)]);
+                }
+            }
+            for a in 0..D {
+                for b in 0..D {
+                    add(t.h_ft[(a, b)]);
+                }
+            }
+            for a in 0..D {
+                for b in a..D {
+                    add(t.h_tt[(a, b)]);
+                }
+            }
+            let [f, to, s] = self.edge_cols[k];
+            if let Some((hfs, hts, hss, gs)) = t.switch {
+                for a in 0..D {
+                    add(hfs[a]);
+                }
+                for a in 0..D {
+                    add(hts[a]);
+                }
+                add(hss);
+                if let Some(s) = s {
+                    grad[s] += gs;
+                }
+            }
+            if let Some(f) = f {
+                for a in 0..D {
+                    grad[f + a] += t.g_f[a];
+                }
+            }
+            if let Some(to) = to {
+                for a in 0..D {
+                    grad[to + a] += t.g_t[a];
+                }
+            }
+        }
+        for (i, f) in p.scalar_factors.iter().enumerate() {
+            let (r, jac, n) = p.linearize_scalar(f);
+            cost += r * r;
+            let slots = self.scalar_slots[i];
+            let col = |v: usize| v + scalar_base;
+            let (a, ja) = jac[0];
+            if n == 1 {
+                values[slots[0] as usize] += ja * ja;
+                grad[col(a)] += ja * r;
+            } else {
+                let (b, jb) = jac[1];
+                values[slots[0] as usize] += ja * ja;
+                values[slots[1] as usize] += ja * jb;
+                values[slots[2] as usize] += jb * jb;
+                grad[col(a)] += ja * r;
+                grad[col(b)] += jb * r;
+            }
+        }
+        cost
+    }
+}
+
+/// Checks that every free pose is connected to an anchored one (else H is singular).
+fn check_connected<P: Pose<D>, const D: usize>(p: &Problem<'_, P, D>) -> Result<()> {
+    let n = p.poses.len();
+    let mut parent: Vec<usize> = (0..n).collect();
+    fn find(parent: &mut [usize], mut x: usize) -> usize {
+        while parent[x] != x {
+            parent[x] = parent[parent[x]];
+            x = parent[x];
+        }
+        x
+    }
+    for e in p.edges {
+        let (a, b) = (find(&mut parent, e.from), find(&mut parent, e.to));
+        if a != b {
+            parent[a.max(b)] = a.min(b);
+        }
+    }
+    let mut anchored_root = vec![false; n];
+    for k in 0..n {
+        if p.anchored[k] {
+            let r = find(&mut parent, k);
+            anchored_root[r] = true;
+        }
+    }
+    for k in 0..n {
+        let r = find(&mut parent, k);
+        if !anchored_root[r] {
+            return Err(Error::Singular(format!(
+                "vertex {} is not connected to an anchored vertex by any chain of edges: its pose is \
+                 unconstrained",
+                p.ids[k]
+            )));
+        }
+    }
+    Ok(())
+}
+
+fn apply_step<P: Pose<D>, const D: usize>(
+    p: &Problem<'_, P, D>,
+    layout: &Layout,
+    delta: &[f64],
+    poses: &mut [P],
+    scalars: &mut [f64],
+) {
+    for (k, off) in layout.pose_offset.iter().enumerate() {
+        if let Some(o) = *off {
+            let d = Vector::<D>::from_column_slice(&delta[o..o + D]);
+            poses[k] = p.poses[k].retract(&d);
+        } else {
+            poses[k] = p.poses[k];
+        }
+    }
+    for (s, &c) in layout.scalar_offset.iter().enumerate() {
+        let (lo, hi) = p.scalar_bounds[s];
+        scalars[s] = (p.scalars[s] + delta[c]).clamp(lo, hi);
+    }
+}
+
+/// Minimises the problem's cost from its current state, updating it in place.
+pub fn optimize<P: Pose<D>, const D: usize>(
+    p: &mut Problem<'_, P, D>,
+    opts: &Options,
+    observer: &mut dyn Observer<P, D>,
+) -> Result<Report> {
+    let t_total = Instant::now();
+    p.check()?;
+    check_connected(p)?;
+    if !(opts.relative_cost_tolerance >= 0.0 && opts.step_tolerance >= 0.0 && opts.initial_lambda > 0.0) {
+        return Err(Error::Parameter("solver tolerances must be ≥ 0 and the initial λ > 0".into()));
+    }
+    let mut timings = Timings::default();
+    let t0 = Instant::now();
+    let layout = Layout::new(p);
+    let mut asm = Assembly::new(p, &layout)?;
+    timings.setup = t0.elapsed().as_secs_f64();
+
+    let initial_cost = p.cost();
+    let mut cost = initial_cost;
+    let mut lambda = match opts.algorithm {
+        Algorithm::GaussNewton => 0.0,
+        Algorithm::LevenbergMarquardt => opts.initial_lambda,
+    };
+    let mut nu = 2.0;
+    let mut delta = vec![0.0; layout.dim];
+    let mut trial_poses = p.poses.clone();
+    let mut trial_scalars = p.scalars.clone();
+    let mut iterations = 0;
+    let mut rejected = 0;
+    let mut converged = false;
+    let mut termination = format!("reached the iteration limit ({})", opts.max_iterations);
+
+    'outer: while iterations < opts.max_iterations {
+        observer.before_iteration(iterations, p);
+        let t = Instant::now();
+        cost = asm.assemble(p);
+        timings.linearize += t.elapsed().as_secs_f64();
+        iterations += 1;
+        if layout.dim == 0 {
+            converged = true;
+            termination = "nothing to optimise (every pose is anchored)".into();
+            break;
+        }
+        let floor = 1e-9 * (0..layout.dim).map(|k| asm.system.diagonal(k)).fold(0.0, f64::max).max(1e-300);
+        loop {
+            let t = Instant::now();
+            let fact = asm.system.factorize(lambda, floor);
+            timings.factorize += t.elapsed().as_secs_f64();
+            match fact {
+                Ok(()) => {}
+                Err(FactorError::NotPositiveDefinite { column }) => {
+                    if opts.algorithm == Algorithm::GaussNewton || lambda > 1e12 {
+                        return Err(Error::Singular(format!(
+                            "the normal equations are not positive definite at {}: that variable is not \
+                             constrained by the edges (or their information is degenerate){}",
+                            layout.describe(p, column),
+                            if opts.algorithm == Algorithm::GaussNewton {
+                                "; Levenberg–Marquardt (solver \"lm\") damps such systems"
+                            } else {
+                                ""
+                            }
+                        )));
+                    }
+                    lambda = (lambda * nu).max(1e-9);
+                    nu *= 2.0;
+                    rejected += 1;
+                    continue;
+                }
+                Err(FactorError::OutOfMemory) => return Err(Error::Singular("out of memory in the factorisation".into())),
+            }
+            let t = Instant::now();
+            for (d, g) in delta.iter_mut().zip(&asm.gradient) {
+                *d = -g;
+            }
+            asm.system.solve_in_place(&mut delta);
+            timings.solve += t.elapsed().as_secs_f64();
+            let step_norm = delta.iter().fold(0.0f64, |m, d| m.max(d.abs()));
+            if !step_norm.is_finite() {
+                return Err(Error::Singular("the linear solve produced a non-finite step".into()));
+            }
+            let t = Instant::now();
+            apply_step(p, &layout, &delta, &mut trial_poses, &mut trial_scalars);
+            let new_cost = p.cost_at(&trial_poses, &trial_scalars);
+            timings.evaluate += t.elapsed().as_secs_f64();
+
+            let accept = match opts.algorithm {
+                Algorithm::GaussNewton => true,
+                Algorithm::LevenbergMarquardt => new_cost <= cost,
+            };
+            if accept {
+                let decrease = cost - new_cost;
+                if opts.algorithm == Algorithm::LevenbergMarquardt {
+                    let gd: f64 = delta.iter().zip(&asm.gradient).map(|(d, g)| d * g).sum();
+                    let dd: f64 = (0..layout.dim)
+                        .map(|k| asm.system.diagonal(k).max(floor) * delta[k] * delta[k])
+                        .sum();
+                    let predicted = -gd + lambda * dd;
+                    let rho = if predicted > 0.0 { decrease / predicted } else { 0.0 };
+                    lambda *= (1.0f64 / 3.0).max(1.0 - (2.0 * rho - 1.0).powi(3));
+                    lambda = lambda.max(1e-12);
+                    nu = 2.0;
+                }
+                std::mem::swap(&mut p.poses, &mut trial_poses);
+                std::mem::swap(&mut p.scalars, &mut trial_scalars);
+                let prev = cost;
+                cost = new_cost;
+                let info = IterationInfo { iteration: iterations, cost, lambda, step_norm };
+                if !observer.after_iteration(&info) {
+                    termination = "stopped by the caller".into();
+                    break 'outer;
+                }
+                if !opts.fixed_iterations {
+                    if cost <= 1e-300 {
+                        converged = true;
+                        termination = "cost is zero".into();
+                        break 'outer;
+                    }
+                    if decrease.abs() <= opts.relative_cost_tolerance * prev {
+                        converged = true;
+                        termination = format!(
+                            "relative cost decrease {:.3e} below tolerance {:.1e}",
+                            decrease.abs() / prev.max(1e-300),
+                            opts.relative_cost_tolerance
+                        );
+                        break 'outer;
+                    }
+                    if step_norm <= opts.step_tolerance {
+                        converged = true;
+                        termination = format!("step {step_norm:.3e} below tolerance {:.1e}", opts.step_tolerance);
+                        break 'outer;
+                    }
+                }
+                break;
+            }
+            rejected += 1;
+            lambda *= nu;
+            nu *= 2.0;
+            if lambda > 1e16 {
+                converged = true;
+                termination = "no step lowers the cost (LM damping exhausted): at a minimum".into();
+                break 'outer;
+            }
+        }
+    }
+    if opts.fixed_iterations && iterations == opts.max_iterations {
+        termination = format!("ran the fixed {} iterations", opts.max_iterations);
+        converged = true;
+    }
+    // cost of the final state under the final weights
+    let final_cost = p.cost();
+    let _ = cost;
+    timings.total = t_total.elapsed().as_secs_f64();
+    Ok(Report {
+        initial_cost,
+        final_cost,
+        iterations,
+        rejected_steps: rejected,
+        converged,
+        termination,
+        timings,
+        system_dim: layout.dim,
+        hessian_nnz: asm.system.nnz(),
+        factor_nnz: asm.system.factor_nnz(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::testutil::Rng;
+    use crate::geometry::{Matrix, SE2, SE3};
+    use crate::graph::{Edge, PoseGraph};
+    use crate::solve::SwitchFunction;
+
+    /// A noisy square-ish trajectory with loop closures, and the true poses.
+    fn synthetic<P: Pose<D>, const D: usize>(n: usize, seed: u64) -> (PoseGraph<P, D>, Vec<P>) {
+        let mut rng = Rng(seed);
+        let mut noise = |scale: f64| {
+            let mut v = Vector::<D>::zeros();
+            for k in 0..D {
+                v[k] = rng.uniform(-scale, scale);
+            }
+            P::exp(&v)
+        };
+        let mut truth = vec![P::identity()];
+        for k in 1..n {
+            let mut step = Vector::<D>::zeros();
+            step[0] = 1.0;
+            step[D - 1] = if k % 10 == 0 { 1.2 } else { 0.05 };
+            truth.push(truth[k - 1].compose(&P::exp(&step)));
+        }
+        let mut g = PoseGraph::<P, D>::new();
+        g.ids = (0..n as i64).collect();
+        let info = Matrix::<D>::identity() * 50.0;
+        for k in 1..n {
+            let z = truth[k - 1].between(&truth[k]).compose(&noise(0.02));
+            g.edges.push(Edge { from: k - 1, to: k, measurement: z, information: info });
+        }
+        for k in (12..n).step_by(3) {
+            let j = k - 11;
+            let z = truth[k].between(&truth[j]).compose(&noise(0.02));
+            g.edges.push(Edge { from: k, to: j, measurement: z, information: info });
+        }
+        g.poses = truth.clone();
+        crate::init::spanning_tree(&mut g).unwrap();
+        (g, truth)
+    }
+
+    /// The assembled gradient equals the numeric gradient of the cost, for poses and
+    /// switches of both kinds, and H is symmetric positive semidefinite along it.
+    fn check_gradient<P: Pose<D>, const D: usize>(sf: SwitchFunction) {
+        let (g, _) = synthetic::<P, D>(30, 3);
+        let mut p = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
+        p.switch_function = sf;
+        let lc: Vec<usize> = (0..g.edges.len()).filter(|&k| !g.is_odometry(&g.edges[k])).collect();
+        for (i, &k) in lc.iter().enumerate() {
+            let v = if sf == SwitchFunction::Linear { 0.3 + 0.05 * i as f64 } else { 0.5 - 0.3 * i as f64 };
+            let s = p.add_scalar(v, (-100.0, 100.0));
+            p.edge_switch[k] = Some(s);
+            p.scalar_factors.push(ScalarFactor::Prior { var: s, mean: 1.0, sigma: 0.7 });
+        }
+        p.scalar_factors.push(ScalarFactor::Difference { a: 0, b: 1, sigma: 0.5 });
+        p.weights[3] = 0.25;
+        let layout = Layout::new(&p);
+        let mut asm = Assembly::new(&p, &layout).unwrap();
+        let c = asm.assemble(&p);
+        assert!((c - p.cost()).abs() < 1e-9 * c.max(1.0));
+        let h = 1e-6;
+        let mut delta = vec![0.0; layout.dim];
+        let mut poses = p.poses.clone();
+        let mut scalars = p.scalars.clone();
+        for col in 0..layout.dim {
+            delta[col] = h;
+            apply_step(&p, &layout, &delta, &mut poses, &mut scalars);
+            let cp = p.cost_at(&poses, &scalars);
+            delta[col] = -h;
+            apply_step(&p, &layout, &delta, &mut poses, &mut scalars);
+            let cm = p.cost_at(&poses, &scalars);
+            delta[col] = 0.0;
+            // cost = Σ r², so ∂cost/∂x = 2 Jᵀr = 2 g
+            let numeric = (cp - cm) / (2.0 * h) / 2.0;
+            let analytic = asm.gradient[col];
+            assert!(
+                (numeric - analytic).abs() < 1e-5 * (1.0 + analytic.abs()),
+                "{}: column {col} ({}): numeric {numeric} vs analytic {analytic}",
+                P::NAME,
+                layout.describe(&p, col)
+            );
+        }
+    }
+
+    #[test]
+    fn gradient_matches_numeric_se2_linear_switches() {
+        check_gradient::<SE2, 3>(SwitchFunction::Linear);
+    }
+    #[test]
+    fn gradient_matches_numeric_se2_sigmoid_switches() {
+        check_gradient::<SE2, 3>(SwitchFunction::Sigmoid);
+    }
+    #[test]
+    fn gradient_matches_numeric_se3_linear_switches() {
+        check_gradient::<SE3, 6>(SwitchFunction::Linear);
+    }
+
+    fn converges<P: Pose<D>, const D: usize>(alg: Algorithm) -> (f64, Vec<P>) {
+        let (g, truth) = synthetic::<P, D>(200, 11);
+        let mut p = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
+        let opts = Options { algorithm: alg, ..Options::default() };
+        let r = optimize(&mut p, &opts, &mut Silent).unwrap();
+        assert!(r.converged, "{}", r.termination);
+        assert!(r.final_cost < r.initial_cost);
+        // first-order optimality: the gradient vanishes
+        let layout = Layout::new(&p);
+        let mut asm = Assembly::new(&p, &layout).unwrap();
+        asm.assemble(&p);
+        let gmax = asm.gradient.iter().fold(0.0f64, |m, g| m.max(g.abs()));
+        assert!(gmax < 1e-6, "gradient {gmax}");
+        // close to the truth (noise is small)
+        let err = p.poses.iter().zip(&truth).map(|(a, b)| {
+            let (pa, pb) = (a.position(), b.position());
+            ((pa[0] - pb[0]).powi(2) + (pa[1] - pb[1]).powi(2) + (pa[2] - pb[2]).powi(2)).sqrt()
+        });
+        assert!(err.fold(0.0, f64::max) < 1.0);
+        (r.final_cost, p.poses)
+    }
+
+    #[test]
+    fn gauss_newton_and_lm_reach_the_same_optimum_2d_and_3d() {
+        let (c1, _) = converges::<SE2, 3>(Algorithm::GaussNewton);
+        let (c2, _) = converges::<SE2, 3>(Algorithm::LevenbergMarquardt);
+        assert!((c1 - c2).abs() < 1e-8 * c1, "{c1} vs {c2}");
+        let (c1, _) = converges::<SE3, 6>(Algorithm::GaussNewton);
+        let (c2, _) = converges::<SE3, 6>(Algorithm::LevenbergMarquardt);
+        assert!((c1 - c2).abs() < 1e-8 * c1, "{c1} vs {c2}");
+    }
+
+    #[test]
+    fn deterministic_bit_for_bit() {
+        let (_, a) = converges::<SE2, 3>(Algorithm::LevenbergMarquardt);
+        let (_, b) = converges::<SE2, 3>(Algorithm::LevenbergMarquardt);
+        assert_eq!(a, b);
+    }
+
+    #[test]
+    fn unconstrained_vertex_is_named() {
+        let (mut g, _) = synthetic::<SE2, 3>(20, 1);
+        g.ids.push(99);
+        g.poses.push(SE2::identity());
+        let mut p = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
+        let err = optimize(&mut p, &Options::default(), &mut Silent).unwrap_err().to_string();
+        assert!(err.contains("vertex 99"), "{err}");
+    }
+
+    #[test]
+    fn degenerate_information_is_reported_by_gauss_newton() {
+        let (mut g, _) = synthetic::<SE2, 3>(5, 1);
+        g.edges.truncate(4); // odometry only
+        g.edges[2].information = Matrix::<3>::zeros(); // vertices 3, 4 unconstrained in value
+        let mut p = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
+        let opts = Options { algorithm: Algorithm::GaussNewton, ..Options::default() };
+        let err = optimize(&mut p, &opts, &mut Silent).unwrap_err().to_string();
+        assert!(err.contains("not positive definite at vertex"), "{err}");
+    }
+}

@@ -8,6 +8,7 @@ pub mod geometry;
 pub mod graph;
 pub mod init;
 pub mod io;
+pub mod methods;
 pub mod solve;
 
 pub use error::{Error, Result};

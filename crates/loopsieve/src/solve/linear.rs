@@ -37,8 +37,22 @@ pub struct SparseSystem {
 
 impl SparseSystem {
     /// Builds the pattern from upper-triangle entries `(row, col)` with `row ≤ col`
-    /// (duplicates allowed; every diagonal entry must be present).
-    pub fn new(n: usize, mut entries: Vec<(usize, usize)>) -> Result<SparseSystem, FactorError> {
+    /// (duplicates allowed), ordering scalar columns by AMD.
+    pub fn new(n: usize, entries: Vec<(usize, usize)>) -> Result<SparseSystem, FactorError> {
+        let blocks: Vec<usize> = (0..=n).collect();
+        Self::with_blocks(n, entries, &blocks)
+    }
+
+    /// Like [`SparseSystem::new`], with the fill-reducing ordering computed on the block
+    /// graph: `block_starts` (ascending, first 0, last `n`) delimits groups of columns that
+    /// share their sparsity (a pose's tangent components). Block AMD is much cheaper than
+    /// scalar AMD and keeps each pose's columns together, which the supernodal factorisation
+    /// turns into dense kernels.
+    pub fn with_blocks(
+        n: usize,
+        mut entries: Vec<(usize, usize)>,
+        block_starts: &[usize],
+    ) -> Result<SparseSystem, FactorError> {
         for k in 0..n {
             entries.push((k, k));
         }
@@ -56,11 +70,18 @@ impl SparseSystem {
         }
         let diag = (0..n).map(|c| col_ptr[c + 1] - 1).collect();
         let pattern = SymbolicSparseColMatRef::new_checked(n, n, &col_ptr, None, &row_idx);
+        let (fwd, inv) = block_ordering(n, &entries, block_starts)?;
+        let perm = faer::perm::PermRef::new_checked(&fwd, &inv, n);
+        // Measured on the bundled graphs: faer's automatic choice picks the simplicial
+        // factorisation for most 2D and some 3D graphs, which is 1.4–4× slower here than the
+        // supernodal one (dense kernels on the pose blocks).
+        let threshold = faer::sparse::linalg::SupernodalThreshold::FORCE_SUPERNODAL;
+        let ordering = SymmetricOrdering::Custom(perm);
         let symbolic = factorize_symbolic_cholesky(
             pattern,
             Side::Upper,
-            SymmetricOrdering::Amd,
-            CholeskySymbolicParams::default(),
+            ordering,
+            CholeskySymbolicParams { supernodal_flop_ratio_threshold: threshold, ..Default::default() },
         )
         .map_err(|_| FactorError::OutOfMemory)?;
         let req = symbolic
@@ -161,6 +182,59 @@ impl SparseSystem {
         let m = MatMut::from_column_major_slice_mut(rhs, self.n, 1);
         llt.solve_in_place_with_conj(Conj::No, m, Par::Seq, stack);
     }
+}
+
+/// AMD on the block graph, expanded to a scalar permutation `(forward, inverse)`.
+fn block_ordering(
+    n: usize,
+    entries: &[(usize, usize)],
+    block_starts: &[usize],
+) -> Result<(Vec<usize>, Vec<usize>), FactorError> {
+    let nb = block_starts.len() - 1;
+    let mut block_of = vec![0usize; n];
+    for b in 0..nb {
+        for c in block_starts[b]..block_starts[b + 1] {
+            block_of[c] = b;
+        }
+    }
+    let mut pairs: Vec<(usize, usize)> = entries
+        .iter()
+        .map(|&(r, c)| (block_of[r], block_of[c]))
+        .filter(|&(a, b)| a != b)
+        .map(|(a, b)| (a.min(b), a.max(b)))
+        .collect();
+    pairs.sort_unstable_by_key(|&(r, c)| (c, r));
+    pairs.dedup();
+    let mut col_ptr = vec![0usize; nb + 1];
+    for &(_, c) in &pairs {
+        col_ptr[c + 1] += 1;
+    }
+    for c in 0..nb {
+        col_ptr[c + 1] += col_ptr[c];
+    }
+    let row_idx: Vec<usize> = pairs.iter().map(|&(r, _)| r).collect();
+    let block_pattern = SymbolicSparseColMatRef::new_checked(nb, nb, &col_ptr, None, &row_idx);
+    let mut bfwd = vec![0usize; nb];
+    let mut binv = vec![0usize; nb];
+    let mut mem = MemBuffer::try_new(faer::sparse::linalg::amd::order_scratch::<usize>(nb, row_idx.len()))
+        .map_err(|_| FactorError::OutOfMemory)?;
+    faer::sparse::linalg::amd::order(
+        &mut bfwd,
+        &mut binv,
+        block_pattern,
+        Default::default(),
+        MemStack::new(&mut mem),
+    )
+    .map_err(|_| FactorError::OutOfMemory)?;
+    let mut fwd = Vec::with_capacity(n);
+    for &b in &bfwd {
+        fwd.extend(block_starts[b]..block_starts[b + 1]);
+    }
+    let mut inv = vec![0usize; n];
+    for (k, &c) in fwd.iter().enumerate() {
+        inv[c] = k;
+    }
+    Ok((fwd, inv))
 }
 
 #[cfg(test)]

@@ -13,6 +13,11 @@ pub enum Algorithm {
     GaussNewton,
     /// Levenberg–Marquardt with Marquardt's diagonal scaling and Nielsen's damping update.
     LevenbergMarquardt,
+    /// Gauss–Newton first — its steps are taken even when the cost rises during the first
+    /// [`Options::gn_grace_iterations`] iterations, which lets it leave the narrow valleys
+    /// that trap a monotone method started from odometry — then Levenberg–Marquardt from
+    /// the best state seen as soon as a Gauss–Newton step fails or raises the cost.
+    Auto,
 }
 
 impl Algorithm {
@@ -20,13 +25,15 @@ impl Algorithm {
         match name.to_ascii_lowercase().as_str() {
             "gn" | "gauss-newton" | "gauss_newton" => Ok(Algorithm::GaussNewton),
             "lm" | "levenberg-marquardt" | "levenberg_marquardt" => Ok(Algorithm::LevenbergMarquardt),
-            _ => Err(Error::Parameter(format!("unknown solver {name:?}: expected \"lm\" or \"gn\""))),
+            "auto" => Ok(Algorithm::Auto),
+            _ => Err(Error::Parameter(format!("unknown solver {name:?}: expected \"auto\", \"lm\" or \"gn\""))),
         }
     }
     pub fn name(self) -> &'static str {
         match self {
             Algorithm::GaussNewton => "gn",
             Algorithm::LevenbergMarquardt => "lm",
+            Algorithm::Auto => "auto",
         }
     }
 }
@@ -47,17 +54,21 @@ pub struct Options {
     /// Run exactly `max_iterations` iterations, ignoring the tolerances (e.g. the CPS
     /// paper's 30 Gauss–Newton iterations). Default false.
     pub fixed_iterations: bool,
+    /// With [`Algorithm::Auto`]: iterations during which Gauss–Newton steps are taken even
+    /// if the cost rises. Default 5.
+    pub gn_grace_iterations: usize,
 }
 
 impl Default for Options {
     fn default() -> Self {
         Options {
-            algorithm: Algorithm::LevenbergMarquardt,
+            algorithm: Algorithm::Auto,
             max_iterations: 100,
             relative_cost_tolerance: 1e-10,
             step_tolerance: 1e-10,
             initial_lambda: 1e-5,
             fixed_iterations: false,
+            gn_grace_iterations: 5,
         }
     }
 }
@@ -199,7 +210,11 @@ impl Assembly {
             let [a, b] = scalar_vars(f).map(|v| layout.scalar_offset[v]);
             entries.push((a.min(b), a.max(b)));
         }
-        let system = SparseSystem::new(layout.dim, entries).map_err(|_| Error::Singular("out of memory".into()))?;
+        let mut block_starts: Vec<usize> = layout.pose_offset.iter().flatten().copied().collect();
+        block_starts.extend(&layout.scalar_offset);
+        block_starts.push(layout.dim);
+        let system = SparseSystem::with_blocks(layout.dim, entries, &block_starts)
+            .map_err(|_| Error::Singular("out of memory".into()))?;
         let slot = |rc: Option<(usize, usize)>| match rc {
             Some((r, c)) => system.index(r, c).map_or(NONE, |k| k as u32),
             None => NONE,
@@ -382,9 +397,12 @@ pub fn optimize<P: Pose<D>, const D: usize>(
 
     let initial_cost = p.cost();
     let mut cost = initial_cost;
-    let mut lambda = match opts.algorithm {
-        Algorithm::GaussNewton => 0.0,
-        Algorithm::LevenbergMarquardt => opts.initial_lambda,
+    // `damped`: the iteration is Levenberg–Marquardt's (always for "lm", after the switch for "auto")
+    let mut damped = opts.algorithm == Algorithm::LevenbergMarquardt;
+    let mut lambda = if damped { opts.initial_lambda } else { 0.0 };
+    let mut best: Option<(f64, Vec<P>, Vec<f64>)> = match opts.algorithm {
+        Algorithm::Auto => Some((initial_cost, p.poses.clone(), p.scalars.clone())),
+        _ => None,
     };
     let mut nu = 2.0;
     let mut delta = vec![0.0; layout.dim];
@@ -413,8 +431,17 @@ pub fn optimize<P: Pose<D>, const D: usize>(
             timings.factorize += t.elapsed().as_secs_f64();
             match fact {
                 Ok(()) => {}
+                Err(FactorError::NotPositiveDefinite { .. }) if !damped && best.is_some() => {
+                    // "auto": Gauss–Newton cannot continue; damp from the best state
+                    let (_, poses, scalars) = best.take().expect("checked");
+                    p.poses = poses;
+                    p.scalars = scalars;
+                    damped = true;
+                    lambda = opts.initial_lambda;
+                    continue 'outer;
+                }
                 Err(FactorError::NotPositiveDefinite { column }) => {
-                    if opts.algorithm == Algorithm::GaussNewton || lambda > 1e12 {
+                    if !damped || lambda > 1e12 {
                         return Err(Error::Singular(format!(
                             "the normal equations are not positive definite at {}: that variable is not \
                              constrained by the edges (or their information is degenerate){}",
@@ -448,13 +475,10 @@ pub fn optimize<P: Pose<D>, const D: usize>(
             let new_cost = p.cost_at(&trial_poses, &trial_scalars);
             timings.evaluate += t.elapsed().as_secs_f64();
 
-            let accept = match opts.algorithm {
-                Algorithm::GaussNewton => true,
-                Algorithm::LevenbergMarquardt => new_cost <= cost,
-            };
+            let accept = !damped || new_cost <= cost;
             if accept {
                 let decrease = cost - new_cost;
-                if opts.algorithm == Algorithm::LevenbergMarquardt {
+                if damped {
                     let gd: f64 = delta.iter().zip(&asm.gradient).map(|(d, g)| d * g).sum();
                     let dd: f64 = (0..layout.dim)
                         .map(|k| asm.system.diagonal(k).max(floor) * delta[k] * delta[k])
@@ -469,12 +493,29 @@ pub fn optimize<P: Pose<D>, const D: usize>(
                 std::mem::swap(&mut p.scalars, &mut trial_scalars);
                 let prev = cost;
                 cost = new_cost;
+                if !damped {
+                    if let Some(b) = best.as_mut() {
+                        if cost < b.0 {
+                            *b = (cost, p.poses.clone(), p.scalars.clone());
+                        } else if iterations >= opts.gn_grace_iterations || !cost.is_finite() {
+                            // "auto": Gauss–Newton has stopped helping; damp from the best state
+                            let (bc, poses, scalars) = best.take().expect("checked");
+                            p.poses = poses;
+                            p.scalars = scalars;
+                            cost = bc;
+                            damped = true;
+                            lambda = opts.initial_lambda;
+                            let _ = cost;
+                            continue 'outer;
+                        }
+                    }
+                }
                 let info = IterationInfo { iteration: iterations, cost, lambda, step_norm };
                 if !observer.after_iteration(&info) {
                     termination = "stopped by the caller".into();
                     break 'outer;
                 }
-                if !opts.fixed_iterations {
+                if !opts.fixed_iterations && !(best.is_some() && iterations < opts.gn_grace_iterations && decrease < 0.0) {
                     if cost <= 1e-300 {
                         converged = true;
                         termination = "cost is zero".into();
@@ -510,6 +551,13 @@ pub fn optimize<P: Pose<D>, const D: usize>(
     if opts.fixed_iterations && iterations == opts.max_iterations {
         termination = format!("ran the fixed {} iterations", opts.max_iterations);
         converged = true;
+    }
+    // "auto" may stop inside the grace window above its best state
+    if let Some((bc, poses, scalars)) = best {
+        if bc < p.cost() {
+            p.poses = poses;
+            p.scalars = scalars;
+        }
     }
     // cost of the final state under the final weights
     let final_cost = p.cost();

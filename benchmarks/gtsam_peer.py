@@ -1,0 +1,101 @@
+"""GTSAM (pip ``gtsam``) as a peer: the same graph, the same information, GTSAM's optimisers.
+
+GTSAM's between-error is ``Logmap(Z⁻¹·Xᵢ⁻¹·Xⱼ)`` in GTSAM's tangent order — (x, y, θ) for Pose2,
+(ω, v) for Pose3 — while loopsieve uses g2o's error (translation, then θ in 2D or the quaternion's
+vector part ≈ ω/2 in 3D). To first order in the error the two agree once the 3D information is
+mapped through e_ours = P·e_gtsam with P = [[0, I], [I/2, 0]]; that is what :func:`build` does, so
+both minimise the same cost up to terms of third order in the residuals. GTSAM's error is half of
+our χ².
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+import gtsam
+
+
+def _pose2(row):
+    return gtsam.Pose2(float(row[0]), float(row[1]), float(row[2]))
+
+
+def _pose3(row):
+    x, y, z, qx, qy, qz, qw = (float(v) for v in row)
+    return gtsam.Pose3(gtsam.Rot3.Quaternion(qw, qx, qy, qz), gtsam.Point3(x, y, z))
+
+
+_P3 = np.zeros((6, 6))
+_P3[0:3, 3:6] = np.eye(3)
+_P3[3:6, 0:3] = 0.5 * np.eye(3)
+
+
+def gtsam_information(info: np.ndarray, dim: int) -> np.ndarray:
+    """Our information matrix expressed in GTSAM's tangent order (see the module doc)."""
+    if dim == 2:
+        return info
+    return _P3.T @ info @ _P3
+
+
+def build(graph, poses: np.ndarray | None = None):
+    """(factor graph, initial values) for a :class:`loopsieve.PoseGraph`; pose 0 gets a stiff prior
+    (our solver anchors it exactly)."""
+    dim = graph.dim
+    make = _pose2 if dim == 2 else _pose3
+    between = gtsam.BetweenFactorPose2 if dim == 2 else gtsam.BetweenFactorPose3
+    prior = gtsam.PriorFactorPose2 if dim == 2 else gtsam.PriorFactorPose3
+    ids = graph.ids
+    poses = graph.poses if poses is None else poses
+    fg = gtsam.NonlinearFactorGraph()
+    values = gtsam.Values()
+    for k, row in zip(ids, poses):
+        values.insert(int(k), make(row))
+    for f, t, z, info in zip(graph.edge_from, graph.edge_to, graph.measurements, graph.information):
+        noise = gtsam.noiseModel.Gaussian.Information(gtsam_information(info, dim))
+        fg.add(between(int(f), int(t), make(z), noise))
+    d = 3 if dim == 2 else 6
+    fg.add(prior(int(ids[0]), make(poses[0]), gtsam.noiseModel.Isotropic.Sigma(d, 1e-6)))
+    return fg, values
+
+
+def poses_of(values, graph) -> np.ndarray:
+    """GTSAM values back to our pose rows."""
+    out = []
+    for k in graph.ids:
+        if graph.dim == 2:
+            p = values.atPose2(int(k))
+            out.append([p.x(), p.y(), p.theta()])
+        else:
+            p = values.atPose3(int(k))
+            q = p.rotation().toQuaternion()
+            t = p.translation()
+            out.append([t[0], t[1], t[2], q.x(), q.y(), q.z(), q.w()])
+    return np.asarray(out)
+
+
+def optimize(graph, algorithm: str = "lm", max_iterations: int = 100, relative_tol: float = 1e-10):
+    """Runs GTSAM's LM or GN from the graph's poses. Returns (poses, seconds, iterations, error, note)."""
+    fg, values = build(graph)
+    if algorithm == "lm":
+        params = gtsam.LevenbergMarquardtParams()
+        params.setMaxIterations(max_iterations)
+        params.setRelativeErrorTol(relative_tol)
+        params.setAbsoluteErrorTol(0.0)
+        opt_cls = gtsam.LevenbergMarquardtOptimizer
+    else:
+        params = gtsam.GaussNewtonParams()
+        params.setMaxIterations(max_iterations)
+        params.setRelativeErrorTol(relative_tol)
+        params.setAbsoluteErrorTol(0.0)
+        opt_cls = gtsam.GaussNewtonOptimizer
+    t0 = time.perf_counter()
+    note = ""
+    try:
+        opt = opt_cls(fg, values, params)
+        result = opt.optimize()
+        iterations = opt.iterations()
+    except RuntimeError as e:  # e.g. "indeterminant linear system"
+        result, iterations, note = values, -1, str(e).splitlines()[0][:120]
+    seconds = time.perf_counter() - t0
+    return poses_of(result, graph), seconds, iterations, fg.error(result), note

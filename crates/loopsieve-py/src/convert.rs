@@ -1,0 +1,228 @@
+//! numpy arrays ⇄ engine graphs. 2D poses are rows `x y θ`; 3D poses are rows
+//! `x y z qx qy qz qw`. Edge endpoints cross the boundary as file ids.
+
+use loopsieve::geometry::{Matrix, SE2, SE3};
+use loopsieve::graph::{AnyGraph, Edge, PoseGraph};
+use loopsieve::Error;
+use numpy::ndarray::{Array1, Array2, Array3, ArrayView2, ArrayView3};
+use std::collections::HashMap;
+
+pub fn poses_array(g: &AnyGraph) -> Array2<f64> {
+    match g {
+        AnyGraph::Planar(g) => {
+            let mut a = Array2::zeros((g.poses.len(), 3));
+            for (k, p) in g.poses.iter().enumerate() {
+                a[[k, 0]] = p.x;
+                a[[k, 1]] = p.y;
+                a[[k, 2]] = p.theta;
+            }
+            a
+        }
+        AnyGraph::Spatial(g) => {
+            let mut a = Array2::zeros((g.poses.len(), 7));
+            for (k, p) in g.poses.iter().enumerate() {
+                for (j, v) in p.to_xyz_quat().iter().enumerate() {
+                    a[[k, j]] = *v;
+                }
+            }
+            a
+        }
+    }
+}
+
+pub fn measurements_array(g: &AnyGraph) -> Array2<f64> {
+    match g {
+        AnyGraph::Planar(g) => {
+            let mut a = Array2::zeros((g.edges.len(), 3));
+            for (k, e) in g.edges.iter().enumerate() {
+                a[[k, 0]] = e.measurement.x;
+                a[[k, 1]] = e.measurement.y;
+                a[[k, 2]] = e.measurement.theta;
+            }
+            a
+        }
+        AnyGraph::Spatial(g) => {
+            let mut a = Array2::zeros((g.edges.len(), 7));
+            for (k, e) in g.edges.iter().enumerate() {
+                for (j, v) in e.measurement.to_xyz_quat().iter().enumerate() {
+                    a[[k, j]] = *v;
+                }
+            }
+            a
+        }
+    }
+}
+
+fn info_of<P, const D: usize>(edges: &[Edge<P, D>]) -> Array3<f64> {
+    let mut a = Array3::zeros((edges.len(), D, D));
+    for (k, e) in edges.iter().enumerate() {
+        for r in 0..D {
+            for c in 0..D {
+                a[[k, r, c]] = e.information[(r, c)];
+            }
+        }
+    }
+    a
+}
+
+pub fn information_array(g: &AnyGraph) -> Array3<f64> {
+    match g {
+        AnyGraph::Planar(g) => info_of(&g.edges),
+        AnyGraph::Spatial(g) => info_of(&g.edges),
+    }
+}
+
+/// `(from ids, to ids)` of every edge.
+pub fn edge_ids(g: &AnyGraph) -> (Array1<i64>, Array1<i64>) {
+    fn ends<P, const D: usize>(g: &PoseGraph<P, D>) -> (Array1<i64>, Array1<i64>) {
+        (
+            g.edges.iter().map(|e| g.ids[e.from]).collect(),
+            g.edges.iter().map(|e| g.ids[e.to]).collect(),
+        )
+    }
+    match g {
+        AnyGraph::Planar(g) => ends(g),
+        AnyGraph::Spatial(g) => ends(g),
+    }
+}
+
+pub fn ids_of(g: &AnyGraph) -> &[i64] {
+    match g {
+        AnyGraph::Planar(g) => &g.ids,
+        AnyGraph::Spatial(g) => &g.ids,
+    }
+}
+
+pub fn fixed_of(g: &AnyGraph) -> Vec<i64> {
+    let ids = ids_of(g);
+    match g {
+        AnyGraph::Planar(g) => g.fixed.iter().map(|&k| ids[k]).collect(),
+        AnyGraph::Spatial(g) => g.fixed.iter().map(|&k| ids[k]).collect(),
+    }
+}
+
+fn bad(msg: String) -> Error {
+    Error::Graph(msg)
+}
+
+/// Replaces the poses of `g` with the rows of `poses` (same layout as [`poses_array`]).
+pub fn with_poses(g: &AnyGraph, poses: ArrayView2<f64>) -> Result<AnyGraph, Error> {
+    let n = g.num_poses();
+    let width = if g.dimension() == 2 { 3 } else { 7 };
+    if poses.shape() != [n, width] {
+        return Err(bad(format!("poses must have shape ({n}, {width}), got {:?}", poses.shape())));
+    }
+    if poses.iter().any(|v| !v.is_finite()) {
+        return Err(bad("poses contain NaN or infinite values".into()));
+    }
+    Ok(match g {
+        AnyGraph::Planar(g) => {
+            let mut out = g.clone();
+            for (k, p) in out.poses.iter_mut().enumerate() {
+                *p = SE2::new(poses[[k, 0]], poses[[k, 1]], poses[[k, 2]]);
+            }
+            AnyGraph::Planar(out)
+        }
+        AnyGraph::Spatial(g) => {
+            let mut out = g.clone();
+            for (k, p) in out.poses.iter_mut().enumerate() {
+                let q = [3, 4, 5, 6].map(|j| poses[[k, j]]);
+                if q.iter().map(|v| v * v).sum::<f64>() < 1e-24 {
+                    return Err(bad(format!("pose row {k} has a zero-norm quaternion")));
+                }
+                *p = SE3::from_xyz_quat(std::array::from_fn(|j| poses[[k, j]]));
+            }
+            AnyGraph::Spatial(out)
+        }
+    })
+}
+
+fn build<P: Copy, const D: usize>(
+    ids: &[i64],
+    poses: Vec<P>,
+    from: &[i64],
+    to: &[i64],
+    meas: Vec<P>,
+    info: ArrayView3<f64>,
+    fixed: &[i64],
+) -> Result<PoseGraph<P, D>, Error> {
+    let mut order: Vec<usize> = (0..ids.len()).collect();
+    order.sort_by_key(|&k| ids[k]);
+    let sorted_ids: Vec<i64> = order.iter().map(|&k| ids[k]).collect();
+    if let Some(w) = sorted_ids.windows(2).find(|w| w[0] == w[1]) {
+        return Err(bad(format!("duplicate vertex id {}", w[0])));
+    }
+    let index: HashMap<i64, usize> = sorted_ids.iter().enumerate().map(|(k, &id)| (id, k)).collect();
+    let look = |id: i64, what: &str, k: usize| {
+        index.get(&id).copied().ok_or_else(|| bad(format!("edge {k}: {what} vertex {id} does not exist")))
+    };
+    let mut edges = Vec::with_capacity(from.len());
+    for k in 0..from.len() {
+        let (f, t) = (look(from[k], "source", k)?, look(to[k], "target", k)?);
+        if f == t {
+            return Err(bad(format!("edge {k} joins vertex {} to itself", from[k])));
+        }
+        let information = Matrix::<D>::from_fn(|r, c| info[[k, r, c]]);
+        if !information.iter().all(|v| v.is_finite())
+            || (information - information.transpose()).abs().max() > 1e-9 * information.abs().max().max(1.0)
+            || information.cholesky().is_none()
+        {
+            return Err(bad(format!(
+                "edge {k} ({} → {}): information matrix is not symmetric positive definite",
+                from[k], to[k]
+            )));
+        }
+        edges.push(Edge { from: f, to: t, measurement: meas[k], information });
+    }
+    let fixed = fixed.iter().map(|&id| look(id, "fixed", 0)).collect::<Result<Vec<_>, _>>()?;
+    Ok(PoseGraph { ids: sorted_ids, poses: order.iter().map(|&k| poses[k]).collect(), edges, fixed })
+}
+
+/// A graph from arrays (ids in any order; edges by file id).
+#[allow(clippy::too_many_arguments)]
+pub fn from_arrays(
+    dim: usize,
+    ids: &[i64],
+    poses: ArrayView2<f64>,
+    from: &[i64],
+    to: &[i64],
+    meas: ArrayView2<f64>,
+    info: ArrayView3<f64>,
+    fixed: &[i64],
+) -> Result<AnyGraph, Error> {
+    let (width, d) = match dim {
+        2 => (3, 3),
+        3 => (7, 6),
+        _ => return Err(bad(format!("dimension must be 2 or 3, got {dim}"))),
+    };
+    let (n, m) = (ids.len(), from.len());
+    if poses.shape() != [n, width] || to.len() != m || meas.shape() != [m, width] || info.shape() != [m, d, d] {
+        return Err(bad(format!(
+            "array shapes do not fit a {dim}D graph of {n} poses and {m} edges: poses {:?} (want ({n}, {width})), \
+             to {} (want {m}), measurements {:?} (want ({m}, {width})), information {:?} (want ({m}, {d}, {d}))",
+            poses.shape(),
+            to.len(),
+            meas.shape(),
+            info.shape()
+        )));
+    }
+    if poses.iter().chain(meas.iter()).any(|v| !v.is_finite()) {
+        return Err(bad("poses or measurements contain NaN or infinite values".into()));
+    }
+    Ok(if dim == 2 {
+        let p = (0..n).map(|k| SE2::new(poses[[k, 0]], poses[[k, 1]], poses[[k, 2]])).collect();
+        let z = (0..m).map(|k| SE2::new(meas[[k, 0]], meas[[k, 1]], meas[[k, 2]])).collect();
+        AnyGraph::Planar(build::<SE2, 3>(ids, p, from, to, z, info, fixed)?)
+    } else {
+        let quat = |a: ArrayView2<f64>, k: usize| -> Result<SE3, Error> {
+            let v: [f64; 7] = std::array::from_fn(|j| a[[k, j]]);
+            if v[3..].iter().map(|x| x * x).sum::<f64>() < 1e-24 {
+                return Err(bad(format!("row {k} has a zero-norm quaternion")));
+            }
+            Ok(SE3::from_xyz_quat(v))
+        };
+        let p = (0..n).map(|k| quat(poses, k)).collect::<Result<Vec<_>, _>>()?;
+        let z = (0..m).map(|k| quat(meas, k)).collect::<Result<Vec<_>, _>>()?;
+        AnyGraph::Spatial(build::<SE3, 6>(ids, p, from, to, z, info, fixed)?)
+    })
+}

@@ -1,0 +1,233 @@
+"""The pose graph as numpy arrays, backed by the Rust engine.
+
+2D poses are rows ``x y θ`` (metres, radians); 3D poses are rows ``x y z qx qy qz qw``
+(metres, unit quaternion with w last). Edges name their endpoints by vertex id as in the file.
+An edge is *odometry* when ``to == from + 1``; every other edge is a *loop closure*.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import pathlib
+from typing import Optional, Union
+
+import numpy as np
+
+from . import _core, datasets
+
+PathLike = Union[str, "os.PathLike[str]"]
+
+__all__ = ["PoseGraph", "format_for", "read"]
+
+
+def format_for(path: PathLike, explicit: Optional[str] = None) -> str:
+    """The file format for ``path``: ``explicit`` if given, ``toro`` for ``.graph``, else ``g2o``."""
+    if explicit:
+        return explicit.lower()
+    return "toro" if pathlib.Path(path).suffix.lower() == ".graph" else "g2o"
+
+
+class PoseGraph:
+    """A 2D or 3D pose graph. Arrays are copies: changing them does not change the graph."""
+
+    def __init__(
+        self,
+        core: _core.Graph,
+        *,
+        source: Optional[str] = None,
+        warnings: tuple[str, ...] = (),
+        initialized: bool = False,
+    ) -> None:
+        self._core = core
+        self.source = source
+        self.warnings = tuple(warnings)
+        #: True when the file had no vertices and poses come from composing the edges.
+        self.initialized = initialized
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def from_arrays(
+        cls,
+        poses: np.ndarray,
+        edge_from: np.ndarray,
+        edge_to: np.ndarray,
+        measurements: np.ndarray,
+        information: np.ndarray,
+        *,
+        ids: Optional[np.ndarray] = None,
+        fixed: Optional[np.ndarray] = None,
+    ) -> PoseGraph:
+        """Builds a graph from arrays (the dimension follows from the pose width, 3 or 7)."""
+        poses = np.ascontiguousarray(poses, dtype=np.float64)
+        if poses.ndim != 2 or poses.shape[1] not in (3, 7):
+            raise ValueError(f"poses must be (N, 3) for 2D or (N, 7) for 3D, got shape {poses.shape}")
+        dim = 2 if poses.shape[1] == 3 else 3
+        ids = np.arange(len(poses), dtype=np.int64) if ids is None else np.asarray(ids, dtype=np.int64)
+        fixed = np.zeros(0, dtype=np.int64) if fixed is None else np.asarray(fixed, dtype=np.int64)
+        core = _core.Graph.from_arrays(
+            dim,
+            np.ascontiguousarray(ids),
+            poses,
+            np.ascontiguousarray(edge_from, dtype=np.int64),
+            np.ascontiguousarray(edge_to, dtype=np.int64),
+            np.ascontiguousarray(measurements, dtype=np.float64),
+            np.ascontiguousarray(information, dtype=np.float64),
+            np.ascontiguousarray(fixed),
+        )
+        return cls(core)
+
+    def with_poses(self, poses: np.ndarray) -> PoseGraph:
+        """A copy of this graph with other poses (same layout as :attr:`poses`)."""
+        core = self._core.with_poses(np.ascontiguousarray(poses, dtype=np.float64))
+        return PoseGraph(core, source=self.source)
+
+    def reinitialized(self) -> PoseGraph:
+        """A copy whose poses are recomputed from the edges (odometry first, loop closures only to
+        bridge a broken odometry chain)."""
+        core, _, _ = self._core.initialized()
+        return PoseGraph(core, source=self.source, initialized=True)
+
+    # ------------------------------------------------------------------ arrays
+    @property
+    def dim(self) -> int:
+        """2 or 3."""
+        return self._core.dim
+
+    @property
+    def num_poses(self) -> int:
+        return self._core.num_poses
+
+    @property
+    def num_edges(self) -> int:
+        return self._core.num_edges
+
+    @property
+    def ids(self) -> np.ndarray:
+        """Vertex ids, ascending; row k of :attr:`poses` is vertex ``ids[k]``."""
+        return self._core.ids()
+
+    @property
+    def poses(self) -> np.ndarray:
+        return self._core.poses()
+
+    @property
+    def positions(self) -> np.ndarray:
+        """(N, 2) or (N, 3) positions."""
+        p = self.poses
+        return p[:, :2] if self.dim == 2 else p[:, :3]
+
+    @property
+    def edge_from(self) -> np.ndarray:
+        return self._core.edges()[0]
+
+    @property
+    def edge_to(self) -> np.ndarray:
+        return self._core.edges()[1]
+
+    @property
+    def measurements(self) -> np.ndarray:
+        """(E, 3) or (E, 7): the pose of ``to`` in the frame of ``from``."""
+        return self._core.measurements()
+
+    @property
+    def information(self) -> np.ndarray:
+        """(E, 3, 3) or (E, 6, 6) information matrices (tangent order: translation, then rotation)."""
+        return self._core.information()
+
+    @property
+    def fixed(self) -> np.ndarray:
+        """Ids of vertices marked ``FIX`` in the file (the solver anchors them; else the first vertex)."""
+        return self._core.fixed()
+
+    @property
+    def is_odometry(self) -> np.ndarray:
+        """Boolean mask over edges: ``to == from + 1``."""
+        f, t = self._core.edges()
+        return t == f + 1
+
+    @property
+    def is_loop_closure(self) -> np.ndarray:
+        return ~self.is_odometry
+
+    @property
+    def num_loop_closures(self) -> int:
+        return int(self.is_loop_closure.sum())
+
+    @property
+    def extent(self) -> float:
+        """Diagonal of the positions' bounding box, in metres."""
+        p = self.positions
+        return float(np.linalg.norm(p.max(axis=0) - p.min(axis=0))) if len(p) else 0.0
+
+    def odometry_segments(self) -> int:
+        """Number of maximal runs of consecutive ids joined by odometry edges."""
+        ids = self.ids
+        f, t = self._core.edges()
+        joined = set(f[t == f + 1].tolist())
+        return 1 + sum(1 for a, b in zip(ids[:-1], ids[1:]) if not (b == a + 1 and a in joined))
+
+    def cost(self) -> float:
+        """χ² cost Σ eᵀΩe at the current poses (g2o's convention; GTSAM's error is half of it)."""
+        return self._core.cost()
+
+    # ------------------------------------------------------------------ output
+    def to_string(self, format: str = "g2o") -> str:
+        return self._core.to_string(format)
+
+    def write(self, path: PathLike, format: Optional[str] = None, *, overwrite: bool = False) -> pathlib.Path:
+        """Writes the graph (g2o or TORO, by ``format`` or the extension). An existing file is only
+        replaced with ``overwrite=True``."""
+        path = pathlib.Path(path)
+        if path.exists() and not overwrite:
+            raise FileExistsError(f"{path} exists; pass overwrite=True (CLI: --force) to replace it")
+        self._core.write(str(path), format_for(path, format))
+        return path
+
+    def to_tum(self, path: Optional[PathLike] = None, timestamps=None, *, overwrite: bool = False) -> str:
+        """The trajectory in TUM format (``t x y z qx qy qz qw``; t defaults to the vertex id), which
+        evo reads. Written to ``path`` when given."""
+        text = self._core.tum(None if timestamps is None else [float(t) for t in timestamps])
+        if path is not None:
+            path = pathlib.Path(path)
+            if path.exists() and not overwrite:
+                raise FileExistsError(f"{path} exists; pass overwrite=True (CLI: --force) to replace it")
+            path.write_text(text)
+        return text
+
+    def sha256(self) -> str:
+        """Hash of the graph's canonical g2o text (identical graphs hash identically)."""
+        return hashlib.sha256(self.to_string("g2o").encode()).hexdigest()
+
+    def summary(self) -> dict:
+        return {
+            "source": self.source,
+            "dimension": self.dim,
+            "poses": self.num_poses,
+            "edges": self.num_edges,
+            "odometry": int(self.is_odometry.sum()),
+            "loop_closures": self.num_loop_closures,
+            "fixed": self.fixed.tolist(),
+            "initialized_from_edges": self.initialized,
+            "odometry_segments": self.odometry_segments(),
+            "extent_m": self.extent,
+            "cost": self.cost(),
+        }
+
+    def __repr__(self) -> str:
+        src = f" from {self.source}" if self.source else ""
+        return (
+            f"<PoseGraph {self.dim}D{src}: {self.num_poses} poses, {self.num_edges} edges "
+            f"({self.num_loop_closures} loop closures)>"
+        )
+
+
+def read(path_or_name: PathLike, *, format: Optional[str] = None, skip_unknown: bool = False) -> PoseGraph:
+    """Reads a g2o or TORO file, or a bundled dataset by name (see ``loopsieve datasets``).
+
+    ``skip_unknown`` turns unknown line tags from errors into warnings (kept in ``graph.warnings``).
+    Files without vertices (edges only) are initialised by composing the odometry.
+    """
+    path = datasets.resolve(path_or_name)
+    core, warnings, initialized = _core.Graph.read(str(path), format, skip_unknown)
+    return PoseGraph(core, source=str(path), warnings=tuple(warnings), initialized=initialized)

@@ -12,9 +12,8 @@ from __future__ import annotations
 
 import time
 
-import numpy as np
-
 import gtsam
+import numpy as np
 
 
 def _pose2(row):

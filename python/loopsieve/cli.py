@@ -24,6 +24,10 @@ app = typer.Typer(
 )
 console = Console()
 err = Console(stderr=True)
+REPAIR_HELP = (
+    "replace information matrices that are not positive definite by their diagonals (with a warning) "
+    "instead of failing; bundled graphs that need it (cubicle) get it automatically"
+)
 
 
 def _fail(message: str, code: int = 2) -> None:
@@ -41,9 +45,9 @@ def _guard_output(path: pathlib.Path, force: bool, inputs: tuple[str, ...] = ())
         _fail(f"{path} exists; pass --force to overwrite it")
 
 
-def _read(source: str, skip_unknown: bool):
+def _read(source: str, skip_unknown: bool, repair_information: bool = False):
     try:
-        g = read(source, skip_unknown=skip_unknown)
+        g = read(source, skip_unknown=skip_unknown, repair_information=repair_information or None)
     except (FileNotFoundError, KeyError, _core.LoopsieveError) as e:
         _fail(str(e).strip("'\""))
     for w in g.warnings:
@@ -55,10 +59,11 @@ def _read(source: str, skip_unknown: bool):
 def info(
     source: str = typer.Argument(..., help="a g2o/TORO file or a bundled dataset name"),
     skip_unknown: bool = typer.Option(False, help="skip lines with unknown tags (with a warning)"),
+    repair_information: bool = typer.Option(False, help=REPAIR_HELP),
     as_json: bool = typer.Option(False, "--json", help="print the summary as JSON"),
 ) -> None:
     """Describe a pose graph: dimension, poses, odometry, loop closures, cost at its initial guess."""
-    g = _read(source, skip_unknown)
+    g = _read(source, skip_unknown, repair_information)
     s = g.summary()
     if as_json:
         print(json.dumps(s, indent=2))
@@ -81,16 +86,19 @@ def optimize_cmd(
     solver: Optional[str] = typer.Option(None, help="lm (default) or gn"),
     max_iterations: Optional[int] = typer.Option(None, help="most solver iterations (default 100)"),
     json_path: Optional[pathlib.Path] = typer.Option(None, "--json", help="write a JSON report here"),
-    tum: Optional[pathlib.Path] = typer.Option(None, help="also write the trajectory in TUM format (for evo)"),
+    tum: Optional[pathlib.Path] = typer.Option(
+        None, help="also write the trajectory in TUM format (for evo)"
+    ),
     force: bool = typer.Option(False, "--force", help="overwrite existing output files"),
     skip_unknown: bool = typer.Option(False, help="skip lines with unknown tags (with a warning)"),
+    repair_information: bool = typer.Option(False, help=REPAIR_HELP),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress display"),
 ) -> None:
     """Optimise a pose graph from its initial guess."""
     for p in (output, json_path, tum):
         if p is not None:
             _guard_output(p, force, (source,))
-    g = _read(source, skip_unknown)
+    g = _read(source, skip_unknown, repair_information)
     try:
         params = dict(parse_param(method, p) for p in param)
         if solver is not None:
@@ -126,7 +134,8 @@ def optimize_cmd(
         r.graph.to_tum(tum, overwrite=True)
     d = r.to_dict()
     console.print(
-        f"[bold]{method}[/] on {g.source}: χ² {r.initial_cost:.6g} → {r.cost:.6g} in {r.iterations} iterations "
+        f"[bold]{method}[/] on {g.source}: χ² {r.initial_cost:.6g} → {r.cost:.6g} "
+        f"in {r.iterations} iterations "
         f"({r.timings['total'] * 1e3:.1f} ms), {r.termination}",
         highlight=False,
     )
@@ -146,7 +155,9 @@ def optimize_cmd(
 @app.command("convert")
 def convert_cmd(
     source: str = typer.Argument(..., help="a g2o/TORO file or a bundled dataset name"),
-    output: pathlib.Path = typer.Argument(..., help="output: .g2o, .graph (TORO) or .tum/.txt (TUM trajectory)"),
+    output: pathlib.Path = typer.Argument(
+        ..., help="output: .g2o, .graph (TORO) or .tum/.txt (TUM trajectory)"
+    ),
     force: bool = typer.Option(False, "--force", help="overwrite an existing output"),
 ) -> None:
     """Convert between g2o, TORO and TUM (trajectory only)."""

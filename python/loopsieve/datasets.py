@@ -41,6 +41,7 @@ __all__ = [
     "Dataset",
     "GroundTruth",
     "UnknownDatasetError",
+    "bundled",
     "data_dir",
     "get",
     "get_groundtruth",
@@ -84,6 +85,8 @@ class Dataset:
     root: pathlib.Path = field(repr=False, compare=False)
     groundtruth: str | None = None
     timestamps: str | None = None
+    #: The file needs ``read(..., repair_information=True)`` (some information matrices are indefinite).
+    repair_information: bool = False
 
     @property
     def path(self) -> pathlib.Path:
@@ -180,7 +183,7 @@ def data_dir() -> pathlib.Path:
 
 _DATASET_FIELDS = {f.name for f in fields(Dataset)} - {"root"}
 _GROUNDTRUTH_FIELDS = {f.name for f in fields(GroundTruth)} - {"root"}
-_DATASET_OPTIONAL = {"groundtruth", "timestamps"}
+_DATASET_OPTIONAL = {"groundtruth", "timestamps", "repair_information"}
 
 
 def _pick(table: dict[str, Any], wanted: set[str], optional: set[str], what: str) -> dict[str, Any]:
@@ -313,6 +316,15 @@ def resolve(name_or_path: str | os.PathLike[str]) -> pathlib.Path:
             f"bundled dataset {dataset.name!r} should be at {dataset.path}, which is missing"
         )
     return dataset.path
+
+
+def bundled(path: str | os.PathLike[str]) -> Dataset | None:
+    """The manifest entry whose file is ``path``, or ``None`` (also when there is no data folder)."""
+    try:
+        target = pathlib.Path(path).resolve()
+        return next((d for d in manifest() if d.path.resolve() == target), None)
+    except (FileNotFoundError, ImportError):
+        return None
 
 
 def sha256(path: str | os.PathLike[str]) -> str:

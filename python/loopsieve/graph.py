@@ -222,12 +222,23 @@ class PoseGraph:
         )
 
 
-def read(path_or_name: PathLike, *, format: Optional[str] = None, skip_unknown: bool = False) -> PoseGraph:
+def read(
+    path_or_name: PathLike,
+    *,
+    format: Optional[str] = None,
+    skip_unknown: bool = False,
+    repair_information: Optional[bool] = None,
+) -> PoseGraph:
     """Reads a g2o or TORO file, or a bundled dataset by name (see ``loopsieve datasets``).
 
     ``skip_unknown`` turns unknown line tags from errors into warnings (kept in ``graph.warnings``).
-    Files without vertices (edges only) are initialised by composing the odometry.
+    ``repair_information`` replaces information matrices that are not positive definite by their
+    diagonals (with a warning) instead of failing; by default only for bundled files whose manifest
+    asks for it (cubicle). Files without vertices (edges only) are initialised by composing the edges.
     """
     path = datasets.resolve(path_or_name)
-    core, warnings, initialized = _core.Graph.read(str(path), format, skip_unknown)
+    if repair_information is None:
+        entry = datasets.bundled(path)
+        repair_information = bool(entry and entry.repair_information)
+    core, warnings, initialized = _core.Graph.read(str(path), format, skip_unknown, repair_information)
     return PoseGraph(core, source=str(path), warnings=tuple(warnings), initialized=initialized)

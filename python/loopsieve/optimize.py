@@ -107,7 +107,13 @@ class Result:
         lc = np.flatnonzero(self.input.is_loop_closure)
         w = self.weights
         return [
-            {"index": int(k), "from": int(f[k]), "to": int(t[k]), "weight": float(w[k]), "accepted": bool(w[k] > 0.5)}
+            {
+                "index": int(k),
+                "from": int(f[k]),
+                "to": int(t[k]),
+                "weight": float(w[k]),
+                "accepted": bool(w[k] > 0.5),
+            }
             for k in lc
         ]
 
@@ -171,7 +177,8 @@ def optimize(
     unknown = sorted(set(params) - set(docs))
     if unknown:
         raise _core.ParameterError(
-            f"method {method!r} has no parameter(s) {', '.join(unknown)}; its parameters are: {', '.join(docs)}"
+            f"method {method!r} has no parameter(s) {', '.join(unknown)}; "
+            f"its parameters are: {', '.join(docs)}"
         )
     full = {**_defaults(method), **params}
     if method == "l2":

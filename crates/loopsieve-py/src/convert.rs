@@ -110,7 +110,10 @@ pub fn with_poses(g: &AnyGraph, poses: ArrayView2<f64>) -> Result<AnyGraph, Erro
     let n = g.num_poses();
     let width = if g.dimension() == 2 { 3 } else { 7 };
     if poses.shape() != [n, width] {
-        return Err(bad(format!("poses must have shape ({n}, {width}), got {:?}", poses.shape())));
+        return Err(bad(format!(
+            "poses must have shape ({n}, {width}), got {:?}",
+            poses.shape()
+        )));
     }
     if poses.iter().any(|v| !v.is_finite()) {
         return Err(bad("poses contain NaN or infinite values".into()));
@@ -154,7 +157,10 @@ fn build<P: Copy, const D: usize>(
     }
     let index: HashMap<i64, usize> = sorted_ids.iter().enumerate().map(|(k, &id)| (id, k)).collect();
     let look = |id: i64, what: &str, k: usize| {
-        index.get(&id).copied().ok_or_else(|| bad(format!("edge {k}: {what} vertex {id} does not exist")))
+        index
+            .get(&id)
+            .copied()
+            .ok_or_else(|| bad(format!("edge {k}: {what} vertex {id} does not exist")))
     };
     let mut edges = Vec::with_capacity(from.len());
     for k in 0..from.len() {
@@ -172,10 +178,23 @@ fn build<P: Copy, const D: usize>(
                 from[k], to[k]
             )));
         }
-        edges.push(Edge { from: f, to: t, measurement: meas[k], information });
+        edges.push(Edge {
+            from: f,
+            to: t,
+            measurement: meas[k],
+            information,
+        });
     }
-    let fixed = fixed.iter().map(|&id| look(id, "fixed", 0)).collect::<Result<Vec<_>, _>>()?;
-    Ok(PoseGraph { ids: sorted_ids, poses: order.iter().map(|&k| poses[k]).collect(), edges, fixed })
+    let fixed = fixed
+        .iter()
+        .map(|&id| look(id, "fixed", 0))
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok(PoseGraph {
+        ids: sorted_ids,
+        poses: order.iter().map(|&k| poses[k]).collect(),
+        edges,
+        fixed,
+    })
 }
 
 /// A graph from arrays (ids in any order; edges by file id).
@@ -196,7 +215,8 @@ pub fn from_arrays(
         _ => return Err(bad(format!("dimension must be 2 or 3, got {dim}"))),
     };
     let (n, m) = (ids.len(), from.len());
-    if poses.shape() != [n, width] || to.len() != m || meas.shape() != [m, width] || info.shape() != [m, d, d] {
+    if poses.shape() != [n, width] || to.len() != m || meas.shape() != [m, width] || info.shape() != [m, d, d]
+    {
         return Err(bad(format!(
             "array shapes do not fit a {dim}D graph of {n} poses and {m} edges: poses {:?} (want ({n}, {width})), \
              to {} (want {m}), measurements {:?} (want ({m}, {width})), information {:?} (want ({m}, {d}, {d}))",
@@ -210,8 +230,12 @@ pub fn from_arrays(
         return Err(bad("poses or measurements contain NaN or infinite values".into()));
     }
     Ok(if dim == 2 {
-        let p = (0..n).map(|k| SE2::new(poses[[k, 0]], poses[[k, 1]], poses[[k, 2]])).collect();
-        let z = (0..m).map(|k| SE2::new(meas[[k, 0]], meas[[k, 1]], meas[[k, 2]])).collect();
+        let p = (0..n)
+            .map(|k| SE2::new(poses[[k, 0]], poses[[k, 1]], poses[[k, 2]]))
+            .collect();
+        let z = (0..m)
+            .map(|k| SE2::new(meas[[k, 0]], meas[[k, 1]], meas[[k, 2]]))
+            .collect();
         AnyGraph::Planar(build::<SE2, 3>(ids, p, from, to, z, info, fixed)?)
     } else {
         let quat = |a: ArrayView2<f64>, k: usize| -> Result<SE3, Error> {

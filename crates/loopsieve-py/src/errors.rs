@@ -4,11 +4,36 @@ use loopsieve::Error;
 use pyo3::exceptions::{PyFileNotFoundError, PyValueError};
 use pyo3::prelude::*;
 
-pyo3::create_exception!(_core, LoopsieveError, PyValueError, "Base class of loopsieve's errors.");
-pyo3::create_exception!(_core, ParseError, LoopsieveError, "A file could not be parsed; the message names file and line.");
-pyo3::create_exception!(_core, GraphError, LoopsieveError, "The pose graph is not usable as given.");
-pyo3::create_exception!(_core, SolverError, LoopsieveError, "The optimisation failed (singular or indefinite system).");
-pyo3::create_exception!(_core, ParameterError, LoopsieveError, "A parameter is outside its documented range.");
+pyo3::create_exception!(
+    _core,
+    LoopsieveError,
+    PyValueError,
+    "Base class of loopsieve's errors."
+);
+pyo3::create_exception!(
+    _core,
+    ParseError,
+    LoopsieveError,
+    "A file could not be parsed; the message names file and line."
+);
+pyo3::create_exception!(
+    _core,
+    GraphError,
+    LoopsieveError,
+    "The pose graph is not usable as given."
+);
+pyo3::create_exception!(
+    _core,
+    SolverError,
+    LoopsieveError,
+    "The optimisation failed (singular or indefinite system)."
+);
+pyo3::create_exception!(
+    _core,
+    ParameterError,
+    LoopsieveError,
+    "A parameter is outside its documented range."
+);
 
 pub fn to_py(e: Error) -> PyErr {
     let msg = e.to_string();

@@ -28,10 +28,19 @@ struct PyGraph {
 impl PyGraph {
     /// Reads a g2o or TORO file. Returns `(graph, warnings, initialized)`.
     #[staticmethod]
-    #[pyo3(signature = (path, format=None, skip_unknown=false))]
-    fn read(py: Python<'_>, path: PathBuf, format: Option<&str>, skip_unknown: bool) -> PyResult<(Self, Vec<String>, bool)> {
+    #[pyo3(signature = (path, format=None, skip_unknown=false, repair_information=false))]
+    fn read(
+        py: Python<'_>,
+        path: PathBuf,
+        format: Option<&str>,
+        skip_unknown: bool,
+        repair_information: bool,
+    ) -> PyResult<(Self, Vec<String>, bool)> {
         let fmt = format_of(format)?;
-        let opts = ReadOptions { skip_unknown };
+        let opts = ReadOptions {
+            skip_unknown,
+            repair_information,
+        };
         let r = py.detach(|| io::read_file(&path, fmt, &opts)).map_err(to_py)?;
         Ok((PyGraph { inner: r.graph }, r.warnings, r.initialized))
     }
@@ -92,14 +101,19 @@ impl PyGraph {
         convert::information_array(&self.inner).into_pyarray(py)
     }
     /// `(from ids, to ids)`.
-    fn edges<'py>(&self, py: Python<'py>) -> (Bound<'py, numpy::PyArray1<i64>>, Bound<'py, numpy::PyArray1<i64>>) {
+    fn edges<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> (Bound<'py, numpy::PyArray1<i64>>, Bound<'py, numpy::PyArray1<i64>>) {
         let (f, t) = convert::edge_ids(&self.inner);
         (f.into_pyarray(py), t.into_pyarray(py))
     }
 
     /// A copy with other poses (rows as in `poses()`).
     fn with_poses(&self, poses: PyReadonlyArray2<f64>) -> PyResult<Self> {
-        Ok(PyGraph { inner: convert::with_poses(&self.inner, poses.as_array()).map_err(to_py)? })
+        Ok(PyGraph {
+            inner: convert::with_poses(&self.inner, poses.as_array()).map_err(to_py)?,
+        })
     }
 
     /// A copy whose poses are recomputed by the spanning-tree initialisation.
@@ -122,12 +136,16 @@ impl PyGraph {
     #[pyo3(signature = (path, format="g2o"))]
     fn write(&self, py: Python<'_>, path: PathBuf, format: &str) -> PyResult<()> {
         let fmt = Format::parse(format).map_err(to_py)?;
-        py.detach(|| io::write_file(&self.inner, &path, fmt)).map_err(to_py)
+        py.detach(|| io::write_file(&self.inner, &path, fmt))
+            .map_err(to_py)
     }
 
     #[pyo3(signature = (format="g2o"))]
     fn to_string(&self, format: &str) -> PyResult<String> {
-        Ok(io::write_string(&self.inner, Format::parse(format).map_err(to_py)?))
+        Ok(io::write_string(
+            &self.inner,
+            Format::parse(format).map_err(to_py)?,
+        ))
     }
 
     /// The trajectory as TUM text (`t x y z qx qy qz qw`).
@@ -170,7 +188,7 @@ impl PyGraph {
                         Some(f) => Python::attach(|py| {
                             // a callback that raises or returns False stops the solve
                             match f.call1(py, (info.iteration, info.cost, info.lambda, info.step_norm)) {
-                                Ok(v) => !v.bind(py).is(&pyo3::types::PyBool::new(py, false)),
+                                Ok(v) => !v.bind(py).is(pyo3::types::PyBool::new(py, false)),
                                 Err(_) => false,
                             }
                         }),

@@ -6,7 +6,11 @@ use std::fmt;
 #[derive(Clone, Debug, PartialEq)]
 pub enum Error {
     /// A file could not be read or parsed: `path:line: message` (line 0: the file as a whole).
-    Parse { path: String, line: usize, message: String },
+    Parse {
+        path: String,
+        line: usize,
+        message: String,
+    },
     /// An I/O failure (file missing, permission, …).
     Io { path: String, message: String },
     /// The graph is not usable as given (e.g. a vertex no edge reaches).

@@ -63,7 +63,12 @@ impl AnyGraph {
 impl<P: Pose<D>, const D: usize> PoseGraph<P, D> {
     /// An empty graph.
     pub fn new() -> Self {
-        PoseGraph { ids: Vec::new(), poses: Vec::new(), edges: Vec::new(), fixed: Vec::new() }
+        PoseGraph {
+            ids: Vec::new(),
+            poses: Vec::new(),
+            edges: Vec::new(),
+            fixed: Vec::new(),
+        }
     }
 
     /// True when the edge joins consecutive file ids (`to == from + 1`).

@@ -72,7 +72,10 @@ pub fn spanning_tree<P: Pose<D>, const D: usize>(graph: &mut PoseGraph<P, D>) ->
             graph.ids[v], graph.ids[0]
         )));
     }
-    let mut report = InitReport { loop_closures_used: 0, segments: 1 };
+    let mut report = InitReport {
+        loop_closures_used: 0,
+        segments: 1,
+    };
     // count odometry segments cheaply: consecutive indices joined by an odometry edge
     let mut joined = vec![false; n];
     for e in &graph.edges {
@@ -87,7 +90,11 @@ pub fn spanning_tree<P: Pose<D>, const D: usize>(graph: &mut PoseGraph<P, D>) ->
         if !graph.is_odometry(e) {
             report.loop_closures_used += 1;
         }
-        let z = if fwd { e.measurement } else { e.measurement.inverse() };
+        let z = if fwd {
+            e.measurement
+        } else {
+            e.measurement.inverse()
+        };
         graph.poses[v] = graph.poses[parent].compose(&z);
     }
     Ok(report)
@@ -100,7 +107,12 @@ mod tests {
     use crate::graph::{Edge, Graph2};
 
     fn edge(from: usize, to: usize, z: SE2) -> Edge<SE2, 3> {
-        Edge { from, to, measurement: z, information: Matrix::<3>::identity() }
+        Edge {
+            from,
+            to,
+            measurement: z,
+            information: Matrix::<3>::identity(),
+        }
     }
 
     #[test]
@@ -111,7 +123,12 @@ mod tests {
         g.poses = vec![SE2::new(9.0, 9.0, 1.0); 5];
         g.poses[0] = SE2::new(0.0, 0.0, 0.0);
         let step = SE2::new(1.0, 0.0, std::f64::consts::FRAC_PI_2);
-        g.edges = vec![edge(0, 1, step), edge(1, 2, step), edge(3, 4, step), edge(4, 1, SE2::new(0.0, 2.0, 0.0))];
+        g.edges = vec![
+            edge(0, 1, step),
+            edge(1, 2, step),
+            edge(3, 4, step),
+            edge(4, 1, SE2::new(0.0, 2.0, 0.0)),
+        ];
         let r = spanning_tree(&mut g).unwrap();
         assert_eq!(r.loop_closures_used, 1);
         assert_eq!(r.segments, 2);

@@ -35,7 +35,12 @@ pub fn solver_params() -> Vec<ParamDoc> {
             help: "auto: Gauss–Newton, falling back to Levenberg–Marquardt when a step fails or raises the \
                    cost after the grace iterations; lm: Levenberg–Marquardt; gn: undamped Gauss–Newton",
         },
-        ParamDoc { name: "max_iterations", unit: "count", default: "100", help: "most linearisations" },
+        ParamDoc {
+            name: "max_iterations",
+            unit: "count",
+            default: "100",
+            help: "most linearisations",
+        },
         ParamDoc {
             name: "relative_cost_tolerance",
             unit: "fraction",
@@ -48,7 +53,12 @@ pub fn solver_params() -> Vec<ParamDoc> {
             default: "1e-10",
             help: "stop when the largest step component is below this",
         },
-        ParamDoc { name: "initial_lambda", unit: "1 (relative to diag H)", default: "1e-5", help: "initial LM damping" },
+        ParamDoc {
+            name: "initial_lambda",
+            unit: "1 (relative to diag H)",
+            default: "1e-5",
+            help: "initial LM damping",
+        },
         ParamDoc {
             name: "fixed_iterations",
             unit: "bool",
@@ -113,11 +123,19 @@ pub fn least_squares(
     Ok(match graph {
         AnyGraph::Planar(g) => {
             let (g, report, weights) = l2(g, opts, progress)?;
-            Outcome { graph: AnyGraph::Planar(g), report, weights }
+            Outcome {
+                graph: AnyGraph::Planar(g),
+                report,
+                weights,
+            }
         }
         AnyGraph::Spatial(g) => {
             let (g, report, weights) = l2(g, opts, progress)?;
-            Outcome { graph: AnyGraph::Spatial(g), report, weights }
+            Outcome {
+                graph: AnyGraph::Spatial(g),
+                report,
+                weights,
+            }
         }
     })
 }

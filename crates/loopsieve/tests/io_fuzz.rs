@@ -291,7 +291,10 @@ fn fuzz(seed_text: &str, label: &str, seed: u64, rounds: usize) -> (usize, usize
         }
         let text = String::from_utf8_lossy(&bytes).into_owned();
         for skip_unknown in [false, true] {
-            let opts = ReadOptions { skip_unknown };
+            let opts = ReadOptions {
+                skip_unknown,
+                ..Default::default()
+            };
             let format = match rng.below(3) {
                 0 => None,
                 1 => Some(Format::G2o),

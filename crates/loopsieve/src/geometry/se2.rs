@@ -13,7 +13,11 @@ pub struct SE2 {
 
 impl SE2 {
     pub fn new(x: f64, y: f64, theta: f64) -> Self {
-        SE2 { x, y, theta: wrap_angle(theta) }
+        SE2 {
+            x,
+            y,
+            theta: wrap_angle(theta),
+        }
     }
     #[inline]
     fn rot(theta: f64) -> Matrix2<f64> {
@@ -41,12 +45,20 @@ impl Pose<3> for SE2 {
     const SPACE_DIM: usize = 2;
 
     fn identity() -> Self {
-        SE2 { x: 0.0, y: 0.0, theta: 0.0 }
+        SE2 {
+            x: 0.0,
+            y: 0.0,
+            theta: 0.0,
+        }
     }
 
     fn compose(&self, o: &Self) -> Self {
         let (s, c) = self.theta.sin_cos();
-        SE2::new(self.x + c * o.x - s * o.y, self.y + s * o.x + c * o.y, self.theta + o.theta)
+        SE2::new(
+            self.x + c * o.x - s * o.y,
+            self.y + s * o.x + c * o.y,
+            self.theta + o.theta,
+        )
     }
 
     fn inverse(&self) -> Self {
@@ -72,7 +84,11 @@ impl Pose<3> for SE2 {
 
     fn retract(&self, d: &Vector<3>) -> Self {
         let (s, c) = self.theta.sin_cos();
-        SE2::new(self.x + c * d[0] - s * d[1], self.y + s * d[0] + c * d[1], self.theta + d[2])
+        SE2::new(
+            self.x + c * d[0] - s * d[1],
+            self.y + s * d[0] + c * d[1],
+            self.theta + d[2],
+        )
     }
 
     fn edge_error(from: &Self, to: &Self, z: &Self) -> Vector<3> {
@@ -98,7 +114,11 @@ impl Pose<3> for SE2 {
         j_from[(2, 2)] = -1.0;
         j_to.fixed_view_mut::<2, 2>(0, 0).copy_from(&re);
         j_to[(2, 2)] = 1.0;
-        EdgeLinearization { error: Vector::<3>::new(et[0], et[1], e_theta), j_from, j_to }
+        EdgeLinearization {
+            error: Vector::<3>::new(et[0], et[1], e_theta),
+            j_from,
+            j_to,
+        }
     }
 
     fn position(&self) -> [f64; 3] {
@@ -112,8 +132,8 @@ impl Pose<3> for SE2 {
 
 #[cfg(test)]
 mod tests {
-    use super::super::testutil::Rng;
     use super::super::numeric_edge_jacobians;
+    use super::super::testutil::Rng;
     use super::*;
     use std::f64::consts::PI;
 
@@ -129,11 +149,24 @@ mod tests {
     fn group_axioms() {
         let mut rng = Rng(7);
         for _ in 0..200 {
-            let a = { let th = rng.uniform(-PI, PI); random_pose(&mut rng, th) };
-            let b = { let th = rng.uniform(-PI, PI); random_pose(&mut rng, th) };
-            let c = { let th = rng.uniform(-PI, PI); random_pose(&mut rng, th) };
+            let a = {
+                let th = rng.uniform(-PI, PI);
+                random_pose(&mut rng, th)
+            };
+            let b = {
+                let th = rng.uniform(-PI, PI);
+                random_pose(&mut rng, th)
+            };
+            let c = {
+                let th = rng.uniform(-PI, PI);
+                random_pose(&mut rng, th)
+            };
             assert!(close(&a.compose(&a.inverse()), &SE2::identity(), 1e-12));
-            assert!(close(&a.compose(&b).compose(&c), &a.compose(&b.compose(&c)), 1e-10));
+            assert!(close(
+                &a.compose(&b).compose(&c),
+                &a.compose(&b.compose(&c)),
+                1e-10
+            ));
             assert!(close(&a.compose(&a.between(&b)), &b, 1e-10));
         }
     }
@@ -167,25 +200,44 @@ mod tests {
         let special = [PI - 1e-6, -PI + 1e-6, 1e-9, 0.0, PI / 2.0];
         for k in 0..300 {
             let ang = |rng: &mut Rng, k: usize| {
-                if k % 3 == 0 {
+                if k.is_multiple_of(3) {
                     special[k / 3 % special.len()]
                 } else {
                     rng.uniform(-PI, PI)
                 }
             };
-            let a = { let th = ang(&mut rng, k); random_pose(&mut rng, th) };
-            let b = { let th = ang(&mut rng, k + 1); random_pose(&mut rng, th) };
+            let a = {
+                let th = ang(&mut rng, k);
+                random_pose(&mut rng, th)
+            };
+            let b = {
+                let th = ang(&mut rng, k + 1);
+                random_pose(&mut rng, th)
+            };
             // measurement close to or far from the truth, including an error angle near ±π
             let z = if k % 2 == 0 {
                 a.between(&b).compose(&SE2::new(0.1, -0.2, PI - 1e-4))
             } else {
-                { let th = ang(&mut rng, k + 2); random_pose(&mut rng, th) }
+                {
+                    let th = ang(&mut rng, k + 2);
+                    random_pose(&mut rng, th)
+                }
             };
             let lin = SE2::linearize_edge(&a, &b, &z);
             assert!((lin.error - SE2::edge_error(&a, &b, &z)).norm() < 1e-12);
             let (nf, nt) = numeric_edge_jacobians(&a, &b, &z, 1e-6);
-            assert!((lin.j_from - nf).abs().max() < 1e-6, "from {k}: {} vs {}", lin.j_from, nf);
-            assert!((lin.j_to - nt).abs().max() < 1e-6, "to {k}: {} vs {}", lin.j_to, nt);
+            assert!(
+                (lin.j_from - nf).abs().max() < 1e-6,
+                "from {k}: {} vs {}",
+                lin.j_from,
+                nf
+            );
+            assert!(
+                (lin.j_to - nt).abs().max() < 1e-6,
+                "to {k}: {} vs {}",
+                lin.j_to,
+                nt
+            );
         }
     }
 }

@@ -21,13 +21,21 @@ pub fn so3_exp(phi: &Vector3<f64>) -> UnitQuaternion<f64> {
     let theta = phi.norm();
     let half = 0.5 * theta;
     // sin(θ/2)/θ with its series near 0
-    let k = if theta < 1e-4 { 0.5 - theta * theta / 48.0 } else { half.sin() / theta };
+    let k = if theta < 1e-4 {
+        0.5 - theta * theta / 48.0
+    } else {
+        half.sin() / theta
+    };
     UnitQuaternion::new_unchecked(Quaternion::new(half.cos(), k * phi[0], k * phi[1], k * phi[2]))
 }
 
 /// `Log(R)` of SO(3), the rotation vector with angle in `[0, π]`; robust near identity and π.
 pub fn so3_log(q: &UnitQuaternion<f64>) -> Vector3<f64> {
-    let (w, v) = if q.w < 0.0 { (-q.w, -q.imag()) } else { (q.w, q.imag()) };
+    let (w, v) = if q.w < 0.0 {
+        (-q.w, -q.imag())
+    } else {
+        (q.w, q.imag())
+    };
     let n = v.norm();
     if n < 1e-8 {
         // θ ≈ 2n, φ ≈ 2 v / w (first order is exact to 1e-16 here)
@@ -44,11 +52,18 @@ impl SE3 {
     /// From `x y z qx qy qz qw` (the quaternion is normalised).
     pub fn from_xyz_quat(v: [f64; 7]) -> Self {
         let q = UnitQuaternion::from_quaternion(Quaternion::new(v[6], v[3], v[4], v[5]));
-        SE3 { rot: q, t: Vector3::new(v[0], v[1], v[2]) }
+        SE3 {
+            rot: q,
+            t: Vector3::new(v[0], v[1], v[2]),
+        }
     }
     /// `x y z qx qy qz qw` with `qw ≥ 0`.
     pub fn to_xyz_quat(&self) -> [f64; 7] {
-        let q = if self.rot.w < 0.0 { -*self.rot.quaternion() } else { *self.rot.quaternion() };
+        let q = if self.rot.w < 0.0 {
+            -*self.rot.quaternion()
+        } else {
+            *self.rot.quaternion()
+        };
         [self.t[0], self.t[1], self.t[2], q.i, q.j, q.k, q.w]
     }
 }
@@ -71,7 +86,11 @@ fn v_inverse(phi: &Vector3<f64>) -> Matrix3<f64> {
     let th = th2.sqrt();
     let k = skew(phi);
     // 1/θ² − cot(θ/2)/(2θ), finite on [0, π]
-    let c = if th < 1e-4 { 1.0 / 12.0 + th2 / 720.0 } else { 1.0 / th2 - 0.5 / (th * (0.5 * th).tan()) };
+    let c = if th < 1e-4 {
+        1.0 / 12.0 + th2 / 720.0
+    } else {
+        1.0 / th2 - 0.5 / (th * (0.5 * th).tan())
+    };
     Matrix3::identity() - k * 0.5 + k * k * c
 }
 
@@ -80,24 +99,36 @@ impl Pose<6> for SE3 {
     const SPACE_DIM: usize = 3;
 
     fn identity() -> Self {
-        SE3 { rot: UnitQuaternion::identity(), t: Vector3::zeros() }
+        SE3 {
+            rot: UnitQuaternion::identity(),
+            t: Vector3::zeros(),
+        }
     }
 
     fn compose(&self, o: &Self) -> Self {
         let q = self.rot * o.rot;
         // renormalise so that long compositions (dead reckoning) stay unit
-        SE3 { rot: UnitQuaternion::new_normalize(*q.quaternion()), t: self.t + self.rot * o.t }
+        SE3 {
+            rot: UnitQuaternion::new_normalize(*q.quaternion()),
+            t: self.t + self.rot * o.t,
+        }
     }
 
     fn inverse(&self) -> Self {
         let ri = self.rot.inverse();
-        SE3 { rot: ri, t: -(ri * self.t) }
+        SE3 {
+            rot: ri,
+            t: -(ri * self.t),
+        }
     }
 
     fn exp(xi: &Vector<6>) -> Self {
         let rho = Vector3::new(xi[0], xi[1], xi[2]);
         let phi = Vector3::new(xi[3], xi[4], xi[5]);
-        SE3 { rot: so3_exp(&phi), t: v_matrix(&phi) * rho }
+        SE3 {
+            rot: so3_exp(&phi),
+            t: v_matrix(&phi) * rho,
+        }
     }
 
     fn log(&self) -> Vector<6> {
@@ -110,7 +141,10 @@ impl Pose<6> for SE3 {
         let rho = Vector3::new(d[0], d[1], d[2]);
         let phi = Vector3::new(d[3], d[4], d[5]);
         let q = self.rot * so3_exp(&phi);
-        SE3 { rot: UnitQuaternion::new_normalize(*q.quaternion()), t: self.t + self.rot * rho }
+        SE3 {
+            rot: UnitQuaternion::new_normalize(*q.quaternion()),
+            t: self.t + self.rot * rho,
+        }
     }
 
     fn edge_error(from: &Self, to: &Self, z: &Self) -> Vector<6> {
@@ -126,8 +160,14 @@ impl Pose<6> for SE3 {
         let a = ri_t * (to.t - from.t);
         let qe = z.rot.inverse() * from.rot.inverse() * to.rot;
         let qe = qe.quaternion();
-        let (w, v) = if qe.w < 0.0 { (-qe.w, -qe.imag()) } else { (qe.w, qe.imag()) };
-        let re = UnitQuaternion::new_unchecked(*qe).to_rotation_matrix().into_inner();
+        let (w, v) = if qe.w < 0.0 {
+            (-qe.w, -qe.imag())
+        } else {
+            (qe.w, qe.imag())
+        };
+        let re = UnitQuaternion::new_unchecked(*qe)
+            .to_rotation_matrix()
+            .into_inner();
         let et = rz_t * (a - z.t);
         let vx = skew(&v);
         let wi = Matrix3::identity() * w;
@@ -136,7 +176,9 @@ impl Pose<6> for SE3 {
         let mut j_to = Matrix::<6>::zeros();
         j_from.fixed_view_mut::<3, 3>(0, 0).copy_from(&(-rz_t));
         j_from.fixed_view_mut::<3, 3>(0, 3).copy_from(&(rz_t * skew(&a)));
-        j_from.fixed_view_mut::<3, 3>(3, 3).copy_from(&(-(wi - vx) * rz_t * 0.5));
+        j_from
+            .fixed_view_mut::<3, 3>(3, 3)
+            .copy_from(&(-(wi - vx) * rz_t * 0.5));
         j_to.fixed_view_mut::<3, 3>(0, 0).copy_from(&re);
         j_to.fixed_view_mut::<3, 3>(3, 3).copy_from(&((wi + vx) * 0.5));
         EdgeLinearization {
@@ -157,14 +199,18 @@ impl Pose<6> for SE3 {
 
 #[cfg(test)]
 mod tests {
-    use super::super::testutil::Rng;
     use super::super::numeric_edge_jacobians;
+    use super::super::testutil::Rng;
     use super::*;
     use std::f64::consts::PI;
 
     fn random_axis(rng: &mut Rng) -> Vector3<f64> {
         loop {
-            let v = Vector3::new(rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0));
+            let v = Vector3::new(
+                rng.uniform(-1.0, 1.0),
+                rng.uniform(-1.0, 1.0),
+                rng.uniform(-1.0, 1.0),
+            );
             if v.norm() > 0.1 && v.norm() <= 1.0 {
                 return v.normalize();
             }
@@ -172,8 +218,15 @@ mod tests {
     }
 
     fn random_pose(rng: &mut Rng, angle: f64) -> SE3 {
-        let t = Vector3::new(rng.uniform(-10.0, 10.0), rng.uniform(-10.0, 10.0), rng.uniform(-10.0, 10.0));
-        SE3 { rot: so3_exp(&(random_axis(rng) * angle)), t }
+        let t = Vector3::new(
+            rng.uniform(-10.0, 10.0),
+            rng.uniform(-10.0, 10.0),
+            rng.uniform(-10.0, 10.0),
+        );
+        SE3 {
+            rot: so3_exp(&(random_axis(rng) * angle)),
+            t,
+        }
     }
 
     fn dist(a: &SE3, b: &SE3) -> f64 {
@@ -184,9 +237,18 @@ mod tests {
     fn group_axioms() {
         let mut rng = Rng(5);
         for _ in 0..200 {
-            let a = { let th = rng.uniform(0.0, PI); random_pose(&mut rng, th) };
-            let b = { let th = rng.uniform(0.0, PI); random_pose(&mut rng, th) };
-            let c = { let th = rng.uniform(0.0, PI); random_pose(&mut rng, th) };
+            let a = {
+                let th = rng.uniform(0.0, PI);
+                random_pose(&mut rng, th)
+            };
+            let b = {
+                let th = rng.uniform(0.0, PI);
+                random_pose(&mut rng, th)
+            };
+            let c = {
+                let th = rng.uniform(0.0, PI);
+                random_pose(&mut rng, th)
+            };
             assert!(dist(&a.compose(&a.inverse()), &SE3::identity()) < 1e-12);
             assert!(dist(&a.compose(&b).compose(&c), &a.compose(&b.compose(&c))) < 1e-10);
             assert!(dist(&a.compose(&a.between(&b)), &b) < 1e-10);
@@ -200,7 +262,10 @@ mod tests {
             for _ in 0..20 {
                 let phi = random_axis(&mut rng) * angle;
                 let back = so3_log(&so3_exp(&phi));
-                assert!((back - phi).norm() < 1e-9 * (1.0 + angle), "angle {angle}: {phi} vs {back}");
+                assert!(
+                    (back - phi).norm() < 1e-9 * (1.0 + angle),
+                    "angle {angle}: {phi} vs {back}"
+                );
             }
         }
     }
@@ -211,7 +276,11 @@ mod tests {
         for &angle in &[0.0, 1e-10, 1e-5, 1.0, 3.0, PI - 1e-6] {
             for _ in 0..20 {
                 let phi = random_axis(&mut rng) * angle;
-                let rho = Vector3::new(rng.uniform(-3.0, 3.0), rng.uniform(-3.0, 3.0), rng.uniform(-3.0, 3.0));
+                let rho = Vector3::new(
+                    rng.uniform(-3.0, 3.0),
+                    rng.uniform(-3.0, 3.0),
+                    rng.uniform(-3.0, 3.0),
+                );
                 let xi = Vector::<6>::new(rho[0], rho[1], rho[2], phi[0], phi[1], phi[2]);
                 let back = SE3::exp(&xi).log();
                 assert!((back - xi).norm() < 1e-8, "angle {angle}: {xi} vs {back}");
@@ -237,9 +306,14 @@ mod tests {
             let b = random_pose(&mut rng, angles[(k / 6) % angles.len()]);
             let z = match k % 3 {
                 // measurement near the truth: error near identity
-                0 => a.between(&b).compose(&SE3::exp(&Vector::<6>::new(0.01, -0.02, 0.03, 1e-3, 2e-3, -1e-3))),
+                0 => a
+                    .between(&b)
+                    .compose(&SE3::exp(&Vector::<6>::new(0.01, -0.02, 0.03, 1e-3, 2e-3, -1e-3))),
                 // error rotation near π (w of the error quaternion near 0, both signs)
-                1 => a.between(&b).compose(&SE3 { rot: so3_exp(&(random_axis(&mut rng) * (PI - 1e-2))), t: Vector3::new(0.5, 0.1, -0.3) }),
+                1 => a.between(&b).compose(&SE3 {
+                    rot: so3_exp(&(random_axis(&mut rng) * (PI - 1e-2))),
+                    t: Vector3::new(0.5, 0.1, -0.3),
+                }),
                 _ => random_pose(&mut rng, angles[(k / 3) % angles.len()]),
             };
             let lin = SE3::linearize_edge(&a, &b, &z);
@@ -251,8 +325,18 @@ mod tests {
                 continue;
             }
             let (nf, nt) = numeric_edge_jacobians(&a, &b, &z, 1e-6);
-            assert!((lin.j_from - nf).abs().max() < 1e-6, "from {k}: {} vs {}", lin.j_from, nf);
-            assert!((lin.j_to - nt).abs().max() < 1e-6, "to {k}: {} vs {}", lin.j_to, nt);
+            assert!(
+                (lin.j_from - nf).abs().max() < 1e-6,
+                "from {k}: {} vs {}",
+                lin.j_from,
+                nf
+            );
+            assert!(
+                (lin.j_to - nt).abs().max() < 1e-6,
+                "to {k}: {} vs {}",
+                lin.j_to,
+                nt
+            );
         }
     }
 }

@@ -76,6 +76,11 @@ pub struct ReadOptions {
     /// Skip lines with an unknown (or known but unsupported) tag with a warning instead of
     /// failing. Default `false`: such a line is an error.
     pub skip_unknown: bool,
+    /// Replace an information matrix that is not symmetric positive definite by its
+    /// diagonal (when the diagonal is positive) with a warning, instead of failing.
+    /// Default `false`. The bundled `cubicle` graph needs it: in 5021 of its edges the
+    /// planar cross terms sit in the (z, roll) and (z, pitch) slots.
+    pub repair_information: bool,
 }
 
 /// The result of reading a file.
@@ -175,6 +180,21 @@ pub fn tum_string(graph: &AnyGraph, timestamps: Option<&[f64]>) -> Result<String
 /// source in messages.
 pub fn read_tum(text: &str, label: &str) -> Result<Vec<(f64, SE3)>> {
     tum::read_tum(text, label)
+}
+
+/// One warning summarising the information matrices replaced by their diagonals.
+fn note_repairs(warnings: &mut Vec<String>, path: &str, lines: Vec<usize>) {
+    if lines.is_empty() {
+        return;
+    }
+    let shown: Vec<String> = lines.iter().take(5).map(|l| l.to_string()).collect();
+    warnings.push(format!(
+        "{path}: replaced {} information matrices that were not positive definite by their diagonals \
+         (lines {}{})",
+        lines.len(),
+        shown.join(", "),
+        if lines.len() > 5 { ", …" } else { "" }
+    ));
 }
 
 // ---------------------------------------------------------------------------------------
@@ -449,16 +469,21 @@ struct Builder<P, const D: usize> {
     edges: Vec<(i64, i64, P, Matrix<D>)>,
     edge_lines: Vec<usize>,
     vertex_tag: &'static str,
+    repair: bool,
+    /// Lines whose information matrix was replaced by its diagonal.
+    repaired: Vec<usize>,
 }
 
 impl<P: Pose<D>, const D: usize> Builder<P, D> {
-    fn new(vertex_tag: &'static str) -> Self {
+    fn new(vertex_tag: &'static str, repair: bool) -> Self {
         Builder {
             vertices: Vec::new(),
             vertex_line: HashMap::new(),
             edges: Vec::new(),
             edge_lines: Vec::new(),
             vertex_tag,
+            repair,
+            repaired: Vec::new(),
         }
     }
 
@@ -473,17 +498,29 @@ impl<P: Pose<D>, const D: usize> Builder<P, D> {
         Ok(())
     }
 
-    fn edge(&mut self, ctx: Ctx, tag: &str, from: i64, to: i64, z: P, info: Matrix<D>) -> Result<()> {
+    fn edge(&mut self, ctx: Ctx, tag: &str, from: i64, to: i64, z: P, mut info: Matrix<D>) -> Result<()> {
         if from == to {
             return Err(ctx.err(format!(
                 "self-loop edge {from} → {to} ({tag}); expected an edge between two different vertices"
             )));
         }
         if !is_spd(&info) {
-            return Err(ctx.err(format!(
-                "information matrix of edge {from} → {to} ({tag}) is not symmetric positive definite \
-                 (its Cholesky factorisation fails); expected an SPD information matrix"
-            )));
+            let diagonal = Matrix::<D>::from_diagonal(&info.diagonal());
+            if self.repair && is_spd(&diagonal) {
+                info = diagonal;
+                self.repaired.push(ctx.line);
+            } else {
+                return Err(ctx.err(format!(
+                    "information matrix of edge {from} → {to} ({tag}) is not symmetric positive definite \
+                     (its Cholesky factorisation fails); expected an SPD information matrix{}",
+                    if self.repair {
+                        ""
+                    } else {
+                        " (the repair_information option, CLI --repair-information, replaces such a \
+                         matrix by its diagonal)"
+                    }
+                )));
+            }
         }
         self.edges.push((from, to, z, info));
         self.edge_lines.push(ctx.line);
@@ -702,12 +739,13 @@ impl<'a> Reader<'a> {
     fn add(&mut self, ctx: Ctx, tag: &str, record: Record) -> Result<()> {
         let planar = matches!(record, Record::Vertex2 { .. } | Record::Edge2 { .. });
         if let Body::Empty = self.body {
+            let repair = self.opts.repair_information;
             self.first = (ctx.line, tag.to_string());
             self.body = match (self.format, planar) {
-                (Format::G2o, true) => Body::Planar(Builder::new("VERTEX_SE2")),
-                (Format::G2o, false) => Body::Spatial(Builder::new("VERTEX_SE3:QUAT")),
-                (Format::Toro, true) => Body::Planar(Builder::new("VERTEX2")),
-                (Format::Toro, false) => Body::Spatial(Builder::new("VERTEX3")),
+                (Format::G2o, true) => Body::Planar(Builder::new("VERTEX_SE2", repair)),
+                (Format::G2o, false) => Body::Spatial(Builder::new("VERTEX_SE3:QUAT", repair)),
+                (Format::Toro, true) => Body::Planar(Builder::new("VERTEX2", repair)),
+                (Format::Toro, false) => Body::Spatial(Builder::new("VERTEX3", repair)),
             };
         }
         match (&mut self.body, record) {
@@ -755,11 +793,13 @@ impl<'a> Reader<'a> {
                     "no vertices or edges{note}; expected a pose-graph file with vertex and/or edge lines"
                 )));
             }
-            Body::Planar(b) => {
+            Body::Planar(mut b) => {
+                note_repairs(&mut warnings, path, std::mem::take(&mut b.repaired));
                 let (g, init) = b.finish(path, &fixes)?;
                 (AnyGraph::Planar(g), init)
             }
-            Body::Spatial(b) => {
+            Body::Spatial(mut b) => {
+                note_repairs(&mut warnings, path, std::mem::take(&mut b.repaired));
                 let (g, init) = b.finish(path, &fixes)?;
                 (AnyGraph::Spatial(g), init)
             }
@@ -1019,7 +1059,16 @@ mod tests {
     fn io_error_unknown_tag() {
         let text = "VERTEX_SE2 0 0 0 0\nFOO 1 2\nVERTEX_SE2 1 0 0 0\n";
         assert_has(&fails(text), &["t.g2o:2:", "unknown tag FOO", "VERTEX_SE2"]);
-        let r = read_str(text, "t.g2o", None, &ReadOptions { skip_unknown: true }).unwrap();
+        let r = read_str(
+            text,
+            "t.g2o",
+            None,
+            &ReadOptions {
+                skip_unknown: true,
+                ..Default::default()
+            },
+        )
+        .unwrap();
         assert_eq!(r.warnings, vec!["t.g2o:2: skipped unknown tag FOO".to_string()]);
         assert_eq!(r.graph.num_poses(), 2);
         // a tagless line (e.g. Vertigo's ground-truth files) names its first number
@@ -1032,7 +1081,16 @@ mod tests {
         for _ in 0..25 {
             text.push_str("BAR 1\n");
         }
-        let r = read_str(&text, "t.g2o", None, &ReadOptions { skip_unknown: true }).unwrap();
+        let r = read_str(
+            &text,
+            "t.g2o",
+            None,
+            &ReadOptions {
+                skip_unknown: true,
+                ..Default::default()
+            },
+        )
+        .unwrap();
         assert_eq!(r.warnings.len(), WARNINGS_PER_TAG + 1);
         assert_has(r.warnings.last().unwrap(), &["15 more", "BAR"]);
     }
@@ -1050,7 +1108,16 @@ mod tests {
             let text = format!("VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 0 0 0\n{l}\n");
             let tag = l.split(' ').next().unwrap();
             assert_has(&fails(&text), &["t.g2o:3:", tag, "Vertigo", "not support"]);
-            let r = read_str(&text, "t.g2o", None, &ReadOptions { skip_unknown: true }).unwrap();
+            let r = read_str(
+                &text,
+                "t.g2o",
+                None,
+                &ReadOptions {
+                    skip_unknown: true,
+                    ..Default::default()
+                },
+            )
+            .unwrap();
             assert_eq!(r.warnings.len(), 1);
             assert_has(&r.warnings[0], &["t.g2o:3:", tag, "Vertigo"]);
         }
@@ -1059,7 +1126,10 @@ mod tests {
             "VERTEX_SWITCH 1 1\n",
             "t.g2o",
             None,
-            &ReadOptions { skip_unknown: true },
+            &ReadOptions {
+                skip_unknown: true,
+                ..Default::default()
+            },
         );
         assert_has(&e.unwrap_err().to_string(), &["no vertices or edges", "1 lines"]);
     }
@@ -1356,6 +1426,21 @@ mod tests {
                     "{e}"
                 );
                 assert!(e.contains("not symmetric positive definite"), "{e}");
+                assert!(e.contains("--repair-information"), "{e}");
+                // with the repair the 5021 matrices become their diagonals, with one warning
+                let repair = ReadOptions {
+                    repair_information: true,
+                    ..Default::default()
+                };
+                let r = read_file(&path, None, &repair).unwrap();
+                assert_eq!((r.graph.num_poses(), r.graph.num_edges()), (poses, edges));
+                assert_eq!(r.warnings.len(), 1, "{:?}", r.warnings);
+                assert!(
+                    r.warnings[0].contains("replaced 5021 information matrices"),
+                    "{:?}",
+                    r.warnings
+                );
+                assert!(r.warnings[0].contains("lines 5753, "), "{:?}", r.warnings);
                 continue;
             }
             let r = read_file(&path, None, &opts()).unwrap_or_else(|e| panic!("{name}: {e}"));

@@ -6,7 +6,8 @@
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt::factor::LltError;
 use faer::sparse::linalg::cholesky::{
-    factorize_symbolic_cholesky, CholeskySymbolicParams, SymbolicCholesky, SymbolicCholeskyRaw, SymmetricOrdering,
+    factorize_symbolic_cholesky, CholeskySymbolicParams, SymbolicCholesky, SymbolicCholeskyRaw,
+    SymmetricOrdering,
 };
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
 use faer::{Conj, MatMut, Par, Side};
@@ -81,7 +82,10 @@ impl SparseSystem {
             pattern,
             Side::Upper,
             ordering,
-            CholeskySymbolicParams { supernodal_flop_ratio_threshold: threshold, ..Default::default() },
+            CholeskySymbolicParams {
+                supernodal_flop_ratio_threshold: threshold,
+                ..Default::default()
+            },
         )
         .map_err(|_| FactorError::OutOfMemory)?;
         let req = symbolic
@@ -157,7 +161,7 @@ impl SparseSystem {
             Default::default(),
         );
         match res {
-            Ok(_) => Ok(()),
+            Ok(_) => self.check_pivots(),
             Err(LltError::NonPositivePivot { index }) => {
                 // faer's simplicial factorisation reports the pivot 1-based, the
                 // supernodal one 0-based (both in the permuted order).
@@ -173,6 +177,32 @@ impl SparseSystem {
                 Err(FactorError::NotPositiveDefinite { column })
             }
         }
+    }
+
+    /// Rejects a factorisation whose pivots collapsed to rounding noise: a pivot `L_jj²`
+    /// below `1e-13 · A_jj` means column `j` is (numerically) a combination of the others,
+    /// which dense kernels may not flag as a non-positive pivot.
+    fn check_pivots(&self) -> Result<(), FactorError> {
+        const RELATIVE_PIVOT: f64 = 1e-13;
+        let SymbolicCholeskyRaw::Supernodal(sym) = self.symbolic.raw() else {
+            return Ok(());
+        };
+        let fwd = self.symbolic.perm().map(|p| p.arrays().0.to_vec());
+        let llt = faer::sparse::linalg::cholesky::supernodal::SupernodalLltRef::new(sym, &self.l_values);
+        for s in 0..sym.n_supernodes() {
+            let node = llt.supernode(s);
+            let start = node.start();
+            let val = node.val();
+            for j in 0..val.ncols() {
+                let col = fwd.as_ref().map_or(start + j, |f| f[start + j]);
+                let pivot = val[(j, j)] * val[(j, j)];
+                let a = self.work[self.diag[col]];
+                if pivot.is_nan() || pivot <= RELATIVE_PIVOT * a.abs() {
+                    return Err(FactorError::NotPositiveDefinite { column: col });
+                }
+            }
+        }
+        Ok(())
     }
 
     /// Solves with the last factorisation, overwriting `rhs` with the solution.
@@ -193,9 +223,7 @@ fn block_ordering(
     let nb = block_starts.len() - 1;
     let mut block_of = vec![0usize; n];
     for b in 0..nb {
-        for c in block_starts[b]..block_starts[b + 1] {
-            block_of[c] = b;
-        }
+        block_of[block_starts[b]..block_starts[b + 1]].fill(b);
     }
     let mut pairs: Vec<(usize, usize)> = entries
         .iter()
@@ -216,8 +244,11 @@ fn block_ordering(
     let block_pattern = SymbolicSparseColMatRef::new_checked(nb, nb, &col_ptr, None, &row_idx);
     let mut bfwd = vec![0usize; nb];
     let mut binv = vec![0usize; nb];
-    let mut mem = MemBuffer::try_new(faer::sparse::linalg::amd::order_scratch::<usize>(nb, row_idx.len()))
-        .map_err(|_| FactorError::OutOfMemory)?;
+    let mut mem = MemBuffer::try_new(faer::sparse::linalg::amd::order_scratch::<usize>(
+        nb,
+        row_idx.len(),
+    ))
+    .map_err(|_| FactorError::OutOfMemory)?;
     faer::sparse::linalg::amd::order(
         &mut bfwd,
         &mut binv,

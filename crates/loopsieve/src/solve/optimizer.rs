@@ -26,7 +26,9 @@ impl Algorithm {
             "gn" | "gauss-newton" | "gauss_newton" => Ok(Algorithm::GaussNewton),
             "lm" | "levenberg-marquardt" | "levenberg_marquardt" => Ok(Algorithm::LevenbergMarquardt),
             "auto" => Ok(Algorithm::Auto),
-            _ => Err(Error::Parameter(format!("unknown solver {name:?}: expected \"auto\", \"lm\" or \"gn\""))),
+            _ => Err(Error::Parameter(format!(
+                "unknown solver {name:?}: expected \"auto\", \"lm\" or \"gn\""
+            ))),
         }
     }
     pub fn name(self) -> &'static str {
@@ -150,7 +152,10 @@ const fn slots_per_edge(d: usize) -> usize {
 
 /// Visits the local upper-triangle entries of an edge's `[x_from, x_to, s]` block in the
 /// order the scatter uses, as global `(row, col)` pairs (`None` when either is absent).
-fn for_each_edge_entry<const D: usize>(cols: [Option<usize>; 3], mut visit: impl FnMut(Option<(usize, usize)>)) {
+fn for_each_edge_entry<const D: usize>(
+    cols: [Option<usize>; 3],
+    mut visit: impl FnMut(Option<(usize, usize)>),
+) {
     let pair = |a: Option<usize>, i: usize, b: Option<usize>, j: usize| match (a, b) {
         (Some(a), Some(b)) => {
             let (r, c) = (a + i, b + j);
@@ -196,7 +201,13 @@ impl Assembly {
             .edges
             .iter()
             .zip(&p.edge_switch)
-            .map(|(e, s)| [layout.pose_offset[e.from], layout.pose_offset[e.to], s.map(|s| layout.scalar_offset[s])])
+            .map(|(e, s)| {
+                [
+                    layout.pose_offset[e.from],
+                    layout.pose_offset[e.to],
+                    s.map(|s| layout.scalar_offset[s]),
+                ]
+            })
             .collect();
         let mut entries = Vec::with_capacity(p.edges.len() * slots_per_edge(D));
         for cols in &edge_cols {
@@ -228,10 +239,20 @@ impl Assembly {
             .iter()
             .map(|f| {
                 let [a, b] = scalar_vars(f).map(|v| layout.scalar_offset[v]);
-                [slot(Some((a, a))), slot(Some((a.min(b), a.max(b)))), slot(Some((b, b)))]
+                [
+                    slot(Some((a, a))),
+                    slot(Some((a.min(b), a.max(b)))),
+                    slot(Some((b, b))),
+                ]
             })
             .collect();
-        Ok(Assembly { gradient: vec![0.0; layout.dim], system, edge_slots, edge_cols, scalar_slots })
+        Ok(Assembly {
+            gradient: vec![0.0; layout.dim],
+            system,
+            edge_slots,
+            edge_cols,
+            scalar_slots,
+        })
     }
 
     /// Assembles H and g at the problem's current state; returns the cost there.
@@ -387,7 +408,9 @@ pub fn optimize<P: Pose<D>, const D: usize>(
     p.check()?;
     check_connected(p)?;
     if !(opts.relative_cost_tolerance >= 0.0 && opts.step_tolerance >= 0.0 && opts.initial_lambda > 0.0) {
-        return Err(Error::Parameter("solver tolerances must be ≥ 0 and the initial λ > 0".into()));
+        return Err(Error::Parameter(
+            "solver tolerances must be ≥ 0 and the initial λ > 0".into(),
+        ));
     }
     let mut timings = Timings::default();
     let t0 = Instant::now();
@@ -424,7 +447,11 @@ pub fn optimize<P: Pose<D>, const D: usize>(
             termination = "nothing to optimise (every pose is anchored)".into();
             break;
         }
-        let floor = 1e-9 * (0..layout.dim).map(|k| asm.system.diagonal(k)).fold(0.0, f64::max).max(1e-300);
+        let floor = 1e-9
+            * (0..layout.dim)
+                .map(|k| asm.system.diagonal(k))
+                .fold(0.0, f64::max)
+                .max(1e-300);
         loop {
             let t = Instant::now();
             let fact = asm.system.factorize(lambda, floor);
@@ -458,7 +485,9 @@ pub fn optimize<P: Pose<D>, const D: usize>(
                     rejected += 1;
                     continue;
                 }
-                Err(FactorError::OutOfMemory) => return Err(Error::Singular("out of memory in the factorisation".into())),
+                Err(FactorError::OutOfMemory) => {
+                    return Err(Error::Singular("out of memory in the factorisation".into()))
+                }
             }
             let t = Instant::now();
             for (d, g) in delta.iter_mut().zip(&asm.gradient) {
@@ -468,7 +497,9 @@ pub fn optimize<P: Pose<D>, const D: usize>(
             timings.solve += t.elapsed().as_secs_f64();
             let step_norm = delta.iter().fold(0.0f64, |m, d| m.max(d.abs()));
             if !step_norm.is_finite() {
-                return Err(Error::Singular("the linear solve produced a non-finite step".into()));
+                return Err(Error::Singular(
+                    "the linear solve produced a non-finite step".into(),
+                ));
             }
             let t = Instant::now();
             apply_step(p, &layout, &delta, &mut trial_poses, &mut trial_scalars);
@@ -484,7 +515,11 @@ pub fn optimize<P: Pose<D>, const D: usize>(
                         .map(|k| asm.system.diagonal(k).max(floor) * delta[k] * delta[k])
                         .sum();
                     let predicted = -gd + lambda * dd;
-                    let rho = if predicted > 0.0 { decrease / predicted } else { 0.0 };
+                    let rho = if predicted > 0.0 {
+                        decrease / predicted
+                    } else {
+                        0.0
+                    };
                     lambda *= (1.0f64 / 3.0).max(1.0 - (2.0 * rho - 1.0).powi(3));
                     lambda = lambda.max(1e-12);
                     nu = 2.0;
@@ -510,12 +545,19 @@ pub fn optimize<P: Pose<D>, const D: usize>(
                         }
                     }
                 }
-                let info = IterationInfo { iteration: iterations, cost, lambda, step_norm };
+                let info = IterationInfo {
+                    iteration: iterations,
+                    cost,
+                    lambda,
+                    step_norm,
+                };
                 if !observer.after_iteration(&info) {
                     termination = "stopped by the caller".into();
                     break 'outer;
                 }
-                if !opts.fixed_iterations && !(best.is_some() && iterations < opts.gn_grace_iterations && decrease < 0.0) {
+                // no convergence test on a rising step inside the "auto" grace window
+                let exploring = best.is_some() && iterations < opts.gn_grace_iterations && decrease < 0.0;
+                if !(opts.fixed_iterations || exploring) {
                     if cost <= 1e-300 {
                         converged = true;
                         termination = "cost is zero".into();
@@ -532,7 +574,8 @@ pub fn optimize<P: Pose<D>, const D: usize>(
                     }
                     if step_norm <= opts.step_tolerance {
                         converged = true;
-                        termination = format!("step {step_norm:.3e} below tolerance {:.1e}", opts.step_tolerance);
+                        termination =
+                            format!("step {step_norm:.3e} below tolerance {:.1e}", opts.step_tolerance);
                         break 'outer;
                     }
                 }
@@ -607,12 +650,22 @@ mod tests {
         let info = Matrix::<D>::identity() * 50.0;
         for k in 1..n {
             let z = truth[k - 1].between(&truth[k]).compose(&noise(0.02));
-            g.edges.push(Edge { from: k - 1, to: k, measurement: z, information: info });
+            g.edges.push(Edge {
+                from: k - 1,
+                to: k,
+                measurement: z,
+                information: info,
+            });
         }
         for k in (12..n).step_by(3) {
             let j = k - 11;
             let z = truth[k].between(&truth[j]).compose(&noise(0.02));
-            g.edges.push(Edge { from: k, to: j, measurement: z, information: info });
+            g.edges.push(Edge {
+                from: k,
+                to: j,
+                measurement: z,
+                information: info,
+            });
         }
         g.poses = truth.clone();
         crate::init::spanning_tree(&mut g).unwrap();
@@ -625,14 +678,28 @@ mod tests {
         let (g, _) = synthetic::<P, D>(30, 3);
         let mut p = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
         p.switch_function = sf;
-        let lc: Vec<usize> = (0..g.edges.len()).filter(|&k| !g.is_odometry(&g.edges[k])).collect();
+        let lc: Vec<usize> = (0..g.edges.len())
+            .filter(|&k| !g.is_odometry(&g.edges[k]))
+            .collect();
         for (i, &k) in lc.iter().enumerate() {
-            let v = if sf == SwitchFunction::Linear { 0.3 + 0.05 * i as f64 } else { 0.5 - 0.3 * i as f64 };
+            let v = if sf == SwitchFunction::Linear {
+                0.3 + 0.05 * i as f64
+            } else {
+                0.5 - 0.3 * i as f64
+            };
             let s = p.add_scalar(v, (-100.0, 100.0));
             p.edge_switch[k] = Some(s);
-            p.scalar_factors.push(ScalarFactor::Prior { var: s, mean: 1.0, sigma: 0.7 });
+            p.scalar_factors.push(ScalarFactor::Prior {
+                var: s,
+                mean: 1.0,
+                sigma: 0.7,
+            });
         }
-        p.scalar_factors.push(ScalarFactor::Difference { a: 0, b: 1, sigma: 0.5 });
+        p.scalar_factors.push(ScalarFactor::Difference {
+            a: 0,
+            b: 1,
+            sigma: 0.5,
+        });
         p.weights[3] = 0.25;
         let layout = Layout::new(&p);
         let mut asm = Assembly::new(&p, &layout).unwrap();
@@ -678,7 +745,10 @@ mod tests {
     fn converges<P: Pose<D>, const D: usize>(alg: Algorithm) -> (f64, Vec<P>) {
         let (g, truth) = synthetic::<P, D>(200, 11);
         let mut p = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
-        let opts = Options { algorithm: alg, ..Options::default() };
+        let opts = Options {
+            algorithm: alg,
+            ..Options::default()
+        };
         let r = optimize(&mut p, &opts, &mut Silent).unwrap();
         assert!(r.converged, "{}", r.termination);
         assert!(r.final_cost < r.initial_cost);
@@ -720,7 +790,9 @@ mod tests {
         g.ids.push(99);
         g.poses.push(SE2::identity());
         let mut p = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
-        let err = optimize(&mut p, &Options::default(), &mut Silent).unwrap_err().to_string();
+        let err = optimize(&mut p, &Options::default(), &mut Silent)
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("vertex 99"), "{err}");
     }
 
@@ -730,7 +802,10 @@ mod tests {
         g.edges.truncate(4); // odometry only
         g.edges[2].information = Matrix::<3>::zeros(); // vertices 3, 4 unconstrained in value
         let mut p = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
-        let opts = Options { algorithm: Algorithm::GaussNewton, ..Options::default() };
+        let opts = Options {
+            algorithm: Algorithm::GaussNewton,
+            ..Options::default()
+        };
         let err = optimize(&mut p, &opts, &mut Silent).unwrap_err().to_string();
         assert!(err.contains("not positive definite at vertex"), "{err}");
     }

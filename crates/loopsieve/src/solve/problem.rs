@@ -160,17 +160,27 @@ impl<'a, P: Pose<D>, const D: usize> Problem<'a, P, D> {
     pub fn check(&self) -> crate::Result<()> {
         use crate::Error;
         if self.anchored.len() != self.poses.len() || self.ids.len() != self.poses.len() {
-            return Err(Error::Graph("problem: ids, poses and anchors differ in length".into()));
+            return Err(Error::Graph(
+                "problem: ids, poses and anchors differ in length".into(),
+            ));
         }
         if self.weights.len() != self.edges.len() || self.edge_switch.len() != self.edges.len() {
-            return Err(Error::Graph("problem: one weight and one switch slot per edge expected".into()));
+            return Err(Error::Graph(
+                "problem: one weight and one switch slot per edge expected".into(),
+            ));
         }
         for (k, e) in self.edges.iter().enumerate() {
             if e.from >= self.poses.len() || e.to >= self.poses.len() || e.from == e.to {
-                return Err(Error::Graph(format!("edge {k} has invalid endpoints ({}, {})", e.from, e.to)));
+                return Err(Error::Graph(format!(
+                    "edge {k} has invalid endpoints ({}, {})",
+                    e.from, e.to
+                )));
             }
             if !(self.weights[k].is_finite() && self.weights[k] >= 0.0) {
-                return Err(Error::Parameter(format!("edge {k}: weight {} is not a finite value ≥ 0", self.weights[k])));
+                return Err(Error::Parameter(format!(
+                    "edge {k}: weight {} is not a finite value ≥ 0",
+                    self.weights[k]
+                )));
             }
             if let Some(s) = self.edge_switch[k] {
                 if s >= self.scalars.len() {
@@ -184,10 +194,14 @@ impl<'a, P: Pose<D>, const D: usize> Problem<'a, P, D> {
                 ScalarFactor::Difference { a, b, sigma } => ([a, b], sigma),
             };
             if vars.iter().any(|&v| v >= self.scalars.len()) {
-                return Err(Error::Graph(format!("scalar factor {f:?} refers to a missing variable")));
+                return Err(Error::Graph(format!(
+                    "scalar factor {f:?} refers to a missing variable"
+                )));
             }
             if !(sigma.is_finite() && sigma > 0.0) {
-                return Err(Error::Parameter(format!("scalar factor {f:?}: sigma must be a finite value > 0")));
+                return Err(Error::Parameter(format!(
+                    "scalar factor {f:?}: sigma must be a finite value > 0"
+                )));
             }
         }
         Ok(())
@@ -219,7 +233,11 @@ impl Layout {
             })
             .collect();
         let scalar_offset = (0..p.scalars.len()).map(|k| off + k).collect();
-        Layout { pose_offset, scalar_offset, dim: off + p.scalars.len() }
+        Layout {
+            pose_offset,
+            scalar_offset,
+            dim: off + p.scalars.len(),
+        }
     }
 
     /// Names the variable of column `c` (for error messages).
@@ -271,7 +289,14 @@ impl<'a, P: Pose<D>, const D: usize> Problem<'a, P, D> {
         let f2 = f * f;
         let gf_raw = lin.j_from.transpose() * oe;
         let gt_raw = lin.j_to.transpose() * oe;
-        let switch = self.edge_switch[k].map(|_| (gf_raw * (f * df), gt_raw * (f * df), df * df * chi2, f * df * chi2));
+        let switch = self.edge_switch[k].map(|_| {
+            (
+                gf_raw * (f * df),
+                gt_raw * (f * df),
+                df * df * chi2,
+                f * df * chi2,
+            )
+        });
         EdgeTerms {
             h_ff: lin.j_from.transpose() * oj_f * f2,
             h_ft: lin.j_from.transpose() * oj_t * f2,

@@ -1,0 +1,48 @@
+"""Shared fixtures of the API and CLI tests: small bundled graphs, read and optimised once per session."""
+
+from __future__ import annotations
+
+import pathlib
+
+import pytest
+
+import loopsieve as ls
+
+
+@pytest.fixture(scope="session")
+def csail() -> ls.PoseGraph:
+    """CSAIL: 2D, edges only (poses composed from the odometry), 1045 poses, 128 loop closures."""
+    return ls.read("csail")
+
+
+@pytest.fixture(scope="session")
+def csail_result(csail: ls.PoseGraph) -> ls.Result:
+    return ls.optimize(csail)
+
+
+@pytest.fixture(scope="session")
+def intel() -> ls.PoseGraph:
+    """Intel (Carlone's version): 2D with vertices, 1228 poses, 256 loop closures."""
+    return ls.read("intel")
+
+
+@pytest.fixture(scope="session")
+def intel_result(intel: ls.PoseGraph) -> ls.Result:
+    return ls.optimize(intel)
+
+
+@pytest.fixture(scope="session")
+def smallgrid3d() -> ls.PoseGraph:
+    return ls.read("smallgrid3d")
+
+
+@pytest.fixture
+def write_text(tmp_path: pathlib.Path):
+    """``write_text(name, text)``: writes ``text`` to ``tmp_path / name`` and returns the path."""
+
+    def write(name: str, text: str) -> pathlib.Path:
+        path = tmp_path / name
+        path.write_text(text)
+        return path
+
+    return write

@@ -9,6 +9,7 @@ from typing import Optional
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import BarColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
@@ -31,16 +32,25 @@ REPAIR_HELP = (
 
 
 def _fail(message: str, code: int = 2) -> None:
-    err.print(f"[bold red]error:[/] {message}", highlight=False)
+    err.print(f"[bold red]error:[/] {escape(message)}", highlight=False)
     raise typer.Exit(code)
 
 
+def _warn(message: str) -> None:
+    err.print(f"[yellow]warning:[/] {escape(message)}", highlight=False)
+
+
 def _guard_output(path: pathlib.Path, force: bool, inputs: tuple[str, ...] = ()) -> None:
-    """Refuses to overwrite an existing file unless --force; never overwrites an input."""
+    """Refuses to overwrite an existing file unless --force; never overwrites an input (a path or a
+    bundled dataset's file)."""
     resolved = path.resolve()
     for i in inputs:
-        if pathlib.Path(i).resolve() == resolved:
-            _fail(f"{path} is the input file; choose another output")
+        try:
+            source = datasets.resolve(i).resolve()
+        except (FileNotFoundError, KeyError):
+            source = pathlib.Path(i).resolve()
+        if source == resolved:
+            _fail(f"{path} is the input file ({i}); choose another output")
     if path.exists() and not force:
         _fail(f"{path} exists; pass --force to overwrite it")
 
@@ -51,7 +61,7 @@ def _read(source: str, skip_unknown: bool, repair_information: bool = False):
     except (FileNotFoundError, KeyError, _core.LoopsieveError) as e:
         _fail(str(e).strip("'\""))
     for w in g.warnings:
-        err.print(f"[yellow]warning:[/] {w}", highlight=False)
+        _warn(w)
     return g
 
 
@@ -68,7 +78,7 @@ def info(
     if as_json:
         print(json.dumps(s, indent=2))
         return
-    t = Table(title=str(g.source), show_header=False)
+    t = Table(title=escape(str(g.source)), show_header=False)
     for k, v in s.items():
         if k != "source":
             t.add_row(k.replace("_", " "), f"{v:.6g}" if isinstance(v, float) else str(v))
@@ -134,7 +144,7 @@ def optimize_cmd(
         r.graph.to_tum(tum, overwrite=True)
     d = r.to_dict()
     console.print(
-        f"[bold]{method}[/] on {g.source}: χ² {r.initial_cost:.6g} → {r.cost:.6g} "
+        f"[bold]{escape(method)}[/] on {escape(str(g.source))}: χ² {r.initial_cost:.6g} → {r.cost:.6g} "
         f"in {r.iterations} iterations "
         f"({r.timings['total'] * 1e3:.1f} ms), {r.termination}",
         highlight=False,
@@ -147,9 +157,9 @@ def optimize_cmd(
     )
     for what, p in (("graph", output), ("report", json_path), ("trajectory", tum)):
         if p is not None:
-            console.print(f"wrote {what}: {p}", highlight=False)
+            console.print(f"wrote {what}: {p}", highlight=False, markup=False)
     if not r.converged:
-        err.print(f"[yellow]warning:[/] did not converge: {r.termination}", highlight=False)
+        _warn(f"did not converge: {r.termination}")
 
 
 @app.command("convert")
@@ -167,7 +177,7 @@ def convert_cmd(
         g.to_tum(output, overwrite=True)
     else:
         g.write(output, overwrite=True)
-    console.print(f"wrote {output}", highlight=False)
+    console.print(f"wrote {output}", highlight=False, markup=False)
 
 
 @app.command("datasets")
@@ -194,8 +204,10 @@ def methods_cmd(as_json: bool = typer.Option(False, "--json", help="print as JSO
         return
     for m in ms:
         t = Table(title=f"{m['name']}: {m['summary']}", caption=m["reference"], title_justify="left")
-        for col in ("parameter", "unit", "default", "meaning"):
-            t.add_column(col)
+        t.add_column("parameter", no_wrap=True)
+        t.add_column("unit")
+        t.add_column("default", no_wrap=True)
+        t.add_column("meaning")
         for p in m["params"]:
             t.add_row(p["name"], p["unit"], p["default"], p["help"])
         console.print(t)

@@ -61,7 +61,7 @@ class PoseGraph:
         """Builds a graph from arrays (the dimension follows from the pose width, 3 or 7)."""
         poses = np.ascontiguousarray(poses, dtype=np.float64)
         if poses.ndim != 2 or poses.shape[1] not in (3, 7):
-            raise ValueError(f"poses must be (N, 3) for 2D or (N, 7) for 3D, got shape {poses.shape}")
+            raise _core.GraphError(f"poses must be (N, 3) for 2D or (N, 7) for 3D, got shape {poses.shape}")
         dim = 2 if poses.shape[1] == 3 else 3
         ids = np.arange(len(poses), dtype=np.int64) if ids is None else np.asarray(ids, dtype=np.int64)
         fixed = np.zeros(0, dtype=np.int64) if fixed is None else np.asarray(fixed, dtype=np.int64)

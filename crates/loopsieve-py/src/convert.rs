@@ -131,7 +131,7 @@ pub fn with_poses(g: &AnyGraph, poses: ArrayView2<f64>) -> Result<AnyGraph, Erro
             for (k, p) in out.poses.iter_mut().enumerate() {
                 let q = [3, 4, 5, 6].map(|j| poses[[k, j]]);
                 if q.iter().map(|v| v * v).sum::<f64>() < 1e-24 {
-                    return Err(bad(format!("pose row {k} has a zero-norm quaternion")));
+                    return Err(bad(format!("poses row {k} has a zero-norm quaternion")));
                 }
                 *p = SE3::from_xyz_quat(std::array::from_fn(|j| poses[[k, j]]));
             }
@@ -187,7 +187,12 @@ fn build<P: Copy, const D: usize>(
     }
     let fixed = fixed
         .iter()
-        .map(|&id| look(id, "fixed", 0))
+        .map(|&id| {
+            index
+                .get(&id)
+                .copied()
+                .ok_or_else(|| bad(format!("fixed vertex {id} does not exist")))
+        })
         .collect::<Result<Vec<_>, _>>()?;
     Ok(PoseGraph {
         ids: sorted_ids,
@@ -238,15 +243,19 @@ pub fn from_arrays(
             .collect();
         AnyGraph::Planar(build::<SE2, 3>(ids, p, from, to, z, info, fixed)?)
     } else {
-        let quat = |a: ArrayView2<f64>, k: usize| -> Result<SE3, Error> {
+        let quat = |a: ArrayView2<f64>, k: usize, what: &str| -> Result<SE3, Error> {
             let v: [f64; 7] = std::array::from_fn(|j| a[[k, j]]);
             if v[3..].iter().map(|x| x * x).sum::<f64>() < 1e-24 {
-                return Err(bad(format!("row {k} has a zero-norm quaternion")));
+                return Err(bad(format!("{what} row {k} has a zero-norm quaternion")));
             }
             Ok(SE3::from_xyz_quat(v))
         };
-        let p = (0..n).map(|k| quat(poses, k)).collect::<Result<Vec<_>, _>>()?;
-        let z = (0..m).map(|k| quat(meas, k)).collect::<Result<Vec<_>, _>>()?;
+        let p = (0..n)
+            .map(|k| quat(poses, k, "poses"))
+            .collect::<Result<Vec<_>, _>>()?;
+        let z = (0..m)
+            .map(|k| quat(meas, k, "measurements"))
+            .collect::<Result<Vec<_>, _>>()?;
         AnyGraph::Spatial(build::<SE3, 6>(ids, p, from, to, z, info, fixed)?)
     })
 }

@@ -180,23 +180,32 @@ impl PyGraph {
             gn_grace_iterations,
         };
         let graph = &self.inner;
-        let out = py
-            .detach(|| {
-                let mut cb = |info: &IterationInfo| -> bool {
-                    match &progress {
-                        None => true,
-                        Some(f) => Python::attach(|py| {
-                            // a callback that raises or returns False stops the solve
-                            match f.call1(py, (info.iteration, info.cost, info.lambda, info.step_norm)) {
-                                Ok(v) => !v.bind(py).is(pyo3::types::PyBool::new(py, false)),
-                                Err(_) => false,
-                            }
-                        }),
+        // An exception in the callback (or a Ctrl-C, checked every iteration) stops the solve
+        // and is raised again here.
+        let mut raised: Option<PyErr> = None;
+        let out = py.detach(|| {
+            let mut cb = |info: &IterationInfo| -> bool {
+                Python::attach(|py| {
+                    if let Err(e) = py.check_signals() {
+                        raised = Some(e);
+                        return false;
                     }
-                };
-                methods::least_squares(graph, &opts, &mut cb)
-            })
-            .map_err(to_py)?;
+                    let Some(f) = &progress else { return true };
+                    match f.call1(py, (info.iteration, info.cost, info.lambda, info.step_norm)) {
+                        Ok(v) => !v.bind(py).is(pyo3::types::PyBool::new(py, false)),
+                        Err(e) => {
+                            raised = Some(e);
+                            false
+                        }
+                    }
+                })
+            };
+            methods::least_squares(graph, &opts, &mut cb)
+        });
+        if let Some(e) = raised {
+            return Err(e);
+        }
+        let out = out.map_err(to_py)?;
         let r = &out.report;
         let d = PyDict::new(py);
         d.set_item("initial_cost", r.initial_cost)?;

@@ -31,57 +31,77 @@ pub struct SparseSystem {
     /// Index into `values` of each diagonal entry.
     diag: Vec<usize>,
     work: Vec<f64>,
+    block_starts: Vec<usize>,
+    block_of: Vec<u32>,
+    /// Per block column: `(row block, offset of its first row within each column)`.
+    col_rows: Vec<Vec<(usize, usize)>>,
     symbolic: SymbolicCholesky<usize>,
     l_values: Vec<f64>,
     buffer: MemBuffer,
 }
 
 impl SparseSystem {
-    /// Builds the pattern from upper-triangle entries `(row, col)` with `row ≤ col`
-    /// (duplicates allowed), ordering scalar columns by AMD.
+    /// Builds the pattern from scalar upper-triangle entries `(row, col)` with `row ≤ col`
+    /// (duplicates allowed; the diagonal is always included).
     pub fn new(n: usize, entries: Vec<(usize, usize)>) -> Result<SparseSystem, FactorError> {
         let blocks: Vec<usize> = (0..=n).collect();
-        Self::with_blocks(n, entries, &blocks)
+        Self::from_blocks(&blocks, entries)
     }
 
-    /// Like [`SparseSystem::new`], with the fill-reducing ordering computed on the block
-    /// graph: `block_starts` (ascending, first 0, last `n`) delimits groups of columns that
-    /// share their sparsity (a pose's tangent components). Block AMD is much cheaper than
-    /// scalar AMD and keeps each pose's columns together, which the supernodal factorisation
-    /// turns into dense kernels.
-    pub fn with_blocks(
-        n: usize,
-        mut entries: Vec<(usize, usize)>,
+    /// Builds the pattern from dense blocks: `block_starts` (ascending, first 0, last `n`)
+    /// delimits groups of columns (a pose's tangent components, a switch), and
+    /// `block_pairs` lists the coupled blocks `(row block ≤ column block)`; every block's
+    /// diagonal is included. The fill-reducing ordering is AMD on the block graph — much
+    /// cheaper than scalar AMD, and it keeps each pose's columns together, which the
+    /// supernodal factorisation turns into dense kernels.
+    pub fn from_blocks(
         block_starts: &[usize],
+        mut block_pairs: Vec<(usize, usize)>,
     ) -> Result<SparseSystem, FactorError> {
-        for k in 0..n {
-            entries.push((k, k));
+        let nb = block_starts.len() - 1;
+        let n = block_starts[nb];
+        block_pairs.extend((0..nb).map(|b| (b, b)));
+        block_pairs.sort_unstable_by_key(|&(r, c)| (c, r));
+        block_pairs.dedup();
+        let size = |b: usize| block_starts[b + 1] - block_starts[b];
+        let mut block_of = vec![0u32; n];
+        for b in 0..nb {
+            block_of[block_starts[b]..block_starts[b + 1]].fill(b as u32);
         }
-        entries.sort_unstable_by_key(|&(r, c)| (c, r));
-        entries.dedup();
-        let mut col_ptr = vec![0usize; n + 1];
-        let mut row_idx = Vec::with_capacity(entries.len());
-        for &(r, c) in &entries {
-            debug_assert!(r <= c && c < n);
-            col_ptr[c + 1] += 1;
-            row_idx.push(r);
+        // rows of block column bc: its row blocks in ascending order; the diagonal is last
+        let mut col_rows: Vec<Vec<(usize, usize)>> = vec![Vec::new(); nb];
+        for &(br, bc) in &block_pairs {
+            debug_assert!(br <= bc);
+            let offset = col_rows[bc].iter().map(|&(b, _)| size(b)).sum();
+            col_rows[bc].push((br, offset));
         }
-        for c in 0..n {
-            col_ptr[c + 1] += col_ptr[c];
+        let mut col_ptr = Vec::with_capacity(n + 1);
+        col_ptr.push(0usize);
+        let mut row_idx = Vec::new();
+        for (bc, rows) in col_rows.iter().enumerate() {
+            for c in block_starts[bc]..block_starts[bc + 1] {
+                for &(br, _) in rows {
+                    let end = if br == bc { c + 1 } else { block_starts[br + 1] };
+                    row_idx.extend(block_starts[br]..end);
+                }
+                col_ptr.push(row_idx.len());
+            }
         }
         let diag = (0..n).map(|c| col_ptr[c + 1] - 1).collect();
         let pattern = SymbolicSparseColMatRef::new_checked(n, n, &col_ptr, None, &row_idx);
-        let (fwd, inv) = block_ordering(n, &entries, block_starts)?;
+        let (fwd, inv) = block_ordering(block_starts, &block_pairs)?;
         let perm = faer::perm::PermRef::new_checked(&fwd, &inv, n);
         // Measured on the bundled graphs: faer's automatic choice picks the simplicial
         // factorisation for most 2D and some 3D graphs, which is 1.4–4× slower here than the
-        // supernodal one (dense kernels on the pose blocks).
+        // supernodal one (dense kernels on the pose blocks). faer's default supernode
+        // relaxation was the fastest of those tried, and its parallel factorisation (rayon,
+        // 2 threads) was 1.3–2.6× slower than the sequential one on these sizes.
         let threshold = faer::sparse::linalg::SupernodalThreshold::FORCE_SUPERNODAL;
-        let ordering = SymmetricOrdering::Custom(perm);
+
         let symbolic = factorize_symbolic_cholesky(
             pattern,
             Side::Upper,
-            ordering,
+            SymmetricOrdering::Custom(perm),
             CholeskySymbolicParams {
                 supernodal_flop_ratio_threshold: threshold,
                 ..Default::default()
@@ -103,7 +123,21 @@ impl SparseSystem {
             work: vec![0.0; nnz],
             diag,
             buffer,
+            block_starts: block_starts.to_vec(),
+            block_of,
+            col_rows,
         })
+    }
+
+    /// Index into [`SparseSystem::values`] of entry `(row, col)` (either triangle) when
+    /// the blocks of `row` and `col` are coupled in the pattern.
+    #[inline]
+    pub fn slot(&self, row: usize, col: usize) -> Option<usize> {
+        let (r, c) = if row <= col { (row, col) } else { (col, row) };
+        let (br, bc) = (self.block_of[r] as usize, self.block_of[c] as usize);
+        let rows = &self.col_rows[bc];
+        let k = rows.binary_search_by_key(&br, |&(b, _)| b).ok()?;
+        Some(self.col_ptr[c] + rows[k].1 + (r - self.block_starts[br]))
     }
 
     pub fn dim(&self) -> usize {
@@ -216,31 +250,21 @@ impl SparseSystem {
 
 /// AMD on the block graph, expanded to a scalar permutation `(forward, inverse)`.
 fn block_ordering(
-    n: usize,
-    entries: &[(usize, usize)],
     block_starts: &[usize],
+    block_pairs: &[(usize, usize)],
 ) -> Result<(Vec<usize>, Vec<usize>), FactorError> {
     let nb = block_starts.len() - 1;
-    let mut block_of = vec![0usize; n];
-    for b in 0..nb {
-        block_of[block_starts[b]..block_starts[b + 1]].fill(b);
-    }
-    let mut pairs: Vec<(usize, usize)> = entries
-        .iter()
-        .map(|&(r, c)| (block_of[r], block_of[c]))
-        .filter(|&(a, b)| a != b)
-        .map(|(a, b)| (a.min(b), a.max(b)))
-        .collect();
-    pairs.sort_unstable_by_key(|&(r, c)| (c, r));
-    pairs.dedup();
+    let n = block_starts[nb];
+    // block_pairs are sorted by (column, row); keep the strictly upper ones
     let mut col_ptr = vec![0usize; nb + 1];
-    for &(_, c) in &pairs {
+    let mut row_idx = Vec::with_capacity(block_pairs.len());
+    for &(r, c) in block_pairs.iter().filter(|(r, c)| r != c) {
         col_ptr[c + 1] += 1;
+        row_idx.push(r);
     }
     for c in 0..nb {
         col_ptr[c + 1] += col_ptr[c];
     }
-    let row_idx: Vec<usize> = pairs.iter().map(|&(r, _)| r).collect();
     let block_pattern = SymbolicSparseColMatRef::new_checked(nb, nb, &col_ptr, None, &row_idx);
     let mut bfwd = vec![0usize; nb];
     let mut binv = vec![0usize; nb];
@@ -307,6 +331,23 @@ mod tests {
             }
         }
         assert_eq!(s.index(0, 2), None);
+        assert_eq!(s.slot(0, 2), None);
+        assert_eq!(s.slot(1, 0), s.index(0, 1));
+    }
+
+    #[test]
+    fn block_pattern_slots_agree_with_the_scalar_pattern() {
+        // blocks of sizes 3, 1, 2: columns 0-2, 3, 4-5; couple (0,2) and (1,2)
+        let s = SparseSystem::from_blocks(&[0, 3, 4, 6], vec![(0, 2), (1, 2)]).unwrap();
+        assert_eq!(s.dim(), 6);
+        for c in 0..6 {
+            for r in 0..=c {
+                assert_eq!(s.slot(r, c), s.index(r, c), "({r}, {c})");
+            }
+        }
+        assert!(s.slot(0, 3).is_none() && s.slot(4, 5).is_some() && s.slot(1, 4).is_some());
+        // 3·4/2 + 1 + 2·3/2 diagonal entries + 3·2 + 1·2 coupling entries
+        assert_eq!(s.nnz(), 6 + 1 + 3 + 6 + 2);
     }
 
     #[test]

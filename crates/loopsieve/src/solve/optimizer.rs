@@ -209,25 +209,45 @@ impl Assembly {
                 ]
             })
             .collect();
-        let mut entries = Vec::with_capacity(p.edges.len() * slots_per_edge(D));
-        for cols in &edge_cols {
-            for_each_edge_entry::<D>(*cols, |rc| {
-                if let Some(rc) = rc {
-                    entries.push(rc)
-                }
-            });
-        }
-        for f in &p.scalar_factors {
-            let [a, b] = scalar_vars(f).map(|v| layout.scalar_offset[v]);
-            entries.push((a.min(b), a.max(b)));
-        }
+        // blocks: one per free pose (D columns), one per scalar
         let mut block_starts: Vec<usize> = layout.pose_offset.iter().flatten().copied().collect();
         block_starts.extend(&layout.scalar_offset);
         block_starts.push(layout.dim);
-        let system = SparseSystem::with_blocks(layout.dim, entries, &block_starts)
+        let pose_block: Vec<Option<usize>> = {
+            let mut k = 0;
+            layout
+                .pose_offset
+                .iter()
+                .map(|o| {
+                    o.map(|_| {
+                        k += 1;
+                        k - 1
+                    })
+                })
+                .collect()
+        };
+        let n_pose_blocks = block_starts.len() - 1 - layout.scalar_offset.len();
+        let mut pairs = Vec::with_capacity(p.edges.len() * 3);
+        let mut couple = |a: Option<usize>, b: Option<usize>| {
+            if let (Some(a), Some(b)) = (a, b) {
+                pairs.push((a.min(b), a.max(b)));
+            }
+        };
+        for (e, s) in p.edges.iter().zip(&p.edge_switch) {
+            let (bf, bt) = (pose_block[e.from], pose_block[e.to]);
+            let bs = s.map(|s| n_pose_blocks + s);
+            couple(bf, bt);
+            couple(bf, bs);
+            couple(bt, bs);
+        }
+        for f in &p.scalar_factors {
+            let [a, b] = scalar_vars(f).map(|v| n_pose_blocks + v);
+            couple(Some(a), Some(b));
+        }
+        let system = SparseSystem::from_blocks(&block_starts, pairs)
             .map_err(|_| Error::Singular("out of memory".into()))?;
         let slot = |rc: Option<(usize, usize)>| match rc {
-            Some((r, c)) => system.index(r, c).map_or(NONE, |k| k as u32),
+            Some((r, c)) => system.slot(r, c).map_or(NONE, |k| k as u32),
             None => NONE,
         };
         let mut edge_slots = Vec::with_capacity(p.edges.len() * slots_per_edge(D));

@@ -37,9 +37,49 @@ def gtsam_information(info: np.ndarray, dim: int) -> np.ndarray:
     return _P3.T @ info @ _P3
 
 
-def build(graph, poses: np.ndarray | None = None):
+def _skew(v):
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def _g2o_se3_factor(f: int, t: int, z, info: np.ndarray):
+    """A GTSAM CustomFactor with loopsieve's (g2o's) 3D error ``(t_E, vec(q_E))``, ``w ≥ 0``, and its
+    analytic Jacobians in GTSAM's tangent order (ω, v). Slow (Python), but GTSAM then minimises
+    exactly our cost, so the two optima must coincide."""
+    zinv = z.inverse()
+    rz_t = z.rotation().matrix().T
+    tz = z.translation()
+
+    def error(this, values, jacobians):
+        xi, xj = values.atPose3(this.keys()[0]), values.atPose3(this.keys()[1])
+        ri = xi.rotation().matrix()
+        a = ri.T @ (xj.translation() - xi.translation())
+        e_pose = zinv.compose(xi.between(xj))
+        q = e_pose.rotation().toQuaternion()
+        w, v = q.w(), np.array([q.x(), q.y(), q.z()])
+        if w < 0:
+            w, v = -w, -v
+        et = rz_t @ (a - tz)
+        if jacobians is not None:
+            re = e_pose.rotation().matrix()
+            jf = np.zeros((6, 6))  # columns: ω (0:3), v (3:6) of GTSAM's tangent
+            jf[0:3, 3:6] = -rz_t
+            jf[0:3, 0:3] = rz_t @ _skew(a)
+            jf[3:6, 0:3] = -0.5 * (w * np.eye(3) - _skew(v)) @ rz_t
+            jt = np.zeros((6, 6))
+            jt[0:3, 3:6] = re
+            jt[3:6, 0:3] = 0.5 * (w * np.eye(3) + _skew(v))
+            jacobians[0] = jf
+            jacobians[1] = jt
+        return np.concatenate([et, v])
+
+    noise = gtsam.noiseModel.Gaussian.Information(info)
+    return gtsam.CustomFactor(noise, [int(f), int(t)], error)
+
+
+def build(graph, poses: np.ndarray | None = None, error: str = "gtsam"):
     """(factor graph, initial values) for a :class:`loopsieve.PoseGraph`; pose 0 gets a stiff prior
-    (our solver anchors it exactly)."""
+    (our solver anchors it exactly). ``error="g2o"`` (3D only) uses custom factors with our exact
+    error instead of GTSAM's BetweenFactor."""
     dim = graph.dim
     make = _pose2 if dim == 2 else _pose3
     between = gtsam.BetweenFactorPose2 if dim == 2 else gtsam.BetweenFactorPose3
@@ -51,6 +91,9 @@ def build(graph, poses: np.ndarray | None = None):
     for k, row in zip(ids, poses):
         values.insert(int(k), make(row))
     for f, t, z, info in zip(graph.edge_from, graph.edge_to, graph.measurements, graph.information):
+        if error == "g2o" and dim == 3:
+            fg.add(_g2o_se3_factor(f, t, make(z), info))
+            continue
         noise = gtsam.noiseModel.Gaussian.Information(gtsam_information(info, dim))
         fg.add(between(int(f), int(t), make(z), noise))
     d = 3 if dim == 2 else 6
@@ -73,9 +116,9 @@ def poses_of(values, graph) -> np.ndarray:
     return np.asarray(out)
 
 
-def optimize(graph, algorithm: str = "lm", max_iterations: int = 100, relative_tol: float = 1e-10):
-    """Runs GTSAM's LM or GN from the graph's poses. Returns (poses, seconds, iterations, error, note)."""
-    fg, values = build(graph)
+def optimize_built(fg, values, algorithm: str = "lm", max_iterations: int = 100, relative_tol: float = 1e-10):
+    """Runs GTSAM's LM or GN on a built graph. Returns (result values, iterations, note); iterations is
+    -1 when GTSAM raised (e.g. an indeterminant linear system), and the values are then the initial ones."""
     if algorithm == "lm":
         params = gtsam.LevenbergMarquardtParams()
         params.setMaxIterations(max_iterations)
@@ -88,13 +131,23 @@ def optimize(graph, algorithm: str = "lm", max_iterations: int = 100, relative_t
         params.setRelativeErrorTol(relative_tol)
         params.setAbsoluteErrorTol(0.0)
         opt_cls = gtsam.GaussNewtonOptimizer
-    t0 = time.perf_counter()
     note = ""
     try:
         opt = opt_cls(fg, values, params)
         result = opt.optimize()
         iterations = opt.iterations()
     except RuntimeError as e:  # e.g. "indeterminant linear system"
-        result, iterations, note = values, -1, str(e).splitlines()[0][:120]
+        lines = [ln for ln in str(e).splitlines() if ln.strip()]
+        result, iterations, note = values, -1, " ".join(lines[:2])[:120]
+    return result, iterations, note
+
+
+def optimize(
+    graph, algorithm: str = "lm", max_iterations: int = 100, relative_tol: float = 1e-10, error: str = "gtsam"
+):
+    """Runs GTSAM's LM or GN from the graph's poses. Returns (poses, seconds, iterations, error, note)."""
+    fg, values = build(graph, error=error)
+    t0 = time.perf_counter()
+    result, iterations, note = optimize_built(fg, values, algorithm, max_iterations, relative_tol)
     seconds = time.perf_counter() - t0
     return poses_of(result, graph), seconds, iterations, fg.error(result), note

@@ -1,0 +1,201 @@
+"""Benchmark: loopsieve's least-squares solve against GTSAM's LM and GN, same graphs, same
+initial guess (the file's vertices, or composed odometry for edges-only files), one run.
+
+    .venv/bin/python benchmarks/solve.py                  # every dataset, writes RESULTS.md
+    .venv/bin/python benchmarks/solve.py manhattan garage # a subset, prints only
+
+Wall time is the median over repeats of the optimiser call alone (GTSAM: optimizer construction
+and optimize(); loopsieve: optimize(), which includes building its problem and the symbolic
+factorisation). Peak memory is measured in a fresh child process per solver as the growth of the
+resident set during the solve (ru_maxrss after minus RSS before). A GTSAM run "fails" when its final
+cost under our cost is more than 1e-6 (relative) above ours; ratios are taken against GTSAM's faster
+optimiser among those that did not fail.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+import platform
+import resource
+import statistics
+import subprocess
+import sys
+import time
+
+HERE = pathlib.Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+
+import gtsam_peer  # noqa: E402
+import loopsieve  # noqa: E402
+
+DATASETS = [
+    "manhattan",
+    "m3500",
+    "intel-vertigo",
+    "csail",
+    "city10000",
+    "bicocca-strict",
+    "intel",
+    "sphere2500",
+    "garage",
+    "torus3d",
+]
+MAX_ITERATIONS = 200
+MARK_BEGIN = "<!-- solve:begin -->"
+MARK_END = "<!-- solve:end -->"
+
+
+def repeats_for(graph) -> int:
+    size = graph.num_edges * (1 if graph.dim == 2 else 6)
+    return 7 if size < 10_000 else 5 if size < 40_000 else 3
+
+
+def _rss_bytes() -> int:
+    with open("/proc/self/statm") as fh:
+        return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+
+
+def child(name: str, solver: str) -> None:
+    """Runs one solve and prints {"peak_mb": ...}: growth of the resident set during the solve."""
+    g = loopsieve.read(name)
+    if solver == "ours":
+        before = _rss_bytes()
+        loopsieve.optimize(g, max_iterations=MAX_ITERATIONS)
+    else:
+        fg, values = gtsam_peer.build(g)
+        before = _rss_bytes()
+        gtsam_peer.optimize_built(fg, values, solver, MAX_ITERATIONS)
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    print(json.dumps({"peak_mb": max(0, peak - before) / 2**20}))
+
+
+def peak_memory(name: str, solver: str) -> float:
+    out = subprocess.run(
+        [sys.executable, __file__, "--child", name, solver], capture_output=True, text=True, check=True
+    )
+    return json.loads(out.stdout.strip().splitlines()[-1])["peak_mb"]
+
+
+def bench(name: str) -> dict:
+    g = loopsieve.read(name)
+    reps = repeats_for(g)
+    ours_t, res = [], None
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        res = loopsieve.optimize(g, max_iterations=MAX_ITERATIONS)
+        ours_t.append(time.perf_counter() - t0)
+    row = {
+        "dataset": name,
+        "dim": g.dim,
+        "poses": g.num_poses,
+        "edges": g.num_edges,
+        "ours_s": statistics.median(ours_t),
+        "ours_iterations": res.iterations,
+        "ours_cost": res.cost,
+        "ours_converged": res.converged,
+        "per_iteration_ms": {
+            k: 1e3 * res.timings[k] / res.iterations for k in ("linearize", "factorize", "solve")
+        },
+        "setup_ms": 1e3 * res.timings["setup"],
+        "ours_peak_mb": peak_memory(name, "ours"),
+    }
+    for alg in ("lm", "gn"):
+        fg, values = gtsam_peer.build(g)
+        times, out = [], None
+        # GTSAM's failing runs are cheap to repeat; slow ones (torus3d LM ~20 s) get fewer repeats
+        for k in range(reps):
+            t0 = time.perf_counter()
+            out = gtsam_peer.optimize_built(fg, values, alg, MAX_ITERATIONS)
+            times.append(time.perf_counter() - t0)
+            if k == 0 and times[0] > 5.0:
+                break
+        result, iterations, note = out
+        poses = gtsam_peer.poses_of(result, g)
+        cost = g.with_poses(poses).cost()
+        failed = cost > res.cost * (1 + 1e-6) + 1e-9
+        row[f"gtsam_{alg}"] = {
+            "s": statistics.median(times),
+            "iterations": iterations,
+            "our_cost_at_result": cost,
+            "failed": failed,
+            "note": note,
+            "peak_mb": peak_memory(name, alg),
+        }
+    ok = [row[f"gtsam_{a}"] for a in ("lm", "gn") if not row[f"gtsam_{a}"]["failed"]]
+    best = min((r["s"] for r in ok), default=None)
+    row["ratio"] = None if best is None else best / row["ours_s"]
+    row["gtsam_best_peak_mb"] = min((r["peak_mb"] for r in ok), default=None)
+    return row
+
+
+def fmt_row(r: dict) -> str:
+    def peer(a):
+        x = r[f"gtsam_{a}"]
+        tag = " FAIL" if x["failed"] else ""
+        return f"{1e3 * x['s']:.1f} ({x['iterations']} it{tag})"
+
+    pi = r["per_iteration_ms"]
+    ratio = "—" if r["ratio"] is None else f"{r['ratio']:.1f}×"
+    target = 5.0 if r["dim"] == 2 else 3.0
+    met = "—" if r["ratio"] is None else ("yes" if r["ratio"] >= target else "**no**")
+    mem = r["gtsam_best_peak_mb"]
+    mem_s = "—" if mem is None else f"{r['ours_peak_mb']:.0f} / {mem:.0f}"
+    return (
+        f"| {r['dataset']} | {r['dim']}D | {r['poses']} | {r['edges']} | {1e3 * r['ours_s']:.1f} "
+        f"({r['ours_iterations']} it) | {peer('lm')} | {peer('gn')} | {ratio} | {met} | "
+        f"{r['ours_cost']:.6g} | {pi['linearize']:.2f} / {pi['factorize']:.2f} / {pi['solve']:.2f} | "
+        f"{mem_s} |"
+    )
+
+
+def table(rows: list[dict]) -> str:
+    head = (
+        "| dataset | dim | poses | edges | loopsieve ms | GTSAM LM ms | GTSAM GN ms | speed-up vs faster "
+        "GTSAM | target met (5× 2D, 3× 3D) | our χ² | ms/iteration lin / fact / solve | peak MB ours / "
+        "GTSAM |\n|---|---|---|---|---|---|---|---|---|---|---|---|"
+    )
+    return head + "\n" + "\n".join(fmt_row(r) for r in rows)
+
+
+def main(argv: list[str]) -> None:
+    if argv[:1] == ["--child"]:
+        child(argv[1], argv[2])
+        return
+    names = argv or DATASETS
+    rows = []
+    for n in names:
+        r = bench(n)
+        rows.append(r)
+        print(fmt_row(r), flush=True)
+    text = table(rows)
+    print(text)
+    if not argv:
+        import gtsam
+
+        section = (
+            f"{MARK_BEGIN}\n## Least-squares solve (issue: engine foundation)\n\n"
+            f"Command: `.venv/bin/python benchmarks/solve.py` (also `make bench`). "
+            f"Machine: {os.cpu_count()} cores, {platform.processor() or platform.machine()}, Python "
+            f"{platform.python_version()}, gtsam {getattr(gtsam, '__version__', '?')}, loopsieve "
+            f"{loopsieve.__version__}; {time.strftime('%Y-%m-%d')}.\n\n"
+            "Same initial guess for both (the file's vertices; composed odometry for csail). "
+            "Wall time: median "
+            "of 3–7 repeats of the optimiser call. A GTSAM run marked FAIL ends with a cost (ours, at its "
+            "solution) more than 1e-6 above ours. Peak MB: growth of the resident set during the solve, in a "
+            "fresh process. loopsieve runs single-threaded.\n\n" + text + f"\n{MARK_END}"
+        )
+        path = HERE / "RESULTS.md"
+        old = path.read_text() if path.exists() else "# Benchmark results\n"
+        if MARK_BEGIN in old:
+            old = old[: old.index(MARK_BEGIN)] + section + old[old.index(MARK_END) + len(MARK_END) :]
+        else:
+            old = old.rstrip() + "\n\n" + section + "\n"
+        path.write_text(old)
+        (HERE / "solve_results.json").write_text(json.dumps(rows, indent=2) + "\n")
+        print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])

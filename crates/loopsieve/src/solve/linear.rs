@@ -1,7 +1,11 @@
 //! The sparse symmetric positive-definite system `H δ = −g`, factorised with faer's sparse
-//! Cholesky. The sparsity pattern (upper triangle, compressed columns) is fixed when the
-//! system is built; the fill-reducing ordering and the symbolic factorisation are computed
-//! once and reused by every numeric factorisation.
+//! Cholesky. The sparsity pattern is fixed when the system is built: the fill-reducing
+//! ordering (AMD on the block graph) and the symbolic factorisation are computed once and
+//! reused by every numeric factorisation. Values are stored already permuted, as the lower
+//! triangle in compressed columns — the layout faer's supernodal factorisation works in — so
+//! no factorisation copies or permutes `H`.
+//!
+//! Callers address entries and vectors in their own (unpermuted) numbering.
 
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt::factor::LltError;
@@ -16,7 +20,7 @@ use faer::{Conj, MatMut, Par, Side};
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum FactorError {
     /// The matrix is not numerically positive definite; the variable (column of the
-    /// original ordering) where elimination broke down.
+    /// caller's ordering) where elimination broke down.
     NotPositiveDefinite { column: usize },
     /// faer could not allocate its workspace.
     OutOfMemory,
@@ -24,25 +28,32 @@ pub enum FactorError {
 
 pub struct SparseSystem {
     n: usize,
+    /// Lower triangle of the permuted matrix, compressed columns.
     col_ptr: Vec<usize>,
     row_idx: Vec<usize>,
-    /// Values of the upper triangle, in compressed-column order.
+    /// Values of the stored entries (address them with [`SparseSystem::slot`]).
     pub values: Vec<f64>,
-    /// Index into `values` of each diagonal entry.
+    /// Index into `values` of each diagonal entry, by caller column.
     diag: Vec<usize>,
     work: Vec<f64>,
+    /// Caller column → permuted column, and back.
+    to_perm: Vec<usize>,
+    from_perm: Vec<usize>,
+    /// Permuted block structure: starts, block of each permuted column, and per block column
+    /// its off-diagonal row blocks `(row block, offset of its first row after the diagonal
+    /// block's rows)`, ascending.
     block_starts: Vec<usize>,
     block_of: Vec<u32>,
-    /// Per block column: `(row block, offset of its first row within each column)`.
     col_rows: Vec<Vec<(usize, usize)>>,
+    rhs: Vec<f64>,
     symbolic: SymbolicCholesky<usize>,
     l_values: Vec<f64>,
     buffer: MemBuffer,
 }
 
 impl SparseSystem {
-    /// Builds the pattern from scalar upper-triangle entries `(row, col)` with `row ≤ col`
-    /// (duplicates allowed; the diagonal is always included).
+    /// Builds the pattern from scalar entries `(row, col)` (either triangle, duplicates
+    /// allowed; the diagonal is always included).
     pub fn new(n: usize, entries: Vec<(usize, usize)>) -> Result<SparseSystem, FactorError> {
         let blocks: Vec<usize> = (0..=n).collect();
         Self::from_blocks(&blocks, entries)
@@ -50,60 +61,97 @@ impl SparseSystem {
 
     /// Builds the pattern from dense blocks: `block_starts` (ascending, first 0, last `n`)
     /// delimits groups of columns (a pose's tangent components, a switch), and
-    /// `block_pairs` lists the coupled blocks `(row block ≤ column block)`; every block's
-    /// diagonal is included. The fill-reducing ordering is AMD on the block graph — much
-    /// cheaper than scalar AMD, and it keeps each pose's columns together, which the
-    /// supernodal factorisation turns into dense kernels.
+    /// `block_pairs` lists the coupled blocks (either order); every block's diagonal is
+    /// included. The fill-reducing ordering is AMD on the block graph — much cheaper than
+    /// scalar AMD, and it keeps each pose's columns together, which the supernodal
+    /// factorisation turns into dense kernels.
     pub fn from_blocks(
         block_starts: &[usize],
-        mut block_pairs: Vec<(usize, usize)>,
+        block_pairs: Vec<(usize, usize)>,
     ) -> Result<SparseSystem, FactorError> {
         let nb = block_starts.len() - 1;
         let n = block_starts[nb];
-        block_pairs.extend((0..nb).map(|b| (b, b)));
-        block_pairs.sort_unstable_by_key(|&(r, c)| (c, r));
-        block_pairs.dedup();
         let size = |b: usize| block_starts[b + 1] - block_starts[b];
-        let mut block_of = vec![0u32; n];
-        for b in 0..nb {
-            block_of[block_starts[b]..block_starts[b + 1]].fill(b as u32);
+        let mut pairs: Vec<(usize, usize)> = block_pairs
+            .into_iter()
+            .filter(|(a, b)| a != b)
+            .map(|(a, b)| (a.min(b), a.max(b)))
+            .collect();
+        pairs.sort_unstable_by_key(|&(r, c)| (c, r));
+        pairs.dedup();
+        // block AMD, then the permuted block numbering
+        let bperm = block_amd(nb, &pairs)?;
+        let mut binv = vec![0usize; nb];
+        for (k, &b) in bperm.iter().enumerate() {
+            binv[b] = k;
         }
-        // rows of block column bc: its row blocks in ascending order; the diagonal is last
+        let mut pstarts = Vec::with_capacity(nb + 1);
+        pstarts.push(0usize);
+        for &b in &bperm {
+            pstarts.push(pstarts.last().unwrap() + size(b));
+        }
+        let mut to_perm = vec![0usize; n];
+        let mut from_perm = vec![0usize; n];
+        for b in 0..nb {
+            for (j, c) in (block_starts[b]..block_starts[b + 1]).enumerate() {
+                to_perm[c] = pstarts[binv[b]] + j;
+                from_perm[pstarts[binv[b]] + j] = c;
+            }
+        }
+        let psize = |pb: usize| pstarts[pb + 1] - pstarts[pb];
+        // lower pattern in permuted blocks: (row block > column block)
+        let mut lower: Vec<(usize, usize)> = pairs
+            .iter()
+            .map(|&(a, b)| {
+                let (pa, pb) = (binv[a], binv[b]);
+                (pa.max(pb), pa.min(pb))
+            })
+            .collect();
+        lower.sort_unstable_by_key(|&(r, c)| (c, r));
         let mut col_rows: Vec<Vec<(usize, usize)>> = vec![Vec::new(); nb];
-        for &(br, bc) in &block_pairs {
-            debug_assert!(br <= bc);
-            let offset = col_rows[bc].iter().map(|&(b, _)| size(b)).sum();
-            col_rows[bc].push((br, offset));
+        for &(br, bc) in &lower {
+            col_rows[bc].push((br, 0));
+        }
+        for rows in col_rows.iter_mut() {
+            let mut offset = 0;
+            for entry in rows.iter_mut() {
+                entry.1 = offset;
+                offset += psize(entry.0);
+            }
+        }
+        let mut block_of = vec![0u32; n];
+        for pb in 0..nb {
+            block_of[pstarts[pb]..pstarts[pb + 1]].fill(pb as u32);
         }
         let mut col_ptr = Vec::with_capacity(n + 1);
         col_ptr.push(0usize);
         let mut row_idx = Vec::new();
         for (bc, rows) in col_rows.iter().enumerate() {
-            for c in block_starts[bc]..block_starts[bc + 1] {
+            for c in pstarts[bc]..pstarts[bc + 1] {
+                // the diagonal block's rows from c down, then the coupled blocks below
+                row_idx.extend(c..pstarts[bc + 1]);
                 for &(br, _) in rows {
-                    let end = if br == bc { c + 1 } else { block_starts[br + 1] };
-                    row_idx.extend(block_starts[br]..end);
+                    row_idx.extend(pstarts[br]..pstarts[br + 1]);
                 }
                 col_ptr.push(row_idx.len());
             }
         }
-        let diag = (0..n).map(|c| col_ptr[c + 1] - 1).collect();
-        let pattern = SymbolicSparseColMatRef::new_checked(n, n, &col_ptr, None, &row_idx);
-        let (fwd, inv) = block_ordering(block_starts, &block_pairs)?;
-        let perm = faer::perm::PermRef::new_checked(&fwd, &inv, n);
+        let nnz = row_idx.len();
+        let diag = (0..n).map(|c| col_ptr[to_perm[c]]).collect();
+        // faer's symbolic analysis with the identity ordering reads the upper triangle
+        let (up_ptr, up_idx) = transpose_pattern(n, &col_ptr, &row_idx);
+        let pattern = SymbolicSparseColMatRef::new_checked(n, n, &up_ptr, None, &up_idx);
         // Measured on the bundled graphs: faer's automatic choice picks the simplicial
         // factorisation for most 2D and some 3D graphs, which is 1.4–4× slower here than the
         // supernodal one (dense kernels on the pose blocks). faer's default supernode
         // relaxation was the fastest of those tried, and its parallel factorisation (rayon,
         // 2 threads) was 1.3–2.6× slower than the sequential one on these sizes.
-        let threshold = faer::sparse::linalg::SupernodalThreshold::FORCE_SUPERNODAL;
-
         let symbolic = factorize_symbolic_cholesky(
             pattern,
             Side::Upper,
-            SymmetricOrdering::Custom(perm),
+            SymmetricOrdering::Identity,
             CholeskySymbolicParams {
-                supernodal_flop_ratio_threshold: threshold,
+                supernodal_flop_ratio_threshold: faer::sparse::linalg::SupernodalThreshold::FORCE_SUPERNODAL,
                 ..Default::default()
             },
         )
@@ -112,7 +160,6 @@ impl SparseSystem {
             .factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default())
             .or(symbolic.solve_in_place_scratch::<f64>(1, Par::Seq));
         let buffer = MemBuffer::try_new(req).map_err(|_| FactorError::OutOfMemory)?;
-        let nnz = row_idx.len();
         Ok(SparseSystem {
             n,
             l_values: vec![0.0; symbolic.len_val()],
@@ -122,29 +169,21 @@ impl SparseSystem {
             values: vec![0.0; nnz],
             work: vec![0.0; nnz],
             diag,
-            buffer,
-            block_starts: block_starts.to_vec(),
+            to_perm,
+            from_perm,
+            block_starts: pstarts,
             block_of,
             col_rows,
+            rhs: vec![0.0; n],
+            buffer,
         })
-    }
-
-    /// Index into [`SparseSystem::values`] of entry `(row, col)` (either triangle) when
-    /// the blocks of `row` and `col` are coupled in the pattern.
-    #[inline]
-    pub fn slot(&self, row: usize, col: usize) -> Option<usize> {
-        let (r, c) = if row <= col { (row, col) } else { (col, row) };
-        let (br, bc) = (self.block_of[r] as usize, self.block_of[c] as usize);
-        let rows = &self.col_rows[bc];
-        let k = rows.binary_search_by_key(&br, |&(b, _)| b).ok()?;
-        Some(self.col_ptr[c] + rows[k].1 + (r - self.block_starts[br]))
     }
 
     pub fn dim(&self) -> usize {
         self.n
     }
 
-    /// Number of stored entries of the upper triangle of `H`.
+    /// Number of stored entries of `H` (lower triangle plus the upper part of diagonal blocks).
     pub fn nnz(&self) -> usize {
         self.row_idx.len()
     }
@@ -154,19 +193,27 @@ impl SparseSystem {
         self.l_values.len()
     }
 
-    /// Index into [`SparseSystem::values`] of entry `(row, col)`, `row ≤ col`; `None` when
-    /// it is not in the pattern.
-    pub fn index(&self, row: usize, col: usize) -> Option<usize> {
-        let (r, c) = if row <= col { (row, col) } else { (col, row) };
-        let lo = self.col_ptr[c];
-        let hi = self.col_ptr[c + 1];
-        self.row_idx[lo..hi].binary_search(&r).ok().map(|k| lo + k)
+    /// Index into [`SparseSystem::values`] of entry `(row, col)` (caller numbering, either
+    /// triangle; an entry and its transpose share one slot), `None` when the blocks of `row`
+    /// and `col` are not coupled.
+    #[inline]
+    pub fn slot(&self, row: usize, col: usize) -> Option<usize> {
+        let (a, b) = (self.to_perm[row], self.to_perm[col]);
+        let (r, c) = if a >= b { (a, b) } else { (b, a) };
+        let (br, bc) = (self.block_of[r] as usize, self.block_of[c] as usize);
+        if br == bc {
+            return Some(self.col_ptr[c] + (r - c));
+        }
+        let rows = &self.col_rows[bc];
+        let k = rows.binary_search_by_key(&br, |&(b, _)| b).ok()?;
+        Some(self.col_ptr[c] + (self.block_starts[bc + 1] - c) + rows[k].1 + (r - self.block_starts[br]))
     }
 
     pub fn clear(&mut self) {
         self.values.iter_mut().for_each(|v| *v = 0.0);
     }
 
+    /// Diagonal entry of caller column `k`.
     pub fn diagonal(&self, k: usize) -> f64 {
         self.values[self.diag[k]]
     }
@@ -188,7 +235,7 @@ impl SparseSystem {
         let res = self.symbolic.factorize_numeric_llt(
             &mut self.l_values,
             a,
-            Side::Upper,
+            Side::Lower,
             Default::default(),
             Par::Seq,
             stack,
@@ -197,18 +244,16 @@ impl SparseSystem {
         match res {
             Ok(_) => self.check_pivots(),
             Err(LltError::NonPositivePivot { index }) => {
-                // faer's simplicial factorisation reports the pivot 1-based, the
-                // supernodal one 0-based (both in the permuted order).
+                // faer's simplicial factorisation reports the pivot 1-based, the supernodal
+                // one 0-based (in the permuted order, which is ours: the ordering is Identity).
                 let index = match self.symbolic.raw() {
                     SymbolicCholeskyRaw::Simplicial(_) => index.saturating_sub(1),
                     SymbolicCholeskyRaw::Supernodal(_) => index,
                 }
                 .min(self.n.saturating_sub(1));
-                let column = match self.symbolic.perm() {
-                    Some(p) => p.arrays().0.get(index).copied().unwrap_or(index),
-                    None => index,
-                };
-                Err(FactorError::NotPositiveDefinite { column })
+                Err(FactorError::NotPositiveDefinite {
+                    column: self.from_perm[index],
+                })
             }
         }
     }
@@ -221,14 +266,13 @@ impl SparseSystem {
         let SymbolicCholeskyRaw::Supernodal(sym) = self.symbolic.raw() else {
             return Ok(());
         };
-        let fwd = self.symbolic.perm().map(|p| p.arrays().0.to_vec());
         let llt = faer::sparse::linalg::cholesky::supernodal::SupernodalLltRef::new(sym, &self.l_values);
         for s in 0..sym.n_supernodes() {
             let node = llt.supernode(s);
             let start = node.start();
             let val = node.val();
             for j in 0..val.ncols() {
-                let col = fwd.as_ref().map_or(start + j, |f| f[start + j]);
+                let col = self.from_perm[start + j];
                 let pivot = val[(j, j)] * val[(j, j)];
                 let a = self.work[self.diag[col]];
                 if pivot.is_nan() || pivot <= RELATIVE_PIVOT * a.abs() {
@@ -239,26 +283,47 @@ impl SparseSystem {
         Ok(())
     }
 
-    /// Solves with the last factorisation, overwriting `rhs` with the solution.
+    /// Solves with the last factorisation, overwriting `rhs` (caller numbering) with the solution.
     pub fn solve_in_place(&mut self, rhs: &mut [f64]) {
+        for (c, &v) in rhs.iter().enumerate() {
+            self.rhs[self.to_perm[c]] = v;
+        }
         let llt = faer::sparse::linalg::cholesky::LltRef::new(&self.symbolic, &self.l_values);
         let stack = MemStack::new(&mut self.buffer);
-        let m = MatMut::from_column_major_slice_mut(rhs, self.n, 1);
+        let m = MatMut::from_column_major_slice_mut(&mut self.rhs, self.n, 1);
         llt.solve_in_place_with_conj(Conj::No, m, Par::Seq, stack);
+        for (c, v) in rhs.iter_mut().enumerate() {
+            *v = self.rhs[self.to_perm[c]];
+        }
     }
 }
 
-/// AMD on the block graph, expanded to a scalar permutation `(forward, inverse)`.
-fn block_ordering(
-    block_starts: &[usize],
-    block_pairs: &[(usize, usize)],
-) -> Result<(Vec<usize>, Vec<usize>), FactorError> {
-    let nb = block_starts.len() - 1;
-    let n = block_starts[nb];
-    // block_pairs are sorted by (column, row); keep the strictly upper ones
+/// The pattern of the transpose (compressed columns in, compressed columns out; sorted rows).
+fn transpose_pattern(n: usize, col_ptr: &[usize], row_idx: &[usize]) -> (Vec<usize>, Vec<usize>) {
+    let mut ptr = vec![0usize; n + 1];
+    for &r in row_idx {
+        ptr[r + 1] += 1;
+    }
+    for k in 0..n {
+        ptr[k + 1] += ptr[k];
+    }
+    let mut next = ptr.clone();
+    let mut idx = vec![0usize; row_idx.len()];
+    for c in 0..n {
+        for &r in &row_idx[col_ptr[c]..col_ptr[c + 1]] {
+            idx[next[r]] = c;
+            next[r] += 1;
+        }
+    }
+    (ptr, idx)
+}
+
+/// AMD on the block graph given by its strictly upper pairs sorted by (column, row); returns
+/// the block order (position → block).
+fn block_amd(nb: usize, pairs: &[(usize, usize)]) -> Result<Vec<usize>, FactorError> {
     let mut col_ptr = vec![0usize; nb + 1];
-    let mut row_idx = Vec::with_capacity(block_pairs.len());
-    for &(r, c) in block_pairs.iter().filter(|(r, c)| r != c) {
+    let mut row_idx = Vec::with_capacity(pairs.len());
+    for &(r, c) in pairs {
         col_ptr[c + 1] += 1;
         row_idx.push(r);
     }
@@ -266,35 +331,41 @@ fn block_ordering(
         col_ptr[c + 1] += col_ptr[c];
     }
     let block_pattern = SymbolicSparseColMatRef::new_checked(nb, nb, &col_ptr, None, &row_idx);
-    let mut bfwd = vec![0usize; nb];
-    let mut binv = vec![0usize; nb];
+    let mut fwd = vec![0usize; nb];
+    let mut inv = vec![0usize; nb];
     let mut mem = MemBuffer::try_new(faer::sparse::linalg::amd::order_scratch::<usize>(
         nb,
         row_idx.len(),
     ))
     .map_err(|_| FactorError::OutOfMemory)?;
     faer::sparse::linalg::amd::order(
-        &mut bfwd,
-        &mut binv,
+        &mut fwd,
+        &mut inv,
         block_pattern,
         Default::default(),
         MemStack::new(&mut mem),
     )
     .map_err(|_| FactorError::OutOfMemory)?;
-    let mut fwd = Vec::with_capacity(n);
-    for &b in &bfwd {
-        fwd.extend(block_starts[b]..block_starts[b + 1]);
-    }
-    let mut inv = vec![0usize; n];
-    for (k, &c) in fwd.iter().enumerate() {
-        inv[c] = k;
-    }
-    Ok((fwd, inv))
+    Ok(fwd)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Dense `H` from the stored values (caller numbering).
+    fn dense(s: &SparseSystem) -> Vec<Vec<f64>> {
+        let n = s.dim();
+        let mut m = vec![vec![0.0; n]; n];
+        for r in 0..n {
+            for c in 0..n {
+                if let Some(k) = s.slot(r, c) {
+                    m[r][c] = s.values[k];
+                }
+            }
+        }
+        m
+    }
 
     #[test]
     fn solves_a_small_spd_system_and_reuses_the_symbolic_factorisation() {
@@ -306,10 +377,11 @@ mod tests {
             s.clear();
             let scale = 1.0 + round as f64;
             for k in 0..n {
-                let d = s.index(k, k).unwrap();
+                let d = s.slot(k, k).unwrap();
                 s.values[d] = 2.0 * scale;
                 if k + 1 < n {
-                    let o = s.index(k, k + 1).unwrap();
+                    let o = s.slot(k + 1, k).unwrap();
+                    assert_eq!(Some(o), s.slot(k, k + 1));
                     s.values[o] = -scale;
                 }
             }
@@ -330,31 +402,48 @@ mod tests {
                 assert!((b[i] - x_true[i]).abs() < 1e-12);
             }
         }
-        assert_eq!(s.index(0, 2), None);
         assert_eq!(s.slot(0, 2), None);
-        assert_eq!(s.slot(1, 0), s.index(0, 1));
     }
 
     #[test]
-    fn block_pattern_slots_agree_with_the_scalar_pattern() {
+    fn block_pattern_solves_like_a_dense_matrix() {
         // blocks of sizes 3, 1, 2: columns 0-2, 3, 4-5; couple (0,2) and (1,2)
-        let s = SparseSystem::from_blocks(&[0, 3, 4, 6], vec![(0, 2), (1, 2)]).unwrap();
+        let mut s = SparseSystem::from_blocks(&[0, 3, 4, 6], vec![(2, 0), (1, 2)]).unwrap();
         assert_eq!(s.dim(), 6);
-        for c in 0..6 {
-            for r in 0..=c {
-                assert_eq!(s.slot(r, c), s.index(r, c), "({r}, {c})");
+        assert!(s.slot(0, 3).is_none() && s.slot(4, 5).is_some() && s.slot(1, 4).is_some());
+        // an SPD matrix with that pattern: diagonally dominant
+        let coupled = |r: usize, c: usize| s.slot(r, c).is_some();
+        let mut h = vec![vec![0.0; 6]; 6];
+        for r in 0..6 {
+            for c in 0..6 {
+                if r != c && coupled(r, c) {
+                    h[r][c] = 0.1 * ((r * 7 + c * 7) % 5) as f64 - 0.2;
+                }
+            }
+            h[r][r] = 3.0 + r as f64;
+        }
+        for r in 0..6 {
+            for c in 0..=r {
+                if let Some(k) = s.slot(r, c) {
+                    s.values[k] = h[r][c];
+                }
             }
         }
-        assert!(s.slot(0, 3).is_none() && s.slot(4, 5).is_some() && s.slot(1, 4).is_some());
-        // 3·4/2 + 1 + 2·3/2 diagonal entries + 3·2 + 1·2 coupling entries
-        assert_eq!(s.nnz(), 6 + 1 + 3 + 6 + 2);
+        assert_eq!(dense(&s), h);
+        s.factorize(0.0, 0.0).unwrap();
+        let x: Vec<f64> = (0..6).map(|k| k as f64 - 2.5).collect();
+        let mut b: Vec<f64> = (0..6).map(|r| (0..6).map(|c| h[r][c] * x[c]).sum()).collect();
+        s.solve_in_place(&mut b);
+        for k in 0..6 {
+            assert!((b[k] - x[k]).abs() < 1e-12, "{k}: {} vs {}", b[k], x[k]);
+        }
     }
 
     #[test]
     fn reports_the_column_that_is_not_positive_definite() {
         let mut s = SparseSystem::new(3, vec![(0, 1)]).unwrap();
         for (r, c, v) in [(0, 0, 1.0), (1, 1, 1.0), (0, 1, 0.0)] {
-            let k = s.index(r, c).unwrap();
+            let k = s.slot(r, c).unwrap();
             s.values[k] = v;
         }
         // column 2 left at zero

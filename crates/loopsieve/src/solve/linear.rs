@@ -350,6 +350,7 @@ fn block_amd(nb: usize, pairs: &[(usize, usize)]) -> Result<Vec<usize>, FactorEr
 }
 
 #[cfg(test)]
+#[allow(clippy::needless_range_loop)] // dense reference loops read clearest with indices
 mod tests {
     use super::*;
 

@@ -16,6 +16,20 @@ use faer::sparse::linalg::cholesky::{
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
 use faer::{Conj, MatMut, Par, Side};
 
+/// How the entries of one block pair are stored (see [`SparseSystem::block_slots`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BlockSlots {
+    Diagonal {
+        start: usize,
+    },
+    OffDiagonal {
+        col_start: usize,
+        col_end: usize,
+        offset: usize,
+        transposed: bool,
+    },
+}
+
 /// Why a factorisation failed.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum FactorError {
@@ -207,6 +221,48 @@ impl SparseSystem {
         let rows = &self.col_rows[bc];
         let k = rows.binary_search_by_key(&br, |&(b, _)| b).ok()?;
         Some(self.col_ptr[c] + (self.block_starts[bc + 1] - c) + rows[k].1 + (r - self.block_starts[br]))
+    }
+
+    /// Slot addressing of the block pair whose first caller columns are `row` and `col`
+    /// (both first columns of their blocks); `None` when the blocks are not coupled.
+    pub fn block_slots(&self, row: usize, col: usize) -> Option<BlockSlots> {
+        let (pr, pc) = (self.to_perm[row], self.to_perm[col]);
+        let (br, bc) = (self.block_of[pr] as usize, self.block_of[pc] as usize);
+        if br == bc {
+            return Some(BlockSlots::Diagonal { start: pr });
+        }
+        let (lo_b, hi_b, transposed) = if br > bc { (bc, br, false) } else { (br, bc, true) };
+        let rows = &self.col_rows[lo_b];
+        let k = rows.binary_search_by_key(&hi_b, |&(b, _)| b).ok()?;
+        Some(BlockSlots::OffDiagonal {
+            col_start: self.block_starts[lo_b],
+            col_end: self.block_starts[lo_b + 1],
+            offset: rows[k].1,
+            transposed,
+        })
+    }
+
+    /// Value index of entry `(i, j)` of a block pair found by [`SparseSystem::block_slots`]
+    /// (for a diagonal block, either triangle).
+    #[inline]
+    pub fn block_slot(&self, b: &BlockSlots, i: usize, j: usize) -> usize {
+        match *b {
+            BlockSlots::Diagonal { start } => {
+                let (r, c) = if i >= j { (i, j) } else { (j, i) };
+                self.col_ptr[start + c] + (r - c)
+            }
+            BlockSlots::OffDiagonal {
+                col_start,
+                col_end,
+                offset,
+                transposed,
+            } => {
+                // stored entry: column col_start + jj of the lower block, row ii of the upper one
+                let (ii, jj) = if transposed { (j, i) } else { (i, j) };
+                let c = col_start + jj;
+                self.col_ptr[c] + (col_end - c) + offset + ii
+            }
+        }
     }
 
     pub fn clear(&mut self) {
@@ -431,6 +487,21 @@ mod tests {
             }
         }
         assert_eq!(dense(&s), h);
+        // block addressing agrees with entry addressing
+        for (r0, rn) in [(0, 3), (3, 1), (4, 2)] {
+            for (c0, cn) in [(0, 3), (3, 1), (4, 2)] {
+                match s.block_slots(r0, c0) {
+                    Some(b) => {
+                        for i in 0..rn {
+                            for j in 0..cn {
+                                assert_eq!(Some(s.block_slot(&b, i, j)), s.slot(r0 + i, c0 + j));
+                            }
+                        }
+                    }
+                    None => assert_eq!(s.slot(r0, c0), None),
+                }
+            }
+        }
         s.factorize(0.0, 0.0).unwrap();
         let x: Vec<f64> = (0..6).map(|k| k as f64 - 2.5).collect();
         let mut b: Vec<f64> = (0..6).map(|r| (0..6).map(|c| h[r][c] * x[c]).sum()).collect();

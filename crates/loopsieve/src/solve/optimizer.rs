@@ -1,6 +1,6 @@
 //! Gauss–Newton and Levenberg–Marquardt on the sparse normal equations.
 
-use super::linear::{FactorError, SparseSystem};
+use super::linear::{BlockSlots, FactorError, SparseSystem};
 use super::problem::{EdgeTerms, Layout, Problem, ScalarFactor};
 use crate::geometry::{Pose, Vector};
 use crate::{Error, Result};
@@ -150,42 +150,43 @@ const fn slots_per_edge(d: usize) -> usize {
     (2 * d + 1) * (2 * d + 2) / 2
 }
 
-/// Visits the local upper-triangle entries of an edge's `[x_from, x_to, s]` block in the
-/// order the scatter uses, as global `(row, col)` pairs (`None` when either is absent).
-fn for_each_edge_entry<const D: usize>(
-    cols: [Option<usize>; 3],
-    mut visit: impl FnMut(Option<(usize, usize)>),
-) {
-    let pair = |a: Option<usize>, i: usize, b: Option<usize>, j: usize| match (a, b) {
-        (Some(a), Some(b)) => {
-            let (r, c) = (a + i, b + j);
-            Some(if r <= c { (r, c) } else { (c, r) })
-        }
+/// Appends the value indices of an edge's local upper-triangle entries over
+/// `[x_from, x_to, s]` (first columns in `cols`), in the order [`Assembly::assemble`]
+/// scatters them: ff (upper), ft (full), tt (upper), fs, ts, ss.
+fn push_edge_slots<const D: usize>(sys: &SparseSystem, cols: [Option<usize>; 3], out: &mut Vec<u32>) {
+    let pair = |a: Option<usize>, b: Option<usize>| match (a, b) {
+        (Some(a), Some(b)) => sys.block_slots(a, b),
         _ => None,
     };
+    let emit =
+        |bs: &Option<BlockSlots>, i: usize, j: usize| bs.map_or(NONE, |b| sys.block_slot(&b, i, j) as u32);
     let [f, t, s] = cols;
+    let ff = pair(f, f);
     for a in 0..D {
         for b in a..D {
-            visit(pair(f, a, f, b));
+            out.push(emit(&ff, a, b));
         }
     }
+    let ft = pair(f, t);
     for a in 0..D {
         for b in 0..D {
-            visit(pair(f, a, t, b));
+            out.push(emit(&ft, a, b));
         }
     }
+    let tt = pair(t, t);
     for a in 0..D {
         for b in a..D {
-            visit(pair(t, a, t, b));
+            out.push(emit(&tt, a, b));
         }
     }
+    let (fs, ts) = (pair(f, s), pair(t, s));
     for a in 0..D {
-        visit(pair(f, a, s, 0));
+        out.push(emit(&fs, a, 0));
     }
     for a in 0..D {
-        visit(pair(t, a, s, 0));
+        out.push(emit(&ts, a, 0));
     }
-    visit(pair(s, 0, s, 0));
+    out.push(emit(&pair(s, s), 0, 0));
 }
 
 fn scalar_vars(f: &ScalarFactor) -> [usize; 2] {
@@ -252,7 +253,7 @@ impl Assembly {
         };
         let mut edge_slots = Vec::with_capacity(p.edges.len() * slots_per_edge(D));
         for cols in &edge_cols {
-            for_each_edge_entry::<D>(*cols, |rc| edge_slots.push(slot(rc)));
+            push_edge_slots::<D>(&system, *cols, &mut edge_slots);
         }
         let scalar_slots = p
             .scalar_factors
@@ -747,6 +748,85 @@ mod tests {
                 layout.describe(&p, col)
             );
         }
+    }
+
+    /// The scattered H equals a dense H accumulated directly from each edge's local terms.
+    fn check_assembled_hessian<P: Pose<D>, const D: usize>() {
+        let (g, _) = synthetic::<P, D>(25, 5);
+        let mut p = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
+        for k in (0..g.edges.len()).filter(|&k| !g.is_odometry(&g.edges[k])) {
+            let s = p.add_scalar(0.7, (0.0, 1.0));
+            p.edge_switch[k] = Some(s);
+            p.scalar_factors.push(ScalarFactor::Prior {
+                var: s,
+                mean: 1.0,
+                sigma: 0.3,
+            });
+        }
+        p.scalar_factors.push(ScalarFactor::Difference {
+            a: 0,
+            b: 2,
+            sigma: 0.5,
+        });
+        let layout = Layout::new(&p);
+        let mut asm = Assembly::new(&p, &layout).unwrap();
+        asm.assemble(&p);
+        let n = layout.dim;
+        let mut h = vec![vec![0.0; n]; n];
+        let mut add = |r: Option<usize>, c: Option<usize>, v: f64| {
+            if let (Some(r), Some(c)) = (r, c) {
+                h[r][c] += v;
+                if r != c {
+                    h[c][r] += v;
+                }
+            }
+        };
+        for k in 0..g.edges.len() {
+            let t = p.linearize_edge(k);
+            let [f, to, s] = asm.edge_cols[k];
+            let at = |o: Option<usize>, i: usize| o.map(|o| o + i);
+            for a in 0..D {
+                for b in 0..D {
+                    if a <= b {
+                        add(at(f, a), at(f, b), t.h_ff[(a, b)]);
+                        add(at(to, a), at(to, b), t.h_tt[(a, b)]);
+                    }
+                    add(at(f, a), at(to, b), t.h_ft[(a, b)]);
+                }
+            }
+            if let Some((hfs, hts, hss, _)) = t.switch {
+                for a in 0..D {
+                    add(at(f, a), s, hfs[a]);
+                    add(at(to, a), s, hts[a]);
+                }
+                add(s, s, hss);
+            }
+        }
+        for f in &p.scalar_factors {
+            let (_, jac, m) = p.linearize_scalar(f);
+            let col = |v: usize| Some(layout.scalar_offset[v]);
+            for x in 0..m {
+                for y in x..m {
+                    add(col(jac[x].0), col(jac[y].0), jac[x].1 * jac[y].1);
+                }
+            }
+        }
+        for r in 0..n {
+            for c in 0..n {
+                let stored = asm.system.slot(r, c).map_or(0.0, |k| asm.system.values[k]);
+                assert!(
+                    (stored - h[r][c]).abs() <= 1e-9 * (1.0 + h[r][c].abs()),
+                    "H[{r}][{c}]: {stored} vs {}",
+                    h[r][c]
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn assembled_hessian_matches_dense_accumulation() {
+        check_assembled_hessian::<SE2, 3>();
+        check_assembled_hessian::<SE3, 6>();
     }
 
     #[test]

@@ -642,6 +642,7 @@ pub fn optimize<P: Pose<D>, const D: usize>(
 }
 
 #[cfg(test)]
+#[allow(clippy::needless_range_loop)] // dense reference loops read clearest with indices
 mod tests {
     use super::*;
     use crate::geometry::testutil::Rng;

@@ -7,9 +7,11 @@ initial guess (the file's vertices, or composed odometry for edges-only files), 
 Wall time is the median over repeats of the optimiser call alone (GTSAM: optimizer construction
 and optimize(); loopsieve: optimize(), which includes building its problem and the symbolic
 factorisation). Peak memory is measured in a fresh child process per solver as the growth of the
-resident set during the solve (ru_maxrss after minus RSS before). A GTSAM run "fails" when its final
-cost under our cost is more than 1e-6 (relative) above ours; ratios are taken against GTSAM's faster
-optimiser among those that did not fail.
+resident set during the solve (ru_maxrss after minus RSS before), after a warm-up solve of a small
+graph so that lazy initialisation is not counted. A GTSAM run "fails" when its solution is more than
+1e-4 of the trajectory's extent away from ours (the tolerance of tests/test_gtsam_parity.py, which
+covers the small difference of the two error conventions) or GTSAM raised; ratios are taken against
+GTSAM's faster optimiser among those that did not fail.
 """
 
 from __future__ import annotations
@@ -26,6 +28,8 @@ import time
 
 HERE = pathlib.Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
+
+import numpy as np  # noqa: E402
 
 import gtsam_peer  # noqa: E402
 import loopsieve  # noqa: E402
@@ -59,6 +63,12 @@ def _rss_bytes() -> int:
 
 def child(name: str, solver: str) -> None:
     """Runs one solve and prints {"peak_mb": ...}: growth of the resident set during the solve."""
+    warm = loopsieve.read("smallgrid3d" if loopsieve.read(name).dim == 3 else "ring")
+    if solver == "ours":
+        loopsieve.optimize(warm)
+    else:
+        fg, values = gtsam_peer.build(warm)
+        gtsam_peer.optimize_built(fg, values, solver, 10)
     g = loopsieve.read(name)
     if solver == "ours":
         before = _rss_bytes()
@@ -114,11 +124,13 @@ def bench(name: str) -> dict:
         result, iterations, note = out
         poses = gtsam_peer.poses_of(result, g)
         cost = g.with_poses(poses).cost()
-        failed = cost > res.cost * (1 + 1e-6) + 1e-9
+        deviation = float(np.abs(poses[:, : g.dim] - res.graph.positions).max() / res.graph.extent)
+        failed = iterations < 0 or deviation > 1e-4
         row[f"gtsam_{alg}"] = {
             "s": statistics.median(times),
             "iterations": iterations,
             "our_cost_at_result": cost,
+            "deviation": deviation,
             "failed": failed,
             "note": note,
             "peak_mb": peak_memory(name, alg),
@@ -181,10 +193,12 @@ def main(argv: list[str]) -> None:
             f"{platform.python_version()}, gtsam {getattr(gtsam, '__version__', '?')}, loopsieve "
             f"{loopsieve.__version__}; {time.strftime('%Y-%m-%d')}.\n\n"
             "Same initial guess for both (the file's vertices; composed odometry for csail). "
-            "Wall time: median "
-            "of 3–7 repeats of the optimiser call. A GTSAM run marked FAIL ends with a cost (ours, at its "
-            "solution) more than 1e-6 above ours. Peak MB: growth of the resident set during the solve, in a "
-            "fresh process. loopsieve runs single-threaded.\n\n" + text + f"\n{MARK_END}"
+            "Wall time: median of 3–7 repeats of the optimiser call. A GTSAM run marked FAIL raised, "
+            "or ended more than 1e-4 of the trajectory's extent away from our optimum (a different "
+            "local minimum, or none). Peak MB: growth of the resident set during the solve, in a "
+            "fresh process. loopsieve runs single-threaded; so does pip's GTSAM (built without TBB).\n\n"
+            + text
+            + f"\n{MARK_END}"
         )
         path = HERE / "RESULTS.md"
         old = path.read_text() if path.exists() else "# Benchmark results\n"

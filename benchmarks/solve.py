@@ -7,7 +7,8 @@ initial guess (the file's vertices, or composed odometry for edges-only files), 
 Wall time is the median over repeats of the optimiser call alone (GTSAM: optimizer construction
 and optimize(); loopsieve: optimize(), which includes building its problem and the symbolic
 factorisation). Peak memory is measured in a fresh child process per solver as the growth of the
-resident set during the solve (ru_maxrss after minus RSS before), after a warm-up solve of a small
+resident set during the solve (the peak VmHWM, reset just before the solve, minus the resident set
+then), after a warm-up solve of a small
 graph so that lazy initialisation is not counted. A GTSAM run "fails" when its solution is more than
 1e-4 of the trajectory's extent away from ours (the tolerance of tests/test_gtsam_parity.py, which
 covers the small difference of the two error conventions) or GTSAM raised; ratios are taken against
@@ -20,7 +21,6 @@ import json
 import os
 import pathlib
 import platform
-import resource
 import statistics
 import subprocess
 import sys
@@ -56,9 +56,19 @@ def repeats_for(graph) -> int:
     return 7 if size < 10_000 else 5 if size < 40_000 else 3
 
 
-def _rss_bytes() -> int:
-    with open("/proc/self/statm") as fh:
-        return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+def _status_kb(field: str) -> int:
+    with open("/proc/self/status") as fh:
+        for line in fh:
+            if line.startswith(field + ":"):
+                return int(line.split()[1])
+    raise RuntimeError(f"no {field} in /proc/self/status")
+
+
+def _reset_peak() -> int:
+    """Resets the peak resident set (Linux: writing 5 to clear_refs) and returns the current one, KiB."""
+    with open("/proc/self/clear_refs", "w") as fh:
+        fh.write("5")
+    return _status_kb("VmRSS")
 
 
 def child(name: str, solver: str) -> None:
@@ -71,14 +81,14 @@ def child(name: str, solver: str) -> None:
         gtsam_peer.optimize_built(fg, values, solver, 10)
     g = loopsieve.read(name)
     if solver == "ours":
-        before = _rss_bytes()
+        before = _reset_peak()
         loopsieve.optimize(g, max_iterations=MAX_ITERATIONS)
     else:
         fg, values = gtsam_peer.build(g)
-        before = _rss_bytes()
+        before = _reset_peak()
         gtsam_peer.optimize_built(fg, values, solver, MAX_ITERATIONS)
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-    print(json.dumps({"peak_mb": max(0, peak - before) / 2**20}))
+    peak = _status_kb("VmHWM")
+    print(json.dumps({"peak_mb": max(0, peak - before) / 1024}))
 
 
 def peak_memory(name: str, solver: str) -> float:

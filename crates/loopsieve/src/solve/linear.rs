@@ -20,14 +20,39 @@ use faer::{Conj, MatMut, Par, Side};
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum BlockSlots {
     Diagonal {
-        start: usize,
+        start: u32,
     },
     OffDiagonal {
-        col_start: usize,
-        col_end: usize,
-        offset: usize,
+        col_start: u32,
+        col_end: u32,
+        offset: u32,
         transposed: bool,
     },
+}
+
+impl BlockSlots {
+    /// Value index of entry `(i, j)` of the block pair (for a diagonal block, either
+    /// triangle); `col_ptr` is the system's (see [`SparseSystem::values_mut`]).
+    #[inline]
+    pub fn index(&self, col_ptr: &[u32], i: usize, j: usize) -> usize {
+        match *self {
+            BlockSlots::Diagonal { start } => {
+                let (r, c) = if i >= j { (i, j) } else { (j, i) };
+                col_ptr[start as usize + c] as usize + (r - c)
+            }
+            BlockSlots::OffDiagonal {
+                col_start,
+                col_end,
+                offset,
+                transposed,
+            } => {
+                // stored entry: column col_start + jj of the lower block, row ii of the upper one
+                let (ii, jj) = if transposed { (j, i) } else { (i, j) };
+                let c = col_start as usize + jj;
+                col_ptr[c] as usize + (col_end as usize - c) + offset as usize + ii
+            }
+        }
+    }
 }
 
 /// Why a factorisation failed.
@@ -43,13 +68,14 @@ pub enum FactorError {
 pub struct SparseSystem {
     n: usize,
     /// Lower triangle of the permuted matrix, compressed columns.
-    col_ptr: Vec<usize>,
-    row_idx: Vec<usize>,
+    col_ptr: Vec<u32>,
+    row_idx: Vec<u32>,
     /// Values of the stored entries (address them with [`SparseSystem::slot`]).
     pub values: Vec<f64>,
     /// Index into `values` of each diagonal entry, by caller column.
     diag: Vec<usize>,
-    work: Vec<f64>,
+    /// The undamped diagonal while a damped matrix is factorised.
+    saved_diag: Vec<f64>,
     /// Caller column → permuted column, and back.
     to_perm: Vec<usize>,
     from_perm: Vec<usize>,
@@ -60,7 +86,7 @@ pub struct SparseSystem {
     block_of: Vec<u32>,
     col_rows: Vec<Vec<(usize, usize)>>,
     rhs: Vec<f64>,
-    symbolic: SymbolicCholesky<usize>,
+    symbolic: SymbolicCholesky<u32>,
     l_values: Vec<f64>,
     buffer: MemBuffer,
 }
@@ -151,9 +177,15 @@ impl SparseSystem {
             }
         }
         let nnz = row_idx.len();
+        if nnz >= u32::MAX as usize {
+            return Err(FactorError::OutOfMemory);
+        }
         let diag = (0..n).map(|c| col_ptr[to_perm[c]]).collect();
         // faer's symbolic analysis with the identity ordering reads the upper triangle
         let (up_ptr, up_idx) = transpose_pattern(n, &col_ptr, &row_idx);
+        let narrow = |v: Vec<usize>| -> Vec<u32> { v.into_iter().map(|x| x as u32).collect() };
+        let (up_ptr, up_idx) = (narrow(up_ptr), narrow(up_idx));
+        let (col_ptr, row_idx) = (narrow(col_ptr), narrow(row_idx));
         let pattern = SymbolicSparseColMatRef::new_checked(n, n, &up_ptr, None, &up_idx);
         // Measured on the bundled graphs: faer's automatic choice picks the simplicial
         // factorisation for most 2D and some 3D graphs, which is 1.4–4× slower here than the
@@ -181,7 +213,7 @@ impl SparseSystem {
             col_ptr,
             row_idx,
             values: vec![0.0; nnz],
-            work: vec![0.0; nnz],
+            saved_diag: vec![0.0; n],
             diag,
             to_perm,
             from_perm,
@@ -215,12 +247,13 @@ impl SparseSystem {
         let (a, b) = (self.to_perm[row], self.to_perm[col]);
         let (r, c) = if a >= b { (a, b) } else { (b, a) };
         let (br, bc) = (self.block_of[r] as usize, self.block_of[c] as usize);
+        let base = self.col_ptr[c] as usize;
         if br == bc {
-            return Some(self.col_ptr[c] + (r - c));
+            return Some(base + (r - c));
         }
         let rows = &self.col_rows[bc];
         let k = rows.binary_search_by_key(&br, |&(b, _)| b).ok()?;
-        Some(self.col_ptr[c] + (self.block_starts[bc + 1] - c) + rows[k].1 + (r - self.block_starts[br]))
+        Some(base + (self.block_starts[bc + 1] - c) + rows[k].1 + (r - self.block_starts[br]))
     }
 
     /// Slot addressing of the block pair whose first caller columns are `row` and `col`
@@ -229,40 +262,28 @@ impl SparseSystem {
         let (pr, pc) = (self.to_perm[row], self.to_perm[col]);
         let (br, bc) = (self.block_of[pr] as usize, self.block_of[pc] as usize);
         if br == bc {
-            return Some(BlockSlots::Diagonal { start: pr });
+            return Some(BlockSlots::Diagonal { start: pr as u32 });
         }
         let (lo_b, hi_b, transposed) = if br > bc { (bc, br, false) } else { (br, bc, true) };
         let rows = &self.col_rows[lo_b];
         let k = rows.binary_search_by_key(&hi_b, |&(b, _)| b).ok()?;
         Some(BlockSlots::OffDiagonal {
-            col_start: self.block_starts[lo_b],
-            col_end: self.block_starts[lo_b + 1],
-            offset: rows[k].1,
+            col_start: self.block_starts[lo_b] as u32,
+            col_end: self.block_starts[lo_b + 1] as u32,
+            offset: rows[k].1 as u32,
             transposed,
         })
     }
 
-    /// Value index of entry `(i, j)` of a block pair found by [`SparseSystem::block_slots`]
-    /// (for a diagonal block, either triangle).
+    /// Value index of entry `(i, j)` of a block pair found by [`SparseSystem::block_slots`].
     #[inline]
     pub fn block_slot(&self, b: &BlockSlots, i: usize, j: usize) -> usize {
-        match *b {
-            BlockSlots::Diagonal { start } => {
-                let (r, c) = if i >= j { (i, j) } else { (j, i) };
-                self.col_ptr[start + c] + (r - c)
-            }
-            BlockSlots::OffDiagonal {
-                col_start,
-                col_end,
-                offset,
-                transposed,
-            } => {
-                // stored entry: column col_start + jj of the lower block, row ii of the upper one
-                let (ii, jj) = if transposed { (j, i) } else { (i, j) };
-                let c = col_start + jj;
-                self.col_ptr[c] + (col_end - c) + offset + ii
-            }
-        }
+        b.index(&self.col_ptr, i, j)
+    }
+
+    /// The column pointers (for [`BlockSlots::index`]) and the values, borrowed together.
+    pub fn values_mut(&mut self) -> (&[u32], &mut [f64]) {
+        (&self.col_ptr, &mut self.values)
     }
 
     pub fn clear(&mut self) {
@@ -277,15 +298,17 @@ impl SparseSystem {
     /// Factorises `H + λ·D` with `D = diag(max(H_kk, floor))` (Marquardt's scaling; λ = 0
     /// is plain Gauss–Newton). Call [`SparseSystem::solve_in_place`] next.
     pub fn factorize(&mut self, lambda: f64, floor: f64) -> Result<(), FactorError> {
-        self.work.copy_from_slice(&self.values);
+        // damping goes onto the diagonal in place and comes off again afterwards (restored
+        // from a saved copy, so the undamped values come back bit for bit)
         if lambda > 0.0 {
-            for &d in &self.diag {
-                self.work[d] += lambda * self.values[d].max(floor);
+            for (k, &d) in self.diag.iter().enumerate() {
+                self.saved_diag[k] = self.values[d];
+                self.values[d] += lambda * self.values[d].max(floor);
             }
         }
         let a = SparseColMatRef::new(
             SymbolicSparseColMatRef::new_checked(self.n, self.n, &self.col_ptr, None, &self.row_idx),
-            &self.work,
+            &self.values,
         );
         let stack = MemStack::new(&mut self.buffer);
         let res = self.symbolic.factorize_numeric_llt(
@@ -297,7 +320,7 @@ impl SparseSystem {
             stack,
             Default::default(),
         );
-        match res {
+        let out = match res {
             Ok(_) => self.check_pivots(),
             Err(LltError::NonPositivePivot { index }) => {
                 // faer's simplicial factorisation reports the pivot 1-based, the supernodal
@@ -311,7 +334,13 @@ impl SparseSystem {
                     column: self.from_perm[index],
                 })
             }
+        };
+        if lambda > 0.0 {
+            for (k, &d) in self.diag.iter().enumerate() {
+                self.values[d] = self.saved_diag[k];
+            }
         }
+        out
     }
 
     /// Rejects a factorisation whose pivots collapsed to rounding noise: a pivot `L_jj²`
@@ -330,7 +359,7 @@ impl SparseSystem {
             for j in 0..val.ncols() {
                 let col = self.from_perm[start + j];
                 let pivot = val[(j, j)] * val[(j, j)];
-                let a = self.work[self.diag[col]];
+                let a = self.values[self.diag[col]];
                 if pivot.is_nan() || pivot <= RELATIVE_PIVOT * a.abs() {
                     return Err(FactorError::NotPositiveDefinite { column: col });
                 }

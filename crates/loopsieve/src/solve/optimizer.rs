@@ -138,55 +138,30 @@ impl<P: Pose<D>, const D: usize> Observer<P, D> for Silent {}
 struct Assembly {
     system: SparseSystem,
     gradient: Vec<f64>,
-    /// Per edge, `SLOTS(D)` value indices in a fixed block order (u32::MAX: not assembled).
-    edge_slots: Vec<u32>,
+    /// Per edge, where its blocks live: ff, ft, tt, fs, ts, ss (`None`: not assembled).
+    edge_blocks: Vec<[Option<BlockSlots>; 6]>,
     edge_cols: Vec<[Option<usize>; 3]>,
     scalar_slots: Vec<[u32; 3]>,
 }
 
 const NONE: u32 = u32::MAX;
 
-const fn slots_per_edge(d: usize) -> usize {
-    (2 * d + 1) * (2 * d + 2) / 2
-}
-
-/// Appends the value indices of an edge's local upper-triangle entries over
-/// `[x_from, x_to, s]` (first columns in `cols`), in the order [`Assembly::assemble`]
-/// scatters them: ff (upper), ft (full), tt (upper), fs, ts, ss.
-fn push_edge_slots<const D: usize>(sys: &SparseSystem, cols: [Option<usize>; 3], out: &mut Vec<u32>) {
+/// Where the blocks of an edge over `[x_from, x_to, s]` (first columns in `cols`) live:
+/// ff, ft, tt, fs, ts, ss.
+fn edge_blocks(sys: &SparseSystem, cols: [Option<usize>; 3]) -> [Option<BlockSlots>; 6] {
     let pair = |a: Option<usize>, b: Option<usize>| match (a, b) {
         (Some(a), Some(b)) => sys.block_slots(a, b),
         _ => None,
     };
-    let emit =
-        |bs: &Option<BlockSlots>, i: usize, j: usize| bs.map_or(NONE, |b| sys.block_slot(&b, i, j) as u32);
     let [f, t, s] = cols;
-    let ff = pair(f, f);
-    for a in 0..D {
-        for b in a..D {
-            out.push(emit(&ff, a, b));
-        }
-    }
-    let ft = pair(f, t);
-    for a in 0..D {
-        for b in 0..D {
-            out.push(emit(&ft, a, b));
-        }
-    }
-    let tt = pair(t, t);
-    for a in 0..D {
-        for b in a..D {
-            out.push(emit(&tt, a, b));
-        }
-    }
-    let (fs, ts) = (pair(f, s), pair(t, s));
-    for a in 0..D {
-        out.push(emit(&fs, a, 0));
-    }
-    for a in 0..D {
-        out.push(emit(&ts, a, 0));
-    }
-    out.push(emit(&pair(s, s), 0, 0));
+    [
+        pair(f, f),
+        pair(f, t),
+        pair(t, t),
+        pair(f, s),
+        pair(t, s),
+        pair(s, s),
+    ]
 }
 
 fn scalar_vars(f: &ScalarFactor) -> [usize; 2] {
@@ -251,10 +226,7 @@ impl Assembly {
             Some((r, c)) => system.slot(r, c).map_or(NONE, |k| k as u32),
             None => NONE,
         };
-        let mut edge_slots = Vec::with_capacity(p.edges.len() * slots_per_edge(D));
-        for cols in &edge_cols {
-            push_edge_slots::<D>(&system, *cols, &mut edge_slots);
-        }
+        let edge_blocks = edge_cols.iter().map(|cols| edge_blocks(&system, *cols)).collect();
         let scalar_slots = p
             .scalar_factors
             .iter()
@@ -270,7 +242,7 @@ impl Assembly {
         Ok(Assembly {
             gradient: vec![0.0; layout.dim],
             system,
-            edge_slots,
+            edge_blocks,
             edge_cols,
             scalar_slots,
         })
@@ -281,49 +253,52 @@ impl Assembly {
         self.system.clear();
         self.gradient.iter_mut().for_each(|g| *g = 0.0);
         let scalar_base = self.system.dim() - p.scalars.len();
-        let values = &mut self.system.values;
+        let (col_ptr, values) = self.system.values_mut();
         let grad = &mut self.gradient;
         let mut cost = 0.0;
-        let per = slots_per_edge(D);
         for k in 0..p.edges.len() {
             if p.weights[k] == 0.0 {
                 continue;
             }
             let t: EdgeTerms<D> = p.linearize_edge(k);
             cost += t.cost;
-            let slots = &self.edge_slots[k * per..(k + 1) * per];
-            let mut c = 0;
-            let mut add = |v: f64| {
-                let s = slots[c];
-                if s != NONE {
-                    values[s as usize] += v;
-                }
-                c += 1;
-            };
-            for a in 0..D {
-                for b in a..D {
-                    add(t.h_ff[(a, b)]);
+            let [ff, ft, tt, fs, ts, ss] = &self.edge_blocks[k];
+            if let Some(b) = ff {
+                for a in 0..D {
+                    for c in a..D {
+                        values[b.index(col_ptr, a, c)] += t.h_ff[(a, c)];
+                    }
                 }
             }
-            for a in 0..D {
-                for b in 0..D {
-                    add(t.h_ft[(a, b)]);
+            if let Some(b) = ft {
+                for a in 0..D {
+                    for c in 0..D {
+                        values[b.index(col_ptr, a, c)] += t.h_ft[(a, c)];
+                    }
                 }
             }
-            for a in 0..D {
-                for b in a..D {
-                    add(t.h_tt[(a, b)]);
+            if let Some(b) = tt {
+                for a in 0..D {
+                    for c in a..D {
+                        values[b.index(col_ptr, a, c)] += t.h_tt[(a, c)];
+                    }
                 }
             }
             let [f, to, s] = self.edge_cols[k];
             if let Some((hfs, hts, hss, gs)) = t.switch {
-                for a in 0..D {
-                    add(hfs[a]);
+                if let Some(b) = fs {
+                    for a in 0..D {
+                        values[b.index(col_ptr, a, 0)] += hfs[a];
+                    }
                 }
-                for a in 0..D {
-                    add(hts[a]);
+                if let Some(b) = ts {
+                    for a in 0..D {
+                        values[b.index(col_ptr, a, 0)] += hts[a];
+                    }
                 }
-                add(hss);
+                if let Some(b) = ss {
+                    values[b.index(col_ptr, 0, 0)] += hss;
+                }
                 if let Some(s) = s {
                     grad[s] += gs;
                 }

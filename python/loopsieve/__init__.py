@@ -4,24 +4,47 @@
 >>> g = loopsieve.read("manhattan")          # a bundled dataset, or any g2o / TORO file
 >>> r = loopsieve.optimize(g, method="l2")
 >>> r.graph.write("manhattan_opt.g2o")
+
+Outlier injection and evaluation (docs/evaluation.md):
+
+>>> bad, labels = loopsieve.inject(g, scheme="mixed", outliers="30%", seed=1)
+>>> r = loopsieve.optimize(bad)
+>>> loopsieve.evaluate(r, loopsieve.truth("manhattan"), labels)["acceptance"]["accepted_outliers"]
+1.0
 """
 
 from . import datasets
 from ._core import GraphError, LoopsieveError, ParameterError, ParseError, SolverError, __version__
 from .graph import PoseGraph, read
+from .inject import Labels, LabelsError, clean, inject, write_injected
+from .metrics import acceptance, ate, ate_umeyama, evaluate, rpe
 from .optimize import Result, methods, optimize
+from .truth import Truth, load_trajectory, truth
 
 __all__ = [
     "GraphError",
+    "Labels",
+    "LabelsError",
     "LoopsieveError",
     "ParameterError",
     "ParseError",
     "PoseGraph",
     "Result",
     "SolverError",
+    "Truth",
     "__version__",
+    "acceptance",
+    "ate",
+    "ate_umeyama",
+    "clean",
     "datasets",
+    "evaluate",
+    "inject",
+    "load_trajectory",
     "methods",
     "optimize",
     "read",
+    "rpe",
+    "truth",
+    "write_injected",
 ]

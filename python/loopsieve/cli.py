@@ -15,7 +15,11 @@ from rich.table import Table
 
 from . import _core, datasets
 from .graph import format_for, read
+from .inject import Labels, LabelsError, clean, inject, labels_path_for, write_injected
+from .metrics import evaluate
 from .optimize import methods, optimize, parse_param
+from .truth import GPS_TOLERANCE, truth
+from .truth import SOURCES as TRUTH_SOURCES
 
 app = typer.Typer(
     help="Robust pose-graph optimization: optimise SLAM pose graphs and judge their loop closures.",
@@ -103,12 +107,30 @@ def optimize_cmd(
     skip_unknown: bool = typer.Option(False, help="skip lines with unknown tags (with a warning)"),
     repair_information: bool = typer.Option(False, help=REPAIR_HELP),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress display"),
+    labels_path: Optional[pathlib.Path] = typer.Option(
+        None,
+        "--labels",
+        help="labels of an injected graph (OUT.labels.json): print acceptance metrics, and the ATE "
+        "against the truth of the labels' input graph",
+    ),
+    truth_arg: Optional[str] = typer.Option(
+        None, "--truth", help="with --labels: the ATE against this truth (trajectory file or dataset name)"
+    ),
 ) -> None:
     """Optimise a pose graph from its initial guess."""
     for p in (output, json_path, tum):
         if p is not None:
             _guard_output(p, force, (source,))
+    if truth_arg is not None and labels_path is None:
+        _fail("--truth needs --labels (or use `loopsieve evaluate`)")
     g = _read(source, skip_unknown, repair_information)
+    labels = None
+    if labels_path is not None:
+        labels = _read_labels(labels_path)
+        try:
+            labels.check(g)
+        except LabelsError as e:
+            _fail(str(e))
     try:
         params = dict(parse_param(method, p) for p in param)
         if solver is not None:
@@ -138,8 +160,25 @@ def optimize_cmd(
         _fail(str(e))
     if output is not None:
         r.graph.write(output, format_for(output), overwrite=True)
+    evaluation = None
+    if labels is not None:
+        truth_obj = truth_arg
+        if truth_arg is None:  # the truth of the labels' input graph, when it can be found
+            try:
+                truth_obj = labels.input_graph()
+            except LabelsError as e:
+                _warn(f"{e}; no trajectory metrics (pass --truth)")
+                truth_obj = None
+            else:
+                truth_obj = truth(truth_obj)
+        evaluation = _evaluate(r, truth_obj, labels, None, None, truth_from_labels=False)
     if json_path is not None:
-        r.write_json(json_path, overwrite=True)
+        if evaluation is None:
+            r.write_json(json_path, overwrite=True)
+        else:
+            report = r.to_dict()
+            report["evaluation"] = evaluation
+            json_path.write_text(json.dumps(report, indent=2) + "\n")
     if tum is not None:
         r.graph.to_tum(tum, overwrite=True)
     d = r.to_dict()
@@ -155,11 +194,234 @@ def optimize_cmd(
         "loop closures accepted",
         highlight=False,
     )
+    if evaluation is not None:
+        _print_evaluation(evaluation)
     for what, p in (("graph", output), ("report", json_path), ("trajectory", tum)):
         if p is not None:
             console.print(f"wrote {what}: {p}", highlight=False, markup=False)
     if not r.converged:
         _warn(f"did not converge: {r.termination}")
+
+
+# ---------------------------------------------------------------------------------------------- evaluation
+def _read_labels(path: pathlib.Path) -> Labels:
+    try:
+        return Labels.read(path)
+    except FileNotFoundError:
+        _fail(f"labels file {path} not found")
+    except LabelsError as e:
+        _fail(str(e))
+    raise AssertionError  # pragma: no cover
+
+
+def _evaluate(result, truth_arg, labels, verdicts, gps_tolerance, truth_from_labels=True) -> dict:
+    try:
+        return evaluate(
+            result,
+            truth_arg,
+            labels,
+            verdicts,
+            gps_tolerance=gps_tolerance,
+            truth_from_labels=truth_from_labels,
+        )
+    except (FileNotFoundError, KeyError, ValueError, _core.LoopsieveError) as e:
+        _fail(str(e).strip("'\""))
+    raise AssertionError  # pragma: no cover
+
+
+def _fmt(v) -> str:
+    return f"{v:.6g}" if isinstance(v, float) else str(v)
+
+
+def _print_evaluation(ev: dict) -> None:
+    tr, acc = ev.get("trajectory"), ev.get("acceptance")
+    if tr is not None:
+        t = ev["truth"]
+        console.print(
+            f"trajectory vs {escape(t['kind'])} truth ({escape(t['description'])}), "
+            f"{tr['poses']}/{tr['poses_total']} poses:",
+            highlight=False,
+        )
+        console.print(
+            f"  ATE (paper) {tr['ate']:.6g} m  (rmse {tr['ate_rmse']:.6g} m, rotation rmse "
+            f"{tr['ate_rotation_rmse_deg']:.4g}°)",
+            highlight=False,
+        )
+        console.print(
+            f"  APE (Umeyama) rmse {tr['ape_rmse']:.6g} m, mean {tr['ape_mean']:.6g} m; "
+            f"RPE rmse {tr['rpe_translation_rmse']:.6g} m, {tr['rpe_rotation_rmse_deg']:.4g}°",
+            highlight=False,
+        )
+    if acc is not None and "n_out" in acc:
+        console.print(
+            f"loop closures: {acc['n_in']} inliers, {acc['n_out']} outliers; "
+            f"accepted outliers {acc['accepted_outliers']:.4g} "
+            f"({acc['accepted_outliers_count']}/{acc['n_out']}), "
+            f"rejected inliers {acc['rejected_inliers']:.4g} ({acc['rejected_inliers_count']}/{acc['n_in']})",
+            highlight=False,
+        )
+        console.print(
+            f"  precision {acc['precision']:.4g}, recall {acc['recall']:.4g}, F1 {acc['f1']:.4g}",
+            highlight=False,
+        )
+    elif acc is not None:
+        console.print(
+            f"loop closures accepted: {acc['accepted']}/{acc['loop_closures']} (no labels)", highlight=False
+        )
+
+
+@app.command("clean")
+def clean_cmd(
+    source: str = typer.Argument(..., help="a g2o/TORO file or a bundled dataset name"),
+    output: pathlib.Path = typer.Option(..., "-o", "--output", help="write the cleaned graph here"),
+    directed: bool = typer.Option(
+        False, help="only identical (from, to) are repeats (default: j→i repeats i→j too)"
+    ),
+    force: bool = typer.Option(False, "--force", help="overwrite an existing output"),
+) -> None:
+    """Remove edges that repeat a pose pair (keep the first), the protocol's preprocessing."""
+    _guard_output(output, force, (source,))
+    g = _read(source, False)
+    c, removed = clean(g, directed=directed)
+    c.write(output, overwrite=True)
+    console.print(
+        f"removed {removed} duplicate edge(s) of {g.num_edges}: {c.num_edges} edges, "
+        f"{c.num_loop_closures} loop closures",
+        highlight=False,
+    )
+    console.print(f"wrote {output}", highlight=False, markup=False)
+
+
+def _information_arg(text: str):
+    low = text.strip().lower()
+    if low in ("mean", "first"):
+        return low
+    try:
+        return [float(v) for v in text.replace(",", " ").split()]
+    except ValueError:
+        _fail(f"--information must be mean, first or the matrix values (upper triangle), got {text!r}")
+    raise AssertionError  # pragma: no cover
+
+
+@app.command("inject")
+def inject_cmd(
+    source: str = typer.Argument(..., help="a g2o/TORO file or a bundled dataset name"),
+    output: pathlib.Path = typer.Option(..., "-o", "--output", help="the graph with outliers (g2o)"),
+    scheme: str = typer.Option("mixed", help="random, local, group or mixed"),
+    outliers: Optional[str] = typer.Option(
+        None, help="share of outliers among all loop closures after injection: 30% (default), 30 or 0.3"
+    ),
+    count: Optional[int] = typer.Option(None, help="number of outliers (instead of --outliers)"),
+    seed: Optional[int] = typer.Option(
+        None, help="random seed (default: a fresh one, recorded in the labels)"
+    ),
+    group_size: int = typer.Option(8, help="group: edges per group"),
+    max_range: int = typer.Option(8, help="mixed: max_range of Algorithm 1"),
+    local_window: int = typer.Option(
+        20, help="local: second endpoint at most this many poses after the first"
+    ),
+    sigma_xy: float = typer.Option(3.0, help="std of each measured translation component (m)"),
+    sigma_theta_deg: float = typer.Option(10.0, help="std of the measured rotation angle(s) (degrees)"),
+    information: str = typer.Option(
+        "mean", help="mean or first (of the loop closures' information), or the upper-triangle values"
+    ),
+    random_direction: bool = typer.Option(False, help="write each incident j→i with probability 1/2"),
+    shared_measurement: bool = typer.Option(False, help="mixed: one measurement per incident"),
+    exact_count: bool = typer.Option(
+        False, help="mixed: exactly n outliers (default: the authors' overshoot)"
+    ),
+    clean_input: bool = typer.Option(True, "--clean/--no-clean", help="remove duplicate pose pairs first"),
+    force: bool = typer.Option(False, "--force", help="overwrite existing outputs"),
+) -> None:
+    """Inject labelled outlier loop closures; writes OUT and OUT.labels.json (docs/evaluation.md)."""
+    lpath = labels_path_for(output)
+    for p in (output, lpath):
+        _guard_output(p, force, (source,))
+    if outliers is not None and count is not None:
+        _fail("give --outliers or --count, not both")
+    g = _read(source, False)
+    try:
+        bad, labels = inject(
+            g,
+            scheme,
+            "30%" if outliers is None else outliers,
+            count=count,
+            seed=seed,
+            group_size=group_size,
+            max_range=max_range,
+            local_window=local_window,
+            sigma_xy=sigma_xy,
+            sigma_theta_deg=sigma_theta_deg,
+            information=_information_arg(information),
+            random_direction=random_direction,
+            shared_measurement=shared_measurement,
+            exact_count=exact_count,
+            clean_input=clean_input,
+        )
+        write_injected(bad, labels, output, overwrite=True)
+    except (_core.LoopsieveError, FileExistsError) as e:
+        _fail(str(e))
+    share = 100.0 * labels.n_out / (labels.n_in + labels.n_out) if labels.n_in + labels.n_out else 0.0
+    console.print(
+        f"{escape(labels.scheme)} outliers into {escape(str(g.source))} (seed {labels.seed}): "
+        f"{labels.n_removed_duplicates} duplicate edge(s) removed, {labels.n_in} loop closures + "
+        f"{labels.n_out} outliers ({share:.1f}% of {labels.n_in + labels.n_out})",
+        highlight=False,
+    )
+    console.print(f"wrote {output} and {lpath}", highlight=False, markup=False)
+
+
+@app.command("evaluate")
+def evaluate_cmd(
+    result: str = typer.Argument(..., help="the optimised graph (g2o/TORO) or trajectory (TUM)"),
+    truth_arg: Optional[str] = typer.Option(
+        None,
+        "--truth",
+        help="ground truth: a trajectory file (g2o/TUM, used as is) or a dataset name (its loopsieve.truth); "
+        "default with --labels: the truth of the labels' input",
+    ),
+    truth_source: str = typer.Option(
+        "default", help=f"for a dataset name: {', '.join(TRUTH_SOURCES)} (see loopsieve.truth)"
+    ),
+    labels_path: Optional[pathlib.Path] = typer.Option(
+        None, "--labels", help="OUT.labels.json of the injection"
+    ),
+    verdicts: Optional[pathlib.Path] = typer.Option(
+        None, "--verdicts", help="the JSON report of `loopsieve optimize --json` (per-loop-closure verdicts)"
+    ),
+    gps_tolerance: Optional[float] = typer.Option(
+        None, help="GPS truth: matching tolerance in seconds (0.1)"
+    ),
+    json_path: Optional[pathlib.Path] = typer.Option(None, "--json", help="write the metrics as JSON here"),
+    force: bool = typer.Option(False, "--force", help="overwrite an existing --json file"),
+) -> None:
+    """ATE (the paper's), APE (Umeyama), RPE, and acceptance metrics of an optimisation result."""
+    if json_path is not None:
+        _guard_output(json_path, force, (result,))
+    if truth_arg is None and labels_path is None and verdicts is None:
+        _fail("nothing to evaluate: give --truth, --labels or --verdicts")
+    labels = _read_labels(labels_path) if labels_path is not None else None
+    truth_obj = truth_arg
+    if truth_arg is not None and not pathlib.Path(truth_arg).is_file():
+        try:
+            truth_obj = truth(
+                truth_arg,
+                source=truth_source,
+                gps_tolerance=GPS_TOLERANCE if gps_tolerance is None else gps_tolerance,
+            )
+        except (FileNotFoundError, KeyError, ValueError, _core.LoopsieveError) as e:
+            _fail(str(e).strip("'\""))
+    elif truth_source != "default":
+        _fail("--truth-source applies to a dataset name given with --truth")
+    if verdicts is not None and not verdicts.is_file():
+        _fail(f"verdicts file {verdicts} not found")
+    if not pathlib.Path(result).is_file():
+        _fail(f"result file {result} not found")
+    ev = _evaluate(result, truth_obj, labels, verdicts, gps_tolerance)
+    _print_evaluation(ev)
+    if json_path is not None:
+        json_path.write_text(json.dumps(ev, indent=2) + "\n")
+        console.print(f"wrote {json_path}", highlight=False, markup=False)
 
 
 @app.command("convert")

@@ -307,7 +307,7 @@ def _information_arg(text: str):
 def inject_cmd(
     source: str = typer.Argument(..., help="a g2o/TORO file or a bundled dataset name"),
     output: pathlib.Path = typer.Option(..., "-o", "--output", help="the graph with outliers (g2o)"),
-    scheme: str = typer.Option("mixed", help="random, local, group or mixed"),
+    scheme: str = typer.Option("random", help="random, local, group or mixed"),
     outliers: Optional[str] = typer.Option(
         None, help="share of outliers among all loop closures after injection: 30% (default), 30 or 0.3"
     ),

@@ -652,3 +652,17 @@ def test_cli_inject_never_overwrites_its_input(run, tmp_path):
     failed(run("inject", "src.g2o", "-o", "src.g2o", "--force", "--count", "2"), "input")
     assert src.read_bytes() == before
     assert not pathlib.Path(tmp_path / "src.labels.json").exists()
+
+
+def test_labels_find_their_input_from_another_directory(run, tmp_path, monkeypatch):
+    ls.read("ring").write(tmp_path / "src.g2o")
+    ok(run("inject", "src.g2o", "--count", "4", "--seed", "1", "-o", "out.g2o"))
+    labels = Labels.read(tmp_path / "out.labels.json")
+    assert pathlib.Path(labels.input["path"]).is_absolute()
+    monkeypatch.chdir(tmp_path.parent)
+    assert labels.input_graph().sha256() == ls.read(tmp_path / "src.g2o").sha256()
+    (tmp_path / "src.g2o").write_text(
+        (tmp_path / "src.g2o").read_text().replace("VERTEX_SE2 5 ", "VERTEX_SE2 5 1")
+    )
+    with pytest.raises(LabelsError, match="cannot find"):
+        labels.input_graph()

@@ -400,6 +400,10 @@ def evaluate_cmd(
         _guard_output(json_path, force, (result,))
     if truth_arg is None and labels_path is None and verdicts is None:
         _fail("nothing to evaluate: give --truth, --labels or --verdicts")
+    if not pathlib.Path(result).is_file():
+        _fail(f"result file {result} not found")
+    if verdicts is not None and not verdicts.is_file():
+        _fail(f"verdicts file {verdicts} not found")
     labels = _read_labels(labels_path) if labels_path is not None else None
     truth_obj = truth_arg
     if truth_arg is not None and not pathlib.Path(truth_arg).is_file():
@@ -413,10 +417,6 @@ def evaluate_cmd(
             _fail(str(e).strip("'\""))
     elif truth_source != "default":
         _fail("--truth-source applies to a dataset name given with --truth")
-    if verdicts is not None and not verdicts.is_file():
-        _fail(f"verdicts file {verdicts} not found")
-    if not pathlib.Path(result).is_file():
-        _fail(f"result file {result} not found")
     ev = _evaluate(result, truth_obj, labels, verdicts, gps_tolerance)
     _print_evaluation(ev)
     if json_path is not None:

@@ -77,7 +77,7 @@ def _input_info(graph: PoseGraph) -> dict:
         file_sha = datasets.sha256(graph.source)
     return {
         "name": entry.name if entry else None,
-        "path": str(graph.source) if graph.source else None,
+        "path": str(pathlib.Path(graph.source).resolve()) if graph.source else None,
         "sha256": graph.sha256(),
         "file_sha256": file_sha,
     }

@@ -19,7 +19,7 @@ $(PY):
 $(DEPS): pyproject.toml | $(PY)
 	$(PY) -m pip install -q --disable-pip-version-check --upgrade pip
 	$(PY) -m pip install -q --disable-pip-version-check "maturin>=1.5,<2" "numpy>=1.22" "typer>=0.9" "rich>=12" \
-		"pytest>=7" "ruff>=0.4" "gtsam>=4.2"
+		"pytest>=7" "ruff>=0.4" "gtsam>=4.2" "evo>=1.20"
 	touch $@
 
 $(BUILT): $(DEPS) $(CARGO_SOURCES)

@@ -17,6 +17,7 @@ GTSAM's faster optimiser among those that did not fail.
 
 from __future__ import annotations
 
+import importlib.metadata
 import json
 import os
 import pathlib
@@ -194,13 +195,11 @@ def main(argv: list[str]) -> None:
     text = table(rows)
     print(text)
     if not argv:
-        import gtsam
-
         section = (
             f"{MARK_BEGIN}\n## Least-squares solve (issue: engine foundation)\n\n"
             f"Command: `.venv/bin/python benchmarks/solve.py` (also `make bench`). "
             f"Machine: {os.cpu_count()} cores, {platform.processor() or platform.machine()}, Python "
-            f"{platform.python_version()}, gtsam {getattr(gtsam, '__version__', '?')}, loopsieve "
+            f"{platform.python_version()}, gtsam {importlib.metadata.version('gtsam')}, loopsieve "
             f"{loopsieve.__version__}; {time.strftime('%Y-%m-%d')}.\n\n"
             "Same initial guess for both (the file's vertices; composed odometry for csail). "
             "Wall time: median of 3–7 repeats of the optimiser call. A GTSAM run marked FAIL raised, "

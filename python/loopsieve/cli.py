@@ -97,7 +97,9 @@ def optimize_cmd(
     ),
     method: str = typer.Option("l2", "--method", "-m", help="method name (see `loopsieve methods`)"),
     param: list[str] = typer.Option([], "--param", "-p", help="method parameter name=value (repeatable)"),
-    solver: Optional[str] = typer.Option(None, help="lm (default) or gn"),
+    solver: Optional[str] = typer.Option(
+        None, help="auto (default: Gauss–Newton, then Levenberg–Marquardt if needed), lm or gn"
+    ),
     max_iterations: Optional[int] = typer.Option(None, help="most solver iterations (default 100)"),
     json_path: Optional[pathlib.Path] = typer.Option(None, "--json", help="write a JSON report here"),
     tum: Optional[pathlib.Path] = typer.Option(

@@ -15,6 +15,7 @@ from typing import Optional, Union
 import numpy as np
 
 from . import _core, datasets
+from ._files import writable, write_text
 
 PathLike = Union[str, "os.PathLike[str]"]
 
@@ -178,9 +179,7 @@ class PoseGraph:
     def write(self, path: PathLike, format: Optional[str] = None, *, overwrite: bool = False) -> pathlib.Path:
         """Writes the graph (g2o or TORO, by ``format`` or the extension). An existing file is only
         replaced with ``overwrite=True``."""
-        path = pathlib.Path(path)
-        if path.exists() and not overwrite:
-            raise FileExistsError(f"{path} exists; pass overwrite=True (CLI: --force) to replace it")
+        path = writable(path, overwrite)
         self._core.write(str(path), format_for(path, format))
         return path
 
@@ -189,10 +188,7 @@ class PoseGraph:
         evo reads. Written to ``path`` when given."""
         text = self._core.tum(None if timestamps is None else [float(t) for t in timestamps])
         if path is not None:
-            path = pathlib.Path(path)
-            if path.exists() and not overwrite:
-                raise FileExistsError(f"{path} exists; pass overwrite=True (CLI: --force) to replace it")
-            path.write_text(text)
+            write_text(path, text, overwrite)
         return text
 
     def sha256(self) -> str:

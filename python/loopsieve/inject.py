@@ -27,6 +27,7 @@ from typing import Any, Optional, Union
 import numpy as np
 
 from . import _core, datasets
+from ._files import writable, write_text
 from .graph import PathLike, PoseGraph
 
 __all__ = [
@@ -363,11 +364,7 @@ class Labels:
         return cls(**{k: d[k] for k in known if k in d}, extra=extra)
 
     def write(self, path: PathLike, *, overwrite: bool = False) -> pathlib.Path:
-        path = pathlib.Path(path)
-        if path.exists() and not overwrite:
-            raise FileExistsError(f"{path} exists; pass overwrite=True (CLI: --force) to replace it")
-        path.write_text(self.to_json())
-        return path
+        return write_text(path, self.to_json(), overwrite)
 
     def to_json(self) -> str:
         """JSON text: the header indented, one line per labelled edge."""
@@ -755,8 +752,7 @@ def write_injected(
     if src and pathlib.Path(src).resolve() in (path.resolve(), lpath.resolve()):
         raise FileExistsError(f"{path} is the input graph; choose another output")
     for p in (path, lpath):
-        if p.exists() and not overwrite:
-            raise FileExistsError(f"{p} exists; pass overwrite=True (CLI: --force) to replace it")
+        writable(p, overwrite)
     if graph.sha256() != labels.output["sha256"]:
         raise LabelsError("these labels are not the labels of this graph")
     graph.write(path, overwrite=overwrite)

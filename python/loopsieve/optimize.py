@@ -11,6 +11,7 @@ from typing import Any, Callable, Optional
 import numpy as np
 
 from . import _core
+from ._files import write_text
 from .graph import PathLike, PoseGraph
 
 __all__ = ["Result", "method_names", "methods", "optimize", "parse_param"]
@@ -147,11 +148,7 @@ class Result:
         }
 
     def write_json(self, path: PathLike, *, overwrite: bool = False) -> pathlib.Path:
-        path = pathlib.Path(path)
-        if path.exists() and not overwrite:
-            raise FileExistsError(f"{path} exists; pass overwrite=True (CLI: --force) to replace it")
-        path.write_text(json.dumps(self.to_dict(), indent=2) + "\n")
-        return path
+        return write_text(path, json.dumps(self.to_dict(), indent=2) + "\n", overwrite)
 
     def __repr__(self) -> str:
         return (

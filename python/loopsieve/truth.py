@@ -23,6 +23,7 @@ from typing import Optional, Union
 import numpy as np
 
 from . import _core, datasets
+from ._files import write_text
 from .graph import PathLike, PoseGraph, read
 
 __all__ = [
@@ -81,10 +82,7 @@ class Truth:
             lines.append(" ".join(repr(float(v)) for v in (i, *xyz, *q)))
         text = "\n".join(lines) + "\n"
         if path is not None:
-            path = pathlib.Path(path)
-            if path.exists() and not overwrite:
-                raise FileExistsError(f"{path} exists; pass overwrite=True (CLI: --force) to replace it")
-            path.write_text(text)
+            write_text(path, text, overwrite)
         return text
 
     def __repr__(self) -> str:

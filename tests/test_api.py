@@ -633,3 +633,34 @@ def test_skip_unknown_turns_unknown_tag_into_warning(write_text):
 def test_missing_file():
     with pytest.raises(FileNotFoundError):
         ls.read("/nonexistent/dir/graph.g2o")
+
+
+# ---------------------------------------------------------------------------------------------- review fixes
+def test_from_arrays_normalises_huge_quaternions_without_overflow():
+    poses, f, t, z, info = square3d_arrays()
+    poses[1, 3:] = [1e200, 0.0, 0.0, 1e200]
+    g = ls.PoseGraph.from_arrays(poses, f, t, z, info)
+    assert np.allclose(g.poses[1, 3:], [np.sqrt(0.5), 0.0, 0.0, np.sqrt(0.5)])
+    assert np.isfinite(g.cost())
+
+
+def test_from_arrays_symmetrises_rounding_asymmetry_and_rejects_real_asymmetry():
+    poses, f, t, z, info = square_arrays()
+    info = info.copy()
+    info[0, 0, 1] += 1e-12
+    g = ls.PoseGraph.from_arrays(poses, f, t, z, info)
+    assert np.array_equal(g.information[0], g.information[0].T)
+    info[0, 0, 1] += 0.5
+    with pytest.raises(ls.GraphError, match="symmetric positive definite"):
+        ls.PoseGraph.from_arrays(poses, f, t, z, info)
+
+
+def test_from_arrays_refuses_ids_beyond_2_pow_53_and_dedups_fixed():
+    poses, f, t, z, info = square_arrays()
+    ids = np.arange(len(poses), dtype=np.int64)
+    g = ls.PoseGraph.from_arrays(poses, f, t, z, info, ids=ids, fixed=np.array([0, 0]))
+    assert g.fixed.tolist() == [0]
+    big = ids.copy()
+    big[-1] = 2**62
+    with pytest.raises(ls.GraphError, match="2\\^53"):
+        ls.PoseGraph.from_arrays(poses, big[f], big[t], z, info, ids=big)

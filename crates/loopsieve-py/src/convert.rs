@@ -4,6 +4,7 @@
 use loopsieve::geometry::{Matrix, SE2, SE3};
 use loopsieve::graph::{AnyGraph, Edge, PoseGraph};
 use loopsieve::Error;
+use nalgebra::Vector3;
 use numpy::ndarray::{Array1, Array2, Array3, ArrayView2, ArrayView3};
 use std::collections::HashMap;
 
@@ -105,6 +106,17 @@ fn bad(msg: String) -> Error {
     Error::Graph(msg)
 }
 
+/// Row `k` of `a` (`x y z qx qy qz qw`) as a pose, with the reader's quaternion rules
+/// (scaled before normalising; a norm below 1e-9 is an error).
+fn se3_row(a: ArrayView2<f64>, k: usize, what: &str) -> Result<SE3, Error> {
+    let q = loopsieve::io::unit_quaternion([a[[k, 3]], a[[k, 4]], a[[k, 5]], a[[k, 6]]]).map_err(|_| {
+        bad(format!(
+            "{what} row {k} has a zero-norm quaternion (or a non-finite one)"
+        ))
+    })?;
+    Ok(SE3::new(Vector3::new(a[[k, 0]], a[[k, 1]], a[[k, 2]]), q))
+}
+
 /// Replaces the poses of `g` with the rows of `poses` (same layout as [`poses_array`]).
 pub fn with_poses(g: &AnyGraph, poses: ArrayView2<f64>) -> Result<AnyGraph, Error> {
     let n = g.num_poses();
@@ -129,11 +141,7 @@ pub fn with_poses(g: &AnyGraph, poses: ArrayView2<f64>) -> Result<AnyGraph, Erro
         AnyGraph::Spatial(g) => {
             let mut out = g.clone();
             for (k, p) in out.poses.iter_mut().enumerate() {
-                let q = [3, 4, 5, 6].map(|j| poses[[k, j]]);
-                if q.iter().map(|v| v * v).sum::<f64>() < 1e-24 {
-                    return Err(bad(format!("poses row {k} has a zero-norm quaternion")));
-                }
-                *p = SE3::from_xyz_quat(std::array::from_fn(|j| poses[[k, j]]));
+                *p = se3_row(poses, k, "poses")?;
             }
             AnyGraph::Spatial(out)
         }
@@ -155,6 +163,12 @@ fn build<P: Copy, const D: usize>(
     if let Some(w) = sorted_ids.windows(2).find(|w| w[0] == w[1]) {
         return Err(bad(format!("duplicate vertex id {}", w[0])));
     }
+    let max = loopsieve::io::MAX_ID;
+    if let Some(id) = sorted_ids.iter().find(|id| !(-max..=max).contains(*id)) {
+        return Err(bad(format!(
+            "vertex id {id} is outside ±2^53 (ids must be exact as TUM timestamps)"
+        )));
+    }
     let index: HashMap<i64, usize> = sorted_ids.iter().enumerate().map(|(k, &id)| (id, k)).collect();
     let look = |id: i64, what: &str, k: usize| {
         index
@@ -168,10 +182,12 @@ fn build<P: Copy, const D: usize>(
         if f == t {
             return Err(bad(format!("edge {k} joins vertex {} to itself", from[k])));
         }
-        let information = Matrix::<D>::from_fn(|r, c| info[[k, r, c]]);
-        if !information.iter().all(|v| v.is_finite())
-            || (information - information.transpose()).abs().max() > 1e-9 * information.abs().max().max(1.0)
-            || information.cholesky().is_none()
+        let raw = Matrix::<D>::from_fn(|r, c| info[[k, r, c]]);
+        // asymmetry at rounding level (e.g. an inverted covariance) is symmetrised away
+        let information = (raw + raw.transpose()) * 0.5;
+        if !raw.iter().all(|v| v.is_finite())
+            || (raw - raw.transpose()).abs().max() > 1e-9 * raw.abs().max()
+            || !loopsieve::io::is_spd(&information)
         {
             return Err(bad(format!(
                 "edge {k} ({} → {}): information matrix is not symmetric positive definite",
@@ -185,7 +201,7 @@ fn build<P: Copy, const D: usize>(
             information,
         });
     }
-    let fixed = fixed
+    let mut fixed = fixed
         .iter()
         .map(|&id| {
             index
@@ -194,6 +210,8 @@ fn build<P: Copy, const D: usize>(
                 .ok_or_else(|| bad(format!("fixed vertex {id} does not exist")))
         })
         .collect::<Result<Vec<_>, _>>()?;
+    fixed.sort_unstable();
+    fixed.dedup();
     Ok(PoseGraph {
         ids: sorted_ids,
         poses: order.iter().map(|&k| poses[k]).collect(),
@@ -243,13 +261,7 @@ pub fn from_arrays(
             .collect();
         AnyGraph::Planar(build::<SE2, 3>(ids, p, from, to, z, info, fixed)?)
     } else {
-        let quat = |a: ArrayView2<f64>, k: usize, what: &str| -> Result<SE3, Error> {
-            let v: [f64; 7] = std::array::from_fn(|j| a[[k, j]]);
-            if v[3..].iter().map(|x| x * x).sum::<f64>() < 1e-24 {
-                return Err(bad(format!("{what} row {k} has a zero-norm quaternion")));
-            }
-            Ok(SE3::from_xyz_quat(v))
-        };
+        let quat = se3_row;
         let p = (0..n)
             .map(|k| quat(poses, k, "poses"))
             .collect::<Result<Vec<_>, _>>()?;

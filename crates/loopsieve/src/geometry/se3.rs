@@ -51,7 +51,10 @@ impl SE3 {
     }
     /// From `x y z qx qy qz qw` (the quaternion is normalised).
     pub fn from_xyz_quat(v: [f64; 7]) -> Self {
-        let q = UnitQuaternion::from_quaternion(Quaternion::new(v[6], v[3], v[4], v[5]));
+        // scale by the largest component first so that no square overflows or underflows
+        let m = v[3..].iter().fold(0.0f64, |a, x| a.max(x.abs()));
+        let s = if m > 0.0 && m.is_finite() { 1.0 / m } else { 1.0 };
+        let q = UnitQuaternion::from_quaternion(Quaternion::new(v[6] * s, v[3] * s, v[4] * s, v[5] * s));
         SE3 {
             rot: q,
             t: Vector3::new(v[0], v[1], v[2]),

@@ -203,7 +203,7 @@ fn note_repairs(warnings: &mut Vec<String>, path: &str, lines: Vec<usize>) {
 
 /// Ids beyond this magnitude are refused: they could not be written exactly as TUM
 /// timestamps (and overflow-prone arithmetic on ids, such as `id + 1`, stays safe).
-pub(crate) const MAX_ID: i64 = 1 << 53;
+pub const MAX_ID: i64 = 1 << 53;
 
 /// Tags of Vertigo's robust extensions: known, deliberately unsupported.
 const VERTIGO_TAGS: [&str; 5] = [
@@ -392,7 +392,7 @@ pub(crate) fn upper_index(d: usize, r: usize, c: usize) -> usize {
 /// is kept bit for bit (so that writing and re-reading a graph is exact); any other is
 /// scaled by its largest component first (no overflow) and normalised through
 /// [`SE3::from_xyz_quat`]. Fails with the norm when it is below 1e-9.
-pub(crate) fn unit_quaternion(q: [f64; 4]) -> std::result::Result<UnitQuaternion<f64>, f64> {
+pub fn unit_quaternion(q: [f64; 4]) -> std::result::Result<UnitQuaternion<f64>, f64> {
     let n2 = q.iter().map(|v| v * v).sum::<f64>();
     if (n2 - 1.0).abs() <= 1e-14 {
         return Ok(UnitQuaternion::new_unchecked(Quaternion::new(
@@ -410,7 +410,7 @@ pub(crate) fn unit_quaternion(q: [f64; 4]) -> std::result::Result<UnitQuaternion
 
 /// True when `m` is symmetric and its Cholesky factorisation (of `m` scaled by its largest
 /// entry, so that no product overflows) has only positive finite pivots.
-pub(crate) fn is_spd<const D: usize>(m: &Matrix<D>) -> bool {
+pub fn is_spd<const D: usize>(m: &Matrix<D>) -> bool {
     let scale = m.iter().fold(0.0f64, |a, v| a.max(v.abs()));
     if !(scale > 0.0 && scale.is_finite()) {
         return false;

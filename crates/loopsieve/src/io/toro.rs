@@ -11,18 +11,16 @@
 //! Angles are ZYX Euler angles, `R = Rz(yaw)·Ry(pitch)·Rx(roll)`, converted to and from
 //! quaternions ([`quaternion_from_rpy`], [`rpy_from_quaternion`]).
 //!
-//! **3D information is approximate.** TORO's 3D information refers to the (roll, pitch,
-//! yaw) parametrisation, ours to the tangent order (x, y, z, rotation) of
-//! [`crate::geometry`] whose rotational error is the vector part of the error quaternion.
-//! The reader takes the 21 values as given in our tangent order (x, y, z, rotation
-//! vector), i.e. the roll/pitch/yaw rows and columns become the rotation rows and columns
-//! unchanged, and the writer does the reverse. This is exact for the translation block and
-//! only approximate for the rotation blocks (for small rotations the Euler angles are about
-//! the rotation vector, which is about twice the quaternion vector part); no Jacobian is
-//! applied. The 2D information is converted exactly (it is only reordered).
+//! **3D information is mapped to first order.** TORO's 3D information refers to errors in
+//! (x, y, z, roll, pitch, yaw); ours to (x, y, z, vec(q)) with vec(q) the vector part of the
+//! error quaternion ([`crate::geometry`]). Near a zero error the Euler-angle error is the
+//! rotation vector φ and vec(q) ≈ φ/2, so `e_toro ≈ J·e_ours` with `J = diag(I, 2I)` and the
+//! reader uses `Ω = Jᵀ Ω_toro J`: the rotation block ×4, the translation–rotation block ×2.
+//! The writer divides them back (powers of two, so a round trip is exact). The 2D
+//! information is converted exactly (it is only reordered).
 
 use super::{push_fixed, push_values, upper_index, xyz, Fields, Record, INFO6_NAMES};
-use crate::geometry::{SE2, SE3};
+use crate::geometry::{Matrix, SE2, SE3};
 use crate::graph::AnyGraph;
 use crate::Result;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
@@ -136,11 +134,29 @@ pub(crate) fn parse(f: &Fields) -> Result<Option<Record>> {
             let to = f.id(1, "to")?;
             let z = pose3(f, 2)?;
             let info = f.symmetric::<6>(8, &INFO6_NAMES, |r, c| upper_index(6, r, c))?;
-            Record::Edge3 { from, to, z, info }
+            Record::Edge3 {
+                from,
+                to,
+                z,
+                info: rpy_to_quaternion_information(&info, 2.0),
+            }
         }
         _ => return Ok(None),
     };
     Ok(Some(record))
+}
+
+/// `Jᵀ Ω J` with `J = diag(I, k·I)`: the rotation block scaled by k², the cross blocks by k
+/// (k = 2 reads TORO's Euler-angle information, k = ½ writes it; see the module docs).
+fn rpy_to_quaternion_information(info: &Matrix<6>, k: f64) -> Matrix<6> {
+    Matrix::<6>::from_fn(|r, c| {
+        let f = match (r >= 3, c >= 3) {
+            (false, false) => 1.0,
+            (true, true) => k * k,
+            _ => k,
+        };
+        info[(r, c)] * f
+    })
 }
 
 fn push_pose3(out: &mut String, p: &SE3) {
@@ -178,7 +194,7 @@ pub(crate) fn write(graph: &AnyGraph, out: &mut String) {
             for e in &g.edges {
                 let _ = write!(out, "EDGE3 {} {}", g.ids[e.from], g.ids[e.to]);
                 push_pose3(out, &e.measurement);
-                super::g2o::push_upper(out, &e.information);
+                super::g2o::push_upper(out, &rpy_to_quaternion_information(&e.information, 0.5));
                 out.push('\n');
             }
         }
@@ -191,7 +207,6 @@ mod tests {
     use super::super::{read_str, write_string, Format, ReadOptions};
     use super::*;
     use crate::geometry::testutil::Rng;
-    use crate::geometry::Matrix;
     use crate::graph::{Edge, Graph2};
     use std::f64::consts::PI;
 
@@ -265,6 +280,41 @@ mod tests {
         // pure yaw is the planar angle
         let q = quaternion_from_rpy(0.0, 0.0, PI - 0.1);
         assert!((rpy_from_quaternion(&q)[2] - (PI - 0.1)).abs() < 1e-15);
+    }
+
+    #[test]
+    fn toro_3d_information_is_mapped_to_the_quaternion_error() {
+        // identity information on (x, y, z, roll, pitch, yaw) and a 0.1 rad yaw error:
+        // TORO's χ² is 0.1² = 0.01; ours must agree to first order
+        let text = "VERTEX3 0 0 0 0 0 0 0\nVERTEX3 1 1 0 0 0 0 0.1\n\
+                    EDGE3 0 1 1 0 0 0 0 0 1 0 0 0 0 0 1 0 0 0 0 1 0 0 0 1 0 0 1 0 1\n";
+        let r = read_str(text, "t.graph", None, &ReadOptions::default()).unwrap();
+        let AnyGraph::Spatial(g) = &r.graph else {
+            panic!("3D expected")
+        };
+        let info = g.edges[0].information;
+        assert_eq!(
+            info,
+            Matrix::<6>::from_diagonal(&nalgebra::Vector6::new(1.0, 1.0, 1.0, 4.0, 4.0, 4.0))
+        );
+        let e =
+            <SE3 as crate::geometry::Pose<6>>::edge_error(&g.poses[0], &g.poses[1], &g.edges[0].measurement);
+        let chi2 = e.dot(&(info * e));
+        assert!((chi2 - 0.01).abs() < 1e-4, "{chi2}");
+        // and the writer gives TORO's numbers back exactly
+        let back = read_str(
+            &write_string(&r.graph, Format::Toro),
+            "u.graph",
+            None,
+            &ReadOptions::default(),
+        )
+        .unwrap();
+        // angles go through quaternions and come back to rounding; the information exactly
+        let AnyGraph::Spatial(h) = &back.graph else {
+            panic!("3D expected")
+        };
+        assert_eq!(h.edges[0].information, info);
+        assert!(write_string(&r.graph, Format::Toro).contains(" 1 0 0 0 0 0 1 0 0 0 0 1 0 0 0 1 0 0 1 0 1"));
     }
 
     #[test]

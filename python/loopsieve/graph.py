@@ -162,11 +162,13 @@ class PoseGraph:
         return float(np.linalg.norm(p.max(axis=0) - p.min(axis=0))) if len(p) else 0.0
 
     def odometry_segments(self) -> int:
-        """Number of maximal runs of consecutive ids joined by odometry edges."""
+        """Number of maximal runs of consecutive ids joined by odometry edges (0 for an empty graph)."""
         ids = self.ids
+        if len(ids) == 0:
+            return 0
         f, t = self._core.edges()
-        joined = set(f[t == f + 1].tolist())
-        return 1 + sum(1 for a, b in zip(ids[:-1], ids[1:]) if not (b == a + 1 and a in joined))
+        joined = (ids[1:] == ids[:-1] + 1) & np.isin(ids[:-1], f[t == f + 1])
+        return 1 + int(np.count_nonzero(~joined))
 
     def cost(self) -> float:
         """χ² cost Σ eᵀΩe at the current poses (g2o's convention; GTSAM's error is half of it)."""

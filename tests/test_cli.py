@@ -333,3 +333,67 @@ def test_module_entry_point_help():
     assert p.returncode == 0, p.stderr
     for command in ("optimize", "info", "convert", "datasets", "methods"):
         assert command in p.stdout, command
+
+
+# ------------------------------------------------------------------------------------------ robust methods
+def test_optimize_dcs_with_param(run, tmp_path):
+    r = ok(run("optimize", "csail", "--method", "dcs", "--param", "phi=5", "--json", "R.json", "-q"))
+    assert "dcs" in r.stdout
+    d = json.loads((tmp_path / "R.json").read_text())
+    assert d["method"] == "dcs" and d["params"]["phi"] == 5.0
+    assert set(d["params"]) == set(L2_DEFAULTS) | {"phi"}
+    assert d["params"]["solver"] == "auto" and d["params"]["max_iterations"] == 100  # defaults printed
+    assert d["verdict_basis"] == "scale" and "0.5" in d["verdict_rule"]
+    assert len(d["verdicts"]) == 128
+    for v in d["verdicts"]:
+        assert set(v) == {"index", "from", "to", "weight", "scale", "accepted"}
+        assert v["accepted"] == (v["scale"] > 0.5)
+
+
+def test_optimize_sc_sigmoid_params(run, tmp_path):
+    ok(
+        run(
+            "optimize",
+            "csail",
+            "-m",
+            "sc",
+            "-p",
+            "sigma=0.1",
+            "-p",
+            "switch=sigmoid",
+            "--json",
+            "R.json",
+            "-q",
+        )
+    )
+    d = json.loads((tmp_path / "R.json").read_text())
+    assert d["params"]["sigma"] == 0.1 and d["params"]["switch"] == "sigmoid"
+    assert all("switch" in v for v in d["verdicts"])
+
+
+def test_optimize_bad_method_param_fails_cleanly(run):
+    r = failed(run("optimize", "csail", "--method", "dcs", "--param", "sigma=1"))
+    assert "phi" in squash(r.output)
+    r = failed(run("optimize", "csail", "--method", "dcs", "--param", "phi=-1"))
+    assert ">0" in squash(r.output)
+
+
+def test_methods_lists_robust_methods_with_defaults(run, monkeypatch):
+    monkeypatch.setattr(cli, "console", Console(width=100))
+    out = ok(run("methods")).stdout
+    for name, param, default in (
+        ("huber", "scale", "1.345"),
+        ("cauchy", "scale", "2.3849"),
+        ("geman-mcclure", "scale", "1.0"),
+        ("tukey", "scale", "4.6851"),
+        ("welsch", "scale", "2.9846"),
+        ("dcs", "phi", "1.0"),
+        ("sc", "sigma", "1.0"),
+        ("sc", "switch", "linear"),
+    ):
+        assert re.search(rf"^\s*{re.escape(name)}:", out, re.M), name
+        assert re.search(rf"\b{param}\b.*\b{re.escape(default)}\b", out), (name, param)
+    assert "Agarwal" in squash(out) and "Sünderhauf" in squash(out)
+    ms = {m["name"]: m for m in json.loads(ok(run("methods", "--json")).stdout)}
+    assert {"huber", "cauchy", "geman-mcclure", "tukey", "welsch", "dcs", "sc"} <= set(ms)
+    assert {p["name"]: p["default"] for p in ms["dcs"]["params"]} == {**L2_DEFAULTS, "phi": "1.0"}

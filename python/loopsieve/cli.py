@@ -467,7 +467,8 @@ def methods_cmd(as_json: bool = typer.Option(False, "--json", help="print as JSO
         print(json.dumps(ms, indent=2))
         return
     for m in ms:
-        t = Table(title=f"{m['name']}: {m['summary']}", caption=m["reference"], title_justify="left")
+        caption = f"verdict: {m['verdict']}. {m['reference']}"
+        t = Table(title=f"{m['name']}: {m['summary']}", caption=caption, title_justify="left")
         t.add_column("parameter", no_wrap=True)
         t.add_column("unit")
         t.add_column("default", no_wrap=True)

@@ -63,15 +63,15 @@ def parse_param(method: str, text: str) -> tuple[str, Any]:
         raise _core.ParameterError(f"{name}: {e}") from None
 
 
-def _params_of(method: str) -> dict[str, dict]:
+def _doc_of(method: str) -> dict:
     for m in methods():
         if m["name"] == method:
-            return {p["name"]: p for p in m["params"]}
+            return m
     raise _core.ParameterError(f"unknown method {method!r}; available: {', '.join(method_names())}")
 
 
-def _defaults(method: str) -> dict[str, Any]:
-    return {name: _coerce(p["default"], p["default"]) for name, p in _params_of(method).items()}
+def _params_of(method: str) -> dict[str, dict]:
+    return {p["name"]: p for p in _doc_of(method)["params"]}
 
 
 @dataclass
@@ -89,9 +89,19 @@ class Result:
     converged: bool
     termination: str
     timings: dict[str, float]
-    #: Final information scale of each edge (1 for l2; robust methods lower it for rejected edges).
+    #: Final information scale of each edge (1 for l2 and for odometry; robust methods lower it for
+    #: rejected loop closures): ρ′(χ²) for M-estimators, s² for dcs, f(switch)² for sc.
     weights: np.ndarray
     system: dict[str, int] = field(default_factory=dict)
+    #: What each loop closure's verdict is read from: "weight" (l2, M-estimators), "scale" (dcs: the
+    #: residual scale s) or "switch" (sc: the switch value f(s)).
+    basis_kind: str = "weight"
+    #: Per edge, the verdict's basis (odometry: its weight, 1). None: the weights.
+    basis: Optional[np.ndarray] = None
+    #: Per edge, the method's verdict (odometry: True). None: weight > 0.5.
+    accepted_edges: Optional[np.ndarray] = None
+    #: The method's verdict rule, as documented in the registry.
+    verdict_rule: str = ""
 
     @property
     def poses(self) -> np.ndarray:
@@ -99,24 +109,27 @@ class Result:
 
     @property
     def accepted(self) -> np.ndarray:
-        """Per-edge verdict: information scale above 0.5."""
+        """Per-edge verdict (odometry always accepted): the method's rule on its basis, > 0.5."""
+        if self.accepted_edges is not None:
+            return self.accepted_edges
         return self.weights > 0.5
 
     def verdicts(self) -> list[dict]:
-        """One entry per loop closure: from, to, edge index, weight, accepted."""
+        """One entry per loop closure: index, from, to, weight, the basis when it is not the weight
+        (``scale`` for dcs, ``switch`` for sc), accepted."""
         f, t = self.input.edge_from, self.input.edge_to
         lc = np.flatnonzero(self.input.is_loop_closure)
         w = self.weights
-        return [
-            {
-                "index": int(k),
-                "from": int(f[k]),
-                "to": int(t[k]),
-                "weight": float(w[k]),
-                "accepted": bool(w[k] > 0.5),
-            }
-            for k in lc
-        ]
+        basis = self.basis if self.basis is not None else w
+        acc = self.accepted
+        out = []
+        for k in lc:
+            v = {"index": int(k), "from": int(f[k]), "to": int(t[k]), "weight": float(w[k])}
+            if self.basis_kind != "weight":
+                v[self.basis_kind] = float(basis[k])
+            v["accepted"] = bool(acc[k])
+            out.append(v)
+        return out
 
     def to_dict(self) -> dict:
         lc = self.input.is_loop_closure
@@ -127,6 +140,8 @@ class Result:
             "dimension": self.input.dim,
             "method": self.method,
             "params": self.params,
+            "verdict_rule": self.verdict_rule,
+            "verdict_basis": self.basis_kind,
             "initial_cost": self.initial_cost,
             "cost": self.cost,
             "cost_convention": "chi2 = sum of e^T Omega e over edges (GTSAM's error is half)",
@@ -177,23 +192,10 @@ def optimize(
             f"method {method!r} has no parameter(s) {', '.join(unknown)}; "
             f"its parameters are: {', '.join(docs)}"
         )
-    full = {**_defaults(method), **params}
-    if method == "l2":
-        core, report, weights = graph._core.optimize_l2(
-            solver=str(full["solver"]),
-            max_iterations=int(full["max_iterations"]),
-            relative_cost_tolerance=float(full["relative_cost_tolerance"]),
-            step_tolerance=float(full["step_tolerance"]),
-            initial_lambda=float(full["initial_lambda"]),
-            fixed_iterations=bool(full["fixed_iterations"]),
-            gn_grace_iterations=int(full["gn_grace_iterations"]),
-            progress=progress,
-        )
-    else:  # pragma: no cover - the registry lists only implemented methods
-        raise _core.ParameterError(f"method {method!r} is registered but not wired into the Python API")
+    core, report = graph._core.optimize(method, params, progress)
     return Result(
         method=method,
-        params=full,
+        params=dict(report["params"]),
         graph=PoseGraph(core, source=graph.source),
         input=graph,
         cost=report["cost"],
@@ -203,6 +205,10 @@ def optimize(
         converged=report["converged"],
         termination=report["termination"],
         timings=dict(report["timings"]),
-        weights=np.asarray(weights),
+        weights=np.asarray(report["weights"]),
         system={k: report[k] for k in ("system_dim", "hessian_nnz", "factor_nnz")},
+        basis_kind=report["basis_kind"],
+        basis=np.asarray(report["basis"]),
+        accepted_edges=np.asarray(report["accepted"], dtype=bool),
+        verdict_rule=_doc_of(method)["verdict"],
     )

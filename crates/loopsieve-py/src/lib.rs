@@ -7,8 +7,8 @@ mod errors;
 use errors::to_py;
 use loopsieve::graph::AnyGraph;
 use loopsieve::io::{self, Format, ReadOptions};
-use loopsieve::methods;
-use loopsieve::solve::{Algorithm, IterationInfo, Options};
+use loopsieve::methods::{self, Value};
+use loopsieve::solve::IterationInfo;
 use numpy::{IntoPyArray, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -154,31 +154,22 @@ impl PyGraph {
         io::tum_string(&self.inner, timestamps.as_deref()).map_err(to_py)
     }
 
-    /// Plain least squares. Returns `(optimised graph, report dict, weights)`.
-    #[allow(clippy::too_many_arguments)]
-    #[pyo3(signature = (solver="auto", max_iterations=100, relative_cost_tolerance=1e-10, step_tolerance=1e-10,
-                        initial_lambda=1e-5, fixed_iterations=false, gn_grace_iterations=5, progress=None))]
-    fn optimize_l2<'py>(
+    /// Runs a registered method. `params` maps parameter names to bool, int, float or str (the
+    /// engine checks names and values and fills in the defaults). Returns `(optimised graph,
+    /// report dict)`; the report holds the per-edge `weights`, `basis` and `accepted` arrays, the
+    /// `basis_kind` ("weight", "scale" or "switch") and every parameter used (`params`).
+    #[pyo3(signature = (method, params, progress=None))]
+    fn optimize<'py>(
         &self,
         py: Python<'py>,
-        solver: &str,
-        max_iterations: usize,
-        relative_cost_tolerance: f64,
-        step_tolerance: f64,
-        initial_lambda: f64,
-        fixed_iterations: bool,
-        gn_grace_iterations: usize,
+        method: &str,
+        params: &Bound<'py, PyDict>,
         progress: Option<Py<PyAny>>,
-    ) -> PyResult<(Self, Bound<'py, PyDict>, Bound<'py, numpy::PyArray1<f64>>)> {
-        let opts = Options {
-            algorithm: Algorithm::parse(solver).map_err(to_py)?,
-            max_iterations,
-            relative_cost_tolerance,
-            step_tolerance,
-            initial_lambda,
-            fixed_iterations,
-            gn_grace_iterations,
-        };
+    ) -> PyResult<(Self, Bound<'py, PyDict>)> {
+        let given = params
+            .iter()
+            .map(|(k, v)| Ok((k.extract::<String>()?, value_of(&v)?)))
+            .collect::<PyResult<Vec<_>>>()?;
         let graph = &self.inner;
         // An exception in the callback (or a Ctrl-C, checked every iteration) stops the solve
         // and is raised again here.
@@ -200,7 +191,7 @@ impl PyGraph {
                     }
                 })
             };
-            methods::least_squares(graph, &opts, &mut cb)
+            methods::run(graph, method, &given, &mut cb)
         });
         if let Some(e) = raised {
             return Err(e);
@@ -225,8 +216,45 @@ impl PyGraph {
         t.set_item("evaluate", r.timings.evaluate)?;
         t.set_item("total", r.timings.total)?;
         d.set_item("timings", t)?;
-        Ok((PyGraph { inner: out.graph }, d, out.weights.into_pyarray(py)))
+        let p = PyDict::new(py);
+        for (name, v) in &out.params.values {
+            match v {
+                Value::Bool(b) => p.set_item(name, *b)?,
+                Value::Int(i) => p.set_item(name, *i)?,
+                Value::Float(x) => p.set_item(name, *x)?,
+                Value::Str(s) => p.set_item(name, s)?,
+            }
+        }
+        d.set_item("params", p)?;
+        d.set_item("basis_kind", out.basis_kind.name())?;
+        d.set_item("weights", out.weights.into_pyarray(py))?;
+        d.set_item("basis", out.basis.into_pyarray(py))?;
+        d.set_item("accepted", out.accepted.into_pyarray(py))?;
+        Ok((PyGraph { inner: out.graph }, d))
     }
+}
+
+/// A Python parameter value (bool before int: a Python bool is an int).
+fn value_of(v: &Bound<'_, PyAny>) -> PyResult<Value> {
+    if let Ok(b) = v.cast::<pyo3::types::PyBool>() {
+        return Ok(Value::Bool(b.is_true()));
+    }
+    if let Ok(i) = v.cast::<pyo3::types::PyInt>() {
+        return Ok(match i.extract::<i64>() {
+            Ok(i) => Value::Int(i),
+            Err(_) => Value::Str(i.to_string()),
+        });
+    }
+    if let Ok(x) = v.extract::<f64>() {
+        return Ok(Value::Float(x));
+    }
+    if let Ok(s) = v.extract::<String>() {
+        return Ok(Value::Str(s));
+    }
+    Err(to_py(loopsieve::Error::Parameter(format!(
+        "a parameter value must be a bool, int, float or str, got {}",
+        v.get_type().name()?
+    ))))
 }
 
 /// Documentation of every registered method: a list of dicts.
@@ -239,6 +267,7 @@ fn method_docs(py: Python<'_>) -> PyResult<Vec<Bound<'_, PyDict>>> {
             d.set_item("name", m.name)?;
             d.set_item("summary", m.summary)?;
             d.set_item("reference", m.reference)?;
+            d.set_item("verdict", m.verdict)?;
             let params = m
                 .params
                 .iter()

@@ -432,8 +432,21 @@ pub fn optimize<P: Pose<D>, const D: usize>(
     let mut converged = false;
     let mut termination = format!("reached the iteration limit ({})", opts.max_iterations);
 
+    // "auto" compares costs with the best state's: when an observer changes the weights, that
+    // state's cost is re-evaluated under the new ones
+    let mut seen_weights = if best.is_some() {
+        p.weights.clone()
+    } else {
+        Vec::new()
+    };
     'outer: while iterations < opts.max_iterations {
         observer.before_iteration(iterations, p);
+        if let Some(b) = best.as_mut() {
+            if seen_weights != p.weights {
+                b.0 = p.cost_at(&b.1, &b.2);
+                seen_weights.clone_from(&p.weights);
+            }
+        }
         let t = Instant::now();
         cost = asm.assemble(p);
         timings.linearize += t.elapsed().as_secs_f64();
@@ -592,8 +605,8 @@ pub fn optimize<P: Pose<D>, const D: usize>(
         converged = true;
     }
     // "auto" may stop inside the grace window above its best state
-    if let Some((bc, poses, scalars)) = best {
-        if bc < p.cost() {
+    if let Some((_, poses, scalars)) = best {
+        if p.cost_at(&poses, &scalars) < p.cost() {
             p.poses = poses;
             p.scalars = scalars;
         }

@@ -1,0 +1,256 @@
+//! Robust kernels on loop closures: M-estimators and dynamic covariance scaling.
+//!
+//! Every kernel is written on `s = r² = eᵀΩe` (the edge's χ²) with a scale `c` that is a
+//! χ-distance (units of the whitened error norm `r`). `ρ(s) ≈ s` near 0 and the iteratively
+//! reweighted least-squares weight is `w = ρ′(s)` — equal to the classic `ψ(r)/r` of the scalar
+//! loss `ρ(r²)/2`.
+
+/// An M-estimator kernel.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Kernel {
+    /// `ρ = s` for `s ≤ c²`, else `2c√s − c²`.
+    Huber,
+    /// `ρ = c² ln(1 + s/c²)`.
+    Cauchy,
+    /// `ρ = c² s / (c² + s)`.
+    GemanMcClure,
+    /// `ρ = c²/3 · (1 − (1 − s/c²)³)` for `s ≤ c²`, else `c²/3`.
+    Tukey,
+    /// `ρ = c² (1 − exp(−s/c²))`.
+    Welsch,
+}
+
+impl Kernel {
+    pub const ALL: [Kernel; 5] = [
+        Kernel::Huber,
+        Kernel::Cauchy,
+        Kernel::GemanMcClure,
+        Kernel::Tukey,
+        Kernel::Welsch,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Kernel::Huber => "huber",
+            Kernel::Cauchy => "cauchy",
+            Kernel::GemanMcClure => "geman-mcclure",
+            Kernel::Tukey => "tukey",
+            Kernel::Welsch => "welsch",
+        }
+    }
+
+    pub fn from_name(name: &str) -> Option<Kernel> {
+        Kernel::ALL.into_iter().find(|k| k.name() == name)
+    }
+
+    /// The default scale `c` (χ-distance).
+    pub fn default_scale(self) -> f64 {
+        match self {
+            Kernel::Huber => 1.345,
+            Kernel::Cauchy => 2.3849,
+            Kernel::GemanMcClure => 1.0,
+            Kernel::Tukey => 4.6851,
+            Kernel::Welsch => 2.9846,
+        }
+    }
+
+    /// `ρ(s)`.
+    pub fn rho(self, s: f64, c: f64) -> f64 {
+        let c2 = c * c;
+        match self {
+            Kernel::Huber => {
+                if s <= c2 {
+                    s
+                } else {
+                    2.0 * c * s.sqrt() - c2
+                }
+            }
+            Kernel::Cauchy => c2 * (s / c2).ln_1p(),
+            Kernel::GemanMcClure => c2 * s / (c2 + s),
+            Kernel::Tukey => {
+                if s <= c2 {
+                    let u = 1.0 - s / c2;
+                    c2 / 3.0 * (1.0 - u * u * u)
+                } else {
+                    c2 / 3.0
+                }
+            }
+            Kernel::Welsch => -c2 * (-s / c2).exp_m1(),
+        }
+    }
+
+    /// `ρ′(s)`, the weight of the edge's information.
+    pub fn weight(self, s: f64, c: f64) -> f64 {
+        let c2 = c * c;
+        match self {
+            Kernel::Huber => {
+                if s <= c2 {
+                    1.0
+                } else {
+                    c / s.sqrt()
+                }
+            }
+            Kernel::Cauchy => 1.0 / (1.0 + s / c2),
+            Kernel::GemanMcClure => {
+                let d = c2 + s;
+                c2 * c2 / (d * d)
+            }
+            Kernel::Tukey => {
+                if s <= c2 {
+                    let u = 1.0 - s / c2;
+                    u * u
+                } else {
+                    0.0
+                }
+            }
+            Kernel::Welsch => (-s / c2).exp(),
+        }
+    }
+
+    /// Where `ρ` is defined piecewise (`s` values), for the continuity tests.
+    pub fn breakpoints(self, c: f64) -> Vec<f64> {
+        match self {
+            Kernel::Huber | Kernel::Tukey => vec![c * c],
+            _ => Vec::new(),
+        }
+    }
+}
+
+/// Dynamic covariance scaling (Agarwal et al. 2013): the scale `min(1, 2Φ/(Φ + χ²))` of the
+/// residual; the information is multiplied by its square.
+pub fn dcs_scale(chi2: f64, phi: f64) -> f64 {
+    (2.0 * phi / (phi + chi2)).min(1.0)
+}
+
+/// The weight an edge with this χ² gets: never NaN, 0 for a non-finite χ².
+pub(crate) fn finite_weight(w: f64) -> f64 {
+    if w.is_finite() {
+        w.clamp(0.0, 1.0)
+    } else {
+        0.0
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn grid(c: f64) -> Vec<f64> {
+        let mut v: Vec<f64> = (1..400)
+            .map(|k| (k as f64 * 0.05).powi(2) * c * c / 4.0)
+            .collect();
+        v.extend([
+            1e-6,
+            1e-3,
+            0.3 * c * c,
+            0.999 * c * c,
+            1.001 * c * c,
+            50.0 * c * c,
+        ]);
+        v.sort_by(f64::total_cmp);
+        v
+    }
+
+    #[test]
+    fn rho_prime_matches_numeric_derivative() {
+        for k in Kernel::ALL {
+            for c in [k.default_scale(), 0.5, 3.0] {
+                for s in grid(c) {
+                    // stay off the breakpoints, where ρ′ is continuous but the FD stencil straddles
+                    let h = 1e-6 * (1.0 + s);
+                    if k.breakpoints(c).iter().any(|b| (s - b).abs() < 2.0 * h) {
+                        continue;
+                    }
+                    let num = (k.rho(s + h, c) - k.rho(s - h, c)) / (2.0 * h);
+                    let w = k.weight(s, c);
+                    assert!(
+                        (num - w).abs() < 1e-6 * (1.0 + w.abs()),
+                        "{} c={c} s={s}: numeric {num} vs ρ′ {w}",
+                        k.name()
+                    );
+                }
+            }
+        }
+    }
+
+    /// The weight is the IRLS weight ψ(r)/r of the scalar loss L(r) = ρ(r²)/2.
+    #[test]
+    fn weight_is_psi_over_r_numerically() {
+        for k in Kernel::ALL {
+            let c = k.default_scale();
+            for s in grid(c) {
+                let r = s.sqrt();
+                let h = 1e-6 * (1.0 + r);
+                if k.breakpoints(c).iter().any(|b| (r - b.sqrt()).abs() < 2.0 * h) {
+                    continue;
+                }
+                let loss = |r: f64| k.rho(r * r, c) / 2.0;
+                let psi = (loss(r + h) - loss(r - h)) / (2.0 * h);
+                let w = k.weight(s, c);
+                assert!(
+                    (psi / r - w).abs() < 1e-5 * (1.0 + w),
+                    "{} s={s}: ψ/r {} vs weight {w}",
+                    k.name(),
+                    psi / r
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn rho_is_s_near_zero_weight_one_and_monotone() {
+        for k in Kernel::ALL {
+            let c = k.default_scale();
+            assert_eq!(k.rho(0.0, c), 0.0, "{}", k.name());
+            assert!((k.weight(0.0, c) - 1.0).abs() < 1e-15, "{}", k.name());
+            let s = 1e-6;
+            assert!((k.rho(s, c) / s - 1.0).abs() < 1e-5, "{}", k.name());
+            let mut prev = 0.0;
+            for s in grid(c) {
+                let r = k.rho(s, c);
+                assert!(r >= prev - 1e-12, "{}: ρ not non-decreasing at {s}", k.name());
+                let w = k.weight(s, c);
+                assert!((0.0..=1.0).contains(&w), "{}: weight {w} at {s}", k.name());
+                prev = r;
+            }
+        }
+    }
+
+    #[test]
+    fn rho_and_weight_continuous_at_breakpoints() {
+        for k in [Kernel::Huber, Kernel::Tukey] {
+            for c in [k.default_scale(), 0.7] {
+                for b in k.breakpoints(c) {
+                    let e = 1e-9 * b;
+                    assert!((k.rho(b - e, c) - k.rho(b + e, c)).abs() < 1e-7, "{} ρ", k.name());
+                    assert!(
+                        (k.weight(b - e, c) - k.weight(b + e, c)).abs() < 1e-7,
+                        "{} ρ′",
+                        k.name()
+                    );
+                }
+            }
+        }
+        // Tukey saturates at c²/3 with zero weight beyond c
+        let c = Kernel::Tukey.default_scale();
+        assert_eq!(Kernel::Tukey.rho(10.0 * c * c, c), c * c / 3.0);
+        assert_eq!(Kernel::Tukey.weight(10.0 * c * c, c), 0.0);
+    }
+
+    #[test]
+    fn names_round_trip() {
+        for k in Kernel::ALL {
+            assert_eq!(Kernel::from_name(k.name()), Some(k));
+        }
+        assert_eq!(Kernel::from_name("l2"), None);
+    }
+
+    #[test]
+    fn dcs_scale_formula() {
+        assert_eq!(dcs_scale(0.0, 1.0), 1.0);
+        assert_eq!(dcs_scale(1.0, 1.0), 1.0); // χ² ≤ Φ: unscaled
+        assert!((dcs_scale(3.0, 1.0) - 0.5).abs() < 1e-15); // s = 0.5 at χ² = 3Φ
+        assert!((dcs_scale(99.0, 5.0) - 10.0 / 104.0).abs() < 1e-15);
+        assert_eq!(finite_weight(f64::NAN), 0.0);
+    }
+}

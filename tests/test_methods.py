@@ -211,3 +211,13 @@ def test_seeded_random_outliers_on_csail(csail_injected, method, min_recall):
     assert a["accepted_outliers_count"] == 0, a  # measured: all 14 outliers rejected
     l2 = ls.evaluate(ls.optimize(graph), None, labels)["acceptance"]
     assert l2["accepted_outliers"] == 1.0 and l2["recall"] == 1.0
+
+
+def test_seeded_random_outliers_3d_sphere2500_dcs():
+    graph, labels = ls.inject(ls.read("sphere2500"), scheme="random", outliers="10%", seed=1)
+    r = ls.optimize(graph, method="dcs")
+    a = ls.evaluate(r, None, labels)["acceptance"]
+    # measured: every inlier accepted, all 272 outliers rejected, 12 iterations
+    assert a["n_out"] == 272 and a["accepted_outliers_count"] == 0, a
+    assert a["recall"] >= 0.99, a
+    assert r.converged, r.termination

@@ -248,6 +248,15 @@ impl Assembly {
         })
     }
 
+    /// True when every assembled entry of H and g is finite.
+    fn is_finite(&self) -> bool {
+        self.system
+            .values
+            .iter()
+            .chain(&self.gradient)
+            .all(|v| v.is_finite())
+    }
+
     /// Assembles H and g at the problem's current state; returns the cost there.
     fn assemble<P: Pose<D>, const D: usize>(&mut self, p: &Problem<'_, P, D>) -> f64 {
         self.system.clear();
@@ -403,9 +412,14 @@ pub fn optimize<P: Pose<D>, const D: usize>(
     let t_total = Instant::now();
     p.check()?;
     check_connected(p)?;
-    if !(opts.relative_cost_tolerance >= 0.0 && opts.step_tolerance >= 0.0 && opts.initial_lambda > 0.0) {
+    let finite_nonneg = |v: f64| v.is_finite() && v >= 0.0;
+    if !(finite_nonneg(opts.relative_cost_tolerance)
+        && finite_nonneg(opts.step_tolerance)
+        && finite_nonneg(opts.initial_lambda)
+        && opts.initial_lambda > 0.0)
+    {
         return Err(Error::Parameter(
-            "solver tolerances must be ≥ 0 and the initial λ > 0".into(),
+            "solver tolerances must be finite and ≥ 0, and the initial λ finite and > 0".into(),
         ));
     }
     let mut timings = Timings::default();
@@ -451,6 +465,12 @@ pub fn optimize<P: Pose<D>, const D: usize>(
         cost = asm.assemble(p);
         timings.linearize += t.elapsed().as_secs_f64();
         iterations += 1;
+        if !cost.is_finite() || !asm.is_finite() {
+            return Err(Error::Singular(format!(
+                "the cost or the normal equations are not finite at iteration {iterations} (cost {cost}): \
+                 information values or errors too large for double precision, or non-finite poses"
+            )));
+        }
         if layout.dim == 0 {
             converged = true;
             termination = "nothing to optimise (every pose is anchored)".into();
@@ -504,7 +524,14 @@ pub fn optimize<P: Pose<D>, const D: usize>(
             }
             asm.system.solve_in_place(&mut delta);
             timings.solve += t.elapsed().as_secs_f64();
-            let step_norm = delta.iter().fold(0.0f64, |m, d| m.max(d.abs()));
+            // (a NaN component must not vanish in the fold: f64::max ignores NaN)
+            let step_norm = delta.iter().fold(0.0f64, |m, d| {
+                if d.is_finite() {
+                    m.max(d.abs())
+                } else {
+                    f64::INFINITY
+                }
+            });
             if !step_norm.is_finite() {
                 return Err(Error::Singular(
                     "the linear solve produced a non-finite step".into(),
@@ -883,6 +910,59 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("vertex 99"), "{err}");
+    }
+
+    #[test]
+    fn overflowing_information_is_an_error_not_a_converged_nan() {
+        // information near the largest double times a 100 m error: the cost is infinite
+        let mut g = PoseGraph::<SE2, 3>::new();
+        g.ids = vec![0, 1];
+        g.poses = vec![SE2::identity(); 2];
+        let info = Matrix::<3>::new(1e308, 5e307, 0.0, 5e307, 1e308, 0.0, 0.0, 0.0, 1.0);
+        g.edges = vec![Edge {
+            from: 0,
+            to: 1,
+            measurement: SE2::new(100.0, 0.0, 0.0),
+            information: info,
+        }];
+        for alg in [
+            Algorithm::GaussNewton,
+            Algorithm::LevenbergMarquardt,
+            Algorithm::Auto,
+        ] {
+            let mut p = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
+            let opts = Options {
+                algorithm: alg,
+                ..Options::default()
+            };
+            let err = optimize(&mut p, &opts, &mut Silent).unwrap_err().to_string();
+            assert!(err.contains("not finite"), "{alg:?}: {err}");
+        }
+        let mut p = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
+        let opts = Options {
+            initial_lambda: f64::INFINITY,
+            ..Options::default()
+        };
+        assert!(matches!(
+            optimize(&mut p, &opts, &mut Silent),
+            Err(Error::Parameter(_))
+        ));
+    }
+
+    #[test]
+    fn a_difference_factor_on_one_variable_is_refused() {
+        let (g, _) = synthetic::<SE2, 3>(5, 1);
+        let mut p = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
+        let s = p.add_scalar(1.0, (0.0, 1.0));
+        p.scalar_factors.push(ScalarFactor::Difference {
+            a: s,
+            b: s,
+            sigma: 1.0,
+        });
+        let err = optimize(&mut p, &Options::default(), &mut Silent)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("ties a variable to itself"), "{err}");
     }
 
     #[test]

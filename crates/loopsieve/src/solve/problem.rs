@@ -193,6 +193,11 @@ impl<'a, P: Pose<D>, const D: usize> Problem<'a, P, D> {
                 ScalarFactor::Prior { var, sigma, .. } => ([var, var], sigma),
                 ScalarFactor::Difference { a, b, sigma } => ([a, b], sigma),
             };
+            if matches!(*f, ScalarFactor::Difference { a, b, .. } if a == b) {
+                return Err(Error::Graph(format!(
+                    "scalar factor {f:?} ties a variable to itself"
+                )));
+            }
             if vars.iter().any(|&v| v >= self.scalars.len()) {
                 return Err(Error::Graph(format!(
                     "scalar factor {f:?} refers to a missing variable"

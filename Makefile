@@ -32,8 +32,16 @@ demo: build
 	mkdir -p $(DEMO_OUT)
 	$(BIN)/loopsieve datasets
 	$(BIN)/loopsieve info manhattan
+	@echo "--- least squares on the clean graph"
 	$(BIN)/loopsieve optimize manhattan -o $(DEMO_OUT)/manhattan.g2o --json $(DEMO_OUT)/manhattan.json \
 		--tum $(DEMO_OUT)/manhattan.tum --force
+	@echo "--- 30 % false loop closures (the CPS paper's mixed groups, seed 1)"
+	$(BIN)/loopsieve inject manhattan --scheme mixed --outliers 30% --seed 1 -o $(DEMO_OUT)/manhattan_mixed30.g2o --force
+	@echo "--- least squares swallows them; robust back-ends switch them off"
+	for m in l2 dcs sc; do \
+		$(BIN)/loopsieve optimize $(DEMO_OUT)/manhattan_mixed30.g2o --method $$m --labels $(DEMO_OUT)/manhattan_mixed30.labels.json \
+			-o $(DEMO_OUT)/manhattan_mixed30_$$m.g2o --json $(DEMO_OUT)/manhattan_mixed30_$$m.json --force -q || exit 1; \
+	done
 	$(BIN)/loopsieve optimize sphere2500 -o $(DEMO_OUT)/sphere2500.g2o --json $(DEMO_OUT)/sphere2500.json --force
 	@echo "demo outputs in $(DEMO_OUT)/"
 

@@ -154,6 +154,48 @@ impl PyGraph {
         io::tum_string(&self.inner, timestamps.as_deref()).map_err(to_py)
     }
 
+    /// PCM's selection of loop closures (`loopsieve::pcm::select`) without a solve. Returns a dict:
+    /// `loop_closures`, `odometry_chi2`, `odometry_consistent` (per loop closure), `kept` (edge
+    /// indices), `clique_size`, `consistent_pairs`, `threshold`, `exact`, `work`, `work_budget`,
+    /// `timings` (seconds: odometry, pairwise, clique, total).
+    #[pyo3(signature = (confidence=0.99, time_budget=1.0))]
+    fn pcm_select<'py>(
+        &self,
+        py: Python<'py>,
+        confidence: f64,
+        time_budget: f64,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let params = loopsieve::pcm::PcmParams {
+            confidence,
+            time_budget,
+        };
+        let graph = &self.inner;
+        let s = py
+            .detach(|| match graph {
+                AnyGraph::Planar(g) => loopsieve::pcm::select(g, &params),
+                AnyGraph::Spatial(g) => loopsieve::pcm::select(g, &params),
+            })
+            .map_err(to_py)?;
+        let d = PyDict::new(py);
+        d.set_item("loop_closures", s.loop_closures.into_pyarray(py))?;
+        d.set_item("odometry_chi2", s.odometry_chi2.into_pyarray(py))?;
+        d.set_item("odometry_consistent", s.odometry_consistent.into_pyarray(py))?;
+        d.set_item("kept", s.kept.into_pyarray(py))?;
+        d.set_item("clique_size", s.clique_size)?;
+        d.set_item("consistent_pairs", s.consistent_pairs)?;
+        d.set_item("threshold", s.threshold)?;
+        d.set_item("exact", s.exact)?;
+        d.set_item("work", s.work)?;
+        d.set_item("work_budget", s.work_budget)?;
+        let t = PyDict::new(py);
+        t.set_item("odometry", s.timings.odometry)?;
+        t.set_item("pairwise", s.timings.pairwise)?;
+        t.set_item("clique", s.timings.clique)?;
+        t.set_item("total", s.timings.total)?;
+        d.set_item("timings", t)?;
+        Ok(d)
+    }
+
     /// Runs a registered method. `params` maps parameter names to bool, int, float or str (the
     /// engine checks names and values and fills in the defaults). Returns `(optimised graph,
     /// report dict)`; the report holds the per-edge `weights`, `basis` and `accepted` arrays, the

@@ -9,6 +9,7 @@ pub mod graph;
 pub mod init;
 pub mod io;
 pub mod methods;
+pub mod pcm;
 pub mod robust;
 pub mod solve;
 

@@ -736,6 +736,187 @@ pub fn select<P: Pose<D>, const D: usize>(
     })
 }
 
+// --------------------------------------------------------------------------- registry methods
+
+use crate::graph::AnyGraph;
+use crate::methods::{MethodDoc, Outcome, ParamDoc, Params, Value};
+use crate::solve::IterationInfo;
+
+/// PCM's own parameters, as registry documentation.
+pub fn param_docs() -> Vec<ParamDoc> {
+    vec![
+        ParamDoc {
+            name: "confidence",
+            unit: "probability in (0, 1)",
+            default: "0.99",
+            help: "χ² confidence of the odometry and pairwise consistency tests (threshold χ²_d, d = 3 or 6)",
+        },
+        ParamDoc {
+            name: "time_budget",
+            unit: "s",
+            default: "1.0",
+            help:
+                "budget of the maximum-clique search, as 5e8 work units per second (deterministic); when it \
+                   runs out the best clique found is kept",
+        },
+    ]
+}
+
+const REFERENCE: &str =
+    "Mangelson, Dominic, Eustice, Vasudevan: Pairwise consistent measurement set maximization \
+                         for robust multi-robot map merging, ICRA 2018";
+
+/// The registry entries PCM adds, given the methods registered before it: `pcm` (selection, then
+/// `l2` on odometry + the kept loop closures) and `pcm+gnc` when a `gnc` method is registered.
+pub fn method_docs(registered: &[MethodDoc]) -> Vec<MethodDoc> {
+    let inner_params = |name: &str| {
+        registered
+            .iter()
+            .find(|m| m.name == name)
+            .map(|m| m.params.clone())
+    };
+    let mut out = Vec::new();
+    if let Some(l2) = inner_params("l2") {
+        let mut params = param_docs();
+        params.extend(l2);
+        out.push(MethodDoc {
+            name: "pcm",
+            summary: "pairwise consistency maximisation: odometry and pairwise χ² consistency tests, maximum \
+                      clique of the consistency graph, then least squares on odometry + the kept loop closures",
+            reference: REFERENCE,
+            verdict: "the loop closure is in the maximum consistent clique (rejected: weight 0)",
+            params,
+        });
+    }
+    if let Some(gnc) = inner_params("gnc") {
+        let mut params = param_docs();
+        params.extend(gnc);
+        out.push(MethodDoc {
+            name: "pcm+gnc",
+            summary: "PCM's selection, then gnc on odometry + the kept loop closures",
+            reference: REFERENCE,
+            verdict: "in the clique and accepted by gnc (rejected by PCM: weight 0)",
+            params,
+        });
+    }
+    out
+}
+
+/// The method run after the selection: `pcm` → `l2`, `pcm+X` → `X`.
+fn inner_method(name: &str) -> Result<&str> {
+    match name {
+        "pcm" => Ok("l2"),
+        _ => name
+            .strip_prefix("pcm+")
+            .ok_or_else(|| Error::Parameter(format!("{name:?} is not a PCM method"))),
+    }
+}
+
+fn without_rejected<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>, keep: &[bool]) -> PoseGraph<P, D> {
+    let mut sub = g.clone();
+    sub.edges = g
+        .edges
+        .iter()
+        .zip(keep)
+        .filter(|(_, &k)| k)
+        .map(|(e, _)| e.clone())
+        .collect();
+    sub
+}
+
+/// Runs a PCM method (`pcm`, `pcm+gnc`) with resolved parameters: [`select`], then the inner method
+/// on odometry + the kept loop closures from the graph's current poses. Rejected loop closures get
+/// weight and basis 0 and are not accepted; the selection's time is added to the report's `setup`
+/// and `total`.
+pub fn run(
+    graph: &AnyGraph,
+    params: Params,
+    progress: &mut dyn FnMut(&IterationInfo) -> bool,
+) -> Result<Outcome> {
+    let inner = inner_method(params.method)?;
+    let pcm = PcmParams {
+        confidence: params.float("confidence")?,
+        time_budget: params.float("time_budget")?,
+    };
+    let own: Vec<&str> = param_docs().iter().map(|p| p.name).collect();
+    let rest: Vec<(String, Value)> = params
+        .values
+        .iter()
+        .filter(|(n, _)| !own.contains(n))
+        .map(|(n, v)| (n.to_string(), v.clone()))
+        .collect();
+    let (selection, keep, sub) = match graph {
+        AnyGraph::Planar(g) => {
+            let s = select(g, &pcm)?;
+            let keep = kept_mask(g, &s);
+            let sub = AnyGraph::Planar(without_rejected(g, &keep));
+            (s, keep, sub)
+        }
+        AnyGraph::Spatial(g) => {
+            let s = select(g, &pcm)?;
+            let keep = kept_mask(g, &s);
+            let sub = AnyGraph::Spatial(without_rejected(g, &keep));
+            (s, keep, sub)
+        }
+    };
+    let mut out = crate::methods::run(&sub, inner, &rest, progress)?;
+    let n = keep.len();
+    let (mut weights, mut basis, mut accepted) = (vec![0.0; n], vec![0.0; n], vec![false; n]);
+    let mut k_sub = 0;
+    for k in 0..n {
+        if keep[k] {
+            weights[k] = out.weights[k_sub];
+            basis[k] = out.basis[k_sub];
+            accepted[k] = out.accepted[k_sub];
+            k_sub += 1;
+        }
+    }
+    out.graph = match (graph, out.graph) {
+        (AnyGraph::Planar(g), AnyGraph::Planar(s)) => {
+            let mut full = g.clone();
+            full.poses = s.poses;
+            AnyGraph::Planar(full)
+        }
+        (AnyGraph::Spatial(g), AnyGraph::Spatial(s)) => {
+            let mut full = g.clone();
+            full.poses = s.poses;
+            AnyGraph::Spatial(full)
+        }
+        _ => {
+            return Err(Error::Graph(
+                "PCM: the inner method changed the graph's dimension".into(),
+            ))
+        }
+    };
+    out.report.timings.setup += selection.timings.total;
+    out.report.timings.total += selection.timings.total;
+    let mut values: Vec<(&'static str, Value)> = vec![
+        ("confidence", Value::Float(pcm.confidence)),
+        ("time_budget", Value::Float(pcm.time_budget)),
+    ];
+    values.extend(out.params.values);
+    out.params = Params {
+        method: params.method,
+        values,
+    };
+    out.weights = weights;
+    out.basis = basis;
+    out.accepted = accepted;
+    Ok(out)
+}
+
+/// Per edge: odometry or a kept loop closure.
+fn kept_mask<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>, s: &PcmSelection) -> Vec<bool> {
+    let mut keep = vec![true; g.edges.len()];
+    for &k in &s.loop_closures {
+        keep[k] = false;
+    }
+    for &k in &s.kept {
+        keep[k] = true;
+    }
+    keep
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1144,5 +1325,56 @@ mod tests {
         assert!(s.kept.is_empty() && s.exact);
         let s = select(&PoseGraph::<SE2, 3>::new(), &PcmParams::default()).unwrap();
         assert!(s.kept.is_empty());
+    }
+
+    fn pcm_params(method: &'static str) -> Params {
+        let mut values = vec![
+            ("confidence", Value::Float(0.99)),
+            ("time_budget", Value::Float(1.0)),
+        ];
+        for p in crate::methods::solver_params() {
+            let v = match p.default {
+                "true" | "false" => Value::Bool(p.default == "true"),
+                d if p.unit == "count" => Value::Int(d.parse().unwrap()),
+                d => d.parse::<f64>().map_or(Value::Str(d.to_string()), Value::Float),
+            };
+            values.push((p.name, v));
+        }
+        Params { method, values }
+    }
+
+    /// `pcm` = selection + l2 on the kept set: the outlier gets weight 0, the rest are the l2 solve of
+    /// the graph without it.
+    #[test]
+    fn pcm_method_solves_the_kept_set() {
+        let lcs: Vec<(usize, usize)> = (0..10).map(|k| (k, 25 + k)).collect();
+        let mut g = chain_graph::<SE2, 3>(40, &lcs, 6, 0.001);
+        stiff(&mut g, 39, 1e5);
+        let mut off = Vector::<3>::zeros();
+        off[0] = 5.0;
+        g.edges[42].measurement = g.edges[42].measurement.compose(&SE2::exp(&off));
+        let any = AnyGraph::Planar(g.clone());
+        let out = run(&any, pcm_params("pcm"), &mut |_| true).unwrap();
+        assert!(!out.accepted[42] && out.weights[42] == 0.0 && out.basis[42] == 0.0);
+        assert_eq!(out.accepted.iter().filter(|&&a| !a).count(), 1);
+        assert_eq!(out.params.method, "pcm");
+        assert_eq!(out.params.values[0], ("confidence", Value::Float(0.99)));
+        let mut clean = g.clone();
+        clean.edges.remove(42);
+        let l2 = crate::methods::run(&AnyGraph::Planar(clean), "l2", &[], &mut |_| true).unwrap();
+        match (&out.graph, &l2.graph) {
+            (AnyGraph::Planar(a), AnyGraph::Planar(b)) => {
+                assert_eq!(a.poses, b.poses);
+                assert_eq!(a.edges.len(), g.edges.len());
+            }
+            _ => panic!("dimension"),
+        }
+        assert!(matches!(
+            run(&any, pcm_params("l2"), &mut |_| true),
+            Err(Error::Parameter(_))
+        ));
+        let docs = method_docs(&crate::methods::registry());
+        assert_eq!(docs[0].name, "pcm");
+        assert_eq!(docs[0].params.len(), 2 + crate::methods::solver_params().len());
     }
 }

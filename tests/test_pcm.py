@@ -62,3 +62,27 @@ def test_errors_are_exceptions():
     # a broken odometry chain (ais2klinik) is a GraphError naming the gap
     with pytest.raises(ls.GraphError, match="odometry chain"):
         pcm.select(ls.read("ais2klinik"))
+
+
+def test_seeded_outliers_3d_sphere2500_subset():
+    """3D: 300 of sphere2500's loop closures + 10 % outliers. Its information is pessimistic (χ² per edge
+    0.15 at the optimum instead of ≈ 6), so about half of the random outliers are consistent with the
+    odometry and with every inlier as far as the stated covariances can tell (docs/methods.md)."""
+    base = ls.read("sphere2500")
+    lc = np.flatnonzero(base.is_loop_closure)
+    keep = np.sort(np.random.default_rng(1).choice(lc, 300, replace=False))
+    edges = np.sort(np.concatenate([np.flatnonzero(~base.is_loop_closure), keep]))
+    g0 = ls.PoseGraph.from_arrays(
+        base.poses,
+        base.edge_from[edges],
+        base.edge_to[edges],
+        base.measurements[edges],
+        base.information[edges],
+    )
+    for scheme, accepted_outliers in (("random", 17), ("group", 13)):  # measured, of 33
+        graph, labels = ls.inject(g0, scheme=scheme, outliers="10%", seed=1)
+        sel = pcm.select(graph)
+        precision, recall, fp = _acceptance(sel, graph, labels)
+        assert (labels.n_in, labels.n_out) == (300, 33)
+        assert sel.threshold == pytest.approx(16.812, abs=1e-3)  # χ²₆(0.99)
+        assert recall == 1.0 and fp == accepted_outliers and sel.exact, (scheme, precision, recall, fp)

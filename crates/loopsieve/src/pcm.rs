@@ -716,7 +716,17 @@ pub fn select<P: Pose<D>, const D: usize>(
 
     let t = Instant::now();
     let work_budget = (params.time_budget * WORK_UNITS_PER_SECOND) as u64;
-    let clique = max_clique(&cg, work_budget);
+    // The branch and bound recurses once per clique vertex: run it on a thread whose stack grows
+    // with the graph (1 KiB per vertex on top of 8 MiB), so that no input can overflow a caller's stack.
+    let clique = std::thread::scope(|scope| {
+        std::thread::Builder::new()
+            .name("pcm-clique".into())
+            .stack_size((8 << 20) + cg.len() * 1024)
+            .spawn_scoped(scope, || max_clique(&cg, work_budget))
+            .map_err(|e| Error::Graph(format!("PCM: cannot start the clique search: {e}")))?
+            .join()
+            .map_err(|_| Error::Graph("PCM: the clique search failed".into()))
+    })?;
     timings.clique = t.elapsed().as_secs_f64();
     let mut kept: Vec<usize> = clique.vertices.iter().map(|&u| loop_closures[cand[u]]).collect();
     kept.sort_unstable();

@@ -799,8 +799,15 @@ pub fn method_docs(registered: &[MethodDoc]) -> Vec<MethodDoc> {
         });
     }
     if let Some(gnc) = inner_params("gnc") {
+        let own: Vec<&str> = param_docs().iter().map(|p| p.name).collect();
         let mut params = param_docs();
-        params.extend(gnc);
+        for p in gnc {
+            if !own.contains(&p.name) {
+                params.push(p);
+            } else if let Some(name) = renamed("gnc", p.name) {
+                params.push(ParamDoc { name, ..p });
+            }
+        }
         out.push(MethodDoc {
             name: "pcm+gnc",
             summary: "PCM's selection, then gnc on odometry + the kept loop closures",
@@ -810,6 +817,16 @@ pub fn method_docs(registered: &[MethodDoc]) -> Vec<MethodDoc> {
         });
     }
     out
+}
+
+/// The name under which an inner method's parameter appears when PCM has one of the same name
+/// (gnc's `confidence` becomes `gnc_confidence` in `pcm+gnc`).
+fn renamed(inner: &str, name: &str) -> Option<&'static str> {
+    match (inner, name) {
+        ("gnc", "confidence") => Some("gnc_confidence"),
+        ("gnc", "time_budget") => Some("gnc_time_budget"),
+        _ => None,
+    }
 }
 
 /// The method run after the selection: `pcm` → `l2`, `pcm+X` → `X`.
@@ -849,11 +866,19 @@ pub fn run(
         time_budget: params.float("time_budget")?,
     };
     let own: Vec<&str> = param_docs().iter().map(|p| p.name).collect();
+    // the inner method's parameters, under their own names
+    let original = |n: &str| {
+        own.iter()
+            .copied()
+            .find(|o| renamed(inner, o) == Some(n))
+            .unwrap_or(n)
+            .to_string()
+    };
     let rest: Vec<(String, Value)> = params
         .values
         .iter()
         .filter(|(n, _)| !own.contains(n))
-        .map(|(n, v)| (n.to_string(), v.clone()))
+        .map(|(n, v)| (original(n), v.clone()))
         .collect();
     let (selection, keep, sub) = match graph {
         AnyGraph::Planar(g) => {
@@ -904,7 +929,12 @@ pub fn run(
         ("confidence", Value::Float(pcm.confidence)),
         ("time_budget", Value::Float(pcm.time_budget)),
     ];
-    values.extend(out.params.values);
+    values.extend(
+        out.params
+            .values
+            .into_iter()
+            .map(|(n, v)| (renamed(inner, n).filter(|_| own.contains(&n)).unwrap_or(n), v)),
+    );
     out.params = Params {
         method: params.method,
         values,
@@ -1383,8 +1413,33 @@ mod tests {
             run(&any, pcm_params("l2"), &mut |_| true),
             Err(Error::Parameter(_))
         ));
-        let docs = method_docs(&crate::methods::registry());
+        let mut registered: Vec<MethodDoc> = crate::methods::registry()
+            .into_iter()
+            .filter(|m| !m.name.starts_with("pcm") && m.name != "gnc")
+            .collect();
+        let docs = method_docs(&registered);
         assert_eq!(docs[0].name, "pcm");
         assert_eq!(docs[0].params.len(), 2 + crate::methods::solver_params().len());
+        assert_eq!(docs.len(), 1, "no pcm+gnc without gnc");
+        // with a gnc that has its own `confidence`: pcm+gnc exposes it as gnc_confidence
+        let mut gnc_params = vec![ParamDoc {
+            name: "confidence",
+            unit: "probability",
+            default: "0.99",
+            help: "gnc's",
+        }];
+        gnc_params.extend(crate::methods::solver_params());
+        registered.push(MethodDoc {
+            name: "gnc",
+            summary: "",
+            reference: "",
+            verdict: "",
+            params: gnc_params,
+        });
+        let docs = method_docs(&registered);
+        assert_eq!(docs[1].name, "pcm+gnc");
+        let names: Vec<&str> = docs[1].params.iter().map(|p| p.name).collect();
+        assert_eq!(&names[..3], &["confidence", "time_budget", "gnc_confidence"]);
+        assert_eq!(names.iter().filter(|n| **n == "confidence").count(), 1);
     }
 }

@@ -397,3 +397,22 @@ def test_methods_lists_robust_methods_with_defaults(run, monkeypatch):
     ms = {m["name"]: m for m in json.loads(ok(run("methods", "--json")).stdout)}
     assert {"huber", "cauchy", "geman-mcclure", "tukey", "welsch", "dcs", "sc"} <= set(ms)
     assert {p["name"]: p["default"] for p in ms["dcs"]["params"]} == {**L2_DEFAULTS, "phi": "1.0"}
+
+
+def test_optimize_gnc_gm_and_maxmix(run, tmp_path):
+    r = ok(run("optimize", "csail", "--method", "gnc", "--param", "loss=gm", "--json", "R.json", "-q"))
+    assert "gnc" in r.stdout and "GNC" in squash(r.stdout)
+    d = json.loads((tmp_path / "R.json").read_text())
+    assert d["method"] == "gnc" and d["params"]["loss"] == "gm" and d["params"]["confidence"] == 0.99
+    assert d["params"]["max_outer_iterations"] == 100 and d["params"]["relative_cost_tolerance"] == 1e-5
+    assert len(d["verdicts"]) == 128 and all(v["accepted"] == (v["weight"] > 0.5) for v in d["verdicts"])
+    ok(run("optimize", "csail", "-m", "maxmix", "-p", "null_weight=0.01", "--json", "M.json", "-q"))
+    d = json.loads((tmp_path / "M.json").read_text())
+    assert d["params"] == {
+        **{k: d["params"][k] for k in L2_DEFAULTS},
+        "null_weight": 0.01,
+        "null_scale": 1e-6,
+    }
+    assert all(v["accepted"] == (v["weight"] == 1.0) for v in d["verdicts"])
+    r = failed(run("optimize", "csail", "--method", "gnc", "--param", "loss=huber"))
+    assert "tls|gm" in squash(r.output)

@@ -221,3 +221,103 @@ def test_seeded_random_outliers_3d_sphere2500_dcs():
     assert a["n_out"] == 272 and a["accepted_outliers_count"] == 0, a
     assert a["recall"] >= 0.99, a
     assert r.converged, r.termination
+
+
+# ---------------------------------------------------------------------------------------------- maxmix, gnc
+MAXMIX_DEFAULTS = {"null_weight": "1e-3", "null_scale": "1e-6"}
+GNC_DEFAULTS = {
+    "loss": "tls",
+    "confidence": "0.99",
+    "mu_step": "1.4",
+    "max_outer_iterations": "100",
+    "cost_tolerance": "1e-5",
+    "weight_tolerance": "1e-4",
+}
+
+
+def test_registry_maxmix_gnc_parameters_and_defaults():
+    ms = {m["name"]: m for m in ls.methods()}
+    for name, own in (("maxmix", MAXMIX_DEFAULTS), ("gnc", GNC_DEFAULTS)):
+        params = {p["name"]: p for p in ms[name]["params"]}
+        assert set(params) == SOLVER | set(own)
+        assert {k: params[k]["default"] for k in own} == own
+        assert all(p["unit"] and p["help"] for p in params.values())
+    assert {p["name"]: p["default"] for p in ms["gnc"]["params"]}["relative_cost_tolerance"] == "1e-5"
+    assert "Olson" in ms["maxmix"]["reference"] and "Yang" in ms["gnc"]["reference"]
+    assert "0.5" in ms["gnc"]["verdict"] and "inlier component" in ms["maxmix"]["verdict"]
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("method, params", [("maxmix", {}), ("gnc", {}), ("gnc", {"loss": "gm"})])
+def test_maxmix_gnc_reject_the_false_loop_closure(dim, method, params):
+    g, bad = square_graph(dim)
+    r = ls.optimize(g, method=method, **params)
+    v = {e["index"]: e for e in r.verdicts()}
+    assert not v[bad]["accepted"], v[bad]
+    assert all(e["accepted"] for k, e in v.items() if k != bad)
+    assert r.converged, r.termination
+    assert np.all(r.weights[g.is_odometry] == 1.0)
+    if method == "maxmix":  # the null component: weight s, cost s·χ² − 2 ln w − d ln s
+        assert v[bad]["weight"] == 1e-6
+        assert all(e["weight"] == 1.0 for k, e in v.items() if k != bad)
+    elif not params:
+        assert v[bad]["weight"] == 0.0  # TLS weights end binary
+
+
+def test_maxmix_gnc_json_carries_parameters_and_verdicts():
+    g, bad = square_graph(2)
+    expected = {
+        "maxmix": {"null_weight": 0.01, "null_scale": 1e-6},
+        "gnc": {
+            "loss": "gm",
+            "confidence": 0.95,
+            "mu_step": 1.4,
+            "max_outer_iterations": 100,
+            "cost_tolerance": 1e-5,
+            "weight_tolerance": 1e-4,
+            "relative_cost_tolerance": 1e-5,
+        },
+    }
+    for method, params in (("maxmix", {"null_weight": 0.01}), ("gnc", {"loss": "gm", "confidence": 0.95})):
+        r = ls.optimize(g, method=method, **params)
+        d = json.loads(json.dumps(r.to_dict()))
+        assert set(d["params"]) == SOLVER | set(expected[method]) - {"relative_cost_tolerance"}
+        assert {k: d["params"][k] for k in expected[method]} == expected[method]
+        assert d["verdict_basis"] == "weight" and d["verdict_rule"]
+        assert [e["index"] for e in d["verdicts"] if not e["accepted"]] == [bad]
+        for e in d["verdicts"]:
+            assert set(e) == {"index", "from", "to", "weight", "accepted"}
+    with pytest.raises(ls.ParameterError, match="\\(0, 1\\)"):
+        ls.optimize(g, method="gnc", confidence=1.0)
+    with pytest.raises(ls.ParameterError, match="tls \\| gm"):
+        ls.optimize(g, method="gnc", loss="huber")
+    with pytest.raises(ls.ParameterError, match="\\(0, 1\\)"):
+        ls.optimize(g, method="maxmix", null_scale=2.0)
+
+
+def test_maxmix_gnc_are_deterministic():
+    g, _ = square_graph(3)
+    for method, params in (("maxmix", {}), ("gnc", {}), ("gnc", {"loss": "gm"})):
+        a, b = ls.optimize(g, method=method, **params), ls.optimize(g, method=method, **params)
+        np.testing.assert_array_equal(a.poses, b.poses)
+        np.testing.assert_array_equal(a.weights, b.weights)
+        assert a.verdicts() == b.verdicts() and a.iterations == b.iterations
+
+
+@pytest.mark.parametrize(
+    "method, params, min_recall, max_accepted_outliers",
+    [
+        ("maxmix", {}, 0.99, 0),  # measured: 126/127 inliers, 0/14 outliers
+        ("gnc", {}, 1.0, 0),  # measured: 127/127, 0/14
+        ("gnc", {"loss": "gm"}, 0.99, 1),  # measured: 127/127, 1/14
+    ],
+)
+def test_maxmix_gnc_seeded_random_outliers_on_csail(
+    csail_injected, method, params, min_recall, max_accepted_outliers
+):
+    graph, labels = csail_injected
+    r = ls.optimize(graph, method=method, **params)
+    a = ls.evaluate(r, None, labels)["acceptance"]
+    assert a["recall"] >= min_recall, a
+    assert a["accepted_outliers_count"] <= max_accepted_outliers, a
+    assert r.converged, r.termination

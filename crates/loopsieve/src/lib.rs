@@ -5,6 +5,7 @@
 
 pub mod error;
 pub mod geometry;
+pub mod gnc;
 pub mod graph;
 pub mod init;
 pub mod io;
@@ -12,6 +13,7 @@ pub mod methods;
 pub mod pcm;
 pub mod robust;
 pub mod solve;
+pub mod stats;
 
 pub use error::{Error, Result};
 pub use graph::{AnyGraph, Edge, Graph2, Graph3, PoseGraph};

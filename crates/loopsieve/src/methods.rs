@@ -5,11 +5,13 @@
 //! Robust methods act on loop closures only; odometry stays Gaussian (weight 1).
 
 use crate::geometry::Pose;
+use crate::gnc::{self, GncConfig, GncLoss};
 use crate::graph::{AnyGraph, PoseGraph};
 use crate::robust::{dcs_scale, finite_weight, Kernel};
 use crate::solve::{
     optimize, Algorithm, IterationInfo, Observer, Options, Problem, Report, ScalarFactor, SwitchFunction,
 };
+use crate::stats::chi2_quantile;
 use crate::{Error, Result};
 
 /// Documentation of one parameter: name, unit, default, meaning.
@@ -140,6 +142,7 @@ pub fn registry() -> Vec<MethodDoc> {
             }]),
         });
     }
+    out.extend(maxmix_gnc_docs());
     out.push(MethodDoc {
         name: "dcs",
         summary:
@@ -178,6 +181,101 @@ pub fn registry() -> Vec<MethodDoc> {
         ]),
     });
     out
+}
+
+/// The solver parameters with `relative_cost_tolerance` defaulting to `default`.
+fn with_solver_tolerance(own: Vec<ParamDoc>, default: &'static str, help: &'static str) -> Vec<ParamDoc> {
+    let mut all = with_solver(own);
+    for p in &mut all {
+        if p.name == "relative_cost_tolerance" {
+            p.default = default;
+            p.help = help;
+        }
+    }
+    all
+}
+
+/// Registry entries of `maxmix` and `gnc`.
+fn maxmix_gnc_docs() -> Vec<MethodDoc> {
+    vec![
+        MethodDoc {
+            name: "maxmix",
+            summary: "max-mixtures on loop closures: each is the inlier Gaussian (weight 1, information Ω) or a null \
+                      hypothesis (weight w, information s·Ω), whichever is more likely at the current poses, \
+                      chosen before every linearisation",
+            reference: "Olson & Agarwal: Inference on networks of mixtures for robust robot mapping, RSS 2012 \
+                        (IJRR 2013)",
+            verdict: "the inlier component wins at the final poses (weight 1): χ² < (−2 ln w − d ln s)/(1 − s)",
+            params: with_solver(vec![
+                ParamDoc {
+                    name: "null_weight",
+                    unit: "mixture weight (relative to the inlier's 1), in (0, 1]",
+                    default: "1e-3",
+                    help: "w: weight of the null hypothesis",
+                },
+                ParamDoc {
+                    name: "null_scale",
+                    unit: "information factor, in (0, 1)",
+                    default: "1e-6",
+                    help: "s: the null hypothesis' information is s·Ω (covariance × 1/s)",
+                },
+            ]),
+        },
+        MethodDoc {
+            name: "gnc",
+            summary: "graduated non-convexity on loop closures (odometry known inliers): weighted least-squares \
+                      solves with closed-form weights of a surrogate loss whose parameter μ moves towards the \
+                      truncated-least-squares or Geman–McClure loss with threshold c² = χ²_confidence(d)",
+            reference: "Yang, Antonante, Tzoumas & Carlone: Graduated non-convexity for robust spatial perception: \
+                        from non-minimal solvers to global outlier rejection, RA-L 2020",
+            verdict: "final weight > 0.5 (the weight of the last weighted solve)",
+            params: with_solver_tolerance(
+                vec![
+                ParamDoc {
+                    name: "loss",
+                    unit: "tls | gm",
+                    default: "tls",
+                    help: "tls: truncated least squares min(r², c²); gm: Geman–McClure c²r²/(c² + r²)",
+                },
+                ParamDoc {
+                    name: "confidence",
+                    unit: "probability, in (0, 1)",
+                    default: "0.99",
+                    help: "c² = χ² quantile at this probability with d = 3 (2D) or 6 (3D) degrees of freedom, \
+                           in units of r² = eᵀΩe",
+                },
+                ParamDoc {
+                    name: "mu_step",
+                    unit: "factor > 1",
+                    default: "1.4",
+                    help: "μ ← μ·step (tls) or max(1, μ/step) (gm) after every weighted solve",
+                },
+                ParamDoc {
+                    name: "max_outer_iterations",
+                    unit: "count",
+                    default: "100",
+                    help: "most weighted solves after the first least-squares one (each solve uses the solver \
+                           parameters; max_iterations caps each)",
+                },
+                ParamDoc {
+                    name: "cost_tolerance",
+                    unit: "fraction",
+                    default: "1e-5",
+                    help: "stop when the weighted χ² changes by less than this fraction between weighted solves",
+                },
+                ParamDoc {
+                    name: "weight_tolerance",
+                    unit: "weight, in [0, 0.5)",
+                    default: "1e-4",
+                    help: "tls: stop when every loop-closure weight is within this of 0 or 1",
+                },
+                ],
+                "1e-5",
+                "each solve (least squares, then every weighted one) stops when an accepted step lowers the \
+                 χ² cost by less than this fraction (GTSAM's inner LM default)",
+            ),
+        },
+    ]
 }
 
 /// The registry entry of `name`.
@@ -414,7 +512,56 @@ enum Rule {
     L2,
     Kernel(Kernel, f64),
     Dcs(f64),
-    Switchable { sigma: f64, function: SwitchFunction },
+    Switchable {
+        sigma: f64,
+        function: SwitchFunction,
+    },
+    MaxMix {
+        null_weight: f64,
+        null_scale: f64,
+    },
+    Gnc {
+        loss: GncLoss,
+        confidence: f64,
+        mu_step: f64,
+        max_outer: usize,
+        cost_tol: f64,
+        weight_tol: f64,
+    },
+}
+
+/// `p.float(name)`, checked to lie in the open or half-open range described by `ok`.
+fn in_range(p: &Params, name: &str, ok: impl Fn(f64) -> bool, range: &str) -> Result<f64> {
+    let x = p.float(name)?;
+    if x.is_finite() && ok(x) {
+        Ok(x)
+    } else {
+        Err(Error::Parameter(format!(
+            "parameter {name} of {} must be in {range}, got {x}",
+            p.method
+        )))
+    }
+}
+
+fn maxmix_rule(p: &Params) -> Result<Rule> {
+    Ok(Rule::MaxMix {
+        null_weight: in_range(p, "null_weight", |x| x > 0.0 && x <= 1.0, "(0, 1]")?,
+        null_scale: in_range(p, "null_scale", |x| x > 0.0 && x < 1.0, "(0, 1)")?,
+    })
+}
+
+fn gnc_rule(p: &Params) -> Result<Rule> {
+    Ok(Rule::Gnc {
+        loss: match p.text("loss")? {
+            "gm" => GncLoss::Gm,
+            _ => GncLoss::Tls,
+        },
+        confidence: in_range(p, "confidence", |x| x > 0.0 && x < 1.0, "(0, 1)")?,
+        mu_step: in_range(p, "mu_step", |x| x > 1.0, "(1, ∞)")?,
+        max_outer: p.count("max_outer_iterations")?,
+        cost_tol: in_range(p, "cost_tolerance", |x| x >= 0.0, "[0, ∞)")?,
+        weight_tol: in_range(p, "weight_tolerance", |x| (0.0..0.5).contains(&x), "[0, 0.5)")?,
+    })
 }
 
 impl Rule {
@@ -422,6 +569,8 @@ impl Rule {
         Ok(match p.method {
             "l2" => Rule::L2,
             "dcs" => Rule::Dcs(p.positive("phi")?),
+            "maxmix" => maxmix_rule(p)?,
+            "gnc" => gnc_rule(p)?,
             "sc" => Rule::Switchable {
                 sigma: p.positive("sigma")?,
                 function: match p.text("switch")? {
@@ -436,8 +585,9 @@ impl Rule {
         })
     }
 
-    /// The information weight of a loop closure with this χ² (reweighting rules only).
-    fn weight(self, chi2: f64) -> f64 {
+    /// The information weight of a loop closure with this χ² and error dimension `dof`
+    /// (reweighting rules only).
+    fn weight(self, chi2: f64, dof: usize) -> f64 {
         let chi2 = if chi2.is_nan() { f64::INFINITY } else { chi2 };
         match self {
             Rule::Kernel(k, c) => finite_weight(k.weight(chi2, c)),
@@ -445,12 +595,23 @@ impl Rule {
                 let s = finite_weight(dcs_scale(chi2, phi));
                 s * s
             }
-            Rule::L2 | Rule::Switchable { .. } => 1.0,
+            Rule::MaxMix {
+                null_weight,
+                null_scale,
+            } => {
+                let offset = gnc::maxmix_null_offset(null_weight, null_scale, dof);
+                if gnc::maxmix_inlier_wins(chi2, null_scale, offset) {
+                    1.0
+                } else {
+                    null_scale
+                }
+            }
+            Rule::L2 | Rule::Switchable { .. } | Rule::Gnc { .. } => 1.0,
         }
     }
 
     fn reweights(self) -> bool {
-        matches!(self, Rule::Kernel(..) | Rule::Dcs(_))
+        matches!(self, Rule::Kernel(..) | Rule::Dcs(_) | Rule::MaxMix { .. })
     }
 }
 
@@ -468,7 +629,7 @@ impl Reweight<'_> {
             return;
         }
         for &k in self.loop_closures {
-            problem.weights[k] = self.rule.weight(problem.edge_chi2(k));
+            problem.weights[k] = self.rule.weight(problem.edge_chi2(k), D);
         }
     }
 }
@@ -499,6 +660,9 @@ fn solve<P: Pose<D>, const D: usize>(
     let lcs: Vec<usize> = (0..g.edges.len())
         .filter(|&k| !g.is_odometry(&g.edges[k]))
         .collect();
+    if let Rule::Gnc { .. } = rule {
+        return solve_gnc(g, rule, &lcs, opts, progress);
+    }
     let mut problem = Problem::new(&g.ids, g.poses.clone(), &g.edges, &g.fixed);
     if let Rule::Switchable { sigma, function } = rule {
         problem.switch_function = function;
@@ -527,6 +691,20 @@ fn solve<P: Pose<D>, const D: usize>(
     // weights, verdicts and cost at the final poses
     observer.apply(&mut problem);
     report.final_cost = problem.cost();
+    if let Rule::MaxMix {
+        null_weight,
+        null_scale,
+    } = rule
+    {
+        // the null components' constant: −2 ln w − d ln s per loop closure on it
+        let offset = gnc::maxmix_null_offset(null_weight, null_scale, D);
+        let on_null = lcs.iter().filter(|&&k| problem.weights[k] != 1.0).count();
+        report.final_cost += offset * on_null as f64;
+        let mut start = Problem::new(&g.ids, g.poses.clone(), &g.edges, &g.fixed);
+        observer.apply(&mut start);
+        let on_null = lcs.iter().filter(|&&k| start.weights[k] != 1.0).count();
+        report.initial_cost += offset * on_null as f64;
+    }
     let weights: Vec<f64> = (0..g.edges.len()).map(|k| problem.edge_scale(k)).collect();
     let mut basis = weights.clone();
     for &k in &lcs {
@@ -535,10 +713,14 @@ fn solve<P: Pose<D>, const D: usize>(
             Rule::Switchable { function, .. } => {
                 problem.edge_switch[k].map_or(1.0, |s| function.value(problem.scalars[s]))
             }
-            Rule::L2 | Rule::Kernel(..) => weights[k],
+            Rule::L2 | Rule::Kernel(..) | Rule::MaxMix { .. } | Rule::Gnc { .. } => weights[k],
         };
     }
-    let accepted = basis.iter().map(|&b| b > 0.5).collect();
+    let accepted = match rule {
+        // the inlier component (weight exactly 1) won
+        Rule::MaxMix { .. } => basis.iter().map(|&b| b == 1.0).collect(),
+        _ => basis.iter().map(|&b| b > 0.5).collect(),
+    };
     let mut out = g.clone();
     out.poses = problem.poses;
     Ok(Solved {
@@ -546,6 +728,50 @@ fn solve<P: Pose<D>, const D: usize>(
         report,
         weights,
         basis,
+        accepted,
+    })
+}
+
+/// GNC (see [`gnc::run`]): c² is the χ² quantile at `confidence` with `D` degrees of freedom.
+fn solve_gnc<P: Pose<D>, const D: usize>(
+    g: &PoseGraph<P, D>,
+    rule: Rule,
+    lcs: &[usize],
+    opts: &Options,
+    progress: &mut dyn FnMut(&IterationInfo) -> bool,
+) -> Result<Solved<P, D>> {
+    let Rule::Gnc {
+        loss,
+        confidence,
+        mu_step,
+        max_outer,
+        cost_tol,
+        weight_tol,
+    } = rule
+    else {
+        return Err(Error::Parameter("solve_gnc called without a GNC rule".into()));
+    };
+    let c2 = chi2_quantile(confidence, D as f64)
+        .ok_or_else(|| Error::Parameter(format!("confidence {confidence}: no χ² quantile")))?;
+    let cfg = GncConfig {
+        loss,
+        c2,
+        mu_step,
+        max_outer_iterations: max_outer,
+        cost_tolerance: cost_tol,
+        weight_tolerance: weight_tol,
+    };
+    let mut problem = Problem::new(&g.ids, g.poses.clone(), &g.edges, &g.fixed);
+    let run = gnc::run(&mut problem, lcs, &cfg, opts, progress)?;
+    let weights: Vec<f64> = problem.weights.clone();
+    let accepted = weights.iter().map(|&w| w > 0.5).collect();
+    let mut out = g.clone();
+    out.poses = problem.poses;
+    Ok(Solved {
+        graph: out,
+        report: run.report,
+        basis: weights.clone(),
+        weights,
         accepted,
     })
 }
@@ -562,7 +788,7 @@ pub fn run(
     let rule = Rule::of(&params)?;
     let opts = params.solver_options()?;
     let basis_kind = match rule {
-        Rule::L2 | Rule::Kernel(..) => Basis::Weight,
+        Rule::L2 | Rule::Kernel(..) | Rule::MaxMix { .. } | Rule::Gnc { .. } => Basis::Weight,
         Rule::Dcs(_) => Basis::Scale,
         Rule::Switchable { .. } => Basis::Switch,
     };
@@ -722,6 +948,7 @@ mod tests {
     }
 
     const ROBUST: [&str; 7] = ["huber", "cauchy", "geman-mcclure", "tukey", "welsch", "dcs", "sc"];
+    const MIXTURE_GNC: [&str; 2] = ["maxmix", "gnc"];
 
     fn false_loop_closure_is_rejected<P: Pose<D>, const D: usize>() {
         let (g, bad) = square::<P, D>(20.0, 7);
@@ -907,10 +1134,117 @@ mod tests {
         sc_sigmoid_and_fixed_iterations::<SE3, 6>();
     }
 
+    /// maxmix and gnc (tls, gm) on the square: the 20 m false loop closure is rejected, every
+    /// true one kept, odometry untouched, and the trajectory is the clean graph's.
+    fn maxmix_gnc_reject_the_false_loop_closure<P: Pose<D>, const D: usize>() {
+        let (g, bad) = square::<P, D>(20.0, 7);
+        let bad = bad.unwrap();
+        let (clean, _) = square::<P, D>(0.0, 7);
+        let c = run_on(&clean, "l2", &[]);
+        let configs: [(&str, &[(&str, Value)]); 4] = [
+            ("maxmix", &[]),
+            ("gnc", &[]),
+            ("gnc", &[("loss", Value::Str("gm".into()))]),
+            ("gnc", &[("solver", Value::Str("lm".into()))]),
+        ];
+        for (method, params) in configs {
+            let s = run_on(&g, method, params);
+            let what = format!("{} {method} {params:?}", P::NAME);
+            assert!(!s.accepted[bad], "{what}: false LC accepted ({})", s.weights[bad]);
+            assert!(s.report.converged, "{what}: {}", s.report.termination);
+            for (k, e) in g.edges.iter().enumerate() {
+                if g.is_odometry(e) {
+                    assert_eq!(s.weights[k], 1.0, "{what}");
+                } else if k != bad {
+                    assert!(s.accepted[k], "{what}: true LC {k} rejected ({})", s.weights[k]);
+                }
+            }
+            let off = s
+                .graph
+                .poses
+                .iter()
+                .zip(&c.graph.poses)
+                .map(|(a, b)| dist(a.position(), b.position()))
+                .fold(0.0, f64::max);
+            // maxmix keeps s·Ω = 1e-6·Ω of the outlier: a residual pull of ~2 mm in 3D
+            let bound = if method == "maxmix" { 5e-3 } else { 1e-3 };
+            assert!(off < bound, "{what}: {off} m from the clean optimum");
+            if method == "maxmix" {
+                assert_eq!(s.weights[bad], 1e-6, "{what}");
+            } else if params.is_empty() {
+                assert_eq!(s.weights[bad], 0.0, "{what}: TLS weights are binary");
+            }
+        }
+    }
+
+    #[test]
+    fn maxmix_gnc_reject_the_false_loop_closure_2d_3d() {
+        maxmix_gnc_reject_the_false_loop_closure::<SE2, 3>();
+        maxmix_gnc_reject_the_false_loop_closure::<SE3, 6>();
+    }
+
+    /// maxmix: a loop closure is on its null component exactly when χ² exceeds the documented
+    /// threshold at the final poses; the reported cost includes the null components' constant.
+    #[test]
+    fn maxmix_verdict_is_the_threshold_at_the_final_poses() {
+        fn check<P: Pose<D>, const D: usize>() {
+            let (g, _) = square::<P, D>(20.0, 3);
+            let s = run_on(&g, "maxmix", &[("null_weight", Value::Float(0.01))]);
+            let offset = gnc::maxmix_null_offset(0.01, 1e-6, D);
+            let mut cost = 0.0;
+            for (k, e) in g.edges.iter().enumerate() {
+                let chi2 = chi2_at(&g, &s.graph.poses, k);
+                if g.is_odometry(e) {
+                    cost += chi2;
+                    continue;
+                }
+                let inlier = chi2 < offset / (1.0 - 1e-6);
+                assert_eq!(s.accepted[k], inlier, "{k}: χ² {chi2}");
+                assert_eq!(s.weights[k], if inlier { 1.0 } else { 1e-6 });
+                cost += if inlier { chi2 } else { 1e-6 * chi2 + offset };
+            }
+            assert!(
+                (s.report.final_cost - cost).abs() < 1e-9 * cost,
+                "{} vs {cost}",
+                s.report.final_cost
+            );
+        }
+        check::<SE2, 3>();
+        check::<SE3, 6>();
+    }
+
+    /// gnc's μ₀ and the threshold of the χ² confidence; a graph without outliers keeps every LC.
+    #[test]
+    fn gnc_threshold_and_clean_graph() {
+        let (clean, _) = square::<SE2, 3>(0.0, 7);
+        for loss in ["tls", "gm"] {
+            let s = run_on(&clean, "gnc", &[("loss", Value::Str(loss.into()))]);
+            assert!(s.accepted.iter().all(|&a| a), "{loss}");
+        }
+        let p = Params::resolve("gnc", &[]).unwrap();
+        assert_eq!(p.values[0], ("loss", Value::Str("tls".into())));
+        assert_eq!(p.values[1], ("confidence", Value::Float(0.99)));
+        assert!((chi2_quantile(0.99, 3.0).unwrap() - 11.3449).abs() < 1e-4);
+        assert!((chi2_quantile(0.99, 6.0).unwrap() - 16.8119).abs() < 1e-4);
+        let any = AnyGraph::Planar(clean);
+        let err = |m: &str, name: &str, v: f64| {
+            run(&any, m, &[(name.into(), Value::Float(v))], &mut |_| true)
+                .unwrap_err()
+                .to_string()
+        };
+        for bad in [0.0, 1.0, 1.5, f64::NAN] {
+            assert!(err("gnc", "confidence", bad).contains("(0, 1)"), "{bad}");
+            assert!(err("maxmix", "null_scale", bad).contains("(0, 1)"), "{bad}");
+        }
+        assert!(err("gnc", "mu_step", 1.0).contains("(1, ∞)"));
+        assert!(err("maxmix", "null_weight", 0.0).contains("(0, 1]"));
+        assert!(err("gnc", "weight_tolerance", 0.5).contains("[0, 0.5)"));
+    }
+
     #[test]
     fn every_method_is_deterministic() {
         let (g, _) = square::<SE3, 6>(20.0, 2);
-        for m in ROBUST {
+        for m in ROBUST.into_iter().chain(MIXTURE_GNC) {
             let a = run_on(&g, m, &[]);
             let b = run_on(&g, m, &[]);
             assert_eq!(a.graph.poses, b.graph.poses, "{m}");

@@ -1,0 +1,336 @@
+//! Graduated non-convexity (Yang, Antonante, Tzoumas & Carlone, RA-L 2020) and the max-mixture
+//! component choice (Olson & Agarwal, RSS 2012 / IJRR 2013), on loop closures.
+//!
+//! Residuals are written as `r² = eᵀΩe` (the edge's χ²) and the inlier threshold `c²` is in the
+//! same units (GTSAM's factor error is r²/2 and its `barcSq` is c²/2; the formulas below are
+//! invariant under that scaling).
+
+use crate::geometry::Pose;
+use crate::solve::{optimize, IterationInfo, Observer, Options, Problem, Report};
+use crate::Result;
+
+/// The robust loss GNC graduates to.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum GncLoss {
+    /// Truncated least squares: ρ(r²) = min(r², c²).
+    Tls,
+    /// Geman–McClure: ρ(r²) = c² r² / (c² + r²).
+    Gm,
+}
+
+impl GncLoss {
+    pub fn name(self) -> &'static str {
+        match self {
+            GncLoss::Tls => "tls",
+            GncLoss::Gm => "gm",
+        }
+    }
+
+    /// μ₀ from the largest residual of the least-squares solution (the paper's Remark 5):
+    /// TLS `c²/(2 r²_max − c²)`, GM `2 r²_max / c²`. `None` when GNC has nothing to do (TLS:
+    /// every residual already within `c²/2`; GM: `μ₀ ≤ 1`, already the original loss).
+    pub fn initial_mu(self, r2_max: f64, c2: f64) -> Option<f64> {
+        match self {
+            GncLoss::Tls => {
+                let excess = 2.0 * r2_max - c2;
+                (excess > 0.0 && excess.is_finite()).then(|| c2 / excess)
+            }
+            GncLoss::Gm => {
+                let mu = 2.0 * r2_max / c2;
+                (mu > 1.0 && mu.is_finite()).then_some(mu)
+            }
+        }
+    }
+
+    /// The next μ: TLS `μ·step` (towards ∞), GM `max(1, μ/step)`.
+    pub fn next_mu(self, mu: f64, step: f64) -> f64 {
+        match self {
+            GncLoss::Tls => mu * step,
+            GncLoss::Gm => (mu / step).max(1.0),
+        }
+    }
+
+    /// The closed-form weight minimising the surrogate at fixed residual (the paper's
+    /// eqs. 12 and 14): TLS `1` for `r² ≤ μ/(μ+1) c²`, `0` for `r² ≥ (μ+1)/μ c²`,
+    /// `c/r·√(μ(μ+1)) − μ` between; GM `(μc²/(r² + μc²))²`.
+    pub fn weight(self, r2: f64, c2: f64, mu: f64) -> f64 {
+        let r2 = if r2.is_nan() { f64::INFINITY } else { r2.max(0.0) };
+        let w = match self {
+            GncLoss::Tls => {
+                if r2 <= mu / (mu + 1.0) * c2 {
+                    1.0
+                } else if r2 >= (mu + 1.0) / mu * c2 {
+                    0.0
+                } else {
+                    (c2 * mu * (mu + 1.0) / r2).sqrt() - mu
+                }
+            }
+            GncLoss::Gm => {
+                let m = mu * c2;
+                let q = m / (r2 + m);
+                q * q
+            }
+        };
+        if w.is_finite() {
+            w.clamp(0.0, 1.0)
+        } else {
+            0.0
+        }
+    }
+}
+
+/// GNC settings.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GncConfig {
+    pub loss: GncLoss,
+    /// Inlier threshold c² (χ² units).
+    pub c2: f64,
+    /// μ factor per outer iteration (the paper's 1.4).
+    pub mu_step: f64,
+    /// Most weighted solves after the first least-squares one.
+    pub max_outer_iterations: usize,
+    /// Stop when the weighted cost changes by less than this fraction between outer iterations.
+    pub cost_tolerance: f64,
+    /// TLS: stop when every weight is within this of 0 or 1.
+    pub weight_tolerance: f64,
+}
+
+/// What a GNC run did, beyond the solver's report.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GncRun {
+    pub report: Report,
+    /// Weighted solves after the first least-squares one.
+    pub outer_iterations: usize,
+    /// μ of the last weighted solve (NaN when GNC stopped after the least-squares solve).
+    pub mu: f64,
+}
+
+/// Forwards progress with a running iteration count across solves.
+struct Counted<'f> {
+    offset: usize,
+    stopped: bool,
+    progress: &'f mut dyn FnMut(&IterationInfo) -> bool,
+}
+
+impl<P: Pose<D>, const D: usize> Observer<P, D> for Counted<'_> {
+    fn after_iteration(&mut self, info: &IterationInfo) -> bool {
+        let mut i = *info;
+        i.iteration += self.offset;
+        let go = (self.progress)(&i);
+        if !go {
+            self.stopped = true;
+        }
+        go
+    }
+}
+
+fn accumulate(total: &mut Report, r: &Report) {
+    total.iterations += r.iterations;
+    total.rejected_steps += r.rejected_steps;
+    let (t, s) = (&mut total.timings, &r.timings);
+    t.setup += s.setup;
+    t.linearize += s.linearize;
+    t.factorize += s.factorize;
+    t.solve += s.solve;
+    t.evaluate += s.evaluate;
+    total.final_cost = r.final_cost;
+    total.converged = r.converged;
+    total.termination.clone_from(&r.termination);
+}
+
+/// Runs GNC on `problem` (weights of `loop_closures` are set; every other edge keeps its
+/// weight — the known inliers): a least-squares solve from the current poses, then weighted
+/// solves warm-started from the previous one, the weights of the loop closures set in closed
+/// form from the previous solve's residuals and μ moved by `mu_step` after each. Stops when the
+/// weighted cost changes by less than `cost_tolerance` (relative), when the TLS weights are
+/// binary within `weight_tolerance`, after the GM solve at μ = 1, or after
+/// `max_outer_iterations`. The problem is left with the poses and weights of the last solve.
+pub fn run<P: Pose<D>, const D: usize>(
+    problem: &mut Problem<'_, P, D>,
+    loop_closures: &[usize],
+    cfg: &GncConfig,
+    opts: &Options,
+    progress: &mut dyn FnMut(&IterationInfo) -> bool,
+) -> Result<GncRun> {
+    let t0 = std::time::Instant::now();
+    let mut obs = Counted {
+        offset: 0,
+        stopped: false,
+        progress,
+    };
+    let first = optimize(problem, opts, &mut obs)?;
+    let mut total = first.clone();
+    obs.offset = total.iterations;
+    let finish = |mut total: Report, t0: std::time::Instant, outer, mu, why: String| {
+        total.termination = why;
+        total.timings.total = t0.elapsed().as_secs_f64();
+        GncRun {
+            report: total,
+            outer_iterations: outer,
+            mu,
+        }
+    };
+    if obs.stopped {
+        return Ok(finish(total, t0, 0, f64::NAN, "stopped by the caller".into()));
+    }
+    let r2_max = loop_closures
+        .iter()
+        .map(|&k| problem.edge_chi2(k))
+        .fold(0.0, |m: f64, r| if r.is_nan() { f64::INFINITY } else { m.max(r) });
+    let Some(mut mu) = cfg.loss.initial_mu(r2_max, cfg.c2) else {
+        let why = format!(
+            "GNC not needed: largest loop-closure χ² {r2_max:.4e} after least squares gives no μ₀ \
+             (threshold c² = {:.4e}); least-squares solution kept",
+            cfg.c2
+        );
+        return Ok(finish(total, t0, 0, f64::NAN, why));
+    };
+    let mut prev_cost = problem.cost();
+    let mut outer = 0;
+    let mut why = format!(
+        "GNC reached the outer iteration limit ({})",
+        cfg.max_outer_iterations
+    );
+    let mut last_mu = f64::NAN;
+    let mut converged = false;
+    while outer < cfg.max_outer_iterations {
+        for &k in loop_closures {
+            problem.weights[k] = cfg.loss.weight(problem.edge_chi2(k), cfg.c2, mu);
+        }
+        let r = optimize(problem, opts, &mut obs)?;
+        accumulate(&mut total, &r);
+        obs.offset = total.iterations;
+        outer += 1;
+        last_mu = mu;
+        if obs.stopped {
+            why = "stopped by the caller".into();
+            break;
+        }
+        let cost = problem.cost();
+        let rel = (cost - prev_cost).abs() / prev_cost.max(1e-7);
+        let binary = cfg.loss == GncLoss::Tls
+            && loop_closures.iter().all(|&k| {
+                let w = problem.weights[k];
+                (w - w.round()).abs() <= cfg.weight_tolerance
+            });
+        let stop = if rel < cfg.cost_tolerance {
+            Some(format!(
+                "GNC cost converged (relative change {rel:.2e} < {:.1e})",
+                cfg.cost_tolerance
+            ))
+        } else if binary {
+            Some("GNC weights binary".to_string())
+        } else if cfg.loss == GncLoss::Gm && mu <= 1.0 {
+            Some("GNC reached μ = 1".to_string())
+        } else {
+            None
+        };
+        if let Some(s) = stop {
+            why = s;
+            converged = true;
+            break;
+        }
+        mu = cfg.loss.next_mu(mu, cfg.mu_step);
+        prev_cost = cost;
+    }
+    let last_converged = total.converged;
+    let why = format!(
+        "{why} after {outer} outer iterations (μ = {last_mu:.4e}); last inner solve: {}",
+        total.termination
+    );
+    let mut out = finish(total, t0, outer, last_mu, why);
+    out.report.initial_cost = first.initial_cost;
+    out.report.final_cost = problem.cost();
+    out.report.converged = converged && last_converged;
+    Ok(out)
+}
+
+/// Max-mixtures: the null component's cost offset `−2 ln w − d ln s` (χ² units) relative to
+/// the inlier component, for null weight `w` and information scale `s`, `d` the error's
+/// dimension. Both components' negative log-likelihoods, times two and without the common
+/// `−ln det Ω + d ln 2π`, are `χ²` (inlier, weight 1) and `s χ² + offset` (null).
+pub fn maxmix_null_offset(null_weight: f64, null_scale: f64, dof: usize) -> f64 {
+    -2.0 * null_weight.ln() - dof as f64 * null_scale.ln()
+}
+
+/// Max-mixtures: true when the inlier component is the more likely one at this χ²
+/// (`χ² < s χ² + offset`).
+pub fn maxmix_inlier_wins(chi2: f64, null_scale: f64, offset: f64) -> bool {
+    chi2 < null_scale * chi2 + offset
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tls_weights_and_schedule() {
+        let c2 = 10.0;
+        let l = GncLoss::Tls;
+        // μ₀ = c²/(2 r²_max − c²)
+        assert_eq!(l.initial_mu(1005.0, c2), Some(10.0 / 2000.0));
+        assert_eq!(l.initial_mu(5.0, c2), None); // r²_max ≤ c²/2: nothing to do
+        let mut mu = 0.005;
+        for _ in 0..3 {
+            mu = l.next_mu(mu, 1.4);
+        }
+        assert!((mu - 0.005 * 1.4f64.powi(3)).abs() < 1e-15);
+        // the three regimes, continuity at both bounds
+        let mu = 2.0;
+        assert_eq!(l.weight(mu / (mu + 1.0) * c2 * 0.999, c2, mu), 1.0);
+        assert_eq!(l.weight((mu + 1.0) / mu * c2 * 1.001, c2, mu), 0.0);
+        let lo = mu / (mu + 1.0) * c2;
+        let hi = (mu + 1.0) / mu * c2;
+        assert!(((c2 * mu * (mu + 1.0) / lo).sqrt() - mu - 1.0).abs() < 1e-12);
+        assert!(((c2 * mu * (mu + 1.0) / hi).sqrt() - mu).abs() < 1e-12);
+        let mid = 0.5 * (lo + hi);
+        let w = l.weight(mid, c2, mu);
+        assert!((w - ((c2 * mu * (mu + 1.0) / mid).sqrt() - mu)).abs() < 1e-15 && w > 0.0 && w < 1.0);
+        // μ → ∞: binary at c²
+        assert_eq!(l.weight(0.99 * c2, c2, 1e6), 1.0);
+        assert_eq!(l.weight(1.01 * c2, c2, 1e6), 0.0);
+        assert_eq!(l.weight(f64::NAN, c2, 1.0), 0.0);
+    }
+
+    #[test]
+    fn gm_weights_and_schedule() {
+        let c2 = 10.0;
+        let l = GncLoss::Gm;
+        assert_eq!(l.initial_mu(500.0, c2), Some(100.0)); // 2 r²_max / c²
+        assert_eq!(l.initial_mu(4.0, c2), None); // μ₀ ≤ 1
+                                                 // μ ← μ/1.4 down to exactly 1
+        let mut mu = 100.0;
+        let mut n = 0;
+        while mu > 1.0 {
+            mu = l.next_mu(mu, 1.4);
+            n += 1;
+        }
+        assert_eq!(mu, 1.0);
+        assert_eq!(n, (100f64.ln() / 1.4f64.ln()).ceil() as usize);
+        // (μc²/(r² + μc²))²; at μ = 1 Geman–McClure's ρ′ with scale c
+        assert!((l.weight(10.0, c2, 1.0) - 0.25).abs() < 1e-15);
+        assert_eq!(l.weight(0.0, c2, 3.0), 1.0);
+        let k = crate::robust::Kernel::GemanMcClure;
+        assert!((l.weight(7.0, c2, 1.0) - k.weight(7.0, c2.sqrt())).abs() < 1e-15);
+    }
+
+    #[test]
+    fn maxmix_component_choice() {
+        // w = 1e-3, s = 1e-6, d = 3: the null component wins above χ² = (−2 ln w − 3 ln s)/(1 − s)
+        let off = maxmix_null_offset(1e-3, 1e-6, 3);
+        assert!((off - (2.0 * 1e3f64.ln() + 3.0 * 1e6f64.ln())).abs() < 1e-12);
+        let threshold = off / (1.0 - 1e-6);
+        assert!((threshold - 55.262).abs() < 1e-3, "{threshold}");
+        assert!(maxmix_inlier_wins(threshold * 0.999, 1e-6, off));
+        assert!(!maxmix_inlier_wins(threshold * 1.001, 1e-6, off));
+        // the likelihoods themselves (1D error, Ω = 1): compare w_j N(e; 0, Ω_j⁻¹) directly
+        let lik = |w: f64, info: f64, e: f64| {
+            w * (info / (2.0 * std::f64::consts::PI)).sqrt() * (-0.5 * info * e * e).exp()
+        };
+        let off1 = maxmix_null_offset(1e-3, 1e-6, 1);
+        for e in [0.5, 3.0, 3.7, 3.8, 10.0, 1e3] {
+            let inlier = lik(1.0, 1.0, e) > lik(1e-3, 1e-6, e);
+            assert_eq!(maxmix_inlier_wins(e * e, 1e-6, off1), inlier, "e = {e}");
+        }
+    }
+}

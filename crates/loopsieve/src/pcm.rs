@@ -43,6 +43,9 @@ pub const WORK_UNITS_PER_SECOND: f64 = 5e8;
 /// Work units charged per branch-and-bound node on top of its word operations.
 pub const NODE_WORK: u64 = 64;
 
+/// Most loop closures that may enter the pairwise tests (1.8·10⁹ tests, 450 MB of bit matrix).
+pub const MAX_CANDIDATES: usize = 60_000;
+
 /// PCM parameters.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PcmParams {
@@ -700,6 +703,13 @@ pub fn select<P: Pose<D>, const D: usize>(
         .collect();
     let odometry_consistent: Vec<bool> = odometry_chi2.iter().map(|&c| c <= threshold).collect();
     let cand: Vec<usize> = (0..lcs.len()).filter(|&k| odometry_consistent[k]).collect();
+    if cand.len() > MAX_CANDIDATES {
+        return Err(Error::Graph(format!(
+            "PCM: {} loop closures pass the odometry test; the pairwise tests are quadratic (m²/2 tests, m²/8 \
+             bytes) and more than {MAX_CANDIDATES} are refused",
+            cand.len()
+        )));
+    }
     timings.odometry = start.elapsed().as_secs_f64();
 
     let t = Instant::now();

@@ -27,8 +27,9 @@ impl GncLoss {
     }
 
     /// μ₀ from the largest residual of the least-squares solution (the paper's Remark 5):
-    /// TLS `c²/(2 r²_max − c²)`, GM `2 r²_max / c²`. `None` when GNC has nothing to do (TLS:
-    /// every residual already within `c²/2`; GM: `μ₀ ≤ 1`, already the original loss).
+    /// TLS `c²/(2 r²_max − c²)`, GM `max(1, 2 r²_max / c²)` (below 1 the surrogate would be less
+    /// convex than Geman–McClure itself: one solve at μ = 1). `None` when TLS has nothing to do
+    /// (every residual already within `c²/2`).
     pub fn initial_mu(self, r2_max: f64, c2: f64) -> Option<f64> {
         match self {
             GncLoss::Tls => {
@@ -37,7 +38,7 @@ impl GncLoss {
             }
             GncLoss::Gm => {
                 let mu = 2.0 * r2_max / c2;
-                (mu > 1.0 && mu.is_finite()).then_some(mu)
+                mu.is_finite().then_some(mu.max(1.0))
             }
         }
     }
@@ -297,8 +298,9 @@ mod tests {
         let c2 = 10.0;
         let l = GncLoss::Gm;
         assert_eq!(l.initial_mu(500.0, c2), Some(100.0)); // 2 r²_max / c²
-        assert_eq!(l.initial_mu(4.0, c2), None); // μ₀ ≤ 1
-                                                 // μ ← μ/1.4 down to exactly 1
+        assert_eq!(l.initial_mu(4.0, c2), Some(1.0)); // μ₀ ≤ 1: one solve at μ = 1
+        assert_eq!(l.initial_mu(f64::INFINITY, c2), None);
+        // μ ← μ/1.4 down to exactly 1
         let mut mu = 100.0;
         let mut n = 0;
         while mu > 1.0 {

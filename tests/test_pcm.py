@@ -86,3 +86,84 @@ def test_seeded_outliers_3d_sphere2500_subset():
         assert (labels.n_in, labels.n_out) == (300, 33)
         assert sel.threshold == pytest.approx(16.812, abs=1e-3)  # χ²₆(0.99)
         assert recall == 1.0 and fp == accepted_outliers and sel.exact, (scheme, precision, recall, fp)
+
+
+# ------------------------------------------------------------------------------------- the pcm method
+def test_pcm_method_solves_odometry_and_the_kept_set():
+    graph, labels = ls.inject(ls.read("csail"), scheme="group", outliers="50%", seed=1)
+    r = ls.optimize(graph, method="pcm")
+    a = ls.evaluate(r, None, labels)["acceptance"]
+    assert a["accepted_outliers_count"] == 0 and a["recall"] == 1.0, a
+    assert r.params["confidence"] == 0.99 and r.params["time_budget"] == 1.0 and r.params["solver"] == "auto"
+    lc = graph.is_loop_closure
+    assert np.array_equal(r.weights[lc] > 0, r.accepted[lc]) and set(np.unique(r.weights)) <= {0.0, 1.0}
+    # the poses are the l2 solve of odometry + the kept loop closures
+    keep = r.accepted
+    sub = ls.PoseGraph.from_arrays(
+        graph.poses,
+        graph.edge_from[keep],
+        graph.edge_to[keep],
+        graph.measurements[keep],
+        graph.information[keep],
+        ids=graph.ids,
+    )
+    assert np.allclose(ls.optimize(sub).poses, r.poses, atol=1e-9)
+    assert "in the maximum consistent clique" in r.verdict_rule
+    names = [m["name"] for m in ls.methods()]
+    assert "pcm" in names and (("gnc" in names) == ("pcm+gnc" in names))
+    with pytest.raises(ls.ParameterError, match="confidence"):
+        ls.optimize(graph, method="pcm", confidence=1.5)
+    with pytest.raises(ls.GraphError, match="odometry chain"):
+        ls.optimize(ls.read("ais2klinik"), method="pcm")
+
+
+def test_cli_optimize_csail_pcm(tmp_path, monkeypatch):
+    import json
+
+    from typer.testing import CliRunner
+
+    from loopsieve import cli
+
+    monkeypatch.chdir(tmp_path)
+    runner = CliRunner()
+    r = runner.invoke(cli.app, ["optimize", "csail", "--method", "pcm", "--json", "R.json", "-q"])
+    assert r.exit_code == 0, r.output
+    d = json.loads((tmp_path / "R.json").read_text())
+    assert d["method"] == "pcm" and d["params"]["confidence"] == 0.99 and d["params"]["time_budget"] == 1.0
+    assert len(d["verdicts"]) == 128 and all(v["accepted"] for v in d["verdicts"])  # the clean graph
+    # injected: the CLI's --labels evaluation
+    r = runner.invoke(cli.app, ["inject", "csail", "--outliers", "10%", "--seed", "1", "-o", "c.g2o"])
+    assert r.exit_code == 0, r.output
+    r = runner.invoke(
+        cli.app,
+        [
+            "optimize",
+            "c.g2o",
+            "-m",
+            "pcm",
+            "-p",
+            "confidence=0.999",
+            "--labels",
+            "c.labels.json",
+            "--json",
+            "E.json",
+        ],
+    )
+    assert r.exit_code == 0, r.output
+    e = json.loads((tmp_path / "E.json").read_text())
+    assert e["params"]["confidence"] == 0.999
+    acc = e["evaluation"]["acceptance"]
+    assert acc["accepted_outliers_count"] == 0 and acc["recall"] == 1.0, acc
+
+
+def test_pcm_gnc_when_gnc_is_registered():
+    names = [m["name"] for m in ls.methods()]
+    if "gnc" not in names:
+        pytest.skip("gnc is not registered")
+    params = {p["name"] for p in next(m for m in ls.methods() if m["name"] == "pcm+gnc")["params"]}
+    assert {"confidence", "time_budget", "gnc_confidence"} <= params
+    graph, labels = ls.inject(ls.read("csail"), scheme="random", outliers="50%", seed=1)
+    r = ls.optimize(graph, method="pcm+gnc", gnc_confidence=0.95)
+    assert r.params["gnc_confidence"] == 0.95 and r.params["confidence"] == 0.99
+    a = ls.evaluate(r, None, labels)["acceptance"]
+    assert a["accepted_outliers_count"] == 0 and a["recall"] == 1.0, a  # measured: 127 / 127, 0 / 127

@@ -180,6 +180,9 @@ pub fn registry() -> Vec<MethodDoc> {
             },
         ]),
     });
+    // PCM and PCM + an inner method (pcm+gnc when gnc is registered): crates/loopsieve/src/pcm.rs
+    let pcm = crate::pcm::method_docs(&out);
+    out.extend(pcm);
     out
 }
 
@@ -785,6 +788,9 @@ pub fn run(
     progress: &mut dyn FnMut(&IterationInfo) -> bool,
 ) -> Result<Outcome> {
     let params = Params::resolve(method, params)?;
+    if params.method.starts_with("pcm") {
+        return crate::pcm::run(graph, params, progress);
+    }
     let rule = Rule::of(&params)?;
     let opts = params.solver_options()?;
     let basis_kind = match rule {
@@ -1292,7 +1298,9 @@ mod tests {
         // every documented default parses as its kind
         for m in registry() {
             let p = Params::resolve(m.name, &[]).unwrap();
-            Rule::of(&p).unwrap();
+            if !m.name.starts_with("pcm") {
+                Rule::of(&p).unwrap();
+            }
             p.solver_options().unwrap();
         }
     }

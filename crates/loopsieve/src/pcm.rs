@@ -103,91 +103,15 @@ pub struct PcmSelection {
 
 // ------------------------------------------------------------------------------------------ χ²
 
-/// ln Γ(k/2) for an integer k ≥ 1, from Γ(1) = 1, Γ(½) = √π and Γ(a + 1) = a Γ(a).
-fn ln_gamma_half(k: u32) -> f64 {
-    let mut a = if k.is_multiple_of(2) { 1.0 } else { 0.5 };
-    let mut s = if k.is_multiple_of(2) {
-        0.0
-    } else {
-        0.5 * std::f64::consts::PI.ln()
-    };
-    while 2.0 * a < f64::from(k) - 0.5 {
-        s += a.ln();
-        a += 1.0;
-    }
-    s
-}
-
-/// Regularised lower incomplete gamma P(k/2, x) (series for x < a + 1, Lentz's continued fraction
-/// of Q beyond; Abramowitz & Stegun 6.5.29 and 6.5.31).
-fn gamma_p_half(k: u32, x: f64) -> f64 {
-    let a = f64::from(k) / 2.0;
-    if x <= 0.0 {
-        return 0.0;
-    }
-    let front = (-x + a * x.ln() - ln_gamma_half(k)).exp();
-    if x < a + 1.0 {
-        let (mut term, mut sum) = (1.0 / a, 1.0 / a);
-        for n in 1..1000 {
-            term *= x / (a + f64::from(n));
-            sum += term;
-            if term.abs() < sum.abs() * 1e-17 {
-                break;
-            }
-        }
-        (sum * front).min(1.0)
-    } else {
-        let tiny = 1e-300;
-        let mut b = x + 1.0 - a;
-        let mut c = 1.0 / tiny;
-        let mut d = 1.0 / b;
-        let mut h = d;
-        for n in 1..1000 {
-            let an = -f64::from(n) * (f64::from(n) - a);
-            b += 2.0;
-            d = an * d + b;
-            if d.abs() < tiny {
-                d = tiny;
-            }
-            c = b + an / c;
-            if c.abs() < tiny {
-                c = tiny;
-            }
-            d = 1.0 / d;
-            let del = d * c;
-            h *= del;
-            if (del - 1.0).abs() < 1e-16 {
-                break;
-            }
-        }
-        (1.0 - front * h).max(0.0)
-    }
-}
-
-/// The χ² CDF with `dof` degrees of freedom: P(dof/2, x/2).
+/// The χ² CDF with `dof` degrees of freedom ([`crate::stats::chi2_cdf`]).
 pub fn chi2_cdf(x: f64, dof: u32) -> f64 {
-    gamma_p_half(dof, 0.5 * x)
+    crate::stats::chi2_cdf(x, f64::from(dof))
 }
 
-/// The χ² quantile with `dof` degrees of freedom at probability `p ∈ (0, 1)` (bisection on the CDF).
+/// The χ² quantile with `dof` degrees of freedom at probability `p ∈ (0, 1)`
+/// ([`crate::stats::chi2_quantile`]; NaN outside that range, which the parameter check refuses).
 pub fn chi2_quantile(p: f64, dof: u32) -> f64 {
-    let mut hi = f64::from(dof).max(1.0);
-    while chi2_cdf(hi, dof) < p && hi < 1e6 {
-        hi *= 2.0;
-    }
-    let mut lo = 0.0;
-    for _ in 0..200 {
-        let mid = 0.5 * (lo + hi);
-        if chi2_cdf(mid, dof) < p {
-            lo = mid;
-        } else {
-            hi = mid;
-        }
-        if hi - lo <= 1e-14 * hi {
-            break;
-        }
-    }
-    0.5 * (lo + hi)
+    crate::stats::chi2_quantile(p, f64::from(dof)).unwrap_or(f64::NAN)
 }
 
 // ------------------------------------------------------------------------------- odometry chain

@@ -1,8 +1,9 @@
 """Benchmark: every robust method on seeded outlier graphs, next to GTSAM's GNC and DCS on the same
 files in the same run (issue 4's table).
 
-    .venv/bin/python benchmarks/robust.py            # full table, writes the robust section of RESULTS.md
-    .venv/bin/python benchmarks/robust.py --quick    # one seed, prints only
+    .venv/bin/python benchmarks/robust.py              # seeds 1-3, writes the robust section of RESULTS.md
+    .venv/bin/python benchmarks/robust.py --seeds 1    # seed 1 only (GTSAM's GNC: ~1 min per manhattan run)
+    .venv/bin/python benchmarks/robust.py --quick      # seed 1, prints only
 
 Graphs: csail, manhattan, intel with 10 % and 50 % random outliers (``loopsieve.inject``, seeds 1–3).
 Per method and configuration: median over seeds of precision, recall (of the inlier decision over
@@ -118,9 +119,8 @@ def _edge_chi2_3d(g, k):
     return one.cost()
 
 
-def run(quick: bool) -> list[dict]:
+def run(seeds: list[int]) -> list[dict]:
     rows = []
-    seeds = SEEDS[:1] if quick else SEEDS
     for name in DATASETS:
         truth = loopsieve.truth(name)
         for pct in PERCENTS:
@@ -131,7 +131,7 @@ def run(quick: bool) -> list[dict]:
                 )
                 lc = g.is_loop_closure
                 is_out = np.zeros(g.num_edges, dtype=bool)
-                is_out[labels.outlier_indices()] = True
+                is_out[labels.outlier_indices] = True
                 t_l2 = None
                 for m in our_methods():
                     t0 = time.perf_counter()
@@ -191,7 +191,12 @@ def table(rows: list[dict]) -> str:
 
 def main(argv: list[str]) -> None:
     quick = "--quick" in argv
-    rows = run(quick)
+    seeds = SEEDS
+    if "--seeds" in argv:
+        seeds = SEEDS[: int(argv[argv.index("--seeds") + 1])]
+    if quick:
+        seeds = SEEDS[:1]
+    rows = run(seeds)
     text = table(rows)
     print(text)
     if quick:
@@ -200,7 +205,7 @@ def main(argv: list[str]) -> None:
         f"{MARK_BEGIN}\n## Robust methods on seeded outliers (issue: robust back-ends)\n\n"
         f"Command: `.venv/bin/python benchmarks/robust.py`. gtsam {importlib.metadata.version('gtsam')}, "
         f"loopsieve {loopsieve.__version__}; {time.strftime('%Y-%m-%d')}. Random outliers "
-        f"(`loopsieve.inject`, seeds {SEEDS[0]}–{SEEDS[-1]}); medians over seeds; every method at its "
+        f"(`loopsieve.inject`, seeds {', '.join(map(str, seeds))}); medians over seeds; every method at its "
         "documented defaults; ATE = the paper's ATE against the least-squares optimum of the clean graph.\n\n"
         + text
         + f"\n{MARK_END}"

@@ -22,9 +22,10 @@ import numpy as np
 import loopsieve as ls
 from loopsieve import pcm
 
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+from results_file import write_section
+
 HERE = pathlib.Path(__file__).resolve().parent
-MARK_BEGIN = "<!-- pcm:begin -->"
-MARK_END = "<!-- pcm:end -->"
 
 
 def subset(graph: ls.PoseGraph, n_lc: int, seed: int) -> ls.PoseGraph:
@@ -120,7 +121,7 @@ def main(argv: list[str]) -> None:
         return
     text = HEADER + "\n" + "\n".join(row(r) for r in rows)
     section = (
-        f"{MARK_BEGIN}\n## PCM: cost against the loop-closure count (issue 4, item 6)\n\n"
+        f"## PCM: cost against the loop-closure count (issue 4, item 6)\n\n"
         f"Command: `.venv/bin/python benchmarks/pcm.py`. Machine: {os.cpu_count()} cores (shared), "
         f"{platform.processor() or platform.machine()}, Python {platform.python_version()}, loopsieve "
         f"{ls.__version__}; {time.strftime('%Y-%m-%d')}.\n\n"
@@ -131,15 +132,9 @@ def main(argv: list[str]) -> None:
         "closures that pass the odometry test, O(1) each (O(D³) flops, prefix-sum covariances); the "
         "clique search is exponential in the worst case and stops at its work budget (5·10⁸ units per "
         "second of time_budget), returning the best clique found (`budget`) instead of a proven maximum "
-        "(`exact`). ns/unit: measured clique time per work unit.\n\n" + text + f"\n{MARK_END}"
+        "(`exact`). ns/unit: measured clique time per work unit.\n\n" + text
     )
-    path = HERE / "RESULTS.md"
-    old = path.read_text() if path.exists() else "# Benchmark results\n"
-    if MARK_BEGIN in old:
-        old = old[: old.index(MARK_BEGIN)] + section + old[old.index(MARK_END) + len(MARK_END) :]
-    else:
-        old = old.rstrip() + "\n\n" + section + "\n"
-    path.write_text(old)
+    path = write_section("pcm", section)
     print(f"wrote {path}")
 
 

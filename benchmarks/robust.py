@@ -26,6 +26,7 @@ HERE = pathlib.Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
 import numpy as np  # noqa: E402
+from results_file import write_section  # noqa: E402
 
 import gtsam_peer  # noqa: E402
 import loopsieve  # noqa: E402
@@ -34,8 +35,6 @@ from loopsieve import metrics  # noqa: E402
 DATASETS = ["csail", "manhattan", "intel"]
 PERCENTS = [10, 50]
 SEEDS = [1, 2, 3]
-MARK_BEGIN = "<!-- robust:begin -->"
-MARK_END = "<!-- robust:end -->"
 SKIP = {"pcm+gnc"}  # measured through its parts
 
 
@@ -202,21 +201,14 @@ def main(argv: list[str]) -> None:
     if quick:
         return
     section = (
-        f"{MARK_BEGIN}\n## Robust methods on seeded outliers (issue: robust back-ends)\n\n"
+        f"## Robust methods on seeded outliers (issue: robust back-ends)\n\n"
         f"Command: `.venv/bin/python benchmarks/robust.py`. gtsam {importlib.metadata.version('gtsam')}, "
         f"loopsieve {loopsieve.__version__}; {time.strftime('%Y-%m-%d')}. Random outliers "
         f"(`loopsieve.inject`, seeds {', '.join(map(str, seeds))}); medians over seeds; every method at its "
         "documented defaults; ATE = the paper's ATE against the least-squares optimum of the clean graph.\n\n"
         + text
-        + f"\n{MARK_END}"
     )
-    path = HERE / "RESULTS.md"
-    old = path.read_text()
-    if MARK_BEGIN in old:
-        old = old[: old.index(MARK_BEGIN)] + section + old[old.index(MARK_END) + len(MARK_END) :]
-    else:
-        old = old.rstrip() + "\n\n" + section + "\n"
-    path.write_text(old)
+    path = write_section("robust", section)
     print(f"wrote {path}")
 
 

@@ -31,6 +31,7 @@ HERE = pathlib.Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
 import numpy as np  # noqa: E402
+from results_file import write_section  # noqa: E402
 
 import gtsam_peer  # noqa: E402
 import loopsieve  # noqa: E402
@@ -48,8 +49,6 @@ DATASETS = [
     "torus3d",
 ]
 MAX_ITERATIONS = 200
-MARK_BEGIN = "<!-- solve:begin -->"
-MARK_END = "<!-- solve:end -->"
 
 
 def repeats_for(graph) -> int:
@@ -196,7 +195,7 @@ def main(argv: list[str]) -> None:
     print(text)
     if not argv:
         section = (
-            f"{MARK_BEGIN}\n## Least-squares solve (issue: engine foundation)\n\n"
+            f"## Least-squares solve (issue: engine foundation)\n\n"
             f"Command: `.venv/bin/python benchmarks/solve.py` (also `make bench`). "
             f"Machine: {os.cpu_count()} cores, {platform.processor() or platform.machine()}, Python "
             f"{platform.python_version()}, gtsam {importlib.metadata.version('gtsam')}, loopsieve "
@@ -207,15 +206,8 @@ def main(argv: list[str]) -> None:
             "local minimum, or none). Peak MB: growth of the resident set during the solve, in a "
             "fresh process. loopsieve runs single-threaded; so does pip's GTSAM (built without TBB).\n\n"
             + text
-            + f"\n{MARK_END}"
         )
-        path = HERE / "RESULTS.md"
-        old = path.read_text() if path.exists() else "# Benchmark results\n"
-        if MARK_BEGIN in old:
-            old = old[: old.index(MARK_BEGIN)] + section + old[old.index(MARK_END) + len(MARK_END) :]
-        else:
-            old = old.rstrip() + "\n\n" + section + "\n"
-        path.write_text(old)
+        path = write_section("solve", section)
         (HERE / "solve_results.json").write_text(json.dumps(rows, indent=2) + "\n")
         print(f"wrote {path}")
 

@@ -877,13 +877,7 @@ mod tests {
     /// is off by `wrong` metres (none if 0). Returns the graph and the false edge's index.
     fn square<P: Pose<D>, const D: usize>(wrong: f64, seed: u64) -> (PoseGraph<P, D>, Option<usize>) {
         let mut rng = Rng(seed);
-        let mut noise = |scale: f64| {
-            let mut v = Vector::<D>::zeros();
-            for k in 0..D {
-                v[k] = rng.uniform(-scale, scale);
-            }
-            P::exp(&v)
-        };
+        let mut noise = |scale: f64| rng.pose_noise::<P, D>(scale);
         let n = 80;
         let mut truth = vec![P::identity()];
         for k in 1..n {

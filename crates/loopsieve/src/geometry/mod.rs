@@ -114,6 +114,38 @@ pub(crate) mod testutil {
         pub fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
             lo + (hi - lo) * ((self.next_u64() >> 11) as f64 / (1u64 << 53) as f64)
         }
+        /// `Exp` of a tangent vector with components uniform in [−scale, scale): pose noise.
+        pub fn pose_noise<P: super::Pose<D>, const D: usize>(&mut self, scale: f64) -> P {
+            let mut v = super::Vector::<D>::zeros();
+            for k in 0..D {
+                v[k] = self.uniform(-scale, scale);
+            }
+            P::exp(&v)
+        }
+    }
+
+    /// Asserts that the analytic edge Jacobians `lin` equal central differences at
+    /// `(from, to, z)` to 1e-6 (`case` labels the failure).
+    pub fn assert_jacobians_match_numeric<P: super::Pose<D>, const D: usize>(
+        lin: &super::EdgeLinearization<D>,
+        from: &P,
+        to: &P,
+        z: &P,
+        case: usize,
+    ) {
+        let (nf, nt) = super::numeric_edge_jacobians(from, to, z, 1e-6);
+        assert!(
+            (lin.j_from - nf).abs().max() < 1e-6,
+            "from {case}: {} vs {}",
+            lin.j_from,
+            nf
+        );
+        assert!(
+            (lin.j_to - nt).abs().max() < 1e-6,
+            "to {case}: {} vs {}",
+            lin.j_to,
+            nt
+        );
     }
 }
 

@@ -132,8 +132,7 @@ impl Pose<3> for SE2 {
 
 #[cfg(test)]
 mod tests {
-    use super::super::numeric_edge_jacobians;
-    use super::super::testutil::Rng;
+    use super::super::testutil::{assert_jacobians_match_numeric, Rng};
     use super::*;
     use std::f64::consts::PI;
 
@@ -225,19 +224,7 @@ mod tests {
             };
             let lin = SE2::linearize_edge(&a, &b, &z);
             assert!((lin.error - SE2::edge_error(&a, &b, &z)).norm() < 1e-12);
-            let (nf, nt) = numeric_edge_jacobians(&a, &b, &z, 1e-6);
-            assert!(
-                (lin.j_from - nf).abs().max() < 1e-6,
-                "from {k}: {} vs {}",
-                lin.j_from,
-                nf
-            );
-            assert!(
-                (lin.j_to - nt).abs().max() < 1e-6,
-                "to {k}: {} vs {}",
-                lin.j_to,
-                nt
-            );
+            assert_jacobians_match_numeric(&lin, &a, &b, &z, k);
         }
     }
 }

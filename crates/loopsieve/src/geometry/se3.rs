@@ -202,8 +202,7 @@ impl Pose<6> for SE3 {
 
 #[cfg(test)]
 mod tests {
-    use super::super::numeric_edge_jacobians;
-    use super::super::testutil::Rng;
+    use super::super::testutil::{assert_jacobians_match_numeric, Rng};
     use super::*;
     use std::f64::consts::PI;
 
@@ -327,19 +326,7 @@ mod tests {
             if w < 1e-4 {
                 continue;
             }
-            let (nf, nt) = numeric_edge_jacobians(&a, &b, &z, 1e-6);
-            assert!(
-                (lin.j_from - nf).abs().max() < 1e-6,
-                "from {k}: {} vs {}",
-                lin.j_from,
-                nf
-            );
-            assert!(
-                (lin.j_to - nt).abs().max() < 1e-6,
-                "to {k}: {} vs {}",
-                lin.j_to,
-                nt
-            );
+            assert_jacobians_match_numeric(&lin, &a, &b, &z, k);
         }
     }
 }

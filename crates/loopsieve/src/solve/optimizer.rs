@@ -668,13 +668,7 @@ mod tests {
     /// A noisy square-ish trajectory with loop closures, and the true poses.
     fn synthetic<P: Pose<D>, const D: usize>(n: usize, seed: u64) -> (PoseGraph<P, D>, Vec<P>) {
         let mut rng = Rng(seed);
-        let mut noise = |scale: f64| {
-            let mut v = Vector::<D>::zeros();
-            for k in 0..D {
-                v[k] = rng.uniform(-scale, scale);
-            }
-            P::exp(&v)
-        };
+        let mut noise = |scale: f64| rng.pose_noise::<P, D>(scale);
         let mut truth = vec![P::identity()];
         for k in 1..n {
             let mut step = Vector::<D>::zeros();

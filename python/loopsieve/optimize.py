@@ -102,6 +102,10 @@ class Result:
     accepted_edges: Optional[np.ndarray] = None
     #: The method's verdict rule, as documented in the registry.
     verdict_rule: str = ""
+    #: cps and ofcc: per-loop-closure tests (arrays ``lc_edge``, ``lc_cluster``, ``lc_class``,
+    #: ``lc_test``, ``lc_ofc``, ``lc_score``, ``lc_passed``, ``lc_switch``), ``clusters``,
+    #: ``threshold``, ``stage_seconds``; None for other methods.
+    diagnostics: Optional[dict] = None
 
     @property
     def poses(self) -> np.ndarray:
@@ -122,14 +126,71 @@ class Result:
         w = self.weights
         basis = self.basis if self.basis is not None else w
         acc = self.accepted
+        ids = self.input.ids
+        row = {}
+        d = self.diagnostics
+        if d is not None:
+            row = {int(k): i for i, k in enumerate(d["lc_edge"])}
         out = []
         for k in lc:
-            v = {"index": int(k), "from": int(f[k]), "to": int(t[k]), "weight": float(w[k])}
+            v = {"index": int(k), "from": int(ids[f[k]]), "to": int(ids[t[k]]), "weight": float(w[k])}
             if self.basis_kind != "weight":
                 v[self.basis_kind] = float(basis[k])
+            if d is not None and int(k) in row:
+                i = row[int(k)]
+                if d["lc_cluster"][i] >= 0:
+                    v["cluster"] = int(d["lc_cluster"][i])
+                    v["class"] = d["lc_class"][i]
+                v["test"] = int(d["lc_test"][i])
+                v["ofc"] = _finite_or_none(d["lc_ofc"][i])
+                v["score"] = _finite_or_none(d["lc_score"][i])
+                v["passed_test"] = bool(d["lc_passed"][i])
             v["accepted"] = bool(acc[k])
             out.append(v)
         return out
+
+    def clusters(self) -> list[dict]:
+        """cps: one entry per cluster (creation order): id, size, class of its survivors, number of
+        survivors, vertex-id spans of the larger (a) and smaller (b) endpoints, member edge indices."""
+        d = self.diagnostics
+        if d is None:
+            return []
+        ids = self.input.ids
+        return [
+            {
+                "id": i,
+                "size": len(c["members"]),
+                "class": c["class"],
+                "survivors": int(c["survivors"]),
+                "a_span": [int(ids[c["a_low"]]), int(ids[c["a_high"]])],
+                "b_span": [int(ids[c["b_low"]]), int(ids[c["b_high"]])],
+                "members": [int(k) for k in c["members"]],
+            }
+            for i, c in enumerate(d["clusters"])
+        ]
+
+    def clusters_text(self) -> str:
+        """cps: the clusters as the CPS authors' ``clustering_results.txt``: one block per cluster,
+        one line ``from to Δf score`` per loop closure (vertex ids; visiting order), blocks separated
+        by a blank line. Untested singletons have Δf and score ``nan``."""
+        d = self.diagnostics
+        if d is None or not d["clusters"]:
+            raise ValueError(f"method {self.method!r} has no clusters (only cps does)")
+        f, t, ids = self.input.edge_from, self.input.edge_to, self.input.ids
+        row = {int(k): i for i, k in enumerate(d["lc_edge"])}
+        blocks = []
+        for c in d["clusters"]:
+            lines = []
+            for k in c["members"]:
+                i = row[int(k)]
+                lines.append(
+                    f"{ids[f[k]]} {ids[t[k]]} {float(d['lc_ofc'][i]):.6g} {float(d['lc_score'][i]):.6g}"
+                )
+            blocks.append("\n".join(lines) + "\n")
+        return "\n".join(blocks)
+
+    def write_clusters(self, path: PathLike, *, overwrite: bool = False) -> pathlib.Path:
+        return write_text(path, self.clusters_text(), overwrite)
 
     def to_dict(self) -> dict:
         lc = self.input.is_loop_closure
@@ -160,7 +221,23 @@ class Result:
             "system": self.system,
             "host": {"python": platform.python_version(), "machine": platform.machine()},
             "verdicts": self.verdicts(),
+            **self._diagnostics_dict(),
         }
+
+    def _diagnostics_dict(self) -> dict:
+        d = self.diagnostics
+        if d is None:
+            return {}
+        out = {
+            "test_threshold_chi2": float(d["threshold"]),
+            "stage_timings_s": dict(d["stage_seconds"]),
+            "test_gauss_newton_steps": int(d["test_steps"]),
+            "test_factorizations": int(d["test_factorizations"]),
+        }
+        if d["clusters"]:
+            out["cluster_factors"] = int(d["cluster_factors"])
+            out["clusters"] = self.clusters()
+        return out
 
     def write_json(self, path: PathLike, *, overwrite: bool = False) -> pathlib.Path:
         return write_text(path, json.dumps(self.to_dict(), indent=2) + "\n", overwrite)
@@ -211,4 +288,10 @@ def optimize(
         basis=np.asarray(report["basis"]),
         accepted_edges=np.asarray(report["accepted"], dtype=bool),
         verdict_rule=_doc_of(method)["verdict"],
+        diagnostics=report.get("diagnostics"),
     )
+
+
+def _finite_or_none(x: float) -> Optional[float]:
+    x = float(x)
+    return x if np.isfinite(x) else None

@@ -272,8 +272,63 @@ impl PyGraph {
         d.set_item("weights", out.weights.into_pyarray(py))?;
         d.set_item("basis", out.basis.into_pyarray(py))?;
         d.set_item("accepted", out.accepted.into_pyarray(py))?;
+        if let Some(diag) = &out.diagnostics {
+            d.set_item("diagnostics", diagnostics_dict(py, diag)?)?;
+        }
         Ok((PyGraph { inner: out.graph }, d))
     }
+}
+
+/// CPS's and OFCC's diagnostics as a dict of numpy arrays and lists (edge and vertex indices are
+/// 0-based positions in the graph).
+fn diagnostics_dict<'py>(py: Python<'py>, g: &loopsieve::cps::Diagnostics) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    let col = |f: &dyn Fn(&loopsieve::cps::LcDiagnostics) -> f64| g.lcs.iter().map(f).collect::<Vec<f64>>();
+    let edges: Vec<u64> = g.lcs.iter().map(|l| l.edge as u64).collect();
+    let clusters: Vec<i64> = g.lcs.iter().map(|l| l.cluster.map_or(-1, |c| c as i64)).collect();
+    let tests: Vec<u64> = g.lcs.iter().map(|l| l.test as u64).collect();
+    let passed: Vec<bool> = g.lcs.iter().map(|l| l.passed).collect();
+    let classes: Vec<&str> = g
+        .lcs
+        .iter()
+        .map(|l| match (l.cluster, l.class) {
+            (None, _) => "",
+            (Some(_), Some(c)) => c.name(),
+            (Some(_), None) => "rejected",
+        })
+        .collect();
+    d.set_item("lc_edge", edges.into_pyarray(py))?;
+    d.set_item("lc_cluster", clusters.into_pyarray(py))?;
+    d.set_item("lc_class", classes)?;
+    d.set_item("lc_test", tests.into_pyarray(py))?;
+    d.set_item("lc_ofc", col(&|l| l.ofc).into_pyarray(py))?;
+    d.set_item("lc_score", col(&|l| l.score).into_pyarray(py))?;
+    d.set_item("lc_passed", passed.into_pyarray(py))?;
+    d.set_item("lc_switch", col(&|l| l.switch.unwrap_or(f64::NAN)).into_pyarray(py))?;
+    let cl = pyo3::types::PyList::empty(py);
+    for c in &g.clusters {
+        let e = PyDict::new(py);
+        let members: Vec<u64> = c.members.iter().map(|&k| k as u64).collect();
+        e.set_item("members", members.into_pyarray(py))?;
+        e.set_item("class", c.class.name())?;
+        e.set_item("survivors", c.survivors)?;
+        e.set_item("a_low", c.a_low)?;
+        e.set_item("a_high", c.a_high)?;
+        e.set_item("b_low", c.b_low)?;
+        e.set_item("b_high", c.b_high)?;
+        cl.append(e)?;
+    }
+    d.set_item("clusters", cl)?;
+    d.set_item("threshold", g.threshold)?;
+    let st = PyDict::new(py);
+    for (name, s) in &g.stage_seconds {
+        st.set_item(*name, *s)?;
+    }
+    d.set_item("stage_seconds", st)?;
+    d.set_item("test_steps", g.test_steps)?;
+    d.set_item("test_factorizations", g.test_factorizations)?;
+    d.set_item("cluster_factors", g.cluster_factors)?;
+    Ok(d)
 }
 
 /// A Python parameter value (bool before int: a Python bool is an int).

@@ -3,6 +3,7 @@
 //! Data flows one way: a file is read into a [`graph::PoseGraph`] ([`io`]), initialised
 //! ([`init`]), optimised ([`solve`]).
 
+pub mod cps;
 pub mod error;
 pub mod geometry;
 pub mod gnc;
@@ -10,6 +11,7 @@ pub mod graph;
 pub mod init;
 pub mod io;
 pub mod methods;
+pub mod odometry;
 pub mod pcm;
 pub mod robust;
 pub mod solve;

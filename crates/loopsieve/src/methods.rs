@@ -183,6 +183,7 @@ pub fn registry() -> Vec<MethodDoc> {
     // PCM and PCM + an inner method (pcm+gnc when gnc is registered): crates/loopsieve/src/pcm.rs
     let pcm = crate::pcm::method_docs(&out);
     out.extend(pcm);
+    out.extend(crate::cps::method_docs());
     out
 }
 
@@ -507,6 +508,8 @@ pub struct Outcome {
     pub basis: Vec<f64>,
     /// Per edge: accepted (odometry always).
     pub accepted: Vec<bool>,
+    /// CPS's and OFCC's per-loop-closure tests and clusters (other methods: `None`).
+    pub diagnostics: Option<crate::cps::Diagnostics>,
 }
 
 /// A method, its parameters checked.
@@ -791,6 +794,9 @@ pub fn run(
     if params.method.starts_with("pcm") {
         return crate::pcm::run(graph, params, progress);
     }
+    if matches!(params.method, "cps" | "ofcc") {
+        return crate::cps::run(graph, params, progress);
+    }
     let rule = Rule::of(&params)?;
     let opts = params.solver_options()?;
     let basis_kind = match rule {
@@ -823,6 +829,7 @@ pub fn run(
         basis_kind,
         basis,
         accepted,
+        diagnostics: None,
     })
 }
 

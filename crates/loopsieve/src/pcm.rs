@@ -17,20 +17,14 @@
 //!    pruned by core number, runs under a budget of work units; when the budget runs out the best
 //!    clique found so far (at least the heuristic's) is returned and `exact` is false.
 //!
-//! **Covariance of odometry between any two poses in O(1).** With the prefix poses
-//! `X_k = Z_0 ⋯ Z_{k−1}` and right perturbations `Z_k ⊞ δ_k` (`Cov δ_k = M⁻¹ Σ_k M⁻ᵀ`, `M` the error's
-//! derivative at zero), moving every perturbation to the left gives, to first order,
-//! `X_q ≈ Exp(g_q) X_q` with `g_q = Σ_{k<q} Ad(X_{k+1}) δ_k`, a sum of independent terms. So
-//! `S_q = Cov g_q = Σ_{k<q} Ad(X_{k+1}) Cov δ_k Ad(X_{k+1})ᵀ` is a prefix sum, and any segment's
-//! covariance is `S_hi − S_lo` (exact to first order, O(D³) per query after O(n D³) set-up). The right
-//! perturbation of `X_p⁻¹ X_q` is `Ad(X_q⁻¹)(g_q − g_p)`. Adjoints are obtained from the between
-//! Jacobians of [`crate::geometry`]: at zero error `∂e/∂δ_from = −M Ad(Y⁻¹)` for the edge `I → Y`.
+//! The odometry covariance between any two poses comes in O(1) from [`crate::odometry::Chain`].
 //!
 //! Determinism: every result depends only on the input and the parameters; `time_budget` is
 //! converted to a number of work units ([`WORK_UNITS_PER_SECOND`]), never read from a clock.
 
 use crate::geometry::{Matrix, Pose, Vector};
 use crate::graph::PoseGraph;
+use crate::odometry::{adjoint, covariance_of, Chain};
 use crate::{Error, Result};
 use nalgebra::Cholesky;
 use std::time::Instant;
@@ -114,38 +108,6 @@ pub fn chi2_quantile(p: f64, dof: u32) -> f64 {
     crate::stats::chi2_quantile(p, f64::from(dof)).unwrap_or(f64::NAN)
 }
 
-// ------------------------------------------------------------------------------- odometry chain
-
-/// `Ad(Y)` in retract coordinates, from the between Jacobians: for the edge `I → Y⁻¹` measured as
-/// `Y⁻¹`, `∂e/∂δ_from = −M Ad(Y)`.
-fn adjoint<P: Pose<D>, const D: usize>(y: &P, m_inv: &Matrix<D>) -> Matrix<D> {
-    let yi = y.inverse();
-    let lin = P::linearize_edge(&P::identity(), &yi, &yi);
-    -(m_inv * lin.j_from)
-}
-
-fn covariance_of<const D: usize>(information: &Matrix<D>, what: &dyn Fn() -> String) -> Result<Matrix<D>> {
-    Cholesky::new(*information).map(|c| c.inverse()).ok_or_else(|| {
-        Error::Graph(format!(
-            "PCM: the information of {} is not positive definite",
-            what()
-        ))
-    })
-}
-
-/// The odometry chain with prefix poses, prefix covariances and adjoints, and the loop closures'
-/// covariances.
-struct Chain<P, const D: usize> {
-    /// X_k = Z_0 ⋯ Z_{k−1}.
-    x: Vec<P>,
-    /// S_k = Cov g_k (global, retract coordinates).
-    s: Vec<Matrix<D>>,
-    /// Ad(X_k) and Ad(X_k⁻¹).
-    ad: Vec<Matrix<D>>,
-    ad_inv: Vec<Matrix<D>>,
-    m_inv: Matrix<D>,
-}
-
 /// One loop closure as PCM sees it.
 struct Lc<P, const D: usize> {
     a: usize,
@@ -161,69 +123,6 @@ struct Lc<P, const D: usize> {
 }
 
 impl<P: Pose<D>, const D: usize> Chain<P, D> {
-    fn new(graph: &PoseGraph<P, D>) -> Result<Self> {
-        let n = graph.poses.len();
-        let mut step: Vec<Option<usize>> = vec![None; n.saturating_sub(1)];
-        for (k, e) in graph.edges.iter().enumerate() {
-            if e.to == e.from + 1 && graph.is_odometry(e) && step[e.from].is_none() {
-                step[e.from] = Some(k);
-            }
-        }
-        let m = P::linearize_edge(&P::identity(), &P::identity(), &P::identity()).j_to;
-        let m_inv = m
-            .try_inverse()
-            .ok_or_else(|| Error::Graph("PCM: singular error derivative".into()))?;
-        let mut x = Vec::with_capacity(n);
-        let mut s = Vec::with_capacity(n);
-        let mut ad = Vec::with_capacity(n);
-        let mut ad_inv = Vec::with_capacity(n);
-        x.push(P::identity());
-        s.push(Matrix::<D>::zeros());
-        ad.push(Matrix::<D>::identity());
-        ad_inv.push(Matrix::<D>::identity());
-        for k in 0..n.saturating_sub(1) {
-            let Some(ek) = step[k] else {
-                return Err(Error::Graph(format!(
-                    "PCM needs the odometry chain 0 → 1 → … → N−1 (an edge from every vertex id to the next): \
-                     no odometry edge joins vertex {} to vertex {}{}",
-                    graph.ids[k],
-                    graph.ids[k] + 1,
-                    if graph.ids[k + 1] != graph.ids[k] + 1 {
-                        format!(" (the next vertex id is {})", graph.ids[k + 1])
-                    } else {
-                        String::new()
-                    }
-                )));
-            };
-            let e = &graph.edges[ek];
-            let cov = covariance_of(&e.information, &|| format!("odometry edge {ek}"))?;
-            let cov_delta = m_inv * cov * m_inv.transpose();
-            let next = x[k].compose(&e.measurement);
-            let a = adjoint(&next, &m_inv);
-            let sk = s[k] + a * cov_delta * a.transpose();
-            s.push(0.5 * (sk + sk.transpose()));
-            ad_inv.push(adjoint(&next.inverse(), &m_inv));
-            ad.push(a);
-            x.push(next);
-        }
-        Ok(Chain {
-            x,
-            s,
-            ad,
-            ad_inv,
-            m_inv,
-        })
-    }
-
-    /// Cov(g_q − g_p) = |S_q − S_p|.
-    fn segment(&self, p: usize, q: usize) -> Matrix<D> {
-        if q >= p {
-            self.s[q] - self.s[p]
-        } else {
-            self.s[p] - self.s[q]
-        }
-    }
-
     fn loop_closure(&self, graph: &PoseGraph<P, D>, k: usize) -> Result<Lc<P, D>> {
         let e = &graph.edges[k];
         let cov = covariance_of(&e.information, &|| format!("loop closure {k}"))?;
@@ -613,7 +512,7 @@ pub fn select<P: Pose<D>, const D: usize>(
     let loop_closures: Vec<usize> = (0..graph.edges.len())
         .filter(|&k| !graph.is_odometry(&graph.edges[k]))
         .collect();
-    let chain = Chain::new(graph)?;
+    let chain = Chain::new(graph, "PCM")?;
     let lcs = loop_closures
         .iter()
         .map(|&k| chain.loop_closure(graph, k))
@@ -998,13 +897,13 @@ mod tests {
             let ki = n - 1;
             let kj = n;
             let eval = |g: &PoseGraph<P, D>| {
-                let chain = Chain::new(g).unwrap();
+                let chain = Chain::new(g, "PCM").unwrap();
                 let i = chain.loop_closure(g, ki).unwrap();
                 let j = chain.loop_closure(g, kj).unwrap();
                 (chain.pair_error(&i, &j), chain.odometry_error(&i))
             };
             let ((e0, cov), (o0, ocov)) = eval(&g);
-            let m_inv = Chain::new(&g).unwrap().m_inv;
+            let m_inv = Chain::new(&g, "PCM").unwrap().m_inv;
             let h = 1e-6;
             let mut numeric = g.edges[ki].information.try_inverse().unwrap();
             let mut onumeric = numeric;
@@ -1059,11 +958,11 @@ mod tests {
     fn chain_covariance_matches_numeric<P: Pose<D>, const D: usize>() {
         let n = 7;
         let g = chain_graph::<P, D>(n, &[], 5, 0.0);
-        let chain = Chain::new(&g).unwrap();
+        let chain = Chain::new(&g, "PCM").unwrap();
         let m_inv = chain.m_inv;
         for (p, q) in [(0, 6), (2, 5), (5, 1), (3, 4)] {
             let rel = |g: &PoseGraph<P, D>| {
-                let c = Chain::new(g).unwrap();
+                let c = Chain::new(g, "PCM").unwrap();
                 c.x[p].between(&c.x[q])
             };
             let c0 = rel(&g);
@@ -1121,7 +1020,7 @@ mod tests {
         let mut off = Vector::<D>::zeros();
         off[0] = 3.0;
         g.edges[30].measurement = g.edges[30].measurement.compose(&P::exp(&off));
-        let chain = Chain::new(&g).unwrap();
+        let chain = Chain::new(&g, "PCM").unwrap();
         let i = chain.loop_closure(&g, 29).unwrap();
         let j = chain.loop_closure(&g, 30).unwrap();
         let (e, cov) = chain.pair_error(&i, &j);

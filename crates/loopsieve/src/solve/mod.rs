@@ -6,5 +6,7 @@ pub mod linear;
 pub mod optimizer;
 pub mod problem;
 
-pub use optimizer::{optimize, Algorithm, IterationInfo, Observer, Options, Report, Silent, Timings};
+pub use optimizer::{
+    optimize, Algorithm, IterationInfo, Linearization, Observer, Options, Report, Silent, Timings,
+};
 pub use problem::{Problem, ScalarFactor, SwitchFunction};

@@ -1,0 +1,386 @@
+//! CPS, cluster-based penalty scaling (Wu & Beltrame, "Cluster-based penalty scaling for robust
+//! pose graph optimization", RA-L 2020), and the OFCC baseline (Bai, Vidal-Calleja, Huang, Xiong,
+//! "Predicting objective function change in pose-graph optimization", IROS 2018).
+//!
+//! CPS: stage A clusters the loop closures ([`clustering`]) and tests each cluster against the
+//! odometry with the predicted objective change ([`consistency`], [`stage_a`]); stage B solves a
+//! switchable-constraints problem whose switch priors are stiff for pro-odometry clusters, with
+//! switches of one cluster tied together and stage A's rejections left out ([`switchable`]).
+//! OFCC ([`ofcc`]) walks all loop closures in replay order on the whole graph and keeps each one
+//! whose predicted objective change passes the test.
+//!
+//! Units: `Δf` is a χ² value (the cost is `Σ eᵀΩe`); switch prior deviations are standard
+//! deviations in switch units; the Gauss–Newton tolerance of the tests is the Euclidean norm of the
+//! step (metres and radians mixed, as the authors' code).
+
+pub mod clustering;
+pub mod consistency;
+pub mod ofcc;
+pub mod stage_a;
+pub mod switchable;
+
+use crate::geometry::Pose;
+use crate::graph::{AnyGraph, PoseGraph};
+use crate::methods::{solver_params, Basis, MethodDoc, Outcome, ParamDoc, Params};
+use crate::odometry::Chain;
+use crate::solve::{Algorithm, IterationInfo, Options, Report, SwitchFunction};
+use crate::stats::chi2_quantile;
+use crate::{Error, Result};
+pub use stage_a::{Class, ClusterReport};
+use std::time::Instant;
+
+/// Per loop closure: what CPS (or OFCC) decided and why.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LcDiagnostics {
+    /// Edge index in the graph.
+    pub edge: usize,
+    /// Cluster id (CPS; creation order), `None` for OFCC.
+    pub cluster: Option<usize>,
+    /// Class of the group it survived in (CPS), `None` when rejected in stage A or for OFCC.
+    pub class: Option<Class>,
+    /// CPS: deciding test (0 untested singleton, 1, 2, 3, … = test 2's rounds); OFCC: 1.
+    pub test: usize,
+    /// Predicted objective change Δf (χ²) and its χ² CDF (stage-A score); NaN when untested.
+    pub ofc: f64,
+    pub score: f64,
+    /// Survived stage A (CPS) or was added by the walk (OFCC).
+    pub passed: bool,
+    /// Final switch value f(s) (CPS survivors), `None` otherwise.
+    pub switch: Option<f64>,
+}
+
+/// What a CPS or OFCC run reports beyond the common outcome.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Diagnostics {
+    pub lcs: Vec<LcDiagnostics>,
+    /// CPS's clusters (empty for OFCC).
+    pub clusters: Vec<ClusterReport>,
+    /// χ² threshold on |Δf|.
+    pub threshold: f64,
+    /// Wall time of each stage, in order.
+    pub stage_seconds: Vec<(&'static str, f64)>,
+    /// Gauss–Newton steps and factorisations of the tests.
+    pub test_steps: usize,
+    pub test_factorizations: usize,
+    /// Cluster factors of stage B.
+    pub cluster_factors: usize,
+}
+
+fn param(name: &'static str, unit: &'static str, default: &'static str, help: &'static str) -> ParamDoc {
+    ParamDoc {
+        name,
+        unit,
+        default,
+        help,
+    }
+}
+
+fn test_params(iterations: &'static str) -> Vec<ParamDoc> {
+    vec![
+        param(
+            "confidence",
+            "probability in (0, 1)",
+            "0.95",
+            "a loop closure passes when |Δf| < χ²_d(confidence), d = 3 (2D) or 6 (3D): 7.815 / 12.592",
+        ),
+        param(
+            "gn_iterations",
+            "count",
+            iterations,
+            "most Gauss–Newton steps on the current system before each test",
+        ),
+        param(
+            "gn_tolerance",
+            "Euclidean norm of the step (m and rad)",
+            "0.01",
+            "the tests' Gauss–Newton stops when a step is shorter than this",
+        ),
+    ]
+}
+
+/// Registry entries of `cps` and `ofcc`.
+pub fn method_docs() -> Vec<MethodDoc> {
+    let mut cps = vec![param(
+        "window",
+        "count",
+        "10",
+        "T, the clustering's index window: a loop closure joins a cluster when both its endpoints are less \
+         than T vertex indices from that cluster's bounds (the authors' binary defaulted to 50)",
+    )];
+    cps.extend(test_params("5"));
+    cps.extend([
+        param(
+            "sigma_pro",
+            "switch units (standard deviation)",
+            "0.1",
+            "σ_ip, the switch prior's standard deviation for pro-odometry clusters (variance 0.01)",
+        ),
+        param(
+            "sigma_against",
+            "switch units (standard deviation); 0 = by switch type",
+            "0",
+            "the switch prior's standard deviation for against-odometry and singleton clusters; 0 means 1 \
+             (linear) or 20 (sigmoid)",
+        ),
+        param(
+            "cluster_penalty",
+            "switch units (standard deviation per pair)",
+            "1.0",
+            "c_p: cluster factors (f(s_i) − f(s_j))/σ_c with σ_c = c_p (D_m − 1)/2, D_m the cluster's surviving \
+             loop closures",
+        ),
+        param(
+            "cluster_factors",
+            "bool",
+            "true",
+            "tie the switches of each cluster with D_m ≥ 2 survivors together",
+        ),
+        param(
+            "dense_clusters",
+            "bool",
+            "true",
+            "cluster factors between all pairs (true) or consecutive pairs in visiting order (false)",
+        ),
+        param(
+            "switch",
+            "linear | sigmoid",
+            "linear",
+            "linear: f(s) = s ∈ [0, 1], prior mean 1; sigmoid: f(s) = 1/(1 + e^−s), s ∈ [−10, 10], prior mean 10",
+        ),
+        param(
+            "iterations",
+            "count",
+            "0",
+            "stage B: 0 runs the solver to convergence (solver parameters below); n > 0 runs exactly n \
+             Gauss–Newton iterations (the authors ran 30)",
+        ),
+    ]);
+    cps.extend(solver_params().into_iter().map(|p| {
+        if p.name == "relative_cost_tolerance" {
+            ParamDoc {
+                default: "1e-6",
+                help: "stage B stops when an accepted step lowers the χ² cost by less than this fraction (the \
+                       switches' last digits converge slowly and do not change verdicts)",
+                ..p
+            }
+        } else {
+            p
+        }
+    }));
+    let mut ofcc = test_params("30");
+    ofcc.push(param(
+        "final_optimization",
+        "bool",
+        "true",
+        "optimise odometry + the accepted loop closures from the graph's poses after the walk (the authors' \
+         baseline stopped after the walk)",
+    ));
+    ofcc.extend(solver_params());
+    vec![
+        MethodDoc {
+            name: "cps",
+            summary: "cluster-based penalty scaling: spatial clusters of loop closures tested against odometry by \
+                      predicted objective change, then switchable constraints with stiff priors for \
+                      pro-odometry clusters, cluster factors and stage A's rejections removed",
+            reference: "Wu & Beltrame: Cluster-based penalty scaling for robust pose graph optimization, RA-L 2020",
+            verdict: "survived stage A and final switch f(s) > 0.5",
+            params: cps,
+        },
+        MethodDoc {
+            name: "ofcc",
+            summary: "objective-function-change check: every loop closure in replay order is added when its \
+                      predicted objective change passes the χ² test at the current optimum; decisions are final",
+            reference: "Bai, Vidal-Calleja, Huang & Xiong: Predicting objective function change in pose-graph \
+                        optimization, IROS 2018",
+            verdict: "added by the walk (weight 1; rejected: weight 0)",
+            params: ofcc,
+        },
+    ]
+}
+
+/// The tests' settings from resolved parameters.
+pub(crate) fn test_settings(p: &Params, dof: usize) -> Result<consistency::TestSettings> {
+    let confidence = p.float("confidence")?;
+    let threshold = chi2_quantile(confidence, dof as f64).ok_or_else(|| {
+        Error::Parameter(format!(
+            "parameter confidence of {} must be in (0, 1), got {confidence}",
+            p.method
+        ))
+    })?;
+    let tolerance = p.float("gn_tolerance")?;
+    if !(tolerance.is_finite() && tolerance >= 0.0) {
+        return Err(Error::Parameter(format!(
+            "parameter gn_tolerance of {} must be a finite value ≥ 0, got {tolerance}",
+            p.method
+        )));
+    }
+    Ok(consistency::TestSettings {
+        threshold,
+        max_iterations: p.count("gn_iterations")?,
+        tolerance,
+    })
+}
+
+pub(crate) fn loop_closures<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>) -> Vec<usize> {
+    (0..g.edges.len())
+        .filter(|&k| !g.is_odometry(&g.edges[k]))
+        .collect()
+}
+
+/// Per-edge results of one typed run.
+pub(crate) struct Typed<P, const D: usize> {
+    pub graph: PoseGraph<P, D>,
+    pub report: Report,
+    pub weights: Vec<f64>,
+    pub basis: Vec<f64>,
+    pub accepted: Vec<bool>,
+    pub diagnostics: Diagnostics,
+}
+
+fn cps_typed<P: Pose<D>, const D: usize>(
+    g: &PoseGraph<P, D>,
+    p: &Params,
+    progress: &mut dyn FnMut(&IterationInfo) -> bool,
+) -> Result<Typed<P, D>> {
+    let t0 = Instant::now();
+    let settings = test_settings(p, D)?;
+    let window = p.count("window")?;
+    if window == 0 {
+        return Err(Error::Parameter("parameter window of cps must be ≥ 1".into()));
+    }
+    let function = match p.text("switch")? {
+        "sigmoid" => SwitchFunction::Sigmoid,
+        _ => SwitchFunction::Linear,
+    };
+    let sigma_against = match p.float("sigma_against")? {
+        x if x == 0.0 => match function {
+            SwitchFunction::Linear => 1.0,
+            SwitchFunction::Sigmoid => 20.0,
+        },
+        _ => p.positive("sigma_against")?,
+    };
+    let pen = switchable::Penalties {
+        function,
+        sigma_pro: p.positive("sigma_pro")?,
+        sigma_against,
+        cluster_penalty: p.positive("cluster_penalty")?,
+        cluster_factors: p.flag("cluster_factors")?,
+        dense: p.flag("dense_clusters")?,
+    };
+    let mut opts = p.solver_options()?;
+    let iterations = p.count("iterations")?;
+    if iterations > 0 {
+        opts = Options {
+            algorithm: Algorithm::GaussNewton,
+            max_iterations: iterations,
+            fixed_iterations: true,
+            ..opts
+        };
+    }
+    let chain = Chain::new(g, "CPS")?;
+    let lcs = loop_closures(g);
+    let chain_seconds = t0.elapsed().as_secs_f64();
+    let a = stage_a::run(g, &chain, &lcs, window, settings)?;
+    let t2 = Instant::now();
+    let b = switchable::run(g, &a, &pen, &opts, progress)?;
+    let stage_b_seconds = t2.elapsed().as_secs_f64();
+
+    let n = g.edges.len();
+    let mut basis = b.weights.clone();
+    let mut accepted = vec![true; n];
+    let mut rows = Vec::with_capacity(lcs.len());
+    for lc in &a.lcs {
+        let k = lc.edge;
+        let switch = b.switch[k];
+        basis[k] = switch.unwrap_or(0.0);
+        accepted[k] = switch.is_some_and(|s| s > 0.5);
+        rows.push(LcDiagnostics {
+            edge: k,
+            cluster: Some(lc.cluster),
+            class: lc.class,
+            test: lc.test,
+            ofc: lc.ofc,
+            score: lc.score,
+            passed: lc.class.is_some(),
+            switch,
+        });
+    }
+    let mut report = b.report;
+    let stage_a_seconds = chain_seconds + a.clustering_seconds + a.testing_seconds;
+    report.timings.setup += stage_a_seconds;
+    report.timings.total += stage_a_seconds;
+    let mut out = g.clone();
+    out.poses = b.poses;
+    Ok(Typed {
+        graph: out,
+        report,
+        weights: b.weights,
+        basis,
+        accepted,
+        diagnostics: Diagnostics {
+            lcs: rows,
+            clusters: a.clusters,
+            threshold: settings.threshold,
+            stage_seconds: vec![
+                ("odometry chain", chain_seconds),
+                ("clustering", a.clustering_seconds),
+                ("cluster tests", a.testing_seconds),
+                ("switchable optimisation", stage_b_seconds),
+            ],
+            test_steps: a.steps,
+            test_factorizations: a.factorizations,
+            cluster_factors: b.cluster_factors,
+        },
+    })
+}
+
+/// Runs `cps` or `ofcc` with resolved parameters.
+pub fn run(
+    graph: &AnyGraph,
+    params: Params,
+    progress: &mut dyn FnMut(&IterationInfo) -> bool,
+) -> Result<Outcome> {
+    fn typed<P: Pose<D>, const D: usize>(
+        g: &PoseGraph<P, D>,
+        p: &Params,
+        progress: &mut dyn FnMut(&IterationInfo) -> bool,
+    ) -> Result<Typed<P, D>> {
+        match p.method {
+            "cps" => cps_typed(g, p, progress),
+            "ofcc" => ofcc::run(g, p, progress),
+            m => Err(Error::Parameter(format!("{m:?} is not a CPS method"))),
+        }
+    }
+    let (graph, t) = match graph {
+        AnyGraph::Planar(g) => {
+            let t = typed(g, &params, progress)?;
+            (
+                AnyGraph::Planar(t.graph),
+                (t.report, t.weights, t.basis, t.accepted, t.diagnostics),
+            )
+        }
+        AnyGraph::Spatial(g) => {
+            let t = typed(g, &params, progress)?;
+            (
+                AnyGraph::Spatial(t.graph),
+                (t.report, t.weights, t.basis, t.accepted, t.diagnostics),
+            )
+        }
+    };
+    let (report, weights, basis, accepted, diagnostics) = t;
+    let basis_kind = if params.method == "cps" {
+        Basis::Switch
+    } else {
+        Basis::Weight
+    };
+    Ok(Outcome {
+        graph,
+        report,
+        params,
+        weights,
+        basis_kind,
+        basis,
+        accepted,
+        diagnostics: Some(diagnostics),
+    })
+}

@@ -1,0 +1,130 @@
+//! Stage B of CPS: switchable constraints with penalty-scaled switch priors and cluster factors.
+//!
+//! Minimises `Σ_odo ‖e‖²_Ω + Σ_LC f(s_i)² ‖e_i‖²_Ω + Σ_LC (s_i − s₀)²/σ_i² +
+//! Σ_clusters Σ_pairs (f(s_i) − f(s_j))²/σ_c²` over the poses and one switch per loop closure that
+//! survived stage A (rejected ones get no factor), with `σ_i = σ_ip` for pro-odometry clusters and
+//! `σ_against` otherwise, and `σ_c = c_p (D_m − 1)/2` for clusters with `D_m ≥ 2` survivors.
+
+use super::stage_a::{Class, StageA};
+use crate::geometry::Pose;
+use crate::graph::PoseGraph;
+use crate::solve::{optimize, IterationInfo, Observer, Options, Problem, Report, ScalarFactor, SwitchFunction};
+use crate::Result;
+
+/// Stage B's parameters.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Penalties {
+    pub function: SwitchFunction,
+    /// Prior standard deviation of pro-odometry switches (σ_ip).
+    pub sigma_pro: f64,
+    /// Prior standard deviation of against-odometry and singleton switches.
+    pub sigma_against: f64,
+    /// c_p.
+    pub cluster_penalty: f64,
+    pub cluster_factors: bool,
+    /// All pairs of a cluster (true) or consecutive ones (in visiting order).
+    pub dense: bool,
+}
+
+/// The optimised poses, the report and per edge its switch (`None`: odometry or rejected).
+pub struct StageB<P> {
+    pub poses: Vec<P>,
+    pub report: Report,
+    pub switch: Vec<Option<f64>>,
+    pub weights: Vec<f64>,
+    pub cluster_factors: usize,
+}
+
+struct Progress<'f>(&'f mut dyn FnMut(&IterationInfo) -> bool);
+
+impl<P: Pose<D>, const D: usize> Observer<P, D> for Progress<'_> {
+    fn after_iteration(&mut self, info: &IterationInfo) -> bool {
+        (self.0)(info)
+    }
+}
+
+/// Runs stage B on `graph` (from its current poses) with stage A's verdicts on the loop closures.
+pub fn run<P: Pose<D>, const D: usize>(
+    graph: &PoseGraph<P, D>,
+    stage_a: &StageA,
+    pen: &Penalties,
+    opts: &Options,
+    progress: &mut dyn FnMut(&IterationInfo) -> bool,
+) -> Result<StageB<P>> {
+    // stage A's rejections get no factor: they leave the structure too (their fill would cost
+    // every factorisation)
+    let rejected: Vec<bool> = {
+        let mut r = vec![false; graph.edges.len()];
+        for lc in &stage_a.lcs {
+            r[lc.edge] = lc.class.is_none();
+        }
+        r
+    };
+    let kept: Vec<usize> = (0..graph.edges.len()).filter(|&k| !rejected[k]).collect();
+    let edges: Vec<_> = kept.iter().map(|&k| graph.edges[k].clone()).collect();
+    let mut local = vec![None; graph.edges.len()];
+    for (i, &k) in kept.iter().enumerate() {
+        local[k] = Some(i);
+    }
+    let mut problem = Problem::new(&graph.ids, graph.poses.clone(), &edges, &graph.fixed);
+    problem.switch_function = pen.function;
+    let (start, bounds) = match pen.function {
+        SwitchFunction::Linear => (1.0, (0.0, 1.0)),
+        SwitchFunction::Sigmoid => (10.0, (-10.0, 10.0)),
+    };
+    let mut var_of_edge: Vec<Option<usize>> = vec![None; graph.edges.len()];
+    for lc in &stage_a.lcs {
+        if let (Some(class), Some(i)) = (lc.class, local[lc.edge]) {
+            let s = problem.add_scalar(start, bounds);
+            problem.edge_switch[i] = Some(s);
+            var_of_edge[lc.edge] = Some(s);
+            let sigma = match class {
+                Class::Pro => pen.sigma_pro,
+                Class::Against | Class::Singleton => pen.sigma_against,
+            };
+            problem.scalar_factors.push(ScalarFactor::Prior {
+                var: s,
+                mean: start,
+                sigma,
+            });
+        }
+    }
+    let mut n_factors = 0;
+    if pen.cluster_factors {
+        for c in &stage_a.clusters {
+            let vars: Vec<usize> = c.members.iter().filter_map(|&k| var_of_edge[k]).collect();
+            let d = vars.len();
+            if d < 2 {
+                continue;
+            }
+            let sigma = pen.cluster_penalty * (d as f64 - 1.0) / 2.0;
+            for i in 0..d {
+                let partners = if pen.dense { i + 1..d } else { i + 1..(i + 2).min(d) };
+                for j in partners {
+                    problem.scalar_factors.push(ScalarFactor::Difference {
+                        a: vars[i],
+                        b: vars[j],
+                        sigma,
+                    });
+                    n_factors += 1;
+                }
+            }
+        }
+    }
+    let report = optimize(&mut problem, opts, &mut Progress(progress))?;
+    let switch = var_of_edge
+        .iter()
+        .map(|v| v.map(|s| pen.function.value(problem.scalars[s])))
+        .collect();
+    let weights = local
+        .iter()
+        .map(|l| l.map_or(0.0, |i| problem.edge_scale(i)))
+        .collect();
+    Ok(StageB {
+        poses: problem.poses,
+        report,
+        switch,
+        weights,
+        cluster_factors: n_factors,
+    })
+}

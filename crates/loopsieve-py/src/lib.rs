@@ -304,7 +304,10 @@ fn diagnostics_dict<'py>(py: Python<'py>, g: &loopsieve::cps::Diagnostics) -> Py
     d.set_item("lc_ofc", col(&|l| l.ofc).into_pyarray(py))?;
     d.set_item("lc_score", col(&|l| l.score).into_pyarray(py))?;
     d.set_item("lc_passed", passed.into_pyarray(py))?;
-    d.set_item("lc_switch", col(&|l| l.switch.unwrap_or(f64::NAN)).into_pyarray(py))?;
+    d.set_item(
+        "lc_switch",
+        col(&|l| l.switch.unwrap_or(f64::NAN)).into_pyarray(py),
+    )?;
     let cl = pyo3::types::PyList::empty(py);
     for c in &g.clusters {
         let e = PyDict::new(py);

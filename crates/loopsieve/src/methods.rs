@@ -1299,7 +1299,7 @@ mod tests {
         // every documented default parses as its kind
         for m in registry() {
             let p = Params::resolve(m.name, &[]).unwrap();
-            if !m.name.starts_with("pcm") {
+            if !m.name.starts_with("pcm") && !matches!(m.name, "cps" | "ofcc") {
                 Rule::of(&p).unwrap();
             }
             p.solver_options().unwrap();

@@ -23,13 +23,13 @@ pub(crate) fn adjoint<P: Pose<D>, const D: usize>(y: &P, m_inv: &Matrix<D>) -> M
     -(m_inv * lin.j_from)
 }
 
-pub(crate) fn covariance_of<const D: usize>(information: &Matrix<D>, what: &dyn Fn() -> String) -> Result<Matrix<D>> {
-    Cholesky::new(*information).map(|c| c.inverse()).ok_or_else(|| {
-        Error::Graph(format!(
-            "the information of {} is not positive definite",
-            what()
-        ))
-    })
+pub(crate) fn covariance_of<const D: usize>(
+    information: &Matrix<D>,
+    what: &dyn Fn() -> String,
+) -> Result<Matrix<D>> {
+    Cholesky::new(*information)
+        .map(|c| c.inverse())
+        .ok_or_else(|| Error::Graph(format!("the information of {} is not positive definite", what())))
 }
 
 /// The odometry chain with prefix poses, prefix covariances and adjoints, and the loop closures'
@@ -47,7 +47,6 @@ pub(crate) struct Chain<P, const D: usize> {
     pub(crate) m: Matrix<D>,
 }
 
-
 impl<P: Pose<D>, const D: usize> Chain<P, D> {
     /// The chain of `graph`'s odometry edges; `who` names the caller in errors.
     pub(crate) fn new(graph: &PoseGraph<P, D>, who: &str) -> Result<Self> {
@@ -61,7 +60,7 @@ impl<P: Pose<D>, const D: usize> Chain<P, D> {
         let m = P::linearize_edge(&P::identity(), &P::identity(), &P::identity()).j_to;
         let m_inv = m
             .try_inverse()
-            .ok_or_else(|| Error::Graph(format!("{who}: singular error derivative").into()))?;
+            .ok_or_else(|| Error::Graph(format!("{who}: singular error derivative")))?;
         let mut x = Vec::with_capacity(n);
         let mut s = Vec::with_capacity(n);
         let mut ad = Vec::with_capacity(n);
@@ -113,7 +112,6 @@ impl<P: Pose<D>, const D: usize> Chain<P, D> {
             self.s[p] - self.s[q]
         }
     }
-
 }
 
 impl<P: Pose<D>, const D: usize> Chain<P, D> {

@@ -73,9 +73,15 @@ mod tests {
         assert_eq!(c.len(), 3);
         // visiting order is lexicographic in (from, to): the (50.., 300..) group comes first
         assert_eq!(c[0].members, (10..15).collect::<Vec<_>>());
-        assert_eq!((c[0].a_low, c[0].a_high, c[0].b_low, c[0].b_high), (300, 304, 50, 54));
+        assert_eq!(
+            (c[0].a_low, c[0].a_high, c[0].b_low, c[0].b_high),
+            (300, 304, 50, 54)
+        );
         assert_eq!(c[1].members, (0..10).collect::<Vec<_>>());
-        assert_eq!((c[1].a_low, c[1].a_high, c[1].b_low, c[1].b_high), (100, 109, 0, 9));
+        assert_eq!(
+            (c[1].a_low, c[1].a_high, c[1].b_low, c[1].b_high),
+            (100, 109, 0, 9)
+        );
         assert_eq!(c[2].members, vec![15]);
     }
 

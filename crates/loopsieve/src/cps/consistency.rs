@@ -288,14 +288,15 @@ pub fn replay_order<P, const D: usize>(edges: &[Edge<P, D>], ks: &mut [usize]) {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::geometry::testutil::Rng;
     use crate::geometry::{SE2, SE3};
     use nalgebra::DMatrix;
 
-    /// A noisy chain of `n` poses with loop closures `lcs` (from, to), measurements from the truth
-    /// plus noise; odometry information varies per edge.
+    /// A noisy chain of `n` poses on laps of a ≈ 7 m radius circle, with loop closures `lcs` (from, to), measurements from the truth
+    /// plus noise (≈ 0.01 per component; odometry information ≈ 1e4, varying per edge, with a
+    /// cross term; loop closures 100, pessimistic as in many datasets).
     pub(crate) fn chain_graph<P: Pose<D>, const D: usize>(
         n: usize,
         lcs: &[(usize, usize)],
@@ -306,19 +307,20 @@ mod tests {
         for k in 1..n {
             let mut step = Vector::<D>::zeros();
             step[0] = 1.0;
-            step[D - 1] = 0.3 * (k as f64 * 0.7).sin();
+            // laps of 45 poses: vertices 45 apart are close (revisits)
+            step[D - 1] = std::f64::consts::TAU / 45.0 + 0.05 * (k as f64 * 0.7).sin();
             truth.push(truth[k - 1].compose(&P::exp(&step)));
         }
         let mut g = PoseGraph::<P, D>::new();
         g.ids = (0..n as i64).collect();
         for k in 1..n {
-            let mut info = Matrix::<D>::identity() * (200.0 + 50.0 * (k % 3) as f64);
-            info[(0, 1)] = 10.0;
-            info[(1, 0)] = 10.0;
+            let mut info = Matrix::<D>::identity() * (1e4 + 2e3 * (k % 3) as f64);
+            info[(0, 1)] = 500.0;
+            info[(1, 0)] = 500.0;
             g.edges.push(Edge {
                 from: k - 1,
                 to: k,
-                measurement: truth[k - 1].between(&truth[k]).compose(&rng.pose_noise(0.02)),
+                measurement: truth[k - 1].between(&truth[k]).compose(&rng.pose_noise(0.01)),
                 information: info,
             });
         }
@@ -326,7 +328,7 @@ mod tests {
             g.edges.push(Edge {
                 from: a,
                 to: b,
-                measurement: truth[a].between(&truth[b]).compose(&rng.pose_noise(0.02)),
+                measurement: truth[a].between(&truth[b]).compose(&rng.pose_noise(0.01)),
                 information: Matrix::<D>::identity() * 100.0,
             });
         }
@@ -415,7 +417,13 @@ mod tests {
             assert_eq!(a.passed, b.passed, "{}: edge {k}: {a:?} vs {b:?}", P::NAME);
             assert_eq!(a.passed, k != wrong, "{}: edge {k}: {a:?}", P::NAME);
             let rel = (a.ofc - b.ofc).abs() / a.ofc.abs().max(1.0);
-            assert!(rel < 0.02, "{}: edge {k}: Δf {} (full) vs {} (reduced)", P::NAME, a.ofc, b.ofc);
+            assert!(
+                rel < 0.02,
+                "{}: edge {k}: Δf {} (full) vs {} (reduced)",
+                P::NAME,
+                a.ofc,
+                b.ofc
+            );
         }
     }
 

@@ -159,7 +159,8 @@ pub fn method_docs() -> Vec<MethodDoc> {
         if p.name == "relative_cost_tolerance" {
             ParamDoc {
                 default: "1e-6",
-                help: "stage B stops when an accepted step lowers the χ² cost by less than this fraction (the \
+                help:
+                    "stage B stops when an accepted step lowers the χ² cost by less than this fraction (the \
                        switches' last digits converge slowly and do not change verdicts)",
                 ..p
             }
@@ -253,7 +254,7 @@ fn cps_typed<P: Pose<D>, const D: usize>(
         _ => SwitchFunction::Linear,
     };
     let sigma_against = match p.float("sigma_against")? {
-        x if x == 0.0 => match function {
+        0.0 => match function {
             SwitchFunction::Linear => 1.0,
             SwitchFunction::Sigmoid => 20.0,
         },
@@ -383,4 +384,236 @@ pub fn run(
         accepted,
         diagnostics: Some(diagnostics),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::consistency::tests::chain_graph;
+    use super::*;
+    use crate::geometry::{Vector, SE2, SE3};
+    use crate::methods::Value;
+
+    /// Loop closures of the constructed graph, by role.
+    struct Case {
+        good: Vec<usize>,
+        false_group: Vec<usize>,
+        singleton: usize,
+        mixed_good: Vec<usize>,
+        mixed_bad: usize,
+        tie_good: usize,
+        tie_bad: usize,
+    }
+
+    /// 150 poses; a correct cluster, a self-consistent false group (one rigid misalignment), a
+    /// correct singleton, a correct cluster with one bad loop closure, and a two-member cluster with
+    /// one good and one bad loop closure. Clusters are more than the window apart.
+    fn case<P: Pose<D>, const D: usize>() -> (PoseGraph<P, D>, Case) {
+        let mut lcs = vec![];
+        // revisits one lap (45 poses) later
+        let good: Vec<(usize, usize)> = (0..5).map(|k| (48 + 2 * k, 3 + 2 * k)).collect();
+        let group: Vec<(usize, usize)> = (0..5).map(|k| (70 + 2 * k, 25 + 2 * k)).collect();
+        let single = (90, 45);
+        let mixed: Vec<(usize, usize)> = (0..5).map(|k| (115 + 2 * k, 70 + 2 * k)).collect();
+        let tie = [(145, 100), (147, 102)];
+        lcs.extend(&good);
+        lcs.extend(&group);
+        lcs.push(single);
+        lcs.extend(&mixed);
+        lcs.extend(tie);
+        let mut g = chain_graph::<P, D>(150, &lcs, 5);
+        let base = 149;
+        let at = |i: usize| base + i;
+        // the false group: as if poses 25.. were moved by one rigid transform G
+        let mut xi = Vector::<D>::zeros();
+        xi[0] = 5.0;
+        xi[1] = -3.0;
+        xi[D - 1] = 0.5;
+        let gt = P::exp(&xi);
+        for i in 5..10 {
+            let e = &mut g.edges[at(i)];
+            let (a, b) = (e.from, e.to);
+            // z = X_a⁻¹ · G · X_b (truth is g.poses)
+            e.measurement = g.poses[a].inverse().compose(&gt).compose(&g.poses[b]);
+        }
+        let mut off = Vector::<D>::zeros();
+        off[0] = 3.0;
+        off[1] = 2.0;
+        let corrupt = |e: &mut crate::graph::Edge<P, D>| e.measurement = e.measurement.compose(&P::exp(&off));
+        corrupt(&mut g.edges[at(13)]);
+        corrupt(&mut g.edges[at(17)]);
+        // start from dead reckoning
+        let chain = Chain::new(&g, "test").unwrap();
+        g.poses = chain.x.clone();
+        let c = Case {
+            good: (0..5).map(at).collect(),
+            false_group: (5..10).map(at).collect(),
+            singleton: at(10),
+            mixed_good: [11, 12, 14, 15].map(at).to_vec(),
+            mixed_bad: at(13),
+            tie_good: at(16),
+            tie_bad: at(17),
+        };
+        (g, c)
+    }
+
+    fn run_cps<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>, given: &[(&str, Value)]) -> Typed<P, D> {
+        let given: Vec<(String, Value)> = given.iter().map(|(n, v)| (n.to_string(), v.clone())).collect();
+        let p = Params::resolve("cps", &given).unwrap();
+        cps_typed(g, &p, &mut |_| true).unwrap()
+    }
+
+    fn row(t: &Diagnostics, k: usize) -> &LcDiagnostics {
+        t.lcs.iter().find(|l| l.edge == k).unwrap()
+    }
+
+    fn classes_follow_the_paper<P: Pose<D>, const D: usize>() {
+        let (g, c) = case::<P, D>();
+        let t = run_cps(&g, &[]);
+        let d = &t.diagnostics;
+        let what = P::NAME;
+        assert_eq!(d.clusters.len(), 5, "{what}: {:?}", d.clusters);
+        for &k in &c.good {
+            let r = row(d, k);
+            assert_eq!(r.class, Some(Class::Pro), "{what}: good {k}: {r:?}");
+            assert!(t.accepted[k], "{what}: good {k} rejected: {r:?}");
+        }
+        for &k in &c.false_group {
+            let r = row(d, k);
+            assert_eq!(r.class, Some(Class::Against), "{what}: false group {k}: {r:?}");
+            assert!(r.test >= 2);
+            assert!(!t.accepted[k], "{what}: false {k} accepted: {r:?}");
+        }
+        let r = row(d, c.singleton);
+        assert_eq!((r.class, r.test), (Some(Class::Singleton), 0), "{what}: {r:?}");
+        assert!(r.ofc.is_nan() && t.accepted[c.singleton]);
+        // one bad loop closure in a good cluster: exactly that one is rejected in test 1
+        let r = row(d, c.mixed_bad);
+        assert_eq!((r.class, r.test, r.passed), (None, 1, false), "{what}: {r:?}");
+        assert!(r.ofc > d.threshold && !t.accepted[c.mixed_bad]);
+        for &k in &c.mixed_good {
+            assert_eq!(row(d, k).class, Some(Class::Pro), "{what}: {:?}", row(d, k));
+            assert!(t.accepted[k]);
+        }
+        // a tie in test 1: the passing one is rejected, the failing one goes to test 2 alone and
+        // is accepted there unconditionally (against-odometry)
+        let r = row(d, c.tie_good);
+        assert_eq!((r.class, r.test), (None, 1), "{what}: {r:?}");
+        assert!(r.ofc < d.threshold);
+        let r = row(d, c.tie_bad);
+        assert_eq!((r.class, r.test), (Some(Class::Against), 2), "{what}: {r:?}");
+        // rejected loop closures carry weight and switch 0; survivors a switch in [0, 1]
+        for l in &d.lcs {
+            match l.class {
+                None => assert!(t.weights[l.edge] == 0.0 && l.switch.is_none()),
+                Some(_) => assert!(l.switch.is_some_and(|s| (0.0..=1.0).contains(&s))),
+            }
+        }
+        // cluster reports: sizes and classes
+        let classes: Vec<(usize, Class, usize)> = d
+            .clusters
+            .iter()
+            .map(|c| (c.members.len(), c.class, c.survivors))
+            .collect();
+        assert!(classes.contains(&(5, Class::Pro, 5)));
+        assert!(classes.contains(&(5, Class::Against, 5)));
+        assert!(classes.contains(&(1, Class::Singleton, 1)));
+        assert!(classes.contains(&(5, Class::Pro, 4)));
+        assert!(classes.contains(&(2, Class::Against, 1)));
+        // dense cluster factors: 10 + 10 + 6 pairs (singleton and tie survivors have D_m = 1)
+        assert_eq!(d.cluster_factors, 26);
+    }
+
+    #[test]
+    fn cps_classes_follow_the_paper_2d_3d() {
+        classes_follow_the_paper::<SE2, 3>();
+        classes_follow_the_paper::<SE3, 6>();
+    }
+
+    #[test]
+    fn cps_options_change_stage_b_only_as_documented() {
+        let (g, c) = case::<SE2, 3>();
+        let base = run_cps(&g, &[]);
+        // consecutive cluster factors: 4 + 4 + 3
+        let t = run_cps(&g, &[("dense_clusters", Value::Bool(false))]);
+        assert_eq!(t.diagnostics.cluster_factors, 11);
+        let t = run_cps(&g, &[("cluster_factors", Value::Bool(false))]);
+        assert_eq!(t.diagnostics.cluster_factors, 0);
+        // stage A does not depend on stage B's options
+        for (a, b) in t.diagnostics.lcs.iter().zip(&base.diagnostics.lcs) {
+            assert_eq!(
+                (a.class, a.test, a.ofc.to_bits()),
+                (b.class, b.test, b.ofc.to_bits())
+            );
+        }
+        // the authors' 30 fixed Gauss–Newton iterations keep the verdicts here
+        let t = run_cps(&g, &[("iterations", Value::Int(30))]);
+        assert_eq!(t.accepted, base.accepted);
+        // sigmoid switches start saturated (s = 10, f′ ≈ 4.5e-5) and barely move: the correct loop
+        // closures stay on and stage A's rejections stay off, the rest is not asserted
+        let t = run_cps(&g, &[("switch", Value::Str("sigmoid".into()))]);
+        for &k in c.good.iter().chain(&c.mixed_good) {
+            assert!(t.accepted[k]);
+        }
+        assert!(!t.accepted[c.mixed_bad] && !t.accepted[c.tie_good]);
+        let t = run_cps(&g, &[("iterations", Value::Int(30))]);
+        assert_eq!(t.report.iterations, 30);
+        // a wide window merges clusters
+        let t = run_cps(&g, &[("window", Value::Int(50))]);
+        assert!(t.diagnostics.clusters.len() < base.diagnostics.clusters.len());
+        // determinism
+        let again = run_cps(&g, &[]);
+        assert_eq!(again.graph.poses, base.graph.poses);
+        // (NaN scores of singletons: compare the printed form)
+        assert_eq!(
+            format!("{:?}", again.diagnostics.lcs),
+            format!("{:?}", base.diagnostics.lcs)
+        );
+    }
+
+    #[test]
+    fn ofcc_rejects_what_disagrees_with_the_walk() {
+        let (g, c) = case::<SE2, 3>();
+        let p = Params::resolve("ofcc", &[]).unwrap();
+        let t = ofcc::run(&g, &p, &mut |_| true).unwrap();
+        let d = &t.diagnostics;
+        for &k in c
+            .good
+            .iter()
+            .chain(&c.mixed_good)
+            .chain([&c.singleton, &c.tie_good])
+        {
+            assert!(t.accepted[k], "good {k}: {:?}", row(d, k));
+        }
+        for &k in [&c.mixed_bad, &c.tie_bad] {
+            assert!(!t.accepted[k], "bad {k}: {:?}", row(d, k));
+        }
+        // OFCC has no second chance: the whole false group disagrees with the odometry
+        for &k in &c.false_group {
+            assert!(!t.accepted[k] && !row(d, k).passed);
+        }
+        // without the final optimisation the poses are the walk's (same verdicts)
+        let p = Params::resolve("ofcc", &[("final_optimization".into(), Value::Bool(false))]).unwrap();
+        let w = ofcc::run(&g, &p, &mut |_| true).unwrap();
+        assert_eq!(w.accepted, t.accepted);
+        let gap = w
+            .graph
+            .poses
+            .iter()
+            .zip(&t.graph.poses)
+            .map(|(a, b)| a.between(b).log().norm())
+            .fold(0.0, f64::max);
+        assert!(gap < 0.5, "walk vs final optimum: {gap}");
+    }
+
+    #[test]
+    fn cps_reports_a_broken_odometry_chain() {
+        let (mut g, _) = case::<SE2, 3>();
+        g.edges.remove(10); // odometry 10 → 11
+        let p = Params::resolve("cps", &[]).unwrap();
+        let e = cps_typed(&g, &p, &mut |_| true).err().unwrap().to_string();
+        assert!(
+            e.contains("CPS needs the odometry chain") && e.contains("vertex 10"),
+            "{e}"
+        );
+    }
 }

@@ -12,9 +12,9 @@
 //! a rejected candidate costs only the `d` solves of its test.
 
 use super::consistency::{replay_order, System, Tester};
-use crate::graph::Edge;
 use super::{loop_closures, test_settings, Diagnostics, LcDiagnostics, Typed};
 use crate::geometry::Pose;
+use crate::graph::Edge;
 use crate::graph::PoseGraph;
 use crate::methods::Params;
 use crate::odometry::Chain;

@@ -8,7 +8,9 @@
 use super::stage_a::{Class, StageA};
 use crate::geometry::Pose;
 use crate::graph::PoseGraph;
-use crate::solve::{optimize, IterationInfo, Observer, Options, Problem, Report, ScalarFactor, SwitchFunction};
+use crate::solve::{
+    optimize, IterationInfo, Observer, Options, Problem, Report, ScalarFactor, SwitchFunction,
+};
 use crate::Result;
 
 /// Stage B's parameters.
@@ -99,7 +101,11 @@ pub fn run<P: Pose<D>, const D: usize>(
             }
             let sigma = pen.cluster_penalty * (d as f64 - 1.0) / 2.0;
             for i in 0..d {
-                let partners = if pen.dense { i + 1..d } else { i + 1..(i + 2).min(d) };
+                let partners = if pen.dense {
+                    i + 1..d
+                } else {
+                    i + 1..(i + 2).min(d)
+                };
                 for j in partners {
                     problem.scalar_factors.push(ScalarFactor::Difference {
                         a: vars[i],

@@ -741,7 +741,9 @@ impl Linearization {
         self.solve(&mut delta)?;
         let norm = delta.iter().map(|d| d * d).sum::<f64>().sqrt();
         if !norm.is_finite() {
-            return Err(Error::Singular("the linear solve produced a non-finite step".into()));
+            return Err(Error::Singular(
+                "the linear solve produced a non-finite step".into(),
+            ));
         }
         let mut poses = p.poses.clone();
         let mut scalars = p.scalars.clone();
@@ -754,7 +756,10 @@ impl Linearization {
 
     /// Entry `(r, c)` of the last assembled `H` (0 outside its pattern); for tests and diagnostics.
     pub fn hessian_entry(&self, r: usize, c: usize) -> f64 {
-        self.asm.system.slot(r, c).map_or(0.0, |k| self.asm.system.values[k])
+        self.asm
+            .system
+            .slot(r, c)
+            .map_or(0.0, |k| self.asm.system.values[k])
     }
 }
 

@@ -7,6 +7,7 @@ import pathlib
 import sys
 from typing import Optional
 
+import numpy as np
 import typer
 from rich.console import Console
 from rich.markup import escape
@@ -115,14 +116,22 @@ def optimize_cmd(
         help="labels of an injected graph (OUT.labels.json): print acceptance metrics, and the ATE "
         "against the truth of the labels' input graph",
     ),
+    clusters_path: Optional[pathlib.Path] = typer.Option(
+        None,
+        "--clusters",
+        help="cps: write the clusters here, one block per cluster of 'from to Δf score' lines (the CPS "
+        "authors' clustering_results.txt layout)",
+    ),
     truth_arg: Optional[str] = typer.Option(
         None, "--truth", help="with --labels: the ATE against this truth (trajectory file or dataset name)"
     ),
 ) -> None:
     """Optimise a pose graph from its initial guess."""
-    for p in (output, json_path, tum):
+    for p in (output, json_path, tum, clusters_path):
         if p is not None:
             _guard_output(p, force, (source,))
+    if clusters_path is not None and method != "cps":
+        _fail(f"--clusters needs --method cps (method {method!r} forms no clusters)")
     if truth_arg is not None and labels_path is None:
         _fail("--truth needs --labels (or use `loopsieve evaluate`)")
     g = _read(source, skip_unknown, repair_information)
@@ -183,6 +192,8 @@ def optimize_cmd(
             json_path.write_text(json.dumps(report, indent=2) + "\n")
     if tum is not None:
         r.graph.to_tum(tum, overwrite=True)
+    if clusters_path is not None:
+        r.write_clusters(clusters_path, overwrite=True)
     d = r.to_dict()
     console.print(
         f"[bold]{escape(method)}[/] on {escape(str(g.source))}: χ² {r.initial_cost:.6g} → {r.cost:.6g} "
@@ -196,13 +207,43 @@ def optimize_cmd(
         "loop closures accepted",
         highlight=False,
     )
+    if r.diagnostics is not None:
+        _print_tests(r)
     if evaluation is not None:
         _print_evaluation(evaluation)
-    for what, p in (("graph", output), ("report", json_path), ("trajectory", tum)):
+    for what, p in (
+        ("graph", output),
+        ("report", json_path),
+        ("trajectory", tum),
+        ("clusters", clusters_path),
+    ):
         if p is not None:
             console.print(f"wrote {what}: {p}", highlight=False, markup=False)
     if not r.converged:
         _warn(f"did not converge: {r.termination}")
+
+
+def _print_tests(r) -> None:
+    """cps / ofcc: what the consistency tests decided, and the time of each stage."""
+    d = r.diagnostics
+    passed = int(np.count_nonzero(d["lc_passed"]))
+    n = len(d["lc_passed"])
+    stages = ", ".join(f"{k} {v * 1e3:.1f} ms" for k, v in d["stage_seconds"].items())
+    if d["clusters"]:
+        classes = {}
+        for c in d["clusters"]:
+            classes[c["class"]] = classes.get(c["class"], 0) + 1
+        kinds = ", ".join(f"{v} {k}" for k, v in sorted(classes.items()))
+        console.print(
+            f"stage A: {len(d['clusters'])} clusters ({kinds}); {passed}/{n} loop closures survive "
+            f"(threshold χ² {d['threshold']:.3f}); {stages}",
+            highlight=False,
+        )
+    else:
+        console.print(
+            f"walk: {passed}/{n} loop closures pass (threshold χ² {d['threshold']:.3f}); {stages}",
+            highlight=False,
+        )
 
 
 # ---------------------------------------------------------------------------------------------- evaluation

@@ -78,7 +78,8 @@ pub fn solver_params() -> Vec<ParamDoc> {
             name: "gn_grace_iterations",
             unit: "count",
             default: "5",
-            help: "solver auto: first iterations whose Gauss–Newton steps are taken even if the cost rises",
+            help: "solver auto: consecutive Gauss–Newton steps without a new lowest cost (rises included) after \
+                   which Levenberg–Marquardt takes over from the best state",
         },
     ]
 }

@@ -155,19 +155,7 @@ pub fn method_docs() -> Vec<MethodDoc> {
              Gauss–Newton iterations (the authors ran 30)",
         ),
     ]);
-    cps.extend(solver_params().into_iter().map(|p| {
-        if p.name == "relative_cost_tolerance" {
-            ParamDoc {
-                default: "1e-6",
-                help:
-                    "stage B stops when an accepted step lowers the χ² cost by less than this fraction (the \
-                       switches' last digits converge slowly and do not change verdicts)",
-                ..p
-            }
-        } else {
-            p
-        }
-    }));
+    cps.extend(solver_params());
     let mut ofcc = test_params("30");
     ofcc.push(param(
         "final_optimization",

@@ -286,6 +286,28 @@ impl SparseSystem {
         (&self.col_ptr, &mut self.values)
     }
 
+    /// Zeroes every off-diagonal entry in the rows and columns of the caller columns `cols`, so
+    /// that those variables decouple (their step is then `−g_k / H_kk`; callers zero `g_k` to hold
+    /// a variable fixed, e.g. a switch at its bound).
+    pub fn isolate(&mut self, cols: &[usize]) {
+        if cols.is_empty() {
+            return;
+        }
+        let mut hit = vec![false; self.n];
+        for &c in cols {
+            hit[self.to_perm[c]] = true;
+        }
+        for c in 0..self.n {
+            let (lo, hi) = (self.col_ptr[c] as usize, self.col_ptr[c + 1] as usize);
+            for idx in lo..hi {
+                let r = self.row_idx[idx] as usize;
+                if r != c && (hit[r] || hit[c]) {
+                    self.values[idx] = 0.0;
+                }
+            }
+        }
+    }
+
     pub fn clear(&mut self) {
         self.values.iter_mut().for_each(|v| *v = 0.0);
     }

@@ -13,10 +13,11 @@ pub enum Algorithm {
     GaussNewton,
     /// Levenberg–Marquardt with Marquardt's diagonal scaling and Nielsen's damping update.
     LevenbergMarquardt,
-    /// Gauss–Newton first — its steps are taken even when the cost rises during the first
-    /// [`Options::gn_grace_iterations`] iterations, which lets it leave the narrow valleys
-    /// that trap a monotone method started from odometry — then Levenberg–Marquardt from
-    /// the best state seen as soon as a Gauss–Newton step fails or raises the cost.
+    /// Gauss–Newton first — its steps are taken even when the cost rises, which lets it leave
+    /// the narrow valleys that trap a monotone method (started from odometry, or along switch
+    /// variables clamped to their bounds) — then Levenberg–Marquardt from the best state seen
+    /// once [`Options::gn_grace_iterations`] consecutive Gauss–Newton steps have not improved on
+    /// it, or a step fails.
     Auto,
 }
 
@@ -56,8 +57,8 @@ pub struct Options {
     /// Run exactly `max_iterations` iterations, ignoring the tolerances (e.g. the CPS
     /// paper's 30 Gauss–Newton iterations). Default false.
     pub fixed_iterations: bool,
-    /// With [`Algorithm::Auto`]: iterations during which Gauss–Newton steps are taken even
-    /// if the cost rises. Default 5.
+    /// With [`Algorithm::Auto`]: consecutive Gauss–Newton steps without a new lowest cost
+    /// after which Levenberg–Marquardt takes over (from the best state). Default 5.
     pub gn_grace_iterations: usize,
 }
 
@@ -403,6 +404,29 @@ fn apply_step<P: Pose<D>, const D: usize>(
     }
 }
 
+/// Projected Newton for the scalars' box bounds: a scalar at a bound whose descent direction
+/// (−gradient) points out of the box is held for this step (decoupled, zero gradient). Without
+/// this, the step of the unconstrained model is clamped afterwards, the model's predicted decrease
+/// no longer matches, and Levenberg–Marquardt's damping grows on switch problems.
+fn hold_bound_scalars<P: Pose<D>, const D: usize>(
+    p: &Problem<'_, P, D>,
+    layout: &Layout,
+    asm: &mut Assembly,
+) {
+    let mut held = Vec::new();
+    for (s, &c) in layout.scalar_offset.iter().enumerate() {
+        let (lo, hi) = p.scalar_bounds[s];
+        let (v, g) = (p.scalars[s], asm.gradient[c]);
+        if (v <= lo && g > 0.0) || (v >= hi && g < 0.0) {
+            held.push(c);
+        }
+    }
+    asm.system.isolate(&held);
+    for c in held {
+        asm.gradient[c] = 0.0;
+    }
+}
+
 /// Minimises the problem's cost from its current state, updating it in place.
 pub fn optimize<P: Pose<D>, const D: usize>(
     p: &mut Problem<'_, P, D>,
@@ -438,6 +462,8 @@ pub fn optimize<P: Pose<D>, const D: usize>(
         _ => None,
     };
     let mut nu = 2.0;
+    // "auto": consecutive Gauss–Newton steps without a new lowest cost
+    let mut stale = 0usize;
     let mut delta = vec![0.0; layout.dim];
     let mut trial_poses = p.poses.clone();
     let mut trial_scalars = p.scalars.clone();
@@ -463,6 +489,7 @@ pub fn optimize<P: Pose<D>, const D: usize>(
         }
         let t = Instant::now();
         cost = asm.assemble(p);
+        hold_bound_scalars(p, &layout, &mut asm);
         timings.linearize += t.elapsed().as_secs_f64();
         iterations += 1;
         if !cost.is_finite() || !asm.is_finite() {
@@ -568,7 +595,12 @@ pub fn optimize<P: Pose<D>, const D: usize>(
                     if let Some(b) = best.as_mut() {
                         if cost < b.0 {
                             *b = (cost, p.poses.clone(), p.scalars.clone());
-                        } else if iterations >= opts.gn_grace_iterations || !cost.is_finite() {
+                            stale = 0;
+                        } else if {
+                            stale += 1;
+                            stale >= opts.gn_grace_iterations
+                        } || !cost.is_finite()
+                        {
                             // "auto": Gauss–Newton has stopped helping; damp from the best state
                             let (bc, poses, scalars) = best.take().expect("checked");
                             p.poses = poses;
@@ -591,8 +623,8 @@ pub fn optimize<P: Pose<D>, const D: usize>(
                     termination = "stopped by the caller".into();
                     break 'outer;
                 }
-                // no convergence test on a rising step inside the "auto" grace window
-                let exploring = best.is_some() && iterations < opts.gn_grace_iterations && decrease < 0.0;
+                // "auto": no convergence test on a rising Gauss–Newton step
+                let exploring = best.is_some() && decrease < 0.0;
                 if !(opts.fixed_iterations || exploring) {
                     if cost <= 1e-300 {
                         converged = true;

@@ -87,7 +87,8 @@ def speed() -> None:
     rows = [
         "| run | time (s) | precision | recall | ATE (m) |",
         "|---|---|---|---|---|",
-        f"| loopsieve cps (median of 5) | {med:.3f} | {acc['precision']:.4f} | {acc['recall']:.4f} | {cps_ate:.4g} |",
+        f"| loopsieve cps (median of 5) | {med:.3f} | {acc['precision']:.4f} | {acc['recall']:.4f} | "
+        f"{cps_ate:.4g} |",
         f"| GTSAM GncLMOptimizer TLS (once) | {t_gnc:.1f} | {gacc['precision']:.4f} | {gacc['recall']:.4f} | "
         f"{g_ate:.4g} |",
         f"| loopsieve l2 (accepts every loop closure) | {t_l2:.3f} | | | |",
@@ -98,8 +99,8 @@ def speed() -> None:
     text = (
         "## CPS speed: manhattan, 50 % mixed outliers, seed 1\n\n"
         + header("cps.py speed")
-        + f"{labels.n_in} inliers, {labels.n_out} outliers. CPS is {t_gnc / med:.0f}× faster than GTSAM's GNC "
-        f"on the same graph in the same process (target: under 1 s and faster than GTSAM GNC).\n\n"
+        + f"{labels.n_in} inliers, {labels.n_out} outliers. CPS is {t_gnc / med:.0f}× faster than GTSAM's "
+        f"GNC on the same graph in the same process (target: under 1 s and faster than GTSAM GNC).\n\n"
         + "\n".join(rows)
         + "\n\nCPS stage times:\n\n"
         + "\n".join(stage_rows)
@@ -111,7 +112,8 @@ def speed() -> None:
 # ---------------------------------------------------------------------------------------------- scaling
 def scaling() -> None:
     rows = [
-        "| dataset | outliers | loop closures | clusters | stage A (ms) | stage B (ms) | total (ms) | precision | recall |",
+        "| dataset | outliers | loop closures | clusters | stage A (ms) | stage B (ms) | total (ms) "
+        "| precision | recall |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for name in ["manhattan", "city10000"]:
@@ -127,8 +129,8 @@ def scaling() -> None:
             a = st["odometry chain"] + st["clustering"] + st["cluster tests"]
             acc = metrics.acceptance(r.accepted, is_out, mask=g.is_loop_closure)
             line = (
-                f"| {name} | {pct} % | {int(g.is_loop_closure.sum())} | {len(r.clusters())} | {1e3 * a:.1f} | "
-                f"{1e3 * st['switchable optimisation']:.1f} | {1e3 * total:.1f} | {acc['precision']:.4f} | "
+                f"| {name} | {pct} % | {int(g.is_loop_closure.sum())} | {len(r.clusters())} "
+                f"| {1e3 * a:.1f} | {1e3 * st['switchable optimisation']:.1f} | {1e3 * total:.1f} | {acc['precision']:.4f} | "
                 f"{acc['recall']:.4f} |"
             )
             print(line, flush=True)

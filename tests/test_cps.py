@@ -11,7 +11,7 @@ import json
 
 import numpy as np
 import pytest
-from test_cli import failed, ok, run  # noqa: F401  (fixture)
+from test_cli import failed, ok, run  # noqa: F401 (run is a fixture)
 from test_methods import square_graph
 
 import loopsieve as ls

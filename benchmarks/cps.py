@@ -130,8 +130,8 @@ def scaling() -> None:
             acc = metrics.acceptance(r.accepted, is_out, mask=g.is_loop_closure)
             line = (
                 f"| {name} | {pct} % | {int(g.is_loop_closure.sum())} | {len(r.clusters())} "
-                f"| {1e3 * a:.1f} | {1e3 * st['switchable optimisation']:.1f} | {1e3 * total:.1f} | {acc['precision']:.4f} | "
-                f"{acc['recall']:.4f} |"
+                f"| {1e3 * a:.1f} | {1e3 * st['switchable optimisation']:.1f} | {1e3 * total:.1f} "
+                f"| {acc['precision']:.4f} | {acc['recall']:.4f} |"
             )
             print(line, flush=True)
             rows.append(line)

@@ -11,7 +11,7 @@ import json
 
 import numpy as np
 import pytest
-from test_cli import failed, ok, run  # noqa: F401 (run is a fixture)
+from test_cli import failed, ok
 from test_methods import square_graph
 
 import loopsieve as ls
@@ -138,6 +138,17 @@ def test_options_reach_stage_b(csail_mixed):
         ls.optimize(graph, "cps", window=0)
     with pytest.raises(ls.ParameterError, match="confidence"):
         ls.optimize(graph, "cps", confidence=1.5)
+
+
+@pytest.fixture
+def run(tmp_path, monkeypatch):
+    """``run(*args)``: the CLI in ``tmp_path``."""
+    from typer.testing import CliRunner
+
+    from loopsieve import cli
+
+    monkeypatch.chdir(tmp_path)
+    return lambda *args: CliRunner().invoke(cli.app, [str(a) for a in args])
 
 
 def test_cli_writes_clusters_and_json(run, csail_mixed, tmp_path):

@@ -19,7 +19,7 @@ $(PY):
 $(DEPS): pyproject.toml | $(PY)
 	$(PY) -m pip install -q --disable-pip-version-check --upgrade pip
 	$(PY) -m pip install -q --disable-pip-version-check "maturin>=1.5,<2" "numpy>=1.22" "typer>=0.9" "rich>=12" \
-		"pytest>=7" "ruff>=0.4" "gtsam>=4.2" "evo>=1.20"
+		"matplotlib>=3.5" "pytest>=7" "ruff>=0.4" "gtsam>=4.2" "evo>=1.20" "dask[distributed]>=2023.1"
 	touch $@
 
 $(BUILT): $(DEPS) $(CARGO_SOURCES)
@@ -31,19 +31,20 @@ build: $(BUILT)
 demo: build
 	mkdir -p $(DEMO_OUT)
 	$(BIN)/loopsieve datasets
-	$(BIN)/loopsieve info manhattan
-	@echo "--- least squares on the clean graph"
-	$(BIN)/loopsieve optimize manhattan -o $(DEMO_OUT)/manhattan.g2o --json $(DEMO_OUT)/manhattan.json \
-		--tum $(DEMO_OUT)/manhattan.tum --force
-	@echo "--- 30 % false loop closures (the CPS paper's mixed groups, seed 1)"
-	$(BIN)/loopsieve inject manhattan --scheme mixed --outliers 30% --seed 1 -o $(DEMO_OUT)/manhattan_mixed30.g2o --force
-	@echo "--- least squares swallows them; robust back-ends switch them off"
-	for m in l2 dcs sc; do \
-		$(BIN)/loopsieve optimize $(DEMO_OUT)/manhattan_mixed30.g2o --method $$m --labels $(DEMO_OUT)/manhattan_mixed30.labels.json \
-			-o $(DEMO_OUT)/manhattan_mixed30_$$m.g2o --json $(DEMO_OUT)/manhattan_mixed30_$$m.json --force -q || exit 1; \
+	@echo "--- 50 % false loop closures (the CPS paper's mixed groups, seed 1) in manhattan"
+	$(BIN)/loopsieve inject manhattan --scheme mixed --outliers 50% --seed 1 -o $(DEMO_OUT)/manhattan_mixed50.g2o --force
+	@echo "--- least squares swallows them; CPS finds and switches them off"
+	for m in l2 cps; do \
+		$(BIN)/loopsieve optimize $(DEMO_OUT)/manhattan_mixed50.g2o --method $$m --labels $(DEMO_OUT)/manhattan_mixed50.labels.json \
+			-o $(DEMO_OUT)/manhattan_mixed50_$$m.g2o --json $(DEMO_OUT)/manhattan_mixed50_$$m.json --force -q || exit 1; \
 	done
-	$(BIN)/loopsieve optimize sphere2500 -o $(DEMO_OUT)/sphere2500.g2o --json $(DEMO_OUT)/sphere2500.json --force
-	@echo "demo outputs in $(DEMO_OUT)/"
+	$(BIN)/loopsieve plot $(DEMO_OUT)/manhattan_mixed50.g2o --method cps --labels $(DEMO_OUT)/manhattan_mixed50.labels.json \
+		-o $(DEMO_OUT)/manhattan_mixed50_cps.png --force
+	@echo "--- the demo sweep: csail and intel, random and mixed outliers, 10/30/50 %, seeds 1-2, six methods"
+	rm -f $(DEMO_OUT)/demo.sqlite
+	$(BIN)/loopsieve bench --preset demo --db $(DEMO_OUT)/demo.sqlite --cache $(DEMO_OUT)/cache --jobs 2
+	$(BIN)/loopsieve report $(DEMO_OUT)/demo.sqlite -o $(DEMO_OUT)/report --force
+	@echo "demo outputs in $(DEMO_OUT)/; open $(DEMO_OUT)/report/index.html"
 
 lint: $(DEPS)
 	cargo fmt --all --check

@@ -523,5 +523,8 @@ def main() -> None:
     app()
 
 
+# bench, report and plot live in their own module and register on `app` (names above must exist)
+from . import cli_bench  # noqa: E402, F401
+
 if __name__ == "__main__":  # pragma: no cover
     main()

@@ -1,0 +1,294 @@
+"""What a sweep runs: datasets × injection schemes × outlier percentages × seeds × method configurations.
+
+An experiment comes from a TOML file, from flags, or from a named preset (:data:`PRESETS`)::
+
+    name = "my-sweep"
+    datasets = ["csail", "intel"]
+    schemes = ["random", "mixed", "group(group_size=5)"]
+    percents = [10, 30, 50]
+    seeds = [1, 2, 3]                      # or seeds = "1-10"
+    methods = ["cps", "cps(sigma_pro=0.02)", "sc(sigma=0.1)", "dcs(phi=5)", "ofcc"]
+
+A scheme or method is ``name`` or ``name(key=value, …)``; method parameters are checked against the
+registry (``loopsieve methods``), scheme parameters against :func:`loopsieve.inject`'s keywords.
+Percentages are of all loop closures after injection (the paper's definition). ``studies`` adds extra
+method configurations for some datasets only (the paper's σ_ip study)::
+
+    [[studies]]
+    name = "sigma_ip"
+    datasets = ["csail", "intel", "bicocca"]
+    schemes = ["mixed"]
+    methods = ["cps(sigma_pro=0.01)", "cps(sigma_pro=0.1)", "cps(sigma_pro=1)"]
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+import pathlib
+import re
+import sys
+from typing import Any, Union
+
+from .. import _core
+from ..optimize import method_names, parse_param
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+_CALL = re.compile(r"^\s*([A-Za-z0-9_+\-]+)\s*(?:\((.*)\))?\s*$")
+
+
+class ExperimentError(_core.ParameterError):
+    """An experiment file or flag that cannot be understood."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    """A method or scheme with parameters, written ``name(key=value, …)``."""
+
+    name: str
+    params: tuple[tuple[str, Any], ...] = ()
+
+    @property
+    def kwargs(self) -> dict[str, Any]:
+        return dict(self.params)
+
+    def __str__(self) -> str:
+        if not self.params:
+            return self.name
+        return f"{self.name}({', '.join(f'{k}={_fmt(v)}' for k, v in self.params)})"
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        return f"{v:g}"
+    return str(v)
+
+
+def _split_args(text: str) -> list[str]:
+    return [a.strip() for a in text.split(",") if a.strip()] if text else []
+
+
+def parse_method(text: str) -> Config:
+    """``"sc(sigma=0.1)"`` → ``Config("sc", (("sigma", 0.1),))``, typed and checked by the registry."""
+    m = _CALL.match(text)
+    if not m:
+        raise ExperimentError(f"cannot read method configuration {text!r}; write name or name(key=value, …)")
+    name = m.group(1)
+    if name not in method_names():
+        raise ExperimentError(f"unknown method {name!r} in {text!r}; available: {', '.join(method_names())}")
+    params = tuple(sorted(parse_param(name, a) for a in _split_args(m.group(2) or "")))
+    return Config(name, params)
+
+
+SCHEMES = ("random", "local", "group", "mixed", "none")
+
+
+def _inject_keywords() -> dict[str, Any]:
+    from ..inject import inject
+
+    sig = inspect.signature(inject)
+    skip = {"graph", "scheme", "outliers", "count", "seed"}
+    return {k: p.default for k, p in sig.parameters.items() if k not in skip}
+
+
+def parse_scheme(text: str) -> Config:
+    """``"group(group_size=5)"`` → ``Config("group", (("group_size", 5),))``."""
+    m = _CALL.match(text)
+    if not m or m.group(1) not in SCHEMES:
+        raise ExperimentError(f"unknown injection scheme {text!r}; available: {', '.join(SCHEMES)}")
+    known = _inject_keywords()
+    params = []
+    for a in _split_args(m.group(2) or ""):
+        if "=" not in a:
+            raise ExperimentError(f"scheme parameter {a!r} in {text!r}: expected key=value")
+        k, v = (s.strip() for s in a.split("=", 1))
+        if k not in known:
+            raise ExperimentError(f"scheme {m.group(1)!r} has no parameter {k!r}; known: {', '.join(known)}")
+        params.append((k, _coerce_like(v, known[k], k)))
+    return Config(m.group(1), tuple(sorted(params)))
+
+
+def _coerce_like(v: str, default: Any, name: str) -> Any:
+    try:
+        if isinstance(default, bool):
+            if v.lower() not in ("true", "false"):
+                raise ValueError
+            return v.lower() == "true"
+        if isinstance(default, int):
+            return int(v)
+        if isinstance(default, float):
+            return float(v)
+    except ValueError:
+        raise ExperimentError(f"scheme parameter {name}: {v!r} is not a {type(default).__name__}") from None
+    return v
+
+
+def parse_seeds(value: Union[str, int, list]) -> list[int]:
+    """``[1, 2]``, ``3`` or ``"1-10"``."""
+    if isinstance(value, int):
+        return [value]
+    if isinstance(value, list):
+        return [int(v) for v in value]
+    text = str(value).strip()
+    m = re.fullmatch(r"(\d+)\s*-\s*(\d+)", text)
+    if m:
+        lo, hi = int(m.group(1)), int(m.group(2))
+        if hi < lo:
+            raise ExperimentError(f"seeds {text!r}: the range is empty")
+        return list(range(lo, hi + 1))
+    try:
+        return [int(s) for s in text.split(",")]
+    except ValueError:
+        raise ExperimentError(f"seeds {text!r}: expected 1-10, 1,2,3 or a list") from None
+
+
+@dataclasses.dataclass(frozen=True)
+class Case:
+    """One run: a dataset, an injection, a seed and a method configuration."""
+
+    dataset: str
+    scheme: Config
+    percent: float
+    seed: int
+    method: Config
+    study: str = ""
+
+
+@dataclasses.dataclass
+class Experiment:
+    name: str
+    datasets: list[str]
+    schemes: list[Config]
+    percents: list[float]
+    seeds: list[int]
+    methods: list[Config]
+    studies: list[dict] = dataclasses.field(default_factory=list)
+
+    def cases(self) -> list[Case]:
+        out = [
+            Case(d, s, p, seed, m)
+            for d in self.datasets
+            for s in self.schemes
+            for p in self.percents
+            for seed in self.seeds
+            for m in self.methods
+        ]
+        for st in self.studies:
+            out += [
+                Case(d, s, p, seed, m, st["name"])
+                for d in st["datasets"]
+                for s in st["schemes"]
+                for p in st["percents"]
+                for seed in st["seeds"]
+                for m in st["methods"]
+            ]
+        # a configuration listed twice runs once
+        seen, unique = set(), []
+        for c in out:
+            key = (c.dataset, c.scheme, c.percent, c.seed, c.method)
+            if key not in seen:
+                seen.add(key)
+                unique.append(c)
+        return unique
+
+
+def _percents(values) -> list[float]:
+    from ..inject import parse_outliers
+
+    out = []
+    for v in values if isinstance(values, list) else [values]:
+        out.append(parse_outliers(f"{v}%" if isinstance(v, (int, float)) else str(v)))
+    return out
+
+
+def from_dict(d: dict, *, where: str = "experiment") -> Experiment:
+    known = {"name", "datasets", "schemes", "percents", "seeds", "methods", "studies"}
+    unknown = sorted(set(d) - known)
+    if unknown:
+        raise ExperimentError(
+            f"{where}: unknown key(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}"
+        )
+    for key in ("datasets", "methods"):
+        if not d.get(key):
+            raise ExperimentError(f"{where}: {key!r} is required and must not be empty")
+    base = Experiment(
+        name=str(d.get("name", "sweep")),
+        datasets=[str(x) for x in d["datasets"]],
+        schemes=[parse_scheme(s) for s in d.get("schemes", ["random"])],
+        percents=_percents(d.get("percents", [10, 20, 30, 40, 50])),
+        seeds=parse_seeds(d.get("seeds", [1])),
+        methods=[parse_method(m) for m in d["methods"]],
+    )
+    for k, st in enumerate(d.get("studies", [])):
+        w = f"{where}: studies[{k}]"
+        if "methods" not in st or "name" not in st:
+            raise ExperimentError(f"{w}: needs name and methods")
+        base.studies.append(
+            {
+                "name": str(st["name"]),
+                "datasets": [str(x) for x in st.get("datasets", base.datasets)],
+                "schemes": [parse_scheme(s) for s in st.get("schemes", [str(s) for s in base.schemes])],
+                "percents": _percents(st.get("percents", base.percents)),
+                "seeds": parse_seeds(st.get("seeds", base.seeds)),
+                "methods": [parse_method(m) for m in st["methods"]],
+            }
+        )
+    return base
+
+
+def load(path: Union[str, pathlib.Path]) -> Experiment:
+    """Reads a TOML experiment file."""
+    path = pathlib.Path(path)
+    try:
+        d = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ExperimentError(f"experiment file {path} not found") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ExperimentError(f"{path}: {e}") from None
+    return from_dict(d, where=str(path))
+
+
+PAPER_METHODS = ["cps", "ofcc", "sc(sigma=0.1)", "sc(sigma=1)", "dcs(phi=1)", "dcs(phi=5)"]
+
+#: Named experiments. ``paper``: the CPS paper's protocol (../docs/experiments.md); ``demo``: a small
+#: sweep for ``make demo``.
+PRESETS: dict[str, dict] = {
+    "paper": {
+        "name": "paper",
+        "datasets": ["csail", "manhattan", "intel"],
+        "schemes": ["random", "mixed"],
+        "percents": [10, 20, 30, 40, 50],
+        "seeds": "1-10",
+        "methods": PAPER_METHODS,
+        "studies": [
+            {
+                "name": "sigma_ip",
+                "datasets": ["csail", "intel", "bicocca"],
+                "schemes": ["mixed"],
+                "percents": [10, 30, 50],
+                "seeds": "1-3",
+                "methods": [f"cps(sigma_pro={s})" for s in (0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0)],
+            }
+        ],
+    },
+    "demo": {
+        "name": "demo",
+        "datasets": ["csail", "intel"],
+        "schemes": ["random", "mixed"],
+        "percents": [10, 30, 50],
+        "seeds": "1-2",
+        "methods": PAPER_METHODS,
+    },
+}
+
+
+def preset(name: str) -> Experiment:
+    if name not in PRESETS:
+        raise ExperimentError(f"unknown preset {name!r}; available: {', '.join(PRESETS)}")
+    return from_dict(PRESETS[name], where=f"preset {name}")

@@ -1,0 +1,176 @@
+"""The results store: one SQLite row per run, committed as it finishes.
+
+A run's ``key`` is the SHA-256 of what determines its result — the dataset's content hash, the
+scheme and its parameters, the percentage, the seed, the method and its parameters — so re-running a
+sweep skips finished rows, and the same run under another experiment name is not repeated.
+Schema: docs/experiments.md.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import pathlib
+import sqlite3
+from typing import Any, Optional, Union
+
+SCHEMA = """
+CREATE TABLE IF NOT EXISTS runs (
+    key TEXT PRIMARY KEY,
+    experiment TEXT NOT NULL,
+    study TEXT NOT NULL,
+    dataset TEXT NOT NULL,
+    dataset_sha256 TEXT NOT NULL,
+    scheme TEXT NOT NULL,
+    scheme_params TEXT NOT NULL,
+    percent REAL NOT NULL,
+    seed INTEGER NOT NULL,
+    method TEXT NOT NULL,
+    method_config TEXT NOT NULL,
+    method_params TEXT NOT NULL,
+    status TEXT NOT NULL,
+    error TEXT,
+    n_inliers INTEGER,
+    n_outliers INTEGER,
+    ate REAL,
+    ate_rmse REAL,
+    rotation_rmse_deg REAL,
+    ape_umeyama_rmse REAL,
+    rpe_rmse REAL,
+    accepted_outliers INTEGER,
+    rejected_inliers INTEGER,
+    precision REAL,
+    recall REAL,
+    f1 REAL,
+    iterations INTEGER,
+    seconds REAL,
+    stage_seconds TEXT,
+    truth_source TEXT,
+    loopsieve_version TEXT,
+    host TEXT,
+    finished_at TEXT
+);
+"""
+
+COLUMNS = [
+    "key",
+    "experiment",
+    "study",
+    "dataset",
+    "dataset_sha256",
+    "scheme",
+    "scheme_params",
+    "percent",
+    "seed",
+    "method",
+    "method_config",
+    "method_params",
+    "status",
+    "error",
+    "n_inliers",
+    "n_outliers",
+    "ate",
+    "ate_rmse",
+    "rotation_rmse_deg",
+    "ape_umeyama_rmse",
+    "rpe_rmse",
+    "accepted_outliers",
+    "rejected_inliers",
+    "precision",
+    "recall",
+    "f1",
+    "iterations",
+    "seconds",
+    "stage_seconds",
+    "truth_source",
+    "loopsieve_version",
+    "host",
+    "finished_at",
+]
+
+
+def run_key(
+    dataset_sha256: str,
+    scheme: str,
+    scheme_params: dict,
+    percent: float,
+    seed: int,
+    method: str,
+    method_params: dict,
+) -> str:
+    what = json.dumps(
+        [
+            dataset_sha256,
+            scheme,
+            sorted(scheme_params.items()),
+            float(percent),
+            int(seed),
+            method,
+            sorted(method_params.items()),
+        ],
+        sort_keys=True,
+        default=str,
+    )
+    return hashlib.sha256(what.encode()).hexdigest()
+
+
+class Store:
+    """A SQLite results file (created when missing)."""
+
+    def __init__(self, path: Union[str, pathlib.Path]) -> None:
+        self.path = pathlib.Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.db = sqlite3.connect(self.path, timeout=60)
+        self.db.execute("PRAGMA journal_mode=WAL")
+        self.db.executescript(SCHEMA)
+        self.db.commit()
+
+    def close(self) -> None:
+        self.db.close()
+
+    def __enter__(self) -> Store:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def finished(self) -> set[str]:
+        """Keys of the runs already stored (failed ones included: they are not retried unless
+        ``retry_failed`` is passed to the sweep)."""
+        return {k for (k,) in self.db.execute("SELECT key FROM runs")}
+
+    def failed(self) -> set[str]:
+        return {k for (k,) in self.db.execute("SELECT key FROM runs WHERE status != 'ok'")}
+
+    def put(self, row: dict[str, Any]) -> None:
+        """Inserts (or replaces) one run and commits."""
+        values = [_sql(row.get(c)) for c in COLUMNS]
+        marks = ", ".join("?" for _ in COLUMNS)
+        self.db.execute(f"INSERT OR REPLACE INTO runs ({', '.join(COLUMNS)}) VALUES ({marks})", values)
+        self.db.commit()
+
+    def rows(self, where: str = "", args: tuple = ()) -> list[dict[str, Any]]:
+        cur = self.db.execute(f"SELECT {', '.join(COLUMNS)} FROM runs {where} ORDER BY key", args)
+        return [dict(zip(COLUMNS, r)) for r in cur.fetchall()]
+
+    def count(self) -> int:
+        return int(self.db.execute("SELECT COUNT(*) FROM runs").fetchone()[0])
+
+
+def _sql(v: Any) -> Any:
+    if isinstance(v, (dict, list)):
+        return json.dumps(v, sort_keys=True)
+    if v is None or isinstance(v, (str, int, float)):
+        return v
+    try:  # numpy scalars
+        return v.item()
+    except AttributeError:
+        return str(v)
+
+
+def read_rows(path: Union[str, pathlib.Path], status: Optional[str] = "ok") -> list[dict[str, Any]]:
+    path = pathlib.Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"results store {path} not found")
+    with Store(path) as s:
+        return s.rows("WHERE status = ?", (status,)) if status else s.rows()

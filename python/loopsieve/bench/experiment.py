@@ -199,10 +199,14 @@ class Experiment:
 
 
 def _percents(values) -> list[float]:
+    """Outlier percentages; 0 only makes sense with the scheme ``none`` (the dataset as it is)."""
     from ..inject import parse_outliers
 
     out = []
     for v in values if isinstance(values, list) else [values]:
+        if v in (0, "0", "0%"):
+            out.append(0.0)
+            continue
         out.append(parse_outliers(f"{v}%" if isinstance(v, (int, float)) else str(v)))
     return out
 
@@ -255,6 +259,7 @@ def load(path: Union[str, pathlib.Path]) -> Experiment:
 
 
 PAPER_METHODS = ["cps", "ofcc", "sc(sigma=0.1)", "sc(sigma=1)", "dcs(phi=1)", "dcs(phi=5)"]
+SIGMA_IP = [f"cps(sigma_pro={s})" for s in (0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0)]
 
 #: Named experiments. ``paper``: the CPS paper's protocol (../docs/experiments.md); ``demo``: a small
 #: sweep for ``make demo``.
@@ -269,12 +274,21 @@ PRESETS: dict[str, dict] = {
         "studies": [
             {
                 "name": "sigma_ip",
-                "datasets": ["csail", "intel", "bicocca"],
+                "datasets": ["csail", "intel"],
                 "schemes": ["mixed"],
                 "percents": [10, 30, 50],
                 "seeds": "1-3",
-                "methods": [f"cps(sigma_pro={s})" for s in (0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0)],
-            }
+                "methods": SIGMA_IP,
+            },
+            {
+                # Bicocca with its own (real) false loop closures: the Bicocca table and σ_ip study
+                "name": "sigma_ip",
+                "datasets": ["bicocca"],
+                "schemes": ["none"],
+                "percents": [0],
+                "seeds": [1],
+                "methods": SIGMA_IP + PAPER_METHODS[1:],
+            },
         ],
     },
     "demo": {

@@ -278,7 +278,7 @@ def test_result_to_dict(csail, csail_result):
         "step_tolerance": 1e-10,
         "initial_lambda": 1e-5,
         "fixed_iterations": False,
-        "gn_grace_iterations": 5,
+        "gn_grace_iterations": 10,
     }
     assert d["cost"] == csail_result.cost and d["initial_cost"] == csail_result.initial_cost
     assert d["iterations"] == csail_result.iterations and d["converged"] is True
@@ -310,7 +310,7 @@ def test_result_to_dict(csail, csail_result):
 def test_result_params_fill_defaults_around_given_ones(csail):
     r = ls.optimize(csail, max_iterations=7, solver="gn")
     assert r.params["max_iterations"] == 7 and r.params["solver"] == "gn"
-    assert r.params["step_tolerance"] == 1e-10 and r.params["gn_grace_iterations"] == 5
+    assert r.params["step_tolerance"] == 1e-10 and r.params["gn_grace_iterations"] == 10
     assert sorted(r.params) == sorted(L2_PARAMS)
 
 

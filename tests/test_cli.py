@@ -29,7 +29,7 @@ L2_DEFAULTS = {
     "step_tolerance": "1e-10",
     "initial_lambda": "1e-5",
     "fixed_iterations": "false",
-    "gn_grace_iterations": "5",
+    "gn_grace_iterations": "10",
 }
 
 

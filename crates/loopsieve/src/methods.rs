@@ -77,7 +77,7 @@ pub fn solver_params() -> Vec<ParamDoc> {
         ParamDoc {
             name: "gn_grace_iterations",
             unit: "count",
-            default: "5",
+            default: "10",
             help: "solver auto: consecutive Gauss–Newton steps without a new lowest cost (rises included) after \
                    which Levenberg–Marquardt takes over from the best state",
         },

@@ -58,7 +58,7 @@ pub struct Options {
     /// paper's 30 Gauss–Newton iterations). Default false.
     pub fixed_iterations: bool,
     /// With [`Algorithm::Auto`]: consecutive Gauss–Newton steps without a new lowest cost
-    /// after which Levenberg–Marquardt takes over (from the best state). Default 5.
+    /// after which Levenberg–Marquardt takes over (from the best state). Default 10.
     pub gn_grace_iterations: usize,
 }
 
@@ -71,7 +71,7 @@ impl Default for Options {
             step_tolerance: 1e-10,
             initial_lambda: 1e-5,
             fixed_iterations: false,
-            gn_grace_iterations: 5,
+            gn_grace_iterations: 10,
         }
     }
 }

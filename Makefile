@@ -34,10 +34,11 @@ demo: build
 	@echo "--- 50 % false loop closures (the CPS paper's mixed groups, seed 1) in manhattan"
 	$(BIN)/loopsieve inject manhattan --scheme mixed --outliers 50% --seed 1 -o $(DEMO_OUT)/manhattan_mixed50.g2o --force
 	@echo "--- least squares swallows them; CPS finds and switches them off"
-	for m in l2 cps; do \
-		$(BIN)/loopsieve optimize $(DEMO_OUT)/manhattan_mixed50.g2o --method $$m --labels $(DEMO_OUT)/manhattan_mixed50.labels.json \
-			-o $(DEMO_OUT)/manhattan_mixed50_$$m.g2o --json $(DEMO_OUT)/manhattan_mixed50_$$m.json --force -q || exit 1; \
-	done
+	$(BIN)/loopsieve optimize $(DEMO_OUT)/manhattan_mixed50.g2o --method l2 --max-iterations 20 \
+		--labels $(DEMO_OUT)/manhattan_mixed50.labels.json -o $(DEMO_OUT)/manhattan_mixed50_l2.g2o --force -q
+	$(BIN)/loopsieve optimize $(DEMO_OUT)/manhattan_mixed50.g2o --method cps --labels $(DEMO_OUT)/manhattan_mixed50.labels.json \
+		-o $(DEMO_OUT)/manhattan_mixed50_cps.g2o --json $(DEMO_OUT)/manhattan_mixed50_cps.json \
+		--clusters $(DEMO_OUT)/manhattan_mixed50_clusters.txt --force -q
 	$(BIN)/loopsieve plot $(DEMO_OUT)/manhattan_mixed50.g2o --method cps --labels $(DEMO_OUT)/manhattan_mixed50.labels.json \
 		-o $(DEMO_OUT)/manhattan_mixed50_cps.png --force
 	@echo "--- the demo sweep: csail and intel, random and mixed outliers, 10/30/50 %, seeds 1-2, six methods"

@@ -28,6 +28,7 @@ CPS_DEFAULTS = {
     "dense_clusters": "true",
     "switch": "linear",
     "iterations": "0",
+    "final_optimization": "true",
 }
 
 
@@ -103,6 +104,7 @@ def test_manhattan_mixed_50_percent():
         "clustering",
         "cluster tests",
         "switchable optimisation",
+        "final least squares",
     }
     # every loop closure is in exactly one cluster
     members = np.concatenate([c["members"] for c in r.clusters()])
@@ -132,7 +134,7 @@ def test_options_reach_stage_b(csail_mixed):
     base = ls.optimize(graph, "cps")
     none = ls.optimize(graph, "cps", cluster_factors=False)
     assert base.diagnostics["cluster_factors"] > 0 and none.diagnostics["cluster_factors"] == 0
-    fixed = ls.optimize(graph, "cps", iterations=30)
+    fixed = ls.optimize(graph, "cps", iterations=30, final_optimization=False)
     assert fixed.iterations == 30 and fixed.params["iterations"] == 30
     with pytest.raises(ls.ParameterError, match="window"):
         ls.optimize(graph, "cps", window=0)

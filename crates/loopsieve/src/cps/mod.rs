@@ -23,7 +23,7 @@ use crate::geometry::Pose;
 use crate::graph::{AnyGraph, PoseGraph};
 use crate::methods::{solver_params, Basis, MethodDoc, Outcome, ParamDoc, Params};
 use crate::odometry::Chain;
-use crate::solve::{Algorithm, IterationInfo, Options, Report, SwitchFunction};
+use crate::solve::{optimize, Algorithm, IterationInfo, Options, Problem, Report, Silent, SwitchFunction};
 use crate::stats::chi2_quantile;
 use crate::{Error, Result};
 pub use stage_a::{Class, ClusterReport};
@@ -148,6 +148,13 @@ pub fn method_docs() -> Vec<MethodDoc> {
             "linear: f(s) = s ∈ [0, 1], prior mean 1; sigmoid: f(s) = 1/(1 + e^−s), s ∈ [−10, 10], prior mean 10",
         ),
         param(
+            "final_optimization",
+            "bool",
+            "true",
+            "after stage B, least squares on odometry + the accepted loop closures at full weight, from stage \
+             B's poses (false: stage B's poses, as in the paper, biased slightly by switches just below 1)",
+        ),
+        param(
             "iterations",
             "count",
             "0",
@@ -257,6 +264,8 @@ fn cps_typed<P: Pose<D>, const D: usize>(
         dense: p.flag("dense_clusters")?,
     };
     let mut opts = p.solver_options()?;
+    let final_opts = opts;
+    let final_optimization = p.flag("final_optimization")?;
     let iterations = p.count("iterations")?;
     if iterations > 0 {
         opts = Options {
@@ -295,27 +304,58 @@ fn cps_typed<P: Pose<D>, const D: usize>(
         });
     }
     let mut report = b.report;
+    let mut weights = b.weights;
+    let mut poses = b.poses;
+    let t3 = Instant::now();
+    if final_optimization {
+        // least squares on odometry + the accepted loop closures at full weight, from stage B's poses
+        let kept: Vec<usize> = (0..n).filter(|&k| accepted[k]).collect();
+        let edges: Vec<_> = kept.iter().map(|&k| g.edges[k].clone()).collect();
+        let mut problem = Problem::new(&g.ids, poses.clone(), &edges, &g.fixed);
+        let fin = optimize(&mut problem, &final_opts, &mut Silent)?;
+        poses = problem.poses;
+        for (k, w) in weights.iter_mut().enumerate() {
+            *w = if accepted[k] { 1.0 } else { 0.0 };
+        }
+        report.iterations += fin.iterations;
+        report.rejected_steps += fin.rejected_steps;
+        report.final_cost = fin.final_cost;
+        report.converged = fin.converged;
+        report.termination = format!("final least squares: {}", fin.termination);
+        let t = &fin.timings;
+        report.timings.linearize += t.linearize;
+        report.timings.factorize += t.factorize;
+        report.timings.solve += t.solve;
+        report.timings.evaluate += t.evaluate;
+        report.timings.setup += t.setup;
+        report.timings.total += t.total;
+    }
+    let final_seconds = t3.elapsed().as_secs_f64();
     let stage_a_seconds = chain_seconds + a.clustering_seconds + a.testing_seconds;
     report.timings.setup += stage_a_seconds;
     report.timings.total += stage_a_seconds;
     let mut out = g.clone();
-    out.poses = b.poses;
+    out.poses = poses;
+    let mut stage_seconds = vec![
+        ("odometry chain", chain_seconds),
+        ("clustering", a.clustering_seconds),
+        ("cluster tests", a.testing_seconds),
+        ("switchable optimisation", stage_b_seconds),
+    ];
+    if final_optimization {
+        stage_seconds.push(("final least squares", final_seconds));
+    }
     Ok(Typed {
         graph: out,
         report,
-        weights: b.weights,
+        weights,
         basis,
         accepted,
         diagnostics: Diagnostics {
             lcs: rows,
             clusters: a.clusters,
             threshold: settings.threshold,
-            stage_seconds: vec![
-                ("odometry chain", chain_seconds),
-                ("clustering", a.clustering_seconds),
-                ("cluster tests", a.testing_seconds),
-                ("switchable optimisation", stage_b_seconds),
-            ],
+            stage_seconds,
             test_steps: a.steps,
             test_factorizations: a.factorizations,
             cluster_factors: b.cluster_factors,
@@ -543,7 +583,13 @@ mod tests {
             assert!(t.accepted[k]);
         }
         assert!(!t.accepted[c.mixed_bad] && !t.accepted[c.tie_good]);
-        let t = run_cps(&g, &[("iterations", Value::Int(30))]);
+        let t = run_cps(
+            &g,
+            &[
+                ("iterations", Value::Int(30)),
+                ("final_optimization", Value::Bool(false)),
+            ],
+        );
         assert_eq!(t.report.iterations, 30);
         // a wide window merges clusters
         let t = run_cps(&g, &[("window", Value::Int(50))]);

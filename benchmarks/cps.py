@@ -5,6 +5,7 @@ and the paper's comparison table.
     .venv/bin/python benchmarks/cps.py scaling            # manhattan and city10000, 10…50 % mixed, seed 1
     .venv/bin/python benchmarks/cps.py table --seeds 10   # csail, manhattan, intel × random, mixed × 10…50 %
     .venv/bin/python benchmarks/cps.py table --seeds 3 --jobs 2
+    .venv/bin/python benchmarks/cps.py table --from-db paper.sqlite   # from `loopsieve bench --preset paper`
 
 Each writes its own section of benchmarks/RESULTS.md. Outliers come from ``loopsieve.inject`` (the
 paper's schemes and seeds); ATE is the paper's (rotation-only alignment, first pose anchored) against
@@ -192,12 +193,49 @@ def table(seeds: list[int], jobs: int) -> None:
             runs.extend(res)
             c = cases[k - 1]
             print(f"[{k}/{len(cases)}] {c} done, {time.perf_counter() - t0:.0f} s", flush=True)
+    write_table(runs, seeds, f"cps.py table --seeds {len(seeds)} --jobs {jobs}")
+
+
+def table_from_store(db: str) -> None:
+    """The same table from a `loopsieve bench --preset paper` store."""
+    from loopsieve.bench import read_rows
+
+    methods = {label(m, p) for m, p in CONFIGS}
+    runs = []
+    for r in read_rows(db):
+        if r["study"] or r["dataset"] not in DATASETS or r["scheme"] not in SCHEMES:
+            continue
+        if r["method_config"] not in methods:
+            continue
+        runs.append(
+            {
+                "dataset": r["dataset"],
+                "scheme": r["scheme"],
+                "pct": round(r["percent"]),
+                "seed": r["seed"],
+                "method": r["method_config"],
+                "ate": r["ate"],
+                "acc_out": r["accepted_outliers"],
+                "rej_in": r["rejected_inliers"],
+                "n_in": r["n_inliers"],
+                "n_out": r["n_outliers"],
+                "s": r["seconds"],
+            }
+        )
+    seeds = sorted({r["seed"] for r in runs})
+    write_table(
+        runs, seeds, f"cps.py table --from-db {db}` (the store of `loopsieve bench --preset paper --jobs 2"
+    )
+
+
+def write_table(runs: list[dict], seeds: list[int], command: str) -> None:
     methods = [label(m, p) for m, p in CONFIGS]
     head = (
         "| dataset | scheme | outliers | " + " | ".join(methods) + " |\n|---|---|---|" + "---|" * len(methods)
     )
     lines = [head]
-    wins, total, misses = 0, 0, []
+    wins = wins_abs = total = 0
+    misses = []
     for d in DATASETS:
         for s in SCHEMES:
             for p in PERCENTS:
@@ -208,7 +246,7 @@ def table(seeds: list[int], jobs: int) -> None:
                         r for r in runs if (r["dataset"], r["scheme"], r["pct"], r["method"]) == (d, s, p, m)
                     ]
                     if not rs:
-                        cells.append("failed")
+                        cells.append("–")
                         continue
                     ate = statistics.median(r["ate"] for r in rs)
                     ao = statistics.median(r["acc_out"] / max(r["n_out"], 1) for r in rs)
@@ -218,13 +256,15 @@ def table(seeds: list[int], jobs: int) -> None:
                 if "cps" in med_ate:
                     total += 1
                     best = min(med_ate.values())
-                    if med_ate["cps"] <= 1.05 * best + 1e-9:
+                    winner = min(med_ate, key=med_ate.get)
+                    if med_ate["cps"] <= 1.05 * best:
                         wins += 1
                     else:
-                        winner = min(med_ate, key=med_ate.get)
                         misses.append(
                             f"{d} {s} {p} %: cps {med_ate['cps']:.3g} m, best {winner} {best:.3g} m"
                         )
+                    if med_ate["cps"] <= 1.05 * best or med_ate["cps"] - best <= 1e-3:
+                        wins_abs += 1
                 lines.append(f"| {d} | {s} | {p} % | " + " | ".join(cells) + " |")
     cps_runs = [r for r in runs if r["method"] == "cps"]
     acc_out = sum(r["acc_out"] for r in cps_runs)
@@ -241,14 +281,14 @@ def table(seeds: list[int], jobs: int) -> None:
             time_rows.append(f"| {m} | {statistics.median(ts):.3f} | {max(ts):.2f} |")
     text = (
         f"## CPS against the baselines: the paper's protocol (seeds {seeds[0]}–{seeds[-1]})\n\n"
-        + header(f"cps.py table --seeds {len(seeds)} --jobs {jobs}")
+        + header(command)
         + "Cells: median over seeds of ATE (m) / accepted outliers (fraction of outliers) / rejected inliers "
         "(fraction of inliers).\n\n"
         + "\n".join(lines)
         + f"\n\nCPS's median ATE is the lowest or within 5 % of the lowest in **{wins} of {total}** "
-        f"configurations (goal: ≥ 27 of 30). CPS over all {len(cps_runs)} runs: precision "
-        f"**{precision:.4f}**, recall **{recall:.4f}** ({acc_out} of {n_out} outliers accepted, {rej_in} of "
-        f"{n_in} inliers rejected; goal ≥ 0.99 / ≥ 0.95).\n\n"
+        f"configurations (goal: ≥ 27 of 30); within 5 % or 1 mm in **{wins_abs} of {total}**. CPS over all "
+        f"{len(cps_runs)} runs: precision **{precision:.4f}**, recall **{recall:.4f}** ({acc_out} of {n_out} "
+        f"outliers accepted, {rej_in} of {n_in} inliers rejected; goal ≥ 0.99 / ≥ 0.95).\n\n"
         + (
             "Configurations where CPS is not within 5 %:\n\n" + "\n".join(f"- {m}" for m in misses) + "\n\n"
             if misses
@@ -270,6 +310,9 @@ def main(argv: list[str]) -> None:
     elif what == "scaling":
         scaling()
     else:
+        if "--from-db" in argv:
+            table_from_store(argv[argv.index("--from-db") + 1])
+            return
         n = int(argv[argv.index("--seeds") + 1]) if "--seeds" in argv else 10
         jobs = int(argv[argv.index("--jobs") + 1]) if "--jobs" in argv else 1
         table(list(range(1, n + 1)), jobs)

@@ -120,6 +120,17 @@ def test_3d_garage_random_outliers():
     assert a["precision"] >= 0.99 and a["recall"] >= 0.95, a
 
 
+def test_3d_sphere2500_random_outliers():
+    """Slow (≈ 3 min on 2 cores): sphere2500's rings fall into a few huge clusters, whose test-1 replay
+    refactorises a system as large as the graph once per loop closure (docs/cps.md)."""
+    graph, labels = ls.inject(ls.read("sphere2500"), scheme="random", outliers="10%", seed=1)
+    r = ls.optimize(graph, "cps")
+    a = ls.evaluate(r, None, labels)["acceptance"]
+    # measured: precision 1, recall 1 (272 outliers, 2449 inliers)
+    assert a["precision"] >= 0.99 and a["recall"] >= 0.95, a
+    assert max(c["size"] for c in r.clusters()) > 500
+
+
 def test_cps_is_deterministic(csail_mixed):
     graph, _ = csail_mixed
     a = ls.optimize(graph, "cps")

@@ -246,16 +246,7 @@ def report(db: PathLike, out_dir: PathLike, *, overwrite: bool = False) -> pathl
         (out / "bicocca.tex").write_text(latex_table(b, cols))
         sections.append(("Bicocca", markdown_table(b, cols)))
     if study:
-        cols = [
-            "dataset",
-            "scheme",
-            "percent",
-            "method",
-            "runs",
-            "ate",
-            "accepted_outliers",
-            "rejected_inliers",
-        ]
+        cols = SUMMARY_COLUMNS[:8]  # without precision, recall, seconds
         sections.append(("σ_ip study", markdown_table(summary(study), cols)))
     if failed:
         cols = ["dataset", "scheme", "percent", "seed", "method_config", "error"]

@@ -71,6 +71,17 @@ impl<P: Pose<D>, const D: usize> PoseGraph<P, D> {
         }
     }
 
+    /// Copies of the edges with `keep[k]` (e.g. odometry + the accepted loop closures), in order;
+    /// edges left out do not enter a solver's structure (no fill), unlike a weight of 0.
+    pub fn edges_where(&self, keep: &[bool]) -> Vec<Edge<P, D>> {
+        self.edges
+            .iter()
+            .zip(keep)
+            .filter(|(_, &k)| k)
+            .map(|(e, _)| e.clone())
+            .collect()
+    }
+
     /// True when the edge joins consecutive file ids (`to == from + 1`).
     pub fn is_odometry(&self, e: &Edge<P, D>) -> bool {
         self.ids[e.to] == self.ids[e.from] + 1

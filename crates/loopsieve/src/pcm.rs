@@ -674,13 +674,7 @@ fn inner_method(name: &str) -> Result<&str> {
 
 fn without_rejected<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>, keep: &[bool]) -> PoseGraph<P, D> {
     let mut sub = g.clone();
-    sub.edges = g
-        .edges
-        .iter()
-        .zip(keep)
-        .filter(|(_, &k)| k)
-        .map(|(e, _)| e.clone())
-        .collect();
+    sub.edges = g.edges_where(keep);
     sub
 }
 

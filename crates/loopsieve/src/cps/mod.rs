@@ -309,8 +309,7 @@ fn cps_typed<P: Pose<D>, const D: usize>(
     let t3 = Instant::now();
     if final_optimization {
         // least squares on odometry + the accepted loop closures at full weight, from stage B's poses
-        let kept: Vec<usize> = (0..n).filter(|&k| accepted[k]).collect();
-        let edges: Vec<_> = kept.iter().map(|&k| g.edges[k].clone()).collect();
+        let edges = g.edges_where(&accepted);
         let mut problem = Problem::new(&g.ids, poses.clone(), &edges, &g.fixed);
         let fin = optimize(&mut problem, &final_opts, &mut Silent)?;
         poses = problem.poses;

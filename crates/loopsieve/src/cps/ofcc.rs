@@ -18,7 +18,7 @@ use crate::graph::Edge;
 use crate::graph::PoseGraph;
 use crate::methods::Params;
 use crate::odometry::Chain;
-use crate::solve::{optimize, IterationInfo, Observer, Problem, Report, Timings};
+use crate::solve::{optimize, Callback, IterationInfo, Problem, Report, Timings};
 use crate::Result;
 use std::time::Instant;
 
@@ -44,14 +44,6 @@ fn prefix_system<P: Pose<D>, const D: usize>(
         initial: estimates[..horizon].to_vec(),
         always: vec![true; edges.len()],
         edges,
-    }
-}
-
-struct Progress<'f>(&'f mut dyn FnMut(&IterationInfo) -> bool);
-
-impl<P: Pose<D>, const D: usize> Observer<P, D> for Progress<'_> {
-    fn after_iteration(&mut self, info: &IterationInfo) -> bool {
-        (self.0)(info)
     }
 }
 
@@ -112,14 +104,15 @@ pub(crate) fn run<P: Pose<D>, const D: usize>(
     }
     let walk_seconds = t0.elapsed().as_secs_f64();
     let t1 = Instant::now();
-    let mut problem = Problem::new(&g.ids, g.poses.clone(), &g.edges, &g.fixed);
+    // odometry + the accepted loop closures; the rejected ones leave the structure (no fill)
+    let mut accepted = vec![true; g.edges.len()];
     for &k in &lcs {
-        if !decided[k].is_some_and(|d| d.passed) {
-            problem.weights[k] = 0.0;
-        }
+        accepted[k] = decided[k].is_some_and(|d| d.passed);
     }
+    let edges = g.edges_where(&accepted);
+    let mut problem = Problem::new(&g.ids, g.poses.clone(), &edges, &g.fixed);
     let mut report = if final_optimization {
-        optimize(&mut problem, &opts, &mut Progress(progress))?
+        optimize(&mut problem, &opts, &mut Callback(progress))?
     } else {
         // the walk's poses, moved into the graph's frame (its vertex 0)
         let origin = g.poses.first().copied().unwrap_or_else(P::identity);
@@ -150,8 +143,7 @@ pub(crate) fn run<P: Pose<D>, const D: usize>(
     let final_seconds = t1.elapsed().as_secs_f64();
     report.timings.setup += walk_seconds;
     report.timings.total = walk_seconds + final_seconds;
-    let weights: Vec<f64> = problem.weights.clone();
-    let accepted: Vec<bool> = weights.iter().map(|&w| w > 0.5).collect();
+    let weights: Vec<f64> = accepted.iter().map(|&a| if a { 1.0 } else { 0.0 }).collect();
     let rows = lcs
         .iter()
         .map(|&k| {

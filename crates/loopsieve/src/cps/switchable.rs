@@ -9,7 +9,7 @@ use super::stage_a::{Class, StageA};
 use crate::geometry::Pose;
 use crate::graph::PoseGraph;
 use crate::solve::{
-    optimize, IterationInfo, Observer, Options, Problem, Report, ScalarFactor, SwitchFunction,
+    optimize, Callback, IterationInfo, Options, Problem, Report, ScalarFactor, SwitchFunction,
 };
 use crate::Result;
 
@@ -37,14 +37,6 @@ pub struct StageB<P> {
     pub cluster_factors: usize,
 }
 
-struct Progress<'f>(&'f mut dyn FnMut(&IterationInfo) -> bool);
-
-impl<P: Pose<D>, const D: usize> Observer<P, D> for Progress<'_> {
-    fn after_iteration(&mut self, info: &IterationInfo) -> bool {
-        (self.0)(info)
-    }
-}
-
 /// Runs stage B on `graph` (from its current poses) with stage A's verdicts on the loop closures.
 pub fn run<P: Pose<D>, const D: usize>(
     graph: &PoseGraph<P, D>,
@@ -62,10 +54,10 @@ pub fn run<P: Pose<D>, const D: usize>(
         }
         r
     };
-    let kept: Vec<usize> = (0..graph.edges.len()).filter(|&k| !rejected[k]).collect();
-    let edges: Vec<_> = kept.iter().map(|&k| graph.edges[k].clone()).collect();
+    let keep: Vec<bool> = rejected.iter().map(|&r| !r).collect();
+    let edges = graph.edges_where(&keep);
     let mut local = vec![None; graph.edges.len()];
-    for (i, &k) in kept.iter().enumerate() {
+    for (i, k) in (0..graph.edges.len()).filter(|&k| keep[k]).enumerate() {
         local[k] = Some(i);
     }
     let mut problem = Problem::new(&graph.ids, graph.poses.clone(), &edges, &graph.fixed);
@@ -117,7 +109,7 @@ pub fn run<P: Pose<D>, const D: usize>(
             }
         }
     }
-    let report = optimize(&mut problem, opts, &mut Progress(progress))?;
+    let report = optimize(&mut problem, opts, &mut Callback(progress))?;
     let switch = var_of_edge
         .iter()
         .map(|v| v.map(|s| pen.function.value(problem.scalars[s])))

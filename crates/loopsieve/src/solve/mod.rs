@@ -7,6 +7,6 @@ pub mod optimizer;
 pub mod problem;
 
 pub use optimizer::{
-    optimize, Algorithm, IterationInfo, Linearization, Observer, Options, Report, Silent, Timings,
+    optimize, Algorithm, Callback, IterationInfo, Linearization, Observer, Options, Report, Silent, Timings,
 };
 pub use problem::{Problem, ScalarFactor, SwitchFunction};

@@ -135,6 +135,14 @@ pub trait Observer<P: Pose<D>, const D: usize> {
 pub struct Silent;
 impl<P: Pose<D>, const D: usize> Observer<P, D> for Silent {}
 
+/// An observer that passes every iteration to a callback (return false to stop).
+pub struct Callback<'f>(pub &'f mut dyn FnMut(&IterationInfo) -> bool);
+impl<P: Pose<D>, const D: usize> Observer<P, D> for Callback<'_> {
+    fn after_iteration(&mut self, info: &IterationInfo) -> bool {
+        (self.0)(info)
+    }
+}
+
 /// The assembled normal equations with precomputed scatter positions.
 struct Assembly {
     system: SparseSystem,

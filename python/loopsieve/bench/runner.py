@@ -65,9 +65,8 @@ def _injected(task: dict):
     from ..graph import read
     from ..inject import Labels, inject, labels_path_for, write_injected
 
-    base = read(task["dataset"])
     if task["scheme"] == "none":
-        return base, None
+        return read(task["dataset"]), None
     what = json.dumps(
         [
             task["dataset_sha256"],
@@ -89,8 +88,13 @@ def _injected(task: dict):
             return g, labels
         except Exception:  # a damaged cache entry is rebuilt
             pass
+    # the dataset is read only when the cache does not hold the injection
     g, labels = inject(
-        base, scheme=task["scheme"], outliers=task["percent"], seed=task["seed"], **task["scheme_params"]
+        read(task["dataset"]),
+        scheme=task["scheme"],
+        outliers=task["percent"],
+        seed=task["seed"],
+        **task["scheme_params"],
     )
     cache.mkdir(parents=True, exist_ok=True)
     tmp = cache / f".{os.getpid()}-{path.name}"

@@ -6,7 +6,7 @@
 //! invariant under that scaling).
 
 use crate::geometry::Pose;
-use crate::solve::{optimize, IterationInfo, Observer, Options, Problem, Report};
+use crate::solve::{IterationInfo, Observer, Options, Problem, Report, Solver};
 use crate::Result;
 
 /// The robust loss GNC graduates to.
@@ -159,7 +159,8 @@ pub fn run<P: Pose<D>, const D: usize>(
         stopped: false,
         progress,
     };
-    let first = optimize(problem, opts, &mut obs)?;
+    let mut solver = Solver::new(problem)?;
+    let first = solver.optimize(problem, opts, &mut obs)?;
     let mut total = first.clone();
     obs.offset = total.iterations;
     let finish = |mut total: Report, t0: std::time::Instant, outer, mu, why: String| {
@@ -198,7 +199,7 @@ pub fn run<P: Pose<D>, const D: usize>(
         for &k in loop_closures {
             problem.weights[k] = cfg.loss.weight(problem.edge_chi2(k), cfg.c2, mu);
         }
-        let r = optimize(problem, opts, &mut obs)?;
+        let r = solver.optimize(problem, opts, &mut obs)?;
         accumulate(&mut total, &r);
         obs.offset = total.iterations;
         outer += 1;

@@ -7,6 +7,7 @@ pub mod optimizer;
 pub mod problem;
 
 pub use optimizer::{
-    optimize, Algorithm, Callback, IterationInfo, Linearization, Observer, Options, Report, Silent, Timings,
+    optimize, Algorithm, Callback, IterationInfo, Linearization, Observer, Options, Report, Silent, Solver,
+    Timings,
 };
 pub use problem::{Problem, ScalarFactor, SwitchFunction};

@@ -442,8 +442,85 @@ pub fn optimize<P: Pose<D>, const D: usize>(
     observer: &mut dyn Observer<P, D>,
 ) -> Result<Report> {
     let t_total = Instant::now();
-    p.check()?;
-    check_connected(p)?;
+    let mut solver = Solver::new(p)?;
+    let mut report = solver.optimize(p, opts, observer)?;
+    report.timings.total = t_total.elapsed().as_secs_f64();
+    Ok(report)
+}
+
+/// The sparsity pattern, ordering and symbolic factorisation of one problem's structure, kept
+/// for repeated solves of that structure with other weights or poses (GNC's weighted solves).
+pub struct Solver {
+    layout: Layout,
+    asm: Assembly,
+    /// Setup time not yet reported (charged to the first solve).
+    setup: f64,
+    /// What the structure was built from: edges, scalars, anchored poses, scalar factors.
+    shape: (usize, usize, Vec<bool>, usize),
+}
+
+impl Solver {
+    /// Checks the problem and analyses its structure.
+    pub fn new<P: Pose<D>, const D: usize>(p: &Problem<'_, P, D>) -> Result<Solver> {
+        let t0 = Instant::now();
+        p.check()?;
+        check_connected(p)?;
+        let layout = Layout::new(p);
+        let asm = Assembly::new(p, &layout)?;
+        Ok(Solver {
+            layout,
+            asm,
+            setup: t0.elapsed().as_secs_f64(),
+            shape: Self::shape_of(p),
+        })
+    }
+
+    fn shape_of<P: Pose<D>, const D: usize>(p: &Problem<'_, P, D>) -> (usize, usize, Vec<bool>, usize) {
+        (
+            p.edges.len(),
+            p.scalars.len(),
+            p.anchored.clone(),
+            p.scalar_factors.len(),
+        )
+    }
+
+    /// Minimises the problem's cost from its current state, updating it in place; the problem
+    /// must have the structure this solver was built for (weights and poses may differ).
+    pub fn optimize<P: Pose<D>, const D: usize>(
+        &mut self,
+        p: &mut Problem<'_, P, D>,
+        opts: &Options,
+        observer: &mut dyn Observer<P, D>,
+    ) -> Result<Report> {
+        let t_total = Instant::now();
+        if Self::shape_of(p) != self.shape {
+            return Err(Error::Parameter(
+                "a solver was reused on a problem of another structure".into(),
+            ));
+        }
+        p.check()?;
+        run(
+            p,
+            opts,
+            observer,
+            &self.layout,
+            &mut self.asm,
+            std::mem::take(&mut self.setup),
+            t_total,
+        )
+    }
+}
+
+/// The iterations of [`optimize`] on an analysed structure.
+fn run<P: Pose<D>, const D: usize>(
+    p: &mut Problem<'_, P, D>,
+    opts: &Options,
+    observer: &mut dyn Observer<P, D>,
+    layout: &Layout,
+    asm: &mut Assembly,
+    setup: f64,
+    t_total: Instant,
+) -> Result<Report> {
     let finite_nonneg = |v: f64| v.is_finite() && v >= 0.0;
     if !(finite_nonneg(opts.relative_cost_tolerance)
         && finite_nonneg(opts.step_tolerance)
@@ -454,11 +531,10 @@ pub fn optimize<P: Pose<D>, const D: usize>(
             "solver tolerances must be finite and ≥ 0, and the initial λ finite and > 0".into(),
         ));
     }
-    let mut timings = Timings::default();
-    let t0 = Instant::now();
-    let layout = Layout::new(p);
-    let mut asm = Assembly::new(p, &layout)?;
-    timings.setup = t0.elapsed().as_secs_f64();
+    let mut timings = Timings {
+        setup,
+        ..Timings::default()
+    };
 
     let initial_cost = p.cost();
     let mut cost = initial_cost;
@@ -497,7 +573,7 @@ pub fn optimize<P: Pose<D>, const D: usize>(
         }
         let t = Instant::now();
         cost = asm.assemble(p);
-        hold_bound_scalars(p, &layout, &mut asm);
+        hold_bound_scalars(p, layout, asm);
         timings.linearize += t.elapsed().as_secs_f64();
         iterations += 1;
         if !cost.is_finite() || !asm.is_finite() {
@@ -573,7 +649,7 @@ pub fn optimize<P: Pose<D>, const D: usize>(
                 ));
             }
             let t = Instant::now();
-            apply_step(p, &layout, &delta, &mut trial_poses, &mut trial_scalars);
+            apply_step(p, layout, &delta, &mut trial_poses, &mut trial_scalars);
             let new_cost = p.cost_at(&trial_poses, &trial_scalars);
             timings.evaluate += t.elapsed().as_secs_f64();
 
@@ -1032,6 +1108,33 @@ mod tests {
         let (c1, _) = converges::<SE3, 6>(Algorithm::GaussNewton);
         let (c2, _) = converges::<SE3, 6>(Algorithm::LevenbergMarquardt);
         assert!((c1 - c2).abs() < 1e-8 * c1, "{c1} vs {c2}");
+    }
+
+    #[test]
+    fn a_reused_solver_gives_a_fresh_solvers_result_and_refuses_another_structure() {
+        let (g, _) = synthetic::<SE2, 3>(120, 5);
+        let opts = Options::default();
+        // two weighted solves in a row, once on one reused structure and once fresh each time
+        let mut reused = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
+        let mut fresh = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
+        let mut solver = Solver::new(&reused).unwrap();
+        for w in [1.0, 0.25] {
+            let last = g.edges.len() - 1;
+            reused.weights[last] = w;
+            fresh.weights[last] = w;
+            let a = solver.optimize(&mut reused, &opts, &mut Silent).unwrap();
+            let b = optimize(&mut fresh, &opts, &mut Silent).unwrap();
+            assert_eq!(reused.poses, fresh.poses);
+            assert_eq!((a.iterations, a.final_cost), (b.iterations, b.final_cost));
+        }
+        // weights are still checked on every solve
+        reused.weights[0] = f64::NAN;
+        assert!(solver.optimize(&mut reused, &opts, &mut Silent).is_err());
+        // another structure is refused, not solved with the wrong pattern
+        let fewer = &g.edges[..g.edges.len() - 1];
+        let mut other = Problem::new(&g.ids, g.poses.clone(), fewer, &[]);
+        let err = solver.optimize(&mut other, &opts, &mut Silent).unwrap_err();
+        assert!(err.to_string().contains("another structure"), "{err}");
     }
 
     #[test]

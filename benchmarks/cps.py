@@ -61,7 +61,7 @@ def header(command: str) -> str:
 
 # ------------------------------------------------------------------------------------------------ speed
 def speed() -> None:
-    from robust import gtsam_gnc
+    import gtsam_peer
 
     g, labels = loopsieve.inject(loopsieve.read("manhattan"), scheme="mixed", outliers="50%", seed=1)
     truth = loopsieve.truth("manhattan")
@@ -81,7 +81,7 @@ def speed() -> None:
     print(
         f"cps median {statistics.median(times):.3f} s; l2 {t_l2:.3f} s; running GTSAM GNC-TLS …", flush=True
     )
-    poses, accepted, t_gnc = gtsam_gnc(g, g.is_odometry)
+    poses, accepted, t_gnc = gtsam_peer.gnc(g)
     gacc = metrics.acceptance(accepted, is_out, mask=g.is_loop_closure)
     g_ate = metrics.ate(poses, truth.poses)
     med = statistics.median(times)

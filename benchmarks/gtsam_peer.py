@@ -151,3 +151,50 @@ def optimize(
     result, iterations, note = optimize_built(fg, values, algorithm, max_iterations, relative_tol)
     seconds = time.perf_counter() - t0
     return poses_of(result, graph), seconds, iterations, fg.error(result), note
+
+
+def gnc(graph, loss: str = "tls", confidence: float = 0.99):
+    """GTSAM's ``GncLMOptimizer`` with the odometry and the prior as known inliers and the inlier
+    threshold at χ² probability ``confidence`` (GTSAM's ``barcSq`` = χ²_p(d)/2 on its half-χ² error,
+    i.e. our c²). Returns (poses, accepted per edge: weight > 0.5, seconds)."""
+    fg, values = build(graph)
+    params = gtsam.GncLMParams(gtsam.LevenbergMarquardtParams())
+    params.setLossType(gtsam.GncLossType.TLS if loss == "tls" else gtsam.GncLossType.GM)
+    known = [int(k) for k in np.flatnonzero(graph.is_odometry)] + [graph.num_edges]  # + the prior
+    params.setKnownInliers(known)
+    opt = gtsam.GncLMOptimizer(fg, values, params)
+    opt.setInlierCostThresholdsAtProbability(confidence)
+    t0 = time.perf_counter()
+    result = opt.optimize()
+    seconds = time.perf_counter() - t0
+    weights = np.asarray(opt.getWeights())[: graph.num_edges]
+    return poses_of(result, graph), weights > 0.5, seconds
+
+
+def dcs(graph, phi: float = 1.0, max_iterations: int = 100):
+    """GTSAM's LM with a DCS robust noise model (``mEstimator.DCS(Φ)``, whose weight is our s² with
+    χ² = the whitened squared error) on the loop closures; odometry Gaussian. Returns (poses,
+    accepted per edge: s = min(1, 2Φ/(Φ + χ²)) > 0.5 at GTSAM's solution, seconds)."""
+    dim = graph.dim
+    make = _pose2 if dim == 2 else _pose3
+    between = gtsam.BetweenFactorPose2 if dim == 2 else gtsam.BetweenFactorPose3
+    plain, values = build(graph)
+    fg = gtsam.NonlinearFactorGraph()
+    odometry = graph.is_odometry
+    for k, (f, t, z, info) in enumerate(
+        zip(graph.edge_from, graph.edge_to, graph.measurements, graph.information)
+    ):
+        noise = gtsam.noiseModel.Gaussian.Information(gtsam_information(info, dim))
+        if not odometry[k]:
+            noise = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.DCS.Create(phi), noise)
+        fg.add(between(int(f), int(t), make(z), noise))
+    fg.add(plain.at(plain.size() - 1))  # the prior on pose 0
+    params = gtsam.LevenbergMarquardtParams()
+    params.setMaxIterations(max_iterations)
+    t0 = time.perf_counter()
+    result = gtsam.LevenbergMarquardtOptimizer(fg, values, params).optimize()
+    seconds = time.perf_counter() - t0
+    poses = poses_of(result, graph)
+    chi2 = graph.with_poses(poses).edge_chi2()
+    scale = np.minimum(1.0, 2 * phi / (phi + chi2))
+    return poses, (scale > 0.5) | odometry, seconds

@@ -2,8 +2,10 @@
 files in the same run (issue 4's table).
 
     .venv/bin/python benchmarks/robust.py              # seeds 1-3, writes the robust section of RESULTS.md
-    .venv/bin/python benchmarks/robust.py --seeds 1    # seed 1 only (GTSAM's GNC: ~1 min per manhattan run)
-    .venv/bin/python benchmarks/robust.py --quick      # seed 1, prints only
+    .venv/bin/python benchmarks/robust.py --seeds 1    # seed 1 only
+    .venv/bin/python benchmarks/robust.py --quick --datasets csail,intel   # seed 1, prints only
+
+Takes about an hour: GTSAM's GNC needs 10–15 min per manhattan run with 50 % outliers.
 
 Graphs: csail, manhattan, intel with 10 % and 50 % random outliers (``loopsieve.inject``, seeds 1–3).
 Per method and configuration: median over seeds of precision, recall (of the inlier decision over
@@ -11,7 +13,8 @@ loop closures), the paper's ATE against the least-squares optimum of the clean g
 and the time relative to our l2 solve of the same graph. GTSAM: ``GncLMOptimizer`` (TLS, odometry and
 the prior as known inliers, inlier threshold at χ² probability 0.99) and LM with a DCS robust noise
 model (Φ = 1) on the loop closures; verdicts: GNC weight > 0.5, DCS scale min(1, 2Φ/(Φ + χ²)) > 0.5 at
-GTSAM's solution.
+GTSAM's solution. Last column (our gnc and dcs, and the GTSAM rows): the share of loop closures on
+which our method's verdict equals GTSAM's, the lowest over the seeds.
 """
 
 from __future__ import annotations
@@ -35,109 +38,38 @@ from loopsieve import metrics  # noqa: E402
 DATASETS = ["csail", "manhattan", "intel"]
 PERCENTS = [10, 50]
 SEEDS = [1, 2, 3]
-SKIP = {"pcm+gnc"}  # measured through its parts
 
 
 def our_methods() -> list[str]:
-    return [m["name"] for m in loopsieve.methods() if m["name"] not in SKIP]
+    return [m["name"] for m in loopsieve.methods()]
 
 
-def gtsam_gnc(graph, is_odometry):
-    import gtsam
-
-    fg, values = gtsam_peer.build(graph)
-    lm = gtsam.LevenbergMarquardtParams()
-    params = gtsam.GncLMParams(lm)
-    params.setLossType(gtsam.GncLossType.TLS)
-    known = [int(k) for k in np.flatnonzero(is_odometry)] + [graph.num_edges]  # + the prior
-    params.setKnownInliers(known)
-    opt = gtsam.GncLMOptimizer(fg, values, params)
-    opt.setInlierCostThresholdsAtProbability(0.99)
-    t0 = time.perf_counter()
-    result = opt.optimize()
-    seconds = time.perf_counter() - t0
-    weights = np.asarray(opt.getWeights())[: graph.num_edges]
-    return gtsam_peer.poses_of(result, graph), weights > 0.5, seconds
-
-
-def gtsam_dcs(graph, is_odometry, phi=1.0):
-    import gtsam
-
-    dim = graph.dim
-    make = gtsam_peer._pose2 if dim == 2 else gtsam_peer._pose3
-    between = gtsam.BetweenFactorPose2 if dim == 2 else gtsam.BetweenFactorPose3
-    fg, values = gtsam_peer.build(graph)
-    robust = gtsam.NonlinearFactorGraph()
-    for k, (f, t, z, info) in enumerate(
-        zip(graph.edge_from, graph.edge_to, graph.measurements, graph.information)
-    ):
-        noise = gtsam.noiseModel.Gaussian.Information(gtsam_peer.gtsam_information(info, dim))
-        if not is_odometry[k]:
-            noise = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.DCS.Create(phi), noise)
-        robust.add(between(int(f), int(t), make(z), noise))
-    robust.add(fg.at(fg.size() - 1))  # the prior on pose 0
-    params = gtsam.LevenbergMarquardtParams()
-    params.setMaxIterations(100)
-    t0 = time.perf_counter()
-    result = gtsam.LevenbergMarquardtOptimizer(robust, values, params).optimize()
-    seconds = time.perf_counter() - t0
-    poses = gtsam_peer.poses_of(result, graph)
-    g = graph.with_poses(poses)
-    chi2 = edge_chi2(g)
-    scale = np.minimum(1.0, 2 * phi / (phi + chi2))
-    return poses, scale > 0.5, seconds
-
-
-def edge_chi2(g) -> np.ndarray:
-    """Per-edge eᵀΩe (our g2o error) at the graph's poses; vectorised for 2D."""
-    if g.dim == 3:
-        return np.array([_edge_chi2_3d(g, k) for k in range(g.num_edges)])
-    index = {int(v): k for k, v in enumerate(g.ids)}
-    i = np.array([index[int(v)] for v in g.edge_from])
-    j = np.array([index[int(v)] for v in g.edge_to])
-    p, z = g.poses, g.measurements
-    d = p[j, :2] - p[i, :2]
-    ci, si = np.cos(p[i, 2]), np.sin(p[i, 2])
-    a = np.stack([ci * d[:, 0] + si * d[:, 1], -si * d[:, 0] + ci * d[:, 1]], axis=1) - z[:, :2]
-    cz, sz = np.cos(z[:, 2]), np.sin(z[:, 2])
-    et = np.stack([cz * a[:, 0] + sz * a[:, 1], -sz * a[:, 0] + cz * a[:, 1]], axis=1)
-    th = np.angle(np.exp(1j * (p[j, 2] - p[i, 2] - z[:, 2])))
-    e = np.concatenate([et, th[:, None]], axis=1)
-    return np.einsum("ki,kij,kj->k", e, g.information, e)
-
-
-def _edge_chi2_3d(g, k):
-    one = loopsieve.PoseGraph.from_arrays(
-        g.poses,
-        g.edge_from[k : k + 1],
-        g.edge_to[k : k + 1],
-        g.measurements[k : k + 1],
-        g.information[k : k + 1],
-        ids=g.ids,
-    )
-    return one.cost()
+PEERS = {
+    "GTSAM GNC-TLS": (lambda g: gtsam_peer.gnc(g), "gnc"),
+    "GTSAM DCS Φ=1": (lambda g: gtsam_peer.dcs(g, phi=1.0), "dcs"),
+}
 
 
 def run(seeds: list[int]) -> list[dict]:
     rows = []
     for name in DATASETS:
         truth = loopsieve.truth(name)
+        base = loopsieve.read(name)
         for pct in PERCENTS:
             per: dict[str, list[dict]] = {}
             for seed in seeds:
-                g, labels = loopsieve.inject(
-                    loopsieve.read(name), scheme="random", outliers=f"{pct}%", seed=seed
-                )
+                g, labels = loopsieve.inject(base, scheme="random", outliers=f"{pct}%", seed=seed)
                 lc = g.is_loop_closure
-                is_out = np.zeros(g.num_edges, dtype=bool)
-                is_out[labels.outlier_indices] = True
+                is_out = labels.is_outlier(g.num_edges)
                 t_l2 = None
+                verdicts = {}
                 for m in our_methods():
                     t0 = time.perf_counter()
                     r = loopsieve.optimize(g, m)
                     sec = time.perf_counter() - t0
                     if m == "l2":
                         t_l2 = sec
+                    verdicts[m] = r.accepted
                     acc = metrics.acceptance(r.accepted, is_out, mask=lc)
                     per.setdefault(m, []).append(
                         {
@@ -145,16 +77,19 @@ def run(seeds: list[int]) -> list[dict]:
                             "r": acc["recall"],
                             "ate": metrics.ate(r.poses, truth.poses),
                             "s": sec,
-                            "rel": sec / t_l2 if t_l2 else float("nan"),
+                            "rel": sec / t_l2,
+                            "agree": float("nan"),
                         }
                     )
-                for label, fn in (("GTSAM GNC-TLS", gtsam_gnc), ("GTSAM DCS Φ=1", gtsam_dcs)):
+                for label, (fn, ours) in PEERS.items():
                     try:
-                        poses, accepted, sec = fn(g, g.is_odometry)
+                        poses, accepted, sec = fn(g)
                     except Exception as e:  # report, don't hide
                         print(f"{label} failed on {name} {pct}% seed {seed}: {e}", file=sys.stderr)
                         continue
                     acc = metrics.acceptance(accepted, is_out, mask=lc)
+                    agree = float(np.mean(accepted[lc] == verdicts[ours][lc]))
+                    per[ours][-1]["agree"] = agree
                     per.setdefault(label, []).append(
                         {
                             "p": acc["precision"],
@@ -162,10 +97,15 @@ def run(seeds: list[int]) -> list[dict]:
                             "ate": metrics.ate(poses, truth.poses),
                             "s": sec,
                             "rel": sec / t_l2,
+                            "agree": agree,
                         }
                     )
+                print(f"{name} {pct}% seed {seed} done", flush=True)
             for m, vals in per.items():
-                med = {k: statistics.median(v[k] for v in vals) for k in ("p", "r", "ate", "s", "rel")}
+                keys = ("p", "r", "ate", "s", "rel")
+                med = {k: statistics.median(v[k] for v in vals) for k in keys}
+                agreements = [v["agree"] for v in vals if not np.isnan(v["agree"])]
+                med["agree"] = min(agreements) if agreements else float("nan")
                 rows.append({"dataset": name, "percent": pct, "method": m, **med, "seeds": len(vals)})
                 print(
                     f"{name:10s} {pct:3d}% {m:16s} P {med['p']:.3f} R {med['r']:.3f} ATE {med['ate']:.4g} m "
@@ -175,14 +115,20 @@ def run(seeds: list[int]) -> list[dict]:
     return rows
 
 
+def percent_or_blank(x: float) -> str:
+    return "" if np.isnan(x) else f"{100 * x:.1f} %"
+
+
 def table(rows: list[dict]) -> str:
     head = (
-        "| dataset | outliers | method | precision | recall | ATE (m) | time (ms) | × our l2 |\n"
-        "|---|---|---|---|---|---|---|---|"
+        "| dataset | outliers | method | precision | recall | ATE (m) | time (ms) | × our l2 | "
+        "verdicts = GTSAM's (lowest over seeds) |\n"
+        "|---|---|---|---|---|---|---|---|---|"
     )
     body = [
         f"| {r['dataset']} | {r['percent']} % | {r['method']} | {r['p']:.3f} | {r['r']:.3f} | "
-        f"{r['ate']:.4g} | {1e3 * r['s']:.1f} | {r['rel']:.2f} |"
+        f"{r['ate']:.4g} | {1e3 * r['s']:.1f} | {r['rel']:.2f} | "
+        f"{percent_or_blank(r['agree'])} |"
         for r in rows
     ]
     return "\n".join([head, *body])
@@ -195,6 +141,8 @@ def main(argv: list[str]) -> None:
         seeds = SEEDS[: int(argv[argv.index("--seeds") + 1])]
     if quick:
         seeds = SEEDS[:1]
+    if "--datasets" in argv:
+        DATASETS[:] = argv[argv.index("--datasets") + 1].split(",")
     rows = run(seeds)
     text = table(rows)
     print(text)
@@ -205,7 +153,9 @@ def main(argv: list[str]) -> None:
         f"Command: `.venv/bin/python benchmarks/robust.py`. gtsam {importlib.metadata.version('gtsam')}, "
         f"loopsieve {loopsieve.__version__}; {time.strftime('%Y-%m-%d')}. Random outliers "
         f"(`loopsieve.inject`, seeds {', '.join(map(str, seeds))}); medians over seeds; every method at its "
-        "documented defaults; ATE = the paper's ATE against the least-squares optimum of the clean graph.\n\n"
+        "documented defaults; the last column: the share of loop closures on which our gnc / dcs verdicts "
+        "equal GTSAM's GNC / DCS (lowest over seeds); ATE = the paper's ATE against the least-squares "
+        "optimum of the clean graph.\n\n"
         + text
     )
     path = write_section("robust", section)

@@ -25,9 +25,9 @@ import pytest
 
 import loopsieve as ls
 
-gtsam = pytest.importorskip("gtsam")
+pytest.importorskip("gtsam")
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "benchmarks"))
-import gtsam_peer  # noqa: E402
+import gtsam_peer
 
 ATE_TOLERANCE = 0.01  # metres
 
@@ -40,19 +40,6 @@ CONFIGS = [
 ]
 
 
-def gtsam_gnc(graph: ls.PoseGraph, loss: str, confidence: float = 0.99):
-    """GTSAM's GNC with LM inside, odometry and the prior known inliers: (poses, per-edge weights)."""
-    fg, values = gtsam_peer.build(graph)
-    params = gtsam.GncLMParams()
-    params.setLossType(gtsam.GncLossType.TLS if loss == "tls" else gtsam.GncLossType.GM)
-    known = [*np.flatnonzero(~graph.is_loop_closure).tolist(), graph.num_edges]  # the prior is last
-    params.setKnownInliers(known)
-    opt = gtsam.GncLMOptimizer(fg, values, params)
-    opt.setInlierCostThresholdsAtProbability(confidence)
-    result = opt.optimize()
-    return gtsam_peer.poses_of(result, graph), np.asarray(opt.getWeights())[: graph.num_edges]
-
-
 @pytest.fixture(scope="module")
 def graphs():
     return {name: (ls.read(name), ls.truth(name)) for name in ("csail", "intel-vertigo")}
@@ -63,9 +50,8 @@ def test_gnc_matches_gtsam(graphs, name, outliers, seed, loss):
     base, truth = graphs[name]
     g, labels = ls.inject(base, scheme="random", outliers=outliers, seed=seed)
     ours = ls.optimize(g, method="gnc", loss=loss)
-    poses, weights = gtsam_gnc(g, loss)
+    poses, theirs, _ = gtsam_peer.gnc(g, loss)
     lc = g.is_loop_closure
-    theirs = weights > 0.5
     agreement = float(np.mean(ours.accepted[lc] == theirs[lc]))
     ate_ours = ls.metrics.ate(ours.poses, truth.poses)
     ate_gtsam = ls.metrics.ate(poses, truth.poses)

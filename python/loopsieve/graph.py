@@ -174,6 +174,10 @@ class PoseGraph:
         """χ² cost Σ eᵀΩe at the current poses (g2o's convention; GTSAM's error is half of it)."""
         return self._core.cost()
 
+    def edge_chi2(self) -> np.ndarray:
+        """Per edge eᵀΩe at the current poses (unweighted), in file order; sums to :meth:`cost`."""
+        return self._core.edge_chi2()
+
     # ------------------------------------------------------------------ output
     def to_string(self, format: str = "g2o") -> str:
         return self._core.to_string(format)

@@ -133,6 +133,11 @@ impl PyGraph {
         methods::cost(&self.inner)
     }
 
+    /// Per edge `eᵀΩe` at the current poses, in file order.
+    fn edge_chi2<'py>(&self, py: Python<'py>) -> Bound<'py, numpy::PyArray1<f64>> {
+        methods::edge_chi2(&self.inner).into_pyarray(py)
+    }
+
     #[pyo3(signature = (path, format="g2o"))]
     fn write(&self, py: Python<'_>, path: PathBuf, format: &str) -> PyResult<()> {
         let fmt = Format::parse(format).map_err(to_py)?;

@@ -9,7 +9,8 @@ Takes about an hour: GTSAM's GNC needs 10–15 min per manhattan run with 50 % o
 
 Graphs: csail, manhattan, intel with 10 % and 50 % random outliers (``loopsieve.inject``, seeds 1–3).
 Per method and configuration: median over seeds of precision, recall (of the inlier decision over
-loop closures), the paper's ATE against the least-squares optimum of the clean graph, and wall time;
+loop closures), the paper's ATE against the least-squares optimum of the clean graph, and wall time
+(the fastest of three runs when a run takes under 0.5 s);
 and the time relative to our l2 solve of the same graph. GTSAM: ``GncLMOptimizer`` (TLS, odometry and
 the prior as known inliers, inlier threshold at χ² probability 0.99) and LM with a DCS robust noise
 model (Φ = 1) on the loop closures; verdicts: GNC weight > 0.5, DCS scale min(1, 2Φ/(Φ + χ²)) > 0.5 at
@@ -44,6 +45,24 @@ def our_methods() -> list[str]:
     return [m["name"] for m in loopsieve.methods()]
 
 
+def timed(fn, *args, **kwargs):
+    """(result, seconds) of ``fn(*args, **kwargs)``: one run, or the fastest of three when one takes
+    under half a second. A function returning a tuple whose last item is a float reports its own time
+    (the GTSAM peers: the optimiser's run without building the factor graph)."""
+
+    def once():
+        t0 = time.perf_counter()
+        out = fn(*args, **kwargs)
+        elapsed = time.perf_counter() - t0
+        return out, out[-1] if isinstance(out, tuple) and isinstance(out[-1], float) else elapsed
+
+    out, best = once()
+    if best < 0.5:
+        for _ in range(2):
+            best = min(best, once()[1])
+    return out, best
+
+
 PEERS = {
     "GTSAM GNC-TLS": (lambda g: gtsam_peer.gnc(g), "gnc"),
     "GTSAM DCS Φ=1": (lambda g: gtsam_peer.dcs(g, phi=1.0), "dcs"),
@@ -64,9 +83,7 @@ def run(seeds: list[int]) -> list[dict]:
                 t_l2 = None
                 verdicts = {}
                 for m in our_methods():
-                    t0 = time.perf_counter()
-                    r = loopsieve.optimize(g, m)
-                    sec = time.perf_counter() - t0
+                    r, sec = timed(loopsieve.optimize, g, m)
                     if m == "l2":
                         t_l2 = sec
                     verdicts[m] = r.accepted
@@ -83,7 +100,7 @@ def run(seeds: list[int]) -> list[dict]:
                     )
                 for label, (fn, ours) in PEERS.items():
                     try:
-                        poses, accepted, sec = fn(g)
+                        (poses, accepted, _), sec = timed(fn, g)
                     except Exception as e:  # report, don't hide
                         print(f"{label} failed on {name} {pct}% seed {seed}: {e}", file=sys.stderr)
                         continue
@@ -155,8 +172,7 @@ def main(argv: list[str]) -> None:
         f"(`loopsieve.inject`, seeds {', '.join(map(str, seeds))}); medians over seeds; every method at its "
         "documented defaults; the last column: the share of loop closures on which our gnc / dcs verdicts "
         "equal GTSAM's GNC / DCS (lowest over seeds); ATE = the paper's ATE against the least-squares "
-        "optimum of the clean graph.\n\n"
-        + text
+        "optimum of the clean graph.\n\n" + text
     )
     path = write_section("robust", section)
     print(f"wrote {path}")

@@ -6,14 +6,12 @@
 pub mod cps;
 pub mod error;
 pub mod geometry;
-pub mod gnc;
 pub mod graph;
 pub mod init;
 pub mod io;
 pub mod methods;
 pub mod odometry;
 pub mod pcm;
-pub mod robust;
 pub mod solve;
 pub mod stats;
 

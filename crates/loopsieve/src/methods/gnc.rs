@@ -1,13 +1,19 @@
-//! Graduated non-convexity (Yang, Antonante, Tzoumas & Carlone, RA-L 2020) and the max-mixture
-//! component choice (Olson & Agarwal, RSS 2012 / IJRR 2013), on loop closures.
+//! `gnc`, graduated non-convexity (Yang, Antonante, Tzoumas & Carlone, RA-L 2020) on loop
+//! closures, odometry as known inliers: the GNC loop ([`run`], also used by `pcm+gnc`) and the
+//! method.
 //!
 //! Residuals are written as `r² = eᵀΩe` (the edge's χ²) and the inlier threshold `c²` is in the
 //! same units (GTSAM's factor error is r²/2 and its `barcSq` is c²/2; the formulas below are
 //! invariant under that scaling).
 
+use super::params::in_range;
+use super::registry::{with_solver_tolerance, MethodDoc, ParamDoc};
+use super::{loop_closures, Backend, Basis, Params, Solved};
 use crate::geometry::Pose;
+use crate::graph::PoseGraph;
 use crate::solve::{IterationInfo, Observer, Options, Problem, Report, Solver};
-use crate::Result;
+use crate::stats::chi2_quantile;
+use crate::{Error, Result};
 
 /// The robust loss GNC graduates to.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -247,23 +253,143 @@ pub fn run<P: Pose<D>, const D: usize>(
     Ok(out)
 }
 
-/// Max-mixtures: the null component's cost offset `−2 ln w − d ln s` (χ² units) relative to
-/// the inlier component, for null weight `w` and information scale `s`, `d` the error's
-/// dimension. Both components' negative log-likelihoods, times two and without the common
-/// `−ln det Ω + d ln 2π`, are `χ²` (inlier, weight 1) and `s χ² + offset` (null).
-pub fn maxmix_null_offset(null_weight: f64, null_scale: f64, dof: usize) -> f64 {
-    -2.0 * null_weight.ln() - dof as f64 * null_scale.ln()
+pub(crate) fn doc() -> MethodDoc {
+    MethodDoc {
+        name: "gnc",
+        summary: "graduated non-convexity on loop closures (odometry known inliers): weighted least-squares \
+                  solves with closed-form weights of a surrogate loss whose parameter μ moves towards the \
+                  truncated-least-squares or Geman–McClure loss with threshold c² = χ²_confidence(d)",
+        reference:
+            "Yang, Antonante, Tzoumas & Carlone: Graduated non-convexity for robust spatial perception: \
+                    from non-minimal solvers to global outlier rejection, RA-L 2020",
+        verdict: "final weight > 0.5 (the weight of the last weighted solve)",
+        params: with_solver_tolerance(
+            vec![
+                ParamDoc {
+                    name: "loss",
+                    unit: "tls | gm",
+                    default: "tls",
+                    help: "tls: truncated least squares min(r², c²); gm: Geman–McClure c²r²/(c² + r²)",
+                },
+                ParamDoc {
+                    name: "confidence",
+                    unit: "probability, in (0, 1)",
+                    default: "0.99",
+                    help:
+                        "c² = χ² quantile at this probability with d = 3 (2D) or 6 (3D) degrees of freedom, \
+                       in units of r² = eᵀΩe",
+                },
+                ParamDoc {
+                    name: "mu_step",
+                    unit: "factor > 1",
+                    default: "1.4",
+                    help: "μ ← μ·step (tls) or max(1, μ/step) (gm) after every weighted solve",
+                },
+                ParamDoc {
+                    name: "max_outer_iterations",
+                    unit: "count",
+                    default: "100",
+                    help:
+                        "most weighted solves after the first least-squares one (each solve uses the solver \
+                       parameters; max_iterations caps each)",
+                },
+                ParamDoc {
+                    name: "cost_tolerance",
+                    unit: "fraction",
+                    default: "1e-5",
+                    help:
+                        "stop when the weighted χ² changes by less than this fraction between weighted solves",
+                },
+                ParamDoc {
+                    name: "weight_tolerance",
+                    unit: "weight, in [0, 0.5)",
+                    default: "1e-4",
+                    help: "tls: stop when every loop-closure weight is within this of 0 or 1",
+                },
+            ],
+            "1e-5",
+            "each solve (least squares, then every weighted one) stops when an accepted step lowers the \
+             χ² cost by less than this fraction (GTSAM's inner LM default)",
+        ),
+    }
 }
 
-/// Max-mixtures: true when the inlier component is the more likely one at this χ²
-/// (`χ² < s χ² + offset`).
-pub fn maxmix_inlier_wins(chi2: f64, null_scale: f64, offset: f64) -> bool {
-    chi2 < null_scale * chi2 + offset
+/// The `gnc` method: its settings, c² not yet fixed (it depends on the error dimension).
+pub(crate) struct Gnc {
+    loss: GncLoss,
+    confidence: f64,
+    mu_step: f64,
+    max_outer: usize,
+    cost_tol: f64,
+    weight_tol: f64,
+}
+
+impl Gnc {
+    pub fn of(p: &Params) -> Result<Gnc> {
+        Ok(Gnc {
+            loss: match p.text("loss")? {
+                "gm" => GncLoss::Gm,
+                _ => GncLoss::Tls,
+            },
+            confidence: in_range(p, "confidence", |x| x > 0.0 && x < 1.0, "(0, 1)")?,
+            mu_step: in_range(p, "mu_step", |x| x > 1.0, "(1, ∞)")?,
+            max_outer: p.count("max_outer_iterations")?,
+            cost_tol: in_range(p, "cost_tolerance", |x| x >= 0.0, "[0, ∞)")?,
+            weight_tol: in_range(p, "weight_tolerance", |x| (0.0..0.5).contains(&x), "[0, 0.5)")?,
+        })
+    }
+
+    /// The settings for errors of dimension `dof`: c² is the χ² quantile at `confidence`.
+    pub fn config(&self, dof: usize) -> Result<GncConfig> {
+        let c2 = chi2_quantile(self.confidence, dof as f64)
+            .ok_or_else(|| Error::Parameter(format!("confidence {}: no χ² quantile", self.confidence)))?;
+        Ok(GncConfig {
+            loss: self.loss,
+            c2,
+            mu_step: self.mu_step,
+            max_outer_iterations: self.max_outer,
+            cost_tolerance: self.cost_tol,
+            weight_tolerance: self.weight_tol,
+        })
+    }
+}
+
+impl Backend for Gnc {
+    fn basis(&self) -> Basis {
+        Basis::Weight
+    }
+
+    fn solve<P: Pose<D>, const D: usize>(
+        &self,
+        g: &PoseGraph<P, D>,
+        opts: &Options,
+        progress: &mut dyn FnMut(&IterationInfo) -> bool,
+    ) -> Result<Solved<P, D>> {
+        let cfg = self.config(D)?;
+        let lcs = loop_closures(g);
+        let mut problem = Problem::new(&g.ids, g.poses.clone(), &g.edges, &g.fixed);
+        let run = run(&mut problem, &lcs, &cfg, opts, progress)?;
+        let weights: Vec<f64> = problem.weights.clone();
+        let accepted = weights.iter().map(|&w| w > 0.5).collect();
+        let mut out = g.clone();
+        out.poses = problem.poses;
+        Ok(Solved {
+            graph: out,
+            report: run.report,
+            basis: weights.clone(),
+            weights,
+            accepted,
+        })
+    }
 }
 
 #[cfg(test)]
 mod tests {
+    use super::super::testutil::{dist, run_on, square};
+    use super::super::{run as run_method, Value};
     use super::*;
+    use crate::geometry::{SE2, SE3};
+    use crate::graph::AnyGraph;
 
     #[test]
     fn tls_weights_and_schedule() {
@@ -313,27 +439,84 @@ mod tests {
         // (μc²/(r² + μc²))²; at μ = 1 Geman–McClure's ρ′ with scale c
         assert!((l.weight(10.0, c2, 1.0) - 0.25).abs() < 1e-15);
         assert_eq!(l.weight(0.0, c2, 3.0), 1.0);
-        let k = crate::robust::Kernel::GemanMcClure;
+        let k = crate::methods::mestimator::Kernel::GemanMcClure;
         assert!((l.weight(7.0, c2, 1.0) - k.weight(7.0, c2.sqrt())).abs() < 1e-15);
     }
 
-    #[test]
-    fn maxmix_component_choice() {
-        // w = 1e-3, s = 1e-6, d = 3: the null component wins above χ² = (−2 ln w − 3 ln s)/(1 − s)
-        let off = maxmix_null_offset(1e-3, 1e-6, 3);
-        assert!((off - (2.0 * 1e3f64.ln() + 3.0 * 1e6f64.ln())).abs() < 1e-12);
-        let threshold = off / (1.0 - 1e-6);
-        assert!((threshold - 55.262).abs() < 1e-3, "{threshold}");
-        assert!(maxmix_inlier_wins(threshold * 0.999, 1e-6, off));
-        assert!(!maxmix_inlier_wins(threshold * 1.001, 1e-6, off));
-        // the likelihoods themselves (1D error, Ω = 1): compare w_j N(e; 0, Ω_j⁻¹) directly
-        let lik = |w: f64, info: f64, e: f64| {
-            w * (info / (2.0 * std::f64::consts::PI)).sqrt() * (-0.5 * info * e * e).exp()
-        };
-        let off1 = maxmix_null_offset(1e-3, 1e-6, 1);
-        for e in [0.5, 3.0, 3.7, 3.8, 10.0, 1e3] {
-            let inlier = lik(1.0, 1.0, e) > lik(1e-3, 1e-6, e);
-            assert_eq!(maxmix_inlier_wins(e * e, 1e-6, off1), inlier, "e = {e}");
+    /// maxmix and gnc (tls, gm) on the square: the 20 m false loop closure is rejected, every
+    /// true one kept, odometry untouched, and the trajectory is the clean graph's.
+    fn maxmix_gnc_reject_the_false_loop_closure<P: Pose<D>, const D: usize>() {
+        let (g, bad) = square::<P, D>(20.0, 7);
+        let bad = bad.unwrap();
+        let (clean, _) = square::<P, D>(0.0, 7);
+        let c = run_on(&clean, "l2", &[]);
+        let configs: [(&str, &[(&str, Value)]); 4] = [
+            ("maxmix", &[]),
+            ("gnc", &[]),
+            ("gnc", &[("loss", Value::Str("gm".into()))]),
+            ("gnc", &[("solver", Value::Str("lm".into()))]),
+        ];
+        for (method, params) in configs {
+            let s = run_on(&g, method, params);
+            let what = format!("{} {method} {params:?}", P::NAME);
+            assert!(!s.accepted[bad], "{what}: false LC accepted ({})", s.weights[bad]);
+            assert!(s.report.converged, "{what}: {}", s.report.termination);
+            for (k, e) in g.edges.iter().enumerate() {
+                if g.is_odometry(e) {
+                    assert_eq!(s.weights[k], 1.0, "{what}");
+                } else if k != bad {
+                    assert!(s.accepted[k], "{what}: true LC {k} rejected ({})", s.weights[k]);
+                }
+            }
+            let off = s
+                .graph
+                .poses
+                .iter()
+                .zip(&c.graph.poses)
+                .map(|(a, b)| dist(a.position(), b.position()))
+                .fold(0.0, f64::max);
+            // maxmix keeps s·Ω = 1e-6·Ω of the outlier: a residual pull of ~2 mm in 3D
+            let bound = if method == "maxmix" { 5e-3 } else { 1e-3 };
+            assert!(off < bound, "{what}: {off} m from the clean optimum");
+            if method == "maxmix" {
+                assert_eq!(s.weights[bad], 1e-6, "{what}");
+            } else if params.is_empty() {
+                assert_eq!(s.weights[bad], 0.0, "{what}: TLS weights are binary");
+            }
         }
+    }
+
+    #[test]
+    fn maxmix_gnc_reject_the_false_loop_closure_2d_3d() {
+        maxmix_gnc_reject_the_false_loop_closure::<SE2, 3>();
+        maxmix_gnc_reject_the_false_loop_closure::<SE3, 6>();
+    }
+
+    /// gnc's μ₀ and the threshold of the χ² confidence; a graph without outliers keeps every LC.
+    #[test]
+    fn gnc_threshold_and_clean_graph() {
+        let (clean, _) = square::<SE2, 3>(0.0, 7);
+        for loss in ["tls", "gm"] {
+            let s = run_on(&clean, "gnc", &[("loss", Value::Str(loss.into()))]);
+            assert!(s.accepted.iter().all(|&a| a), "{loss}");
+        }
+        let p = Params::resolve("gnc", &[]).unwrap();
+        assert_eq!(p.values[0], ("loss", Value::Str("tls".into())));
+        assert_eq!(p.values[1], ("confidence", Value::Float(0.99)));
+        assert!((chi2_quantile(0.99, 3.0).unwrap() - 11.3449).abs() < 1e-4);
+        assert!((chi2_quantile(0.99, 6.0).unwrap() - 16.8119).abs() < 1e-4);
+        let any = AnyGraph::Planar(clean);
+        let err = |m: &str, name: &str, v: f64| {
+            run_method(&any, m, &[(name.into(), Value::Float(v))], &mut |_| true)
+                .unwrap_err()
+                .to_string()
+        };
+        for bad in [0.0, 1.0, 1.5, f64::NAN] {
+            assert!(err("gnc", "confidence", bad).contains("(0, 1)"), "{bad}");
+            assert!(err("maxmix", "null_scale", bad).contains("(0, 1)"), "{bad}");
+        }
+        assert!(err("gnc", "mu_step", 1.0).contains("(1, ∞)"));
+        assert!(err("maxmix", "null_weight", 0.0).contains("(0, 1]"));
+        assert!(err("gnc", "weight_tolerance", 0.5).contains("[0, 0.5)"));
     }
 }

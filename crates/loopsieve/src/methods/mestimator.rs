@@ -1,9 +1,22 @@
-//! Robust kernels on loop closures: M-estimators and dynamic covariance scaling.
+//! M-estimators on loop closures (odometry stays Gaussian): `huber`, `cauchy`, `geman-mcclure`,
+//! `tukey`, `welsch`, iteratively reweighted inside the solver.
 //!
 //! Every kernel is written on `s = r² = eᵀΩe` (the edge's χ²) with a scale `c` that is a
 //! χ-distance (units of the whitened error norm `r`). `ρ(s) ≈ s` near 0 and the iteratively
 //! reweighted least-squares weight is `w = ρ′(s)` — equal to the classic `ψ(r)/r` of the scalar
-//! loss `ρ(r²)/2`.
+//! loss `ρ(r²)/2`. The default scales are the classic scalar ones (95 % asymptotic efficiency on a
+//! Gaussian scalar residual; GTSAM's and Ceres' convention), applied to the whitened error norm
+//! of the whole 3- or 6-dimensional error: an inlier's r² is then χ²_d-distributed (mean d), so a
+//! scale of c downweights inliers with r > c — pass a larger `scale` for d-dimensional
+//! calibration (e.g. √χ²_d(0.95): 2.80 in 2D, 3.55 in 3D).
+
+use super::irls::{self, finite_weight, Reweighting};
+use super::registry::{with_solver, MethodDoc, ParamDoc};
+use super::{Backend, Basis, Params, Solved};
+use crate::geometry::Pose;
+use crate::graph::PoseGraph;
+use crate::solve::{IterationInfo, Options};
+use crate::Result;
 
 /// An M-estimator kernel.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -116,18 +129,87 @@ impl Kernel {
     }
 }
 
-/// Dynamic covariance scaling (Agarwal et al. 2013): the scale `min(1, 2Φ/(Φ + χ²))` of the
-/// residual; the information is multiplied by its square.
-pub fn dcs_scale(chi2: f64, phi: f64) -> f64 {
-    (2.0 * phi / (phi + chi2)).min(1.0)
+const KERNEL_REFERENCE: &str = "robust M-estimation: Huber 1964, Holland & Welsch 1977 (default scales: 95 % asymptotic \
+     efficiency on Gaussian scalar residuals; Geman–McClure: GTSAM's default c = 1); applied to the whitened error \
+     norm of loop closures";
+
+fn kernel_summary(k: Kernel) -> &'static str {
+    match k {
+        Kernel::Huber => {
+            "Huber kernel on loop closures: ρ(s) = s for s ≤ c², 2c√s − c² beyond; weight min(1, c/√s)"
+        }
+        Kernel::Cauchy => "Cauchy kernel on loop closures: ρ(s) = c² ln(1 + s/c²); weight 1/(1 + s/c²)",
+        Kernel::GemanMcClure => {
+            "Geman–McClure kernel on loop closures: ρ(s) = c²s/(c² + s); weight c⁴/(c² + s)²"
+        }
+        Kernel::Tukey => {
+            "Tukey biweight on loop closures: ρ(s) = c²/3 (1 − (1 − s/c²)³) for s ≤ c², c²/3 beyond; weight \
+             (1 − s/c²)², 0 beyond c"
+        }
+        Kernel::Welsch => "Welsch kernel on loop closures: ρ(s) = c²(1 − exp(−s/c²)); weight exp(−s/c²)",
+    }
 }
 
-/// The weight an edge with this χ² gets: never NaN, 0 for a non-finite χ².
-pub(crate) fn finite_weight(w: f64) -> f64 {
-    if w.is_finite() {
-        w.clamp(0.0, 1.0)
-    } else {
-        0.0
+fn kernel_default(k: Kernel) -> &'static str {
+    match k {
+        Kernel::Huber => "1.345",
+        Kernel::Cauchy => "2.3849",
+        Kernel::GemanMcClure => "1.0",
+        Kernel::Tukey => "4.6851",
+        Kernel::Welsch => "2.9846",
+    }
+}
+
+pub(crate) fn docs() -> Vec<MethodDoc> {
+    Kernel::ALL
+        .into_iter()
+        .map(|k| MethodDoc {
+            name: k.name(),
+            summary: kernel_summary(k),
+            reference: KERNEL_REFERENCE,
+            verdict: "weight ρ′(χ²) > 0.5 at the final poses",
+            params: with_solver(vec![ParamDoc {
+                name: "scale",
+                unit: "χ-distance (whitened error norm)",
+                default: kernel_default(k),
+                help: "kernel scale c, in units of r = sqrt(eᵀΩe); s = r² is the loop closure's χ²",
+            }]),
+        })
+        .collect()
+}
+
+/// A kernel with its scale.
+pub(crate) struct MEstimator {
+    kernel: Kernel,
+    scale: f64,
+}
+
+impl MEstimator {
+    pub fn of(kernel: Kernel, p: &Params) -> Result<MEstimator> {
+        Ok(MEstimator {
+            kernel,
+            scale: p.positive("scale")?,
+        })
+    }
+}
+
+impl Reweighting for MEstimator {
+    fn weight(&self, chi2: f64, _dof: usize) -> f64 {
+        finite_weight(self.kernel.weight(chi2, self.scale))
+    }
+}
+
+impl Backend for MEstimator {
+    fn basis(&self) -> Basis {
+        Reweighting::basis(self)
+    }
+    fn solve<P: Pose<D>, const D: usize>(
+        &self,
+        g: &PoseGraph<P, D>,
+        opts: &Options,
+        progress: &mut dyn FnMut(&IterationInfo) -> bool,
+    ) -> Result<Solved<P, D>> {
+        irls::solve(self, g, opts, progress)
     }
 }
 
@@ -246,11 +328,14 @@ mod tests {
     }
 
     #[test]
-    fn dcs_scale_formula() {
-        assert_eq!(dcs_scale(0.0, 1.0), 1.0);
-        assert_eq!(dcs_scale(1.0, 1.0), 1.0); // χ² ≤ Φ: unscaled
-        assert!((dcs_scale(3.0, 1.0) - 0.5).abs() < 1e-15); // s = 0.5 at χ² = 3Φ
-        assert!((dcs_scale(99.0, 5.0) - 10.0 / 104.0).abs() < 1e-15);
-        assert_eq!(finite_weight(f64::NAN), 0.0);
+    fn documented_default_scales_are_the_kernels() {
+        for k in Kernel::ALL {
+            assert_eq!(
+                kernel_default(k).parse::<f64>().unwrap(),
+                k.default_scale(),
+                "{}",
+                k.name()
+            );
+        }
     }
 }

@@ -1,0 +1,47 @@
+//! `l2`: plain least squares, every edge Gaussian, every loop closure accepted.
+
+use super::registry::{solver_params, MethodDoc};
+use super::{Backend, Basis, Solved};
+use crate::geometry::Pose;
+use crate::graph::PoseGraph;
+use crate::solve::{optimize, Callback, IterationInfo, Options, Problem};
+use crate::Result;
+
+pub(crate) fn doc() -> MethodDoc {
+    MethodDoc {
+        name: "l2",
+        summary: "plain least squares: every edge Gaussian, every loop closure accepted",
+        reference: "Kümmerle et al., g2o, ICRA 2011 (error convention)",
+        verdict: "weight > 0.5 (always 1)",
+        params: solver_params(),
+    }
+}
+
+/// Plain least squares.
+pub(crate) struct L2;
+
+impl Backend for L2 {
+    fn basis(&self) -> Basis {
+        Basis::Weight
+    }
+
+    fn solve<P: Pose<D>, const D: usize>(
+        &self,
+        g: &PoseGraph<P, D>,
+        opts: &Options,
+        progress: &mut dyn FnMut(&IterationInfo) -> bool,
+    ) -> Result<Solved<P, D>> {
+        let mut problem = Problem::new(&g.ids, g.poses.clone(), &g.edges, &g.fixed);
+        let report = optimize(&mut problem, opts, &mut Callback(progress))?;
+        let mut out = g.clone();
+        out.poses = problem.poses;
+        let n = g.edges.len();
+        Ok(Solved {
+            graph: out,
+            report,
+            weights: vec![1.0; n],
+            basis: vec![1.0; n],
+            accepted: vec![true; n],
+        })
+    }
+}

@@ -1,0 +1,372 @@
+//! The optimisation methods, selectable by name with documented parameters. Each takes a graph
+//! and named parameters and returns the optimised poses, the solver's report, a per-edge weight
+//! and, per loop closure, the verdict and its basis (weight, DCS scale or switch value).
+//!
+//! Robust methods act on loop closures only; odometry stays Gaussian (weight 1).
+//!
+//! One file per method, each with its registry entry, its parameters and its tests, behind one
+//! trait ([`Backend`]):
+//!
+//! | file | methods |
+//! |---|---|
+//! | `l2.rs` | `l2` |
+//! | `mestimator.rs` | `huber`, `cauchy`, `geman-mcclure`, `tukey`, `welsch` (the kernels and their ρ, ρ′) |
+//! | `dcs.rs` | `dcs` |
+//! | `maxmix.rs` | `maxmix` |
+//! | `switchable.rs` | `sc` |
+//! | `gnc.rs` | `gnc` (and the GNC loop `pcm+gnc` reuses) |
+//!
+//! `irls.rs` is the iteratively reweighted solve the M-estimators, DCS and max-mixtures share;
+//! `registry.rs`, `params.rs` and `outcome.rs` hold the documentation, the parameter values and
+//! the result. PCM (`crate::pcm`) and CPS / OFCC (`crate::cps`) are pipelines of their own that
+//! end in one of these solves.
+
+mod dcs;
+pub mod gnc;
+mod irls;
+mod l2;
+mod maxmix;
+pub mod mestimator;
+mod outcome;
+mod params;
+mod registry;
+mod switchable;
+#[cfg(test)]
+mod testutil;
+
+pub use outcome::{Basis, Outcome};
+pub use params::{Params, Value};
+pub use registry::{describe, registry, solver_params, MethodDoc, ParamDoc};
+
+use crate::geometry::Pose;
+use crate::graph::{AnyGraph, PoseGraph};
+use crate::solve::{IterationInfo, Options, Problem, Report};
+use crate::{Error, Result};
+
+/// What a back-end's solve of one graph gives.
+pub(crate) struct Solved<P, const D: usize> {
+    pub graph: PoseGraph<P, D>,
+    pub report: Report,
+    /// Per edge: the final scale of its information.
+    pub weights: Vec<f64>,
+    /// Per edge: what the verdict is read from (odometry: its weight, 1).
+    pub basis: Vec<f64>,
+    /// Per edge: accepted (odometry always).
+    pub accepted: Vec<bool>,
+}
+
+/// One method, its parameters checked: how loop closures are treated during the solve and how
+/// a verdict is read from the result.
+pub(crate) trait Backend {
+    /// What the verdicts are read from.
+    fn basis(&self) -> Basis;
+    /// Solves `g` from its current poses; `progress` is called after every iteration and
+    /// returning false stops the solve.
+    fn solve<P: Pose<D>, const D: usize>(
+        &self,
+        g: &PoseGraph<P, D>,
+        opts: &Options,
+        progress: &mut dyn FnMut(&IterationInfo) -> bool,
+    ) -> Result<Solved<P, D>>;
+}
+
+/// The back-end a method name selects (static dispatch over the method files).
+pub(crate) enum Named {
+    L2(l2::L2),
+    MEstimator(mestimator::MEstimator),
+    Dcs(dcs::Dcs),
+    MaxMix(maxmix::MaxMix),
+    Switchable(switchable::Switchable),
+    Gnc(gnc::Gnc),
+}
+
+impl Named {
+    /// The back-end of `p.method` with `p`'s values (PCM and CPS are not back-ends: see [`run`]).
+    pub fn of(p: &Params) -> Result<Named> {
+        Ok(match p.method {
+            "l2" => Named::L2(l2::L2),
+            "dcs" => Named::Dcs(dcs::Dcs::of(p)?),
+            "maxmix" => Named::MaxMix(maxmix::MaxMix::of(p)?),
+            "sc" => Named::Switchable(switchable::Switchable::of(p)?),
+            "gnc" => Named::Gnc(gnc::Gnc::of(p)?),
+            name => match mestimator::Kernel::from_name(name) {
+                Some(k) => Named::MEstimator(mestimator::MEstimator::of(k, p)?),
+                None => return Err(Error::Parameter(format!("method {name:?} is not implemented"))),
+            },
+        })
+    }
+}
+
+impl Backend for Named {
+    fn basis(&self) -> Basis {
+        match self {
+            Named::L2(b) => b.basis(),
+            Named::MEstimator(b) => b.basis(),
+            Named::Dcs(b) => b.basis(),
+            Named::MaxMix(b) => b.basis(),
+            Named::Switchable(b) => b.basis(),
+            Named::Gnc(b) => b.basis(),
+        }
+    }
+
+    fn solve<P: Pose<D>, const D: usize>(
+        &self,
+        g: &PoseGraph<P, D>,
+        opts: &Options,
+        progress: &mut dyn FnMut(&IterationInfo) -> bool,
+    ) -> Result<Solved<P, D>> {
+        match self {
+            Named::L2(b) => b.solve(g, opts, progress),
+            Named::MEstimator(b) => b.solve(g, opts, progress),
+            Named::Dcs(b) => b.solve(g, opts, progress),
+            Named::MaxMix(b) => b.solve(g, opts, progress),
+            Named::Switchable(b) => b.solve(g, opts, progress),
+            Named::Gnc(b) => b.solve(g, opts, progress),
+        }
+    }
+}
+
+/// Indices of the loop closures of `g` (every edge that is not odometry).
+pub(crate) fn loop_closures<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>) -> Vec<usize> {
+    (0..g.edges.len())
+        .filter(|&k| !g.is_odometry(&g.edges[k]))
+        .collect()
+}
+
+/// Runs `method` with `params` (documented defaults for the rest) from the graph's current poses.
+/// `progress` is called after every iteration; returning false stops the solve.
+pub fn run(
+    graph: &AnyGraph,
+    method: &str,
+    params: &[(String, Value)],
+    progress: &mut dyn FnMut(&IterationInfo) -> bool,
+) -> Result<Outcome> {
+    let params = Params::resolve(method, params)?;
+    if params.method.starts_with("pcm") {
+        return crate::pcm::run(graph, params, progress);
+    }
+    if matches!(params.method, "cps" | "ofcc") {
+        return crate::cps::run(graph, params, progress);
+    }
+    let backend = Named::of(&params)?;
+    let opts = params.solver_options()?;
+    let (graph, s) = match graph {
+        AnyGraph::Planar(g) => {
+            let s = backend.solve(g, &opts, progress)?;
+            (
+                AnyGraph::Planar(s.graph),
+                (s.report, s.weights, s.basis, s.accepted),
+            )
+        }
+        AnyGraph::Spatial(g) => {
+            let s = backend.solve(g, &opts, progress)?;
+            (
+                AnyGraph::Spatial(s.graph),
+                (s.report, s.weights, s.basis, s.accepted),
+            )
+        }
+    };
+    let (report, weights, basis, accepted) = s;
+    Ok(Outcome {
+        graph,
+        report,
+        params,
+        weights,
+        basis_kind: backend.basis(),
+        basis,
+        accepted,
+        diagnostics: None,
+    })
+}
+
+/// Plain least squares (`l2`) from the graph's current poses.
+pub fn least_squares(
+    graph: &AnyGraph,
+    opts: &Options,
+    progress: &mut dyn FnMut(&IterationInfo) -> bool,
+) -> Result<Outcome> {
+    let params = vec![
+        ("solver".to_string(), Value::Str(opts.algorithm.name().into())),
+        (
+            "max_iterations".to_string(),
+            Value::Int(opts.max_iterations as i64),
+        ),
+        (
+            "relative_cost_tolerance".to_string(),
+            Value::Float(opts.relative_cost_tolerance),
+        ),
+        ("step_tolerance".to_string(), Value::Float(opts.step_tolerance)),
+        ("initial_lambda".to_string(), Value::Float(opts.initial_lambda)),
+        ("fixed_iterations".to_string(), Value::Bool(opts.fixed_iterations)),
+        (
+            "gn_grace_iterations".to_string(),
+            Value::Int(opts.gn_grace_iterations as i64),
+        ),
+    ];
+    run(graph, "l2", &params, progress)
+}
+
+/// χ² cost of the graph at its current poses (every edge weight 1).
+pub fn cost(graph: &AnyGraph) -> f64 {
+    fn c<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>) -> f64 {
+        Problem::new(&g.ids, g.poses.clone(), &g.edges, &g.fixed).cost()
+    }
+    match graph {
+        AnyGraph::Planar(g) => c(g),
+        AnyGraph::Spatial(g) => c(g),
+    }
+}
+
+/// Per edge, `eᵀΩe` at the graph's current poses (unweighted), in file order.
+pub fn edge_chi2(graph: &AnyGraph) -> Vec<f64> {
+    fn c<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>) -> Vec<f64> {
+        let p = Problem::new(&g.ids, g.poses.clone(), &g.edges, &g.fixed);
+        (0..g.edges.len()).map(|k| p.edge_chi2(k)).collect()
+    }
+    match graph {
+        AnyGraph::Planar(g) => c(g),
+        AnyGraph::Spatial(g) => c(g),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::testutil::{dist, lcs, run_on, square};
+    use super::*;
+    use crate::geometry::{SE2, SE3};
+
+    const ROBUST: [&str; 7] = ["huber", "cauchy", "geman-mcclure", "tukey", "welsch", "dcs", "sc"];
+    const MIXTURE_GNC: [&str; 2] = ["maxmix", "gnc"];
+
+    fn false_loop_closure_is_rejected<P: Pose<D>, const D: usize>() {
+        let (g, bad) = square::<P, D>(20.0, 7);
+        let bad = bad.unwrap();
+        // l2 accepts everything
+        let s = run_on(&g, "l2", &[]);
+        assert!(s.accepted.iter().all(|&a| a) && s.weights.iter().all(|&w| w == 1.0));
+        let (clean, _) = square::<P, D>(0.0, 7);
+        let c = run_on(&clean, "l2", &[]);
+        let off = |s: &Solved<P, D>| {
+            s.graph
+                .poses
+                .iter()
+                .zip(&c.graph.poses)
+                .map(|(a, b)| dist(a.position(), b.position()))
+                .fold(0.0, f64::max)
+        };
+        let l2_off = off(&s);
+        assert!(
+            l2_off > 1.0,
+            "{}: l2 is not distorted by the false LC ({l2_off})",
+            P::NAME
+        );
+        for method in ROBUST {
+            for solver in ["auto", "gn", "lm"] {
+                if method == "huber" && solver == "gn" {
+                    continue; // undamped GN with IRLS-Huber oscillates in 3D here
+                }
+                let s = run_on(&g, method, &[("solver", Value::Str(solver.into()))]);
+                let what = format!("{} {method} {solver}", P::NAME);
+                assert!(!s.accepted[bad], "{what}: false LC accepted ({})", s.basis[bad]);
+                // (IRLS with Huber's slowly varying weights converges linearly: not asserted)
+                assert!(
+                    s.report.converged || method == "huber",
+                    "{what}: {}",
+                    s.report.termination
+                );
+                // odometry stays Gaussian
+                for (k, e) in g.edges.iter().enumerate() {
+                    if g.is_odometry(e) {
+                        assert_eq!(s.weights[k], 1.0);
+                        assert!(s.accepted[k]);
+                    }
+                }
+                if method == "huber" {
+                    // convex: the outlier keeps a bounded, non-zero pull
+                    assert!(off(&s) < 0.8 * l2_off, "{what}: {} vs l2 {l2_off}", off(&s));
+                    continue;
+                }
+                for k in lcs(&g) {
+                    if k != bad {
+                        assert!(s.accepted[k], "{what}: true LC {k} rejected ({})", s.basis[k]);
+                    }
+                }
+                // the trajectory is that of the clean graph (Cauchy's influence decays only as 1/r)
+                let bound = if method == "cauchy" {
+                    0.1 * l2_off
+                } else {
+                    1e-3 * l2_off
+                };
+                assert!(off(&s) < bound, "{what}: {} m from the clean optimum", off(&s));
+            }
+        }
+    }
+
+    #[test]
+    fn false_loop_closure_is_rejected_2d() {
+        false_loop_closure_is_rejected::<SE2, 3>();
+    }
+
+    #[test]
+    fn false_loop_closure_is_rejected_3d() {
+        false_loop_closure_is_rejected::<SE3, 6>();
+    }
+
+    #[test]
+    fn every_method_is_deterministic() {
+        let (g, _) = square::<SE3, 6>(20.0, 2);
+        for m in ROBUST.into_iter().chain(MIXTURE_GNC) {
+            let a = run_on(&g, m, &[]);
+            let b = run_on(&g, m, &[]);
+            assert_eq!(a.graph.poses, b.graph.poses, "{m}");
+            assert_eq!(a.weights, b.weights, "{m}");
+            assert_eq!(a.basis, b.basis, "{m}");
+        }
+    }
+
+    #[test]
+    fn run_resolves_parameters_and_reports_them() {
+        let (g, bad) = square::<SE2, 3>(20.0, 4);
+        let any = AnyGraph::Planar(g);
+        let out = run(
+            &any,
+            "dcs",
+            &[("phi".into(), Value::Str("5".into()))],
+            &mut |_| true,
+        )
+        .unwrap();
+        assert_eq!(out.params.values[0], ("phi", Value::Float(5.0)));
+        assert_eq!(out.params.values.len(), 1 + solver_params().len());
+        assert_eq!(out.basis_kind, Basis::Scale);
+        assert!(!out.accepted[bad.unwrap()]);
+        assert!(out.report.final_cost < out.report.initial_cost);
+        let err = |m: &str, p: &[(&str, Value)]| {
+            let given: Vec<(String, Value)> = p.iter().map(|(n, v)| (n.to_string(), v.clone())).collect();
+            run(&any, m, &given, &mut |_| true).unwrap_err().to_string()
+        };
+        assert!(err("nope", &[]).contains("unknown method"));
+        assert!(err("dcs", &[("sigma", Value::Float(1.0))]).contains("its parameters are: phi"));
+        for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+            assert!(err("dcs", &[("phi", Value::Float(bad))]).contains("> 0"), "{bad}");
+            assert!(
+                err("huber", &[("scale", Value::Float(bad))]).contains("> 0"),
+                "{bad}"
+            );
+            assert!(
+                err("sc", &[("sigma", Value::Float(bad))]).contains("> 0"),
+                "{bad}"
+            );
+        }
+        assert!(err("sc", &[("switch", Value::Str("cubic".into()))]).contains("linear | sigmoid"));
+        assert!(err("sc", &[("max_iterations", Value::Int(-1))]).contains("integer"));
+        assert!(err("sc", &[("fixed_iterations", Value::Str("maybe".into()))]).contains("true or false"));
+        // every documented default parses as its kind
+        for m in registry() {
+            let p = Params::resolve(m.name, &[]).unwrap();
+            if !m.name.starts_with("pcm") && !matches!(m.name, "cps" | "ofcc") {
+                Named::of(&p).unwrap();
+            }
+            p.solver_options().unwrap();
+        }
+    }
+}

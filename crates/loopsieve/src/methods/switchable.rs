@@ -1,0 +1,194 @@
+//! `sc`, switchable constraints (Sünderhauf & Protzel, IROS 2012): one switch variable per loop
+//! closure scales its residual, with a Gaussian prior towards "on"; the solver optimises poses and
+//! switches together (the Jacobian with respect to a switch is the unscaled whitened error times
+//! the switch function's derivative).
+
+use super::registry::{with_solver, MethodDoc, ParamDoc};
+use super::{loop_closures, Backend, Basis, Params, Solved};
+use crate::geometry::Pose;
+use crate::graph::PoseGraph;
+use crate::solve::{optimize, Callback, IterationInfo, Options, Problem, ScalarFactor, SwitchFunction};
+use crate::Result;
+
+pub(crate) fn doc() -> MethodDoc {
+    MethodDoc {
+        name: "sc",
+        summary: "switchable constraints: one switch variable per loop closure scaling its residual, with a prior \
+                  towards 'on'",
+        reference: "Sünderhauf & Protzel: Switchable constraints for robust pose graph SLAM, IROS 2012",
+        verdict: "switch value f(s) > 0.5 (linear: s; sigmoid: 1/(1 + e^−s))",
+        params: with_solver(vec![
+            ParamDoc {
+                name: "sigma",
+                unit: "switch units (linear: 1; sigmoid: its argument)",
+                default: "1.0",
+                help: "standard deviation σ of the switch prior (mean 1, linear; mean 10, sigmoid); smaller keeps \
+                       more loop closures on",
+            },
+            ParamDoc {
+                name: "switch",
+                unit: "linear | sigmoid",
+                default: "linear",
+                help: "linear: f(s) = s, s ∈ [0, 1], starts at 1; sigmoid: f(s) = 1/(1 + e^−s), s ∈ [−10, 10], \
+                       starts at 10",
+            },
+        ]),
+    }
+}
+
+/// Switchable constraints with their prior's σ and switch function.
+pub(crate) struct Switchable {
+    sigma: f64,
+    function: SwitchFunction,
+}
+
+impl Switchable {
+    pub fn of(p: &Params) -> Result<Switchable> {
+        Ok(Switchable {
+            sigma: p.positive("sigma")?,
+            function: match p.text("switch")? {
+                "sigmoid" => SwitchFunction::Sigmoid,
+                _ => SwitchFunction::Linear,
+            },
+        })
+    }
+}
+
+impl Backend for Switchable {
+    fn basis(&self) -> Basis {
+        Basis::Switch
+    }
+
+    fn solve<P: Pose<D>, const D: usize>(
+        &self,
+        g: &PoseGraph<P, D>,
+        opts: &Options,
+        progress: &mut dyn FnMut(&IterationInfo) -> bool,
+    ) -> Result<Solved<P, D>> {
+        let lcs = loop_closures(g);
+        let mut problem = Problem::new(&g.ids, g.poses.clone(), &g.edges, &g.fixed);
+        problem.switch_function = self.function;
+        let (start, bounds) = match self.function {
+            SwitchFunction::Linear => (1.0, (0.0, 1.0)),
+            SwitchFunction::Sigmoid => (10.0, (-10.0, 10.0)),
+        };
+        for &k in &lcs {
+            let s = problem.add_scalar(start, bounds);
+            problem.edge_switch[k] = Some(s);
+            problem.scalar_factors.push(ScalarFactor::Prior {
+                var: s,
+                mean: start,
+                sigma: self.sigma,
+            });
+        }
+        let mut report = optimize(&mut problem, opts, &mut Callback(progress))?;
+        report.final_cost = problem.cost();
+        let weights: Vec<f64> = (0..g.edges.len()).map(|k| problem.edge_scale(k)).collect();
+        let mut basis = weights.clone();
+        let mut accepted = vec![true; g.edges.len()];
+        for &k in &lcs {
+            basis[k] = problem.edge_switch[k].map_or(1.0, |s| self.function.value(problem.scalars[s]));
+            accepted[k] = basis[k] > 0.5;
+        }
+        let mut out = g.clone();
+        out.poses = problem.poses;
+        Ok(Solved {
+            graph: out,
+            report,
+            weights,
+            basis,
+            accepted,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::testutil::{chi2_at, lcs, run_on, square};
+    use super::super::Value;
+    use super::*;
+    use crate::geometry::{SE2, SE3};
+
+    /// At convergence, an interior linear switch minimises s²χ² + ((1 − s)/σ)²: s = 1/(1 + σ²χ²),
+    /// so a loop closure is switched below 0.5 when its χ² exceeds 1/σ². A 3 m outlier is off
+    /// with σ = 1 and stays on with σ = 0.1; the true loop closures stay on with both.
+    fn sc_switch_stationarity_and_sigma<P: Pose<D>, const D: usize>() {
+        let (g, bad) = square::<P, D>(3.0, 5);
+        let bad = bad.unwrap();
+        for sigma in [1.0, 0.1] {
+            let s = run_on(
+                &g,
+                "sc",
+                &[
+                    ("sigma", Value::Float(sigma)),
+                    ("relative_cost_tolerance", Value::Float(1e-14)),
+                ],
+            );
+            for k in lcs(&g) {
+                let chi2 = chi2_at(&g, &s.graph.poses, k);
+                let want = 1.0 / (1.0 + sigma * sigma * chi2);
+                assert!(
+                    (s.basis[k] - want).abs() < 1e-6,
+                    "σ {sigma} LC {k}: switch {} vs {want}",
+                    s.basis[k]
+                );
+                assert!((s.weights[k] - s.basis[k].powi(2)).abs() < 1e-15);
+                assert_eq!(
+                    s.accepted[k],
+                    k != bad || sigma == 0.1,
+                    "σ {sigma} LC {k}: {}",
+                    s.basis[k]
+                );
+            }
+            if sigma == 1.0 {
+                assert!(s.basis[bad] < 0.01, "{}", s.basis[bad]);
+            } else {
+                assert!(s.basis[bad] > 0.9, "{}", s.basis[bad]);
+            }
+        }
+    }
+
+    #[test]
+    fn sc_switch_stationarity_and_sigma_2d_3d() {
+        sc_switch_stationarity_and_sigma::<SE2, 3>();
+        sc_switch_stationarity_and_sigma::<SE3, 6>();
+    }
+
+    /// Sigmoid switches (s ∈ [−10, 10], prior mean 10; σ in the argument's units, so switching
+    /// off costs about (10/σ)²), and the paper's 30 fixed Gauss–Newton iterations (linear).
+    fn sc_sigmoid_and_fixed_iterations<P: Pose<D>, const D: usize>() {
+        let (g, bad) = square::<P, D>(20.0, 9);
+        let bad = bad.unwrap();
+        let sig = run_on(
+            &g,
+            "sc",
+            &[
+                ("switch", Value::Str("sigmoid".into())),
+                ("sigma", Value::Float(10.0)),
+            ],
+        );
+        let fixed = run_on(
+            &g,
+            "sc",
+            &[
+                ("solver", Value::Str("gn".into())),
+                ("max_iterations", Value::Int(30)),
+                ("fixed_iterations", Value::Bool(true)),
+            ],
+        );
+        assert_eq!(fixed.report.iterations, 30);
+        for s in [&sig, &fixed] {
+            for k in lcs(&g) {
+                assert_eq!(s.accepted[k], k != bad, "{} LC {k}: {}", P::NAME, s.basis[k]);
+                assert!(s.basis[k] >= 0.0 && s.basis[k] <= 1.0);
+            }
+            assert!(s.basis[bad] < 0.01, "{}", s.basis[bad]);
+        }
+    }
+
+    #[test]
+    fn sc_sigmoid_and_fixed_iterations_2d_3d() {
+        sc_sigmoid_and_fixed_iterations::<SE2, 3>();
+        sc_sigmoid_and_fixed_iterations::<SE3, 6>();
+    }
+}

@@ -1,7 +1,8 @@
 """Robust methods (issue 4, first slice): M-estimators, dcs, sc — registry, verdicts, documented behaviour.
 
 The formulas and tuning rules are in docs/methods.md; the Rust unit tests (crates/loopsieve/src/methods/:
-mestimator.rs, dcs.rs, switchable.rs, …) check the kernels against numeric derivatives and the SC/DCS fixed-point formulas.
+mestimator.rs, dcs.rs, switchable.rs, …) check the kernels against numeric derivatives and the SC/DCS
+fixed-point formulas.
 """
 
 from __future__ import annotations

@@ -214,6 +214,33 @@ def test_seeded_random_outliers_on_csail(csail_injected, method, min_recall):
     assert l2["accepted_outliers"] == 1.0 and l2["recall"] == 1.0
 
 
+# measured on csail and intel with 10 % random outliers (seed 1), before → after the step stretching
+# (crates/loopsieve/src/methods/stretch.rs): csail dcs 78 → 26, geman-mcclure 50 → 23, sc 39 → 25;
+# intel sc 100 → 32, geman-mcclure 44 → 25; the same verdicts and ATE to the digits shown in
+# benchmarks/RESULTS.md.
+@pytest.mark.parametrize(
+    "name, method, most_iterations",
+    [
+        ("csail", "dcs", 35),
+        ("csail", "geman-mcclure", 30),
+        ("csail", "sc", 30),
+        ("intel", "sc", 45),
+        ("intel", "geman-mcclure", 32),
+    ],
+)
+def test_linearly_converging_solves_are_stretched(name, method, most_iterations):
+    graph, _ = ls.inject(ls.read(name), scheme="random", outliers="10%", seed=1)
+    r = ls.optimize(graph, method=method)
+    assert r.converged, r.termination
+    assert r.iterations <= most_iterations, (r.iterations, r.termination)
+    # at the fixed point: a solve to a much tighter tolerance from the same start ends where it did
+    tight = ls.optimize(
+        graph, method=method, relative_cost_tolerance=0.0, step_tolerance=1e-12, max_iterations=1000
+    )
+    assert np.abs(tight.poses - r.poses).max() < 1e-4
+    np.testing.assert_array_equal(tight.accepted, r.accepted)
+
+
 def test_seeded_random_outliers_3d_sphere2500_dcs():
     graph, labels = ls.inject(ls.read("sphere2500"), scheme="random", outliers="10%", seed=1)
     r = ls.optimize(graph, method="dcs")

@@ -34,6 +34,18 @@ pub fn dcs_scale(chi2: f64, phi: f64) -> f64 {
     (2.0 * phi / (phi + chi2)).min(1.0)
 }
 
+/// The loss whose reweighting weight is DCS's s²: χ² for χ² ≤ Φ, Φ(3χ² − Φ)/(Φ + χ²) beyond
+/// (continuous with a continuous derivative at Φ; bounded by 3Φ).
+pub fn dcs_loss(chi2: f64, phi: f64) -> f64 {
+    if chi2 <= phi {
+        chi2
+    } else if chi2.is_infinite() {
+        3.0 * phi
+    } else {
+        phi * (3.0 * chi2 - phi) / (phi + chi2)
+    }
+}
+
 /// DCS with its Φ.
 pub(crate) struct Dcs {
     phi: f64,
@@ -57,6 +69,9 @@ impl Reweighting for Dcs {
     }
     fn basis_of(&self, weight: f64) -> f64 {
         weight.sqrt()
+    }
+    fn rho(&self, chi2: f64, _dof: usize) -> f64 {
+        dcs_loss(chi2, self.phi)
     }
 }
 
@@ -88,6 +103,24 @@ mod tests {
         assert!((dcs_scale(3.0, 1.0) - 0.5).abs() < 1e-15); // s = 0.5 at χ² = 3Φ
         assert!((dcs_scale(99.0, 5.0) - 10.0 / 104.0).abs() < 1e-15);
         assert_eq!(finite_weight(f64::NAN), 0.0);
+    }
+
+    #[test]
+    fn dcs_loss_derivative_is_the_squared_scale() {
+        for phi in [0.5, 1.0, 5.0] {
+            for chi2 in [0.1, 0.4, 0.999 * phi, 1.001 * phi, 2.0, 3.0 * phi, 10.0, 1e3, 1e6] {
+                let h = 1e-6 * (1.0 + chi2);
+                let num = (dcs_loss(chi2 + h, phi) - dcs_loss(chi2 - h, phi)) / (2.0 * h);
+                let s = dcs_scale(chi2, phi);
+                assert!(
+                    (num - s * s).abs() < 1e-6 * (1.0 + s * s),
+                    "Φ {phi} χ² {chi2}: {num} vs {}",
+                    s * s
+                );
+            }
+            assert!((dcs_loss(phi, phi) - phi).abs() < 1e-15);
+            assert_eq!(dcs_loss(f64::INFINITY, phi), 3.0 * phi);
+        }
     }
 
     fn dcs_scale_is_the_formula_at_the_final_poses<P: Pose<D>, const D: usize>() {

@@ -2,6 +2,7 @@
 //! before every linearisation each loop closure's information weight is recomputed from its χ²
 //! at the current poses; odometry keeps weight 1.
 
+use super::stretch::Stretch;
 use super::{loop_closures, Basis, Solved};
 use crate::geometry::Pose;
 use crate::graph::PoseGraph;
@@ -30,6 +31,9 @@ pub(crate) trait Reweighting {
     fn cost_offset(&self, _weight: f64, _dof: usize) -> f64 {
         0.0
     }
+    /// The robust loss ρ(χ²) whose reweighting this is (`weight` = ρ′ where ρ is smooth): the
+    /// objective the step extrapolation checks.
+    fn rho(&self, chi2: f64, dof: usize) -> f64;
 }
 
 /// The weight a kernel gives: never NaN, within [0, 1], 0 for a non-finite value.
@@ -41,14 +45,16 @@ pub(crate) fn finite_weight(w: f64) -> f64 {
     }
 }
 
-struct Reweight<'f, R> {
+struct Reweight<'f, R, P, const D: usize> {
     rule: &'f R,
     loop_closures: &'f [usize],
+    is_loop_closure: Vec<bool>,
     progress: &'f mut dyn FnMut(&IterationInfo) -> bool,
+    stretch: Stretch<P>,
 }
 
-impl<R: Reweighting> Reweight<'_, R> {
-    fn apply<P: Pose<D>, const D: usize>(&self, problem: &mut Problem<'_, P, D>) {
+impl<R: Reweighting, P: Pose<D>, const D: usize> Reweight<'_, R, P, D> {
+    fn apply(&self, problem: &mut Problem<'_, P, D>) {
         for &k in self.loop_closures {
             let chi2 = problem.edge_chi2(k);
             let chi2 = if chi2.is_nan() { f64::INFINITY } else { chi2 };
@@ -56,16 +62,38 @@ impl<R: Reweighting> Reweight<'_, R> {
         }
     }
 
-    fn offsets<P: Pose<D>, const D: usize>(&self, problem: &Problem<'_, P, D>) -> f64 {
+    fn offsets(&self, problem: &Problem<'_, P, D>) -> f64 {
         self.loop_closures
             .iter()
             .map(|&k| self.rule.cost_offset(problem.weights[k], D))
             .sum()
     }
+
+    /// Σ odometry χ² + Σ loop closures ρ(χ²) at `poses` (∞ when not finite).
+    fn objective(rule: &R, is_loop_closure: &[bool], problem: &Problem<'_, P, D>, poses: &[P]) -> f64 {
+        let mut f = 0.0;
+        for (k, e) in problem.edges.iter().enumerate() {
+            let r = P::edge_error(&poses[e.from], &poses[e.to], &e.measurement);
+            let chi2 = r.dot(&(e.information * r));
+            f += if is_loop_closure[k] {
+                rule.rho(if chi2.is_nan() { f64::INFINITY } else { chi2 }, D)
+            } else {
+                chi2
+            };
+        }
+        if f.is_finite() {
+            f
+        } else {
+            f64::INFINITY
+        }
+    }
 }
 
-impl<R: Reweighting, P: Pose<D>, const D: usize> Observer<P, D> for Reweight<'_, R> {
+impl<R: Reweighting, P: Pose<D>, const D: usize> Observer<P, D> for Reweight<'_, R, P, D> {
     fn before_iteration(&mut self, _iteration: usize, problem: &mut Problem<'_, P, D>) {
+        let (rule, is_lc) = (self.rule, &self.is_loop_closure);
+        self.stretch
+            .apply(problem, |p, poses, _| Self::objective(rule, is_lc, p, poses));
         self.apply(problem);
     }
     fn after_iteration(&mut self, info: &IterationInfo) -> bool {
@@ -83,10 +111,16 @@ pub(crate) fn solve<R: Reweighting, P: Pose<D>, const D: usize>(
 ) -> Result<Solved<P, D>> {
     let lcs = loop_closures(g);
     let mut problem = Problem::new(&g.ids, g.poses.clone(), &g.edges, &g.fixed);
-    let mut observer = Reweight {
+    let mut is_loop_closure = vec![false; g.edges.len()];
+    for &k in &lcs {
+        is_loop_closure[k] = true;
+    }
+    let mut observer = Reweight::<R, P, D> {
         rule,
         loop_closures: &lcs,
+        is_loop_closure,
         progress,
+        stretch: Stretch::new(),
     };
     // weights of the initial state, so that the reported initial cost is the method's
     observer.apply(&mut problem);
@@ -112,4 +146,68 @@ pub(crate) fn solve<R: Reweighting, P: Pose<D>, const D: usize>(
         basis,
         accepted,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::dcs::Dcs;
+    use super::super::testutil::square;
+    use super::super::{Params, Value};
+    use super::*;
+    use crate::geometry::{SE2, SE3};
+
+    /// Plain reweighting, no extrapolation: the reference fixed point.
+    struct Plain<'f, R>(&'f R, &'f [usize]);
+    impl<R: Reweighting, P: Pose<D>, const D: usize> Observer<P, D> for Plain<'_, R> {
+        fn before_iteration(&mut self, _iteration: usize, problem: &mut Problem<'_, P, D>) {
+            for &k in self.1 {
+                problem.weights[k] = self.0.weight(problem.edge_chi2(k), D);
+            }
+        }
+    }
+
+    /// With the stretched steps, the solve reaches plain reweighting's fixed point (the speed-up
+    /// shows on larger graphs: tests/test_methods.py).
+    fn same_fixed_point<P: Pose<D>, const D: usize>(wrong: f64, phi: f64) {
+        let (g, _) = square::<P, D>(wrong, 11);
+        let given = [("phi".to_string(), Value::Float(phi))];
+        let dcs = Dcs::of(&Params::resolve("dcs", &given).unwrap()).unwrap();
+        let tight = Options {
+            relative_cost_tolerance: 0.0,
+            step_tolerance: 1e-12,
+            max_iterations: 5000,
+            ..Options::default()
+        };
+        let lcs = loop_closures(&g);
+        let mut plain = Problem::new(&g.ids, g.poses.clone(), &g.edges, &g.fixed);
+        let reference = optimize(&mut plain, &tight, &mut Plain(&dcs, &lcs)).unwrap();
+        let mut calls = 0;
+        let ours = solve(&dcs, &g, &tight, &mut |_| {
+            calls += 1;
+            true
+        })
+        .unwrap();
+        let gap = ours
+            .graph
+            .poses
+            .iter()
+            .zip(&plain.poses)
+            .map(|(a, b)| a.between(b).log().amax())
+            .fold(0.0, f64::max);
+        assert!(
+            gap < 1e-8,
+            "{} {wrong} m, Φ {phi}: {gap} from the plain fixed point",
+            P::NAME
+        );
+        assert!(reference.converged && ours.report.converged);
+        assert!(calls > 0 && calls <= ours.report.iterations);
+    }
+
+    #[test]
+    fn same_fixed_point_as_plain_reweighting_2d_3d() {
+        for (wrong, phi) in [(1.5, 5.0), (2.0, 5.0), (3.0, 20.0), (20.0, 1.0)] {
+            same_fixed_point::<SE2, 3>(wrong, phi);
+            same_fixed_point::<SE3, 6>(wrong, phi);
+        }
+    }
 }

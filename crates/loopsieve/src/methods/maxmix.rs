@@ -75,6 +75,11 @@ impl Reweighting for MaxMix {
             self.null_scale
         }
     }
+    /// The more likely component's negative log-likelihood (× 2, without the common constant).
+    fn rho(&self, chi2: f64, dof: usize) -> f64 {
+        let offset = maxmix_null_offset(self.null_weight, self.null_scale, dof);
+        chi2.min(self.null_scale * chi2 + offset)
+    }
     /// The inlier component (weight exactly 1) won.
     fn accepts(&self, basis: f64) -> bool {
         basis == 1.0

@@ -197,6 +197,9 @@ impl Reweighting for MEstimator {
     fn weight(&self, chi2: f64, _dof: usize) -> f64 {
         finite_weight(self.kernel.weight(chi2, self.scale))
     }
+    fn rho(&self, chi2: f64, _dof: usize) -> f64 {
+        self.kernel.rho(chi2, self.scale)
+    }
 }
 
 impl Backend for MEstimator {

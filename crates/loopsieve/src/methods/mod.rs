@@ -16,7 +16,8 @@
 //! | `switchable.rs` | `sc` |
 //! | `gnc.rs` | `gnc` (and the GNC loop `pcm+gnc` reuses) |
 //!
-//! `irls.rs` is the iteratively reweighted solve the M-estimators, DCS and max-mixtures share;
+//! `irls.rs` is the iteratively reweighted solve the M-estimators, DCS and max-mixtures share,
+//! `stretch.rs` the step stretching it and `sc` use where they converge linearly;
 //! `registry.rs`, `params.rs` and `outcome.rs` hold the documentation, the parameter values and
 //! the result. PCM (`crate::pcm`) and CPS / OFCC (`crate::cps`) are pipelines of their own that
 //! end in one of these solves.
@@ -30,6 +31,7 @@ pub mod mestimator;
 mod outcome;
 mod params;
 mod registry;
+mod stretch;
 mod switchable;
 #[cfg(test)]
 mod testutil;

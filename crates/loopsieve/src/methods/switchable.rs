@@ -4,10 +4,11 @@
 //! the switch function's derivative).
 
 use super::registry::{with_solver, MethodDoc, ParamDoc};
+use super::stretch::Stretch;
 use super::{loop_closures, Backend, Basis, Params, Solved};
 use crate::geometry::Pose;
 use crate::graph::PoseGraph;
-use crate::solve::{optimize, Callback, IterationInfo, Options, Problem, ScalarFactor, SwitchFunction};
+use crate::solve::{optimize, IterationInfo, Observer, Options, Problem, ScalarFactor, SwitchFunction};
 use crate::Result;
 
 pub(crate) fn doc() -> MethodDoc {
@@ -33,6 +34,35 @@ pub(crate) fn doc() -> MethodDoc {
                        starts at 10",
             },
         ]),
+    }
+}
+
+/// Progress forwarding and step stretching on the switchable cost (see [`Stretch`]).
+struct Stretched<'f, P> {
+    stretch: Stretch<P>,
+    progress: &'f mut dyn FnMut(&IterationInfo) -> bool,
+    /// The last step was Levenberg–Marquardt's (damped): not stretched.
+    damped: bool,
+}
+
+impl<P: Pose<D>, const D: usize> Observer<P, D> for Stretched<'_, P> {
+    fn before_iteration(&mut self, _iteration: usize, problem: &mut Problem<'_, P, D>) {
+        if self.damped {
+            self.stretch.forget();
+            return;
+        }
+        self.stretch.apply(problem, |p, poses, scalars| {
+            let f = p.cost_at(poses, scalars);
+            if f.is_finite() {
+                f
+            } else {
+                f64::INFINITY
+            }
+        });
+    }
+    fn after_iteration(&mut self, info: &IterationInfo) -> bool {
+        self.damped = info.lambda > 0.0;
+        (self.progress)(info)
     }
 }
 
@@ -81,7 +111,12 @@ impl Backend for Switchable {
                 sigma: self.sigma,
             });
         }
-        let mut report = optimize(&mut problem, opts, &mut Callback(progress))?;
+        let mut observer = Stretched {
+            stretch: Stretch::new(),
+            progress,
+            damped: false,
+        };
+        let mut report = optimize(&mut problem, opts, &mut observer)?;
         report.final_cost = problem.cost();
         let weights: Vec<f64> = (0..g.edges.len()).map(|k| problem.edge_scale(k)).collect();
         let mut basis = weights.clone();

@@ -3,12 +3,9 @@
 //! s², recomputed before every linearisation. The scaled problem is the reweighting of the loss
 //! ρ(χ²) = χ² for χ² ≤ Φ, Φ(3χ² − Φ)/(Φ + χ²) beyond (whose derivative is s²).
 
-use super::irls::{self, finite_weight, Reweighting};
+use super::irls::{finite_weight, Reweighting};
 use super::registry::{with_solver, MethodDoc, ParamDoc};
-use super::{Backend, Basis, Params, Solved};
-use crate::geometry::Pose;
-use crate::graph::PoseGraph;
-use crate::solve::{IterationInfo, Options};
+use super::{Basis, Params};
 use crate::Result;
 
 pub(crate) fn doc() -> MethodDoc {
@@ -75,26 +72,12 @@ impl Reweighting for Dcs {
     }
 }
 
-impl Backend for Dcs {
-    fn basis(&self) -> Basis {
-        Reweighting::basis(self)
-    }
-    fn solve<P: Pose<D>, const D: usize>(
-        &self,
-        g: &PoseGraph<P, D>,
-        opts: &Options,
-        progress: &mut dyn FnMut(&IterationInfo) -> bool,
-    ) -> Result<Solved<P, D>> {
-        irls::solve(self, g, opts, progress)
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::super::testutil::{chi2_at, lcs, run_on, square};
     use super::super::Value;
     use super::*;
-    use crate::geometry::{SE2, SE3};
+    use crate::geometry::{Pose, SE2, SE3};
 
     #[test]
     fn dcs_scale_formula() {

@@ -369,17 +369,7 @@ impl Backend for Gnc {
         let lcs = loop_closures(g);
         let mut problem = Problem::new(&g.ids, g.poses.clone(), &g.edges, &g.fixed);
         let run = run(&mut problem, &lcs, &cfg, opts, progress)?;
-        let weights: Vec<f64> = problem.weights.clone();
-        let accepted = weights.iter().map(|&w| w > 0.5).collect();
-        let mut out = g.clone();
-        out.poses = problem.poses;
-        Ok(Solved {
-            graph: out,
-            report: run.report,
-            basis: weights.clone(),
-            weights,
-            accepted,
-        })
+        Ok(Solved::at(g, problem, run.report, &lcs, |_, _, w| w, |w| w > 0.5))
     }
 }
 

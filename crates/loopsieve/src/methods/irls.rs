@@ -3,7 +3,7 @@
 //! at the current poses; odometry keeps weight 1.
 
 use super::stretch::Stretch;
-use super::{loop_closures, Basis, Solved};
+use super::{loop_closures, Backend, Basis, Solved};
 use crate::geometry::Pose;
 use crate::graph::PoseGraph;
 use crate::solve::{optimize, IterationInfo, Observer, Options, Problem};
@@ -130,22 +130,29 @@ pub(crate) fn solve<R: Reweighting, P: Pose<D>, const D: usize>(
     observer.apply(&mut problem);
     report.final_cost = problem.cost() + observer.offsets(&problem);
     report.initial_cost += initial_offset;
-    let weights: Vec<f64> = (0..g.edges.len()).map(|k| problem.edge_scale(k)).collect();
-    let mut basis = weights.clone();
-    let mut accepted = vec![true; g.edges.len()];
-    for &k in &lcs {
-        basis[k] = rule.basis_of(weights[k]);
-        accepted[k] = rule.accepts(basis[k]);
-    }
-    let mut out = g.clone();
-    out.poses = problem.poses;
-    Ok(Solved {
-        graph: out,
+    Ok(Solved::at(
+        g,
+        problem,
         report,
-        weights,
-        basis,
-        accepted,
-    })
+        &lcs,
+        |_, _, w| rule.basis_of(w),
+        |b| rule.accepts(b),
+    ))
+}
+
+/// Every reweighting rule is a back-end: the shared solve above.
+impl<R: Reweighting> Backend for R {
+    fn basis(&self) -> Basis {
+        Reweighting::basis(self)
+    }
+    fn solve<P: Pose<D>, const D: usize>(
+        &self,
+        g: &PoseGraph<P, D>,
+        opts: &Options,
+        progress: &mut dyn FnMut(&IterationInfo) -> bool,
+    ) -> Result<Solved<P, D>> {
+        solve(self, g, opts, progress)
+    }
 }
 
 #[cfg(test)]

@@ -33,15 +33,6 @@ impl Backend for L2 {
     ) -> Result<Solved<P, D>> {
         let mut problem = Problem::new(&g.ids, g.poses.clone(), &g.edges, &g.fixed);
         let report = optimize(&mut problem, opts, &mut Callback(progress))?;
-        let mut out = g.clone();
-        out.poses = problem.poses;
-        let n = g.edges.len();
-        Ok(Solved {
-            graph: out,
-            report,
-            weights: vec![1.0; n],
-            basis: vec![1.0; n],
-            accepted: vec![true; n],
-        })
+        Ok(Solved::at(g, problem, report, &[], |_, _, w| w, |b| b > 0.5))
     }
 }

@@ -2,12 +2,9 @@
 //! inlier Gaussian (weight 1, information Ω) or a null hypothesis (weight w, information s·Ω),
 //! whichever is more likely at the current poses, chosen before every linearisation.
 
-use super::irls::{self, Reweighting};
+use super::irls::Reweighting;
 use super::registry::{with_solver, MethodDoc, ParamDoc};
-use super::{Backend, Basis, Params, Solved};
-use crate::geometry::Pose;
-use crate::graph::PoseGraph;
-use crate::solve::{IterationInfo, Options};
+use super::Params;
 use crate::Result;
 
 pub(crate) fn doc() -> MethodDoc {
@@ -94,26 +91,12 @@ impl Reweighting for MaxMix {
     }
 }
 
-impl Backend for MaxMix {
-    fn basis(&self) -> Basis {
-        Reweighting::basis(self)
-    }
-    fn solve<P: Pose<D>, const D: usize>(
-        &self,
-        g: &PoseGraph<P, D>,
-        opts: &Options,
-        progress: &mut dyn FnMut(&IterationInfo) -> bool,
-    ) -> Result<Solved<P, D>> {
-        irls::solve(self, g, opts, progress)
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::super::testutil::{chi2_at, run_on, square};
     use super::super::Value;
     use super::*;
-    use crate::geometry::{SE2, SE3};
+    use crate::geometry::{Pose, SE2, SE3};
 
     #[test]
     fn maxmix_component_choice() {

@@ -10,12 +10,9 @@
 //! scale of c downweights inliers with r > c — pass a larger `scale` for d-dimensional
 //! calibration (e.g. √χ²_d(0.95): 2.80 in 2D, 3.55 in 3D).
 
-use super::irls::{self, finite_weight, Reweighting};
+use super::irls::{finite_weight, Reweighting};
 use super::registry::{with_solver, MethodDoc, ParamDoc};
-use super::{Backend, Basis, Params, Solved};
-use crate::geometry::Pose;
-use crate::graph::PoseGraph;
-use crate::solve::{IterationInfo, Options};
+use super::Params;
 use crate::Result;
 
 /// An M-estimator kernel.
@@ -199,20 +196,6 @@ impl Reweighting for MEstimator {
     }
     fn rho(&self, chi2: f64, _dof: usize) -> f64 {
         self.kernel.rho(chi2, self.scale)
-    }
-}
-
-impl Backend for MEstimator {
-    fn basis(&self) -> Basis {
-        Reweighting::basis(self)
-    }
-    fn solve<P: Pose<D>, const D: usize>(
-        &self,
-        g: &PoseGraph<P, D>,
-        opts: &Options,
-        progress: &mut dyn FnMut(&IterationInfo) -> bool,
-    ) -> Result<Solved<P, D>> {
-        irls::solve(self, g, opts, progress)
     }
 }
 

@@ -57,6 +57,37 @@ pub(crate) struct Solved<P, const D: usize> {
     pub accepted: Vec<bool>,
 }
 
+impl<P: Pose<D>, const D: usize> Solved<P, D> {
+    /// The result at the problem's final state: per edge the scale of its information, and for
+    /// each loop closure in `lcs` the verdict's basis (`basis_of(problem, edge, weight)`) and the
+    /// verdict (`accepts(basis)`); odometry keeps basis = weight and is accepted.
+    pub(crate) fn at(
+        g: &PoseGraph<P, D>,
+        problem: Problem<'_, P, D>,
+        report: Report,
+        lcs: &[usize],
+        basis_of: impl Fn(&Problem<'_, P, D>, usize, f64) -> f64,
+        accepts: impl Fn(f64) -> bool,
+    ) -> Solved<P, D> {
+        let weights: Vec<f64> = (0..g.edges.len()).map(|k| problem.edge_scale(k)).collect();
+        let mut basis = weights.clone();
+        let mut accepted = vec![true; g.edges.len()];
+        for &k in lcs {
+            basis[k] = basis_of(&problem, k, weights[k]);
+            accepted[k] = accepts(basis[k]);
+        }
+        let mut graph = g.clone();
+        graph.poses = problem.poses;
+        Solved {
+            graph,
+            report,
+            weights,
+            basis,
+            accepted,
+        }
+    }
+}
+
 /// One method, its parameters checked: how loop closures are treated during the solve and how
 /// a verdict is read from the result.
 pub(crate) trait Backend {

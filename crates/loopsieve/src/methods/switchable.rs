@@ -118,22 +118,15 @@ impl Backend for Switchable {
         };
         let mut report = optimize(&mut problem, opts, &mut observer)?;
         report.final_cost = problem.cost();
-        let weights: Vec<f64> = (0..g.edges.len()).map(|k| problem.edge_scale(k)).collect();
-        let mut basis = weights.clone();
-        let mut accepted = vec![true; g.edges.len()];
-        for &k in &lcs {
-            basis[k] = problem.edge_switch[k].map_or(1.0, |s| self.function.value(problem.scalars[s]));
-            accepted[k] = basis[k] > 0.5;
-        }
-        let mut out = g.clone();
-        out.poses = problem.poses;
-        Ok(Solved {
-            graph: out,
+        let function = self.function;
+        Ok(Solved::at(
+            g,
+            problem,
             report,
-            weights,
-            basis,
-            accepted,
-        })
+            &lcs,
+            |p, k, _| p.edge_switch[k].map_or(1.0, |s| function.value(p.scalars[s])),
+            |b| b > 0.5,
+        ))
     }
 }
 

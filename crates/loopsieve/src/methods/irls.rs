@@ -45,6 +45,15 @@ pub(crate) fn finite_weight(w: f64) -> f64 {
     }
 }
 
+/// A χ² that is NaN (non-finite poses) counts as infinitely large.
+fn nan_as_infinite(chi2: f64) -> f64 {
+    if chi2.is_nan() {
+        f64::INFINITY
+    } else {
+        chi2
+    }
+}
+
 struct Reweight<'f, R, P, const D: usize> {
     rule: &'f R,
     loop_closures: &'f [usize],
@@ -56,9 +65,7 @@ struct Reweight<'f, R, P, const D: usize> {
 impl<R: Reweighting, P: Pose<D>, const D: usize> Reweight<'_, R, P, D> {
     fn apply(&self, problem: &mut Problem<'_, P, D>) {
         for &k in self.loop_closures {
-            let chi2 = problem.edge_chi2(k);
-            let chi2 = if chi2.is_nan() { f64::INFINITY } else { chi2 };
-            problem.weights[k] = self.rule.weight(chi2, D);
+            problem.weights[k] = self.rule.weight(nan_as_infinite(problem.edge_chi2(k)), D);
         }
     }
 
@@ -72,11 +79,10 @@ impl<R: Reweighting, P: Pose<D>, const D: usize> Reweight<'_, R, P, D> {
     /// Σ odometry χ² + Σ loop closures ρ(χ²) at `poses` (∞ when not finite).
     fn objective(rule: &R, is_loop_closure: &[bool], problem: &Problem<'_, P, D>, poses: &[P]) -> f64 {
         let mut f = 0.0;
-        for (k, e) in problem.edges.iter().enumerate() {
-            let r = P::edge_error(&poses[e.from], &poses[e.to], &e.measurement);
-            let chi2 = r.dot(&(e.information * r));
-            f += if is_loop_closure[k] {
-                rule.rho(if chi2.is_nan() { f64::INFINITY } else { chi2 }, D)
+        for (k, &lc) in is_loop_closure.iter().enumerate() {
+            let chi2 = problem.edge_chi2_at(poses, k);
+            f += if lc {
+                rule.rho(nan_as_infinite(chi2), D)
             } else {
                 chi2
             };

@@ -442,10 +442,9 @@ pub fn optimize<P: Pose<D>, const D: usize>(
     observer: &mut dyn Observer<P, D>,
 ) -> Result<Report> {
     let t_total = Instant::now();
+    // (the problem was checked by `Solver::new` just now: no second check)
     let mut solver = Solver::new(p)?;
-    let mut report = solver.optimize(p, opts, observer)?;
-    report.timings.total = t_total.elapsed().as_secs_f64();
-    Ok(report)
+    solver.iterate(p, opts, observer, t_total)
 }
 
 /// The sparsity pattern, ordering and symbolic factorisation of one problem's structure, kept
@@ -499,6 +498,17 @@ impl Solver {
             ));
         }
         p.check()?;
+        self.iterate(p, opts, observer, t_total)
+    }
+
+    /// The iterations on a problem already checked against this structure.
+    fn iterate<P: Pose<D>, const D: usize>(
+        &mut self,
+        p: &mut Problem<'_, P, D>,
+        opts: &Options,
+        observer: &mut dyn Observer<P, D>,
+        t_total: Instant,
+    ) -> Result<Report> {
         run(
             p,
             opts,

@@ -107,8 +107,13 @@ impl<'a, P: Pose<D>, const D: usize> Problem<'a, P, D> {
 
     /// `e_kᵀ Ω_k e_k` of edge `k` at the current poses (unweighted, unswitched).
     pub fn edge_chi2(&self, k: usize) -> f64 {
+        self.edge_chi2_at(&self.poses, k)
+    }
+
+    /// `e_kᵀ Ω_k e_k` of edge `k` at the given poses (unweighted, unswitched).
+    pub fn edge_chi2_at(&self, poses: &[P], k: usize) -> f64 {
         let e = &self.edges[k];
-        let r = P::edge_error(&self.poses[e.from], &self.poses[e.to], &e.measurement);
+        let r = P::edge_error(&poses[e.from], &poses[e.to], &e.measurement);
         r.dot(&(e.information * r))
     }
 
@@ -133,7 +138,7 @@ impl<'a, P: Pose<D>, const D: usize> Problem<'a, P, D> {
     /// Total cost at the given state.
     pub fn cost_at(&self, poses: &[P], scalars: &[f64]) -> f64 {
         let mut c = 0.0;
-        for (k, e) in self.edges.iter().enumerate() {
+        for k in 0..self.edges.len() {
             let w = self.weights[k];
             if w == 0.0 {
                 continue;
@@ -142,8 +147,7 @@ impl<'a, P: Pose<D>, const D: usize> Problem<'a, P, D> {
                 Some(s) => self.switch_function.value(scalars[s]),
                 None => 1.0,
             };
-            let r = P::edge_error(&poses[e.from], &poses[e.to], &e.measurement);
-            c += w * f * f * r.dot(&(e.information * r));
+            c += w * f * f * self.edge_chi2_at(poses, k);
         }
         for f in &self.scalar_factors {
             let r = self.scalar_factor_residual(f, scalars);

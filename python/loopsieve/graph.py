@@ -1,8 +1,14 @@
 """The pose graph as numpy arrays, backed by the Rust engine.
 
 2D poses are rows ``x y θ`` (metres, radians); 3D poses are rows ``x y z qx qy qz qw``
-(metres, unit quaternion with w last). Edges name their endpoints by vertex id as in the file.
-An edge is *odometry* when ``to == from + 1``; every other edge is a *loop closure*.
+(metres, unit quaternion with w last). Vertex ids are kept as given (any integers: gaps, an
+offset, negative ids); edges name their endpoints by vertex id.
+
+Every edge has a *role* (:data:`ROLES`): ``odometry``, ``loop_closure`` or ``known_inlier``. Readers
+assign them by one rule that does not depend on the ids being 0…N−1: an edge from a vertex to the
+next one in ascending id order is odometry, every other edge a loop closure. ``from_arrays(roles=…)``
+and :meth:`PoseGraph.with_roles` set them explicitly; a ``known_inlier`` is kept Gaussian like
+odometry and never judged.
 """
 
 from __future__ import annotations
@@ -19,7 +25,30 @@ from ._files import writable, write_text
 
 PathLike = Union[str, "os.PathLike[str]"]
 
-__all__ = ["PoseGraph", "format_for", "read"]
+__all__ = ["ROLES", "PoseGraph", "format_for", "read"]
+
+#: Edge roles, in the order of their codes (0, 1, 2).
+ROLES = ("odometry", "loop_closure", "known_inlier")
+
+
+def _role_codes(roles, num_edges: int) -> np.ndarray:
+    """Role names (or codes 0–2) → uint8 codes, checked."""
+    arr = np.asarray(roles)
+    if arr.shape != (num_edges,):
+        raise _core.GraphError(f"roles must have one entry per edge ({num_edges}), got shape {arr.shape}")
+    if arr.dtype.kind in "US":
+        codes = np.full(num_edges, 255, dtype=np.uint8)
+        for c, name in enumerate(ROLES):
+            codes[arr == name] = c
+        bad = np.flatnonzero(codes == 255)
+        if len(bad):
+            raise _core.GraphError(
+                f"edge {int(bad[0])}: role {str(arr[bad[0]])!r} is not one of {', '.join(ROLES)}"
+            )
+        return codes
+    if arr.dtype.kind not in "iu" or (num_edges and (arr.min() < 0 or arr.max() >= len(ROLES))):
+        raise _core.GraphError(f"roles must be names ({', '.join(ROLES)}) or codes 0–2")
+    return np.ascontiguousarray(arr, dtype=np.uint8)
 
 
 def format_for(path: PathLike, explicit: Optional[str] = None) -> str:
@@ -58,8 +87,13 @@ class PoseGraph:
         *,
         ids: Optional[np.ndarray] = None,
         fixed: Optional[np.ndarray] = None,
+        roles: Optional[np.ndarray] = None,
     ) -> PoseGraph:
-        """Builds a graph from arrays (the dimension follows from the pose width, 3 or 7)."""
+        """Builds a graph from arrays (the dimension follows from the pose width, 3 or 7).
+
+        ``ids``: vertex ids, any distinct integers in any order (default 0…N−1); ``edge_from`` /
+        ``edge_to`` name them. ``roles``: one per edge, names of :data:`ROLES` or codes 0–2; default:
+        the readers' rule (odometry between vertices consecutive in ascending id order)."""
         poses = np.ascontiguousarray(poses, dtype=np.float64)
         if poses.ndim != 2 or poses.shape[1] not in (3, 7):
             raise _core.GraphError(f"poses must be (N, 3) for 2D or (N, 7) for 3D, got shape {poses.shape}")
@@ -75,12 +109,19 @@ class PoseGraph:
             np.ascontiguousarray(measurements, dtype=np.float64),
             np.ascontiguousarray(information, dtype=np.float64),
             np.ascontiguousarray(fixed),
+            None if roles is None else _role_codes(roles, len(np.asarray(edge_from))),
         )
         return cls(core)
 
     def with_poses(self, poses: np.ndarray) -> PoseGraph:
         """A copy of this graph with other poses (same layout as :attr:`poses`)."""
         core = self._core.with_poses(np.ascontiguousarray(poses, dtype=np.float64))
+        return PoseGraph(core, source=self.source)
+
+    def with_roles(self, roles) -> PoseGraph:
+        """A copy of this graph with other edge roles (names of :data:`ROLES` or codes 0–2, one per
+        edge)."""
+        core = self._core.with_roles(_role_codes(roles, self.num_edges))
         return PoseGraph(core, source=self.source)
 
     def reinitialized(self) -> PoseGraph:
@@ -127,6 +168,13 @@ class PoseGraph:
         return self._core.edges()[1]
 
     @property
+    def edge_index(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(from, to)`` of every edge as row indices into :attr:`poses` (not vertex ids)."""
+        ids = self.ids
+        f, t = self._core.edges()
+        return np.searchsorted(ids, f), np.searchsorted(ids, t)
+
+    @property
     def measurements(self) -> np.ndarray:
         """(E, 3) or (E, 7): the pose of ``to`` in the frame of ``from``."""
         return self._core.measurements()
@@ -142,14 +190,28 @@ class PoseGraph:
         return self._core.fixed()
 
     @property
+    def role_codes(self) -> np.ndarray:
+        """Per edge its role's code: 0 odometry, 1 loop closure, 2 known inlier (see :data:`ROLES`)."""
+        return self._core.roles()
+
+    @property
+    def roles(self) -> np.ndarray:
+        """Per edge its role's name (``odometry``, ``loop_closure``, ``known_inlier``)."""
+        return np.asarray(ROLES)[self.role_codes]
+
+    @property
     def is_odometry(self) -> np.ndarray:
-        """Boolean mask over edges: ``to == from + 1``."""
-        f, t = self._core.edges()
-        return t == f + 1
+        """Boolean mask over edges: role ``odometry``."""
+        return self.role_codes == 0
 
     @property
     def is_loop_closure(self) -> np.ndarray:
-        return ~self.is_odometry
+        """Boolean mask over edges: role ``loop_closure`` (what the robust methods judge)."""
+        return self.role_codes == 1
+
+    @property
+    def is_known_inlier(self) -> np.ndarray:
+        return self.role_codes == 2
 
     @property
     def num_loop_closures(self) -> int:
@@ -162,12 +224,15 @@ class PoseGraph:
         return float(np.linalg.norm(p.max(axis=0) - p.min(axis=0))) if len(p) else 0.0
 
     def odometry_segments(self) -> int:
-        """Number of maximal runs of consecutive ids joined by odometry edges (0 for an empty graph)."""
+        """Number of maximal runs of vertices (ascending id order) joined by odometry edges from each
+        vertex to the next (0 for an empty graph)."""
         ids = self.ids
         if len(ids) == 0:
             return 0
-        f, t = self._core.edges()
-        joined = (ids[1:] == ids[:-1] + 1) & np.isin(ids[:-1], f[t == f + 1])
+        fi, ti = self.edge_index
+        step = self.is_odometry & (ti == fi + 1)
+        joined = np.zeros(len(ids) - 1, dtype=bool)
+        joined[fi[step]] = True
         return 1 + int(np.count_nonzero(~joined))
 
     def cost(self) -> float:
@@ -209,6 +274,7 @@ class PoseGraph:
             "edges": self.num_edges,
             "odometry": int(self.is_odometry.sum()),
             "loop_closures": self.num_loop_closures,
+            "known_inliers": int(self.is_known_inlier.sum()),
             "fixed": self.fixed.tolist(),
             "initialized_from_edges": self.initialized,
             "odometry_segments": self.odometry_segments(),

@@ -126,14 +126,13 @@ class Result:
         w = self.weights
         basis = self.basis if self.basis is not None else w
         acc = self.accepted
-        ids = self.input.ids
         row = {}
         d = self.diagnostics
         if d is not None:
             row = {int(k): i for i, k in enumerate(d["lc_edge"])}
         out = []
         for k in lc:
-            v = {"index": int(k), "from": int(ids[f[k]]), "to": int(ids[t[k]]), "weight": float(w[k])}
+            v = {"index": int(k), "from": int(f[k]), "to": int(t[k]), "weight": float(w[k])}
             if self.basis_kind != "weight":
                 v[self.basis_kind] = float(basis[k])
             if d is not None and int(k) in row:
@@ -176,16 +175,14 @@ class Result:
         d = self.diagnostics
         if d is None or not d["clusters"]:
             raise ValueError(f"method {self.method!r} has no clusters (only cps does)")
-        f, t, ids = self.input.edge_from, self.input.edge_to, self.input.ids
+        f, t = self.input.edge_from, self.input.edge_to
         row = {int(k): i for i, k in enumerate(d["lc_edge"])}
         blocks = []
         for c in d["clusters"]:
             lines = []
             for k in c["members"]:
                 i = row[int(k)]
-                lines.append(
-                    f"{ids[f[k]]} {ids[t[k]]} {float(d['lc_ofc'][i]):.6g} {float(d['lc_score'][i]):.6g}"
-                )
+                lines.append(f"{f[k]} {t[k]} {float(d['lc_ofc'][i]):.6g} {float(d['lc_score'][i]):.6g}")
             blocks.append("\n".join(lines) + "\n")
         return "\n".join(blocks)
 
@@ -194,6 +191,7 @@ class Result:
 
     def to_dict(self) -> dict:
         lc = self.input.is_loop_closure
+        odo = self.input.is_odometry
         return {
             "loopsieve_version": _core.__version__,
             "input": self.input.source,
@@ -214,8 +212,9 @@ class Result:
             "counts": {
                 "poses": self.input.num_poses,
                 "edges": self.input.num_edges,
-                "odometry": int((~lc).sum()),
+                "odometry": int(odo.sum()),
                 "loop_closures": int(lc.sum()),
+                "known_inliers": int((~lc & ~odo).sum()),
                 "accepted_loop_closures": int((self.accepted & lc).sum()),
             },
             "system": self.system,

@@ -311,7 +311,7 @@ def plot_run(
     writable(out, overwrite)
     poses = result.poses if result is not None else graph.poses
     xy = poses[:, :2]
-    f, t = graph.edge_from, graph.edge_to
+    f, t = graph.edge_index
     lc = graph.is_loop_closure
     accepted = result.accepted if result is not None else np.ones(graph.num_edges, dtype=bool)
     is_out = (

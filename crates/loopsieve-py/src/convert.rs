@@ -2,7 +2,7 @@
 //! `x y z qx qy qz qw`. Edge endpoints cross the boundary as file ids.
 
 use loopsieve::geometry::{Matrix, SE2, SE3};
-use loopsieve::graph::{AnyGraph, Edge, PoseGraph};
+use loopsieve::graph::{AnyGraph, Edge, PoseGraph, Role};
 use loopsieve::Error;
 use nalgebra::Vector3;
 use numpy::ndarray::{Array1, Array2, Array3, ArrayView2, ArrayView3};
@@ -88,10 +88,34 @@ pub fn edge_ids(g: &AnyGraph) -> (Array1<i64>, Array1<i64>) {
 }
 
 pub fn ids_of(g: &AnyGraph) -> &[i64] {
-    match g {
-        AnyGraph::Planar(g) => &g.ids,
-        AnyGraph::Spatial(g) => &g.ids,
-    }
+    g.ids()
+}
+
+/// Every edge's role as its code (0 odometry, 1 loop closure, 2 known inlier).
+pub fn role_codes(g: &AnyGraph) -> Vec<u8> {
+    g.roles().into_iter().map(Role::code).collect()
+}
+
+/// Role codes as given by a caller, checked.
+pub fn roles_from_codes(codes: &[u8]) -> Result<Vec<Role>, Error> {
+    codes
+        .iter()
+        .enumerate()
+        .map(|(k, &c)| {
+            Role::from_code(c).ok_or_else(|| {
+                bad(format!(
+                    "edge {k}: role code {c} is not 0 (odometry), 1 (loop closure) or 2 (known inlier)"
+                ))
+            })
+        })
+        .collect()
+}
+
+/// A copy of `g` with the given role codes.
+pub fn with_roles(g: &AnyGraph, codes: &[u8]) -> Result<AnyGraph, Error> {
+    let mut out = g.clone();
+    out.set_roles(&roles_from_codes(codes)?)?;
+    Ok(out)
 }
 
 pub fn fixed_of(g: &AnyGraph) -> Vec<i64> {
@@ -194,12 +218,7 @@ fn build<P: Copy, const D: usize>(
                 from[k], to[k]
             )));
         }
-        edges.push(Edge {
-            from: f,
-            to: t,
-            measurement: meas[k],
-            information,
-        });
+        edges.push(Edge::new(f, t, meas[k], information));
     }
     let mut fixed = fixed
         .iter()
@@ -220,7 +239,8 @@ fn build<P: Copy, const D: usize>(
     })
 }
 
-/// A graph from arrays (ids in any order; edges by file id).
+/// A graph from arrays (ids in any order; edges by vertex id; roles by the readers' rule unless
+/// role codes are given).
 #[allow(clippy::too_many_arguments)]
 pub fn from_arrays(
     dim: usize,
@@ -231,6 +251,7 @@ pub fn from_arrays(
     meas: ArrayView2<f64>,
     info: ArrayView3<f64>,
     fixed: &[i64],
+    roles: Option<&[u8]>,
 ) -> Result<AnyGraph, Error> {
     let (width, d) = match dim {
         2 => (3, 3),
@@ -252,7 +273,7 @@ pub fn from_arrays(
     if poses.iter().chain(meas.iter()).any(|v| !v.is_finite()) {
         return Err(bad("poses or measurements contain NaN or infinite values".into()));
     }
-    Ok(if dim == 2 {
+    let mut g = if dim == 2 {
         let p = (0..n)
             .map(|k| SE2::new(poses[[k, 0]], poses[[k, 1]], poses[[k, 2]]))
             .collect();
@@ -269,5 +290,9 @@ pub fn from_arrays(
             .map(|k| quat(meas, k, "measurements"))
             .collect::<Result<Vec<_>, _>>()?;
         AnyGraph::Spatial(build::<SE3, 6>(ids, p, from, to, z, info, fixed)?)
-    })
+    };
+    if let Some(codes) = roles {
+        g.set_roles(&roles_from_codes(codes)?)?;
+    }
+    Ok(g)
 }

@@ -7,7 +7,8 @@ mod errors;
 use errors::to_py;
 use loopsieve::graph::AnyGraph;
 use loopsieve::io::{self, Format, ReadOptions};
-use loopsieve::methods::{self, Value};
+use loopsieve::on_graph;
+use loopsieve::pipeline::{self, Value};
 use loopsieve::solve::IterationInfo;
 use numpy::{IntoPyArray, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3};
 use pyo3::prelude::*;
@@ -48,7 +49,7 @@ impl PyGraph {
     /// Builds a graph from arrays; edges name vertices by id.
     #[staticmethod]
     #[allow(clippy::too_many_arguments)]
-    #[pyo3(signature = (dim, ids, poses, edge_from, edge_to, measurements, information, fixed))]
+    #[pyo3(signature = (dim, ids, poses, edge_from, edge_to, measurements, information, fixed, roles=None))]
     fn from_arrays(
         dim: usize,
         ids: PyReadonlyArray1<i64>,
@@ -58,6 +59,7 @@ impl PyGraph {
         measurements: PyReadonlyArray2<f64>,
         information: PyReadonlyArray3<f64>,
         fixed: PyReadonlyArray1<i64>,
+        roles: Option<PyReadonlyArray1<u8>>,
     ) -> PyResult<Self> {
         let g = convert::from_arrays(
             dim,
@@ -68,6 +70,7 @@ impl PyGraph {
             measurements.as_array(),
             information.as_array(),
             fixed.as_slice()?,
+            roles.as_ref().map(|r| r.as_slice()).transpose()?,
         )
         .map_err(to_py)?;
         Ok(PyGraph { inner: g })
@@ -109,6 +112,18 @@ impl PyGraph {
         (f.into_pyarray(py), t.into_pyarray(py))
     }
 
+    /// Every edge's role code: 0 odometry, 1 loop closure, 2 known inlier.
+    fn roles<'py>(&self, py: Python<'py>) -> Bound<'py, numpy::PyArray1<u8>> {
+        convert::role_codes(&self.inner).into_pyarray(py)
+    }
+
+    /// A copy with other role codes (one per edge).
+    fn with_roles(&self, roles: PyReadonlyArray1<u8>) -> PyResult<Self> {
+        Ok(PyGraph {
+            inner: convert::with_roles(&self.inner, roles.as_slice()?).map_err(to_py)?,
+        })
+    }
+
     /// A copy with other poses (rows as in `poses()`).
     fn with_poses(&self, poses: PyReadonlyArray2<f64>) -> PyResult<Self> {
         Ok(PyGraph {
@@ -130,12 +145,12 @@ impl PyGraph {
 
     /// χ² cost (g2o convention, Σ eᵀΩe) at the current poses.
     fn cost(&self) -> f64 {
-        methods::cost(&self.inner)
+        pipeline::cost(&self.inner)
     }
 
     /// Per edge `eᵀΩe` at the current poses, in file order.
     fn edge_chi2<'py>(&self, py: Python<'py>) -> Bound<'py, numpy::PyArray1<f64>> {
-        methods::edge_chi2(&self.inner).into_pyarray(py)
+        pipeline::edge_chi2(&self.inner).into_pyarray(py)
     }
 
     #[pyo3(signature = (path, format="g2o"))]
@@ -170,16 +185,13 @@ impl PyGraph {
         confidence: f64,
         time_budget: f64,
     ) -> PyResult<Bound<'py, PyDict>> {
-        let params = loopsieve::pcm::PcmParams {
+        let params = loopsieve::select::pcm::PcmParams {
             confidence,
             time_budget,
         };
         let graph = &self.inner;
         let s = py
-            .detach(|| match graph {
-                AnyGraph::Planar(g) => loopsieve::pcm::select(g, &params),
-                AnyGraph::Spatial(g) => loopsieve::pcm::select(g, &params),
-            })
+            .detach(|| on_graph!(graph, g => loopsieve::select::pcm::select(g, &params)))
             .map_err(to_py)?;
         let d = PyDict::new(py);
         d.set_item("loop_closures", s.loop_closures.into_pyarray(py))?;
@@ -238,7 +250,7 @@ impl PyGraph {
                     }
                 })
             };
-            methods::run(graph, method, &given, &mut cb)
+            pipeline::run(graph, method, &given, &mut cb)
         });
         if let Some(e) = raised {
             return Err(e);
@@ -277,7 +289,7 @@ impl PyGraph {
         d.set_item("weights", out.weights.into_pyarray(py))?;
         d.set_item("basis", out.basis.into_pyarray(py))?;
         d.set_item("accepted", out.accepted.into_pyarray(py))?;
-        if let Some(diag) = &out.diagnostics {
+        if let Some(diag) = out.diagnostics.as_ref().and_then(|d| d.tests()) {
             d.set_item("diagnostics", diagnostics_dict(py, diag)?)?;
         }
         Ok((PyGraph { inner: out.graph }, d))
@@ -286,9 +298,9 @@ impl PyGraph {
 
 /// CPS's and OFCC's diagnostics as a dict of numpy arrays and lists (edge and vertex indices are
 /// 0-based positions in the graph).
-fn diagnostics_dict<'py>(py: Python<'py>, g: &loopsieve::cps::Diagnostics) -> PyResult<Bound<'py, PyDict>> {
+fn diagnostics_dict<'py>(py: Python<'py>, g: &pipeline::TestDiagnostics) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
-    let col = |f: &dyn Fn(&loopsieve::cps::LcDiagnostics) -> f64| g.lcs.iter().map(f).collect::<Vec<f64>>();
+    let col = |f: &dyn Fn(&pipeline::LcDiagnostics) -> f64| g.lcs.iter().map(f).collect::<Vec<f64>>();
     let edges: Vec<u64> = g.lcs.iter().map(|l| l.edge as u64).collect();
     let clusters: Vec<i64> = g.lcs.iter().map(|l| l.cluster.map_or(-1, |c| c as i64)).collect();
     let tests: Vec<u64> = g.lcs.iter().map(|l| l.test as u64).collect();
@@ -365,7 +377,7 @@ fn value_of(v: &Bound<'_, PyAny>) -> PyResult<Value> {
 /// Documentation of every registered method: a list of dicts.
 #[pyfunction]
 fn method_docs(py: Python<'_>) -> PyResult<Vec<Bound<'_, PyDict>>> {
-    methods::registry()
+    pipeline::registry()
         .into_iter()
         .map(|m| {
             let d = PyDict::new(py);

@@ -1,26 +1,105 @@
-//! The pose graph: vertices (poses with their file ids) and edges (relative-pose
-//! measurements with information matrices). An edge is odometry when its target id is its
-//! source id plus one; every other edge is a loop closure.
+//! The pose graph: vertices (poses with their ids as given, kept ascending and mapped to dense
+//! indices `0..N`) and edges (relative-pose measurements with information matrices), each with
+//! its [`Role`].
+//!
+//! Roles are data: readers assign them by [`Role::by_order`] — an edge from the vertex at index
+//! `k` to the one at index `k + 1` (consecutive in ascending id order, whatever the ids are:
+//! gaps, an offset, negative or robot-prefixed keys) is odometry, every other edge a loop
+//! closure — and a caller may set any edge's role explicitly.
 
 use crate::geometry::{Matrix, Pose, SE2, SE3};
+use crate::{Error, Result};
 use std::collections::HashMap;
+
+/// What an edge is to the robust methods.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Role {
+    /// A step of the odometry chain: Gaussian, always kept, used to initialise and to predict.
+    Odometry,
+    /// A loop closure: judged by the robust methods, each gets a verdict.
+    LoopClosure,
+    /// A loop closure known to be correct: Gaussian and always kept like odometry, but not part
+    /// of the odometry chain, and not judged.
+    KnownInlier,
+}
+
+impl Role {
+    /// Every role, in the order of [`Role::code`].
+    pub const ALL: [Role; 3] = [Role::Odometry, Role::LoopClosure, Role::KnownInlier];
+
+    /// The readers' rule: odometry when `to` is the vertex right after `from` in ascending id
+    /// order (dense indices `to == from + 1`), else a loop closure.
+    pub fn by_order(from: usize, to: usize) -> Role {
+        if from.checked_add(1) == Some(to) {
+            Role::Odometry
+        } else {
+            Role::LoopClosure
+        }
+    }
+
+    /// `odometry`, `loop_closure`, `known_inlier`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Role::Odometry => "odometry",
+            Role::LoopClosure => "loop_closure",
+            Role::KnownInlier => "known_inlier",
+        }
+    }
+
+    /// 0, 1, 2 (the bindings' array encoding).
+    pub fn code(self) -> u8 {
+        self as u8
+    }
+
+    pub fn from_code(code: u8) -> Option<Role> {
+        Role::ALL.get(code as usize).copied()
+    }
+
+    pub fn from_name(name: &str) -> Option<Role> {
+        Role::ALL.into_iter().find(|r| r.name() == name)
+    }
+}
 
 /// One relative-pose measurement: the pose of `to` in the frame of `from`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Edge<P, const D: usize> {
-    /// Index of the source vertex in [`PoseGraph::poses`] (not its file id).
+    /// Index of the source vertex in [`PoseGraph::poses`] (not its id).
     pub from: usize,
     /// Index of the target vertex.
     pub to: usize,
     pub measurement: P,
     /// Information matrix (inverse covariance) in the tangent order of [`crate::geometry`].
     pub information: Matrix<D>,
+    pub role: Role,
+}
+
+impl<P, const D: usize> Edge<P, D> {
+    /// An edge whose role follows the readers' rule ([`Role::by_order`]).
+    pub fn new(from: usize, to: usize, measurement: P, information: Matrix<D>) -> Self {
+        Edge {
+            from,
+            to,
+            measurement,
+            information,
+            role: Role::by_order(from, to),
+        }
+    }
+
+    /// A step of the odometry chain.
+    pub fn is_odometry(&self) -> bool {
+        self.role == Role::Odometry
+    }
+
+    /// Judged by the robust methods (not odometry, not a known inlier).
+    pub fn is_loop_closure(&self) -> bool {
+        self.role == Role::LoopClosure
+    }
 }
 
 /// A pose graph of poses `P` with tangent dimension `D`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PoseGraph<P, const D: usize> {
-    /// File ids of the vertices, strictly increasing; `poses[k]` is vertex `ids[k]`.
+    /// Ids of the vertices as given, strictly increasing; `poses[k]` is vertex `ids[k]`.
     pub ids: Vec<i64>,
     pub poses: Vec<P>,
     pub edges: Vec<Edge<P, D>>,
@@ -38,6 +117,49 @@ pub enum AnyGraph {
     Spatial(Graph3),
 }
 
+/// The 2D/3D dispatch point: evaluates `$body` with `$g` bound to the graph inside the
+/// [`AnyGraph`] `$any` (a reference gives a reference), once per pose type, so generic code over
+/// [`PoseGraph<P, D>`] serves both.
+///
+/// ```
+/// use loopsieve::{on_graph, AnyGraph, Graph2};
+/// let any = AnyGraph::Planar(Graph2::new());
+/// assert_eq!(on_graph!(&any, g => g.edges.len()), 0);
+/// ```
+#[macro_export]
+macro_rules! on_graph {
+    ($any:expr, $g:ident => $body:expr) => {
+        match $any {
+            $crate::graph::AnyGraph::Planar($g) => $body,
+            $crate::graph::AnyGraph::Spatial($g) => $body,
+        }
+    };
+}
+
+/// As [`on_graph!`], with `$body` giving a graph of the same pose type, wrapped back into the
+/// variant it came from.
+#[macro_export]
+macro_rules! map_graph {
+    ($any:expr, $g:ident => $body:expr) => {
+        match $any {
+            $crate::graph::AnyGraph::Planar($g) => $crate::graph::AnyGraph::Planar($body),
+            $crate::graph::AnyGraph::Spatial($g) => $crate::graph::AnyGraph::Spatial($body),
+        }
+    };
+}
+
+impl From<Graph2> for AnyGraph {
+    fn from(g: Graph2) -> Self {
+        AnyGraph::Planar(g)
+    }
+}
+
+impl From<Graph3> for AnyGraph {
+    fn from(g: Graph3) -> Self {
+        AnyGraph::Spatial(g)
+    }
+}
+
 impl AnyGraph {
     /// 2 or 3.
     pub fn dimension(&self) -> usize {
@@ -47,16 +169,22 @@ impl AnyGraph {
         }
     }
     pub fn num_poses(&self) -> usize {
-        match self {
-            AnyGraph::Planar(g) => g.poses.len(),
-            AnyGraph::Spatial(g) => g.poses.len(),
-        }
+        on_graph!(self, g => g.poses.len())
     }
     pub fn num_edges(&self) -> usize {
-        match self {
-            AnyGraph::Planar(g) => g.edges.len(),
-            AnyGraph::Spatial(g) => g.edges.len(),
-        }
+        on_graph!(self, g => g.edges.len())
+    }
+    /// Vertex ids, ascending.
+    pub fn ids(&self) -> &[i64] {
+        on_graph!(self, g => &g.ids)
+    }
+    /// Every edge's role, in edge order.
+    pub fn roles(&self) -> Vec<Role> {
+        on_graph!(self, g => g.edges.iter().map(|e| e.role).collect())
+    }
+    /// Sets every edge's role (one per edge, in edge order).
+    pub fn set_roles(&mut self, roles: &[Role]) -> Result<()> {
+        on_graph!(self, g => g.set_roles(roles))
     }
 }
 
@@ -82,9 +210,27 @@ impl<P: Pose<D>, const D: usize> PoseGraph<P, D> {
             .collect()
     }
 
-    /// True when the edge joins consecutive file ids (`to == from + 1`).
-    pub fn is_odometry(&self, e: &Edge<P, D>) -> bool {
-        self.ids[e.to] == self.ids[e.from] + 1
+    /// Sets every edge's role (one per edge, in edge order). An odometry edge that does not join
+    /// consecutive vertices is kept Gaussian but is no step of the odometry chain.
+    pub fn set_roles(&mut self, roles: &[Role]) -> Result<()> {
+        if roles.len() != self.edges.len() {
+            return Err(Error::Graph(format!(
+                "{} roles given for {} edges; expected one role per edge",
+                roles.len(),
+                self.edges.len()
+            )));
+        }
+        for (e, &r) in self.edges.iter_mut().zip(roles) {
+            e.role = r;
+        }
+        Ok(())
+    }
+
+    /// Indices of the loop closures (edges with [`Role::LoopClosure`]), in edge order.
+    pub fn loop_closures(&self) -> Vec<usize> {
+        (0..self.edges.len())
+            .filter(|&k| self.edges[k].is_loop_closure())
+            .collect()
     }
 
     /// Map from file id to vertex index.
@@ -93,10 +239,10 @@ impl<P: Pose<D>, const D: usize> PoseGraph<P, D> {
     }
 
     pub fn num_loop_closures(&self) -> usize {
-        self.edges.iter().filter(|e| !self.is_odometry(e)).count()
+        self.edges.iter().filter(|e| e.is_loop_closure()).count()
     }
 
-    /// Edge `k` as file ids `(from, to)`.
+    /// Edge `k` as vertex ids `(from, to)`.
     pub fn edge_ids(&self, k: usize) -> (i64, i64) {
         (self.ids[self.edges[k].from], self.ids[self.edges[k].to])
     }

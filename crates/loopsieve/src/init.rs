@@ -52,7 +52,7 @@ pub fn spanning_tree<P: Pose<D>, const D: usize>(graph: &mut PoseGraph<P, D>) ->
         done[v] = true;
         order.push(v);
         for &(u, k, fwd) in &adj[v] {
-            let cost = if graph.is_odometry(&graph.edges[k]) { 0 } else { 1 };
+            let cost = if graph.edges[k].is_odometry() { 0 } else { 1 };
             let d = dist[v] + cost;
             if !done[u] && d < dist[u] {
                 dist[u] = d;
@@ -79,7 +79,7 @@ pub fn spanning_tree<P: Pose<D>, const D: usize>(graph: &mut PoseGraph<P, D>) ->
     // count odometry segments cheaply: consecutive indices joined by an odometry edge
     let mut joined = vec![false; n];
     for e in &graph.edges {
-        if graph.is_odometry(e) && e.to == e.from + 1 {
+        if e.is_odometry() && e.to == e.from + 1 {
             joined[e.from] = true;
         }
     }
@@ -87,7 +87,7 @@ pub fn spanning_tree<P: Pose<D>, const D: usize>(graph: &mut PoseGraph<P, D>) ->
     for &v in order.iter().skip(1) {
         let (parent, k, fwd) = source[v].expect("every visited vertex but the root has a parent");
         let e = &graph.edges[k];
-        if !graph.is_odometry(e) {
+        if !e.is_odometry() {
             report.loop_closures_used += 1;
         }
         let z = if fwd {
@@ -107,12 +107,7 @@ mod tests {
     use crate::graph::{Edge, Graph2};
 
     fn edge(from: usize, to: usize, z: SE2) -> Edge<SE2, 3> {
-        Edge {
-            from,
-            to,
-            measurement: z,
-            information: Matrix::<3>::identity(),
-        }
+        Edge::new(from, to, z, Matrix::<3>::identity())
     }
 
     #[test]

@@ -3,17 +3,18 @@
 //! Data flows one way: a file is read into a [`graph::PoseGraph`] ([`io`]), initialised
 //! ([`init`]), optimised ([`solve`]).
 
-pub mod cps;
+pub mod backend;
 pub mod error;
 pub mod geometry;
 pub mod graph;
 pub mod init;
 pub mod io;
-pub mod methods;
 pub mod odometry;
-pub mod pcm;
+pub mod params;
+pub mod pipeline;
+pub mod select;
 pub mod solve;
 pub mod stats;
 
 pub use error::{Error, Result};
-pub use graph::{AnyGraph, Edge, Graph2, Graph3, PoseGraph};
+pub use graph::{AnyGraph, Edge, Graph2, Graph3, PoseGraph, Role};

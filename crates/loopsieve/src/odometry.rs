@@ -53,7 +53,7 @@ impl<P: Pose<D>, const D: usize> Chain<P, D> {
         let n = graph.poses.len();
         let mut step: Vec<Option<usize>> = vec![None; n.saturating_sub(1)];
         for (k, e) in graph.edges.iter().enumerate() {
-            if e.to == e.from + 1 && graph.is_odometry(e) && step[e.from].is_none() {
+            if e.to == e.from + 1 && e.is_odometry() && step[e.from].is_none() {
                 step[e.from] = Some(k);
             }
         }

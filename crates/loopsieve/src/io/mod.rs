@@ -560,12 +560,7 @@ impl<P: Pose<D>, const D: usize> Builder<P, D> {
                 })
             };
             let (f, t) = (index(from)?, index(to)?);
-            graph.edges.push(Edge {
-                from: f,
-                to: t,
-                measurement: z,
-                information: info,
-            });
+            graph.edges.push(Edge::new(f, t, z, info));
         }
         for &(id, line) in fixes {
             let k = graph.ids.binary_search(&id).map_err(|_| {
@@ -888,22 +883,12 @@ pub(crate) mod testutil {
         let poses = (0..n).map(|_| pose(rng)).collect();
         let mut edges = Vec::new();
         for k in 0..n - 1 {
-            edges.push(Edge {
-                from: k,
-                to: k + 1,
-                measurement: pose(rng),
-                information: random_spd(rng),
-            });
+            edges.push(Edge::new(k, k + 1, pose(rng), random_spd(rng)));
         }
         for _ in 0..loops {
             let a = (rng.next_u64() % n as u64) as usize;
             let b = (a + 1 + (rng.next_u64() % (n as u64 - 1)) as usize) % n;
-            edges.push(Edge {
-                from: a,
-                to: b,
-                measurement: pose(rng),
-                information: random_spd(rng),
-            });
+            edges.push(Edge::new(a, b, pose(rng), random_spd(rng)));
         }
         let fixed = vec![(rng.next_u64() % n as u64) as usize];
         PoseGraph {
@@ -1492,7 +1477,7 @@ mod tests {
         // edges-only csail: dead reckoning satisfies every odometry edge
         let r = read_file(&dataset("csail.g2o"), None, &opts()).unwrap();
         let g = planar(&r);
-        for e in g.edges.iter().filter(|e| g.is_odometry(e)) {
+        for e in g.edges.iter().filter(|e| e.is_odometry()) {
             let err = SE2::edge_error(&g.poses[e.from], &g.poses[e.to], &e.measurement);
             assert!(err.norm() < 1e-9, "{err}");
         }

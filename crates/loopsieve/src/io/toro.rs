@@ -339,12 +339,7 @@ mod tests {
         let mut g = Graph2::new();
         g.ids = vec![0, 1];
         g.poses = vec![SE2::new(0.0, 0.0, 0.0), SE2::new(1.0, 0.5, 0.25)];
-        g.edges = vec![Edge {
-            from: 0,
-            to: 1,
-            measurement: SE2::new(1.0, 0.5, 0.25),
-            information: info,
-        }];
+        g.edges = vec![Edge::new(0, 1, SE2::new(1.0, 0.5, 0.25), info)];
         let g = AnyGraph::Planar(g);
         let g2o_text = write_string(&g, Format::G2o);
         assert!(

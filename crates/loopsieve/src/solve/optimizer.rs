@@ -914,22 +914,12 @@ mod tests {
         let info = Matrix::<D>::identity() * 50.0;
         for k in 1..n {
             let z = truth[k - 1].between(&truth[k]).compose(&noise(0.02));
-            g.edges.push(Edge {
-                from: k - 1,
-                to: k,
-                measurement: z,
-                information: info,
-            });
+            g.edges.push(Edge::new(k - 1, k, z, info));
         }
         for k in (12..n).step_by(3) {
             let j = k - 11;
             let z = truth[k].between(&truth[j]).compose(&noise(0.02));
-            g.edges.push(Edge {
-                from: k,
-                to: j,
-                measurement: z,
-                information: info,
-            });
+            g.edges.push(Edge::new(k, j, z, info));
         }
         g.poses = truth.clone();
         crate::init::spanning_tree(&mut g).unwrap();
@@ -943,7 +933,7 @@ mod tests {
         let mut p = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
         p.switch_function = sf;
         let lc: Vec<usize> = (0..g.edges.len())
-            .filter(|&k| !g.is_odometry(&g.edges[k]))
+            .filter(|&k| g.edges[k].is_loop_closure())
             .collect();
         for (i, &k) in lc.iter().enumerate() {
             let v = if sf == SwitchFunction::Linear {
@@ -997,7 +987,7 @@ mod tests {
     fn check_assembled_hessian<P: Pose<D>, const D: usize>() {
         let (g, _) = synthetic::<P, D>(25, 5);
         let mut p = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
-        for k in (0..g.edges.len()).filter(|&k| !g.is_odometry(&g.edges[k])) {
+        for k in (0..g.edges.len()).filter(|&k| g.edges[k].is_loop_closure()) {
             let s = p.add_scalar(0.7, (0.0, 1.0));
             p.edge_switch[k] = Some(s);
             p.scalar_factors.push(ScalarFactor::Prior {
@@ -1173,12 +1163,7 @@ mod tests {
         g.ids = vec![0, 1];
         g.poses = vec![SE2::identity(); 2];
         let info = Matrix::<3>::new(1e308, 5e307, 0.0, 5e307, 1e308, 0.0, 0.0, 0.0, 1.0);
-        g.edges = vec![Edge {
-            from: 0,
-            to: 1,
-            measurement: SE2::new(100.0, 0.0, 0.0),
-            information: info,
-        }];
+        g.edges = vec![Edge::new(0, 1, SE2::new(100.0, 0.0, 0.0), info)];
         for alg in [
             Algorithm::GaussNewton,
             Algorithm::LevenbergMarquardt,

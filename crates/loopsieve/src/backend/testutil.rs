@@ -1,6 +1,6 @@
 //! Test graphs and helpers shared by the method files' tests.
 
-use super::{Backend, Named, Params, Solved, Value};
+use super::{Backend, Named, Solved, Value};
 use crate::geometry::testutil::Rng;
 use crate::geometry::{Matrix, Pose, Vector};
 use crate::graph::{Edge, PoseGraph};
@@ -26,20 +26,20 @@ pub(crate) fn square<P: Pose<D>, const D: usize>(wrong: f64, seed: u64) -> (Pose
     g.ids = (0..n as i64).collect();
     let info = Matrix::<D>::identity() * 100.0;
     for k in 1..n {
-        g.edges.push(Edge {
-            from: k - 1,
-            to: k,
-            measurement: truth[k - 1].between(&truth[k]).compose(&noise(0.01)),
-            information: info,
-        });
+        g.edges.push(Edge::new(
+            k - 1,
+            k,
+            truth[k - 1].between(&truth[k]).compose(&noise(0.01)),
+            info,
+        ));
     }
     for k in (41..n).step_by(4) {
-        g.edges.push(Edge {
-            from: k,
-            to: k - 40,
-            measurement: truth[k].between(&truth[k - 40]).compose(&noise(0.01)),
-            information: info,
-        });
+        g.edges.push(Edge::new(
+            k,
+            k - 40,
+            truth[k].between(&truth[k - 40]).compose(&noise(0.01)),
+            info,
+        ));
     }
     let mut false_lc = None;
     if wrong != 0.0 {
@@ -47,12 +47,12 @@ pub(crate) fn square<P: Pose<D>, const D: usize>(wrong: f64, seed: u64) -> (Pose
         off[0] = wrong;
         off[1] = -0.3 * wrong;
         false_lc = Some(g.edges.len());
-        g.edges.push(Edge {
-            from: 67,
-            to: 14,
-            measurement: truth[67].between(&truth[14]).compose(&P::exp(&off)),
-            information: info,
-        });
+        g.edges.push(Edge::new(
+            67,
+            14,
+            truth[67].between(&truth[14]).compose(&P::exp(&off)),
+            info,
+        ));
     }
     g.poses = truth;
     crate::init::spanning_tree(&mut g).unwrap();
@@ -66,7 +66,7 @@ pub(crate) fn run_on<P: Pose<D>, const D: usize>(
     params: &[(&str, Value)],
 ) -> Solved<P, D> {
     let given: Vec<(String, Value)> = params.iter().map(|(n, v)| (n.to_string(), v.clone())).collect();
-    let p = Params::resolve(method, &given).unwrap();
+    let p = crate::pipeline::params(method, &given).unwrap();
     let backend = Named::of(&p).unwrap();
     backend
         .solve(g, &p.solver_options().unwrap(), &mut |_| true)
@@ -75,7 +75,7 @@ pub(crate) fn run_on<P: Pose<D>, const D: usize>(
 
 pub(crate) fn lcs<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>) -> Vec<usize> {
     (0..g.edges.len())
-        .filter(|&k| !g.is_odometry(&g.edges[k]))
+        .filter(|&k| g.edges[k].is_loop_closure())
         .collect()
 }
 

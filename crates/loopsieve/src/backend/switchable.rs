@@ -3,11 +3,11 @@
 //! switches together (the Jacobian with respect to a switch is the unscaled whitened error times
 //! the switch function's derivative).
 
-use super::registry::{with_solver, MethodDoc, ParamDoc};
 use super::stretch::Stretch;
-use super::{loop_closures, Backend, Basis, Params, Solved};
+use super::{Backend, Basis, Params, Solved};
 use crate::geometry::Pose;
 use crate::graph::PoseGraph;
+use crate::params::{with_solver, MethodDoc, ParamDoc};
 use crate::solve::{optimize, IterationInfo, Observer, Options, Problem, ScalarFactor, SwitchFunction};
 use crate::Result;
 
@@ -95,7 +95,7 @@ impl Backend for Switchable {
         opts: &Options,
         progress: &mut dyn FnMut(&IterationInfo) -> bool,
     ) -> Result<Solved<P, D>> {
-        let lcs = loop_closures(g);
+        let lcs = g.loop_closures();
         let mut problem = Problem::new(&g.ids, g.poses.clone(), &g.edges, &g.fixed);
         problem.switch_function = self.function;
         let (start, bounds) = match self.function {

@@ -2,31 +2,30 @@
 //! pose graph optimization", RA-L 2020), and the OFCC baseline (Bai, Vidal-Calleja, Huang, Xiong,
 //! "Predicting objective function change in pose-graph optimization", IROS 2018).
 //!
-//! CPS: stage A clusters the loop closures ([`clustering`]) and tests each cluster against the
-//! odometry with the predicted objective change ([`consistency`], [`stage_a`]); stage B solves a
-//! switchable-constraints problem whose switch priors are stiff for pro-odometry clusters, with
-//! switches of one cluster tied together and stage A's rejections left out ([`switchable`]).
-//! OFCC ([`ofcc`]) walks all loop closures in replay order on the whole graph and keeps each one
-//! whose predicted objective change passes the test.
+//! The `cps` pipeline: stage A's selection ([`crate::select::cps`]: clusters tested against the
+//! odometry with the predicted objective change) → stage B ([`crate::backend::cps_switchable`]:
+//! switchable constraints whose switch priors are stiff for pro-odometry clusters, switches of
+//! one cluster tied together, stage A's rejections left out) → least squares on the accepted
+//! graph (`final_optimization`). The `ofcc` pipeline: the OFCC walk ([`crate::select::ofcc`]) →
+//! least squares on the accepted graph (`final_optimization`).
 //!
 //! Units: `Δf` is a χ² value (the cost is `Σ eᵀΩe`); switch prior deviations are standard
 //! deviations in switch units; the Gauss–Newton tolerance of the tests is the Euclidean norm of the
 //! step (metres and radians mixed, as the authors' code).
 
-pub mod clustering;
-pub mod consistency;
-pub mod ofcc;
-pub mod stage_a;
-pub mod switchable;
-
+use super::{Diagnostics, Outcome};
+use crate::backend::{cps_switchable as switchable, Basis};
 use crate::geometry::Pose;
 use crate::graph::{AnyGraph, PoseGraph};
-use crate::methods::{solver_params, Basis, MethodDoc, Outcome, ParamDoc, Params};
-use crate::odometry::Chain;
-use crate::solve::{optimize, Algorithm, IterationInfo, Options, Problem, Report, Silent, SwitchFunction};
+use crate::params::{solver_params, MethodDoc, ParamDoc, Params};
+use crate::select::cps::{consistency, Class, ClusterReport, StageASelector};
+use crate::select::ofcc::Ofcc;
+use crate::select::Selector;
+use crate::solve::{
+    optimize, Algorithm, Callback, IterationInfo, Options, Problem, Report, Silent, SwitchFunction, Timings,
+};
 use crate::stats::chi2_quantile;
-use crate::{Error, Result};
-pub use stage_a::{Class, ClusterReport};
+use crate::{on_graph, Error, Result};
 use std::time::Instant;
 
 /// Per loop closure: what CPS (or OFCC) decided and why.
@@ -51,7 +50,7 @@ pub struct LcDiagnostics {
 
 /// What a CPS or OFCC run reports beyond the common outcome.
 #[derive(Clone, Debug, PartialEq)]
-pub struct Diagnostics {
+pub struct TestDiagnostics {
     pub lcs: Vec<LcDiagnostics>,
     /// CPS's clusters (empty for OFCC).
     pub clusters: Vec<ClusterReport>,
@@ -99,7 +98,7 @@ fn test_params(iterations: &'static str) -> Vec<ParamDoc> {
 }
 
 /// Registry entries of `cps` and `ofcc`.
-pub fn method_docs() -> Vec<MethodDoc> {
+pub(super) fn method_docs() -> [MethodDoc; 2] {
     let mut cps = vec![param(
         "window",
         "count",
@@ -172,7 +171,7 @@ pub fn method_docs() -> Vec<MethodDoc> {
          baseline stopped after the walk)",
     ));
     ofcc.extend(solver_params());
-    vec![
+    [
         MethodDoc {
             name: "cps",
             summary: "cluster-based penalty scaling: spatial clusters of loop closures tested against odometry by \
@@ -217,12 +216,6 @@ pub(crate) fn test_settings(p: &Params, dof: usize) -> Result<consistency::TestS
     })
 }
 
-pub(crate) fn loop_closures<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>) -> Vec<usize> {
-    (0..g.edges.len())
-        .filter(|&k| !g.is_odometry(&g.edges[k]))
-        .collect()
-}
-
 /// Per-edge results of one typed run.
 pub(crate) struct Typed<P, const D: usize> {
     pub graph: PoseGraph<P, D>,
@@ -230,7 +223,7 @@ pub(crate) struct Typed<P, const D: usize> {
     pub weights: Vec<f64>,
     pub basis: Vec<f64>,
     pub accepted: Vec<bool>,
-    pub diagnostics: Diagnostics,
+    pub diagnostics: TestDiagnostics,
 }
 
 fn cps_typed<P: Pose<D>, const D: usize>(
@@ -275,10 +268,9 @@ fn cps_typed<P: Pose<D>, const D: usize>(
             ..opts
         };
     }
-    let chain = Chain::new(g, "CPS")?;
-    let lcs = loop_closures(g);
-    let chain_seconds = t0.elapsed().as_secs_f64();
-    let a = stage_a::run(g, &chain, &lcs, window, settings)?;
+    let _ = t0;
+    let a = StageASelector { window, settings }.select(g)?;
+    let chain_seconds = a.chain_seconds;
     let t2 = Instant::now();
     let b = switchable::run(g, &a, &pen, &opts, progress)?;
     let stage_b_seconds = t2.elapsed().as_secs_f64();
@@ -286,7 +278,7 @@ fn cps_typed<P: Pose<D>, const D: usize>(
     let n = g.edges.len();
     let mut basis = b.weights.clone();
     let mut accepted = vec![true; n];
-    let mut rows = Vec::with_capacity(lcs.len());
+    let mut rows = Vec::with_capacity(a.lcs.len());
     for lc in &a.lcs {
         let k = lc.edge;
         let switch = b.switch[k];
@@ -350,7 +342,7 @@ fn cps_typed<P: Pose<D>, const D: usize>(
         weights,
         basis,
         accepted,
-        diagnostics: Diagnostics {
+        diagnostics: TestDiagnostics {
             lcs: rows,
             clusters: a.clusters,
             threshold: settings.threshold,
@@ -362,54 +354,137 @@ fn cps_typed<P: Pose<D>, const D: usize>(
     })
 }
 
-/// Runs `cps` or `ofcc` with resolved parameters.
-pub fn run(
+/// The `ofcc` pipeline on one graph: the walk, then least squares on the accepted graph.
+fn ofcc_typed<P: Pose<D>, const D: usize>(
+    g: &PoseGraph<P, D>,
+    p: &Params,
+    progress: &mut dyn FnMut(&IterationInfo) -> bool,
+) -> Result<Typed<P, D>> {
+    let settings = test_settings(p, D)?;
+    let opts = p.solver_options()?;
+    let final_optimization = p.flag("final_optimization")?;
+    let w = Ofcc { settings }.select(g)?;
+    let walk_seconds = w.seconds;
+    let t1 = Instant::now();
+    // odometry + the accepted loop closures; the rejected ones leave the structure (no fill)
+    let accepted = w.keep;
+    let (decided, estimates, chain_x) = (w.decided, w.estimates, w.dead_reckoned);
+    let n = g.poses.len();
+    let edges = g.edges_where(&accepted);
+    let mut problem = Problem::new(&g.ids, g.poses.clone(), &edges, &g.fixed);
+    let mut report = if final_optimization {
+        optimize(&mut problem, &opts, &mut Callback(progress))?
+    } else {
+        // the walk's poses, moved into the graph's frame (its vertex 0)
+        let origin = g.poses.first().copied().unwrap_or_else(P::identity);
+        let mut walked: Vec<P> = estimates.iter().map(|x| origin.compose(x)).collect();
+        // poses after the last loop closure: dead reckoning from the last one walked
+        for v in walked.len()..n {
+            let x = match v {
+                0 => origin,
+                _ => walked[v - 1].compose(&chain_x[v - 1].between(&chain_x[v])),
+            };
+            walked.push(x);
+        }
+        problem.poses = walked;
+        let cost = problem.cost();
+        Report {
+            initial_cost: cost,
+            final_cost: cost,
+            iterations: 0,
+            rejected_steps: 0,
+            converged: true,
+            termination: "no final optimisation (final_optimization = false)".into(),
+            timings: Timings::default(),
+            system_dim: 0,
+            hessian_nnz: 0,
+            factor_nnz: 0,
+        }
+    };
+    let final_seconds = t1.elapsed().as_secs_f64();
+    report.timings.setup += walk_seconds;
+    report.timings.total = walk_seconds + final_seconds;
+    let weights: Vec<f64> = accepted.iter().map(|&a| if a { 1.0 } else { 0.0 }).collect();
+    let rows = g
+        .loop_closures()
+        .iter()
+        .map(|&k| {
+            let d = decided[k].expect("every loop closure is walked");
+            LcDiagnostics {
+                edge: k,
+                cluster: None,
+                class: None,
+                test: 1,
+                ofc: d.ofc,
+                score: d.score,
+                passed: d.passed,
+                switch: None,
+            }
+        })
+        .collect();
+    let mut out = g.clone();
+    out.poses = problem.poses;
+    Ok(Typed {
+        graph: out,
+        report,
+        basis: weights.clone(),
+        weights,
+        accepted,
+        diagnostics: TestDiagnostics {
+            lcs: rows,
+            clusters: Vec::new(),
+            threshold: settings.threshold,
+            stage_seconds: vec![("walk", walk_seconds), ("final optimisation", final_seconds)],
+            test_steps: w.steps,
+            test_factorizations: w.factorizations,
+            cluster_factors: 0,
+        },
+    })
+}
+
+/// Runs `cps` with resolved parameters.
+pub(super) fn run_cps(
     graph: &AnyGraph,
     params: Params,
     progress: &mut dyn FnMut(&IterationInfo) -> bool,
 ) -> Result<Outcome> {
-    fn typed<P: Pose<D>, const D: usize>(
-        g: &PoseGraph<P, D>,
-        p: &Params,
-        progress: &mut dyn FnMut(&IterationInfo) -> bool,
-    ) -> Result<Typed<P, D>> {
-        match p.method {
-            "cps" => cps_typed(g, p, progress),
-            "ofcc" => ofcc::run(g, p, progress),
-            m => Err(Error::Parameter(format!("{m:?} is not a CPS method"))),
-        }
-    }
-    let (graph, t) = match graph {
-        AnyGraph::Planar(g) => {
-            let t = typed(g, &params, progress)?;
-            (
-                AnyGraph::Planar(t.graph),
-                (t.report, t.weights, t.basis, t.accepted, t.diagnostics),
-            )
-        }
-        AnyGraph::Spatial(g) => {
-            let t = typed(g, &params, progress)?;
-            (
-                AnyGraph::Spatial(t.graph),
-                (t.report, t.weights, t.basis, t.accepted, t.diagnostics),
-            )
-        }
-    };
+    let (graph, t) = on_graph!(graph, g => {
+        let t = cps_typed(g, &params, progress)?;
+        (AnyGraph::from(t.graph), (t.report, t.weights, t.basis, t.accepted, t.diagnostics))
+    });
     let (report, weights, basis, accepted, diagnostics) = t;
-    let basis_kind = if params.method == "cps" {
-        Basis::Switch
-    } else {
-        Basis::Weight
-    };
     Ok(Outcome {
         graph,
         report,
         params,
         weights,
-        basis_kind,
+        basis_kind: Basis::Switch,
         basis,
         accepted,
-        diagnostics: Some(diagnostics),
+        diagnostics: Some(Diagnostics::Cps(diagnostics)),
+    })
+}
+
+/// Runs `ofcc` with resolved parameters.
+pub(super) fn run_ofcc(
+    graph: &AnyGraph,
+    params: Params,
+    progress: &mut dyn FnMut(&IterationInfo) -> bool,
+) -> Result<Outcome> {
+    let (graph, t) = on_graph!(graph, g => {
+        let t = ofcc_typed(g, &params, progress)?;
+        (AnyGraph::from(t.graph), (t.report, t.weights, t.basis, t.accepted, t.diagnostics))
+    });
+    let (report, weights, basis, accepted, diagnostics) = t;
+    Ok(Outcome {
+        graph,
+        report,
+        params,
+        weights,
+        basis_kind: Basis::Weight,
+        basis,
+        accepted,
+        diagnostics: Some(Diagnostics::Ofcc(diagnostics)),
     })
 }
 
@@ -418,7 +493,8 @@ mod tests {
     use super::consistency::tests::chain_graph;
     use super::*;
     use crate::geometry::{Vector, SE2, SE3};
-    use crate::methods::Value;
+    use crate::odometry::Chain;
+    use crate::params::Value;
 
     /// Loop closures of the constructed graph, by role.
     struct Case {
@@ -485,11 +561,11 @@ mod tests {
 
     fn run_cps<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>, given: &[(&str, Value)]) -> Typed<P, D> {
         let given: Vec<(String, Value)> = given.iter().map(|(n, v)| (n.to_string(), v.clone())).collect();
-        let p = Params::resolve("cps", &given).unwrap();
+        let p = crate::pipeline::params("cps", &given).unwrap();
         cps_typed(g, &p, &mut |_| true).unwrap()
     }
 
-    fn row(t: &Diagnostics, k: usize) -> &LcDiagnostics {
+    fn row(t: &TestDiagnostics, k: usize) -> &LcDiagnostics {
         t.lcs.iter().find(|l| l.edge == k).unwrap()
     }
 
@@ -606,8 +682,8 @@ mod tests {
     #[test]
     fn ofcc_rejects_what_disagrees_with_the_walk() {
         let (g, c) = case::<SE2, 3>();
-        let p = Params::resolve("ofcc", &[]).unwrap();
-        let t = ofcc::run(&g, &p, &mut |_| true).unwrap();
+        let p = crate::pipeline::params("ofcc", &[]).unwrap();
+        let t = ofcc_typed(&g, &p, &mut |_| true).unwrap();
         let d = &t.diagnostics;
         for &k in c
             .good
@@ -625,8 +701,9 @@ mod tests {
             assert!(!t.accepted[k] && !row(d, k).passed);
         }
         // without the final optimisation the poses are the walk's (same verdicts)
-        let p = Params::resolve("ofcc", &[("final_optimization".into(), Value::Bool(false))]).unwrap();
-        let w = ofcc::run(&g, &p, &mut |_| true).unwrap();
+        let p =
+            crate::pipeline::params("ofcc", &[("final_optimization".into(), Value::Bool(false))]).unwrap();
+        let w = ofcc_typed(&g, &p, &mut |_| true).unwrap();
         assert_eq!(w.accepted, t.accepted);
         let gap = w
             .graph
@@ -642,7 +719,7 @@ mod tests {
     fn cps_reports_a_broken_odometry_chain() {
         let (mut g, _) = case::<SE2, 3>();
         g.edges.remove(10); // odometry 10 → 11
-        let p = Params::resolve("cps", &[]).unwrap();
+        let p = crate::pipeline::params("cps", &[]).unwrap();
         let e = cps_typed(&g, &p, &mut |_| true).err().unwrap().to_string();
         assert!(
             e.contains("CPS needs the odometry chain") && e.contains("vertex 10"),

@@ -11,8 +11,8 @@
 //! calibration (e.g. √χ²_d(0.95): 2.80 in 2D, 3.55 in 3D).
 
 use super::irls::{finite_weight, Reweighting};
-use super::registry::{with_solver, MethodDoc, ParamDoc};
 use super::Params;
+use crate::params::{with_solver, MethodDoc, ParamDoc};
 use crate::Result;
 
 /// An M-estimator kernel.

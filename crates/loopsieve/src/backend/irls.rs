@@ -3,7 +3,7 @@
 //! at the current poses; odometry keeps weight 1.
 
 use super::stretch::Stretch;
-use super::{loop_closures, Backend, Basis, Solved};
+use super::{Backend, Basis, Solved};
 use crate::geometry::Pose;
 use crate::graph::PoseGraph;
 use crate::solve::{optimize, IterationInfo, Observer, Options, Problem};
@@ -115,7 +115,7 @@ pub(crate) fn solve<R: Reweighting, P: Pose<D>, const D: usize>(
     opts: &Options,
     progress: &mut dyn FnMut(&IterationInfo) -> bool,
 ) -> Result<Solved<P, D>> {
-    let lcs = loop_closures(g);
+    let lcs = g.loop_closures();
     let mut problem = Problem::new(&g.ids, g.poses.clone(), &g.edges, &g.fixed);
     let mut is_loop_closure = vec![false; g.edges.len()];
     for &k in &lcs {
@@ -165,7 +165,7 @@ impl<R: Reweighting> Backend for R {
 mod tests {
     use super::super::dcs::Dcs;
     use super::super::testutil::square;
-    use super::super::{Params, Value};
+    use super::super::Value;
     use super::*;
     use crate::geometry::{SE2, SE3};
 
@@ -184,14 +184,14 @@ mod tests {
     fn same_fixed_point<P: Pose<D>, const D: usize>(wrong: f64, phi: f64) {
         let (g, _) = square::<P, D>(wrong, 11);
         let given = [("phi".to_string(), Value::Float(phi))];
-        let dcs = Dcs::of(&Params::resolve("dcs", &given).unwrap()).unwrap();
+        let dcs = Dcs::of(&crate::pipeline::params("dcs", &given).unwrap()).unwrap();
         let tight = Options {
             relative_cost_tolerance: 0.0,
             step_tolerance: 1e-12,
             max_iterations: 5000,
             ..Options::default()
         };
-        let lcs = loop_closures(&g);
+        let lcs = g.loop_closures();
         let mut plain = Problem::new(&g.ids, g.poses.clone(), &g.edges, &g.fixed);
         let reference = optimize(&mut plain, &tight, &mut Plain(&dcs, &lcs)).unwrap();
         let mut calls = 0;

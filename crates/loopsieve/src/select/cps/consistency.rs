@@ -59,21 +59,19 @@ impl<P: Pose<D>, const D: usize> System<P, D> {
                     graph.ids[w[0]], graph.ids[w[1]]
                 ))
             })?;
-            edges.push(Edge {
-                from: local(w[0]),
-                to: local(w[1]),
-                measurement: z,
-                information: 0.5 * (information + information.transpose()),
-            });
+            edges.push(Edge::new(
+                local(w[0]),
+                local(w[1]),
+                z,
+                0.5 * (information + information.transpose()),
+            ));
         }
         let n_odo = edges.len();
         for &k in lcs {
             let e = &graph.edges[k];
             edges.push(Edge {
-                from: local(e.from),
-                to: local(e.to),
-                measurement: e.measurement,
-                information: e.information,
+                role: e.role,
+                ..Edge::new(local(e.from), local(e.to), e.measurement, e.information)
             });
         }
         let mut always = vec![false; edges.len()];
@@ -94,7 +92,7 @@ impl<P: Pose<D>, const D: usize> System<P, D> {
             ids: graph.ids.clone(),
             initial: chain.x.clone(),
             edges: graph.edges.clone(),
-            always: graph.edges.iter().map(|e| graph.is_odometry(e)).collect(),
+            always: graph.edges.iter().map(|e| !e.is_loop_closure()).collect(),
         }
     }
 }
@@ -317,20 +315,20 @@ pub(crate) mod tests {
             let mut info = Matrix::<D>::identity() * (1e4 + 2e3 * (k % 3) as f64);
             info[(0, 1)] = 500.0;
             info[(1, 0)] = 500.0;
-            g.edges.push(Edge {
-                from: k - 1,
-                to: k,
-                measurement: truth[k - 1].between(&truth[k]).compose(&rng.pose_noise(0.01)),
-                information: info,
-            });
+            g.edges.push(Edge::new(
+                k - 1,
+                k,
+                truth[k - 1].between(&truth[k]).compose(&rng.pose_noise(0.01)),
+                info,
+            ));
         }
         for &(a, b) in lcs {
-            g.edges.push(Edge {
-                from: a,
-                to: b,
-                measurement: truth[a].between(&truth[b]).compose(&rng.pose_noise(0.01)),
-                information: Matrix::<D>::identity() * 100.0,
-            });
+            g.edges.push(Edge::new(
+                a,
+                b,
+                truth[a].between(&truth[b]).compose(&rng.pose_noise(0.01)),
+                Matrix::<D>::identity() * 100.0,
+            ));
         }
         g.poses = truth;
         g

@@ -3,8 +3,8 @@
 //! whichever is more likely at the current poses, chosen before every linearisation.
 
 use super::irls::Reweighting;
-use super::registry::{with_solver, MethodDoc, ParamDoc};
 use super::Params;
+use crate::params::{with_solver, MethodDoc, ParamDoc};
 use crate::Result;
 
 pub(crate) fn doc() -> MethodDoc {
@@ -57,8 +57,8 @@ pub(crate) struct MaxMix {
 impl MaxMix {
     pub fn of(p: &Params) -> Result<MaxMix> {
         Ok(MaxMix {
-            null_weight: super::params::in_range(p, "null_weight", |x| x > 0.0 && x <= 1.0, "(0, 1]")?,
-            null_scale: super::params::in_range(p, "null_scale", |x| x > 0.0 && x < 1.0, "(0, 1)")?,
+            null_weight: crate::params::in_range(p, "null_weight", |x| x > 0.0 && x <= 1.0, "(0, 1]")?,
+            null_scale: crate::params::in_range(p, "null_scale", |x| x > 0.0 && x < 1.0, "(0, 1)")?,
         })
     }
 }
@@ -129,7 +129,7 @@ mod tests {
             let mut cost = 0.0;
             for (k, e) in g.edges.iter().enumerate() {
                 let chi2 = chi2_at(&g, &s.graph.poses, k);
-                if g.is_odometry(e) {
+                if !e.is_loop_closure() {
                     cost += chi2;
                     continue;
                 }

@@ -1,10 +1,12 @@
-//! The optimisation methods, selectable by name with documented parameters. Each takes a graph
-//! and named parameters and returns the optimised poses, the solver's report, a per-edge weight
-//! and, per loop closure, the verdict and its basis (weight, DCS scale or switch value).
+//! The back-ends: how loop closures are treated during the solve and how a verdict is read from
+//! the result. Each takes a graph and its parameters and returns the optimised poses, the
+//! solver's report, a per-edge weight and, per loop closure, the verdict and its basis (weight,
+//! DCS scale or switch value).
 //!
-//! Robust methods act on loop closures only; odometry stays Gaussian (weight 1).
+//! Robust back-ends act on loop closures only; odometry and known inliers stay Gaussian
+//! (weight 1).
 //!
-//! One file per method, each with its registry entry, its parameters and its tests, behind one
+//! One file per back-end, each with its documentation, its parameters and its tests, behind one
 //! trait ([`Backend`]):
 //!
 //! | file | methods |
@@ -18,32 +20,49 @@
 //!
 //! `irls.rs` is the iteratively reweighted solve the M-estimators, DCS and max-mixtures share,
 //! `stretch.rs` the step stretching it and `sc` use where they converge linearly;
-//! `registry.rs`, `params.rs` and `outcome.rs` hold the documentation, the parameter values and
-//! the result. PCM (`crate::pcm`) and CPS / OFCC (`crate::cps`) are pipelines of their own that
-//! end in one of these solves.
+//! `cps_switchable.rs` is CPS's stage B (penalty-scaled switchable constraints over stage A's
+//! clusters). The registry, the pipelines that put a selector ([`crate::select`]) before a
+//! back-end, and the outcome live in [`crate::pipeline`].
 
-mod dcs;
+pub mod cps_switchable;
+pub mod dcs;
 pub mod gnc;
 mod irls;
-mod l2;
-mod maxmix;
+pub mod l2;
+pub mod maxmix;
 pub mod mestimator;
-mod outcome;
-mod params;
-mod registry;
 mod stretch;
-mod switchable;
+pub mod switchable;
 #[cfg(test)]
-mod testutil;
+pub(crate) mod testutil;
 
-pub use outcome::{Basis, Outcome};
-pub use params::{Params, Value};
-pub use registry::{describe, registry, solver_params, MethodDoc, ParamDoc};
+pub use crate::params::{Params, Value};
 
 use crate::geometry::Pose;
-use crate::graph::{AnyGraph, PoseGraph};
+use crate::graph::PoseGraph;
 use crate::solve::{IterationInfo, Options, Problem, Report};
 use crate::{Error, Result};
+
+/// What a loop closure's verdict is read from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Basis {
+    /// The information weight (l2, M-estimators).
+    Weight,
+    /// The DCS residual scale s (weight = s²).
+    Scale,
+    /// The switch value f(s) (weight = f(s)²).
+    Switch,
+}
+
+impl Basis {
+    pub fn name(self) -> &'static str {
+        match self {
+            Basis::Weight => "weight",
+            Basis::Scale => "scale",
+            Basis::Switch => "switch",
+        }
+    }
+}
 
 /// What a back-end's solve of one graph gives.
 pub(crate) struct Solved<P, const D: usize> {
@@ -159,109 +178,6 @@ impl Backend for Named {
     }
 }
 
-/// Indices of the loop closures of `g` (every edge that is not odometry).
-pub(crate) fn loop_closures<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>) -> Vec<usize> {
-    (0..g.edges.len())
-        .filter(|&k| !g.is_odometry(&g.edges[k]))
-        .collect()
-}
-
-/// Runs `method` with `params` (documented defaults for the rest) from the graph's current poses.
-/// `progress` is called after every iteration; returning false stops the solve.
-pub fn run(
-    graph: &AnyGraph,
-    method: &str,
-    params: &[(String, Value)],
-    progress: &mut dyn FnMut(&IterationInfo) -> bool,
-) -> Result<Outcome> {
-    let params = Params::resolve(method, params)?;
-    if params.method.starts_with("pcm") {
-        return crate::pcm::run(graph, params, progress);
-    }
-    if matches!(params.method, "cps" | "ofcc") {
-        return crate::cps::run(graph, params, progress);
-    }
-    let backend = Named::of(&params)?;
-    let opts = params.solver_options()?;
-    let (graph, s) = match graph {
-        AnyGraph::Planar(g) => {
-            let s = backend.solve(g, &opts, progress)?;
-            (
-                AnyGraph::Planar(s.graph),
-                (s.report, s.weights, s.basis, s.accepted),
-            )
-        }
-        AnyGraph::Spatial(g) => {
-            let s = backend.solve(g, &opts, progress)?;
-            (
-                AnyGraph::Spatial(s.graph),
-                (s.report, s.weights, s.basis, s.accepted),
-            )
-        }
-    };
-    let (report, weights, basis, accepted) = s;
-    Ok(Outcome {
-        graph,
-        report,
-        params,
-        weights,
-        basis_kind: backend.basis(),
-        basis,
-        accepted,
-        diagnostics: None,
-    })
-}
-
-/// Plain least squares (`l2`) from the graph's current poses.
-pub fn least_squares(
-    graph: &AnyGraph,
-    opts: &Options,
-    progress: &mut dyn FnMut(&IterationInfo) -> bool,
-) -> Result<Outcome> {
-    let params = vec![
-        ("solver".to_string(), Value::Str(opts.algorithm.name().into())),
-        (
-            "max_iterations".to_string(),
-            Value::Int(opts.max_iterations as i64),
-        ),
-        (
-            "relative_cost_tolerance".to_string(),
-            Value::Float(opts.relative_cost_tolerance),
-        ),
-        ("step_tolerance".to_string(), Value::Float(opts.step_tolerance)),
-        ("initial_lambda".to_string(), Value::Float(opts.initial_lambda)),
-        ("fixed_iterations".to_string(), Value::Bool(opts.fixed_iterations)),
-        (
-            "gn_grace_iterations".to_string(),
-            Value::Int(opts.gn_grace_iterations as i64),
-        ),
-    ];
-    run(graph, "l2", &params, progress)
-}
-
-/// χ² cost of the graph at its current poses (every edge weight 1).
-pub fn cost(graph: &AnyGraph) -> f64 {
-    fn c<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>) -> f64 {
-        Problem::new(&g.ids, g.poses.clone(), &g.edges, &g.fixed).cost()
-    }
-    match graph {
-        AnyGraph::Planar(g) => c(g),
-        AnyGraph::Spatial(g) => c(g),
-    }
-}
-
-/// Per edge, `eᵀΩe` at the graph's current poses (unweighted), in file order.
-pub fn edge_chi2(graph: &AnyGraph) -> Vec<f64> {
-    fn c<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>) -> Vec<f64> {
-        let p = Problem::new(&g.ids, g.poses.clone(), &g.edges, &g.fixed);
-        (0..g.edges.len()).map(|k| p.edge_chi2(k)).collect()
-    }
-    match graph {
-        AnyGraph::Planar(g) => c(g),
-        AnyGraph::Spatial(g) => c(g),
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::testutil::{dist, lcs, run_on, square};
@@ -309,7 +225,7 @@ mod tests {
                 );
                 // odometry stays Gaussian
                 for (k, e) in g.edges.iter().enumerate() {
-                    if g.is_odometry(e) {
+                    if !e.is_loop_closure() {
                         assert_eq!(s.weights[k], 1.0);
                         assert!(s.accepted[k]);
                     }
@@ -354,52 +270,6 @@ mod tests {
             assert_eq!(a.graph.poses, b.graph.poses, "{m}");
             assert_eq!(a.weights, b.weights, "{m}");
             assert_eq!(a.basis, b.basis, "{m}");
-        }
-    }
-
-    #[test]
-    fn run_resolves_parameters_and_reports_them() {
-        let (g, bad) = square::<SE2, 3>(20.0, 4);
-        let any = AnyGraph::Planar(g);
-        let out = run(
-            &any,
-            "dcs",
-            &[("phi".into(), Value::Str("5".into()))],
-            &mut |_| true,
-        )
-        .unwrap();
-        assert_eq!(out.params.values[0], ("phi", Value::Float(5.0)));
-        assert_eq!(out.params.values.len(), 1 + solver_params().len());
-        assert_eq!(out.basis_kind, Basis::Scale);
-        assert!(!out.accepted[bad.unwrap()]);
-        assert!(out.report.final_cost < out.report.initial_cost);
-        let err = |m: &str, p: &[(&str, Value)]| {
-            let given: Vec<(String, Value)> = p.iter().map(|(n, v)| (n.to_string(), v.clone())).collect();
-            run(&any, m, &given, &mut |_| true).unwrap_err().to_string()
-        };
-        assert!(err("nope", &[]).contains("unknown method"));
-        assert!(err("dcs", &[("sigma", Value::Float(1.0))]).contains("its parameters are: phi"));
-        for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
-            assert!(err("dcs", &[("phi", Value::Float(bad))]).contains("> 0"), "{bad}");
-            assert!(
-                err("huber", &[("scale", Value::Float(bad))]).contains("> 0"),
-                "{bad}"
-            );
-            assert!(
-                err("sc", &[("sigma", Value::Float(bad))]).contains("> 0"),
-                "{bad}"
-            );
-        }
-        assert!(err("sc", &[("switch", Value::Str("cubic".into()))]).contains("linear | sigmoid"));
-        assert!(err("sc", &[("max_iterations", Value::Int(-1))]).contains("integer"));
-        assert!(err("sc", &[("fixed_iterations", Value::Str("maybe".into()))]).contains("true or false"));
-        // every documented default parses as its kind
-        for m in registry() {
-            let p = Params::resolve(m.name, &[]).unwrap();
-            if !m.name.starts_with("pcm") && !matches!(m.name, "cps" | "ofcc") {
-                Named::of(&p).unwrap();
-            }
-            p.solver_options().unwrap();
         }
     }
 }

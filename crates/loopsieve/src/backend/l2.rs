@@ -1,9 +1,9 @@
 //! `l2`: plain least squares, every edge Gaussian, every loop closure accepted.
 
-use super::registry::{solver_params, MethodDoc};
 use super::{Backend, Basis, Solved};
 use crate::geometry::Pose;
 use crate::graph::PoseGraph;
+use crate::params::{solver_params, MethodDoc};
 use crate::solve::{optimize, Callback, IterationInfo, Options, Problem};
 use crate::Result;
 

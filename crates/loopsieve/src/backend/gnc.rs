@@ -6,11 +6,11 @@
 //! same units (GTSAM's factor error is r²/2 and its `barcSq` is c²/2; the formulas below are
 //! invariant under that scaling).
 
-use super::params::in_range;
-use super::registry::{with_solver_tolerance, MethodDoc, ParamDoc};
-use super::{loop_closures, Backend, Basis, Params, Solved};
+use super::{Backend, Basis, Params, Solved};
 use crate::geometry::Pose;
 use crate::graph::PoseGraph;
+use crate::params::in_range;
+use crate::params::{with_solver_tolerance, MethodDoc, ParamDoc};
 use crate::solve::{IterationInfo, Observer, Options, Problem, Report, Solver};
 use crate::stats::chi2_quantile;
 use crate::{Error, Result};
@@ -366,7 +366,7 @@ impl Backend for Gnc {
         progress: &mut dyn FnMut(&IterationInfo) -> bool,
     ) -> Result<Solved<P, D>> {
         let cfg = self.config(D)?;
-        let lcs = loop_closures(g);
+        let lcs = g.loop_closures();
         let mut problem = Problem::new(&g.ids, g.poses.clone(), &g.edges, &g.fixed);
         let run = run(&mut problem, &lcs, &cfg, opts, progress)?;
         Ok(Solved::at(g, problem, run.report, &lcs, |_, _, w| w, |w| w > 0.5))
@@ -376,10 +376,10 @@ impl Backend for Gnc {
 #[cfg(test)]
 mod tests {
     use super::super::testutil::{dist, run_on, square};
-    use super::super::{run as run_method, Value};
     use super::*;
     use crate::geometry::{SE2, SE3};
     use crate::graph::AnyGraph;
+    use crate::pipeline::{run as run_method, Value};
 
     #[test]
     fn tls_weights_and_schedule() {
@@ -429,7 +429,7 @@ mod tests {
         // (μc²/(r² + μc²))²; at μ = 1 Geman–McClure's ρ′ with scale c
         assert!((l.weight(10.0, c2, 1.0) - 0.25).abs() < 1e-15);
         assert_eq!(l.weight(0.0, c2, 3.0), 1.0);
-        let k = crate::methods::mestimator::Kernel::GemanMcClure;
+        let k = crate::backend::mestimator::Kernel::GemanMcClure;
         assert!((l.weight(7.0, c2, 1.0) - k.weight(7.0, c2.sqrt())).abs() < 1e-15);
     }
 
@@ -452,7 +452,7 @@ mod tests {
             assert!(!s.accepted[bad], "{what}: false LC accepted ({})", s.weights[bad]);
             assert!(s.report.converged, "{what}: {}", s.report.termination);
             for (k, e) in g.edges.iter().enumerate() {
-                if g.is_odometry(e) {
+                if !e.is_loop_closure() {
                     assert_eq!(s.weights[k], 1.0, "{what}");
                 } else if k != bad {
                     assert!(s.accepted[k], "{what}: true LC {k} rejected ({})", s.weights[k]);
@@ -490,7 +490,7 @@ mod tests {
             let s = run_on(&clean, "gnc", &[("loss", Value::Str(loss.into()))]);
             assert!(s.accepted.iter().all(|&a| a), "{loss}");
         }
-        let p = Params::resolve("gnc", &[]).unwrap();
+        let p = crate::pipeline::params("gnc", &[]).unwrap();
         assert_eq!(p.values[0], ("loss", Value::Str("tls".into())));
         assert_eq!(p.values[1], ("confidence", Value::Float(0.99)));
         assert!((chi2_quantile(0.99, 3.0).unwrap() - 11.3449).abs() < 1e-4);

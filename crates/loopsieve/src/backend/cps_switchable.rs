@@ -5,9 +5,9 @@
 //! survived stage A (rejected ones get no factor), with `σ_i = σ_ip` for pro-odometry clusters and
 //! `σ_against` otherwise, and `σ_c = c_p (D_m − 1)/2` for clusters with `D_m ≥ 2` survivors.
 
-use super::stage_a::{Class, StageA};
 use crate::geometry::Pose;
 use crate::graph::PoseGraph;
+use crate::select::cps::{Class, StageA};
 use crate::solve::{
     optimize, Callback, IterationInfo, Options, Problem, Report, ScalarFactor, SwitchFunction,
 };

@@ -4,8 +4,8 @@
 //! ρ(χ²) = χ² for χ² ≤ Φ, Φ(3χ² − Φ)/(Φ + χ²) beyond (whose derivative is s²).
 
 use super::irls::{finite_weight, Reweighting};
-use super::registry::{with_solver, MethodDoc, ParamDoc};
 use super::{Basis, Params};
+use crate::params::{with_solver, MethodDoc, ParamDoc};
 use crate::Result;
 
 pub(crate) fn doc() -> MethodDoc {

@@ -86,6 +86,10 @@ pub struct StageA {
     /// Gauss–Newton steps and factorisations of all tests.
     pub steps: usize,
     pub factorizations: usize,
+    /// Per edge of the graph: not a loop closure, or survived.
+    pub keep: Vec<bool>,
+    /// The odometry chain's set-up (filled in by the selector).
+    pub chain_seconds: f64,
 }
 
 impl StageA {
@@ -166,7 +170,13 @@ pub(crate) fn run<P: Pose<D>, const D: usize>(
             b_high: c.b_high,
         });
     }
+    let mut keep = vec![true; graph.edges.len()];
+    for lc in &out {
+        keep[lc.edge] = lc.class.is_some();
+    }
     Ok(StageA {
+        keep,
+        chain_seconds: 0.0,
         lcs: out,
         clusters: reports,
         clustering_seconds,

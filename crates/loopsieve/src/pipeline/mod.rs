@@ -1,0 +1,167 @@
+//! The pipelines: a method is an optional selector ([`crate::select`]: pcm, CPS's stage A, the
+//! OFCC walk) → a back-end ([`crate::backend`]) → an optional final least-squares solve of the
+//! accepted graph. The registry ([`registry`]) names every method and how it runs
+//! ([`Pipeline`]); [`run`] resolves the parameters at the boundary and runs it; the [`Outcome`]
+//! carries the poses, the per-edge weights, bases and verdicts, and the selector's
+//! [`Diagnostics`]. This is the only module that knows every method; nothing below imports it.
+//!
+//! | method | selector | back-end | final least squares |
+//! |---|---|---|---|
+//! | `l2`, M-estimators, `dcs`, `maxmix`, `sc`, `gnc` | — | itself | — |
+//! | `pcm`, `pcm+X` | PCM | `l2` / X on odometry + the clique | — |
+//! | `cps` | CPS stage A (clusters, tests) | penalty-scaled switchable constraints | `final_optimization` |
+//! | `ofcc` | the OFCC walk | — | `final_optimization` |
+
+mod cps;
+mod outcome;
+mod pcm;
+mod registry;
+
+pub use crate::params::{solver_params, MethodDoc, ParamDoc, Params, Value};
+pub use cps::{LcDiagnostics, TestDiagnostics};
+pub use outcome::{Diagnostics, Outcome};
+pub use registry::{describe, registry, Pipeline};
+
+use crate::backend::{Backend, Named};
+use crate::geometry::Pose;
+use crate::graph::{AnyGraph, PoseGraph};
+use crate::on_graph;
+use crate::solve::{IterationInfo, Options, Problem};
+use crate::Result;
+
+/// `given` checked against the registry entry of `method`, the documented defaults filled in.
+pub fn params(method: &str, given: &[(String, Value)]) -> Result<Params> {
+    Params::resolve(&describe(method)?, given)
+}
+
+/// Runs `method` with `params` (documented defaults for the rest) from the graph's current poses.
+/// `progress` is called after every iteration; returning false stops the solve.
+pub fn run(
+    graph: &AnyGraph,
+    method: &str,
+    params: &[(String, Value)],
+    progress: &mut dyn FnMut(&IterationInfo) -> bool,
+) -> Result<Outcome> {
+    let (doc, pipeline) = registry::entry(method)?;
+    let params = Params::resolve(&doc, params)?;
+    match pipeline {
+        Pipeline::Backend => {}
+        Pipeline::Pcm { backend } => return pcm::run(graph, backend, params, progress),
+        Pipeline::Cps => return cps::run_cps(graph, params, progress),
+        Pipeline::Ofcc => return cps::run_ofcc(graph, params, progress),
+    }
+    let backend = Named::of(&params)?;
+    let opts = params.solver_options()?;
+    let (graph, (report, weights, basis, accepted)) = on_graph!(graph, g => {
+        let s = backend.solve(g, &opts, progress)?;
+        (AnyGraph::from(s.graph), (s.report, s.weights, s.basis, s.accepted))
+    });
+    Ok(Outcome {
+        graph,
+        report,
+        params,
+        weights,
+        basis_kind: backend.basis(),
+        basis,
+        accepted,
+        diagnostics: None,
+    })
+}
+
+/// Plain least squares (`l2`) from the graph's current poses.
+pub fn least_squares(
+    graph: &AnyGraph,
+    opts: &Options,
+    progress: &mut dyn FnMut(&IterationInfo) -> bool,
+) -> Result<Outcome> {
+    let params = vec![
+        ("solver".to_string(), Value::Str(opts.algorithm.name().into())),
+        (
+            "max_iterations".to_string(),
+            Value::Int(opts.max_iterations as i64),
+        ),
+        (
+            "relative_cost_tolerance".to_string(),
+            Value::Float(opts.relative_cost_tolerance),
+        ),
+        ("step_tolerance".to_string(), Value::Float(opts.step_tolerance)),
+        ("initial_lambda".to_string(), Value::Float(opts.initial_lambda)),
+        ("fixed_iterations".to_string(), Value::Bool(opts.fixed_iterations)),
+        (
+            "gn_grace_iterations".to_string(),
+            Value::Int(opts.gn_grace_iterations as i64),
+        ),
+    ];
+    run(graph, "l2", &params, progress)
+}
+
+/// χ² cost of the graph at its current poses (every edge weight 1).
+pub fn cost(graph: &AnyGraph) -> f64 {
+    fn c<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>) -> f64 {
+        Problem::new(&g.ids, g.poses.clone(), &g.edges, &g.fixed).cost()
+    }
+    on_graph!(graph, g => c(g))
+}
+
+/// Per edge, `eᵀΩe` at the graph's current poses (unweighted), in file order.
+pub fn edge_chi2(graph: &AnyGraph) -> Vec<f64> {
+    fn c<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>) -> Vec<f64> {
+        let p = Problem::new(&g.ids, g.poses.clone(), &g.edges, &g.fixed);
+        (0..g.edges.len()).map(|k| p.edge_chi2(k)).collect()
+    }
+    on_graph!(graph, g => c(g))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::backend::testutil::square;
+    use crate::backend::Basis;
+    use crate::geometry::SE2;
+
+    #[test]
+    fn run_resolves_parameters_and_reports_them() {
+        let (g, bad) = square::<SE2, 3>(20.0, 4);
+        let any = AnyGraph::Planar(g);
+        let out = run(
+            &any,
+            "dcs",
+            &[("phi".into(), Value::Str("5".into()))],
+            &mut |_| true,
+        )
+        .unwrap();
+        assert_eq!(out.params.values[0], ("phi", Value::Float(5.0)));
+        assert_eq!(out.params.values.len(), 1 + solver_params().len());
+        assert_eq!(out.basis_kind, Basis::Scale);
+        assert!(!out.accepted[bad.unwrap()]);
+        assert!(out.report.final_cost < out.report.initial_cost);
+        let err = |m: &str, p: &[(&str, Value)]| {
+            let given: Vec<(String, Value)> = p.iter().map(|(n, v)| (n.to_string(), v.clone())).collect();
+            run(&any, m, &given, &mut |_| true).unwrap_err().to_string()
+        };
+        assert!(err("nope", &[]).contains("unknown method"));
+        assert!(err("dcs", &[("sigma", Value::Float(1.0))]).contains("its parameters are: phi"));
+        for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+            assert!(err("dcs", &[("phi", Value::Float(bad))]).contains("> 0"), "{bad}");
+            assert!(
+                err("huber", &[("scale", Value::Float(bad))]).contains("> 0"),
+                "{bad}"
+            );
+            assert!(
+                err("sc", &[("sigma", Value::Float(bad))]).contains("> 0"),
+                "{bad}"
+            );
+        }
+        assert!(err("sc", &[("switch", Value::Str("cubic".into()))]).contains("linear | sigmoid"));
+        assert!(err("sc", &[("max_iterations", Value::Int(-1))]).contains("integer"));
+        assert!(err("sc", &[("fixed_iterations", Value::Str("maybe".into()))]).contains("true or false"));
+        // every documented default parses as its kind
+        for m in registry() {
+            let p = params(m.name, &[]).unwrap();
+            if registry::entry(m.name).unwrap().1 == Pipeline::Backend {
+                Named::of(&p).unwrap();
+            }
+            p.solver_options().unwrap();
+        }
+    }
+}

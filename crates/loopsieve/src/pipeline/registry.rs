@@ -1,0 +1,61 @@
+//! The registry: every method by name, in the order `loopsieve methods` lists them, with its
+//! documentation and the [`Pipeline`] it runs as.
+
+use crate::backend;
+use crate::params::MethodDoc;
+use crate::{Error, Result};
+
+/// How a registered method runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Pipeline {
+    /// A back-end alone, from the graph's poses.
+    Backend,
+    /// PCM's selection, then `backend` on odometry + the kept loop closures.
+    Pcm { backend: &'static str },
+    /// CPS: stage A's selection, stage B's penalty-scaled switchable constraints, then (option
+    /// `final_optimization`) least squares on the accepted graph.
+    Cps,
+    /// OFCC: the walk's selection, then (option `final_optimization`) least squares.
+    Ofcc,
+}
+
+/// Every method with its pipeline, in listing order. A new back-end is one line here; a
+/// pipeline built on the back-ends registered so far (pcm+X) follows from them.
+fn entries() -> Vec<(MethodDoc, Pipeline)> {
+    let mut docs = vec![backend::l2::doc()];
+    docs.extend(backend::mestimator::docs());
+    docs.push(backend::maxmix::doc());
+    docs.push(backend::gnc::doc());
+    docs.push(backend::dcs::doc());
+    docs.push(backend::switchable::doc());
+    let pcm = super::pcm::method_docs(&docs);
+    let mut out: Vec<(MethodDoc, Pipeline)> = docs.into_iter().map(|d| (d, Pipeline::Backend)).collect();
+    for d in pcm {
+        let backend = d.name.strip_prefix("pcm+").unwrap_or("l2");
+        out.push((d, Pipeline::Pcm { backend }));
+    }
+    let [cps, ofcc] = super::cps::method_docs();
+    out.push((cps, Pipeline::Cps));
+    out.push((ofcc, Pipeline::Ofcc));
+    out
+}
+
+/// Every registered method's documentation, in the order `loopsieve methods` lists them.
+pub fn registry() -> Vec<MethodDoc> {
+    entries().into_iter().map(|(d, _)| d).collect()
+}
+
+/// The registry entry of `name` and its pipeline.
+pub(crate) fn entry(name: &str) -> Result<(MethodDoc, Pipeline)> {
+    let all = entries();
+    let names: Vec<&str> = all.iter().map(|(m, _)| m.name).collect();
+    let names = names.join(", ");
+    all.into_iter()
+        .find(|(m, _)| m.name == name)
+        .ok_or_else(|| Error::Parameter(format!("unknown method {name:?}; available: {names}")))
+}
+
+/// The registry entry of `name`.
+pub fn describe(name: &str) -> Result<MethodDoc> {
+    entry(name).map(|(d, _)| d)
+}

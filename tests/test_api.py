@@ -289,6 +289,7 @@ def test_result_to_dict(csail, csail_result):
         "edges": 1172,
         "odometry": 1044,
         "loop_closures": 128,
+        "known_inliers": 0,
         "accepted_loop_closures": 128,
     }
     t = d["timings_s"]

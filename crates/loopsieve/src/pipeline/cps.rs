@@ -448,21 +448,8 @@ pub(super) fn run_cps(
     params: Params,
     progress: &mut dyn FnMut(&IterationInfo) -> bool,
 ) -> Result<Outcome> {
-    let (graph, t) = on_graph!(graph, g => {
-        let t = cps_typed(g, &params, progress)?;
-        (AnyGraph::from(t.graph), (t.report, t.weights, t.basis, t.accepted, t.diagnostics))
-    });
-    let (report, weights, basis, accepted, diagnostics) = t;
-    Ok(Outcome {
-        graph,
-        report,
-        params,
-        weights,
-        basis_kind: Basis::Switch,
-        basis,
-        accepted,
-        diagnostics: Some(Diagnostics::Cps(diagnostics)),
-    })
+    let (graph, t) = on_graph!(graph, g => cps_typed(g, &params, progress)?.split());
+    Ok(t.outcome(graph, params, Basis::Switch, Diagnostics::Cps))
 }
 
 /// Runs `ofcc` with resolved parameters.
@@ -471,21 +458,54 @@ pub(super) fn run_ofcc(
     params: Params,
     progress: &mut dyn FnMut(&IterationInfo) -> bool,
 ) -> Result<Outcome> {
-    let (graph, t) = on_graph!(graph, g => {
-        let t = ofcc_typed(g, &params, progress)?;
-        (AnyGraph::from(t.graph), (t.report, t.weights, t.basis, t.accepted, t.diagnostics))
-    });
-    let (report, weights, basis, accepted, diagnostics) = t;
-    Ok(Outcome {
-        graph,
-        report,
-        params,
-        weights,
-        basis_kind: Basis::Weight,
-        basis,
-        accepted,
-        diagnostics: Some(Diagnostics::Ofcc(diagnostics)),
-    })
+    let (graph, t) = on_graph!(graph, g => ofcc_typed(g, &params, progress)?.split());
+    Ok(t.outcome(graph, params, Basis::Weight, Diagnostics::Ofcc))
+}
+
+/// A typed run's results without its graph.
+struct Parts {
+    report: Report,
+    weights: Vec<f64>,
+    basis: Vec<f64>,
+    accepted: Vec<bool>,
+    diagnostics: TestDiagnostics,
+}
+
+impl Parts {
+    fn outcome(
+        self,
+        graph: AnyGraph,
+        params: Params,
+        basis_kind: Basis,
+        wrap: fn(TestDiagnostics) -> Diagnostics,
+    ) -> Outcome {
+        Outcome {
+            graph,
+            report: self.report,
+            params,
+            weights: self.weights,
+            basis_kind,
+            basis: self.basis,
+            accepted: self.accepted,
+            diagnostics: Some(wrap(self.diagnostics)),
+        }
+    }
+}
+
+impl<P: Pose<D>, const D: usize> Typed<P, D>
+where
+    AnyGraph: From<PoseGraph<P, D>>,
+{
+    fn split(self) -> (AnyGraph, Parts) {
+        let parts = Parts {
+            report: self.report,
+            weights: self.weights,
+            basis: self.basis,
+            accepted: self.accepted,
+            diagnostics: self.diagnostics,
+        };
+        (AnyGraph::from(self.graph), parts)
+    }
 }
 
 #[cfg(test)]

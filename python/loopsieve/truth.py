@@ -13,7 +13,6 @@ The cache folder is ``$LOOPSIEVE_CACHE`` if set, else ``~/.cache/loopsieve``.
 from __future__ import annotations
 
 import json
-import math
 import os
 import pathlib
 import tempfile
@@ -24,6 +23,7 @@ import numpy as np
 
 from . import _core, datasets
 from ._files import write_text
+from ._poses import quat_yaw, yaw_quat
 from .graph import PathLike, PoseGraph, read
 
 __all__ = [
@@ -76,7 +76,7 @@ class Truth:
         for i, p in zip(self.ids.tolist(), self.poses):
             if self.dim == 2:
                 xyz = (p[0], p[1], 0.0)
-                q = (0.0, 0.0, math.sin(p[2] / 2), math.cos(p[2] / 2))
+                q = yaw_quat(p[2])
             else:
                 xyz, q = p[:3], p[3:]
             lines.append(" ".join(repr(float(v)) for v in (i, *xyz, *q)))
@@ -172,8 +172,7 @@ def load_trajectory(path: PathLike, *, dim: Optional[int] = None) -> Truth:
         q[q[:, 3] < 0] *= -1
         poses = np.concatenate([a[:, 1:4], q], axis=1)
         if dim == 2:
-            x, y, z, w = q.T
-            yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+            yaw = quat_yaw(*q.T)
             poses = np.stack([a[:, 1], a[:, 2], yaw], axis=1)
         order = np.argsort(ids, kind="stable")
         return Truth(poses[order], ids[order], "file", str(path), meta={"file": str(path)})

@@ -269,16 +269,16 @@ def test_no_forbidden_pair_with_random_direction(graphs):
 
 def test_random_direction_inverts_the_measurement():
     """A reversed outlier is the same constraint read from its other end (2D and 3D)."""
-    from loopsieve.inject import _invert
+    from loopsieve._poses import invert
     from loopsieve.metrics import split_poses
 
     z2 = np.array([1.0, 2.0, 0.7])
-    back = _invert(_invert(z2))
+    back = invert(invert(z2))
     np.testing.assert_allclose(back, z2, atol=1e-12)
     q = np.array([0.1, -0.2, 0.3, 0.9])
     z3 = np.concatenate([[1.0, -2.0, 0.5], q / np.linalg.norm(q)])
     r, t = split_poses(z3[None])
-    ri, ti = split_poses(_invert(z3)[None])
+    ri, ti = split_poses(invert(z3)[None])
     np.testing.assert_allclose(ri[0] @ r[0], np.eye(3), atol=1e-12)
     np.testing.assert_allclose(ri[0] @ t[0] + ti[0], 0, atol=1e-12)
 

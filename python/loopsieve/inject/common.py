@@ -1,0 +1,220 @@
+"""The pieces every injection scheme shares: cleaning, the outlier count, the random draws, the
+information matrix, the free pose pairs and the bookkeeping of placed outliers (:class:`_Placement`)."""
+
+from __future__ import annotations
+
+import math
+import pathlib
+from typing import Any, Optional, Union
+
+import numpy as np
+
+from .. import _core, datasets
+from .._poses import invert, quat_from_rpy, wrap
+from ..graph import PoseGraph
+
+__all__ = ["clean", "outlier_count", "parse_outliers"]
+
+
+def _pair_key(a: int, b: int) -> tuple[int, int]:
+    return (a, b) if a <= b else (b, a)
+
+
+def clean(graph: PoseGraph, *, directed: bool = False) -> tuple[PoseGraph, int]:
+    """Removes edges that repeat a pose pair, keeping the first; returns ``(graph, n_removed)``.
+
+    A pair is unordered by default — ``i → j`` and a later ``j → i`` are two measurements of the same
+    pair and the later one is removed (the bundled graphs have no reversed repeats, so this only matters
+    for other files); ``directed=True`` treats only identical ``(from, to)`` as repeats. Edge order,
+    poses, ids and ``FIX`` vertices are kept.
+    """
+    f, t = graph.edge_from, graph.edge_to
+    seen: set[tuple[int, int]] = set()
+    keep = np.ones(len(f), dtype=bool)
+    for k, (a, b) in enumerate(zip(f.tolist(), t.tolist())):
+        key = (a, b) if directed else _pair_key(a, b)
+        if key in seen:
+            keep[k] = False
+        else:
+            seen.add(key)
+    removed = int((~keep).sum())
+    out = PoseGraph.from_arrays(
+        graph.poses,
+        f[keep],
+        t[keep],
+        graph.measurements[keep],
+        graph.information[keep],
+        ids=graph.ids,
+        fixed=graph.fixed,
+    )
+    out.source = graph.source
+    out.initialized = graph.initialized
+    return out, removed
+
+
+def parse_outliers(outliers: Union[str, float, int]) -> float:
+    """The outlier share as a percentage x in (0, 100): ``"30%"``, ``"30"`` and ``30`` are 30 %;
+    a number below 1 (``0.3``, ``"0.3"``) is a fraction (30 %)."""
+    text = str(outliers).strip()
+    try:
+        if text.endswith("%"):
+            x = float(text[:-1])
+        else:
+            x = float(text)
+            if 0 < x < 1:
+                x *= 100.0
+    except ValueError:
+        raise _core.ParameterError(
+            f"outliers must be a percentage like '30%' or a fraction, got {outliers!r}"
+        ) from None
+    if not (math.isfinite(x) and 0 < x < 100):
+        raise _core.ParameterError(f"the outlier percentage must be in (0, 100), got {outliers!r}")
+    return x
+
+
+def outlier_count(n_in: int, percent: float) -> int:
+    """``n_out = round(n_in · x / (100 − x))`` (halves rounded up), so that n_out / (n_in + n_out) ≈ x %."""
+    return math.floor(n_in * percent / (100.0 - percent) + 0.5)
+
+
+def _input_info(graph: PoseGraph) -> dict:
+    entry = datasets.bundled(graph.source) if graph.source else None
+    file_sha = None
+    if graph.source and pathlib.Path(graph.source).is_file():
+        file_sha = datasets.sha256(graph.source)
+    return {
+        "name": entry.name if entry else None,
+        "path": str(pathlib.Path(graph.source).resolve()) if graph.source else None,
+        "sha256": graph.sha256(),
+        "file_sha256": file_sha,
+    }
+
+
+class _Draws:
+    """All random draws, in the documented order, from one PCG64 generator."""
+
+    def __init__(self, seed: int, n_poses: int, dim: int, sigma_xy: float, sigma_theta: float) -> None:
+        self.rng = np.random.default_rng(seed)
+        self.n = n_poses
+        self.dim = dim
+        self.sigma_xy = sigma_xy
+        self.sigma_theta = sigma_theta
+
+    def integer(self, lo: int, hi: int) -> int:
+        """Uniform integer in [lo, hi] (both included)."""
+        return int(self.rng.integers(lo, hi, endpoint=True))
+
+    def measurement(self) -> np.ndarray:
+        if self.dim == 2:
+            u = self.rng.normal(size=3)
+            return np.array([self.sigma_xy * u[0], self.sigma_xy * u[1], wrap(self.sigma_theta * u[2])])
+        u = self.rng.normal(size=6)
+        t = self.sigma_xy * u[:3]
+        q = quat_from_rpy(self.sigma_theta * u[3], self.sigma_theta * u[4], self.sigma_theta * u[5])
+        return np.concatenate([t, q])
+
+    def reverse(self) -> bool:
+        return bool(self.rng.random() < 0.5)
+
+    def random_pair(self) -> tuple[int, int]:
+        """Two uniform positions in [1, N−1], ordered, an adjacent or equal pair bumped to j = i + 2
+        (returns j = N when the bump leaves the graph: the caller redraws)."""
+        a = self.integer(1, self.n - 1)
+        b = self.integer(1, self.n - 1)
+        i, j = (a, b) if a <= b else (b, a)
+        if j - i < 2:
+            j = i + 2
+        return i, j
+
+
+def _information_for(graph: PoseGraph, information: Any, lc: np.ndarray) -> tuple[np.ndarray, Any]:
+    d = 3 if graph.dim == 2 else 6
+    if isinstance(information, str):
+        mode = information.lower()
+        if mode not in ("mean", "first"):
+            raise _core.ParameterError(
+                f"information must be 'mean', 'first' or a {d}×{d} matrix, got {information!r}"
+            )
+        if not lc.any():
+            raise _core.ParameterError(
+                f"the graph has no loop closures, so information={mode!r} is undefined; pass a {d}×{d} matrix"
+            )
+        infos = graph.information[lc]
+        if mode == "first" or np.all(infos == infos[0]):
+            return infos[0].copy(), mode
+        # element-wise mean with correctly rounded sums (math.fsum), symmetric by construction
+        flat = infos.reshape(len(infos), -1)
+        m = np.array([math.fsum(flat[:, k]) for k in range(flat.shape[1])]).reshape(d, d) / len(infos)
+        return 0.5 * (m + m.T), mode
+    m = np.asarray(information, dtype=np.float64)
+    n_upper = d * (d + 1) // 2
+    if m.shape == (n_upper,):  # upper triangle row by row (g2o order)
+        full = np.zeros((d, d))
+        full[np.triu_indices(d)] = m
+        m = full + np.triu(full, 1).T
+    if m.shape != (d, d):
+        raise _core.ParameterError(
+            f"information matrix must be {d}×{d} (or its {n_upper} upper-triangle values), "
+            f"got shape {m.shape}"
+        )
+    if not np.all(np.isfinite(m)) or not np.allclose(m, m.T):
+        raise _core.ParameterError("information matrix must be finite and symmetric")
+    if np.linalg.eigvalsh(m).min() <= 0:
+        raise _core.ParameterError("information matrix must be positive definite")
+    return m, m.tolist()
+
+
+def _free_pairs(n: int, used: set, max_gap: Optional[int] = None) -> int:
+    """Valid pairs (1 ≤ i, i + 2 ≤ j ≤ N − 1, j − i ≤ max_gap) not in ``used``."""
+    m = n - 1
+    top = m - 1 if max_gap is None else min(max_gap, m - 1)
+    total = sum(m - d for d in range(2, top + 1)) if top >= 2 else 0
+    taken = sum(
+        1 for i, j in used if i >= 1 and j <= m and j - i >= 2 and (max_gap is None or j - i <= max_gap)
+    )
+    return total - taken
+
+
+class _Placement:
+    """The outliers placed so far and what every scheme needs to place more: the draws, the used pose
+    pairs (positions, ordered), the graph size, the requested count, the options and the draw budget."""
+
+    def __init__(
+        self, draws: _Draws, used: set, n_poses: int, n_req: int, scheme: str, options: dict
+    ) -> None:
+        self.draws = draws
+        self.used = used
+        self.n_poses = n_poses
+        self.n_req = n_req
+        self.scheme = scheme
+        self.options = options
+        self.budget = 1000 + 200 * n_req
+        #: (i, j, measurement, incident), positions
+        self.new: list[tuple[int, int, np.ndarray, int]] = []
+
+    def spend(self) -> None:
+        self.budget -= 1
+        if self.budget < 0:
+            raise _core.ParameterError(
+                f"could not place {self.n_req} outliers: free pose pairs are too scarce for scheme "
+                f"{self.scheme!r}; ask for fewer"
+            )
+
+    def reverse(self) -> bool:
+        """An incident's direction: a draw with ``random_direction``, else no draw and ``False``."""
+        return self.draws.reverse() if self.options["random_direction"] else False
+
+    def add_incident(self, edges: list[tuple[int, int, np.ndarray]], incident: int, reverse: bool) -> None:
+        for i, j, z in edges:
+            self.used.add((i, j))
+            if reverse:
+                self.new.append((j, i, invert(z), incident))
+            else:
+                self.new.append((i, j, z, incident))
+
+    def random_outlier(self) -> tuple[int, int]:
+        while True:
+            self.spend()
+            i, j = self.draws.random_pair()
+            if j <= self.n_poses - 1 and (i, j) not in self.used:
+                return i, j

@@ -90,7 +90,7 @@ def test_datasets_json(run):
 
 def test_methods_lists_l2_with_parameters_and_defaults(run, monkeypatch):
     # an 80-column terminal: the parameter names are what users type in --param, they must be legible
-    monkeypatch.setattr(cli, "console", Console(width=80))
+    monkeypatch.setattr(cli.graph, "console", Console(width=80))
     out = ok(run("methods")).stdout
     assert re.search(r"\bl2\b", out)
     lines = out.splitlines()
@@ -379,7 +379,7 @@ def test_optimize_bad_method_param_fails_cleanly(run):
 
 
 def test_methods_lists_robust_methods_with_defaults(run, monkeypatch):
-    monkeypatch.setattr(cli, "console", Console(width=100))
+    monkeypatch.setattr(cli.graph, "console", Console(width=100))
     out = ok(run("methods")).stdout
     for name, param, default in (
         ("huber", "scale", "1.345"),

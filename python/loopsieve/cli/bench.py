@@ -16,8 +16,8 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 
-from . import _core
-from .cli import _fail, _guard_output, _read, app, console, err
+from .. import _core
+from ._common import _fail, _guard_output, _read, app, console, err
 
 
 @app.command("bench")
@@ -44,8 +44,8 @@ def bench_command(
 ) -> None:
     """Run a sweep (datasets × schemes × outlier percentages × seeds × methods) into a results store;
     finished runs are skipped, so an interrupted sweep resumes where it stopped."""
-    from .bench import experiment as ex
-    from .bench.runner import sweep
+    from ..bench import experiment as ex
+    from ..bench.runner import sweep
 
     try:
         if experiment is not None and preset is not None:
@@ -110,7 +110,7 @@ def report_command(
     force: bool = typer.Option(False, "--force", help="write into an existing, non-empty directory"),
 ) -> None:
     """The paper's figures and tables from a results store, and a self-contained index.html."""
-    from .report import report
+    from ..report import report
 
     if not db.exists():
         _fail(f"results store {db} not found")
@@ -131,9 +131,9 @@ def plot_command(
     force: bool = typer.Option(False, "--force"),
 ) -> None:
     """One run's trajectory with accepted loop closures, rejected inliers and accepted outliers."""
-    from .inject import Labels
-    from .optimize import optimize, parse_param
-    from .report import plot_run
+    from ..inject import Labels
+    from ..optimize import optimize, parse_param
+    from ..report import plot_run
 
     _guard_output(out, force, (graph,))
     if out.suffix.lower() not in (".png", ".svg"):

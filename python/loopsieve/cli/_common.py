@@ -1,0 +1,131 @@
+"""What every command module of the ``loopsieve`` command line shares: the typer :data:`app` they
+register on, the consoles, error and warning output, output guards, graph and labels reading, and the
+evaluation printout (used by ``optimize --labels`` and ``evaluate``)."""
+
+from __future__ import annotations
+
+import pathlib
+
+import typer
+from rich.console import Console
+from rich.markup import escape
+
+from .. import _core, datasets
+from ..graph import read
+from ..inject import Labels, LabelsError
+from ..metrics import evaluate
+
+__all__ = ["REPAIR_HELP", "app", "console", "err"]
+
+app = typer.Typer(
+    help="Robust pose-graph optimization: optimise SLAM pose graphs and judge their loop closures.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+console = Console()
+err = Console(stderr=True)
+REPAIR_HELP = (
+    "replace information matrices that are not positive definite by their diagonals (with a warning) "
+    "instead of failing; bundled graphs that need it (cubicle) get it automatically"
+)
+
+
+def _fail(message: str, code: int = 2) -> None:
+    err.print(f"[bold red]error:[/] {escape(message)}", highlight=False)
+    raise typer.Exit(code)
+
+
+def _warn(message: str) -> None:
+    err.print(f"[yellow]warning:[/] {escape(message)}", highlight=False)
+
+
+def _guard_output(path: pathlib.Path, force: bool, inputs: tuple[str, ...] = ()) -> None:
+    """Refuses to overwrite an existing file unless --force; never overwrites an input (a path or a
+    bundled dataset's file)."""
+    resolved = path.resolve()
+    for i in inputs:
+        try:
+            source = datasets.resolve(i).resolve()
+        except (FileNotFoundError, KeyError):
+            source = pathlib.Path(i).resolve()
+        if source == resolved:
+            _fail(f"{path} is the input file ({i}); choose another output")
+    if path.exists() and not force:
+        _fail(f"{path} exists; pass --force to overwrite it")
+
+
+def _read(source: str, skip_unknown: bool, repair_information: bool = False):
+    try:
+        g = read(source, skip_unknown=skip_unknown, repair_information=repair_information or None)
+    except (FileNotFoundError, KeyError, _core.LoopsieveError) as e:
+        _fail(str(e).strip("'\""))
+    for w in g.warnings:
+        _warn(w)
+    return g
+
+
+def _read_labels(path: pathlib.Path) -> Labels:
+    try:
+        return Labels.read(path)
+    except FileNotFoundError:
+        _fail(f"labels file {path} not found")
+    except LabelsError as e:
+        _fail(str(e))
+    raise AssertionError  # pragma: no cover
+
+
+def _evaluate(result, truth_arg, labels, verdicts, gps_tolerance, truth_from_labels=True) -> dict:
+    try:
+        return evaluate(
+            result,
+            truth_arg,
+            labels,
+            verdicts,
+            gps_tolerance=gps_tolerance,
+            truth_from_labels=truth_from_labels,
+        )
+    except (FileNotFoundError, KeyError, ValueError, _core.LoopsieveError) as e:
+        _fail(str(e).strip("'\""))
+    raise AssertionError  # pragma: no cover
+
+
+def _fmt(v) -> str:
+    return f"{v:.6g}" if isinstance(v, float) else str(v)
+
+
+def _print_evaluation(ev: dict) -> None:
+    tr, acc = ev.get("trajectory"), ev.get("acceptance")
+    if tr is not None:
+        t = ev["truth"]
+        console.print(
+            f"trajectory vs {escape(t['kind'])} truth ({escape(t['description'])}), "
+            f"{tr['poses']}/{tr['poses_total']} poses:",
+            highlight=False,
+        )
+        console.print(
+            f"  ATE (paper) {tr['ate']:.6g} m  (rmse {tr['ate_rmse']:.6g} m, rotation rmse "
+            f"{tr['ate_rotation_rmse_deg']:.4g}°)",
+            highlight=False,
+        )
+        console.print(
+            f"  APE (Umeyama) rmse {tr['ape_rmse']:.6g} m, mean {tr['ape_mean']:.6g} m; "
+            f"RPE rmse {tr['rpe_translation_rmse']:.6g} m, {tr['rpe_rotation_rmse_deg']:.4g}°",
+            highlight=False,
+        )
+    if acc is not None and "n_out" in acc:
+        console.print(
+            f"loop closures: {acc['n_in']} inliers, {acc['n_out']} outliers; "
+            f"accepted outliers {acc['accepted_outliers']:.4g} "
+            f"({acc['accepted_outliers_count']}/{acc['n_out']}), "
+            f"rejected inliers {acc['rejected_inliers']:.4g} ({acc['rejected_inliers_count']}/{acc['n_in']})",
+            highlight=False,
+        )
+        console.print(
+            f"  precision {acc['precision']:.4g}, recall {acc['recall']:.4g}, F1 {acc['f1']:.4g}",
+            highlight=False,
+        )
+    elif acc is not None:
+        console.print(
+            f"loop closures accepted: {acc['accepted']}/{acc['loop_closures']} (no labels)", highlight=False
+        )

@@ -1,0 +1,86 @@
+"""``loopsieve info``, ``convert``, ``datasets`` and ``methods``: graphs, files and what is available."""
+
+from __future__ import annotations
+
+import json
+import pathlib
+
+import typer
+from rich.markup import escape
+from rich.table import Table
+
+from .. import datasets
+from ..optimize import methods
+from ._common import REPAIR_HELP, _guard_output, _read, app, console
+
+
+@app.command()
+def info(
+    source: str = typer.Argument(..., help="a g2o/TORO file or a bundled dataset name"),
+    skip_unknown: bool = typer.Option(False, help="skip lines with unknown tags (with a warning)"),
+    repair_information: bool = typer.Option(False, help=REPAIR_HELP),
+    as_json: bool = typer.Option(False, "--json", help="print the summary as JSON"),
+) -> None:
+    """Describe a pose graph: dimension, poses, odometry, loop closures, cost at its initial guess."""
+    g = _read(source, skip_unknown, repair_information)
+    s = g.summary()
+    if as_json:
+        print(json.dumps(s, indent=2))
+        return
+    t = Table(title=escape(str(g.source)), show_header=False)
+    for k, v in s.items():
+        if k != "source":
+            t.add_row(k.replace("_", " "), f"{v:.6g}" if isinstance(v, float) else str(v))
+    console.print(t)
+
+
+@app.command("convert")
+def convert_cmd(
+    source: str = typer.Argument(..., help="a g2o/TORO file or a bundled dataset name"),
+    output: pathlib.Path = typer.Argument(
+        ..., help="output: .g2o, .graph (TORO) or .tum/.txt (TUM trajectory)"
+    ),
+    force: bool = typer.Option(False, "--force", help="overwrite an existing output"),
+) -> None:
+    """Convert between g2o, TORO and TUM (trajectory only)."""
+    _guard_output(output, force, (source,))
+    g = _read(source, False)
+    if output.suffix.lower() in (".tum", ".txt"):
+        g.to_tum(output, overwrite=True)
+    else:
+        g.write(output, overwrite=True)
+    console.print(f"wrote {output}", highlight=False, markup=False)
+
+
+@app.command("datasets")
+def datasets_cmd(as_json: bool = typer.Option(False, "--json", help="print the manifest as JSON")) -> None:
+    """List the bundled datasets."""
+    entries = datasets.manifest()
+    if as_json:
+        print(json.dumps([{"name": d.name, "file": d.file, "path": str(d.path)} for d in entries], indent=2))
+        return
+    t = Table(title=f"bundled datasets ({datasets.data_dir()})")
+    for col in ("name", "dim", "poses", "edges", "loop closures", "file"):
+        t.add_column(col, justify="right" if col in ("dim", "poses", "edges", "loop closures") else "left")
+    for d in entries:
+        t.add_row(d.name, str(d.dimension), str(d.poses), str(d.edges), str(d.loop_closures), d.file)
+    console.print(t)
+
+
+@app.command("methods")
+def methods_cmd(as_json: bool = typer.Option(False, "--json", help="print as JSON")) -> None:
+    """List the methods with their parameters, units, defaults and references."""
+    ms = methods()
+    if as_json:
+        print(json.dumps(ms, indent=2))
+        return
+    for m in ms:
+        caption = f"verdict: {m['verdict']}. {m['reference']}"
+        t = Table(title=f"{m['name']}: {m['summary']}", caption=caption, title_justify="left")
+        t.add_column("parameter", no_wrap=True)
+        t.add_column("unit")
+        t.add_column("default", no_wrap=True)
+        t.add_column("meaning")
+        for p in m["params"]:
+            t.add_row(p["name"], p["unit"], p["default"], p["help"])
+        console.print(t)

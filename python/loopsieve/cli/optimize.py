@@ -1,0 +1,188 @@
+"""``loopsieve optimize``: one optimisation, with its report, trajectory, clusters and evaluation."""
+
+from __future__ import annotations
+
+import json
+import pathlib
+import sys
+from typing import Optional
+
+import numpy as np
+import typer
+from rich.markup import escape
+from rich.progress import BarColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+
+from .. import _core
+from ..graph import format_for
+from ..inject import LabelsError
+from ..optimize import optimize, parse_param
+from ..truth import truth
+from ._common import (
+    REPAIR_HELP,
+    _evaluate,
+    _fail,
+    _guard_output,
+    _print_evaluation,
+    _read,
+    _read_labels,
+    _warn,
+    app,
+    console,
+    err,
+)
+
+
+@app.command("optimize")
+def optimize_cmd(
+    source: str = typer.Argument(..., help="a g2o/TORO file or a bundled dataset name"),
+    output: Optional[pathlib.Path] = typer.Option(
+        None, "-o", "--output", help="write the optimised graph here (g2o; TORO for .graph)"
+    ),
+    method: str = typer.Option("l2", "--method", "-m", help="method name (see `loopsieve methods`)"),
+    param: list[str] = typer.Option([], "--param", "-p", help="method parameter name=value (repeatable)"),
+    solver: Optional[str] = typer.Option(
+        None, help="auto (default: Gauss–Newton, then Levenberg–Marquardt if needed), lm or gn"
+    ),
+    max_iterations: Optional[int] = typer.Option(None, help="most solver iterations (default 100)"),
+    json_path: Optional[pathlib.Path] = typer.Option(None, "--json", help="write a JSON report here"),
+    tum: Optional[pathlib.Path] = typer.Option(
+        None, help="also write the trajectory in TUM format (for evo)"
+    ),
+    force: bool = typer.Option(False, "--force", help="overwrite existing output files"),
+    skip_unknown: bool = typer.Option(False, help="skip lines with unknown tags (with a warning)"),
+    repair_information: bool = typer.Option(False, help=REPAIR_HELP),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress display"),
+    labels_path: Optional[pathlib.Path] = typer.Option(
+        None,
+        "--labels",
+        help="labels of an injected graph (OUT.labels.json): print acceptance metrics, and the ATE "
+        "against the truth of the labels' input graph",
+    ),
+    clusters_path: Optional[pathlib.Path] = typer.Option(
+        None,
+        "--clusters",
+        help="cps: write the clusters here, one block per cluster of 'from to Δf score' lines (the CPS "
+        "authors' clustering_results.txt layout)",
+    ),
+    truth_arg: Optional[str] = typer.Option(
+        None, "--truth", help="with --labels: the ATE against this truth (trajectory file or dataset name)"
+    ),
+) -> None:
+    """Optimise a pose graph from its initial guess."""
+    for p in (output, json_path, tum, clusters_path):
+        if p is not None:
+            _guard_output(p, force, (source,))
+    if clusters_path is not None and method != "cps":
+        _fail(f"--clusters needs --method cps (method {method!r} forms no clusters)")
+    if truth_arg is not None and labels_path is None:
+        _fail("--truth needs --labels (or use `loopsieve evaluate`)")
+    g = _read(source, skip_unknown, repair_information)
+    labels = None
+    if labels_path is not None:
+        labels = _read_labels(labels_path)
+        try:
+            labels.check(g)
+        except LabelsError as e:
+            _fail(str(e))
+    try:
+        params = dict(parse_param(method, p) for p in param)
+        if solver is not None:
+            params["solver"] = solver
+        if max_iterations is not None:
+            params["max_iterations"] = max_iterations
+        show = not quiet and sys.stderr.isatty()
+        with Progress(
+            SpinnerColumn(),
+            TextColumn("[bold]{task.description}"),
+            BarColumn(),
+            TextColumn("{task.fields[status]}"),
+            TimeElapsedColumn(),
+            console=err,
+            disable=not show,
+            transient=True,
+        ) as bar:
+            limit = int(params.get("max_iterations", 100))
+            task = bar.add_task(f"{method} on {pathlib.Path(str(g.source)).name}", total=limit, status="")
+
+            def progress(it: int, cost: float, lam: float, step: float) -> bool:
+                bar.update(task, completed=it, status=f"iteration {it}  χ² {cost:.6g}")
+                return True
+
+            r = optimize(g, method, progress=progress if show else None, **params)
+    except _core.LoopsieveError as e:
+        _fail(str(e))
+    if output is not None:
+        r.graph.write(output, format_for(output), overwrite=True)
+    evaluation = None
+    if labels is not None:
+        truth_obj = truth_arg
+        if truth_arg is None:  # the truth of the labels' input graph, when it can be found
+            try:
+                truth_obj = labels.input_graph()
+            except LabelsError as e:
+                _warn(f"{e}; no trajectory metrics (pass --truth)")
+                truth_obj = None
+            else:
+                truth_obj = truth(truth_obj)
+        evaluation = _evaluate(r, truth_obj, labels, None, None, truth_from_labels=False)
+    if json_path is not None:
+        if evaluation is None:
+            r.write_json(json_path, overwrite=True)
+        else:
+            report = r.to_dict()
+            report["evaluation"] = evaluation
+            json_path.write_text(json.dumps(report, indent=2) + "\n")
+    if tum is not None:
+        r.graph.to_tum(tum, overwrite=True)
+    if clusters_path is not None:
+        r.write_clusters(clusters_path, overwrite=True)
+    d = r.to_dict()
+    console.print(
+        f"[bold]{escape(method)}[/] on {escape(str(g.source))}: χ² {r.initial_cost:.6g} → {r.cost:.6g} "
+        f"in {r.iterations} iterations "
+        f"({r.timings['total'] * 1e3:.1f} ms), {r.termination}",
+        highlight=False,
+    )
+    c = d["counts"]
+    console.print(
+        f"{c['poses']} poses, {c['edges']} edges, {c['accepted_loop_closures']}/{c['loop_closures']} "
+        "loop closures accepted",
+        highlight=False,
+    )
+    if r.diagnostics is not None:
+        _print_tests(r)
+    if evaluation is not None:
+        _print_evaluation(evaluation)
+    for what, p in (
+        ("graph", output),
+        ("report", json_path),
+        ("trajectory", tum),
+        ("clusters", clusters_path),
+    ):
+        if p is not None:
+            console.print(f"wrote {what}: {p}", highlight=False, markup=False)
+    if not r.converged:
+        _warn(f"did not converge: {r.termination}")
+
+
+def _print_tests(r) -> None:
+    """cps / ofcc: what the consistency tests decided, and the time of each stage."""
+    d = r.diagnostics
+    passed = int(np.count_nonzero(d["lc_passed"]))
+    n = len(d["lc_passed"])
+    stages = ", ".join(f"{k} {v * 1e3:.1f} ms" for k, v in d["stage_seconds"].items())
+    if d["clusters"]:
+        classes = {}
+        for c in d["clusters"]:
+            classes[c["class"]] = classes.get(c["class"], 0) + 1
+        kinds = ", ".join(f"{v} {k}" for k, v in sorted(classes.items()))
+        console.print(
+            f"stage A: {len(d['clusters'])} clusters ({kinds}); {passed}/{n} loop closures survive "
+            f"(threshold χ² {d['threshold']:.3f}); {stages}",
+            highlight=False,
+        )
+    else:
+        console.print(
+            f"walk: {passed}/{n} loop closures pass (threshold χ² {d['threshold']:.3f}); {stages}",
+            highlight=False,
+        )

@@ -86,6 +86,10 @@ def test_roles_can_be_set(seeded):
         g.poses, g.edge_from, g.edge_to, g.measurements, g.information, ids=g.ids, roles=g.role_codes
     )
     assert np.array_equal(same.roles, g.roles)
+    # roles survive cleaning and injection; injected edges are loop closures
+    bad, _ = ls.inject(g, scheme="random", outliers="10%", seed=1)
+    assert np.array_equal(bad.roles[: g.num_edges], g.roles)
+    assert np.all(bad.is_loop_closure[g.num_edges :])
     with pytest.raises(ls.GraphError, match="not one of"):
         seeded.with_roles(np.where(seeded.is_odometry, "odometry", "maybe"))
     with pytest.raises(ls.GraphError, match="one entry per edge"):

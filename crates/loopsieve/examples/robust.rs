@@ -24,7 +24,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let info = g.edges[g.loop_closures()[0]].information;
     let first_false = g.edges.len();
     for a in (1..g.poses.len().saturating_sub(500)).step_by(7) {
-        g.edges.push(Edge::new(a, a + 500, SE2::new(1.0, -2.0, 0.5), info));
+        g.edges
+            .push(Edge::new(a, a + 500, SE2::new(1.0, -2.0, 0.5), info));
     }
     let n_false = g.edges.len() - first_false;
     let bad = AnyGraph::from(g);

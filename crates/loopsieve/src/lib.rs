@@ -43,8 +43,8 @@ pub mod solve;
 pub mod stats;
 
 pub use error::{Error, Result};
-pub use pipeline::{Diagnostics, Outcome};
 pub use graph::{AnyGraph, Edge, Graph2, Graph3, PoseGraph, Role};
+pub use pipeline::{Diagnostics, Outcome};
 
 /// Reads a g2o or TORO file (format from its content) with the default [`io::ReadOptions`].
 pub fn read(path: impl AsRef<std::path::Path>) -> Result<AnyGraph> {

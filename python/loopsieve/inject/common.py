@@ -46,6 +46,7 @@ def clean(graph: PoseGraph, *, directed: bool = False) -> tuple[PoseGraph, int]:
         graph.information[keep],
         ids=graph.ids,
         fixed=graph.fixed,
+        roles=graph.role_codes[keep],
     )
     out.source = graph.source
     out.initialized = graph.initialized

@@ -110,6 +110,7 @@ def _output(graph: PoseGraph, new: list, info: np.ndarray, lc: np.ndarray) -> tu
         else graph.information,
         ids=ids,
         fixed=graph.fixed,
+        roles=np.concatenate([graph.role_codes, np.ones(n_new, dtype=np.uint8)]),
     )
     ef, et = graph.edge_from, graph.edge_to
     inliers = [{"from": int(ef[k]), "to": int(et[k]), "index": int(k)} for k in np.flatnonzero(lc)]

@@ -1,13 +1,30 @@
 //! The sparse nonlinear least-squares solver: a [`Problem`] over poses and scalar
 //! variables, assembled into sparse normal equations ([`linear`]) and minimised by
-//! Gauss–Newton or Levenberg–Marquardt ([`optimizer`]).
+//! Gauss–Newton or Levenberg–Marquardt ([`optimize`], [`Solver`]).
+//!
+//! Inside: `options` (settings, reports, observers), `assembly` (the normal equations of a
+//! problem), `iterate` (the GN / LM loop), `linearization` (a factorised linearisation for
+//! callers that iterate themselves).
 
+mod assembly;
+mod iterate;
 pub mod linear;
-pub mod optimizer;
+mod linearization;
+mod options;
 pub mod problem;
+#[cfg(test)]
+mod testutil;
 
-pub use optimizer::{
-    optimize, Algorithm, Callback, IterationInfo, Linearization, Observer, Options, Report, Silent, Solver,
-    Timings,
-};
+pub use iterate::{optimize, Solver};
+pub use linearization::Linearization;
+pub use options::{Algorithm, Callback, IterationInfo, Observer, Options, Report, Silent, Timings};
 pub use problem::{Problem, ScalarFactor, SwitchFunction};
+
+/// The solver's items under their former path (`solve::optimizer::…`); the same as at
+/// [`crate::solve`].
+pub mod optimizer {
+    pub use super::{
+        optimize, Algorithm, Callback, IterationInfo, Linearization, Observer, Options, Report, Silent,
+        Solver, Timings,
+    };
+}

@@ -1,0 +1,381 @@
+//! The normal equations `H δ = −g` of a [`Problem`]: their sparsity pattern with every
+//! edge's and scalar factor's scatter positions precomputed ([`Assembly::new`]), and their
+//! assembly at the problem's current state ([`Assembly::assemble`]).
+
+use super::linear::{BlockSlots, SparseSystem};
+use super::problem::{EdgeTerms, Layout, Problem, ScalarFactor};
+use crate::geometry::Pose;
+use crate::{Error, Result};
+
+/// The assembled normal equations with precomputed scatter positions.
+pub(super) struct Assembly {
+    pub(super) system: SparseSystem,
+    pub(super) gradient: Vec<f64>,
+    /// Per edge, where its blocks live: ff, ft, tt, fs, ts, ss (`None`: not assembled).
+    edge_blocks: Vec<[Option<BlockSlots>; 6]>,
+    edge_cols: Vec<[Option<usize>; 3]>,
+    scalar_slots: Vec<[u32; 3]>,
+}
+
+const NONE: u32 = u32::MAX;
+
+/// Where the blocks of an edge over `[x_from, x_to, s]` (first columns in `cols`) live:
+/// ff, ft, tt, fs, ts, ss.
+fn edge_blocks(sys: &SparseSystem, cols: [Option<usize>; 3]) -> [Option<BlockSlots>; 6] {
+    let pair = |a: Option<usize>, b: Option<usize>| match (a, b) {
+        (Some(a), Some(b)) => sys.block_slots(a, b),
+        _ => None,
+    };
+    let [f, t, s] = cols;
+    [
+        pair(f, f),
+        pair(f, t),
+        pair(t, t),
+        pair(f, s),
+        pair(t, s),
+        pair(s, s),
+    ]
+}
+
+fn scalar_vars(f: &ScalarFactor) -> [usize; 2] {
+    match *f {
+        ScalarFactor::Prior { var, .. } => [var, var],
+        ScalarFactor::Difference { a, b, .. } => [a, b],
+    }
+}
+
+impl Assembly {
+    pub(super) fn new<P: Pose<D>, const D: usize>(
+        p: &Problem<'_, P, D>,
+        layout: &Layout,
+    ) -> Result<Assembly> {
+        let edge_cols: Vec<[Option<usize>; 3]> = p
+            .edges
+            .iter()
+            .zip(&p.edge_switch)
+            .map(|(e, s)| {
+                [
+                    layout.pose_offset[e.from],
+                    layout.pose_offset[e.to],
+                    s.map(|s| layout.scalar_offset[s]),
+                ]
+            })
+            .collect();
+        // blocks: one per free pose (D columns), one per scalar
+        let mut block_starts: Vec<usize> = layout.pose_offset.iter().flatten().copied().collect();
+        block_starts.extend(&layout.scalar_offset);
+        block_starts.push(layout.dim);
+        let pose_block: Vec<Option<usize>> = {
+            let mut k = 0;
+            layout
+                .pose_offset
+                .iter()
+                .map(|o| {
+                    o.map(|_| {
+                        k += 1;
+                        k - 1
+                    })
+                })
+                .collect()
+        };
+        let n_pose_blocks = block_starts.len() - 1 - layout.scalar_offset.len();
+        let mut pairs = Vec::with_capacity(p.edges.len() * 3);
+        let mut couple = |a: Option<usize>, b: Option<usize>| {
+            if let (Some(a), Some(b)) = (a, b) {
+                pairs.push((a.min(b), a.max(b)));
+            }
+        };
+        for (e, s) in p.edges.iter().zip(&p.edge_switch) {
+            let (bf, bt) = (pose_block[e.from], pose_block[e.to]);
+            let bs = s.map(|s| n_pose_blocks + s);
+            couple(bf, bt);
+            couple(bf, bs);
+            couple(bt, bs);
+        }
+        for f in &p.scalar_factors {
+            let [a, b] = scalar_vars(f).map(|v| n_pose_blocks + v);
+            couple(Some(a), Some(b));
+        }
+        let system = SparseSystem::from_blocks(&block_starts, pairs)
+            .map_err(|_| Error::Singular("out of memory".into()))?;
+        let slot = |rc: Option<(usize, usize)>| match rc {
+            Some((r, c)) => system.slot(r, c).map_or(NONE, |k| k as u32),
+            None => NONE,
+        };
+        let edge_blocks = edge_cols.iter().map(|cols| edge_blocks(&system, *cols)).collect();
+        let scalar_slots = p
+            .scalar_factors
+            .iter()
+            .map(|f| {
+                let [a, b] = scalar_vars(f).map(|v| layout.scalar_offset[v]);
+                [
+                    slot(Some((a, a))),
+                    slot(Some((a.min(b), a.max(b)))),
+                    slot(Some((b, b))),
+                ]
+            })
+            .collect();
+        Ok(Assembly {
+            gradient: vec![0.0; layout.dim],
+            system,
+            edge_blocks,
+            edge_cols,
+            scalar_slots,
+        })
+    }
+
+    /// True when every assembled entry of H and g is finite.
+    pub(super) fn is_finite(&self) -> bool {
+        self.system
+            .values
+            .iter()
+            .chain(&self.gradient)
+            .all(|v| v.is_finite())
+    }
+
+    /// Assembles H and g at the problem's current state; returns the cost there.
+    pub(super) fn assemble<P: Pose<D>, const D: usize>(&mut self, p: &Problem<'_, P, D>) -> f64 {
+        self.system.clear();
+        self.gradient.iter_mut().for_each(|g| *g = 0.0);
+        let scalar_base = self.system.dim() - p.scalars.len();
+        let (col_ptr, values) = self.system.values_mut();
+        let grad = &mut self.gradient;
+        let mut cost = 0.0;
+        for k in 0..p.edges.len() {
+            if p.weights[k] == 0.0 {
+                continue;
+            }
+            let t: EdgeTerms<D> = p.linearize_edge(k);
+            cost += t.cost;
+            let [ff, ft, tt, fs, ts, ss] = &self.edge_blocks[k];
+            if let Some(b) = ff {
+                for a in 0..D {
+                    for c in a..D {
+                        values[b.index(col_ptr, a, c)] += t.h_ff[(a, c)];
+                    }
+                }
+            }
+            if let Some(b) = ft {
+                for a in 0..D {
+                    for c in 0..D {
+                        values[b.index(col_ptr, a, c)] += t.h_ft[(a, c)];
+                    }
+                }
+            }
+            if let Some(b) = tt {
+                for a in 0..D {
+                    for c in a..D {
+                        values[b.index(col_ptr, a, c)] += t.h_tt[(a, c)];
+                    }
+                }
+            }
+            let [f, to, s] = self.edge_cols[k];
+            if let Some((hfs, hts, hss, gs)) = t.switch {
+                if let Some(b) = fs {
+                    for a in 0..D {
+                        values[b.index(col_ptr, a, 0)] += hfs[a];
+                    }
+                }
+                if let Some(b) = ts {
+                    for a in 0..D {
+                        values[b.index(col_ptr, a, 0)] += hts[a];
+                    }
+                }
+                if let Some(b) = ss {
+                    values[b.index(col_ptr, 0, 0)] += hss;
+                }
+                if let Some(s) = s {
+                    grad[s] += gs;
+                }
+            }
+            if let Some(f) = f {
+                for a in 0..D {
+                    grad[f + a] += t.g_f[a];
+                }
+            }
+            if let Some(to) = to {
+                for a in 0..D {
+                    grad[to + a] += t.g_t[a];
+                }
+            }
+        }
+        for (i, f) in p.scalar_factors.iter().enumerate() {
+            let (r, jac, n) = p.linearize_scalar(f);
+            cost += r * r;
+            let slots = self.scalar_slots[i];
+            let col = |v: usize| v + scalar_base;
+            let (a, ja) = jac[0];
+            if n == 1 {
+                values[slots[0] as usize] += ja * ja;
+                grad[col(a)] += ja * r;
+            } else {
+                let (b, jb) = jac[1];
+                values[slots[0] as usize] += ja * ja;
+                values[slots[1] as usize] += ja * jb;
+                values[slots[2] as usize] += jb * jb;
+                grad[col(a)] += ja * r;
+                grad[col(b)] += jb * r;
+            }
+        }
+        cost
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::needless_range_loop)] // dense reference loops read clearest with indices
+mod tests {
+    use super::super::iterate::apply_step;
+    use super::super::testutil::synthetic;
+    use super::super::SwitchFunction;
+    use super::*;
+    use crate::geometry::{SE2, SE3};
+
+    /// The assembled gradient equals the numeric gradient of the cost, for poses and
+    /// switches of both kinds, and H is symmetric positive semidefinite along it.
+    fn check_gradient<P: Pose<D>, const D: usize>(sf: SwitchFunction) {
+        let (g, _) = synthetic::<P, D>(30, 3);
+        let mut p = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
+        p.switch_function = sf;
+        let lc: Vec<usize> = (0..g.edges.len())
+            .filter(|&k| g.edges[k].is_loop_closure())
+            .collect();
+        for (i, &k) in lc.iter().enumerate() {
+            let v = if sf == SwitchFunction::Linear {
+                0.3 + 0.05 * i as f64
+            } else {
+                0.5 - 0.3 * i as f64
+            };
+            let s = p.add_scalar(v, (-100.0, 100.0));
+            p.edge_switch[k] = Some(s);
+            p.scalar_factors.push(ScalarFactor::Prior {
+                var: s,
+                mean: 1.0,
+                sigma: 0.7,
+            });
+        }
+        p.scalar_factors.push(ScalarFactor::Difference {
+            a: 0,
+            b: 1,
+            sigma: 0.5,
+        });
+        p.weights[3] = 0.25;
+        let layout = Layout::new(&p);
+        let mut asm = Assembly::new(&p, &layout).unwrap();
+        let c = asm.assemble(&p);
+        assert!((c - p.cost()).abs() < 1e-9 * c.max(1.0));
+        let h = 1e-6;
+        let mut delta = vec![0.0; layout.dim];
+        let mut poses = p.poses.clone();
+        let mut scalars = p.scalars.clone();
+        for col in 0..layout.dim {
+            delta[col] = h;
+            apply_step(&p, &layout, &delta, &mut poses, &mut scalars);
+            let cp = p.cost_at(&poses, &scalars);
+            delta[col] = -h;
+            apply_step(&p, &layout, &delta, &mut poses, &mut scalars);
+            let cm = p.cost_at(&poses, &scalars);
+            delta[col] = 0.0;
+            // cost = Σ r², so ∂cost/∂x = 2 Jᵀr = 2 g
+            let numeric = (cp - cm) / (2.0 * h) / 2.0;
+            let analytic = asm.gradient[col];
+            assert!(
+                (numeric - analytic).abs() < 1e-5 * (1.0 + analytic.abs()),
+                "{}: column {col} ({}): numeric {numeric} vs analytic {analytic}",
+                P::NAME,
+                layout.describe(&p, col)
+            );
+        }
+    }
+
+    /// The scattered H equals a dense H accumulated directly from each edge's local terms.
+    fn check_assembled_hessian<P: Pose<D>, const D: usize>() {
+        let (g, _) = synthetic::<P, D>(25, 5);
+        let mut p = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
+        for k in (0..g.edges.len()).filter(|&k| g.edges[k].is_loop_closure()) {
+            let s = p.add_scalar(0.7, (0.0, 1.0));
+            p.edge_switch[k] = Some(s);
+            p.scalar_factors.push(ScalarFactor::Prior {
+                var: s,
+                mean: 1.0,
+                sigma: 0.3,
+            });
+        }
+        p.scalar_factors.push(ScalarFactor::Difference {
+            a: 0,
+            b: 2,
+            sigma: 0.5,
+        });
+        let layout = Layout::new(&p);
+        let mut asm = Assembly::new(&p, &layout).unwrap();
+        asm.assemble(&p);
+        let n = layout.dim;
+        let mut h = vec![vec![0.0; n]; n];
+        let mut add = |r: Option<usize>, c: Option<usize>, v: f64| {
+            if let (Some(r), Some(c)) = (r, c) {
+                h[r][c] += v;
+                if r != c {
+                    h[c][r] += v;
+                }
+            }
+        };
+        for k in 0..g.edges.len() {
+            let t = p.linearize_edge(k);
+            let [f, to, s] = asm.edge_cols[k];
+            let at = |o: Option<usize>, i: usize| o.map(|o| o + i);
+            for a in 0..D {
+                for b in 0..D {
+                    if a <= b {
+                        add(at(f, a), at(f, b), t.h_ff[(a, b)]);
+                        add(at(to, a), at(to, b), t.h_tt[(a, b)]);
+                    }
+                    add(at(f, a), at(to, b), t.h_ft[(a, b)]);
+                }
+            }
+            if let Some((hfs, hts, hss, _)) = t.switch {
+                for a in 0..D {
+                    add(at(f, a), s, hfs[a]);
+                    add(at(to, a), s, hts[a]);
+                }
+                add(s, s, hss);
+            }
+        }
+        for f in &p.scalar_factors {
+            let (_, jac, m) = p.linearize_scalar(f);
+            let col = |v: usize| Some(layout.scalar_offset[v]);
+            for x in 0..m {
+                for y in x..m {
+                    add(col(jac[x].0), col(jac[y].0), jac[x].1 * jac[y].1);
+                }
+            }
+        }
+        for r in 0..n {
+            for c in 0..n {
+                let stored = asm.system.slot(r, c).map_or(0.0, |k| asm.system.values[k]);
+                assert!(
+                    (stored - h[r][c]).abs() <= 1e-9 * (1.0 + h[r][c].abs()),
+                    "H[{r}][{c}]: {stored} vs {}",
+                    h[r][c]
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn assembled_hessian_matches_dense_accumulation() {
+        check_assembled_hessian::<SE2, 3>();
+        check_assembled_hessian::<SE3, 6>();
+    }
+
+    #[test]
+    fn gradient_matches_numeric_se2_linear_switches() {
+        check_gradient::<SE2, 3>(SwitchFunction::Linear);
+    }
+    #[test]
+    fn gradient_matches_numeric_se2_sigmoid_switches() {
+        check_gradient::<SE2, 3>(SwitchFunction::Sigmoid);
+    }
+    #[test]
+    fn gradient_matches_numeric_se3_linear_switches() {
+        check_gradient::<SE3, 6>(SwitchFunction::Linear);
+    }
+}

@@ -1,0 +1,116 @@
+//! [`Linearization`]: the normal equations of one problem's structure, assembled and
+//! factorised on demand, for callers that run their own Gauss–Newton loops.
+
+use super::assembly::Assembly;
+use super::iterate::{apply_step, check_connected};
+use super::linear::FactorError;
+use super::problem::{Layout, Problem};
+use crate::geometry::Pose;
+use crate::{Error, Result};
+
+/// A reusable linearisation of one problem's structure, for callers that run their own small
+/// Gauss–Newton loops and need marginal covariances (CPS's and OFCC's consistency tests): the
+/// symbolic factorisation is computed once, every [`Linearization::factorize`] assembles and
+/// factorises `H = JᵀΩJ` at the problem's current state. Edges of weight 0 are skipped, so
+/// switching an edge in or out does not change the structure.
+pub struct Linearization {
+    layout: Layout,
+    asm: Assembly,
+    factorized: bool,
+}
+
+impl Linearization {
+    /// Checks the problem (finite values, every pose connected to an anchor) and prepares the
+    /// structure of its normal equations.
+    pub fn new<P: Pose<D>, const D: usize>(p: &Problem<'_, P, D>) -> Result<Linearization> {
+        p.check()?;
+        check_connected(p)?;
+        let layout = Layout::new(p);
+        let asm = Assembly::new(p, &layout)?;
+        Ok(Linearization {
+            layout,
+            asm,
+            factorized: false,
+        })
+    }
+
+    /// Number of variables.
+    pub fn dim(&self) -> usize {
+        self.layout.dim
+    }
+
+    /// First column of pose `k` (`None` when it is anchored).
+    pub fn pose_column(&self, k: usize) -> Option<usize> {
+        self.layout.pose_offset[k]
+    }
+
+    /// Assembles and factorises the normal equations at the current state (undamped); returns
+    /// the cost there.
+    pub fn factorize<P: Pose<D>, const D: usize>(&mut self, p: &Problem<'_, P, D>) -> Result<f64> {
+        self.factorized = false;
+        let cost = self.asm.assemble(p);
+        if !cost.is_finite() || !self.asm.is_finite() {
+            return Err(Error::Singular(format!(
+                "the cost or the normal equations are not finite (cost {cost})"
+            )));
+        }
+        if self.layout.dim == 0 {
+            self.factorized = true;
+            return Ok(cost);
+        }
+        match self.asm.system.factorize(0.0, 0.0) {
+            Ok(()) => {}
+            Err(FactorError::NotPositiveDefinite { column }) => {
+                return Err(Error::Singular(format!(
+                    "the normal equations are not positive definite at {}",
+                    self.layout.describe(p, column)
+                )))
+            }
+            Err(FactorError::OutOfMemory) => {
+                return Err(Error::Singular("out of memory in the factorisation".into()))
+            }
+        }
+        self.factorized = true;
+        Ok(cost)
+    }
+
+    /// Solves `H x = rhs` in place with the last factorisation.
+    pub fn solve(&mut self, rhs: &mut [f64]) -> Result<()> {
+        if !self.factorized {
+            return Err(Error::Singular("solve before a successful factorisation".into()));
+        }
+        if self.layout.dim > 0 {
+            self.asm.system.solve_in_place(rhs);
+        }
+        Ok(())
+    }
+
+    /// The Gauss–Newton step `−H⁻¹ g` of the last factorisation, applied to `p`; returns the
+    /// step's Euclidean norm. [`Linearization::solve`] keeps using that factorisation until the
+    /// next [`Linearization::factorize`].
+    pub fn step<P: Pose<D>, const D: usize>(&mut self, p: &mut Problem<'_, P, D>) -> Result<f64> {
+        let mut delta: Vec<f64> = self.asm.gradient.iter().map(|g| -g).collect();
+        self.solve(&mut delta)?;
+        let norm = delta.iter().map(|d| d * d).sum::<f64>().sqrt();
+        if !norm.is_finite() {
+            return Err(Error::Singular(
+                "the linear solve produced a non-finite step".into(),
+            ));
+        }
+        let mut poses = p.poses.clone();
+        let mut scalars = p.scalars.clone();
+        apply_step(p, &self.layout, &delta, &mut poses, &mut scalars);
+        p.poses = poses;
+        p.scalars = scalars;
+        // (the factorisation stays usable: it is H at the state before the step)
+        Ok(norm)
+    }
+
+    /// Entry `(r, c)` of the last assembled `H` (0 outside its pattern); for tests and diagnostics.
+    pub fn hessian_entry(&self, r: usize, c: usize) -> f64 {
+        self.asm
+            .system
+            .slot(r, c)
+            .map_or(0.0, |k| self.asm.system.values[k])
+    }
+}

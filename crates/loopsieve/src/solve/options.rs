@@ -1,0 +1,144 @@
+//! The solver's settings and what it reports: [`Algorithm`], [`Options`], [`Report`] with its
+//! [`Timings`], and the [`Observer`] hooks ([`Silent`], [`Callback`]) that see every
+//! [`IterationInfo`].
+
+use super::problem::Problem;
+use crate::geometry::Pose;
+use crate::{Error, Result};
+
+/// The iteration scheme.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Algorithm {
+    /// Undamped Gauss–Newton: every step is taken.
+    GaussNewton,
+    /// Levenberg–Marquardt with Marquardt's diagonal scaling and Nielsen's damping update.
+    LevenbergMarquardt,
+    /// Gauss–Newton first — its steps are taken even when the cost rises, which lets it leave
+    /// the narrow valleys that trap a monotone method (started from odometry, or along switch
+    /// variables clamped to their bounds) — then Levenberg–Marquardt from the best state seen
+    /// once [`Options::gn_grace_iterations`] consecutive Gauss–Newton steps have not improved on
+    /// it, or a step fails.
+    Auto,
+}
+
+impl Algorithm {
+    pub fn parse(name: &str) -> Result<Algorithm> {
+        match name.to_ascii_lowercase().as_str() {
+            "gn" | "gauss-newton" | "gauss_newton" => Ok(Algorithm::GaussNewton),
+            "lm" | "levenberg-marquardt" | "levenberg_marquardt" => Ok(Algorithm::LevenbergMarquardt),
+            "auto" => Ok(Algorithm::Auto),
+            _ => Err(Error::Parameter(format!(
+                "unknown solver {name:?}: expected \"auto\", \"lm\" or \"gn\""
+            ))),
+        }
+    }
+    pub fn name(self) -> &'static str {
+        match self {
+            Algorithm::GaussNewton => "gn",
+            Algorithm::LevenbergMarquardt => "lm",
+            Algorithm::Auto => "auto",
+        }
+    }
+}
+
+/// Solver settings. Units: costs are χ² (dimensionless), steps are tangent-space norms
+/// (metres and radians mixed, ∞-norm).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Options {
+    pub algorithm: Algorithm,
+    /// Most linearisations (outer iterations). Default 100.
+    pub max_iterations: usize,
+    /// Stop when an accepted step lowers the cost by less than this fraction. Default 1e-10.
+    pub relative_cost_tolerance: f64,
+    /// Stop when the step's largest component is below this. Default 1e-10.
+    pub step_tolerance: f64,
+    /// Initial damping λ of LM (relative to the diagonal of H). Default 1e-5.
+    pub initial_lambda: f64,
+    /// Run exactly `max_iterations` iterations, ignoring the tolerances (e.g. the CPS
+    /// paper's 30 Gauss–Newton iterations). Default false.
+    pub fixed_iterations: bool,
+    /// With [`Algorithm::Auto`]: consecutive Gauss–Newton steps without a new lowest cost
+    /// after which Levenberg–Marquardt takes over (from the best state). Default 10.
+    pub gn_grace_iterations: usize,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Options {
+            algorithm: Algorithm::Auto,
+            max_iterations: 100,
+            relative_cost_tolerance: 1e-10,
+            step_tolerance: 1e-10,
+            initial_lambda: 1e-5,
+            fixed_iterations: false,
+            gn_grace_iterations: 10,
+        }
+    }
+}
+
+/// Wall time per stage, in seconds.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Timings {
+    /// Sparsity pattern, ordering and symbolic factorisation (once per solve).
+    pub setup: f64,
+    /// Errors, Jacobians and assembly of H and g.
+    pub linearize: f64,
+    /// Numeric Cholesky factorisations.
+    pub factorize: f64,
+    /// Triangular solves.
+    pub solve: f64,
+    /// Cost evaluations of trial steps.
+    pub evaluate: f64,
+    pub total: f64,
+}
+
+/// Per-iteration information handed to an [`Observer`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct IterationInfo {
+    pub iteration: usize,
+    pub cost: f64,
+    pub lambda: f64,
+    pub step_norm: f64,
+}
+
+/// What happened during a solve.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Report {
+    pub initial_cost: f64,
+    pub final_cost: f64,
+    /// Linearisations performed.
+    pub iterations: usize,
+    /// LM steps rejected (cost went up).
+    pub rejected_steps: usize,
+    pub converged: bool,
+    /// Why the solver stopped.
+    pub termination: String,
+    pub timings: Timings,
+    /// Dimension of the linear system and nonzeros of H (upper) and of its factor.
+    pub system_dim: usize,
+    pub hessian_nnz: usize,
+    pub factor_nnz: usize,
+}
+
+/// Hooks into the iteration: robust methods reweight, the CLI shows progress.
+pub trait Observer<P: Pose<D>, const D: usize> {
+    /// Called before every linearisation; may change weights or scalar factors (but not the
+    /// set of variables).
+    fn before_iteration(&mut self, _iteration: usize, _problem: &mut Problem<'_, P, D>) {}
+    /// Called after every iteration; return false to stop.
+    fn after_iteration(&mut self, _info: &IterationInfo) -> bool {
+        true
+    }
+}
+
+/// An observer that does nothing.
+pub struct Silent;
+impl<P: Pose<D>, const D: usize> Observer<P, D> for Silent {}
+
+/// An observer that passes every iteration to a callback (return false to stop).
+pub struct Callback<'f>(pub &'f mut dyn FnMut(&IterationInfo) -> bool);
+impl<P: Pose<D>, const D: usize> Observer<P, D> for Callback<'_> {
+    fn after_iteration(&mut self, info: &IterationInfo) -> bool {
+        (self.0)(info)
+    }
+}

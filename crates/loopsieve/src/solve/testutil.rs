@@ -1,0 +1,33 @@
+//! Test problems of the solver tests.
+
+use crate::geometry::testutil::Rng;
+use crate::geometry::{Matrix, Pose, Vector};
+use crate::graph::{Edge, PoseGraph};
+
+/// A noisy square-ish trajectory with loop closures, and the true poses.
+pub fn synthetic<P: Pose<D>, const D: usize>(n: usize, seed: u64) -> (PoseGraph<P, D>, Vec<P>) {
+    let mut rng = Rng(seed);
+    let mut noise = |scale: f64| rng.pose_noise::<P, D>(scale);
+    let mut truth = vec![P::identity()];
+    for k in 1..n {
+        let mut step = Vector::<D>::zeros();
+        step[0] = 1.0;
+        step[D - 1] = if k % 10 == 0 { 1.2 } else { 0.05 };
+        truth.push(truth[k - 1].compose(&P::exp(&step)));
+    }
+    let mut g = PoseGraph::<P, D>::new();
+    g.ids = (0..n as i64).collect();
+    let info = Matrix::<D>::identity() * 50.0;
+    for k in 1..n {
+        let z = truth[k - 1].between(&truth[k]).compose(&noise(0.02));
+        g.edges.push(Edge::new(k - 1, k, z, info));
+    }
+    for k in (12..n).step_by(3) {
+        let j = k - 11;
+        let z = truth[k].between(&truth[j]).compose(&noise(0.02));
+        g.edges.push(Edge::new(k, j, z, info));
+    }
+    g.poses = truth.clone();
+    crate::init::spanning_tree(&mut g).unwrap();
+    (g, truth)
+}

@@ -14,7 +14,7 @@ from . import _core
 from ._files import write_text
 from .graph import PathLike, PoseGraph
 
-__all__ = ["Result", "method_names", "methods", "optimize", "parse_param"]
+__all__ = ["Result", "method_names", "methods", "optimize", "parse_param", "resolve_params"]
 
 
 def methods() -> list[dict]:
@@ -26,41 +26,18 @@ def method_names() -> list[str]:
     return [m["name"] for m in methods()]
 
 
-def _coerce(value: str, default: str) -> Any:
-    """Turns a CLI string into the type of the parameter's documented default."""
-    if default in ("true", "false"):
-        low = value.lower()
-        if low in ("1", "true", "yes", "on"):
-            return True
-        if low in ("0", "false", "no", "off"):
-            return False
-        raise _core.ParameterError(f"expected true or false, got {value!r}")
-    try:
-        int(default)
-        return int(value)
-    except ValueError:
-        pass
-    try:
-        float(default)
-        return float(value)
-    except ValueError:
-        return value
+def resolve_params(method: str, given: dict[str, Any]) -> dict[str, Any]:
+    """Every parameter of ``method``: ``given`` (values, or text as from a command line) parsed and
+    checked by the engine against the registry, the documented defaults filled in."""
+    return _core.resolve_params(method, given)
 
 
 def parse_param(method: str, text: str) -> tuple[str, Any]:
-    """Parses ``name=value`` for ``method`` (CLI ``--param``), typed by the parameter's default."""
+    """Parses ``name=value`` for ``method`` (CLI ``--param``), typed and checked by the engine."""
     if "=" not in text:
         raise _core.ParameterError(f"--param expects name=value, got {text!r}")
     name, value = (s.strip() for s in text.split("=", 1))
-    docs = _params_of(method)
-    if name not in docs:
-        raise _core.ParameterError(
-            f"method {method!r} has no parameter {name!r}; its parameters are: {', '.join(docs)}"
-        )
-    try:
-        return name, _coerce(value, docs[name]["default"])
-    except ValueError as e:  # pragma: no cover - _coerce raises ParameterError
-        raise _core.ParameterError(f"{name}: {e}") from None
+    return name, resolve_params(method, {name: value})[name]
 
 
 def _doc_of(method: str) -> dict:
@@ -261,13 +238,6 @@ def optimize(
     parameter with its default filled in). ``progress(iteration, cost, lambda, step)`` is called after
     every iteration; returning False stops the solve.
     """
-    docs = _params_of(method)
-    unknown = sorted(set(params) - set(docs))
-    if unknown:
-        raise _core.ParameterError(
-            f"method {method!r} has no parameter(s) {', '.join(unknown)}; "
-            f"its parameters are: {', '.join(docs)}"
-        )
     core, report = graph._core.optimize(method, params, progress)
     return Result(
         method=method,

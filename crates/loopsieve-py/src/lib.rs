@@ -8,6 +8,7 @@ use errors::to_py;
 use loopsieve::graph::AnyGraph;
 use loopsieve::io::{self, Format, ReadOptions};
 use loopsieve::on_graph;
+use loopsieve::params::{Kind, Range};
 use loopsieve::pipeline::{self, Value};
 use loopsieve::solve::IterationInfo;
 use numpy::{IntoPyArray, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3};
@@ -275,16 +276,7 @@ impl PyGraph {
         t.set_item("evaluate", r.timings.evaluate)?;
         t.set_item("total", r.timings.total)?;
         d.set_item("timings", t)?;
-        let p = PyDict::new(py);
-        for (name, v) in &out.params.values {
-            match v {
-                Value::Bool(b) => p.set_item(name, *b)?,
-                Value::Int(i) => p.set_item(name, *i)?,
-                Value::Float(x) => p.set_item(name, *x)?,
-                Value::Str(s) => p.set_item(name, s)?,
-            }
-        }
-        d.set_item("params", p)?;
+        d.set_item("params", params_dict(py, &out.params)?)?;
         d.set_item("basis_kind", out.basis_kind.name())?;
         d.set_item("weights", out.weights.into_pyarray(py))?;
         d.set_item("basis", out.basis.into_pyarray(py))?;
@@ -374,6 +366,36 @@ fn value_of(v: &Bound<'_, PyAny>) -> PyResult<Value> {
     ))))
 }
 
+/// Resolved parameter values as a dict (registry order).
+fn params_dict<'py>(py: Python<'py>, params: &pipeline::Params) -> PyResult<Bound<'py, PyDict>> {
+    let p = PyDict::new(py);
+    for (name, v) in &params.values {
+        match v {
+            Value::Bool(b) => p.set_item(name, *b)?,
+            Value::Int(i) => p.set_item(name, *i)?,
+            Value::Float(x) => p.set_item(name, *x)?,
+            Value::Str(s) => p.set_item(name, s)?,
+        }
+    }
+    Ok(p)
+}
+
+/// Every parameter of `method` with `given` (values or text, as from a command line) parsed
+/// and checked against the registry and the defaults filled in: a dict in registry order.
+#[pyfunction]
+fn resolve_params<'py>(
+    py: Python<'py>,
+    method: &str,
+    given: &Bound<'py, PyDict>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let given = given
+        .iter()
+        .map(|(k, v)| Ok((k.extract::<String>()?, value_of(&v)?)))
+        .collect::<PyResult<Vec<_>>>()?;
+    let params = pipeline::params(method, &given).map_err(to_py)?;
+    params_dict(py, &params)
+}
+
 /// Documentation of every registered method: a list of dicts.
 #[pyfunction]
 fn method_docs(py: Python<'_>) -> PyResult<Vec<Bound<'_, PyDict>>> {
@@ -394,6 +416,19 @@ fn method_docs(py: Python<'_>) -> PyResult<Vec<Bound<'_, PyDict>>> {
                     e.set_item("unit", p.unit)?;
                     e.set_item("default", p.default)?;
                     e.set_item("help", p.help)?;
+                    let kind = match p.kind {
+                        Kind::Bool => "bool",
+                        Kind::Count => "count",
+                        Kind::Float => "float",
+                        Kind::Choice(_) => "choice",
+                    };
+                    e.set_item("kind", kind)?;
+                    if let Kind::Choice(names) = p.kind {
+                        e.set_item("choices", names.to_vec())?;
+                    }
+                    if p.range != Range::Any {
+                        e.set_item("range", p.range.describe())?;
+                    }
                     Ok(e)
                 })
                 .collect::<PyResult<Vec<_>>>()?;
@@ -407,6 +442,7 @@ fn method_docs(py: Python<'_>) -> PyResult<Vec<Bound<'_, PyDict>>> {
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyGraph>()?;
     m.add_function(wrap_pyfunction!(method_docs, m)?)?;
+    m.add_function(wrap_pyfunction!(resolve_params, m)?)?;
     errors::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())

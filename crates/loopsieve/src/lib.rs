@@ -25,8 +25,14 @@
 //! assert_eq!(g.loop_closures(), vec![8, 9]);
 //! loopsieve::init::spanning_tree(&mut g).unwrap();
 //!
-//! let out = optimize(&g.into(), "dcs", &[("phi", "1")]).unwrap();
+//! let g = g.into();
+//! let out = optimize(&g, "dcs", &[("phi", "1")]).unwrap();
 //! assert!(out.accepted[8] && !out.accepted[9]);
+//!
+//! // the same with typed parameters
+//! use loopsieve::methods::{run_method, DcsParams, Method, SolverParams};
+//! let typed = run_method(&g, &Method::Dcs(DcsParams { phi: 1.0 }), &SolverParams::default(), &mut |_| true);
+//! assert_eq!(typed.unwrap().graph, out.graph);
 //! ```
 
 pub mod backend;
@@ -41,6 +47,19 @@ pub mod pipeline;
 pub mod select;
 pub mod solve;
 pub mod stats;
+
+/// Every method's typed parameters, for Rust callers ([`pipeline::run_method`]).
+pub mod methods {
+    pub use crate::backend::dcs::DcsParams;
+    pub use crate::backend::gnc::{GncLoss, GncParams};
+    pub use crate::backend::maxmix::MaxMixParams;
+    pub use crate::backend::mestimator::{Kernel, MEstimatorParams};
+    pub use crate::backend::switchable::SwitchableParams;
+    pub use crate::params::SolverParams;
+    pub use crate::pipeline::{run_method, CpsParams, Method, OfccParams};
+    pub use crate::select::pcm::PcmParams;
+    pub use crate::solve::{Algorithm, SwitchFunction};
+}
 
 pub use error::{Error, Result};
 pub use graph::{AnyGraph, Edge, Graph2, Graph3, PoseGraph, Role};

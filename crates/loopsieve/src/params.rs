@@ -1,17 +1,312 @@
-//! Method documentation (name, summary, reference, verdict rule, parameters with unit, default
-//! and meaning) and parameter values as callers give them, checked against a method's
-//! documentation and completed with its defaults.
+//! Method documentation and parameters.
+//!
+//! Every method's parameters are one typed struct, declared with [`typed_params!`]: each field
+//! has a type, a unit, a default (written once, as text), a range and a meaning. From it come the
+//! registry documentation ([`ParamDoc`]: what `loopsieve methods`, the docs and the Python API
+//! show), the parser of values given as text or numbers ([`Params::resolve`], used by the CLI,
+//! Python and the bench harness — strings are parsed here, at the boundary, and nowhere else),
+//! the typed value the methods run with (`from_params`) and the values a result records
+//! (`values`).
 
-use crate::solve::{Algorithm, Options};
+use crate::solve::{Algorithm, Options, SwitchFunction};
 use crate::{Error, Result};
 
-/// Documentation of one parameter: name, unit, default, meaning.
+/// Documentation of one parameter: name, unit, default, meaning, and the kind and range of
+/// its values.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ParamDoc {
     pub name: &'static str,
     pub unit: &'static str,
     pub default: &'static str,
     pub help: &'static str,
+    pub kind: Kind,
+    pub range: Range,
+}
+
+/// What kind of value a parameter takes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Kind {
+    Bool,
+    /// An integer ≥ 0.
+    Count,
+    Float,
+    /// One of the names (lower case).
+    Choice(&'static [&'static str]),
+}
+
+/// The numeric values a parameter may take (counts and floats; checked when a method's typed
+/// parameters are built).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Range {
+    /// Any value of the kind (floats: any number, infinities and NaN included).
+    Any,
+    /// A finite value > 0.
+    Positive,
+    /// A finite value ≥ 0.
+    NonNegative,
+    /// `low … high`, each end open or closed; `high` may be `f64::INFINITY` (always open).
+    Interval {
+        low: f64,
+        low_open: bool,
+        high: f64,
+        high_open: bool,
+    },
+}
+
+impl Range {
+    /// `(low, high)`.
+    pub const fn open(low: f64, high: f64) -> Range {
+        Range::Interval {
+            low,
+            low_open: true,
+            high,
+            high_open: true,
+        }
+    }
+
+    pub fn contains(self, x: f64) -> bool {
+        match self {
+            Range::Any => true,
+            Range::Positive => x.is_finite() && x > 0.0,
+            Range::NonNegative => x.is_finite() && x >= 0.0,
+            Range::Interval {
+                low,
+                low_open,
+                high,
+                high_open,
+            } => {
+                let above = if low_open { x > low } else { x >= low };
+                let below = if high_open { x < high } else { x <= high };
+                x.is_finite() && above && below
+            }
+        }
+    }
+
+    /// How the range reads in an error message: `a finite value > 0`, `in (0, 1]`.
+    pub fn describe(self) -> String {
+        match self {
+            Range::Any => "any value".into(),
+            Range::Positive => "a finite value > 0".into(),
+            Range::NonNegative => "a finite value ≥ 0".into(),
+            Range::Interval {
+                low,
+                low_open,
+                high,
+                high_open,
+            } => {
+                let hi = if high.is_infinite() {
+                    "∞".to_string()
+                } else {
+                    format!("{high}")
+                };
+                format!(
+                    "in {}{low}, {hi}{}",
+                    if low_open { "(" } else { "[" },
+                    if high_open || high.is_infinite() { ")" } else { "]" }
+                )
+            }
+        }
+    }
+}
+
+/// A type a parameter can have.
+pub trait ParamType: Sized {
+    const KIND: Kind;
+    /// From a value already converted to [`Self::KIND`] by [`Params::resolve`].
+    fn from_value(v: &Value) -> Option<Self>;
+    fn to_value(&self) -> Value;
+}
+
+impl ParamType for f64 {
+    const KIND: Kind = Kind::Float;
+    fn from_value(v: &Value) -> Option<f64> {
+        match v {
+            Value::Float(x) => Some(*x),
+            Value::Int(i) => Some(*i as f64),
+            _ => None,
+        }
+    }
+    fn to_value(&self) -> Value {
+        Value::Float(*self)
+    }
+}
+
+impl ParamType for usize {
+    const KIND: Kind = Kind::Count;
+    fn from_value(v: &Value) -> Option<usize> {
+        match v {
+            Value::Int(i) => usize::try_from(*i).ok(),
+            _ => None,
+        }
+    }
+    fn to_value(&self) -> Value {
+        Value::Int(*self as i64)
+    }
+}
+
+impl ParamType for bool {
+    const KIND: Kind = Kind::Bool;
+    fn from_value(v: &Value) -> Option<bool> {
+        match v {
+            Value::Bool(b) => Some(*b),
+            _ => None,
+        }
+    }
+    fn to_value(&self) -> Value {
+        Value::Bool(*self)
+    }
+}
+
+/// Implements [`ParamType`] for an enum whose variants are written as names.
+#[macro_export]
+macro_rules! choice_param {
+    ($ty:ty { $($variant:ident => $name:literal),+ $(,)? }) => {
+        impl $crate::params::ParamType for $ty {
+            const KIND: $crate::params::Kind = $crate::params::Kind::Choice(&[$($name),+]);
+            fn from_value(v: &$crate::params::Value) -> Option<Self> {
+                match v {
+                    $($crate::params::Value::Str(s) if s == $name => Some(<$ty>::$variant),)+
+                    _ => None,
+                }
+            }
+            fn to_value(&self) -> $crate::params::Value {
+                $crate::params::Value::Str(
+                    match self {
+                        $(<$ty>::$variant => $name,)+
+                    }
+                    .to_string(),
+                )
+            }
+        }
+    };
+}
+
+choice_param!(Algorithm { Auto => "auto", LevenbergMarquardt => "lm", GaussNewton => "gn" });
+choice_param!(SwitchFunction { Linear => "linear", Sigmoid => "sigmoid" });
+
+/// Declares a method's typed parameters: a struct with public fields, `Default` (from the
+/// documented defaults), `docs()` (their [`ParamDoc`]s, in field order), `from_params` (checked,
+/// from resolved [`Params`]) and `values()` (as a result records them).
+///
+/// ```
+/// loopsieve::typed_params! {
+///     /// My method's parameters.
+///     pub struct MyParams {
+///         /// Φ: the kernel's width.
+///         phi: f64 = "1.0", unit "χ²", range loopsieve::params::Range::Positive,
+///     }
+/// }
+/// assert_eq!(MyParams::default().phi, 1.0);
+/// assert_eq!(MyParams::docs()[0].help, "Φ: the kernel's width.");
+/// ```
+#[macro_export]
+macro_rules! typed_params {
+    (
+        $(#[$meta:meta])*
+        $vis:vis struct $name:ident {
+            $(
+                #[doc = $help:literal]
+                $field:ident : $ty:ty = $default:literal, unit $unit:literal, range $range:expr,
+            )*
+        }
+    ) => {
+        $(#[$meta])*
+        #[derive(Clone, Debug, PartialEq)]
+        $vis struct $name {
+            $(#[doc = $help] pub $field: $ty,)*
+        }
+
+        impl Default for $name {
+            fn default() -> Self {
+                $name {
+                    $($field: $crate::params::parse_default::<$ty>(stringify!($field), $default),)*
+                }
+            }
+        }
+
+        impl $name {
+            /// The documentation of every field, in order.
+            pub fn docs() -> Vec<$crate::params::ParamDoc> {
+                vec![$($crate::params::ParamDoc {
+                    name: stringify!($field),
+                    unit: $unit,
+                    default: $default,
+                    help: $help.trim_ascii_start(),
+                    kind: <$ty as $crate::params::ParamType>::KIND,
+                    range: $range,
+                },)*]
+            }
+
+            /// The fields from resolved parameters, each checked against its range.
+            pub fn from_params(p: &$crate::params::Params) -> $crate::Result<Self> {
+                Ok($name {
+                    $($field: p.typed::<$ty>(stringify!($field), $range)?,)*
+                })
+            }
+
+            /// `(name, value)` of every field, in order.
+            pub fn values(&self) -> Vec<(&'static str, $crate::params::Value)> {
+                vec![$((stringify!($field), $crate::params::ParamType::to_value(&self.$field)),)*]
+            }
+        }
+    };
+}
+
+/// A documented default, parsed as the parameter's type (a bad default is a bug: the registry
+/// test parses every one).
+pub fn parse_default<T: ParamType>(name: &str, text: &str) -> T {
+    let doc = ParamDoc {
+        name: "",
+        unit: "",
+        default: "",
+        help: "",
+        kind: T::KIND,
+        range: Range::Any,
+    };
+    convert(&doc, &Value::Str(text.to_string()))
+        .ok()
+        .and_then(|v| T::from_value(&v))
+        .unwrap_or_else(|| panic!("the documented default {text:?} of {name} is not a valid value"))
+}
+
+crate::typed_params! {
+    /// The solver settings every method shares (the parameters of `l2`).
+    pub struct SolverParams {
+        /// auto: Gauss–Newton, falling back to Levenberg–Marquardt when a step fails or raises the cost after the grace iterations; lm: Levenberg–Marquardt; gn: undamped Gauss–Newton
+        solver: Algorithm = "auto", unit "auto | lm | gn", range Range::Any,
+        /// most linearisations
+        max_iterations: usize = "100", unit "count", range Range::Any,
+        /// stop when an accepted step lowers the χ² cost by less than this fraction
+        relative_cost_tolerance: f64 = "1e-10", unit "fraction", range Range::Any,
+        /// stop when the largest step component is below this
+        step_tolerance: f64 = "1e-10", unit "m, rad (∞-norm)", range Range::Any,
+        /// initial LM damping
+        initial_lambda: f64 = "1e-5", unit "1 (relative to diag H)", range Range::Any,
+        /// run exactly max_iterations iterations (e.g. the CPS paper's 30 GN iterations)
+        fixed_iterations: bool = "false", unit "bool", range Range::Any,
+        /// solver auto: consecutive Gauss–Newton steps without a new lowest cost (rises included) after which Levenberg–Marquardt takes over from the best state
+        gn_grace_iterations: usize = "10", unit "count", range Range::Any,
+    }
+}
+
+impl SolverParams {
+    /// The solver's options.
+    pub fn options(&self) -> Options {
+        Options {
+            algorithm: self.solver,
+            max_iterations: self.max_iterations,
+            relative_cost_tolerance: self.relative_cost_tolerance,
+            step_tolerance: self.step_tolerance,
+            initial_lambda: self.initial_lambda,
+            fixed_iterations: self.fixed_iterations,
+            gn_grace_iterations: self.gn_grace_iterations,
+        }
+    }
+}
+
+/// Parameters every method shares: the solver's.
+pub fn solver_params() -> Vec<ParamDoc> {
+    SolverParams::docs()
 }
 
 /// Documentation of one method.
@@ -23,56 +318,6 @@ pub struct MethodDoc {
     /// How a loop closure's verdict is decided.
     pub verdict: &'static str,
     pub params: Vec<ParamDoc>,
-}
-
-/// Parameters every method shares: the solver's.
-pub fn solver_params() -> Vec<ParamDoc> {
-    vec![
-        ParamDoc {
-            name: "solver",
-            unit: "auto | lm | gn",
-            default: "auto",
-            help: "auto: Gauss–Newton, falling back to Levenberg–Marquardt when a step fails or raises the \
-                   cost after the grace iterations; lm: Levenberg–Marquardt; gn: undamped Gauss–Newton",
-        },
-        ParamDoc {
-            name: "max_iterations",
-            unit: "count",
-            default: "100",
-            help: "most linearisations",
-        },
-        ParamDoc {
-            name: "relative_cost_tolerance",
-            unit: "fraction",
-            default: "1e-10",
-            help: "stop when an accepted step lowers the χ² cost by less than this fraction",
-        },
-        ParamDoc {
-            name: "step_tolerance",
-            unit: "m, rad (∞-norm)",
-            default: "1e-10",
-            help: "stop when the largest step component is below this",
-        },
-        ParamDoc {
-            name: "initial_lambda",
-            unit: "1 (relative to diag H)",
-            default: "1e-5",
-            help: "initial LM damping",
-        },
-        ParamDoc {
-            name: "fixed_iterations",
-            unit: "bool",
-            default: "false",
-            help: "run exactly max_iterations iterations (e.g. the CPS paper's 30 GN iterations)",
-        },
-        ParamDoc {
-            name: "gn_grace_iterations",
-            unit: "count",
-            default: "10",
-            help: "solver auto: consecutive Gauss–Newton steps without a new lowest cost (rises included) after \
-                   which Levenberg–Marquardt takes over from the best state",
-        },
-    ]
 }
 
 /// `own` followed by the solver parameters.
@@ -117,30 +362,11 @@ impl std::fmt::Display for Value {
     }
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Kind {
-    Bool,
-    Count,
-    Float,
-    Choice,
-}
-
-fn kind_of(p: &ParamDoc) -> Kind {
-    if p.default == "true" || p.default == "false" {
-        Kind::Bool
-    } else if p.unit == "count" {
-        Kind::Count
-    } else if p.unit.contains(" | ") {
-        Kind::Choice
-    } else {
-        Kind::Float
-    }
-}
-
 /// Converts `v` to the documented kind of `p` (strings are parsed, as from a command line).
 fn convert(p: &ParamDoc, v: &Value) -> Result<Value> {
     let bad = |what: &str| Error::Parameter(format!("parameter {}: expected {what}, got {v}", p.name));
-    Ok(match (kind_of(p), v) {
+    let choices = |names: &[&str]| format!("one of {}", names.join(" | "));
+    Ok(match (p.kind, v) {
         (Kind::Bool, Value::Bool(b)) => Value::Bool(*b),
         (Kind::Bool, Value::Str(s)) => match s.to_ascii_lowercase().as_str() {
             "true" | "1" | "yes" | "on" => Value::Bool(true),
@@ -157,17 +383,33 @@ fn convert(p: &ParamDoc, v: &Value) -> Result<Value> {
         (Kind::Float, Value::Float(x)) => Value::Float(*x),
         (Kind::Float, Value::Int(i)) => Value::Float(*i as f64),
         (Kind::Float, Value::Str(s)) => Value::Float(s.trim().parse::<f64>().map_err(|_| bad("a number"))?),
-        (Kind::Choice, Value::Str(s)) => {
+        (Kind::Choice(names), Value::Str(s)) => {
             let s = s.to_ascii_lowercase();
-            if !p.unit.split(" | ").any(|c| c == s) {
-                return Err(bad(&format!("one of {}", p.unit)));
+            if !names.contains(&s.as_str()) {
+                return Err(bad(&choices(names)));
             }
             Value::Str(s)
         }
         (Kind::Float, _) => return Err(bad("a number")),
-        (Kind::Choice, _) => return Err(bad(&format!("one of {}", p.unit))),
+        (Kind::Choice(names), _) => return Err(bad(&choices(names))),
         (Kind::Bool, _) => return Err(bad("true or false")),
     })
+}
+
+/// Parameter `name`'s value `v` (already of its kind) within `range`.
+fn check_range(method: &str, name: &str, range: Range, v: &Value) -> Result<()> {
+    let x = match v {
+        Value::Float(x) => *x,
+        Value::Int(i) => *i as f64,
+        _ => return Ok(()),
+    };
+    if range.contains(x) {
+        return Ok(());
+    }
+    Err(Error::Parameter(format!(
+        "parameter {name} of {method} must be {}, got {x}",
+        range.describe()
+    )))
 }
 
 /// Every parameter of a method, documented defaults filled in around the given values, in
@@ -198,6 +440,7 @@ impl Params {
                 Some((_, v)) => convert(p, v)?,
                 None => convert(p, &Value::Str(p.default.to_string()))?,
             };
+            check_range(method, p.name, p.range, &v)?;
             values.push((p.name, v));
         }
         Ok(Params {
@@ -214,77 +457,16 @@ impl Params {
             .ok_or_else(|| Error::Parameter(format!("method {:?} has no parameter {name:?}", self.method)))
     }
 
-    pub fn float(&self, name: &str) -> Result<f64> {
-        match self.get(name)? {
-            Value::Float(x) => Ok(*x),
-            Value::Int(i) => Ok(*i as f64),
-            v => Err(Error::Parameter(format!("parameter {name}: {v} is not a number"))),
-        }
-    }
-
-    /// A finite value > 0.
-    pub fn positive(&self, name: &str) -> Result<f64> {
-        let x = self.float(name)?;
-        if x.is_finite() && x > 0.0 {
-            Ok(x)
-        } else {
-            Err(Error::Parameter(format!(
-                "parameter {name} of {} must be a finite value > 0, got {x}",
-                self.method
-            )))
-        }
-    }
-
-    pub fn count(&self, name: &str) -> Result<usize> {
-        match self.get(name)? {
-            Value::Int(i) if *i >= 0 => {
-                usize::try_from(*i).map_err(|_| Error::Parameter(format!("{name}: {i}")))
-            }
-            v => Err(Error::Parameter(format!(
-                "parameter {name}: {v} is not an integer ≥ 0"
-            ))),
-        }
-    }
-
-    pub fn flag(&self, name: &str) -> Result<bool> {
-        match self.get(name)? {
-            Value::Bool(b) => Ok(*b),
-            v => Err(Error::Parameter(format!(
-                "parameter {name}: {v} is not true or false"
-            ))),
-        }
-    }
-
-    pub fn text(&self, name: &str) -> Result<&str> {
-        match self.get(name)? {
-            Value::Str(s) => Ok(s),
-            v => Err(Error::Parameter(format!("parameter {name}: {v} is not a name"))),
-        }
+    /// Parameter `name` as a `T`, checked against `range`.
+    pub fn typed<T: ParamType>(&self, name: &str, range: Range) -> Result<T> {
+        let v = self.get(name)?;
+        check_range(self.method, name, range, v)?;
+        T::from_value(v)
+            .ok_or_else(|| Error::Parameter(format!("parameter {name}: {v} is not a {:?} value", T::KIND)))
     }
 
     /// The solver settings every method shares.
     pub fn solver_options(&self) -> Result<Options> {
-        Ok(Options {
-            algorithm: Algorithm::parse(self.text("solver")?)?,
-            max_iterations: self.count("max_iterations")?,
-            relative_cost_tolerance: self.float("relative_cost_tolerance")?,
-            step_tolerance: self.float("step_tolerance")?,
-            initial_lambda: self.float("initial_lambda")?,
-            fixed_iterations: self.flag("fixed_iterations")?,
-            gn_grace_iterations: self.count("gn_grace_iterations")?,
-        })
-    }
-}
-
-/// `p.float(name)`, checked to lie in the open or half-open range described by `ok`.
-pub(crate) fn in_range(p: &Params, name: &str, ok: impl Fn(f64) -> bool, range: &str) -> Result<f64> {
-    let x = p.float(name)?;
-    if x.is_finite() && ok(x) {
-        Ok(x)
-    } else {
-        Err(Error::Parameter(format!(
-            "parameter {name} of {} must be in {range}, got {x}",
-            p.method
-        )))
+        Ok(SolverParams::from_params(self)?.options())
     }
 }

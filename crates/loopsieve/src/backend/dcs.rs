@@ -5,7 +5,7 @@
 
 use super::irls::{finite_weight, Reweighting};
 use super::{Basis, Params};
-use crate::params::{with_solver, MethodDoc, ParamDoc};
+use crate::params::{with_solver, MethodDoc, Range};
 use crate::Result;
 
 pub(crate) fn doc() -> MethodDoc {
@@ -16,12 +16,15 @@ pub(crate) fn doc() -> MethodDoc {
         reference: "Agarwal, Tipaldi, Spinello, Stachniss, Burgard: Robust map optimization using dynamic \
                     covariance scaling, ICRA 2013",
         verdict: "scale s > 0.5 (χ² < 3Φ) at the final poses",
-        params: with_solver(vec![ParamDoc {
-            name: "phi",
-            unit: "χ² (dimensionless)",
-            default: "1.0",
-            help: "Φ: loop closures with χ² ≤ Φ keep their full information",
-        }]),
+        params: with_solver(DcsParams::docs()),
+    }
+}
+
+crate::typed_params! {
+    /// `dcs`'s own parameters (the solver's follow them).
+    pub struct DcsParams {
+        /// Φ: loop closures with χ² ≤ Φ keep their full information
+        phi: f64 = "1.0", unit "χ² (dimensionless)", range Range::Positive,
     }
 }
 
@@ -50,9 +53,11 @@ pub(crate) struct Dcs {
 
 impl Dcs {
     pub fn of(p: &Params) -> Result<Dcs> {
-        Ok(Dcs {
-            phi: p.positive("phi")?,
-        })
+        Ok(Dcs::new(&DcsParams::from_params(p)?))
+    }
+
+    pub fn new(p: &DcsParams) -> Dcs {
+        Dcs { phi: p.phi }
     }
 }
 

@@ -9,8 +9,7 @@
 use super::{Backend, Basis, Params, Solved};
 use crate::geometry::Pose;
 use crate::graph::PoseGraph;
-use crate::params::in_range;
-use crate::params::{with_solver_tolerance, MethodDoc, ParamDoc};
+use crate::params::{with_solver_tolerance, MethodDoc, Range};
 use crate::solve::{IterationInfo, Observer, Options, Problem, Report, Solver};
 use crate::stats::chi2_quantile;
 use crate::{Error, Result};
@@ -253,6 +252,26 @@ pub fn run<P: Pose<D>, const D: usize>(
     Ok(out)
 }
 
+crate::choice_param!(GncLoss { Tls => "tls", Gm => "gm" });
+
+crate::typed_params! {
+    /// `gnc`'s own parameters (the solver's follow them).
+    pub struct GncParams {
+        /// tls: truncated least squares min(r², c²); gm: Geman–McClure c²r²/(c² + r²)
+        loss: GncLoss = "tls", unit "tls | gm", range Range::Any,
+        /// c² = χ² quantile at this probability with d = 3 (2D) or 6 (3D) degrees of freedom, in units of r² = eᵀΩe
+        confidence: f64 = "0.99", unit "probability, in (0, 1)", range Range::open(0.0, 1.0),
+        /// μ ← μ·step (tls) or max(1, μ/step) (gm) after every weighted solve
+        mu_step: f64 = "1.4", unit "factor > 1", range Range::open(1.0, f64::INFINITY),
+        /// most weighted solves after the first least-squares one (each solve uses the solver parameters; max_iterations caps each)
+        max_outer_iterations: usize = "100", unit "count", range Range::Any,
+        /// stop when the weighted χ² changes by less than this fraction between weighted solves
+        cost_tolerance: f64 = "1e-5", unit "fraction", range Range::NonNegative,
+        /// tls: stop when every loop-closure weight is within this of 0 or 1
+        weight_tolerance: f64 = "1e-4", unit "weight, in [0, 0.5)", range Range::Interval { low: 0.0, low_open: false, high: 0.5, high_open: true },
+    }
+}
+
 pub(crate) fn doc() -> MethodDoc {
     MethodDoc {
         name: "gnc",
@@ -264,49 +283,7 @@ pub(crate) fn doc() -> MethodDoc {
                     from non-minimal solvers to global outlier rejection, RA-L 2020",
         verdict: "final weight > 0.5 (the weight of the last weighted solve)",
         params: with_solver_tolerance(
-            vec![
-                ParamDoc {
-                    name: "loss",
-                    unit: "tls | gm",
-                    default: "tls",
-                    help: "tls: truncated least squares min(r², c²); gm: Geman–McClure c²r²/(c² + r²)",
-                },
-                ParamDoc {
-                    name: "confidence",
-                    unit: "probability, in (0, 1)",
-                    default: "0.99",
-                    help:
-                        "c² = χ² quantile at this probability with d = 3 (2D) or 6 (3D) degrees of freedom, \
-                       in units of r² = eᵀΩe",
-                },
-                ParamDoc {
-                    name: "mu_step",
-                    unit: "factor > 1",
-                    default: "1.4",
-                    help: "μ ← μ·step (tls) or max(1, μ/step) (gm) after every weighted solve",
-                },
-                ParamDoc {
-                    name: "max_outer_iterations",
-                    unit: "count",
-                    default: "100",
-                    help:
-                        "most weighted solves after the first least-squares one (each solve uses the solver \
-                       parameters; max_iterations caps each)",
-                },
-                ParamDoc {
-                    name: "cost_tolerance",
-                    unit: "fraction",
-                    default: "1e-5",
-                    help:
-                        "stop when the weighted χ² changes by less than this fraction between weighted solves",
-                },
-                ParamDoc {
-                    name: "weight_tolerance",
-                    unit: "weight, in [0, 0.5)",
-                    default: "1e-4",
-                    help: "tls: stop when every loop-closure weight is within this of 0 or 1",
-                },
-            ],
+            GncParams::docs(),
             "1e-5",
             "each solve (least squares, then every weighted one) stops when an accepted step lowers the \
              χ² cost by less than this fraction (GTSAM's inner LM default)",
@@ -326,17 +303,18 @@ pub(crate) struct Gnc {
 
 impl Gnc {
     pub fn of(p: &Params) -> Result<Gnc> {
-        Ok(Gnc {
-            loss: match p.text("loss")? {
-                "gm" => GncLoss::Gm,
-                _ => GncLoss::Tls,
-            },
-            confidence: in_range(p, "confidence", |x| x > 0.0 && x < 1.0, "(0, 1)")?,
-            mu_step: in_range(p, "mu_step", |x| x > 1.0, "(1, ∞)")?,
-            max_outer: p.count("max_outer_iterations")?,
-            cost_tol: in_range(p, "cost_tolerance", |x| x >= 0.0, "[0, ∞)")?,
-            weight_tol: in_range(p, "weight_tolerance", |x| (0.0..0.5).contains(&x), "[0, 0.5)")?,
-        })
+        Ok(Gnc::new(&GncParams::from_params(p)?))
+    }
+
+    pub fn new(p: &GncParams) -> Gnc {
+        Gnc {
+            loss: p.loss,
+            confidence: p.confidence,
+            mu_step: p.mu_step,
+            max_outer: p.max_outer_iterations,
+            cost_tol: p.cost_tolerance,
+            weight_tol: p.weight_tolerance,
+        }
     }
 
     /// The settings for errors of dimension `dof`: c² is the χ² quantile at `confidence`.

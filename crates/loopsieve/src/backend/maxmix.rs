@@ -4,7 +4,7 @@
 
 use super::irls::Reweighting;
 use super::Params;
-use crate::params::{with_solver, MethodDoc, ParamDoc};
+use crate::params::{with_solver, MethodDoc, Range};
 use crate::Result;
 
 pub(crate) fn doc() -> MethodDoc {
@@ -17,20 +17,17 @@ pub(crate) fn doc() -> MethodDoc {
         reference: "Olson & Agarwal: Inference on networks of mixtures for robust robot mapping, RSS 2012 \
                     (IJRR 2013)",
         verdict: "the inlier component wins at the final poses (weight 1): χ² < (−2 ln w − d ln s)/(1 − s)",
-        params: with_solver(vec![
-            ParamDoc {
-                name: "null_weight",
-                unit: "mixture weight (relative to the inlier's 1), in (0, 1]",
-                default: "1e-3",
-                help: "w: weight of the null hypothesis",
-            },
-            ParamDoc {
-                name: "null_scale",
-                unit: "information factor, in (0, 1)",
-                default: "1e-6",
-                help: "s: the null hypothesis' information is s·Ω (covariance × 1/s)",
-            },
-        ]),
+        params: with_solver(MaxMixParams::docs()),
+    }
+}
+
+crate::typed_params! {
+    /// `maxmix`'s own parameters (the solver's follow them).
+    pub struct MaxMixParams {
+        /// w: weight of the null hypothesis
+        null_weight: f64 = "1e-3", unit "mixture weight (relative to the inlier's 1), in (0, 1]", range Range::Interval { low: 0.0, low_open: true, high: 1.0, high_open: false },
+        /// s: the null hypothesis' information is s·Ω (covariance × 1/s)
+        null_scale: f64 = "1e-6", unit "information factor, in (0, 1)", range Range::open(0.0, 1.0),
     }
 }
 
@@ -56,10 +53,14 @@ pub(crate) struct MaxMix {
 
 impl MaxMix {
     pub fn of(p: &Params) -> Result<MaxMix> {
-        Ok(MaxMix {
-            null_weight: crate::params::in_range(p, "null_weight", |x| x > 0.0 && x <= 1.0, "(0, 1]")?,
-            null_scale: crate::params::in_range(p, "null_scale", |x| x > 0.0 && x < 1.0, "(0, 1)")?,
-        })
+        Ok(MaxMix::new(&MaxMixParams::from_params(p)?))
+    }
+
+    pub fn new(p: &MaxMixParams) -> MaxMix {
+        MaxMix {
+            null_weight: p.null_weight,
+            null_scale: p.null_scale,
+        }
     }
 }
 

@@ -12,7 +12,7 @@
 
 use super::irls::{finite_weight, Reweighting};
 use super::Params;
-use crate::params::{with_solver, MethodDoc, ParamDoc};
+use crate::params::{with_solver, MethodDoc, ParamDoc, Range};
 use crate::Result;
 
 /// An M-estimator kernel.
@@ -165,14 +165,33 @@ pub(crate) fn docs() -> Vec<MethodDoc> {
             summary: kernel_summary(k),
             reference: KERNEL_REFERENCE,
             verdict: "weight ρ′(χ²) > 0.5 at the final poses",
-            params: with_solver(vec![ParamDoc {
-                name: "scale",
-                unit: "χ-distance (whitened error norm)",
-                default: kernel_default(k),
-                help: "kernel scale c, in units of r = sqrt(eᵀΩe); s = r² is the loop closure's χ²",
-            }]),
+            params: with_solver(MEstimatorParams::docs_for(k)),
         })
         .collect()
+}
+
+crate::typed_params! {
+    /// An M-estimator's own parameter (the solver's follow it); the default scale is Huber's, see
+    /// [`MEstimatorParams::of_kernel`].
+    pub struct MEstimatorParams {
+        /// kernel scale c, in units of r = sqrt(eᵀΩe); s = r² is the loop closure's χ²
+        scale: f64 = "1.345", unit "χ-distance (whitened error norm)", range Range::Positive,
+    }
+}
+
+impl MEstimatorParams {
+    /// The documented default of kernel `k`.
+    pub fn of_kernel(k: Kernel) -> MEstimatorParams {
+        MEstimatorParams {
+            scale: crate::params::parse_default("scale", kernel_default(k)),
+        }
+    }
+
+    fn docs_for(k: Kernel) -> Vec<ParamDoc> {
+        let mut d = MEstimatorParams::docs();
+        d[0].default = kernel_default(k);
+        d
+    }
 }
 
 /// A kernel with its scale.
@@ -183,10 +202,14 @@ pub(crate) struct MEstimator {
 
 impl MEstimator {
     pub fn of(kernel: Kernel, p: &Params) -> Result<MEstimator> {
-        Ok(MEstimator {
+        Ok(MEstimator::new(kernel, &MEstimatorParams::from_params(p)?))
+    }
+
+    pub fn new(kernel: Kernel, p: &MEstimatorParams) -> MEstimator {
+        MEstimator {
             kernel,
-            scale: p.positive("scale")?,
-        })
+            scale: p.scale,
+        }
     }
 }
 

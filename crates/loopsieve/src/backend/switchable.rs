@@ -7,33 +7,29 @@ use super::stretch::Stretch;
 use super::{Backend, Basis, Params, Solved};
 use crate::geometry::Pose;
 use crate::graph::PoseGraph;
-use crate::params::{with_solver, MethodDoc, ParamDoc};
+use crate::params::{with_solver, MethodDoc, Range};
 use crate::solve::{optimize, IterationInfo, Observer, Options, Problem, ScalarFactor, SwitchFunction};
 use crate::Result;
 
 pub(crate) fn doc() -> MethodDoc {
     MethodDoc {
         name: "sc",
-        summary: "switchable constraints: one switch variable per loop closure scaling its residual, with a prior \
+        summary:
+            "switchable constraints: one switch variable per loop closure scaling its residual, with a prior \
                   towards 'on'",
         reference: "Sünderhauf & Protzel: Switchable constraints for robust pose graph SLAM, IROS 2012",
         verdict: "switch value f(s) > 0.5 (linear: s; sigmoid: 1/(1 + e^−s))",
-        params: with_solver(vec![
-            ParamDoc {
-                name: "sigma",
-                unit: "switch units (linear: 1; sigmoid: its argument)",
-                default: "1.0",
-                help: "standard deviation σ of the switch prior (mean 1, linear; mean 10, sigmoid); smaller keeps \
-                       more loop closures on",
-            },
-            ParamDoc {
-                name: "switch",
-                unit: "linear | sigmoid",
-                default: "linear",
-                help: "linear: f(s) = s, s ∈ [0, 1], starts at 1; sigmoid: f(s) = 1/(1 + e^−s), s ∈ [−10, 10], \
-                       starts at 10",
-            },
-        ]),
+        params: with_solver(SwitchableParams::docs()),
+    }
+}
+
+crate::typed_params! {
+    /// `sc`'s own parameters (the solver's follow them).
+    pub struct SwitchableParams {
+        /// standard deviation σ of the switch prior (mean 1, linear; mean 10, sigmoid); smaller keeps more loop closures on
+        sigma: f64 = "1.0", unit "switch units (linear: 1; sigmoid: its argument)", range Range::Positive,
+        /// linear: f(s) = s, s ∈ [0, 1], starts at 1; sigmoid: f(s) = 1/(1 + e^−s), s ∈ [−10, 10], starts at 10
+        switch: SwitchFunction = "linear", unit "linear | sigmoid", range Range::Any,
     }
 }
 
@@ -74,13 +70,14 @@ pub(crate) struct Switchable {
 
 impl Switchable {
     pub fn of(p: &Params) -> Result<Switchable> {
-        Ok(Switchable {
-            sigma: p.positive("sigma")?,
-            function: match p.text("switch")? {
-                "sigmoid" => SwitchFunction::Sigmoid,
-                _ => SwitchFunction::Linear,
-            },
-        })
+        Ok(Switchable::new(&SwitchableParams::from_params(p)?))
+    }
+
+    pub fn new(p: &SwitchableParams) -> Switchable {
+        Switchable {
+            sigma: p.sigma,
+            function: p.switch,
+        }
     }
 }
 

@@ -17,7 +17,7 @@ use super::{Diagnostics, Outcome};
 use crate::backend::{cps_switchable as switchable, Basis};
 use crate::geometry::Pose;
 use crate::graph::{AnyGraph, PoseGraph};
-use crate::params::{solver_params, MethodDoc, ParamDoc, Params};
+use crate::params::{with_solver, MethodDoc, Params, Range, SolverParams};
 use crate::select::cps::{consistency, Class, ClusterReport, StageASelector};
 use crate::select::ofcc::Ofcc;
 use crate::select::Selector;
@@ -25,7 +25,7 @@ use crate::solve::{
     optimize, Algorithm, Callback, IterationInfo, Options, Problem, Report, Silent, SwitchFunction, Timings,
 };
 use crate::stats::chi2_quantile;
-use crate::{on_graph, Error, Result};
+use crate::{on_graph, Result};
 use std::time::Instant;
 
 /// Per loop closure: what CPS (or OFCC) decided and why.
@@ -65,112 +65,52 @@ pub struct TestDiagnostics {
     pub cluster_factors: usize,
 }
 
-fn param(name: &'static str, unit: &'static str, default: &'static str, help: &'static str) -> ParamDoc {
-    ParamDoc {
-        name,
-        unit,
-        default,
-        help,
+crate::typed_params! {
+    /// `cps`'s own parameters (the solver's follow them; they drive stage B and the final solve).
+    pub struct CpsParams {
+        /// T, the clustering's index window: a loop closure joins a cluster when both its endpoints are less than T vertex indices from that cluster's bounds (the authors' binary defaulted to 50)
+        window: usize = "10", unit "count", range Range::Interval { low: 1.0, low_open: false, high: f64::INFINITY, high_open: true },
+        /// a loop closure passes when |Δf| < χ²_d(confidence), d = 3 (2D) or 6 (3D): 7.815 / 12.592
+        confidence: f64 = "0.95", unit "probability in (0, 1)", range Range::open(0.0, 1.0),
+        /// most Gauss–Newton steps on the current system before each test
+        gn_iterations: usize = "5", unit "count", range Range::Any,
+        /// the tests' Gauss–Newton stops when a step is shorter than this
+        gn_tolerance: f64 = "0.01", unit "Euclidean norm of the step (m and rad)", range Range::NonNegative,
+        /// σ_ip, the switch prior's standard deviation for pro-odometry clusters (variance 0.01)
+        sigma_pro: f64 = "0.1", unit "switch units (standard deviation)", range Range::Positive,
+        /// the switch prior's standard deviation for against-odometry and singleton clusters; 0 means 1 (linear) or 20 (sigmoid)
+        sigma_against: f64 = "0", unit "switch units (standard deviation); 0 = by switch type", range Range::NonNegative,
+        /// c_p: cluster factors (f(s_i) − f(s_j))/σ_c with σ_c = c_p (D_m − 1)/2, D_m the cluster's surviving loop closures
+        cluster_penalty: f64 = "1.0", unit "switch units (standard deviation per pair)", range Range::Positive,
+        /// tie the switches of each cluster with D_m ≥ 2 survivors together
+        cluster_factors: bool = "true", unit "bool", range Range::Any,
+        /// cluster factors between all pairs (true) or consecutive pairs in visiting order (false)
+        dense_clusters: bool = "true", unit "bool", range Range::Any,
+        /// linear: f(s) = s ∈ [0, 1], prior mean 1; sigmoid: f(s) = 1/(1 + e^−s), s ∈ [−10, 10], prior mean 10
+        switch: SwitchFunction = "linear", unit "linear | sigmoid", range Range::Any,
+        /// after stage B, least squares on odometry + the accepted loop closures at full weight, from stage B's poses (false: stage B's poses, as in the paper, biased slightly by switches just below 1)
+        final_optimization: bool = "true", unit "bool", range Range::Any,
+        /// stage B: 0 runs the solver to convergence (solver parameters below); n > 0 runs exactly n Gauss–Newton iterations (the authors ran 30)
+        iterations: usize = "0", unit "count", range Range::Any,
     }
 }
 
-fn test_params(iterations: &'static str) -> Vec<ParamDoc> {
-    vec![
-        param(
-            "confidence",
-            "probability in (0, 1)",
-            "0.95",
-            "a loop closure passes when |Δf| < χ²_d(confidence), d = 3 (2D) or 6 (3D): 7.815 / 12.592",
-        ),
-        param(
-            "gn_iterations",
-            "count",
-            iterations,
-            "most Gauss–Newton steps on the current system before each test",
-        ),
-        param(
-            "gn_tolerance",
-            "Euclidean norm of the step (m and rad)",
-            "0.01",
-            "the tests' Gauss–Newton stops when a step is shorter than this",
-        ),
-    ]
+crate::typed_params! {
+    /// `ofcc`'s own parameters (the solver's follow them; they drive the final solve).
+    pub struct OfccParams {
+        /// a loop closure passes when |Δf| < χ²_d(confidence), d = 3 (2D) or 6 (3D): 7.815 / 12.592
+        confidence: f64 = "0.95", unit "probability in (0, 1)", range Range::open(0.0, 1.0),
+        /// most Gauss–Newton steps on the current system before each test
+        gn_iterations: usize = "30", unit "count", range Range::Any,
+        /// the tests' Gauss–Newton stops when a step is shorter than this
+        gn_tolerance: f64 = "0.01", unit "Euclidean norm of the step (m and rad)", range Range::NonNegative,
+        /// optimise odometry + the accepted loop closures from the graph's poses after the walk (the authors' baseline stopped after the walk)
+        final_optimization: bool = "true", unit "bool", range Range::Any,
+    }
 }
 
 /// Registry entries of `cps` and `ofcc`.
 pub(super) fn method_docs() -> [MethodDoc; 2] {
-    let mut cps = vec![param(
-        "window",
-        "count",
-        "10",
-        "T, the clustering's index window: a loop closure joins a cluster when both its endpoints are less \
-         than T vertex indices from that cluster's bounds (the authors' binary defaulted to 50)",
-    )];
-    cps.extend(test_params("5"));
-    cps.extend([
-        param(
-            "sigma_pro",
-            "switch units (standard deviation)",
-            "0.1",
-            "σ_ip, the switch prior's standard deviation for pro-odometry clusters (variance 0.01)",
-        ),
-        param(
-            "sigma_against",
-            "switch units (standard deviation); 0 = by switch type",
-            "0",
-            "the switch prior's standard deviation for against-odometry and singleton clusters; 0 means 1 \
-             (linear) or 20 (sigmoid)",
-        ),
-        param(
-            "cluster_penalty",
-            "switch units (standard deviation per pair)",
-            "1.0",
-            "c_p: cluster factors (f(s_i) − f(s_j))/σ_c with σ_c = c_p (D_m − 1)/2, D_m the cluster's surviving \
-             loop closures",
-        ),
-        param(
-            "cluster_factors",
-            "bool",
-            "true",
-            "tie the switches of each cluster with D_m ≥ 2 survivors together",
-        ),
-        param(
-            "dense_clusters",
-            "bool",
-            "true",
-            "cluster factors between all pairs (true) or consecutive pairs in visiting order (false)",
-        ),
-        param(
-            "switch",
-            "linear | sigmoid",
-            "linear",
-            "linear: f(s) = s ∈ [0, 1], prior mean 1; sigmoid: f(s) = 1/(1 + e^−s), s ∈ [−10, 10], prior mean 10",
-        ),
-        param(
-            "final_optimization",
-            "bool",
-            "true",
-            "after stage B, least squares on odometry + the accepted loop closures at full weight, from stage \
-             B's poses (false: stage B's poses, as in the paper, biased slightly by switches just below 1)",
-        ),
-        param(
-            "iterations",
-            "count",
-            "0",
-            "stage B: 0 runs the solver to convergence (solver parameters below); n > 0 runs exactly n \
-             Gauss–Newton iterations (the authors ran 30)",
-        ),
-    ]);
-    cps.extend(solver_params());
-    let mut ofcc = test_params("30");
-    ofcc.push(param(
-        "final_optimization",
-        "bool",
-        "true",
-        "optimise odometry + the accepted loop closures from the graph's poses after the walk (the authors' \
-         baseline stopped after the walk)",
-    ));
-    ofcc.extend(solver_params());
     [
         MethodDoc {
             name: "cps",
@@ -179,7 +119,7 @@ pub(super) fn method_docs() -> [MethodDoc; 2] {
                       pro-odometry clusters, cluster factors and stage A's rejections removed",
             reference: "Wu & Beltrame: Cluster-based penalty scaling for robust pose graph optimization, RA-L 2020",
             verdict: "survived stage A and final switch f(s) > 0.5",
-            params: cps,
+            params: with_solver(CpsParams::docs()),
         },
         MethodDoc {
             name: "ofcc",
@@ -188,32 +128,24 @@ pub(super) fn method_docs() -> [MethodDoc; 2] {
             reference: "Bai, Vidal-Calleja, Huang & Xiong: Predicting objective function change in pose-graph \
                         optimization, IROS 2018",
             verdict: "added by the walk (weight 1; rejected: weight 0)",
-            params: ofcc,
+            params: with_solver(OfccParams::docs()),
         },
     ]
 }
 
-/// The tests' settings from resolved parameters.
-pub(crate) fn test_settings(p: &Params, dof: usize) -> Result<consistency::TestSettings> {
-    let confidence = p.float("confidence")?;
-    let threshold = chi2_quantile(confidence, dof as f64).ok_or_else(|| {
-        Error::Parameter(format!(
-            "parameter confidence of {} must be in (0, 1), got {confidence}",
-            p.method
-        ))
-    })?;
-    let tolerance = p.float("gn_tolerance")?;
-    if !(tolerance.is_finite() && tolerance >= 0.0) {
-        return Err(Error::Parameter(format!(
-            "parameter gn_tolerance of {} must be a finite value ≥ 0, got {tolerance}",
-            p.method
-        )));
+/// The tests' settings for errors of dimension `dof` (`confidence` in (0, 1), checked by the
+/// parameters' range).
+fn test_settings(
+    confidence: f64,
+    gn_iterations: usize,
+    gn_tolerance: f64,
+    dof: usize,
+) -> consistency::TestSettings {
+    consistency::TestSettings {
+        threshold: chi2_quantile(confidence, dof as f64).unwrap_or(f64::NAN),
+        max_iterations: gn_iterations,
+        tolerance: gn_tolerance,
     }
-    Ok(consistency::TestSettings {
-        threshold,
-        max_iterations: p.count("gn_iterations")?,
-        tolerance,
-    })
 }
 
 /// Per-edge results of one typed run.
@@ -231,35 +163,29 @@ fn cps_typed<P: Pose<D>, const D: usize>(
     p: &Params,
     progress: &mut dyn FnMut(&IterationInfo) -> bool,
 ) -> Result<Typed<P, D>> {
-    let t0 = Instant::now();
-    let settings = test_settings(p, D)?;
-    let window = p.count("window")?;
-    if window == 0 {
-        return Err(Error::Parameter("parameter window of cps must be ≥ 1".into()));
-    }
-    let function = match p.text("switch")? {
-        "sigmoid" => SwitchFunction::Sigmoid,
-        _ => SwitchFunction::Linear,
-    };
-    let sigma_against = match p.float("sigma_against")? {
+    let (c, solver) = (CpsParams::from_params(p)?, SolverParams::from_params(p)?);
+    let settings = test_settings(c.confidence, c.gn_iterations, c.gn_tolerance, D);
+    let window = c.window;
+    let function = c.switch;
+    let sigma_against = match c.sigma_against {
         0.0 => match function {
             SwitchFunction::Linear => 1.0,
             SwitchFunction::Sigmoid => 20.0,
         },
-        _ => p.positive("sigma_against")?,
+        s => s,
     };
     let pen = switchable::Penalties {
         function,
-        sigma_pro: p.positive("sigma_pro")?,
+        sigma_pro: c.sigma_pro,
         sigma_against,
-        cluster_penalty: p.positive("cluster_penalty")?,
-        cluster_factors: p.flag("cluster_factors")?,
-        dense: p.flag("dense_clusters")?,
+        cluster_penalty: c.cluster_penalty,
+        cluster_factors: c.cluster_factors,
+        dense: c.dense_clusters,
     };
-    let mut opts = p.solver_options()?;
+    let mut opts = solver.options();
     let final_opts = opts;
-    let final_optimization = p.flag("final_optimization")?;
-    let iterations = p.count("iterations")?;
+    let final_optimization = c.final_optimization;
+    let iterations = c.iterations;
     if iterations > 0 {
         opts = Options {
             algorithm: Algorithm::GaussNewton,
@@ -268,7 +194,6 @@ fn cps_typed<P: Pose<D>, const D: usize>(
             ..opts
         };
     }
-    let _ = t0;
     let a = StageASelector { window, settings }.select(g)?;
     let chain_seconds = a.chain_seconds;
     let t2 = Instant::now();
@@ -360,9 +285,9 @@ fn ofcc_typed<P: Pose<D>, const D: usize>(
     p: &Params,
     progress: &mut dyn FnMut(&IterationInfo) -> bool,
 ) -> Result<Typed<P, D>> {
-    let settings = test_settings(p, D)?;
-    let opts = p.solver_options()?;
-    let final_optimization = p.flag("final_optimization")?;
+    let (o, opts) = (OfccParams::from_params(p)?, p.solver_options()?);
+    let settings = test_settings(o.confidence, o.gn_iterations, o.gn_tolerance, D);
+    let final_optimization = o.final_optimization;
     let w = Ofcc { settings }.select(g)?;
     let walk_seconds = w.seconds;
     let t1 = Instant::now();

@@ -13,12 +13,14 @@
 //! | `ofcc` | the OFCC walk | — | `final_optimization` |
 
 mod cps;
+mod method;
 mod outcome;
 mod pcm;
 mod registry;
 
 pub use crate::params::{solver_params, MethodDoc, ParamDoc, Params, Value};
 pub use cps::{LcDiagnostics, TestDiagnostics};
+pub use method::{run_method, CpsParams, Method, OfccParams};
 pub use outcome::{Diagnostics, Outcome};
 pub use registry::{describe, registry, Pipeline};
 

@@ -13,22 +13,7 @@ use crate::{Error, Result};
 
 /// PCM's own parameters, as registry documentation.
 pub fn param_docs() -> Vec<ParamDoc> {
-    vec![
-        ParamDoc {
-            name: "confidence",
-            unit: "probability in (0, 1)",
-            default: "0.99",
-            help: "χ² confidence of the odometry and pairwise consistency tests (threshold χ²_d, d = 3 or 6)",
-        },
-        ParamDoc {
-            name: "time_budget",
-            unit: "s",
-            default: "1.0",
-            help:
-                "budget of the maximum-clique search, as 5e8 work units per second (deterministic); when it \
-                   runs out the best clique found is kept",
-        },
-    ]
+    PcmParams::docs()
 }
 
 const REFERENCE: &str =
@@ -80,7 +65,7 @@ pub fn method_docs(registered: &[MethodDoc]) -> Vec<MethodDoc> {
 
 /// The name under which an inner method's parameter appears when PCM has one of the same name
 /// (gnc's `confidence` becomes `gnc_confidence` in `pcm+gnc`).
-fn renamed(inner: &str, name: &str) -> Option<&'static str> {
+pub(super) fn renamed(inner: &str, name: &str) -> Option<&'static str> {
     match (inner, name) {
         ("gnc", "confidence") => Some("gnc_confidence"),
         ("gnc", "time_budget") => Some("gnc_time_budget"),
@@ -104,10 +89,7 @@ pub(super) fn run(
     params: Params,
     progress: &mut dyn FnMut(&IterationInfo) -> bool,
 ) -> Result<Outcome> {
-    let pcm = PcmParams {
-        confidence: params.float("confidence")?,
-        time_budget: params.float("time_budget")?,
-    };
+    let pcm = PcmParams::from_params(&params)?;
     let own: Vec<&str> = param_docs().iter().map(|p| p.name).collect();
     // the inner method's parameters, under their own names
     let original = |n: &str| {
@@ -124,7 +106,7 @@ pub(super) fn run(
         .map(|(n, v)| (original(n), v.clone()))
         .collect();
     let (selection, sub): (PcmSelection, AnyGraph) = on_graph!(graph, g => {
-        let s = Pcm(pcm).select(g)?;
+        let s = Pcm(pcm.clone()).select(g)?;
         let sub = AnyGraph::from(without_rejected(g, s.keep()));
         (s, sub)
     });
@@ -243,6 +225,8 @@ mod tests {
             unit: "probability",
             default: "0.99",
             help: "gnc's",
+            kind: crate::params::Kind::Float,
+            range: crate::params::Range::Any,
         }];
         gnc_params.extend(crate::params::solver_params());
         registered.push(MethodDoc {

@@ -50,21 +50,13 @@ pub const NODE_WORK: u64 = 64;
 /// Most loop closures that may enter the pairwise tests (1.8·10⁹ tests, 450 MB of bit matrix).
 pub const MAX_CANDIDATES: usize = 60_000;
 
-/// PCM parameters.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct PcmParams {
-    /// χ² confidence of both tests, in (0, 1). Default 0.99.
-    pub confidence: f64,
-    /// Budget of the maximum-clique search, in seconds (converted to work units; ≥ 0). Default 1.
-    pub time_budget: f64,
-}
-
-impl Default for PcmParams {
-    fn default() -> Self {
-        PcmParams {
-            confidence: 0.99,
-            time_budget: 1.0,
-        }
+crate::typed_params! {
+    /// PCM's parameters.
+    pub struct PcmParams {
+        /// χ² confidence of the odometry and pairwise consistency tests (threshold χ²_d, d = 3 or 6)
+        confidence: f64 = "0.99", unit "probability in (0, 1)", range crate::params::Range::open(0.0, 1.0),
+        /// budget of the maximum-clique search, as 5e8 work units per second (deterministic); when it runs out the best clique found is kept
+        time_budget: f64 = "1.0", unit "s", range crate::params::Range::NonNegative,
     }
 }
 
@@ -114,7 +106,7 @@ impl super::Selected for PcmSelection {
 }
 
 /// PCM as a [`super::Selector`].
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct Pcm(pub PcmParams);
 
 impl<P: Pose<D>, const D: usize> super::Selector<P, D> for Pcm {

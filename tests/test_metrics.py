@@ -345,8 +345,12 @@ def test_load_trajectory_tum_round_trip(tmp_path):
     ring = load_trajectory(tmp_path / "ring.tum", dim=2)
     np.testing.assert_allclose(ring.poses[:, :2], g.poses[:, :2])
     (tmp_path / "bad.tum").write_text("0 1 2 3\n")
-    with pytest.raises(ls.ParseError, match="8 values"):
+    with pytest.raises(ls.ParseError, match=r"bad\.tum:1: expected 8 fields"):
         load_trajectory(tmp_path / "bad.tum")
+    # the engine's reader: commas separate fields too (CSV exports), comments anywhere
+    (tmp_path / "c.csv").write_text("# t,x,y,z,qx,qy,qz,qw\n0,1,2,3,0,0,0,2  # scaled quaternion\n")
+    c = load_trajectory(tmp_path / "c.csv")
+    np.testing.assert_array_equal(c.poses, [[1, 2, 3, 0, 0, 0, 1]])
 
 
 # ---------------------------------------------------------------------------------------------- evaluate

@@ -47,10 +47,6 @@ def _doc_of(method: str) -> dict:
     raise _core.ParameterError(f"unknown method {method!r}; available: {', '.join(method_names())}")
 
 
-def _params_of(method: str) -> dict[str, dict]:
-    return {p["name"]: p for p in _doc_of(method)["params"]}
-
-
 @dataclass
 class Result:
     """What :func:`optimize` returns. Costs are χ² (Σ eᵀΩe); times are seconds."""

@@ -139,38 +139,17 @@ def _optimum(graph: PoseGraph, description: str, kind: str, cache: bool) -> Trut
 
 
 # ---------------------------------------------------------------------------------------------- files
-def _tum_rows(path: pathlib.Path) -> np.ndarray:
-    rows = []
-    for n, line in enumerate(path.read_text().splitlines(), 1):
-        s = line.strip()
-        if not s or s.startswith("#"):
-            continue
-        parts = s.replace(",", " ").split()
-        if len(parts) != 8:
-            raise _core.ParseError(
-                f"{path}:{n}: a TUM line has 8 values (t x y z qx qy qz qw), got {len(parts)}"
-            )
-        try:
-            rows.append([float(v) for v in parts])
-        except ValueError:
-            raise _core.ParseError(f"{path}:{n}: non-numeric value in {s!r}") from None
-    if not rows:
-        raise _core.ParseError(f"{path}: no poses")
-    return np.array(rows)
-
-
 def load_trajectory(path: PathLike, *, dim: Optional[int] = None) -> Truth:
     """A trajectory file used as is: g2o/TORO (the vertices; a file without vertices is initialised
     from its edges) or TUM (``.tum``/``.txt``: ``t x y z qx qy qz qw``; t are the vertex ids when all
     integers, else rows are ids 0, 1, …). ``dim=2`` turns a TUM trajectory into ``x y θ`` (yaw)."""
     path = pathlib.Path(path)
     if path.suffix.lower() in (".tum", ".txt", ".csv"):
-        a = _tum_rows(path)
+        a = _core.read_tum(str(path))  # the engine's reader: quaternions normalised, w ≥ 0
         t = a[:, 0]
         ids = t.astype(np.int64) if np.all(t == np.round(t)) else np.arange(len(a), dtype=np.int64)
-        q = a[:, 4:8] / np.linalg.norm(a[:, 4:8], axis=1, keepdims=True)
-        q[q[:, 3] < 0] *= -1
-        poses = np.concatenate([a[:, 1:4], q], axis=1)
+        q = a[:, 4:8]
+        poses = a[:, 1:8]
         if dim == 2:
             yaw = quat_yaw(*q.T)
             poses = np.stack([a[:, 1], a[:, 2], yaw], axis=1)

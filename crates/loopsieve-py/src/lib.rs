@@ -366,6 +366,21 @@ fn value_of(v: &Bound<'_, PyAny>) -> PyResult<Value> {
     ))))
 }
 
+/// A TUM trajectory file as an (N, 8) array `t x y z qx qy qz qw` (unit quaternions, w ≥ 0, as
+/// the reader normalises them).
+#[pyfunction]
+fn read_tum<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, numpy::PyArray2<f64>>> {
+    let rows = py.detach(|| io::read_tum_file(&path)).map_err(to_py)?;
+    let mut a = numpy::ndarray::Array2::<f64>::zeros((rows.len(), 8));
+    for (k, (t, p)) in rows.iter().enumerate() {
+        a[[k, 0]] = *t;
+        for (j, v) in p.to_xyz_quat().iter().enumerate() {
+            a[[k, j + 1]] = *v;
+        }
+    }
+    Ok(a.into_pyarray(py))
+}
+
 /// Resolved parameter values as a dict (registry order).
 fn params_dict<'py>(py: Python<'py>, params: &pipeline::Params) -> PyResult<Bound<'py, PyDict>> {
     let p = PyDict::new(py);
@@ -443,6 +458,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyGraph>()?;
     m.add_function(wrap_pyfunction!(method_docs, m)?)?;
     m.add_function(wrap_pyfunction!(resolve_params, m)?)?;
+    m.add_function(wrap_pyfunction!(read_tum, m)?)?;
     errors::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())

@@ -114,6 +114,12 @@ pub struct ReadReport {
 /// Reads a pose-graph file. `format: None` decides by the tags in the file (see
 /// [`read_str`]) and falls back to the extension ([`Format::from_path`]).
 pub fn read_file(path: &Path, format: Option<Format>, opts: &ReadOptions) -> Result<ReadReport> {
+    let (text, label) = read_text(path)?;
+    read_str(&text, &label, format, opts)
+}
+
+/// A text file's content and its name for messages (I/O and UTF-8 errors name the file and line).
+fn read_text(path: &Path) -> Result<(String, String)> {
     let label = path.display().to_string();
     let bytes = std::fs::read(path).map_err(|e| Error::Io {
         path: label.clone(),
@@ -129,13 +135,13 @@ pub fn read_file(path: &Path, format: Option<Format>, opts: &ReadOptions) -> Res
                 path: label,
                 line,
                 message: format!(
-                    "invalid UTF-8 (byte {} of the file); expected a plain-text pose-graph file",
+                    "invalid UTF-8 (byte {} of the file); expected a plain-text file",
                     upto + 1
                 ),
             });
         }
     };
-    read_str(&text, &label, format, opts)
+    Ok((text, label))
 }
 
 /// Reads a pose graph from text; `label` is the path used in messages (and, when `format`
@@ -193,10 +199,16 @@ pub fn tum_string(graph: &AnyGraph, timestamps: Option<&[f64]>) -> Result<String
     tum::tum_string(graph, timestamps)
 }
 
-/// Reads a TUM trajectory (`t x y z qx qy qz qw` per line; `#` comments); `label` names the
-/// source in messages.
+/// Reads a TUM trajectory (`t x y z qx qy qz qw` per line, fields separated by white space or
+/// commas; `#` comments); `label` names the source in messages.
 pub fn read_tum(text: &str, label: &str) -> Result<Vec<(f64, SE3)>> {
     tum::read_tum(text, label)
+}
+
+/// Reads a TUM trajectory file (see [`read_tum`]).
+pub fn read_tum_file(path: &Path) -> Result<Vec<(f64, SE3)>> {
+    let (text, label) = read_text(path)?;
+    read_tum(&text, &label)
 }
 
 #[cfg(test)]

@@ -1,4 +1,5 @@
-//! TUM trajectories: one `t x y z qx qy qz qw` line per pose (w last), `#` comments.
+//! TUM trajectories: one `t x y z qx qy qz qw` line per pose (w last; fields separated by white
+//! space or commas, as in the CSV exports of evo and the TUM tools), `#` comments.
 
 use super::{push_values, strip_comment, yaw_quaternion, Ctx, Fields};
 use crate::geometry::SE3;
@@ -59,7 +60,10 @@ pub(crate) fn read_tum(text: &str, label: &str) -> Result<Vec<(f64, SE3)>> {
         };
         let mut buf = [""; 9];
         let mut n = 0;
-        for t in strip_comment(raw).split_ascii_whitespace() {
+        let fields = strip_comment(raw)
+            .split(|c: char| c.is_ascii_whitespace() || c == ',')
+            .filter(|t| !t.is_empty());
+        for t in fields {
             if n < buf.len() {
                 buf[n] = t;
             }
@@ -124,6 +128,17 @@ mod tests {
             );
             assert!(p.rot.w >= 0.0);
         }
+    }
+
+    #[test]
+    fn tum_fields_may_be_separated_by_commas() {
+        let a = read_tum("0 1 2 3 0 0 0 1\n", "a").unwrap();
+        let b = read_tum("# t,x,y,z,qx,qy,qz,qw\n0, 1,2 ,3,0,0,0,1\n", "b").unwrap();
+        assert_eq!(a, b);
+        assert!(read_tum("0,1,2,3,0,0,0\n", "c")
+            .unwrap_err()
+            .to_string()
+            .contains("expected 8 fields"));
     }
 
     #[test]

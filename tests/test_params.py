@@ -56,3 +56,18 @@ def test_bad_values_are_refused_before_any_work(method, text, message):
 def test_a_sweep_refuses_a_bad_method_parameter_when_it_is_parsed():
     with pytest.raises((ls.ParameterError, ExperimentError), match="must be a finite value > 0"):
         parse_method("dcs(phi=-1)")
+
+
+def test_type_stubs_cover_the_engine():
+    import ast
+    import pathlib
+
+    from loopsieve import _core
+
+    stub = ast.parse((pathlib.Path(_core.__file__).parent / "_core.pyi").read_text())
+    top = {n.name for n in stub.body if isinstance(n, (ast.FunctionDef, ast.ClassDef))}
+    graph = next(n for n in stub.body if isinstance(n, ast.ClassDef) and n.name == "Graph")
+    methods = {n.name for n in graph.body if isinstance(n, ast.FunctionDef)}
+    assert {n for n in dir(_core) if not n.startswith("_")} <= top
+    assert {n for n in dir(_core.Graph) if not n.startswith("_")} == methods
+    assert (pathlib.Path(_core.__file__).parent / "py.typed").exists()

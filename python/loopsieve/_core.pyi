@@ -1,0 +1,83 @@
+"""Type stubs of the compiled engine (crates/loopsieve-py). The public API is loopsieve's; this
+module is what it is built on. Arrays are numpy arrays of float64 unless stated."""
+
+from typing import Any, Callable, Optional
+
+import numpy as np
+import numpy.typing as npt
+
+__version__: str
+
+class LoopsieveError(ValueError): ...
+class ParseError(LoopsieveError): ...
+class GraphError(LoopsieveError): ...
+class SolverError(LoopsieveError): ...
+class ParameterError(LoopsieveError): ...
+
+F64 = npt.NDArray[np.float64]
+I64 = npt.NDArray[np.int64]
+U8 = npt.NDArray[np.uint8]
+
+class Graph:
+    """A 2D or 3D pose graph held by the engine (loopsieve.PoseGraph wraps it)."""
+
+    @staticmethod
+    def read(
+        path: str, format: Optional[str] = None, skip_unknown: bool = False, repair_information: bool = False
+    ) -> tuple[Graph, list[str], bool]:
+        """``(graph, warnings, initialized)``."""
+    @staticmethod
+    def from_arrays(
+        dim: int,
+        ids: I64,
+        poses: F64,
+        edge_from: I64,
+        edge_to: I64,
+        measurements: F64,
+        information: F64,
+        fixed: I64,
+        roles: Optional[U8] = None,
+    ) -> Graph: ...
+    @property
+    def dim(self) -> int: ...
+    @property
+    def num_poses(self) -> int: ...
+    @property
+    def num_edges(self) -> int: ...
+    def ids(self) -> I64: ...
+    def fixed(self) -> I64: ...
+    def poses(self) -> F64: ...
+    def measurements(self) -> F64: ...
+    def information(self) -> F64: ...
+    def edges(self) -> tuple[I64, I64]:
+        """``(from ids, to ids)``."""
+    def roles(self) -> U8:
+        """Per edge: 0 odometry, 1 loop closure, 2 known inlier."""
+    def with_roles(self, roles: U8) -> Graph: ...
+    def with_poses(self, poses: F64) -> Graph: ...
+    def initialized(self) -> tuple[Graph, int, int]:
+        """``(graph, loop_closures_used, segments)``."""
+    def cost(self) -> float: ...
+    def edge_chi2(self) -> F64: ...
+    def write(self, path: str, format: str = "g2o") -> None: ...
+    def to_string(self, format: str = "g2o") -> str: ...
+    def tum(self, timestamps: Optional[list[float]] = None) -> str: ...
+    def pcm_select(self, confidence: float = 0.99, time_budget: float = 1.0) -> dict[str, Any]: ...
+    def optimize(
+        self,
+        method: str,
+        params: dict[str, Any],
+        progress: Optional[Callable[[int, float, float, float], Optional[bool]]] = None,
+    ) -> tuple[Graph, dict[str, Any]]:
+        """``(optimised graph, report)``: cost, iterations, timings, params, weights, basis, accepted,
+        basis_kind, diagnostics (cps / ofcc)."""
+
+def method_docs() -> list[dict[str, Any]]:
+    """Every registered method: name, summary, reference, verdict, params (name, unit, default, help,
+    kind, choices, range)."""
+
+def resolve_params(method: str, given: dict[str, Any]) -> dict[str, Any]:
+    """Every parameter of ``method``, ``given`` parsed and checked, defaults filled in."""
+
+def read_tum(path: str) -> F64:
+    """(N, 8) rows ``t x y z qx qy qz qw``."""

@@ -62,25 +62,14 @@ pub fn run<P: Pose<D>, const D: usize>(
     }
     let mut problem = Problem::new(&graph.ids, graph.poses.clone(), &edges, &graph.fixed);
     problem.switch_function = pen.function;
-    let (start, bounds) = match pen.function {
-        SwitchFunction::Linear => (1.0, (0.0, 1.0)),
-        SwitchFunction::Sigmoid => (10.0, (-10.0, 10.0)),
-    };
     let mut var_of_edge: Vec<Option<usize>> = vec![None; graph.edges.len()];
     for lc in &stage_a.lcs {
         if let (Some(class), Some(i)) = (lc.class, local[lc.edge]) {
-            let s = problem.add_scalar(start, bounds);
-            problem.edge_switch[i] = Some(s);
-            var_of_edge[lc.edge] = Some(s);
             let sigma = match class {
                 Class::Pro => pen.sigma_pro,
                 Class::Against | Class::Singleton => pen.sigma_against,
             };
-            problem.scalar_factors.push(ScalarFactor::Prior {
-                var: s,
-                mean: start,
-                sigma,
-            });
+            var_of_edge[lc.edge] = Some(problem.add_switch(i, sigma));
         }
     }
     let mut n_factors = 0;

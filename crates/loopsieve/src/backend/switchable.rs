@@ -8,7 +8,7 @@ use super::{Backend, Basis, Params, Solved};
 use crate::geometry::Pose;
 use crate::graph::PoseGraph;
 use crate::params::{with_solver, MethodDoc, Range};
-use crate::solve::{optimize, IterationInfo, Observer, Options, Problem, ScalarFactor, SwitchFunction};
+use crate::solve::{optimize, IterationInfo, Observer, Options, Problem, SwitchFunction};
 use crate::Result;
 
 pub(crate) fn doc() -> MethodDoc {
@@ -95,18 +95,8 @@ impl Backend for Switchable {
         let lcs = g.loop_closures();
         let mut problem = Problem::new(&g.ids, g.poses.clone(), &g.edges, &g.fixed);
         problem.switch_function = self.function;
-        let (start, bounds) = match self.function {
-            SwitchFunction::Linear => (1.0, (0.0, 1.0)),
-            SwitchFunction::Sigmoid => (10.0, (-10.0, 10.0)),
-        };
         for &k in &lcs {
-            let s = problem.add_scalar(start, bounds);
-            problem.edge_switch[k] = Some(s);
-            problem.scalar_factors.push(ScalarFactor::Prior {
-                var: s,
-                mean: start,
-                sigma: self.sigma,
-            });
+            problem.add_switch(k, self.sigma);
         }
         let mut observer = Stretched {
             stretch: Stretch::new(),

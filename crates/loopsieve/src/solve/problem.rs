@@ -24,6 +24,15 @@ pub enum SwitchFunction {
 }
 
 impl SwitchFunction {
+    /// The switch's "on" value (its start and its prior's mean) and its bounds: linear 1 in
+    /// [0, 1]; sigmoid 10 in [−10, 10].
+    pub fn start_and_bounds(self) -> (f64, (f64, f64)) {
+        match self {
+            SwitchFunction::Linear => (1.0, (0.0, 1.0)),
+            SwitchFunction::Sigmoid => (10.0, (-10.0, 10.0)),
+        }
+    }
+
     #[inline]
     pub fn value(self, s: f64) -> f64 {
         match self {
@@ -96,6 +105,21 @@ impl<'a, P: Pose<D>, const D: usize> Problem<'a, P, D> {
             scalar_bounds: Vec::new(),
             scalar_factors: Vec::new(),
         }
+    }
+
+    /// Adds a switch for edge `k` (the switch function [`Problem::switch_function`]): a scalar at
+    /// the function's "on" value within its bounds ([`SwitchFunction::start_and_bounds`]), with a
+    /// prior of standard deviation `sigma` towards "on"; returns the scalar's index.
+    pub fn add_switch(&mut self, k: usize, sigma: f64) -> usize {
+        let (start, bounds) = self.switch_function.start_and_bounds();
+        let s = self.add_scalar(start, bounds);
+        self.edge_switch[k] = Some(s);
+        self.scalar_factors.push(ScalarFactor::Prior {
+            var: s,
+            mean: start,
+            sigma,
+        });
+        s
     }
 
     /// Adds a scalar variable with bounds; returns its index.

@@ -81,3 +81,18 @@ def resolve_params(method: str, given: dict[str, Any]) -> dict[str, Any]:
 
 def read_tum(path: str) -> F64:
     """(N, 8) rows ``t x y z qx qy qz qw``."""
+
+def invert_poses(rows: F64) -> F64:
+    """The inverse of every pose row, (N, 3) ``x y θ`` or (N, 7) ``x y z qx qy qz qw``."""
+
+def rotation_matrices(rows: F64) -> F64:
+    """(N, 2, 2) or (N, 3, 3) rotation matrices of pose rows."""
+
+def yaw_of(rows: F64) -> F64:
+    """Yaw of every pose row (2D: θ)."""
+
+def quaternions_from_rpy(rows: F64) -> F64:
+    """(N, 4) ``qx qy qz qw`` (w ≥ 0) of R = Rz(yaw) · Ry(pitch) · Rx(roll) for rows ``roll pitch yaw``."""
+
+def wrap_angles(angles: F64) -> F64:
+    """Angles wrapped to (−π, π]."""

@@ -3,6 +3,7 @@
 
 mod convert;
 mod errors;
+mod geometry;
 
 use errors::to_py;
 use loopsieve::graph::AnyGraph;
@@ -381,6 +382,56 @@ fn read_tum<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, numpy::P
     Ok(a.into_pyarray(py))
 }
 
+/// The inverse of every pose row (N, 3) or (N, 7).
+#[pyfunction]
+fn invert_poses<'py>(
+    py: Python<'py>,
+    rows: PyReadonlyArray2<f64>,
+) -> PyResult<Bound<'py, numpy::PyArray2<f64>>> {
+    Ok(geometry::invert(rows.as_array()).map_err(to_py)?.into_pyarray(py))
+}
+
+/// The rotation matrices (N, 2, 2) or (N, 3, 3) of pose rows.
+#[pyfunction]
+fn rotation_matrices<'py>(
+    py: Python<'py>,
+    rows: PyReadonlyArray2<f64>,
+) -> PyResult<Bound<'py, numpy::PyArray3<f64>>> {
+    Ok(geometry::rotations(rows.as_array())
+        .map_err(to_py)?
+        .into_pyarray(py))
+}
+
+/// The yaw of every pose row.
+#[pyfunction]
+fn yaw_of<'py>(py: Python<'py>, rows: PyReadonlyArray2<f64>) -> PyResult<Bound<'py, numpy::PyArray1<f64>>> {
+    Ok(geometry::yaw(rows.as_array()).map_err(to_py)?.into_pyarray(py))
+}
+
+/// Quaternions (N, 4) `qx qy qz qw` of rows `roll pitch yaw`.
+#[pyfunction]
+fn quaternions_from_rpy<'py>(
+    py: Python<'py>,
+    rows: PyReadonlyArray2<f64>,
+) -> PyResult<Bound<'py, numpy::PyArray2<f64>>> {
+    Ok(geometry::quaternions_from_rpy(rows.as_array())
+        .map_err(to_py)?
+        .into_pyarray(py))
+}
+
+/// Angles wrapped to (−π, π] (the engine's rule).
+#[pyfunction]
+fn wrap_angles<'py>(
+    py: Python<'py>,
+    angles: PyReadonlyArray1<f64>,
+) -> PyResult<Bound<'py, numpy::PyArray1<f64>>> {
+    let a = angles.as_slice()?;
+    Ok(a.iter()
+        .map(|&x| loopsieve::geometry::wrap_angle(x))
+        .collect::<Vec<f64>>()
+        .into_pyarray(py))
+}
+
 /// Resolved parameter values as a dict (registry order).
 fn params_dict<'py>(py: Python<'py>, params: &pipeline::Params) -> PyResult<Bound<'py, PyDict>> {
     let p = PyDict::new(py);
@@ -459,6 +510,11 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(method_docs, m)?)?;
     m.add_function(wrap_pyfunction!(resolve_params, m)?)?;
     m.add_function(wrap_pyfunction!(read_tum, m)?)?;
+    m.add_function(wrap_pyfunction!(invert_poses, m)?)?;
+    m.add_function(wrap_pyfunction!(wrap_angles, m)?)?;
+    m.add_function(wrap_pyfunction!(rotation_matrices, m)?)?;
+    m.add_function(wrap_pyfunction!(yaw_of, m)?)?;
+    m.add_function(wrap_pyfunction!(quaternions_from_rpy, m)?)?;
     errors::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())

@@ -60,6 +60,18 @@ impl SE3 {
             t: Vector3::new(v[0], v[1], v[2]),
         }
     }
+    /// The rotation `R = Rz(yaw) · Ry(pitch) · Rx(roll)` (radians).
+    pub fn rotation_from_rpy(roll: f64, pitch: f64, yaw: f64) -> UnitQuaternion<f64> {
+        UnitQuaternion::from_euler_angles(roll, pitch, yaw)
+    }
+
+    /// The yaw (rotation about z, radians) of the rotation: `atan2(2(wz + xy), 1 − 2(y² + z²))`.
+    pub fn yaw(&self) -> f64 {
+        let q = self.rot.quaternion();
+        let (x, y, z, w) = (q.i, q.j, q.k, q.w);
+        (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z))
+    }
+
     /// `x y z qx qy qz qw` with `qw ≥ 0`.
     pub fn to_xyz_quat(&self) -> [f64; 7] {
         let q = if self.rot.w < 0.0 {

@@ -80,5 +80,5 @@ def test_rpy_and_wrap():
     assert np.all((w > -np.pi) & (w <= np.pi))
     np.testing.assert_allclose(np.cos(w), np.cos(a), atol=1e-13)
     assert _poses.wrap(-np.pi) == np.pi
-    with pytest.raises(ls.GraphError, match="3 .* or 7"):
+    with pytest.raises(ls.GraphError, match=r"3 .* or 7"):
         _core.invert_poses(np.zeros((2, 4)))

@@ -70,4 +70,7 @@ def test_type_stubs_cover_the_engine():
     methods = {n.name for n in graph.body if isinstance(n, ast.FunctionDef)}
     assert {n for n in dir(_core) if not n.startswith("_")} <= top
     assert {n for n in dir(_core.Graph) if not n.startswith("_")} == methods
+    report = next(n for n in stub.body if isinstance(n, ast.ClassDef) and n.name == "Report")
+    fields = {n.target.id for n in report.body if isinstance(n, ast.AnnAssign)}
+    assert {n for n in dir(_core.Report) if not n.startswith("_")} == fields
     assert (pathlib.Path(_core.__file__).parent / "py.typed").exists()

@@ -18,6 +18,26 @@ F64 = npt.NDArray[np.float64]
 I64 = npt.NDArray[np.int64]
 U8 = npt.NDArray[np.uint8]
 
+class Report:
+    """What a method's run reports (``loopsieve.Result`` is built from it)."""
+
+    initial_cost: float
+    cost: float
+    iterations: int
+    rejected_steps: int
+    converged: bool
+    termination: str
+    system_dim: int
+    hessian_nnz: int
+    factor_nnz: int
+    timings: dict[str, float]
+    params: dict[str, Any]
+    basis_kind: str
+    weights: F64
+    basis: F64
+    accepted: npt.NDArray[np.bool_]
+    diagnostics: Optional[dict[str, Any]]
+
 class Graph:
     """A 2D or 3D pose graph held by the engine (loopsieve.PoseGraph wraps it)."""
 
@@ -68,9 +88,8 @@ class Graph:
         method: str,
         params: dict[str, Any],
         progress: Optional[Callable[[int, float, float, float], Optional[bool]]] = None,
-    ) -> tuple[Graph, dict[str, Any]]:
-        """``(optimised graph, report)``: cost, iterations, timings, params, weights, basis, accepted,
-        basis_kind, diagnostics (cps / ofcc)."""
+    ) -> tuple[Graph, Report]:
+        """``(optimised graph, report)``."""
 
 def method_docs() -> list[dict[str, Any]]:
     """Every registered method: name, summary, reference, verdict, params (name, unit, default, help,

@@ -226,7 +226,7 @@ impl PyGraph {
         method: &str,
         params: &Bound<'py, PyDict>,
         progress: Option<Py<PyAny>>,
-    ) -> PyResult<(Self, Bound<'py, PyDict>)> {
+    ) -> PyResult<(Self, PyReport)> {
         let given = params
             .iter()
             .map(|(k, v)| Ok((k.extract::<String>()?, value_of(&v)?)))
@@ -259,16 +259,6 @@ impl PyGraph {
         }
         let out = out.map_err(to_py)?;
         let r = &out.report;
-        let d = PyDict::new(py);
-        d.set_item("initial_cost", r.initial_cost)?;
-        d.set_item("cost", r.final_cost)?;
-        d.set_item("iterations", r.iterations)?;
-        d.set_item("rejected_steps", r.rejected_steps)?;
-        d.set_item("converged", r.converged)?;
-        d.set_item("termination", &r.termination)?;
-        d.set_item("system_dim", r.system_dim)?;
-        d.set_item("hessian_nnz", r.hessian_nnz)?;
-        d.set_item("factor_nnz", r.factor_nnz)?;
         let t = PyDict::new(py);
         t.set_item("setup", r.timings.setup)?;
         t.set_item("linearize", r.timings.linearize)?;
@@ -276,17 +266,54 @@ impl PyGraph {
         t.set_item("solve", r.timings.solve)?;
         t.set_item("evaluate", r.timings.evaluate)?;
         t.set_item("total", r.timings.total)?;
-        d.set_item("timings", t)?;
-        d.set_item("params", params_dict(py, &out.params)?)?;
-        d.set_item("basis_kind", out.basis_kind.name())?;
-        d.set_item("weights", out.weights.into_pyarray(py))?;
-        d.set_item("basis", out.basis.into_pyarray(py))?;
-        d.set_item("accepted", out.accepted.into_pyarray(py))?;
-        if let Some(diag) = out.diagnostics.as_ref().and_then(|d| d.tests()) {
-            d.set_item("diagnostics", diagnostics_dict(py, diag)?)?;
-        }
-        Ok((PyGraph { inner: out.graph }, d))
+        let diagnostics = match out.diagnostics.as_ref().and_then(|d| d.tests()) {
+            Some(diag) => Some(diagnostics_dict(py, diag)?.unbind()),
+            None => None,
+        };
+        let report = PyReport {
+            initial_cost: r.initial_cost,
+            cost: r.final_cost,
+            iterations: r.iterations,
+            rejected_steps: r.rejected_steps,
+            converged: r.converged,
+            termination: r.termination.clone(),
+            system_dim: r.system_dim,
+            hessian_nnz: r.hessian_nnz,
+            factor_nnz: r.factor_nnz,
+            timings: t.unbind(),
+            params: params_dict(py, &out.params)?.unbind(),
+            basis_kind: out.basis_kind.name(),
+            weights: out.weights.into_pyarray(py).unbind(),
+            basis: out.basis.into_pyarray(py).unbind(),
+            accepted: out.accepted.into_pyarray(py).unbind(),
+            diagnostics,
+        };
+        Ok((PyGraph { inner: out.graph }, report))
     }
+}
+
+/// What a method's run reports (Python's `loopsieve.Result` is built from it).
+#[pyclass(module = "loopsieve._core", name = "Report", frozen, get_all)]
+struct PyReport {
+    initial_cost: f64,
+    cost: f64,
+    iterations: usize,
+    rejected_steps: usize,
+    converged: bool,
+    termination: String,
+    system_dim: usize,
+    hessian_nnz: usize,
+    factor_nnz: usize,
+    /// Seconds: setup, linearize, factorize, solve, evaluate, total.
+    timings: Py<PyDict>,
+    /// Every parameter used, defaults filled in.
+    params: Py<PyDict>,
+    basis_kind: &'static str,
+    weights: Py<numpy::PyArray1<f64>>,
+    basis: Py<numpy::PyArray1<f64>>,
+    accepted: Py<numpy::PyArray1<bool>>,
+    /// cps / ofcc: per-loop-closure tests, clusters, threshold, stage times.
+    diagnostics: Option<Py<PyDict>>,
 }
 
 /// CPS's and OFCC's diagnostics as a dict of numpy arrays and lists (edge and vertex indices are
@@ -507,6 +534,7 @@ fn method_docs(py: Python<'_>) -> PyResult<Vec<Bound<'_, PyDict>>> {
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyGraph>()?;
+    m.add_class::<PyReport>()?;
     m.add_function(wrap_pyfunction!(method_docs, m)?)?;
     m.add_function(wrap_pyfunction!(resolve_params, m)?)?;
     m.add_function(wrap_pyfunction!(read_tum, m)?)?;

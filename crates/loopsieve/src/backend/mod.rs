@@ -122,60 +122,60 @@ pub(crate) trait Backend {
     ) -> Result<Solved<P, D>>;
 }
 
-/// The back-end a method name selects (static dispatch over the method files).
-pub(crate) enum Named {
-    L2(l2::L2),
-    MEstimator(mestimator::MEstimator),
-    Dcs(dcs::Dcs),
-    MaxMix(maxmix::MaxMix),
-    Switchable(switchable::Switchable),
-    Gnc(gnc::Gnc),
+/// Declares [`Named`], the back-end a method name selects (static dispatch over the method
+/// files): one line per back-end — its variant and type, the registry names it serves and how
+/// its resolved parameters `p` make it.
+macro_rules! backends {
+    ($($variant:ident($ty:ty) = $names:pat => |$p:ident| $make:expr;)+) => {
+        pub(crate) enum Named {
+            $($variant($ty),)+
+        }
+
+        impl Named {
+            /// The back-end of `p.method` with `p`'s values (pipelines with a selector are not
+            /// back-ends: see [`crate::pipeline`]).
+            pub fn of(p: &Params) -> Result<Named> {
+                Ok(match p.method {
+                    $($names => {
+                        let $p = p;
+                        Named::$variant($make)
+                    })+
+                    name => return Err(Error::Parameter(format!("method {name:?} is not a back-end"))),
+                })
+            }
+        }
+
+        impl Backend for Named {
+            fn basis(&self) -> Basis {
+                match self {
+                    $(Named::$variant(b) => b.basis(),)+
+                }
+            }
+
+            fn solve<P: Pose<D>, const D: usize>(
+                &self,
+                g: &PoseGraph<P, D>,
+                opts: &Options,
+                progress: &mut dyn FnMut(&IterationInfo) -> bool,
+            ) -> Result<Solved<P, D>> {
+                match self {
+                    $(Named::$variant(b) => b.solve(g, opts, progress),)+
+                }
+            }
+        }
+    };
 }
 
-impl Named {
-    /// The back-end of `p.method` with `p`'s values (PCM and CPS are not back-ends: see [`run`]).
-    pub fn of(p: &Params) -> Result<Named> {
-        Ok(match p.method {
-            "l2" => Named::L2(l2::L2),
-            "dcs" => Named::Dcs(dcs::Dcs::of(p)?),
-            "maxmix" => Named::MaxMix(maxmix::MaxMix::of(p)?),
-            "sc" => Named::Switchable(switchable::Switchable::of(p)?),
-            "gnc" => Named::Gnc(gnc::Gnc::of(p)?),
-            name => match mestimator::Kernel::from_name(name) {
-                Some(k) => Named::MEstimator(mestimator::MEstimator::of(k, p)?),
-                None => return Err(Error::Parameter(format!("method {name:?} is not implemented"))),
-            },
-        })
-    }
-}
-
-impl Backend for Named {
-    fn basis(&self) -> Basis {
-        match self {
-            Named::L2(b) => b.basis(),
-            Named::MEstimator(b) => b.basis(),
-            Named::Dcs(b) => b.basis(),
-            Named::MaxMix(b) => b.basis(),
-            Named::Switchable(b) => b.basis(),
-            Named::Gnc(b) => b.basis(),
-        }
-    }
-
-    fn solve<P: Pose<D>, const D: usize>(
-        &self,
-        g: &PoseGraph<P, D>,
-        opts: &Options,
-        progress: &mut dyn FnMut(&IterationInfo) -> bool,
-    ) -> Result<Solved<P, D>> {
-        match self {
-            Named::L2(b) => b.solve(g, opts, progress),
-            Named::MEstimator(b) => b.solve(g, opts, progress),
-            Named::Dcs(b) => b.solve(g, opts, progress),
-            Named::MaxMix(b) => b.solve(g, opts, progress),
-            Named::Switchable(b) => b.solve(g, opts, progress),
-            Named::Gnc(b) => b.solve(g, opts, progress),
-        }
-    }
+backends! {
+    L2(l2::L2) = "l2" => |_p| l2::L2;
+    MEstimator(mestimator::MEstimator) = "huber" | "cauchy" | "geman-mcclure" | "tukey" | "welsch" => |p| {
+        let kernel = mestimator::Kernel::from_name(p.method).expect("a kernel name");
+        mestimator::MEstimator::of(kernel, p)?
+    };
+    Dcs(dcs::Dcs) = "dcs" => |p| dcs::Dcs::of(p)?;
+    MaxMix(maxmix::MaxMix) = "maxmix" => |p| maxmix::MaxMix::of(p)?;
+    Switchable(switchable::Switchable) = "sc" => |p| switchable::Switchable::of(p)?;
+    Gnc(gnc::Gnc) = "gnc" => |p| gnc::Gnc::of(p)?;
 }
 
 #[cfg(test)]

@@ -115,3 +115,6 @@ def quaternions_from_rpy(rows: F64) -> F64:
 
 def wrap_angles(angles: F64) -> F64:
     """Angles wrapped to (−π, π]."""
+
+def write_atomic(path: str, text: str) -> None:
+    """Writes ``text`` to ``path`` atomically (temporary file beside it, fsync, rename)."""

@@ -1,10 +1,14 @@
-"""Writing files without overwriting what the user has (one rule for every writer)."""
+"""Writing files without overwriting what the user has (one rule for every writer), atomically: the
+engine's writer puts the text in a temporary file beside the target, flushes it and renames it over
+the target, so a kill at any moment leaves the old file or the new one, never a mix."""
 
 from __future__ import annotations
 
 import os
 import pathlib
 from typing import Union
+
+from . import _core
 
 PathLike = Union[str, "os.PathLike[str]"]
 
@@ -20,5 +24,5 @@ def writable(path: PathLike, overwrite: bool) -> pathlib.Path:
 def write_text(path: PathLike, text: str, overwrite: bool) -> pathlib.Path:
     """Writes ``text`` to ``path`` under the rule of :func:`writable`."""
     path = writable(path, overwrite)
-    path.write_text(text)
+    _core.write_atomic(str(path), text)
     return path

@@ -21,7 +21,7 @@ from typing import Any, Optional, Union
 
 import numpy as np
 
-from ._files import writable
+from ._files import writable, write_text
 
 PathLike = Union[str, pathlib.Path]
 
@@ -231,8 +231,8 @@ def report(db: PathLike, out_dir: PathLike, *, overwrite: bool = False) -> pathl
     if study:
         figures.append(("CPS: the σ_ip study", _save(_sigma_figure(study), out, "sigma_ip")))
     summ = summary(main)
-    (out / "summary.md").write_text(markdown_table(summ, SUMMARY_COLUMNS))
-    (out / "summary.tex").write_text(latex_table(summ, SUMMARY_COLUMNS))
+    write_text(out / "summary.md", markdown_table(summ, SUMMARY_COLUMNS), True)
+    write_text(out / "summary.tex", latex_table(summ, SUMMARY_COLUMNS), True)
     with open(out / "summary.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=SUMMARY_COLUMNS)
         w.writeheader()
@@ -242,8 +242,8 @@ def report(db: PathLike, out_dir: PathLike, *, overwrite: bool = False) -> pathl
     if bicocca:
         cols = ["dataset", "scheme", "percent", "method", "runs", "ate", "seconds"]
         b = summary(bicocca)
-        (out / "bicocca.md").write_text(markdown_table(b, cols))
-        (out / "bicocca.tex").write_text(latex_table(b, cols))
+        write_text(out / "bicocca.md", markdown_table(b, cols), True)
+        write_text(out / "bicocca.tex", latex_table(b, cols), True)
         sections.append(("Bicocca", markdown_table(b, cols)))
     if study:
         cols = SUMMARY_COLUMNS[:8]  # without precision, recall, seconds
@@ -251,7 +251,7 @@ def report(db: PathLike, out_dir: PathLike, *, overwrite: bool = False) -> pathl
     if failed:
         cols = ["dataset", "scheme", "percent", "seed", "method_config", "error"]
         sections.append(("Failed runs", markdown_table(failed, cols)))
-    index.write_text(_html(db, figures, sections, len(all_rows), len(failed)))
+    write_text(index, _html(db, figures, sections, len(all_rows), len(failed)), True)
     return index
 
 

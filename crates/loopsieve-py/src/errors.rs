@@ -1,8 +1,12 @@
 //! Engine errors become Python exceptions with the engine's message.
 
 use loopsieve::Error;
-use pyo3::exceptions::{PyFileNotFoundError, PyValueError};
+use pyo3::exceptions::{
+    PyFileExistsError, PyFileNotFoundError, PyIsADirectoryError, PyNotADirectoryError, PyOSError,
+    PyPermissionError, PyValueError,
+};
 use pyo3::prelude::*;
+use std::io::ErrorKind;
 
 pyo3::create_exception!(
     _core,
@@ -39,7 +43,22 @@ pub fn to_py(e: Error) -> PyErr {
     let msg = e.to_string();
     match e {
         Error::Parse { .. } => ParseError::new_err(msg),
-        Error::Io { .. } => PyFileNotFoundError::new_err(msg),
+        Error::Io {
+            kind, errno, path, ..
+        } => {
+            // OSError(errno, message, filename) sets .errno, .strerror and .filename
+            let args = (errno.unwrap_or(0), msg, path);
+            match kind {
+                ErrorKind::NotFound => PyFileNotFoundError::new_err(args),
+                ErrorKind::PermissionDenied | ErrorKind::ReadOnlyFilesystem => {
+                    PyPermissionError::new_err(args)
+                }
+                ErrorKind::IsADirectory => PyIsADirectoryError::new_err(args),
+                ErrorKind::NotADirectory => PyNotADirectoryError::new_err(args),
+                ErrorKind::AlreadyExists => PyFileExistsError::new_err(args),
+                _ => PyOSError::new_err(args),
+            }
+        }
         Error::Graph(_) => GraphError::new_err(msg),
         Error::Singular(_) => SolverError::new_err(msg),
         Error::Parameter(_) => ParameterError::new_err(msg),

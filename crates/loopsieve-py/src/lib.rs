@@ -446,6 +446,14 @@ fn quaternions_from_rpy<'py>(
         .into_pyarray(py))
 }
 
+/// Writes `text` to `path` atomically (a temporary file beside it, flushed, renamed over it):
+/// a kill at any moment leaves the old file or the new one.
+#[pyfunction]
+fn write_atomic(py: Python<'_>, path: PathBuf, text: &str) -> PyResult<()> {
+    py.detach(|| io::write_atomic(&path, text.as_bytes()))
+        .map_err(to_py)
+}
+
 /// Angles wrapped to (−π, π] (the engine's rule).
 #[pyfunction]
 fn wrap_angles<'py>(
@@ -538,6 +546,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(method_docs, m)?)?;
     m.add_function(wrap_pyfunction!(resolve_params, m)?)?;
     m.add_function(wrap_pyfunction!(read_tum, m)?)?;
+    m.add_function(wrap_pyfunction!(write_atomic, m)?)?;
     m.add_function(wrap_pyfunction!(invert_poses, m)?)?;
     m.add_function(wrap_pyfunction!(wrap_angles, m)?)?;
     m.add_function(wrap_pyfunction!(rotation_matrices, m)?)?;

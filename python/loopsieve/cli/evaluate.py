@@ -9,6 +9,7 @@ from typing import Optional
 import typer
 
 from .. import _core
+from .._files import write_text
 from ..truth import GPS_TOLERANCE, truth
 from ..truth import SOURCES as TRUTH_SOURCES
 from ._common import _evaluate, _fail, _guard_output, _print_evaluation, _read_labels, app, console
@@ -63,5 +64,5 @@ def evaluate_cmd(
     ev = _evaluate(result, truth_obj, labels, verdicts, gps_tolerance)
     _print_evaluation(ev)
     if json_path is not None:
-        json_path.write_text(json.dumps(ev, indent=2) + "\n")
+        write_text(json_path, json.dumps(ev, indent=2) + "\n", True)
         console.print(f"wrote {json_path}", highlight=False, markup=False)

@@ -13,6 +13,7 @@ from rich.markup import escape
 from rich.progress import BarColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
 from .. import _core
+from .._files import write_text
 from ..graph import format_for
 from ..inject import LabelsError
 from ..optimize import optimize, parse_param
@@ -131,7 +132,7 @@ def optimize_cmd(
         else:
             report = r.to_dict()
             report["evaluation"] = evaluation
-            json_path.write_text(json.dumps(report, indent=2) + "\n")
+            write_text(json_path, json.dumps(report, indent=2) + "\n", True)
     if tum is not None:
         r.graph.to_tum(tum, overwrite=True)
     if clusters_path is not None:

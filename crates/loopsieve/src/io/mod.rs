@@ -14,6 +14,7 @@
 //! quaternions, SPD information), `builder` (records to a graph), `reader` (the line loop),
 //! `write` (helpers of the writers).
 
+mod atomic;
 pub mod g2o;
 pub mod toro;
 pub mod tum;
@@ -121,10 +122,7 @@ pub fn read_file(path: &Path, format: Option<Format>, opts: &ReadOptions) -> Res
 /// A text file's content and its name for messages (I/O and UTF-8 errors name the file and line).
 fn read_text(path: &Path) -> Result<(String, String)> {
     let label = path.display().to_string();
-    let bytes = std::fs::read(path).map_err(|e| Error::Io {
-        path: label.clone(),
-        message: format!("cannot read the file: {e}"),
-    })?;
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, "cannot read the file", &e))?;
     let text = match String::from_utf8(bytes) {
         Ok(t) => t,
         Err(e) => {
@@ -184,12 +182,11 @@ pub fn write_string(graph: &AnyGraph, format: Format) -> String {
     out
 }
 
-/// Writes [`write_string`] to `path`.
+pub use atomic::write_atomic;
+
+/// Writes [`write_string`] to `path` atomically ([`write_atomic`]).
 pub fn write_file(graph: &AnyGraph, path: &Path, format: Format) -> Result<()> {
-    std::fs::write(path, write_string(graph, format)).map_err(|e| Error::Io {
-        path: path.display().to_string(),
-        message: format!("cannot write the file: {e}"),
-    })
+    write_atomic(path, write_string(graph, format).as_bytes())
 }
 
 /// The poses as a TUM trajectory, one `t x y z qx qy qz qw` line per pose in id order. `t`
@@ -234,7 +231,10 @@ mod tests {
     fn io_error_missing_file_and_bad_utf8() {
         let p = Path::new("/nonexistent/dir/nope.g2o");
         match read_file(p, None, &opts()) {
-            Err(Error::Io { path, message }) => {
+            Err(Error::Io {
+                path, message, kind, ..
+            }) => {
+                assert_eq!(kind, std::io::ErrorKind::NotFound);
                 assert_eq!(path, "/nonexistent/dir/nope.g2o");
                 assert!(message.contains("cannot read"), "{message}");
             }

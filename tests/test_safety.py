@@ -66,3 +66,31 @@ def test_write_errors_keep_their_kind(tmp_path):
     with pytest.raises(FileNotFoundError):
         ls.read(tmp_path / "nope.g2o")
     assert not [p for p in tmp_path.iterdir() if ".loopsieve-" in p.name]  # no temporary left
+
+
+def _cli(*args, cwd):
+    return subprocess.run([sys.executable, "-m", "loopsieve", *args], capture_output=True, text=True, cwd=cwd)
+
+
+def _refused(p, message):
+    assert p.returncode == 2, p.stdout + p.stderr
+    assert message in p.stderr and "Traceback" not in p.stderr, p.stderr
+    assert len(p.stderr.strip().splitlines()) <= 2, p.stderr
+
+
+def test_outputs_are_checked_together_before_any_work(tmp_path):
+    a = tmp_path / "a.g2o"
+    ls.read("csail").write(a)
+    before = _sha(a)
+    os.link(a, tmp_path / "b.g2o")  # a hard link to the input
+    _refused(_cli("optimize", "a.g2o", "-o", "b.g2o", "--force", cwd=tmp_path), "is the input file")
+    os.symlink("a.g2o", tmp_path / "c.g2o")  # a symbolic link to the input
+    _refused(_cli("optimize", "a.g2o", "-o", "c.g2o", "--force", cwd=tmp_path), "is the input file")
+    _refused(_cli("optimize", "a.g2o", "-o", "x.g2o", "--tum", "x.g2o", cwd=tmp_path), "are the same file")
+    _refused(_cli("optimize", "a.g2o", "-o", "y", "--json", "y", cwd=tmp_path), "are the same file")
+    _refused(_cli("optimize", "a.g2o", "-o", "no/dir/x.g2o", cwd=tmp_path), "does not exist")
+    os.symlink("nowhere.g2o", tmp_path / "dangling.g2o")
+    _refused(_cli("optimize", "a.g2o", "-o", "dangling.g2o", cwd=tmp_path), "exists; pass --force")
+    _refused(_cli("inject", "a.g2o", "-o", str(tmp_path), cwd=tmp_path), "is a folder")
+    assert _sha(a) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.g2o", "b.g2o", "c.g2o", "dangling.g2o"]

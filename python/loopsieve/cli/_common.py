@@ -4,6 +4,7 @@ evaluation printout (used by ``optimize --labels`` and ``evaluate``)."""
 
 from __future__ import annotations
 
+import os
 import pathlib
 
 import typer
@@ -24,7 +25,7 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 console = Console()
-err = Console(stderr=True)
+err = Console(stderr=True, soft_wrap=True)  # one message, one line (no wrapping at the terminal width)
 REPAIR_HELP = (
     "replace information matrices that are not positive definite by their diagonals (with a warning) "
     "instead of failing; bundled graphs that need it (cubicle) get it automatically"
@@ -40,19 +41,54 @@ def _warn(message: str) -> None:
     err.print(f"[yellow]warning:[/] {escape(message)}", highlight=False)
 
 
+def _identity(path: pathlib.Path):
+    """``(device, inode)`` of an existing file (hard links and symlinks share it), else None."""
+    try:
+        st = path.stat()
+    except OSError:
+        return None
+    return (st.st_dev, st.st_ino)
+
+
+def _input_path(i: str) -> pathlib.Path:
+    try:
+        return datasets.resolve(i)
+    except (FileNotFoundError, KeyError):
+        return pathlib.Path(i)
+
+
+def _guard_outputs(paths, force: bool, inputs: tuple[str, ...] = ()) -> None:
+    """Checks every output of a command together, before any work: none is an input (by path, or by
+    device and inode through hard and symbolic links), no two are the same file, each one's folder
+    exists and is writable, and an existing file (or a dangling link) is only replaced with --force."""
+    paths = [pathlib.Path(p) for p in paths if p is not None]
+    sources = [(i, _input_path(i)) for i in inputs]
+    seen: dict = {}
+    for path in paths:
+        resolved, ident = path.resolve(), _identity(path)
+        for i, source in sources:
+            if source.resolve() == resolved or (ident is not None and ident == _identity(source)):
+                _fail(f"{path} is the input file ({i}); choose another output")
+        for key in (resolved, ident):
+            if key is not None and key in seen:
+                _fail(f"{path} and {seen[key]} are the same file; give each output its own path")
+        seen[resolved] = path
+        if ident is not None:
+            seen[ident] = path
+        folder, shown = resolved.parent, path.parent
+        if not folder.is_dir():
+            _fail(f"cannot write {path}: the folder {shown} does not exist; create it first")
+        if not os.access(folder, os.W_OK):
+            _fail(f"cannot write {path}: the folder {shown} is not writable; choose another output")
+        if path.is_dir():
+            _fail(f"{path} is a folder; give a file name")
+        if (path.exists() or path.is_symlink()) and not force:
+            _fail(f"{path} exists; pass --force to overwrite it")
+
+
 def _guard_output(path: pathlib.Path, force: bool, inputs: tuple[str, ...] = ()) -> None:
-    """Refuses to overwrite an existing file unless --force; never overwrites an input (a path or a
-    bundled dataset's file)."""
-    resolved = path.resolve()
-    for i in inputs:
-        try:
-            source = datasets.resolve(i).resolve()
-        except (FileNotFoundError, KeyError):
-            source = pathlib.Path(i).resolve()
-        if source == resolved:
-            _fail(f"{path} is the input file ({i}); choose another output")
-    if path.exists() and not force:
-        _fail(f"{path} exists; pass --force to overwrite it")
+    """:func:`_guard_outputs` for a command with one output."""
+    _guard_outputs([path], force, inputs)
 
 
 def _read(source: str, skip_unknown: bool, repair_information: bool = False):

@@ -41,7 +41,8 @@ def evaluate_cmd(
 ) -> None:
     """ATE (the paper's), APE (Umeyama), RPE, and acceptance metrics of an optimisation result."""
     if json_path is not None:
-        _guard_output(json_path, force, (result,))
+        inputs = (result, truth_arg, labels_path, verdicts)
+        _guard_output(json_path, force, tuple(str(i) for i in inputs if i is not None))
     if truth_arg is None and labels_path is None and verdicts is None:
         _fail("nothing to evaluate: give --truth, --labels or --verdicts")
     if not pathlib.Path(result).is_file():

@@ -10,7 +10,7 @@ from rich.markup import escape
 
 from .. import _core
 from ..inject import clean, inject, labels_path_for, write_injected
-from ._common import _fail, _guard_output, _read, app, console
+from ._common import _fail, _guard_output, _guard_outputs, _read, app, console
 
 
 @app.command("clean")
@@ -78,8 +78,7 @@ def inject_cmd(
 ) -> None:
     """Inject labelled outlier loop closures; writes OUT and OUT.labels.json (docs/evaluation.md)."""
     lpath = labels_path_for(output)
-    for p in (output, lpath):
-        _guard_output(p, force, (source,))
+    _guard_outputs((output, lpath), force, (source,))
     if outliers is not None and count is not None:
         _fail("give --outliers or --count, not both")
     g = _read(source, False)

@@ -22,7 +22,7 @@ from ._common import (
     REPAIR_HELP,
     _evaluate,
     _fail,
-    _guard_output,
+    _guard_outputs,
     _print_evaluation,
     _read,
     _read_labels,
@@ -70,9 +70,8 @@ def optimize_cmd(
     ),
 ) -> None:
     """Optimise a pose graph from its initial guess."""
-    for p in (output, json_path, tum, clusters_path):
-        if p is not None:
-            _guard_output(p, force, (source,))
+    inputs = tuple(str(i) for i in (source, labels_path, truth_arg) if i is not None)
+    _guard_outputs((output, json_path, tum, clusters_path), force, inputs)
     if clusters_path is not None and method != "cps":
         _fail(f"--clusters needs --method cps (method {method!r} forms no clusters)")
     if truth_arg is not None and labels_path is None:

@@ -94,3 +94,26 @@ def test_outputs_are_checked_together_before_any_work(tmp_path):
     _refused(_cli("inject", "a.g2o", "-o", str(tmp_path), cwd=tmp_path), "is a folder")
     assert _sha(a) == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.g2o", "b.g2o", "c.g2o", "dangling.g2o"]
+
+
+def test_a_foreign_or_corrupt_store_is_refused_and_never_changed(tmp_path):
+    import sqlite3
+
+    foreign = tmp_path / "foreign.sqlite"
+    db = sqlite3.connect(foreign)
+    db.execute("CREATE TABLE notes (text TEXT)")
+    db.commit()
+    db.close()
+    junk = tmp_path / "junk.sqlite"
+    junk.write_bytes(b"SQLite format 3\x00" + b"\x13" * 200)  # a truncated / corrupt file
+    text = tmp_path / "results.sqlite"
+    text.write_text("not a database\n")
+    for path in (foreign, junk, text):
+        before = _sha(path)
+        bench = _cli("bench", "--db", str(path), "-d", "csail", "-m", "l2", "--seeds", "1", cwd=tmp_path)
+        _refused(bench, "not a loopsieve results store")
+        report = _cli("report", str(path), "-o", str(tmp_path / "rep"), cwd=tmp_path)
+        _refused(report, "not a loopsieve results store")
+        assert _sha(path) == before, path
+    assert not (tmp_path / "rep").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["foreign.sqlite", "junk.sqlite", "results.sqlite"]

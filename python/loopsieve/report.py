@@ -212,11 +212,13 @@ def report(db: PathLike, out_dir: PathLike, *, overwrite: bool = False) -> pathl
         raise FileExistsError(
             f"{out} exists and is not empty; pass overwrite=True (CLI: --force) to replace it"
         )
-    out.mkdir(parents=True, exist_ok=True)
-    all_rows = _with_fractions(read_rows(db, status="ok"))
+    if out.exists() and not out.is_dir():
+        raise FileExistsError(f"{out} is a file; give -o a folder")
+    all_rows = _with_fractions(read_rows(db, status="ok"))  # read (and checked) before anything is made
     failed = read_rows(db, status="error")
     if not all_rows:
         raise ValueError(f"{db} holds no successful runs")
+    out.mkdir(parents=True, exist_ok=True)
     main = [r for r in all_rows if not r["study"] and r["scheme"] != "none"]
     sections: list[tuple[str, str]] = []
     figures = []

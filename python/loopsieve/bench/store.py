@@ -114,11 +114,68 @@ def run_key(
     return hashlib.sha256(what.encode()).hexdigest()
 
 
-class Store:
-    """A SQLite results file (created when missing)."""
+class StoreError(ValueError):
+    """The file is not a loopsieve results store (or not readable as one); it was not changed."""
 
-    def __init__(self, path: Union[str, pathlib.Path]) -> None:
+
+def _check_store(path: pathlib.Path) -> bool:
+    """True when ``path`` is a loopsieve store, False when it is an empty file or an empty SQLite
+    database (one may be made of it); raises :class:`StoreError` for anything else, opening it
+    read-only so that it is never changed."""
+    if path.stat().st_size == 0:
+        return False
+    try:
+        db = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
+        try:
+            tables = {t for (t,) in db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+            cols = {c[1] for c in db.execute("PRAGMA table_info(runs)")} if "runs" in tables else set()
+        finally:
+            db.close()
+    except sqlite3.Error as e:
+        raise StoreError(
+            f"{path} is not a loopsieve results store ({e}); give --db a new file or an existing store"
+        ) from None
+    if not tables:
+        return False
+    missing = set(COLUMNS) - cols
+    if missing:
+        what = (
+            "has no table 'runs'"
+            if "runs" not in tables
+            else f"lacks the columns {', '.join(sorted(missing))}"
+        )
+        raise StoreError(
+            f"{path} is an SQLite file that {what}: not a loopsieve results store; it was not changed "
+            "(give --db a new file or an existing store)"
+        )
+    return True
+
+
+def check_store_path(path: Union[str, pathlib.Path]) -> None:
+    """Raises :class:`StoreError` unless ``path`` is missing, empty or a loopsieve store (read-only
+    check: nothing is created or changed)."""
+    path = pathlib.Path(path)
+    if path.is_dir():
+        raise StoreError(f"{path} is a folder; give --db a file")
+    if path.exists():
+        _check_store(path)
+
+
+class Store:
+    """A SQLite results file: created when missing; an existing file is used only when it is a
+    loopsieve store (anything else is refused, unchanged). ``readonly``: opened for reading only,
+    never created or changed (what ``report`` uses)."""
+
+    def __init__(self, path: Union[str, pathlib.Path], *, readonly: bool = False) -> None:
         self.path = pathlib.Path(path)
+        if readonly:
+            if not self.path.is_file():
+                raise FileNotFoundError(f"results store {self.path} not found")
+            if not _check_store(self.path):
+                raise StoreError(f"{self.path} is an empty file, not a loopsieve results store")
+            self.db = sqlite3.connect(f"file:{self.path}?mode=ro", uri=True, timeout=60)
+            return
+        check_store_path(self.path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.db = sqlite3.connect(self.path, timeout=60)
         self.db.execute("PRAGMA journal_mode=WAL")
@@ -169,8 +226,5 @@ def _sql(v: Any) -> Any:
 
 
 def read_rows(path: Union[str, pathlib.Path], status: Optional[str] = "ok") -> list[dict[str, Any]]:
-    path = pathlib.Path(path)
-    if not path.exists():
-        raise FileNotFoundError(f"results store {path} not found")
-    with Store(path) as s:
+    with Store(path, readonly=True) as s:
         return s.rows("WHERE status = ?", (status,)) if status else s.rows()

@@ -46,6 +46,12 @@ def bench_command(
     finished runs are skipped, so an interrupted sweep resumes where it stopped."""
     from ..bench import experiment as ex
     from ..bench.runner import sweep
+    from ..bench.store import StoreError, check_store_path
+
+    try:
+        check_store_path(db)
+    except StoreError as e:
+        _fail(str(e))
 
     try:
         if experiment is not None and preset is not None:
@@ -94,7 +100,7 @@ def bench_command(
             counts = sweep(
                 exp, db, jobs=jobs, scheduler=scheduler, cache=cache, retry_failed=retry_failed, on_row=on_row
             )
-        except RuntimeError as e:
+        except (RuntimeError, StoreError) as e:
             _fail(str(e))
     console.print(
         f"{exp.name}: {counts['cases']} cases, {counts['skipped']} already in {db}, ran {counts['ran']} "

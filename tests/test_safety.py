@@ -10,6 +10,7 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 
 import loopsieve as ls
@@ -117,3 +118,18 @@ def test_a_foreign_or_corrupt_store_is_refused_and_never_changed(tmp_path):
         assert _sha(path) == before, path
     assert not (tmp_path / "rep").exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["foreign.sqlite", "junk.sqlite", "results.sqlite"]
+
+
+def test_from_arrays_refuses_ids_a_cast_would_change():
+    g = ls.read("csail")
+    f, t = g.edge_from, g.edge_to
+    args = (g.poses, f, t, g.measurements, g.information)
+    ls.PoseGraph.from_arrays(g.poses, f.astype(float), t.astype(np.uint32), g.measurements, g.information)
+    bad_f = f.astype(float)
+    bad_f[3] = 0.5
+    with pytest.raises(ls.GraphError, match=r"edge_from\[3\] = 0.5 is not an integer"):
+        ls.PoseGraph.from_arrays(g.poses, bad_f, t, g.measurements, g.information)
+    with pytest.raises(ls.GraphError, match="signed 64-bit"):
+        ls.PoseGraph.from_arrays(*args, ids=np.arange(g.num_poses, dtype=np.uint64) + np.uint64(2**64 - 2000))
+    with pytest.raises(ls.GraphError, match="integer vertex ids"):
+        ls.PoseGraph.from_arrays(g.poses, f.astype(str), t, g.measurements, g.information)

@@ -31,6 +31,27 @@ __all__ = ["ROLES", "PoseGraph", "format_for", "read"]
 ROLES = ("odometry", "loop_closure", "known_inlier")
 
 
+def _as_ids(values, what: str) -> np.ndarray:
+    """Vertex ids as int64, refusing what a cast would change silently (fractions, NaN, values
+    outside int64 such as uint64 keys ≥ 2⁶³)."""
+    a = np.asarray(values)
+    if a.dtype == np.int64:
+        return a
+    if a.size == 0:
+        return a.astype(np.int64)
+    if a.dtype.kind == "b" or a.dtype.kind not in "iuf":
+        raise _core.GraphError(f"{what} must be integer vertex ids, got an array of {a.dtype}")
+    if a.dtype.kind == "f" and not np.all(np.isfinite(a) & (a == np.round(a))):
+        k = int(np.flatnonzero(~(np.isfinite(a) & (a == np.round(a))))[0])
+        raise _core.GraphError(f"{what}[{k}] = {float(a.flat[k])!r} is not an integer vertex id")
+    lo, hi = np.iinfo(np.int64).min, np.iinfo(np.int64).max
+    too_big_u = a.dtype.kind == "u" and a.max() > hi
+    too_big_f = a.dtype.kind == "f" and (a.min() < lo or a.max() >= 2.0**63)
+    if too_big_u or too_big_f:
+        raise _core.GraphError(f"{what} holds ids outside the signed 64-bit range (e.g. uint64 keys ≥ 2^63)")
+    return a.astype(np.int64)
+
+
 def _role_codes(roles, num_edges: int) -> np.ndarray:
     """Role names (or codes 0–2) → uint8 codes, checked."""
     arr = np.asarray(roles)
@@ -98,14 +119,14 @@ class PoseGraph:
         if poses.ndim != 2 or poses.shape[1] not in (3, 7):
             raise _core.GraphError(f"poses must be (N, 3) for 2D or (N, 7) for 3D, got shape {poses.shape}")
         dim = 2 if poses.shape[1] == 3 else 3
-        ids = np.arange(len(poses), dtype=np.int64) if ids is None else np.asarray(ids, dtype=np.int64)
-        fixed = np.zeros(0, dtype=np.int64) if fixed is None else np.asarray(fixed, dtype=np.int64)
+        ids = np.arange(len(poses), dtype=np.int64) if ids is None else _as_ids(ids, "ids")
+        fixed = np.zeros(0, dtype=np.int64) if fixed is None else _as_ids(fixed, "fixed")
         core = _core.Graph.from_arrays(
             dim,
             np.ascontiguousarray(ids),
             poses,
-            np.ascontiguousarray(edge_from, dtype=np.int64),
-            np.ascontiguousarray(edge_to, dtype=np.int64),
+            np.ascontiguousarray(_as_ids(edge_from, "edge_from")),
+            np.ascontiguousarray(_as_ids(edge_to, "edge_to")),
             np.ascontiguousarray(measurements, dtype=np.float64),
             np.ascontiguousarray(information, dtype=np.float64),
             np.ascontiguousarray(fixed),

@@ -17,6 +17,18 @@ pub(super) const VERTIGO_TAGS: [&str; 5] = [
     "EDGE_SE2_MAXMIX",
 ];
 
+/// Longest token quoted whole in a message.
+const SHOWN: usize = 40;
+
+/// `tok` as a message quotes it: whole up to [`SHOWN`] characters, else its start and its length
+/// (a 10 MB token must not make a 10 MB message).
+pub(crate) fn shown(tok: &str) -> std::borrow::Cow<'_, str> {
+    match tok.char_indices().nth(SHOWN) {
+        None => tok.into(),
+        Some((cut, _)) => format!("{}… ({} characters)", &tok[..cut], tok.chars().count()).into(),
+    }
+}
+
 /// The line without its `#…` comment.
 #[inline]
 pub(crate) fn strip_comment(line: &str) -> &str {
@@ -96,8 +108,8 @@ impl Fields<'_> {
 
     /// Field `k` (0-based, after the tag) as a finite number.
     pub fn num(&self, k: usize, name: &str) -> Result<f64> {
-        let tok = self.toks[k];
-        match tok.parse::<f64>() {
+        let (tok, raw) = (shown(self.toks[k]), self.toks[k]);
+        match raw.parse::<f64>() {
             Ok(v) if v.is_finite() => Ok(v),
             Ok(_) => Err(self.ctx.err(format!(
                 "{} is `{tok}`, which is not finite; expected a finite number",
@@ -125,8 +137,9 @@ impl Fields<'_> {
     }
 
     /// Token `tok`, field `k`, as a vertex id.
-    pub fn id_token(&self, k: usize, tok: &str, name: &str) -> Result<i64> {
-        match tok.parse::<i64>() {
+    pub fn id_token(&self, k: usize, raw: &str, name: &str) -> Result<i64> {
+        let tok = shown(raw);
+        match raw.parse::<i64>() {
             Ok(v) if (-MAX_ID..=MAX_ID).contains(&v) => Ok(v),
             Ok(_) => Err(self.ctx.err(format!(
                 "{} is `{tok}`, which is too large; expected a vertex id of magnitude at most 2^53",
@@ -216,6 +229,7 @@ pub(crate) enum Record {
 mod tests {
     use super::super::testutil::{assert_has, fails, opts, planar, read, INFO};
     use super::super::{read_str, Format};
+    use super::shown;
     use crate::geometry::Matrix;
 
     #[test]
@@ -288,5 +302,27 @@ mod tests {
             ));
             assert_has(&e, &["t.g2o:3:", &format!("`{bad}`"), "not finite", "dx"]);
         }
+    }
+
+    #[test]
+    fn messages_quote_long_tokens_shortly() {
+        let long = "1".repeat(10_000_000);
+        let text = format!("VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 {long}x 0 0\n{long}\n");
+        let t = std::time::Instant::now();
+        let e = crate::io::read_str(&text, "big.g2o", None, &Default::default())
+            .unwrap_err()
+            .to_string();
+        assert!(e.len() < 300, "{} characters", e.len());
+        assert!(
+            e.contains("(10000001 characters)") && e.starts_with("big.g2o:2:"),
+            "{e}"
+        );
+        assert!(t.elapsed().as_secs_f64() < 5.0);
+        assert_eq!(shown("abc"), "abc");
+        let tag = format!("VERTEX_SE2 0 0 0 0\n{} 1 2\n", "X".repeat(100));
+        let e = crate::io::read_str(&tag, "t.g2o", None, &Default::default())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("XXXX… (100 characters)"), "{e}");
     }
 }

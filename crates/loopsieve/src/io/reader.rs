@@ -113,7 +113,8 @@ impl<'a> Reader<'a> {
                 )
             } else {
                 format!(
-                    "unknown tag {tag}; expected one of {} or FIX (or read with skip_unknown to skip such lines)",
+                    "unknown tag {}; expected one of {} or FIX (or read with skip_unknown to skip such lines)",
+                    super::lexer::shown(tag),
                     self.expected_tags()
                 )
             };

@@ -133,3 +133,24 @@ def test_from_arrays_refuses_ids_a_cast_would_change():
         ls.PoseGraph.from_arrays(*args, ids=np.arange(g.num_poses, dtype=np.uint64) + np.uint64(2**64 - 2000))
     with pytest.raises(ls.GraphError, match="integer vertex ids"):
         ls.PoseGraph.from_arrays(g.poses, f.astype(str), t, g.measurements, g.information)
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--seeds", "-1"], "seeds are integers in [0, 2^63)"),
+        (["--seeds", "1-1000000"], "at most 100000 per sweep"),
+        (["--outliers", "0"], "use the scheme 'none'"),
+        (["-m", "dcs(phi=-1)"], "must be a finite value > 0"),
+        (["-m", "sc(switch=cubic)"], "linear | sigmoid"),
+        (["-d", "nonexistent-dataset"], "nonexistent-dataset"),
+    ],
+)
+def test_a_sweep_is_validated_before_it_starts(tmp_path, args, message):
+    base = {"-d": "csail", "-m": "l2"}
+    for flag in ("-d", "-m"):
+        if flag not in args:
+            args = [flag, base[flag], *args]
+    p = _cli("bench", "--db", "s.sqlite", *args, cwd=tmp_path)
+    _refused(p, message)
+    assert not (tmp_path / "s.sqlite").exists()

@@ -129,23 +129,42 @@ def _coerce_like(v: str, default: Any, name: str) -> Any:
     return v
 
 
+#: Most seeds one sweep may ask for (a typo such as 1-1000000 is refused before anything is built).
+MAX_SEEDS = 100_000
+
+
 def parse_seeds(value: Union[str, int, list]) -> list[int]:
-    """``[1, 2]``, ``3`` or ``"1-10"``."""
+    """``[1, 2]``, ``3`` or ``"1-10"``: integers in [0, 2^63), at most :data:`MAX_SEEDS`."""
+    if isinstance(value, bool):
+        raise ExperimentError(f"seeds {value!r}: expected 1-10, 1,2,3 or a list")
     if isinstance(value, int):
-        return [value]
-    if isinstance(value, list):
-        return [int(v) for v in value]
-    text = str(value).strip()
-    m = re.fullmatch(r"(\d+)\s*-\s*(\d+)", text)
-    if m:
-        lo, hi = int(m.group(1)), int(m.group(2))
-        if hi < lo:
-            raise ExperimentError(f"seeds {text!r}: the range is empty")
-        return list(range(lo, hi + 1))
-    try:
-        return [int(s) for s in text.split(",")]
-    except ValueError:
-        raise ExperimentError(f"seeds {text!r}: expected 1-10, 1,2,3 or a list") from None
+        seeds = [value]
+    elif isinstance(value, list):
+        try:
+            seeds = [int(v) for v in value]
+        except (TypeError, ValueError):
+            raise ExperimentError(f"seeds {value!r}: expected a list of integers") from None
+    else:
+        text = str(value).strip()
+        m = re.fullmatch(r"(\d+)\s*-\s*(\d+)", text)
+        if m:
+            lo, hi = int(m.group(1)), int(m.group(2))
+            if hi < lo:
+                raise ExperimentError(f"seeds {text!r}: the range is empty")
+            if hi - lo + 1 > MAX_SEEDS:
+                raise ExperimentError(f"seeds {text!r}: {hi - lo + 1} seeds; at most {MAX_SEEDS} per sweep")
+            seeds = list(range(lo, hi + 1))
+        else:
+            try:
+                seeds = [int(s) for s in text.split(",")]
+            except ValueError:
+                raise ExperimentError(f"seeds {text!r}: expected 1-10, 1,2,3 or a list") from None
+    bad = [x for x in seeds if not 0 <= x < 2**63]
+    if bad:
+        raise ExperimentError(f"seed {bad[0]}: seeds are integers in [0, 2^63)")
+    if len(seeds) > MAX_SEEDS:
+        raise ExperimentError(f"{len(seeds)} seeds; at most {MAX_SEEDS} per sweep")
+    return seeds
 
 
 @dataclasses.dataclass(frozen=True)
@@ -229,6 +248,8 @@ def from_dict(d: dict, *, where: str = "experiment") -> Experiment:
         seeds=parse_seeds(d.get("seeds", [1])),
         methods=[parse_method(m) for m in d["methods"]],
     )
+    _check_percents(base.schemes, base.percents, where)
+    _check_datasets(base.datasets, where)
     for k, st in enumerate(d.get("studies", [])):
         w = f"{where}: studies[{k}]"
         if "methods" not in st or "name" not in st:
@@ -243,7 +264,32 @@ def from_dict(d: dict, *, where: str = "experiment") -> Experiment:
                 "methods": [parse_method(m) for m in st["methods"]],
             }
         )
+        _check_percents(base.studies[-1]["schemes"], base.studies[-1]["percents"], w)
+        _check_datasets(base.studies[-1]["datasets"], w)
     return base
+
+
+def _check_datasets(names: list[str], where: str) -> None:
+    """Every dataset is a bundled name or an existing file (read when the sweep runs)."""
+    from .. import datasets
+
+    for name in names:
+        try:
+            path = datasets.resolve(name)
+        except (FileNotFoundError, KeyError) as e:
+            raise ExperimentError(f"{where}: {str(e).strip(chr(39) + chr(34))}") from None
+        if not path.is_file():
+            raise ExperimentError(f"{where}: dataset {name!r} is not a file")
+
+
+def _check_percents(schemes: list[Config], percents: list[float], where: str) -> None:
+    """0 % outliers means the dataset as it is: only with the scheme ``none``."""
+    injecting = [s.name for s in schemes if s.name != "none"]
+    if 0.0 in percents and injecting:
+        raise ExperimentError(
+            f"{where}: 0 % outliers with scheme {injecting[0]!r}; "
+            "use the scheme 'none' for a dataset as it is"
+        )
 
 
 def load(path: Union[str, pathlib.Path]) -> Experiment:

@@ -100,8 +100,8 @@ def bench_command(
             counts = sweep(
                 exp, db, jobs=jobs, scheduler=scheduler, cache=cache, retry_failed=retry_failed, on_row=on_row
             )
-        except (RuntimeError, StoreError) as e:
-            _fail(str(e))
+        except (RuntimeError, StoreError, FileNotFoundError, _core.LoopsieveError) as e:
+            _fail(str(e).strip("'\""))
     console.print(
         f"{exp.name}: {counts['cases']} cases, {counts['skipped']} already in {db}, ran {counts['ran']} "
         f"({counts['failed']} failed) in {time.perf_counter() - t0:.1f} s",

@@ -71,6 +71,8 @@ class Graph:
     def information(self) -> F64: ...
     def edges(self) -> tuple[I64, I64]:
         """``(from ids, to ids)``."""
+    def edge_indices(self) -> tuple[I64, I64]:
+        """``(from, to)`` as row indices of ``poses()``."""
     def roles(self) -> U8:
         """Per edge: 0 odometry, 1 loop closure, 2 known inlier."""
     def with_roles(self, roles: U8) -> Graph: ...

@@ -191,9 +191,7 @@ class PoseGraph:
     @property
     def edge_index(self) -> tuple[np.ndarray, np.ndarray]:
         """``(from, to)`` of every edge as row indices into :attr:`poses` (not vertex ids)."""
-        ids = self.ids
-        f, t = self._core.edges()
-        return np.searchsorted(ids, f), np.searchsorted(ids, t)
+        return self._core.edge_indices()
 
     @property
     def measurements(self) -> np.ndarray:

@@ -73,18 +73,16 @@ pub fn information_array(g: &AnyGraph) -> Array3<f64> {
     }
 }
 
-/// `(from ids, to ids)` of every edge.
-pub fn edge_ids(g: &AnyGraph) -> (Array1<i64>, Array1<i64>) {
-    fn ends<P, const D: usize>(g: &PoseGraph<P, D>) -> (Array1<i64>, Array1<i64>) {
+/// `(from, to)` of every edge, as vertex ids (`ids = true`) or as row indices of the poses.
+pub fn edge_ends(g: &AnyGraph, ids: bool) -> (Array1<i64>, Array1<i64>) {
+    fn ends<P, const D: usize>(g: &PoseGraph<P, D>, ids: bool) -> (Array1<i64>, Array1<i64>) {
+        let name = |k: usize| if ids { g.ids[k] } else { k as i64 };
         (
-            g.edges.iter().map(|e| g.ids[e.from]).collect(),
-            g.edges.iter().map(|e| g.ids[e.to]).collect(),
+            g.edges.iter().map(|e| name(e.from)).collect(),
+            g.edges.iter().map(|e| name(e.to)).collect(),
         )
     }
-    match g {
-        AnyGraph::Planar(g) => ends(g),
-        AnyGraph::Spatial(g) => ends(g),
-    }
+    loopsieve::on_graph!(g, g => ends(g, ids))
 }
 
 pub fn ids_of(g: &AnyGraph) -> &[i64] {

@@ -110,7 +110,16 @@ impl PyGraph {
         &self,
         py: Python<'py>,
     ) -> (Bound<'py, numpy::PyArray1<i64>>, Bound<'py, numpy::PyArray1<i64>>) {
-        let (f, t) = convert::edge_ids(&self.inner);
+        let (f, t) = convert::edge_ends(&self.inner, true);
+        (f.into_pyarray(py), t.into_pyarray(py))
+    }
+
+    /// `(from, to)` of every edge as row indices of `poses()`.
+    fn edge_indices<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> (Bound<'py, numpy::PyArray1<i64>>, Bound<'py, numpy::PyArray1<i64>>) {
+        let (f, t) = convert::edge_ends(&self.inner, false);
         (f.into_pyarray(py), t.into_pyarray(py))
     }
 

@@ -154,3 +154,202 @@ def test_a_sweep_is_validated_before_it_starts(tmp_path, args, message):
     p = _cli("bench", "--db", "s.sqlite", *args, cwd=tmp_path)
     _refused(p, message)
     assert not (tmp_path / "s.sqlite").exists()
+
+
+def _cli(*args, cwd=None):
+    return subprocess.run(
+        [sys.executable, "-m", "loopsieve", *map(str, args)], capture_output=True, text=True, cwd=cwd
+    )
+
+
+SPLIT = (  # two chains, only the first anchored: every solve of it fails
+    "VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\nVERTEX_SE2 2 5 0 0\nVERTEX_SE2 3 6 0 0\n"
+    "EDGE_SE2 0 1 1 0 0 1 0 0 1 0 1\nEDGE_SE2 2 3 1 0 0 1 0 0 1 0 1\n"
+)
+
+
+def test_exit_codes_tell_failed_work_from_bad_input(tmp_path):
+    # did not converge: a warning and 0, or 1 with --strict (the outputs are written either way)
+    r = _cli("optimize", "intel", "--max-iterations", "1", "-o", tmp_path / "a.g2o")
+    assert r.returncode == 0 and "did not converge" in r.stderr
+    r = _cli("optimize", "intel", "--max-iterations", "1", "-o", tmp_path / "b.g2o", "--strict")
+    assert r.returncode == 1 and "did not converge" in r.stderr and (tmp_path / "b.g2o").exists()
+    assert _cli("optimize", "intel", "-o", tmp_path / "c.g2o", "--strict").returncode == 0
+    # a sweep whose runs fail: the rows are stored, the exit code is 1
+    (tmp_path / "split.g2o").write_text(SPLIT)
+    db = tmp_path / "r.sqlite"
+    r = _cli(
+        "bench",
+        "--db",
+        db,
+        "-d",
+        tmp_path / "split.g2o",
+        "-s",
+        "none",
+        "--outliers",
+        "0",
+        "--seeds",
+        "1",
+        "-m",
+        "l2",
+        "-q",
+    )
+    assert r.returncode == 1 and "1 of 1 runs failed" in r.stderr, r.stderr
+    assert db.exists()
+    # bad input: 2
+    assert _cli("optimize", "intel", "-m", "nosuch").returncode == 2
+    assert _cli("optimize", "intel", "--nosuchoption").returncode == 2
+
+
+def test_outputs_of_one_command_are_written_all_or_none(tmp_path):
+    from loopsieve._files import together, write_text
+
+    a, b = tmp_path / "a.txt", tmp_path / "b.txt"
+    a.write_text("old")
+    with pytest.raises(RuntimeError):
+        with together():
+            write_text(a, "new", overwrite=True)
+            ls.read("csail").write(b)
+            raise RuntimeError("the work failed after the writes were asked for")
+    assert a.read_text() == "old" and not b.exists()
+    with pytest.raises(FileNotFoundError):  # the second target cannot be written: the first is kept
+        with together():
+            write_text(a, "new", overwrite=True)
+            write_text(tmp_path / "missing" / "b.txt", "x", overwrite=True)
+    assert a.read_text() == "old"
+    with together():
+        write_text(a, "new", overwrite=True)
+        with together():  # joins the outer block
+            ls.read("csail").write(b)
+        assert a.read_text() == "old" and not b.exists()
+    assert a.read_text() == "new" and ls.read(b).num_poses == ls.read("csail").num_poses
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+    # the CLI: a JSON report that cannot be written keeps the graph output from being written too
+    if os.path.exists("/dev/full"):
+        r = _cli("optimize", "csail", "-o", tmp_path / "g.g2o", "--json", "/dev/full", "--force")
+        assert r.returncode == 2 and "No space left" in r.stderr and not (tmp_path / "g.g2o").exists()
+
+
+def test_a_failed_report_leaves_nothing_and_a_report_is_whole(tmp_path, monkeypatch):
+    import loopsieve.report as rep
+
+    db = tmp_path / "r.sqlite"
+    r = _cli("bench", "--db", db, "-d", "csail", "--outliers", "10", "--seeds", "1", "-m", "l2", "-q")
+    assert r.returncode == 0, r.stderr
+
+    def broken(db, out, rows, failed):
+        (out / "summary.md").write_text("half")
+        raise RuntimeError("disk gone")
+
+    monkeypatch.setattr(rep, "_write_report", broken)
+    with pytest.raises(RuntimeError):
+        rep.report(db, tmp_path / "rep")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.sqlite"]  # no folder, no hidden stage
+    monkeypatch.undo()
+    index = rep.report(db, tmp_path / "rep")
+    assert index.is_file() and (tmp_path / "rep" / "summary.csv").is_file()
+    assert oct((tmp_path / "rep").stat().st_mode & 0o777) != oct(0o700) or os.umask(0o22) == 0o077
+    (tmp_path / "rep" / "mine.txt").write_text("keep")  # --force: files replaced, others kept
+    rep.report(db, tmp_path / "rep", overwrite=True)
+    assert (tmp_path / "rep" / "mine.txt").read_text() == "keep"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.sqlite", "rep"]
+
+
+def test_the_bench_cache_stays_in_its_folder(tmp_path):
+    data, cache = tmp_path / "data", tmp_path / "cache"
+    data.mkdir()
+    ls.read("csail").write(data / "mine.g2o")
+    for dataset in (data / "mine.g2o", "data/mine.g2o"):  # absolute, and relative with a folder
+        r = _cli(
+            "bench",
+            "--db",
+            "r.sqlite",
+            "-d",
+            dataset,
+            "--outliers",
+            "10",
+            "--seeds",
+            "1",
+            "-m",
+            "l2",
+            "--cache",
+            cache,
+            "-q",
+            cwd=tmp_path,
+        )
+        assert r.returncode == 0, r.stderr
+    assert sorted(p.name for p in data.iterdir()) == ["mine.g2o"]
+    names = sorted(p.name for p in cache.iterdir())
+    assert len(names) == 2 and all(n.startswith("mine-random-10-1-") for n in names), names
+
+
+def test_workers_follow_a_killed_bench(tmp_path):
+    """kill -9 of `bench --jobs 2` takes its workers with it (they were left blocked)."""
+    p = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "loopsieve",
+            "bench",
+            "--db",
+            str(tmp_path / "r.sqlite"),
+            "-d",
+            "intel",
+            "--outliers",
+            "10",
+            "--seeds",
+            "1-40",
+            "-m",
+            "l2",
+            "-j",
+            "2",
+            "-q",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    workers: list[int] = []
+    deadline = time.time() + 60
+    while len(workers) < 2 and time.time() < deadline:
+        time.sleep(0.2)
+        out = subprocess.run(["pgrep", "-P", str(p.pid)], capture_output=True, text=True).stdout
+        workers = [int(w) for w in out.split()]
+    assert len(workers) >= 2, "the sweep started no workers"
+    os.kill(p.pid, signal.SIGKILL)
+    p.wait()
+    deadline = time.time() + 20
+    alive = workers
+    while alive and time.time() < deadline:
+        time.sleep(0.2)
+        alive = [w for w in alive if os.path.exists(f"/proc/{w}") and "Z" not in _state(w)]
+    assert not alive, f"workers {alive} outlived the killed sweep"
+
+
+def _state(pid: int) -> str:
+    try:
+        return open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return "Z"
+
+
+def test_two_sweeps_may_share_a_store(tmp_path):
+    db = tmp_path / "r.sqlite"
+    args = ["bench", "--db", db, "-d", "csail", "--outliers", "10", "-m", "l2", "-q"]
+    ps = [
+        subprocess.Popen(
+            [sys.executable, "-m", "loopsieve", *map(str, args), "--seeds", s],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for s in ("1-6", "3-8")
+    ]
+    for p in ps:
+        _, e = p.communicate(timeout=300)
+        assert p.returncode == 0, e
+    import sqlite3
+
+    con = sqlite3.connect(db)
+    rows = con.execute("SELECT seed, status FROM runs ORDER BY seed").fetchall()
+    con.close()
+    assert rows == [(s, "ok") for s in range(1, 9)]

@@ -118,5 +118,8 @@ def quaternions_from_rpy(rows: F64) -> F64:
 def wrap_angles(angles: F64) -> F64:
     """Angles wrapped to (−π, π]."""
 
-def write_atomic(path: str, text: str) -> None:
-    """Writes ``text`` to ``path`` atomically (temporary file beside it, fsync, rename)."""
+def write_atomic(path: str, data: bytes) -> None:
+    """Writes ``data`` to ``path`` atomically (temporary file beside it, fsync, rename)."""
+
+def write_all_atomic(files: list[tuple[str, bytes]]) -> None:
+    """Writes every ``(path, data)``; no target changes unless all could be written."""

@@ -269,8 +269,13 @@ class PoseGraph:
     def write(self, path: PathLike, format: Optional[str] = None, *, overwrite: bool = False) -> pathlib.Path:
         """Writes the graph (g2o or TORO, by ``format`` or the extension). An existing file is only
         replaced with ``overwrite=True``."""
+        from ._files import holding
+
         path = writable(path, overwrite)
-        self._core.write(str(path), format_for(path, format))
+        if holding():  # inside `together()`: held with the command's other outputs
+            write_text(path, self.to_string(format_for(path, format)), overwrite)
+        else:
+            self._core.write(str(path), format_for(path, format))
         return path
 
     def to_tum(self, path: Optional[PathLike] = None, timestamps=None, *, overwrite: bool = False) -> str:
@@ -309,6 +314,10 @@ class PoseGraph:
         )
 
 
+#: The reader's warning for a last line that ends in a number without a newline.
+CUT_SHORT = "the file ends without a newline after a number"
+
+
 def read(
     path_or_name: PathLike,
     *,
@@ -324,8 +333,11 @@ def read(
     asks for it (cubicle). Files without vertices (edges only) are initialised by composing the edges.
     """
     path = datasets.resolve(path_or_name)
+    entry = datasets.bundled(path)
     if repair_information is None:
-        entry = datasets.bundled(path)
         repair_information = bool(entry and entry.repair_information)
     core, warnings, initialized = _core.Graph.read(str(path), format, skip_unknown, repair_information)
+    if entry is not None and any(CUT_SHORT in w for w in warnings) and datasets.verify(entry.name):
+        # a bundled file whose bytes match its manifest's sha256 is whole, newline or not
+        warnings = [w for w in warnings if CUT_SHORT not in w]
     return PoseGraph(core, source=str(path), warnings=tuple(warnings), initialized=initialized)

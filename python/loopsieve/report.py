@@ -13,7 +13,9 @@ from __future__ import annotations
 import base64
 import csv
 import html
+import io
 import json
+import os
 import pathlib
 import statistics
 from collections import defaultdict
@@ -21,7 +23,7 @@ from typing import Any, Optional, Union
 
 import numpy as np
 
-from ._files import writable, write_text
+from ._files import writable, write_bytes, write_text
 
 PathLike = Union[str, pathlib.Path]
 
@@ -192,33 +194,67 @@ def _sigma_figure(rows: list[dict]):
     return fig
 
 
+def _savefig(fig, path: pathlib.Path, dpi: int) -> None:
+    """A figure rendered in memory and written atomically (its format from the suffix)."""
+    buf = io.BytesIO()
+    fig.savefig(buf, dpi=dpi, format=path.suffix.lstrip(".").lower() or "png")
+    write_bytes(path, buf.getvalue(), True)
+
+
 def _save(fig, out: pathlib.Path, stem: str) -> dict[str, pathlib.Path]:
     paths = {}
     for ext in ("png", "svg"):
         p = out / f"{stem}.{ext}"
-        fig.savefig(p, dpi=110)
+        _savefig(fig, p, dpi=110)
         paths[ext] = p
     _plt().close(fig)
     return paths
 
 
 def report(db: PathLike, out_dir: PathLike, *, overwrite: bool = False) -> pathlib.Path:
-    """Writes the figures, tables and ``index.html`` into ``out_dir``; returns the index path."""
+    """Writes the figures, tables and ``index.html`` into ``out_dir``; returns the index path.
+
+    The store is opened read-only. Everything is made in a hidden folder beside ``out_dir`` and moved
+    into place only when all of it was made: a failure leaves no folder and no file behind, and an
+    existing ``out_dir`` (``overwrite=True``) gets whole files, each replaced atomically."""
+    import shutil
+    import tempfile
+
     from .bench.store import read_rows
 
     out = pathlib.Path(out_dir)
-    index = out / "index.html"
-    if out.exists() and any(out.iterdir()) and not overwrite:
+    if out.exists() and not out.is_dir():
+        raise FileExistsError(f"{out} is a file; give -o a folder")
+    if out.is_dir() and any(out.iterdir()) and not overwrite:
         raise FileExistsError(
             f"{out} exists and is not empty; pass overwrite=True (CLI: --force) to replace it"
         )
-    if out.exists() and not out.is_dir():
-        raise FileExistsError(f"{out} is a file; give -o a folder")
     all_rows = _with_fractions(read_rows(db, status="ok"))  # read (and checked) before anything is made
     failed = read_rows(db, status="error")
     if not all_rows:
         raise ValueError(f"{db} holds no successful runs")
-    out.mkdir(parents=True, exist_ok=True)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    stage = pathlib.Path(tempfile.mkdtemp(prefix=f".{out.name}.loopsieve-", dir=out.parent))
+    umask = os.umask(0)
+    os.umask(umask)
+    try:
+        stage.chmod(0o777 & ~umask)  # the folder a user would have made (mkdtemp makes it private)
+        _write_report(db, stage, all_rows, failed)
+        if out.is_dir():
+            for f in sorted(stage.iterdir()):
+                os.replace(f, out / f.name)
+            stage.rmdir()
+        else:
+            os.replace(stage, out)
+    except BaseException:
+        shutil.rmtree(stage, ignore_errors=True)
+        raise
+    return out / "index.html"
+
+
+def _write_report(db: PathLike, out: pathlib.Path, all_rows: list[dict], failed: list[dict]) -> None:
+    """Every file of :func:`report`, into the (new, empty) folder ``out``."""
+    index = out / "index.html"
     main = [r for r in all_rows if not r["study"] and r["scheme"] != "none"]
     sections: list[tuple[str, str]] = []
     figures = []
@@ -235,10 +271,11 @@ def report(db: PathLike, out_dir: PathLike, *, overwrite: bool = False) -> pathl
     summ = summary(main)
     write_text(out / "summary.md", markdown_table(summ, SUMMARY_COLUMNS), True)
     write_text(out / "summary.tex", latex_table(summ, SUMMARY_COLUMNS), True)
-    with open(out / "summary.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=SUMMARY_COLUMNS)
-        w.writeheader()
-        w.writerows(summ)
+    buf = io.StringIO(newline="")
+    w = csv.DictWriter(buf, fieldnames=SUMMARY_COLUMNS)
+    w.writeheader()
+    w.writerows(summ)
+    write_text(out / "summary.csv", buf.getvalue(), True)
     sections.append(("Summary (median over seeds)", markdown_table(summ, SUMMARY_COLUMNS)))
     bicocca = [r for r in all_rows if r["dataset"].startswith("bicocca")]
     if bicocca:
@@ -254,7 +291,6 @@ def report(db: PathLike, out_dir: PathLike, *, overwrite: bool = False) -> pathl
         cols = ["dataset", "scheme", "percent", "seed", "method_config", "error"]
         sections.append(("Failed runs", markdown_table(failed, cols)))
     write_text(index, _html(db, figures, sections, len(all_rows), len(failed)), True)
-    return index
 
 
 def _method_order(m: str) -> tuple:
@@ -352,6 +388,6 @@ def plot_run(
     ax.legend(fontsize=8, loc="best")
     ax.set_title(title or str(getattr(graph, "source", "")))
     fig.tight_layout()
-    fig.savefig(out, dpi=130)
+    _savefig(fig, out, dpi=130)
     plt.close(fig)
     return out

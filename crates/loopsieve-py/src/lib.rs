@@ -455,12 +455,23 @@ fn quaternions_from_rpy<'py>(
         .into_pyarray(py))
 }
 
-/// Writes `text` to `path` atomically (a temporary file beside it, flushed, renamed over it):
+/// Writes `data` to `path` atomically (a temporary file beside it, flushed, renamed over it):
 /// a kill at any moment leaves the old file or the new one.
 #[pyfunction]
-fn write_atomic(py: Python<'_>, path: PathBuf, text: &str) -> PyResult<()> {
-    py.detach(|| io::write_atomic(&path, text.as_bytes()))
-        .map_err(to_py)
+fn write_atomic(py: Python<'_>, path: PathBuf, data: &[u8]) -> PyResult<()> {
+    py.detach(|| io::write_atomic(&path, data)).map_err(to_py)
+}
+
+/// Writes every `(path, data)` so that no target changes unless all could be written (each to a
+/// flushed temporary file first, then all renamed); see `io::write_all_atomic`.
+#[pyfunction]
+fn write_all_atomic(py: Python<'_>, files: Vec<(PathBuf, Vec<u8>)>) -> PyResult<()> {
+    py.detach(|| {
+        let refs: Vec<(&std::path::Path, &[u8])> =
+            files.iter().map(|(p, t)| (p.as_path(), t.as_slice())).collect();
+        io::write_all_atomic(&refs)
+    })
+    .map_err(to_py)
 }
 
 /// Angles wrapped to (−π, π] (the engine's rule).
@@ -556,6 +567,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(resolve_params, m)?)?;
     m.add_function(wrap_pyfunction!(read_tum, m)?)?;
     m.add_function(wrap_pyfunction!(write_atomic, m)?)?;
+    m.add_function(wrap_pyfunction!(write_all_atomic, m)?)?;
     m.add_function(wrap_pyfunction!(invert_poses, m)?)?;
     m.add_function(wrap_pyfunction!(wrap_angles, m)?)?;
     m.add_function(wrap_pyfunction!(rotation_matrices, m)?)?;

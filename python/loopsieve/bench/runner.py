@@ -79,7 +79,10 @@ def _injected(task: dict):
     )
     key = hashlib.sha256(what.encode()).hexdigest()[:24]
     cache = pathlib.Path(task["cache"])
-    path = cache / f"{task['dataset']}-{task['scheme']}-{task['percent']:g}-{task['seed']}-{key}.g2o"
+    # named by the dataset's file name only: a dataset given by path (absolute or with folders) is
+    # cached inside the cache folder, never beside the dataset; the key holds its content hash
+    stem = "".join(c if c.isalnum() or c in "-_." else "_" for c in pathlib.Path(task["dataset"]).stem)
+    path = cache / f"{stem}-{task['scheme']}-{task['percent']:g}-{task['seed']}-{key}.g2o"
     if path.exists() and labels_path_for(path).exists():
         try:
             g = read(path)
@@ -100,10 +103,13 @@ def _injected(task: dict):
     tmp = cache / f".{os.getpid()}-{path.name}"
     try:
         write_injected(g, labels, tmp, overwrite=True)
+        os.replace(labels_path_for(tmp), labels_path_for(path))  # the graph last: it marks a whole entry
         os.replace(tmp, path)
-        os.replace(labels_path_for(tmp), labels_path_for(path))
     except OSError:
         pass  # the cache is an optimisation
+    finally:
+        for leftover in (tmp, labels_path_for(tmp)):
+            leftover.unlink(missing_ok=True)
     return g, labels
 
 
@@ -151,10 +157,15 @@ def execute(task: dict) -> dict[str, Any]:
 
 
 def pending_tasks(
-    exp: Experiment, store: Store, cache: pathlib.Path, retry_failed: bool = False
+    exp: Experiment,
+    store: Store,
+    cache: pathlib.Path,
+    retry_failed: bool = False,
+    memo: Optional[dict[str, str]] = None,
 ) -> tuple[list[dict], int]:
-    """The tasks not in the store yet, and how many cases the experiment has."""
-    memo: dict[str, str] = {}
+    """The tasks not in the store yet, and how many cases the experiment has (``memo``: dataset
+    content hashes already computed, by name)."""
+    memo = {} if memo is None else memo
     done = store.finished() - (store.failed() if retry_failed else set())
     tasks, seen = [], set()
     cases = exp.cases()
@@ -175,17 +186,31 @@ def sweep(
     cache: Optional[Union[str, pathlib.Path]] = None,
     retry_failed: bool = False,
     on_row: Optional[Callable[[dict, int, int], None]] = None,
+    on_start: Optional[Callable[[int], None]] = None,
 ) -> dict[str, int]:
     """Runs the experiment's unfinished cases into the store ``db``.
 
     ``jobs``: local worker processes (1: in this process). ``scheduler``: a Dask scheduler address
     (``tcp://host:port``) or a ``distributed.Client``; then the cases run on that cluster.
-    ``on_row(row, done, total)`` is called after every stored row. Returns counts.
+    ``on_start(tasks)`` is called once everything was checked (the store, every dataset, the cache),
+    before the first run; ``on_row(row, done, total)`` after every stored row. Returns counts.
+
+    Bad input (an unreadable dataset, ``jobs < 1``, a cache that is not a folder) raises before the
+    store is created or changed.
     """
+    if not isinstance(jobs, int) or jobs < 1:
+        raise ValueError(f"jobs must be a whole number ≥ 1, got {jobs!r}")
     cache = pathlib.Path(cache) if cache else default_cache()
+    if cache.exists() and not cache.is_dir():
+        raise ValueError(f"the cache {cache} is a file, not a folder; choose another --cache")
+    memo: dict[str, str] = {}
+    for name in dict.fromkeys(c.dataset for c in exp.cases()):  # every dataset read before the store
+        _dataset_sha(name, memo)
     with Store(db) as store:
-        tasks, total = pending_tasks(exp, store, cache, retry_failed)
+        tasks, total = pending_tasks(exp, store, cache, retry_failed, memo)
         skipped = total - len(tasks)
+        if on_start:
+            on_start(len(tasks))
         done = failed = 0
 
         def store_row(row: dict) -> None:
@@ -202,11 +227,27 @@ def sweep(
             for t in tasks:
                 store_row(execute(t))
         else:
-            with concurrent.futures.ProcessPoolExecutor(max_workers=jobs) as pool:
+            with concurrent.futures.ProcessPoolExecutor(
+                max_workers=jobs, initializer=_follow_parent, initargs=(os.getpid(),)
+            ) as pool:
                 futures = [pool.submit(execute, t) for t in tasks]
                 for f in concurrent.futures.as_completed(futures):
                     store_row(f.result())
     return {"cases": total, "skipped": skipped, "ran": done, "failed": failed}
+
+
+def _follow_parent(parent: int) -> None:
+    """In a local worker: exit as soon as the sweep's process is gone (killed, even with SIGKILL,
+    which runs no clean-up), instead of waiting forever for tasks that will not come. The store
+    keeps every row committed so far; a rerun resumes from there."""
+    import threading
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(0.5)
+        os._exit(3)
+
+    threading.Thread(target=watch, name="loopsieve-follow-parent", daemon=True).start()
 
 
 def _run_dask(tasks: list[dict], scheduler: Any, store_row: Callable[[dict], None]) -> None:

@@ -168,6 +168,7 @@ class Store:
 
     def __init__(self, path: Union[str, pathlib.Path], *, readonly: bool = False) -> None:
         self.path = pathlib.Path(path)
+        self.readonly = readonly
         if readonly:
             if not self.path.is_file():
                 raise FileNotFoundError(f"results store {self.path} not found")
@@ -183,6 +184,14 @@ class Store:
         self.db.commit()
 
     def close(self) -> None:
+        if not self.readonly:
+            # back to a plain journal when the last writer leaves: the file is then one file again,
+            # and a read-only open (`report`) creates no -wal/-shm beside it
+            try:
+                self.db.execute("PRAGMA busy_timeout = 200")
+                self.db.execute("PRAGMA journal_mode=DELETE")
+            except sqlite3.OperationalError:
+                pass  # another sweep still writes to it; it switches back when it closes
         self.db.close()
 
     def __enter__(self) -> Store:

@@ -8,6 +8,8 @@ inject), :mod:`.evaluate`, :mod:`.bench` (bench, report, plot).
 
 from __future__ import annotations
 
+from rich.markup import escape
+
 from . import bench, evaluate, graph, inject, optimize  # noqa: F401 (importing registers the commands)
 from ._common import app
 
@@ -39,7 +41,29 @@ app.registered_commands.sort(key=_command_rank)
 
 
 def main() -> None:
-    app()
+    """The command line. Exit codes: 0 success, 1 the work failed (``optimize --strict`` did not
+    converge, a sweep with failed runs), 2 bad input or usage. An error of the operating system
+    (a full disk, a permission) ends as one line with code 2; an unexpected error as one line with
+    code 1 (``LOOPSIEVE_DEBUG=1`` shows its traceback)."""
+    import os
+    import sys
+
+    from ._common import _os_message, err
+
+    try:
+        app()
+    except OSError as e:
+        err.print(f"[bold red]error:[/] {escape(_os_message(e))}", highlight=False)
+        sys.exit(2)
+    except Exception as e:  # a bug: one line, and the way to see more
+        if os.environ.get("LOOPSIEVE_DEBUG"):
+            raise
+        err.print(
+            f"[bold red]error:[/] internal error {escape(type(e).__name__)}: {escape(str(e))} "
+            "(LOOPSIEVE_DEBUG=1 shows the traceback; please report it)",
+            highlight=False,
+        )
+        sys.exit(1)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -37,6 +37,14 @@ def _fail(message: str, code: int = 2) -> None:
     raise typer.Exit(code)
 
 
+def _os_message(e: OSError) -> str:
+    """One line for an OSError: the file and the cause (the engine's messages already name the file)."""
+    msg = e.strerror or str(e)
+    if e.filename and str(e.filename) not in msg:
+        msg = f"{e.filename}: {msg}"
+    return msg
+
+
 def _warn(message: str) -> None:
     err.print(f"[yellow]warning:[/] {escape(message)}", highlight=False)
 
@@ -84,6 +92,22 @@ def _guard_outputs(paths, force: bool, inputs: tuple[str, ...] = ()) -> None:
             _fail(f"{path} is a folder; give a file name")
         if (path.exists() or path.is_symlink()) and not force:
             _fail(f"{path} exists; pass --force to overwrite it")
+
+
+GRAPH_SUFFIXES = (".g2o", ".graph")
+
+
+def _check_graph_output(path, option: str = "-o") -> None:
+    """A graph output's name says its format: .g2o (or any name without a trajectory, report or image
+    suffix) is g2o, .graph is TORO; a trajectory, JSON or image suffix is refused (a g2o file under
+    such a name would be misread later)."""
+    if path is None:
+        return
+    suffix = pathlib.Path(path).suffix.lower()
+    if suffix in (".tum", ".txt", ".csv"):
+        _fail(f"{option} {path}: a graph is written as .g2o or .graph; for the trajectory use --tum")
+    if suffix in (".json", ".png", ".svg", ".pdf", ".html", ".sqlite", ".toml"):
+        _fail(f"{option} {path}: a graph is written as .g2o or .graph, not {suffix}")
 
 
 def _guard_output(path: pathlib.Path, force: bool, inputs: tuple[str, ...] = ()) -> None:

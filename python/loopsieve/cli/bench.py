@@ -76,7 +76,7 @@ def bench_command(
     except _core.LoopsieveError as e:
         _fail(str(e))
     t0 = time.perf_counter()
-    with Progress(
+    bar = Progress(
         TextColumn("[bold]{task.description}"),
         BarColumn(),
         MofNCompleteColumn(),
@@ -87,26 +87,45 @@ def bench_command(
         console=err,
         disable=quiet,
         transient=False,
-    ) as bar:
-        task = bar.add_task(f"{exp.name}", total=None, last="")
+    )
+    task = bar.add_task(f"{exp.name}", total=None, last="")
 
-        def on_row(row: dict, done: int, total: int) -> None:
-            status = "" if row["status"] == "ok" else " [red]failed[/]"
-            what = f"{row['dataset']} {row['scheme']} {row['percent']:g}% s{row['seed']}"
-            last = f"{what} {row['method_config']}{status}"
-            bar.update(task, total=total, completed=done, last=last)
+    def on_start(total: int) -> None:  # everything was checked: the display starts with the work
+        bar.update(task, total=total)
+        bar.start()
 
-        try:
-            counts = sweep(
-                exp, db, jobs=jobs, scheduler=scheduler, cache=cache, retry_failed=retry_failed, on_row=on_row
-            )
-        except (RuntimeError, StoreError, FileNotFoundError, _core.LoopsieveError) as e:
-            _fail(str(e).strip("'\""))
+    def on_row(row: dict, done: int, total: int) -> None:
+        status = "" if row["status"] == "ok" else " [red]failed[/]"
+        what = f"{row['dataset']} {row['scheme']} {row['percent']:g}% s{row['seed']}"
+        last = f"{what} {row['method_config']}{status}"
+        bar.update(task, total=total, completed=done, last=last)
+
+    try:
+        counts = sweep(
+            exp,
+            db,
+            jobs=jobs,
+            scheduler=scheduler,
+            cache=cache,
+            retry_failed=retry_failed,
+            on_row=on_row,
+            on_start=on_start,
+        )
+    except (RuntimeError, StoreError, OSError, KeyError, ValueError, _core.LoopsieveError) as e:
+        bar.stop()
+        _fail(str(e).strip("'\""))
+    bar.stop()
     console.print(
         f"{exp.name}: {counts['cases']} cases, {counts['skipped']} already in {db}, ran {counts['ran']} "
         f"({counts['failed']} failed) in {time.perf_counter() - t0:.1f} s",
         highlight=False,
     )
+    if counts["failed"]:
+        _fail(
+            f"{counts['failed']} of {counts['ran']} runs failed (their errors are in {db}: "
+            "`loopsieve report` lists them; --retry-failed runs them again)",
+            code=1,
+        )
 
 
 @app.command("report")
@@ -116,13 +135,16 @@ def report_command(
     force: bool = typer.Option(False, "--force", help="write into an existing, non-empty directory"),
 ) -> None:
     """The paper's figures and tables from a results store, and a self-contained index.html."""
+    from ..bench.store import StoreError
     from ..report import report
 
+    if db.is_dir():
+        _fail(f"{db} is a folder; give the results store file written by `loopsieve bench --db`")
     if not db.exists():
         _fail(f"results store {db} not found")
     try:
         index = report(db, out, overwrite=force)
-    except (FileExistsError, ValueError) as e:
+    except (OSError, ValueError, StoreError) as e:
         _fail(str(e))
     console.print(f"report: {index.resolve()}", highlight=False, markup=False)
 

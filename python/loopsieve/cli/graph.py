@@ -11,7 +11,7 @@ from rich.table import Table
 
 from .. import datasets
 from ..optimize import methods
-from ._common import REPAIR_HELP, _guard_output, _read, app, console
+from ._common import REPAIR_HELP, _fail, _guard_output, _read, app, console
 
 
 @app.command()
@@ -43,6 +43,11 @@ def convert_cmd(
     force: bool = typer.Option(False, "--force", help="overwrite an existing output"),
 ) -> None:
     """Convert between g2o, TORO and TUM (trajectory only)."""
+    if output.suffix.lower() not in (".g2o", ".graph", ".tum", ".txt"):
+        _fail(
+            f"{output}: cannot tell the format from {output.suffix or 'no suffix'}; name it .g2o, .graph "
+            "(TORO), .tum or .txt (TUM trajectory)"
+        )
     _guard_output(output, force, (source,))
     g = _read(source, False)
     if output.suffix.lower() in (".tum", ".txt"):

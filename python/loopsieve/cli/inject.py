@@ -10,7 +10,16 @@ from rich.markup import escape
 
 from .. import _core
 from ..inject import clean, inject, labels_path_for, write_injected
-from ._common import _fail, _guard_output, _guard_outputs, _read, app, console
+from ._common import (
+    _check_graph_output,
+    _fail,
+    _guard_output,
+    _guard_outputs,
+    _os_message,
+    _read,
+    app,
+    console,
+)
 
 
 @app.command("clean")
@@ -23,6 +32,7 @@ def clean_cmd(
     force: bool = typer.Option(False, "--force", help="overwrite an existing output"),
 ) -> None:
     """Remove edges that repeat a pose pair (keep the first), the protocol's preprocessing."""
+    _check_graph_output(output)
     _guard_output(output, force, (source,))
     g = _read(source, False)
     c, removed = clean(g, directed=directed)
@@ -78,6 +88,7 @@ def inject_cmd(
 ) -> None:
     """Inject labelled outlier loop closures; writes OUT and OUT.labels.json (docs/evaluation.md)."""
     lpath = labels_path_for(output)
+    _check_graph_output(output)
     _guard_outputs((output, lpath), force, (source,))
     if outliers is not None and count is not None:
         _fail("give --outliers or --count, not both")
@@ -103,6 +114,8 @@ def inject_cmd(
         write_injected(bad, labels, output, overwrite=True)
     except (_core.LoopsieveError, FileExistsError) as e:
         _fail(str(e))
+    except OSError as e:
+        _fail(_os_message(e))
     share = 100.0 * labels.n_out / (labels.n_in + labels.n_out) if labels.n_in + labels.n_out else 0.0
     console.print(
         f"{escape(labels.scheme)} outliers into {escape(str(g.source))} (seed {labels.seed}): "

@@ -13,16 +13,18 @@ from rich.markup import escape
 from rich.progress import BarColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
 from .. import _core
-from .._files import write_text
+from .._files import together, write_text
 from ..graph import format_for
 from ..inject import LabelsError
 from ..optimize import optimize, parse_param
 from ..truth import truth
 from ._common import (
     REPAIR_HELP,
+    _check_graph_output,
     _evaluate,
     _fail,
     _guard_outputs,
+    _os_message,
     _print_evaluation,
     _read,
     _read_labels,
@@ -53,6 +55,9 @@ def optimize_cmd(
     skip_unknown: bool = typer.Option(False, help="skip lines with unknown tags (with a warning)"),
     repair_information: bool = typer.Option(False, help=REPAIR_HELP),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress display"),
+    strict: bool = typer.Option(
+        False, "--strict", help="exit with code 1 if the solver did not converge (outputs are still written)"
+    ),
     labels_path: Optional[pathlib.Path] = typer.Option(
         None,
         "--labels",
@@ -71,6 +76,7 @@ def optimize_cmd(
 ) -> None:
     """Optimise a pose graph from its initial guess."""
     inputs = tuple(str(i) for i in (source, labels_path, truth_arg) if i is not None)
+    _check_graph_output(output)
     _guard_outputs((output, json_path, tum, clusters_path), force, inputs)
     if clusters_path is not None and method != "cps":
         _fail(f"--clusters needs --method cps (method {method!r} forms no clusters)")
@@ -111,8 +117,6 @@ def optimize_cmd(
             r = optimize(g, method, progress=progress if show else None, **params)
     except _core.LoopsieveError as e:
         _fail(str(e))
-    if output is not None:
-        r.graph.write(output, format_for(output), overwrite=True)
     evaluation = None
     if labels is not None:
         truth_obj = truth_arg
@@ -125,17 +129,23 @@ def optimize_cmd(
             else:
                 truth_obj = truth(truth_obj)
         evaluation = _evaluate(r, truth_obj, labels, None, None, truth_from_labels=False)
-    if json_path is not None:
-        if evaluation is None:
-            r.write_json(json_path, overwrite=True)
-        else:
-            report = r.to_dict()
-            report["evaluation"] = evaluation
-            write_text(json_path, json.dumps(report, indent=2) + "\n", True)
-    if tum is not None:
-        r.graph.to_tum(tum, overwrite=True)
-    if clusters_path is not None:
-        r.write_clusters(clusters_path, overwrite=True)
+    try:
+        with together():  # all outputs or none (a failure in any one leaves every file as it was)
+            if output is not None:
+                r.graph.write(output, format_for(output), overwrite=True)
+            if json_path is not None:
+                if evaluation is None:
+                    r.write_json(json_path, overwrite=True)
+                else:
+                    report = r.to_dict()
+                    report["evaluation"] = evaluation
+                    write_text(json_path, json.dumps(report, indent=2) + "\n", True)
+            if tum is not None:
+                r.graph.to_tum(tum, overwrite=True)
+            if clusters_path is not None:
+                r.write_clusters(clusters_path, overwrite=True)
+    except OSError as e:
+        _fail(_os_message(e))
     d = r.to_dict()
     console.print(
         f"[bold]{escape(method)}[/] on {escape(str(g.source))}: χ² {r.initial_cost:.6g} → {r.cost:.6g} "
@@ -162,6 +172,8 @@ def optimize_cmd(
         if p is not None:
             console.print(f"wrote {what}: {p}", highlight=False, markup=False)
     if not r.converged:
+        if strict:
+            _fail(f"did not converge: {r.termination} (--strict)", code=1)
         _warn(f"did not converge: {r.termination}")
 
 

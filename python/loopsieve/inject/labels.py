@@ -202,13 +202,15 @@ class Labels:
 
     @classmethod
     def read(cls, path: PathLike) -> Labels:
+        from .._files import read_json
+
         path = pathlib.Path(path)
         try:
-            d = json.loads(path.read_text())
-        except json.JSONDecodeError as e:
-            raise LabelsError(f"{path}: not JSON ({e})") from None
+            d = read_json(path, "labels file")
+        except ValueError as e:
+            raise LabelsError(str(e)) from None
         if not isinstance(d, dict):
-            raise LabelsError(f"{path}: not a labels file")
+            raise LabelsError(f"{path}: not a labels file (OUT.labels.json of `loopsieve inject`)")
         return cls.from_dict(d)
 
     def input_graph(self) -> PoseGraph:
@@ -249,7 +251,10 @@ def write_injected(
         writable(p, overwrite)
     if graph.sha256() != labels.output["sha256"]:
         raise LabelsError("these labels are not the labels of this graph")
-    graph.write(path, overwrite=overwrite)
+    from .._files import together
+
     labels.output["path"] = str(path)
-    labels.write(lpath, overwrite=overwrite)
+    with together():  # both files or neither
+        graph.write(path, overwrite=overwrite)
+        labels.write(lpath, overwrite=overwrite)
     return path, lpath

@@ -83,7 +83,6 @@ def _labels_of(obj):
 
 def _verdicts_of(obj, num_edges: Optional[int]):
     """(accepted: dict index → bool, endpoints: dict index → (from, to) or None, input_sha256 or None)."""
-    import json
     import os
     import pathlib
 
@@ -92,7 +91,9 @@ def _verdicts_of(obj, num_edges: Optional[int]):
     if isinstance(obj, Result):
         return {v["index"]: v["accepted"] for v in obj.verdicts()}, None, obj.input.sha256()
     if isinstance(obj, (str, os.PathLike)):
-        obj = json.loads(pathlib.Path(obj).read_text())
+        from .._files import read_json
+
+        obj = read_json(pathlib.Path(obj), "verdicts file")
     sha = None
     if isinstance(obj, dict):
         if "verdicts" not in obj:

@@ -30,33 +30,94 @@ fn temporary_beside(path: &Path) -> Result<PathBuf> {
 
 /// Writes `bytes` to `path` atomically (see the module docs). An existing target keeps its
 /// permissions; a target that is a symbolic link is replaced through the link (its target file
-/// is written, the link stays).
+/// is written, the link stays). A target that exists and is not a regular file (a device such
+/// as `/dev/stdout` or `/dev/full`, a FIFO) cannot be replaced and is written in place.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    write_all_atomic(&[(path, bytes)])
+}
+
+/// One file of [`write_all_atomic`], written but not yet in place.
+enum Staged {
+    /// The temporary file to rename over the target.
+    Temporary { tmp: PathBuf, target: PathBuf },
+    /// A device or FIFO, already written in place.
+    InPlace,
+}
+
+/// Writes every `(path, bytes)` so that no target is changed unless all of them could be written:
+/// each content goes to its temporary file (flushed to disk) first; only when all are written are
+/// they renamed over their targets, one after the other. A failure while writing (a full disk, a
+/// missing folder, a permission) leaves every target untouched and removes every temporary file.
+/// What remains possible is a kill between two renames: then some targets are new and the others
+/// old, each one whole.
+pub fn write_all_atomic(files: &[(&Path, &[u8])]) -> Result<()> {
+    let mut staged: Vec<Staged> = Vec::with_capacity(files.len());
+    let discard = |staged: &[Staged]| {
+        for s in staged {
+            if let Staged::Temporary { tmp, .. } = s {
+                let _ = fs::remove_file(tmp);
+            }
+        }
+    };
+    for &(path, bytes) in files {
+        match stage(path, bytes) {
+            Ok(s) => staged.push(s),
+            Err(e) => {
+                discard(&staged);
+                return Err(e);
+            }
+        }
+    }
+    for (i, s) in staged.iter().enumerate() {
+        if let Staged::Temporary { tmp, target } = s {
+            if let Err(e) = fs::rename(tmp, target) {
+                discard(&staged[i..]);
+                return Err(Error::io(files[i].0, "cannot write the file", &e));
+            }
+            // the rename itself reaches the disk with the directory's entry
+            if let Some(dir) = target.parent().filter(|d| !d.as_os_str().is_empty()) {
+                if let Ok(d) = File::open(dir) {
+                    let _ = d.sync_all();
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Writes `bytes` into a flushed temporary file beside `path` (or into `path` itself when it is a
+/// device or a FIFO).
+fn stage(path: &Path, bytes: &[u8]) -> Result<Staged> {
     let target = match fs::canonicalize(path) {
         Ok(p) => p,
         Err(_) => path.to_path_buf(), // a new file (or a dangling link, written as a new file)
     };
+    let meta = fs::metadata(&target).ok();
+    if meta.as_ref().is_some_and(|m| !m.is_file() && !m.is_dir()) {
+        let written = OpenOptions::new()
+            .write(true)
+            .open(&target)
+            .and_then(|mut f| f.write_all(bytes).and_then(|_| f.flush()));
+        return written
+            .map(|_| Staged::InPlace)
+            .map_err(|e| Error::io(path, "cannot write the file", &e));
+    }
     let tmp = temporary_beside(&target)?;
     let written = (|| -> std::io::Result<()> {
         let mut f: File = OpenOptions::new().write(true).create_new(true).open(&tmp)?;
-        if let Ok(meta) = fs::metadata(&target) {
-            f.set_permissions(meta.permissions())?;
+        if let Some(m) = &meta {
+            f.set_permissions(m.permissions())?;
         }
         f.write_all(bytes)?;
-        f.sync_all()?;
-        fs::rename(&tmp, &target)?;
-        // the rename itself reaches the disk with the directory's entry
-        if let Some(dir) = target.parent().filter(|d| !d.as_os_str().is_empty()) {
-            if let Ok(d) = File::open(dir) {
-                let _ = d.sync_all();
-            }
-        }
-        Ok(())
+        f.sync_all()
     })();
-    written.map_err(|e| {
-        let _ = fs::remove_file(&tmp);
-        Error::io(path, "cannot write the file", &e)
-    })
+    match written {
+        Ok(()) => Ok(Staged::Temporary { tmp, target }),
+        Err(e) => {
+            let _ = fs::remove_file(&tmp);
+            Err(Error::io(path, "cannot write the file", &e))
+        }
+    }
 }
 
 #[cfg(test)]
@@ -126,6 +187,43 @@ mod tests {
         assert!(write_atomic(&sub, b"x").is_err());
         assert!(sub.join("keep").exists());
         assert!(leftovers(&d).is_empty());
+        fs::remove_dir_all(&d).unwrap();
+    }
+
+    #[test]
+    fn nothing_changes_unless_every_file_could_be_written() {
+        let d = dir("all");
+        let a = d.join("a.txt");
+        fs::write(&a, b"old a").unwrap();
+        let missing = d.join("no-such-folder").join("b.txt");
+        let e = write_all_atomic(&[(a.as_path(), b"new a"), (missing.as_path(), b"new b")]).unwrap_err();
+        assert!(e.to_string().contains("b.txt"), "{e}");
+        assert_eq!(fs::read(&a).unwrap(), b"old a");
+        assert!(leftovers(&d).is_empty());
+        let b = d.join("b.txt");
+        write_all_atomic(&[(a.as_path(), b"new a"), (b.as_path(), b"new b")]).unwrap();
+        assert_eq!(fs::read(&a).unwrap(), b"new a");
+        assert_eq!(fs::read(&b).unwrap(), b"new b");
+        assert!(leftovers(&d).is_empty());
+        fs::remove_dir_all(&d).unwrap();
+    }
+
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn a_device_is_written_in_place_never_replaced() {
+        let full = Path::new("/dev/full");
+        if !full.exists() {
+            return;
+        }
+        let d = dir("device");
+        let a = d.join("a.txt");
+        let e = write_all_atomic(&[(a.as_path(), b"a"), (full, b"x")]).unwrap_err();
+        assert!(matches!(e, Error::Io { errno: Some(28), .. }), "{e:?}"); // ENOSPC
+        assert!(!a.exists() && leftovers(&d).is_empty());
+        use std::os::unix::fs::FileTypeExt;
+        assert!(fs::metadata(full).unwrap().file_type().is_char_device());
+        write_atomic(Path::new("/dev/null"), b"gone").unwrap();
+        assert!(fs::metadata("/dev/null").unwrap().file_type().is_char_device());
         fs::remove_dir_all(&d).unwrap();
     }
 }

@@ -166,10 +166,34 @@ pub fn read_str(text: &str, label: &str, format: Option<Format>, opts: &ReadOpti
     let format =
         format.unwrap_or_else(|| detect_format(text).unwrap_or_else(|| Format::from_path(Path::new(label))));
     let mut reader = Reader::new(label, format, opts);
+    let mut last = (0, "");
     for (k, raw) in text.lines().enumerate() {
         reader.line(k + 1, raw)?;
+        last = (k + 1, raw);
     }
-    reader.finish()
+    let mut report = reader.finish()?;
+    if let Some(w) = cut_short(text, label, last) {
+        report.warnings.push(w);
+    }
+    Ok(report)
+}
+
+/// A file whose last line ends in a number without a newline may have been cut in the middle of
+/// that number (`… 100` of `… 1000`), and no reader can tell: said as a warning (a file written
+/// whole ends with a newline; the bundled files that do not are verified by their sha256).
+fn cut_short(text: &str, label: &str, (line, raw): (usize, &str)) -> Option<String> {
+    if text.ends_with('\n') || line == 0 {
+        return None;
+    }
+    let content = lexer::strip_comment(raw).trim_end();
+    content
+        .ends_with(|c: char| c.is_ascii_digit() || c == '.')
+        .then(|| {
+            format!(
+                "{label}:{line}: the file ends without a newline after a number; if it was cut short, \
+             that number may be incomplete (re-export the file if in doubt)"
+            )
+        })
 }
 
 /// The whole graph in `format`: vertices (by id), `FIX` lines, then the edges in order.
@@ -182,7 +206,7 @@ pub fn write_string(graph: &AnyGraph, format: Format) -> String {
     out
 }
 
-pub use atomic::write_atomic;
+pub use atomic::{write_all_atomic, write_atomic};
 
 /// Writes [`write_string`] to `path` atomically ([`write_atomic`]).
 pub fn write_file(graph: &AnyGraph, path: &Path, format: Format) -> Result<()> {
@@ -225,6 +249,22 @@ mod tests {
         assert_eq!(Format::from_path(Path::new("a/b.GRAPH")), Format::Toro);
         assert_eq!(Format::from_path(Path::new("a/b.g2o")), Format::G2o);
         assert_eq!(Format::from_path(Path::new("noext")), Format::G2o);
+    }
+
+    #[test]
+    fn a_last_line_cut_after_a_number_is_said() {
+        let whole = "VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\nEDGE_SE2 0 1 1 0 0 1 0 0 1 0 100\n";
+        let r = read_str(whole, "t.g2o", None, &opts()).unwrap();
+        assert!(r.warnings.is_empty(), "{:?}", r.warnings);
+        let cut = &whole[..whole.len() - 3]; // "… 1" of "… 100"
+        let r = read_str(cut, "t.g2o", None, &opts()).unwrap();
+        assert_eq!(r.warnings.len(), 1);
+        assert_has(&r.warnings[0], &["t.g2o:3:", "without a newline", "incomplete"]);
+        let commented = format!("{whole}# the end");
+        assert!(read_str(&commented, "t.g2o", None, &opts())
+            .unwrap()
+            .warnings
+            .is_empty());
     }
 
     #[test]
@@ -349,7 +389,14 @@ mod tests {
             assert_eq!(r.graph.num_edges(), edges, "{name}");
             assert_eq!(loops(&r.graph), lc, "{name}");
             assert_eq!(r.initialized, init, "{name}");
-            assert!(r.warnings.is_empty(), "{name}: {:?}", r.warnings);
+            // the bicocca files end without a newline (as published; their sha256 is checked)
+            let unterminated = name.starts_with("bicocca");
+            assert_eq!(
+                r.warnings.len(),
+                usize::from(unterminated),
+                "{name}: {:?}",
+                r.warnings
+            );
             // writing and reading back is exact, bit for bit
             let text = write_string(&r.graph, Format::G2o);
             let back = read_str(&text, name, Some(Format::G2o), &opts()).unwrap();

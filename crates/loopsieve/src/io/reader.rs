@@ -240,7 +240,10 @@ mod tests {
                     EDGE_SE2 -3 2 1 0 0 1 0 0 1 0 1 #c\r\nFIX -3 5";
         let r = read(text).unwrap();
         let g = planar(&r);
-        assert!(!r.initialized && r.warnings.is_empty());
+        assert!(!r.initialized);
+        // the last line ends in a number without a newline: said, since it may have been cut
+        assert_eq!(r.warnings.len(), 1);
+        assert_has(&r.warnings[0], &[":10:", "without a newline"]);
         assert_eq!(g.ids, vec![-3, 2, 5]);
         assert_eq!(g.poses[2], SE2::new(1.0, 2.0, 0.5));
         assert_eq!(g.poses[1], SE2::new(4.0, 5.0, 6.0)); // 6 rad is wrapped

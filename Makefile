@@ -11,7 +11,7 @@ CARGO_SOURCES := $(shell find crates -name '*.rs' -o -name Cargo.toml) Cargo.tom
 PY_SOURCES := $(shell find python -name '*.py')
 DEMO_OUT ?= out/demo
 
-.PHONY: demo test build lint fmt rust-test py-test bench clean
+.PHONY: demo test build lint fmt rust-test py-test wheel-test bench clean
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -64,7 +64,11 @@ rust-test:
 py-test: build
 	$(BIN)/pytest -q
 
-test: build lint rust-test py-test
+# the wheel as a user gets it: built, installed into a fresh venv outside the checkout, smoke-tested
+wheel-test: build
+	bash tests/wheel_smoke.sh
+
+test: build lint rust-test py-test wheel-test
 
 bench: build
 	$(PY) benchmarks/solve.py

@@ -103,6 +103,12 @@ def template(tmp_path_factory) -> pathlib.Path:
 
 # (id, argv with {d} for the case's folder, expected exit code, a part of the message)
 CASES = [
+    # usage
+    ("unknown-command", ["nosuchcmd"], 2, "nosuchcmd"),
+    ("unknown-option", ["optimize", "{d}/g.g2o", "--nosuch"], 2, "--nosuch"),
+    ("missing-argument", ["optimize"], 2, "source"),
+    ("not-an-integer", ["optimize", "{d}/g.g2o", "--max-iterations", "abc"], 2, "--max-iterations"),
+    ("json-output-exists", ["info", "{d}/g.g2o", "--json", "{d}/afile"], 2, "--force"),
     # reading graphs
     ("missing-file", ["info", "{d}/nope.g2o"], 2, "no file or bundled dataset"),
     ("unknown-dataset", ["info", "nosuchdataset"], 2, "nosuchdataset"),

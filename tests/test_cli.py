@@ -83,7 +83,7 @@ def test_datasets_lists_the_bundled_graphs(run):
 
 
 def test_datasets_json(run):
-    d = json.loads(ok(run("datasets", "--json")).stdout)
+    d = json.loads(ok(run("datasets", "--json", "-")).stdout)
     assert [e["name"] for e in d] == datasets.names()
     assert all(pathlib.Path(e["path"]).is_file() for e in d)
 
@@ -101,7 +101,7 @@ def test_methods_lists_l2_with_parameters_and_defaults(run, monkeypatch):
 
 
 def test_methods_json(run):
-    ms = json.loads(ok(run("methods", "--json")).stdout)
+    ms = json.loads(ok(run("methods", "--json", "-")).stdout)
     l2 = next(m for m in ms if m["name"] == "l2")
     assert {p["name"]: p["default"] for p in l2["params"]} == L2_DEFAULTS
 
@@ -114,7 +114,7 @@ def test_info_csail(run):
 
 
 def test_info_csail_json(run):
-    d = json.loads(ok(run("info", "csail", "--json")).stdout)
+    d = json.loads(ok(run("info", "csail", "--json", "-")).stdout)
     assert d["poses"] == 1045 and d["loop_closures"] == 128 and d["edges"] == 1172
     assert d["dimension"] == 2 and d["initialized_from_edges"] is True
     assert pathlib.Path(d["source"]) == datasets.get("csail").path
@@ -279,7 +279,7 @@ def test_skip_unknown_warns(run, tmp_path):
         "VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\nFOO 1 2\nEDGE_SE2 0 1 1 0 0 1 0 0 1 0 1\n"
     )
     failed(run("info", "extra.g2o"))
-    r = ok(run("info", "extra.g2o", "--skip-unknown", "--json"))
+    r = ok(run("info", "extra.g2o", "--skip-unknown", "--json", "-"))
     assert json.loads(r.stdout)["edges"] == 1
     assert "extra.g2o:3:" in squash(r.stderr)
 
@@ -289,8 +289,8 @@ def test_convert_to_toro_keeps_counts(run, tmp_path):
     ok(run("convert", "csail", "OUT.graph"))
     text = (tmp_path / "OUT.graph").read_text()
     assert text.startswith("VERTEX2 ") and "EDGE2 " in text
-    a = json.loads(ok(run("info", "csail", "--json")).stdout)
-    b = json.loads(ok(run("info", "OUT.graph", "--json")).stdout)
+    a = json.loads(ok(run("info", "csail", "--json", "-")).stdout)
+    b = json.loads(ok(run("info", "OUT.graph", "--json", "-")).stdout)
     for k in ("dimension", "poses", "edges", "odometry", "loop_closures", "odometry_segments"):
         assert a[k] == b[k], k
     assert b["cost"] == pytest.approx(a["cost"], rel=1e-9)
@@ -394,7 +394,7 @@ def test_methods_lists_robust_methods_with_defaults(run, monkeypatch):
         assert re.search(rf"^\s*{re.escape(name)}:", out, re.M), name
         assert re.search(rf"\b{param}\b.*\b{re.escape(default)}\b", out), (name, param)
     assert "Agarwal" in squash(out) and "Sünderhauf" in squash(out)
-    ms = {m["name"]: m for m in json.loads(ok(run("methods", "--json")).stdout)}
+    ms = {m["name"]: m for m in json.loads(ok(run("methods", "--json", "-")).stdout)}
     assert {"huber", "cauchy", "geman-mcclure", "tukey", "welsch", "dcs", "sc"} <= set(ms)
     assert {p["name"]: p["default"] for p in ms["dcs"]["params"]} == {**L2_DEFAULTS, "phi": "1.0"}
 

@@ -1,6 +1,6 @@
 """Bundled public pose graphs.
 
-The repository ships a set of public 2D and 3D pose graphs (g2o format) in its ``data/`` folder, described
+The package ships a set of public 2D and 3D pose graphs (g2o format) in its ``data/`` folder, described
 by ``data/manifest.toml`` (one ``[[dataset]]`` table per graph, one ``[[groundtruth]]`` table per ground-truth
 file) with provenance and licence notes in ``data/SOURCES.md``.
 
@@ -14,7 +14,8 @@ core is built::
     datasets.resolve("my_graph.g2o")    # ... or any existing file
     datasets.verify("csail")            # True if the file's sha256 matches the manifest
 
-The data folder is ``$LOOPSIEVE_DATA`` if that variable is set, else the repository's ``data/`` folder.
+The data folder is ``$LOOPSIEVE_DATA`` if that variable is set, else the package's ``loopsieve/data``
+folder (package data, installed with the wheel; the repository's ``data/`` is a link to it).
 """
 
 from __future__ import annotations
@@ -155,14 +156,18 @@ def _github_url(source: str, commit: str) -> str:
 
 
 def _default_data_dir() -> pathlib.Path:
-    return pathlib.Path(__file__).resolve().parents[2] / "data"
+    """The package's own ``data`` folder (package data: in the wheel and in the checkout, where the
+    repository's ``data/`` links to it)."""
+    from importlib.resources import files
+
+    return pathlib.Path(str(files("loopsieve") / "data"))
 
 
 def data_dir() -> pathlib.Path:
     """Return the folder holding the bundled datasets and ``manifest.toml``.
 
-    This is ``$LOOPSIEVE_DATA`` if the variable is set (and not empty), otherwise the repository's ``data/``
-    folder (``<repo>/data`` next to ``<repo>/python/loopsieve``).
+    This is ``$LOOPSIEVE_DATA`` if the variable is set (and not empty), otherwise the package's own
+    ``loopsieve/data`` folder (installed with the wheel; in the repository ``data/`` links to it).
 
     Raises:
         FileNotFoundError: if that folder does not exist; the message names where it looked.

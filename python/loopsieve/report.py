@@ -34,8 +34,15 @@ METRICS = [
 ]
 
 
+#: What a plot needs and how to get it (the wheel's runtime dependencies leave matplotlib out).
+PLOT_EXTRA = "figures need matplotlib: pip install 'loopsieve[plot]' (or pip install matplotlib)"
+
+
 def _plt():
-    import matplotlib
+    try:
+        import matplotlib
+    except ImportError:
+        raise ImportError(PLOT_EXTRA) from None
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -229,6 +236,7 @@ def report(db: PathLike, out_dir: PathLike, *, overwrite: bool = False) -> pathl
         raise FileExistsError(
             f"{out} exists and is not empty; pass overwrite=True (CLI: --force) to replace it"
         )
+    _plt()  # matplotlib is there, before anything is read or made
     all_rows = _with_fractions(read_rows(db, status="ok"))  # read (and checked) before anything is made
     failed = read_rows(db, status="error")
     if not all_rows:

@@ -50,8 +50,22 @@ def main() -> None:
 
     from ._common import _os_message, err
 
+    try:  # typer ≥ 0.2x runs on its own copy of click; older ones on click itself
+        from typer._click import exceptions as click_errors
+    except ImportError:  # pragma: no cover
+        from click import exceptions as click_errors
+
     try:
-        app()
+        code = app(standalone_mode=False)  # a command's typer.Exit(code) comes back as its code
+    except click_errors.NoArgsIsHelpError:  # `loopsieve` alone: the help was printed
+        sys.exit(0)
+    except click_errors.UsageError as e:  # one line, like every other error
+        where = f"`{e.ctx.command_path} --help`" if e.ctx is not None else "`loopsieve --help`"
+        err.print(f"[bold red]error:[/] {escape(e.format_message())} (see {escape(where)})", highlight=False)
+        sys.exit(2)
+    except (KeyboardInterrupt, getattr(click_errors, "Abort", KeyboardInterrupt)):  # Ctrl-C
+        err.print("[bold red]error:[/] interrupted", highlight=False)
+        sys.exit(130)
     except OSError as e:
         err.print(f"[bold red]error:[/] {escape(_os_message(e))}", highlight=False)
         sys.exit(2)
@@ -64,6 +78,7 @@ def main() -> None:
             highlight=False,
         )
         sys.exit(1)
+    sys.exit(code if isinstance(code, int) else 0)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import os
 import pathlib
+import sys
 
 import typer
 from rich.console import Console
@@ -19,13 +20,44 @@ from ..metrics import evaluate
 __all__ = ["REPAIR_HELP", "app", "console", "err"]
 
 app = typer.Typer(
-    help="Robust pose-graph optimization: optimise SLAM pose graphs and judge their loop closures.",
+    help="Robust pose-graph optimization: optimise SLAM pose graphs and judge their loop closures.\n\n"
+    "Exit codes: 0 success; 1 the work failed (optimize --strict without convergence, a sweep with "
+    "failed runs); 2 bad input or usage.",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
 )
-console = Console()
+console = Console(soft_wrap=True)  # lines as long as they are when not at a terminal (pipes, logs)
+
+
+def _version(value: bool) -> None:
+    if value:
+        from .. import __version__
+
+        print(f"loopsieve {__version__}")
+        raise typer.Exit(0)
+
+
+@app.callback()
+def _main(
+    version: bool = typer.Option(
+        False, "--version", callback=_version, is_eager=True, help="print the version and exit"
+    ),
+) -> None:
+    """The options of ``loopsieve`` itself (the help text is the app's)."""
+
+
 err = Console(stderr=True, soft_wrap=True)  # one message, one line (no wrapping at the terminal width)
+
+
+def _method_names() -> str:
+    from ..optimize import methods
+
+    return ", ".join(m["name"] for m in methods())
+
+
+#: --method's help: the registered methods (a choice; `loopsieve methods` lists their parameters).
+METHOD_HELP = f"the method, one of: {_method_names()} (parameters: `loopsieve methods`)"
 REPAIR_HELP = (
     "replace information matrices that are not positive definite by their diagonals (with a warning) "
     "instead of failing; bundled graphs that need it (cubicle) get it automatically"
@@ -49,6 +81,32 @@ def _warn(message: str) -> None:
     err.print(f"[yellow]warning:[/] {escape(message)}", highlight=False)
 
 
+#: ``--json`` means the same in every command: a file to write the JSON to, or ``-`` for stdout.
+JSON_HELP = "write the JSON here ('-': standard output; the human summary then goes to stderr)"
+
+
+def _json_to_stdout(target) -> bool:
+    """Whether ``--json`` asks for stdout; if so the human output moves to stderr (stdout stays JSON)."""
+    if target is not None and str(target) == "-":
+        console.file = sys.stderr
+        return True
+    return False
+
+
+def _write_json(target, data, force: bool = True) -> None:
+    """``data`` as indented JSON to ``target`` (a path, or ``-``: stdout)."""
+    import json
+
+    from .._files import write_text
+
+    text = json.dumps(data, indent=2) + "\n"
+    if str(target) == "-":
+        sys.stdout.write(text)
+        sys.stdout.flush()
+    else:
+        write_text(target, text, force)
+
+
 def _identity(path: pathlib.Path):
     """``(device, inode)`` of an existing file (hard links and symlinks share it), else None."""
     try:
@@ -69,7 +127,7 @@ def _guard_outputs(paths, force: bool, inputs: tuple[str, ...] = ()) -> None:
     """Checks every output of a command together, before any work: none is an input (by path, or by
     device and inode through hard and symbolic links), no two are the same file, each one's folder
     exists and is writable, and an existing file (or a dangling link) is only replaced with --force."""
-    paths = [pathlib.Path(p) for p in paths if p is not None]
+    paths = [pathlib.Path(p) for p in paths if p is not None and str(p) != "-"]  # "-": stdout
     sources = [(i, _input_path(i)) for i in inputs]
     seen: dict = {}
     for path in paths:

@@ -17,7 +17,7 @@ from rich.progress import (
 )
 
 from .. import _core
-from ._common import _fail, _guard_output, _read, app, console, err
+from ._common import METHOD_HELP, _fail, _guard_output, _read, app, console, err
 
 
 @app.command("bench")
@@ -40,7 +40,7 @@ def bench_command(
     ),
     cache: Optional[pathlib.Path] = typer.Option(None, "--cache", help="cache of injected graphs"),
     retry_failed: bool = typer.Option(False, "--retry-failed", help="run failed rows again"),
-    quiet: bool = typer.Option(False, "--quiet", "-q"),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress display"),
 ) -> None:
     """Run a sweep (datasets × schemes × outlier percentages × seeds × methods) into a results store;
     finished runs are skipped, so an interrupted sweep resumes where it stopped."""
@@ -144,7 +144,7 @@ def report_command(
         _fail(f"results store {db} not found")
     try:
         index = report(db, out, overwrite=force)
-    except (OSError, ValueError, StoreError) as e:
+    except (OSError, ValueError, StoreError, ImportError) as e:
         _fail(str(e))
     console.print(f"report: {index.resolve()}", highlight=False, markup=False)
 
@@ -153,16 +153,22 @@ def report_command(
 def plot_command(
     graph: str = typer.Argument(..., help="the graph (file or bundled name)"),
     out: pathlib.Path = typer.Option(pathlib.Path("plot.png"), "-o", "--output", help="PNG or SVG"),
-    method: Optional[str] = typer.Option(None, "--method", "-m", help="optimise with this method first"),
+    method: Optional[str] = typer.Option(
+        None, "--method", "-m", help=f"optimise with this method first; {METHOD_HELP}"
+    ),
     param: list[str] = typer.Option([], "--param", "-p", help="method parameter name=value"),
     labels_path: Optional[pathlib.Path] = typer.Option(None, "--labels", help="labels: colour by truth"),
-    force: bool = typer.Option(False, "--force"),
+    force: bool = typer.Option(False, "--force", help="overwrite an existing output"),
 ) -> None:
     """One run's trajectory with accepted loop closures, rejected inliers and accepted outliers."""
     from ..inject import Labels
     from ..optimize import optimize, parse_param
-    from ..report import plot_run
+    from ..report import _plt, plot_run
 
+    try:
+        _plt()
+    except ImportError as e:
+        _fail(str(e))
     _guard_output(out, force, (graph,))
     if out.suffix.lower() not in (".png", ".svg"):
         _fail(f"{out}: the plot is written as .png or .svg")

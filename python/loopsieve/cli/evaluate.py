@@ -2,17 +2,26 @@
 
 from __future__ import annotations
 
-import json
 import pathlib
 from typing import Optional
 
 import typer
 
 from .. import _core
-from .._files import write_text
 from ..truth import GPS_TOLERANCE, truth
 from ..truth import SOURCES as TRUTH_SOURCES
-from ._common import _evaluate, _fail, _guard_output, _print_evaluation, _read_labels, app, console
+from ._common import (
+    JSON_HELP,
+    _evaluate,
+    _fail,
+    _guard_output,
+    _json_to_stdout,
+    _print_evaluation,
+    _read_labels,
+    _write_json,
+    app,
+    console,
+)
 
 
 @app.command("evaluate")
@@ -36,13 +45,14 @@ def evaluate_cmd(
     gps_tolerance: Optional[float] = typer.Option(
         None, help="GPS truth: matching tolerance in seconds (0.1)"
     ),
-    json_path: Optional[pathlib.Path] = typer.Option(None, "--json", help="write the metrics as JSON here"),
+    json_path: Optional[str] = typer.Option(None, "--json", help=JSON_HELP),
     force: bool = typer.Option(False, "--force", help="overwrite an existing --json file"),
 ) -> None:
     """ATE (the paper's), APE (Umeyama), RPE, and acceptance metrics of an optimisation result."""
     if json_path is not None:
         inputs = (result, truth_arg, labels_path, verdicts)
         _guard_output(json_path, force, tuple(str(i) for i in inputs if i is not None))
+        _json_to_stdout(json_path)
     if truth_arg is None and labels_path is None and verdicts is None:
         _fail("nothing to evaluate: give --truth, --labels or --verdicts")
     if not pathlib.Path(result).is_file():
@@ -65,5 +75,6 @@ def evaluate_cmd(
     ev = _evaluate(result, truth_obj, labels, verdicts, gps_tolerance)
     _print_evaluation(ev)
     if json_path is not None:
-        write_text(json_path, json.dumps(ev, indent=2) + "\n", True)
-        console.print(f"wrote {json_path}", highlight=False, markup=False)
+        _write_json(json_path, ev)
+        if json_path != "-":
+            console.print(f"wrote {json_path}", highlight=False, markup=False)

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-import json
 import pathlib
+from typing import Optional
 
 import typer
 from rich.markup import escape
@@ -11,7 +11,17 @@ from rich.table import Table
 
 from .. import datasets
 from ..optimize import methods
-from ._common import REPAIR_HELP, _fail, _guard_output, _read, app, console
+from ._common import (
+    JSON_HELP,
+    REPAIR_HELP,
+    _fail,
+    _guard_output,
+    _guard_outputs,
+    _read,
+    _write_json,
+    app,
+    console,
+)
 
 
 @app.command()
@@ -19,13 +29,15 @@ def info(
     source: str = typer.Argument(..., help="a g2o/TORO file or a bundled dataset name"),
     skip_unknown: bool = typer.Option(False, help="skip lines with unknown tags (with a warning)"),
     repair_information: bool = typer.Option(False, help=REPAIR_HELP),
-    as_json: bool = typer.Option(False, "--json", help="print the summary as JSON"),
+    as_json: Optional[str] = typer.Option(None, "--json", help=JSON_HELP),
+    force: bool = typer.Option(False, "--force", help="overwrite an existing --json file"),
 ) -> None:
     """Describe a pose graph: dimension, poses, odometry, loop closures, cost at its initial guess."""
+    _guard_outputs([as_json], force, (source,))
     g = _read(source, skip_unknown, repair_information)
     s = g.summary()
-    if as_json:
-        print(json.dumps(s, indent=2))
+    if as_json is not None:
+        _write_json(as_json, s)
         return
     t = Table(title=escape(str(g.source)), show_header=False)
     for k, v in s.items():
@@ -58,11 +70,18 @@ def convert_cmd(
 
 
 @app.command("datasets")
-def datasets_cmd(as_json: bool = typer.Option(False, "--json", help="print the manifest as JSON")) -> None:
+def datasets_cmd(
+    as_json: Optional[str] = typer.Option(None, "--json", help=JSON_HELP),
+    force: bool = typer.Option(False, "--force", help="overwrite an existing --json file"),
+) -> None:
     """List the bundled datasets."""
-    entries = datasets.manifest()
-    if as_json:
-        print(json.dumps([{"name": d.name, "file": d.file, "path": str(d.path)} for d in entries], indent=2))
+    _guard_outputs([as_json], force)
+    try:
+        entries = datasets.manifest()
+    except (FileNotFoundError, ValueError, KeyError) as e:
+        _fail(str(e).strip("'\""))
+    if as_json is not None:
+        _write_json(as_json, [{"name": d.name, "file": d.file, "path": str(d.path)} for d in entries])
         return
     t = Table(title=f"bundled datasets ({datasets.data_dir()})")
     for col in ("name", "dim", "poses", "edges", "loop closures", "file"):
@@ -73,11 +92,15 @@ def datasets_cmd(as_json: bool = typer.Option(False, "--json", help="print the m
 
 
 @app.command("methods")
-def methods_cmd(as_json: bool = typer.Option(False, "--json", help="print as JSON")) -> None:
+def methods_cmd(
+    as_json: Optional[str] = typer.Option(None, "--json", help=JSON_HELP),
+    force: bool = typer.Option(False, "--force", help="overwrite an existing --json file"),
+) -> None:
     """List the methods with their parameters, units, defaults and references."""
+    _guard_outputs([as_json], force)
     ms = methods()
-    if as_json:
-        print(json.dumps(ms, indent=2))
+    if as_json is not None:
+        _write_json(as_json, ms)
         return
     for m in ms:
         caption = f"verdict: {m['verdict']}. {m['reference']}"

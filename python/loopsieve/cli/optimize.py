@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import pathlib
 import sys
 from typing import Optional
@@ -13,22 +12,25 @@ from rich.markup import escape
 from rich.progress import BarColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
 from .. import _core
-from .._files import together, write_text
+from .._files import together
 from ..graph import format_for
 from ..inject import LabelsError
 from ..optimize import optimize, parse_param
 from ..truth import truth
 from ._common import (
+    METHOD_HELP,
     REPAIR_HELP,
     _check_graph_output,
     _evaluate,
     _fail,
     _guard_outputs,
+    _json_to_stdout,
     _os_message,
     _print_evaluation,
     _read,
     _read_labels,
     _warn,
+    _write_json,
     app,
     console,
     err,
@@ -41,13 +43,17 @@ def optimize_cmd(
     output: Optional[pathlib.Path] = typer.Option(
         None, "-o", "--output", help="write the optimised graph here (g2o; TORO for .graph)"
     ),
-    method: str = typer.Option("l2", "--method", "-m", help="method name (see `loopsieve methods`)"),
+    method: str = typer.Option("l2", "--method", "-m", help=METHOD_HELP),
     param: list[str] = typer.Option([], "--param", "-p", help="method parameter name=value (repeatable)"),
     solver: Optional[str] = typer.Option(
         None, help="auto (default: Gauss–Newton, then Levenberg–Marquardt if needed), lm or gn"
     ),
     max_iterations: Optional[int] = typer.Option(None, help="most solver iterations (default 100)"),
-    json_path: Optional[pathlib.Path] = typer.Option(None, "--json", help="write a JSON report here"),
+    json_path: Optional[str] = typer.Option(
+        None,
+        "--json",
+        help="write the JSON report here ('-': standard output; the summary then goes to stderr)",
+    ),
     tum: Optional[pathlib.Path] = typer.Option(
         None, help="also write the trajectory in TUM format (for evo)"
     ),
@@ -78,6 +84,7 @@ def optimize_cmd(
     inputs = tuple(str(i) for i in (source, labels_path, truth_arg) if i is not None)
     _check_graph_output(output)
     _guard_outputs((output, json_path, tum, clusters_path), force, inputs)
+    _json_to_stdout(json_path)
     if clusters_path is not None and method != "cps":
         _fail(f"--clusters needs --method cps (method {method!r} forms no clusters)")
     if truth_arg is not None and labels_path is None:
@@ -134,12 +141,10 @@ def optimize_cmd(
             if output is not None:
                 r.graph.write(output, format_for(output), overwrite=True)
             if json_path is not None:
-                if evaluation is None:
-                    r.write_json(json_path, overwrite=True)
-                else:
-                    report = r.to_dict()
+                report = r.to_dict()
+                if evaluation is not None:
                     report["evaluation"] = evaluation
-                    write_text(json_path, json.dumps(report, indent=2) + "\n", True)
+                _write_json(json_path, report)
             if tum is not None:
                 r.graph.to_tum(tum, overwrite=True)
             if clusters_path is not None:
@@ -169,7 +174,7 @@ def optimize_cmd(
         ("trajectory", tum),
         ("clusters", clusters_path),
     ):
-        if p is not None:
+        if p is not None and str(p) != "-":
             console.print(f"wrote {what}: {p}", highlight=False, markup=False)
     if not r.converged:
         if strict:

@@ -48,6 +48,9 @@ def test_a_writer_killed_at_random_moments_never_leaves_a_partial_target(tmp_pat
         os.kill(p.pid, signal.SIGKILL)
         p.wait()
         assert _sha(target) in allowed, "the target holds neither the old nor the new content"
+        # a killed writer's temporary file is removed by the next write of the same target
+        hidden = [q.name for q in tmp_path.iterdir() if q.name.startswith(".out.g2o.loopsieve-")]
+        assert len(hidden) <= 1, hidden
     ls.read(target)  # and it is a whole graph
 
 

@@ -28,6 +28,38 @@ fn temporary_beside(path: &Path) -> Result<PathBuf> {
     Ok(path.with_file_name(tmp))
 }
 
+/// Removes the temporary files that writers of `target` killed before their rename left beside
+/// it (`.NAME.loopsieve-PID-N.tmp` whose process no longer runs). Only where a process can be
+/// looked up (Linux `/proc`); elsewhere they stay, hidden and harmless.
+fn remove_stale_temporaries(target: &Path) {
+    if !cfg!(target_os = "linux") || !Path::new("/proc/self").exists() {
+        return;
+    }
+    let (Some(dir), Some(name)) = (target.parent(), target.file_name()) else {
+        return;
+    };
+    let dir = if dir.as_os_str().is_empty() {
+        Path::new(".")
+    } else {
+        dir
+    };
+    let prefix = format!(".{}.loopsieve-", name.to_string_lossy());
+    let Ok(entries) = fs::read_dir(dir) else { return };
+    for entry in entries.flatten() {
+        let file = entry.file_name();
+        let file = file.to_string_lossy();
+        let Some(rest) = file.strip_prefix(&prefix).and_then(|r| r.strip_suffix(".tmp")) else {
+            continue;
+        };
+        let Some(pid) = rest.split('-').next().and_then(|p| p.parse::<u32>().ok()) else {
+            continue;
+        };
+        if pid != std::process::id() && !Path::new(&format!("/proc/{pid}")).exists() {
+            let _ = fs::remove_file(entry.path());
+        }
+    }
+}
+
 /// Writes `bytes` to `path` atomically (see the module docs). An existing target keeps its
 /// permissions; a target that is a symbolic link is replaced through the link (its target file
 /// is written, the link stays). A target that exists and is not a regular file (a device such
@@ -102,6 +134,7 @@ fn stage(path: &Path, bytes: &[u8]) -> Result<Staged> {
             .map(|_| Staged::InPlace)
             .map_err(|e| Error::io(path, "cannot write the file", &e));
     }
+    remove_stale_temporaries(&target);
     let tmp = temporary_beside(&target)?;
     let written = (|| -> std::io::Result<()> {
         let mut f: File = OpenOptions::new().write(true).create_new(true).open(&tmp)?;
@@ -224,6 +257,25 @@ mod tests {
         assert!(fs::metadata(full).unwrap().file_type().is_char_device());
         write_atomic(Path::new("/dev/null"), b"gone").unwrap();
         assert!(fs::metadata("/dev/null").unwrap().file_type().is_char_device());
+        fs::remove_dir_all(&d).unwrap();
+    }
+
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn temporaries_of_killed_writers_are_removed_by_the_next_write() {
+        let d = dir("stale");
+        let p = d.join("out.g2o");
+        // a writer that no longer runs (pid beyond the kernel's maximum), one that runs (us),
+        // and another file's temporary
+        let dead = d.join(".out.g2o.loopsieve-4294967294-0.tmp");
+        let alive = d.join(format!(".out.g2o.loopsieve-{}-99.tmp", std::process::id()));
+        let other = d.join(".other.g2o.loopsieve-4294967294-0.tmp");
+        for f in [&dead, &alive, &other] {
+            fs::write(f, b"partial").unwrap();
+        }
+        write_atomic(&p, b"whole").unwrap();
+        assert!(!dead.exists() && alive.exists() && other.exists());
+        assert_eq!(fs::read(&p).unwrap(), b"whole");
         fs::remove_dir_all(&d).unwrap();
     }
 }

@@ -269,7 +269,7 @@ fn run<P: Pose<D>, const D: usize>(
             rejected += 1;
             lambda *= nu;
             nu *= 2.0;
-            if lambda > 1e16 {
+            if lambda > MAX_LAMBDA {
                 converged = true;
                 termination = "no step lowers the cost (LM damping exhausted): at a minimum".into();
                 break 'outer;
@@ -373,8 +373,14 @@ fn updated_lambda(lambda: f64, decrease: f64, delta: &[f64], asm: &Assembly, flo
     };
     let mut lambda = lambda;
     lambda *= (1.0f64 / 3.0).max(1.0 - (2.0 * rho - 1.0).powi(3));
-    lambda.max(1e-12)
+    // At a minimum every accepted step gains ~nothing (ρ ≈ 0) and λ doubles each time: with
+    // `fixed_iterations` it would overflow after ~1000 iterations and the factorisation of
+    // H + ∞·D fail as "not positive definite". Capped where a rejected step stops anyway.
+    lambda.clamp(1e-12, MAX_LAMBDA)
 }
+
+/// The largest damping: beyond it no step changes the state (LM stops on a rejection there).
+const MAX_LAMBDA: f64 = 1e16;
 
 /// Why the iteration has converged after an accepted step from cost `prev` to `cost` (a
 /// `decrease`) of largest component `step_norm`, or `None` when it has not.
@@ -547,6 +553,24 @@ mod tests {
         let mut other = Problem::new(&g.ids, g.poses.clone(), fewer, &[]);
         let err = solver.optimize(&mut other, &opts, &mut Silent).unwrap_err();
         assert!(err.to_string().contains("another structure"), "{err}");
+    }
+
+    #[test]
+    fn fixed_iterations_far_past_the_minimum_stay_there() {
+        // LM's λ doubled at every accepted no-gain step and overflowed after ~1000 iterations:
+        // then "not positive definite … not constrained" (csail, 1000 fixed iterations)
+        let (g, _) = synthetic::<SE2, 3>(60, 3);
+        let mut p = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
+        let opts = Options {
+            algorithm: Algorithm::LevenbergMarquardt,
+            fixed_iterations: true,
+            max_iterations: 2000,
+            ..Options::default()
+        };
+        let r = optimize(&mut p, &opts, &mut Silent).unwrap();
+        let mut q = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
+        let once = optimize(&mut q, &Options::default(), &mut Silent).unwrap();
+        assert!(r.converged && (r.final_cost - once.final_cost).abs() <= 1e-9 * once.final_cost);
     }
 
     #[test]

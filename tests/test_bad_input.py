@@ -188,6 +188,17 @@ CASES = [
         2,
         "information",
     ),
+    # generate
+    ("generate-unknown-world", ["generate", "forest", "-o", "{d}/x.g2o"], 2, "forest"),
+    ("generate-too-few-poses", ["generate", "grid", "--poses", "1", "-o", "{d}/x.g2o"], 2, "poses"),
+    ("generate-bad-dimension", ["generate", "grid", "--dim", "4", "-o", "{d}/x.g2o"], 2, "dim"),
+    ("generate-negative-noise", ["generate", "grid", "--sigma-xy", "-1", "-o", "{d}/x.g2o"], 2, "sigma_xy"),
+    (
+        "generate-truth-is-output",
+        ["generate", "grid", "-o", "{d}/x.g2o", "--truth", "{d}/x.g2o"],
+        2,
+        "same file",
+    ),
     # bench and its store
     (
         "bench-missing-dataset",

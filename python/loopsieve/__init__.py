@@ -19,6 +19,7 @@ from .graph import PoseGraph, read
 from .inject import Labels, LabelsError, clean, inject, write_injected
 from .metrics import acceptance, ate, ate_umeyama, evaluate, rpe
 from .optimize import Result, methods, optimize
+from .synthetic import generate
 from .truth import Truth, load_trajectory, truth
 
 __all__ = [
@@ -39,6 +40,7 @@ __all__ = [
     "clean",
     "datasets",
     "evaluate",
+    "generate",
     "inject",
     "load_trajectory",
     "methods",

@@ -123,3 +123,16 @@ def write_atomic(path: str, data: bytes) -> None:
 
 def write_all_atomic(files: list[tuple[str, bytes]]) -> None:
     """Writes every ``(path, data)``; no target changes unless all could be written."""
+
+def generate(
+    world: str,
+    poses: int,
+    dim: int,
+    seed: int,
+    step: float,
+    sigma_xy: float,
+    sigma_theta_deg: float,
+    loop_probability: float,
+    min_separation: int,
+) -> tuple[Graph, F64]:
+    """A synthetic Manhattan-world graph and its true poses (see ``loopsieve.generate``)."""

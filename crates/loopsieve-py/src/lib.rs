@@ -403,6 +403,47 @@ fn value_of(v: &Bound<'_, PyAny>) -> PyResult<Value> {
     ))))
 }
 
+/// A synthetic Manhattan-world graph (`loopsieve::generate`): `(graph, truth)` with the true
+/// poses as an (N, 3) or (N, 7) array in vertex order.
+#[pyfunction]
+#[pyo3(signature = (world, poses, dim, seed, step, sigma_xy, sigma_theta_deg, loop_probability, min_separation))]
+#[allow(clippy::too_many_arguments)]
+fn generate<'py>(
+    py: Python<'py>,
+    world: &str,
+    poses: usize,
+    dim: usize,
+    seed: u64,
+    step: f64,
+    sigma_xy: f64,
+    sigma_theta_deg: f64,
+    loop_probability: f64,
+    min_separation: usize,
+) -> PyResult<(PyGraph, Bound<'py, numpy::PyArray2<f64>>)> {
+    let params = loopsieve::generate::GenerateParams {
+        world: loopsieve::generate::World::parse(world).map_err(to_py)?,
+        poses,
+        dim,
+        seed,
+        step,
+        sigma_xy,
+        sigma_theta_deg,
+        loop_probability,
+        min_separation,
+    };
+    let g = py
+        .detach(|| loopsieve::generate::generate(&params))
+        .map_err(to_py)?;
+    let width = if dim == 2 { 3 } else { 7 };
+    let mut a = numpy::ndarray::Array2::<f64>::zeros((g.truth.len(), width));
+    for (k, row) in g.truth.iter().enumerate() {
+        for (j, v) in row.iter().enumerate() {
+            a[[k, j]] = *v;
+        }
+    }
+    Ok((PyGraph { inner: g.graph }, a.into_pyarray(py)))
+}
+
 /// A TUM trajectory file as an (N, 8) array `t x y z qx qy qz qw` (unit quaternions, w ≥ 0, as
 /// the reader normalises them).
 #[pyfunction]
@@ -568,6 +609,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(read_tum, m)?)?;
     m.add_function(wrap_pyfunction!(write_atomic, m)?)?;
     m.add_function(wrap_pyfunction!(write_all_atomic, m)?)?;
+    m.add_function(wrap_pyfunction!(generate, m)?)?;
     m.add_function(wrap_pyfunction!(invert_poses, m)?)?;
     m.add_function(wrap_pyfunction!(wrap_angles, m)?)?;
     m.add_function(wrap_pyfunction!(rotation_matrices, m)?)?;

@@ -37,6 +37,7 @@
 
 pub mod backend;
 pub mod error;
+pub mod generate;
 pub mod geometry;
 pub mod graph;
 pub mod init;

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from rich.markup import escape
 
-from . import bench, evaluate, graph, inject, optimize  # noqa: F401 (importing registers the commands)
+from . import bench, evaluate, generate, graph, inject, optimize  # noqa: F401 (importing registers the commands)
 from ._common import app
 
 __all__ = ["app", "main"]
@@ -22,6 +22,7 @@ COMMANDS = (
     "optimize",
     "clean",
     "inject",
+    "generate",
     "evaluate",
     "convert",
     "datasets",

@@ -6,6 +6,7 @@ and the paper's comparison table.
     .venv/bin/python benchmarks/cps.py table --seeds 10   # csail, manhattan, intel × random, mixed × 10…50 %
     .venv/bin/python benchmarks/cps.py table --seeds 3 --jobs 2
     .venv/bin/python benchmarks/cps.py table --from-db paper.sqlite   # from `loopsieve bench --preset paper`
+    .venv/bin/python benchmarks/cps.py bicocca            # real outliers: every method, GPS and strict truth
 
 Each writes its own section of benchmarks/RESULTS.md. Outliers come from ``loopsieve.inject`` (the
 paper's schemes and seeds); ATE is the paper's (rotation-only alignment, first pose anchored) against
@@ -301,11 +302,57 @@ def write_table(runs: list[dict], seeds: list[int], command: str) -> None:
     print(f"wrote {write_section('cps-table', text)}")
 
 
+# ---------------------------------------------------------------------------------------------- bicocca
+BICOCCA_METHODS = (
+    [("cps", {})]
+    + [("cps", {"sigma_pro": s}) for s in (0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0)]
+    + CONFIGS[1:]
+    + [("pcm", {}), ("gnc", {}), ("l2", {})]
+)
+
+
+def bicocca() -> None:
+    """Bicocca with its own place-recognition loop closures, every method once, scored against the
+    GPS track (the default truth) and, for comparison, against the optimum of the 23 strictest loop
+    closures (the paper's truth, the default before issue 12)."""
+    g = loopsieve.read("bicocca")
+    gps, strict = loopsieve.truth(g, source="gps"), loopsieve.truth(g, source="strict")
+    rows = []
+    for method, params in BICOCCA_METHODS:
+        t0 = time.perf_counter()
+        r = loopsieve.optimize(g, method, **params)
+        seconds = time.perf_counter() - t0
+        a_gps = metrics.evaluate(r, gps)["trajectory"]["ate"]
+        a_strict = metrics.evaluate(r, strict)["trajectory"]["ate"]
+        accepted = sum(v["accepted"] for v in r.verdicts())
+        rows.append((label(method, params), a_gps, a_strict, accepted, len(r.verdicts()), seconds))
+        print(rows[-1], flush=True)
+    rank = {m: k + 1 for k, (m, *_) in enumerate(sorted(rows, key=lambda x: x[1]))}
+    rank_strict = {m: k + 1 for k, (m, *_) in enumerate(sorted(rows, key=lambda x: x[2]))}
+    text = "## Bicocca: real outliers, GPS truth (issue 12)\n\n" + header("cps.py bicocca")
+    text += (
+        f"bicocca25b (8358 poses, {rows[0][4]} place-recognition loop closures at threshold 0, many false), "
+        "each method once. ATE (the paper's) against the **GPS track** (`truth(source='gps')`, the default "
+        f"truth of the bicocca files since issue 12; {len(gps)} of 8358 poses matched within 0.1 s) and, "
+        "for comparison, against the least-squares optimum of the 23 strictest loop closures (the paper's "
+        "truth, the default before): the two rank the methods differently.\n\n"
+        "| method | ATE vs GPS (m) | rank | ATE vs strict optimum (m) | rank | accepted loop closures "
+        "| time (s) |\n"
+        "|---|---|---|---|---|---|---|\n"
+    )
+    for m, a, b, acc, n, sec in sorted(rows, key=lambda x: x[1]):
+        text += f"| {m} | {a:.3g} | {rank[m]} | {b:.3g} | {rank_strict[m]} | {acc}/{n} | {sec:.2f} |\n"
+    print(text)
+    print(f"wrote {write_section('bicocca', text)}")
+
+
 def main(argv: list[str]) -> None:
-    if not argv or argv[0] not in ("speed", "scaling", "table"):
+    if not argv or argv[0] not in ("speed", "scaling", "table", "bicocca"):
         sys.exit(__doc__)
     what = argv[0]
-    if what == "speed":
+    if what == "bicocca":
+        bicocca()
+    elif what == "speed":
         speed()
     elif what == "scaling":
         scaling()

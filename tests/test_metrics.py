@@ -304,9 +304,11 @@ def test_truth_sources(cache):
     manhattan = ls.truth("manhattan", source="groundtruth")
     assert manhattan.poses.shape == (3500, 3)
     assert np.allclose(manhattan.poses[:, :2], np.round(manhattan.poses[:, :2]))  # the integer grid
-    strict = ls.truth("bicocca")
+    # real outliers are scored against the real trajectory: GPS is bicocca's default truth
+    assert ls.truth("bicocca").kind == "gps" and ls.truth("bicocca-strict").kind == "gps"
+    strict = ls.truth("bicocca", source="strict")
     assert strict.kind == "strict" and strict.meta["dataset"] == "bicocca-strict" and len(strict) == 8358
-    assert ls.truth("bicocca-strict").kind == "optimum"
+    assert ls.truth("bicocca-strict", source="optimum").kind == "optimum"
     with pytest.raises(ls.ParameterError, match="only defined for bicocca"):
         ls.truth("intel", source="strict")
     with pytest.raises(ls.ParameterError, match="no true poses"):

@@ -86,9 +86,20 @@ def summary(rows: list[dict]) -> list[dict]:
                 "precision": _median([r["precision"] for r in rs]),
                 "recall": _median([r["recall"] for r in rs]),
                 "seconds": _median([r["seconds"] for r in rs]),
+                "truth": ", ".join(sorted({_truth_kind(r) for r in rs})),
             }
         )
     return out
+
+
+def _truth_kind(row: dict) -> str:
+    """What a row's ATE was measured against: ``gps``, ``optimum``, … (the kind before the colon of
+    its ``truth_source``; rows of older stores hold only a description)."""
+    t = row.get("truth_source") or "?"
+    kind, sep, _ = t.partition(":")
+    if sep and " " not in kind:
+        return kind
+    return "strict" if "strict" in t else ("gps" if "GPS" in t else "optimum")
 
 
 SUMMARY_COLUMNS = [
@@ -103,6 +114,7 @@ SUMMARY_COLUMNS = [
     "precision",
     "recall",
     "seconds",
+    "truth",
 ]
 
 
@@ -287,7 +299,7 @@ def _write_report(db: PathLike, out: pathlib.Path, all_rows: list[dict], failed:
     sections.append(("Summary (median over seeds)", markdown_table(summ, SUMMARY_COLUMNS)))
     bicocca = [r for r in all_rows if r["dataset"].startswith("bicocca")]
     if bicocca:
-        cols = ["dataset", "scheme", "percent", "method", "runs", "ate", "seconds"]
+        cols = ["dataset", "scheme", "percent", "method", "runs", "ate", "seconds", "truth"]
         b = summary(bicocca)
         write_text(out / "bicocca.md", markdown_table(b, cols), True)
         write_text(out / "bicocca.tex", latex_table(b, cols), True)

@@ -211,6 +211,13 @@ def _dataset_of(graph_or_name: Union[PoseGraph, str, os.PathLike]) -> Optional[d
         return None
 
 
+def default_source(graph_or_name: Union[PoseGraph, str, os.PathLike]) -> str:
+    """The truth a graph is scored against by default: ``gps`` for the bundled Bicocca graphs (their
+    GPS track; real outliers are judged against the real trajectory), ``optimum`` for every other."""
+    entry = _dataset_of(graph_or_name)
+    return "gps" if entry is not None and entry.name in ("bicocca", "bicocca-strict") else "optimum"
+
+
 def truth(
     graph_or_name: Union[PoseGraph, str, os.PathLike],
     *,
@@ -222,7 +229,8 @@ def truth(
 
     ``source``:
 
-    - ``default``: ``strict`` for bicocca, else ``optimum``;
+    - ``default``: ``gps`` for bicocca and bicocca-strict (real outliers are scored against the real
+      trajectory), else ``optimum`` (:func:`default_source`);
     - ``optimum``: the least-squares optimum of the cleaned graph (``clean`` then ``optimize(l2)``),
       cached by the graph's sha256 in :func:`cache_dir` (``cache=False`` recomputes and stores nothing);
     - ``strict``: the optimum of ``bicocca-strict`` (bicocca's 23 strictest loop closures);
@@ -239,7 +247,7 @@ def truth(
     name = entry.name if entry else None
     is_bicocca = name in ("bicocca", "bicocca-strict")
     if source == "default":
-        source = "strict" if name == "bicocca" else "optimum"
+        source = default_source(graph_or_name)
     if source == "strict":
         if not is_bicocca:
             raise _core.ParameterError("source='strict' is only defined for bicocca (its strict-LC graph)")

@@ -36,11 +36,21 @@ def _dataset_sha(name: str, memo: dict[str, str]) -> str:
 
 def task_of(exp: Experiment, case: Case, sha: str, cache: pathlib.Path) -> dict[str, Any]:
     """The picklable description of one run (what workers receive)."""
+    from ..truth import default_source
+
     scheme_params = case.scheme.kwargs
     percent = 0.0 if case.scheme.name == "none" else case.percent
+    truth_kind = default_source(case.dataset)
     return {
         "key": run_key(
-            sha, case.scheme.name, scheme_params, percent, case.seed, case.method.name, case.method.kwargs
+            sha,
+            case.scheme.name,
+            scheme_params,
+            percent,
+            case.seed,
+            case.method.name,
+            case.method.kwargs,
+            truth=truth_kind,
         ),
         "experiment": exp.name,
         "study": case.study,
@@ -148,7 +158,7 @@ def execute(task: dict) -> dict[str, Any]:
             iterations=r.iterations,
             seconds=seconds,
             stage_seconds=(r.diagnostics or {}).get("stage_seconds") or dict(r.timings),
-            truth_source=getattr(t, "source", None) or getattr(t, "description", None),
+            truth_source=f"{t.kind}: {t.description}",
         )
     except Exception as ex:  # recorded, the sweep goes on
         row.update(status="error", error=f"{type(ex).__name__}: {ex}", method_params=task["method_kwargs"])

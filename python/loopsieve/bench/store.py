@@ -97,20 +97,23 @@ def run_key(
     seed: int,
     method: str,
     method_params: dict,
+    truth: str = "optimum",
 ) -> str:
-    what = json.dumps(
-        [
-            dataset_sha256,
-            scheme,
-            sorted(scheme_params.items()),
-            float(percent),
-            int(seed),
-            method,
-            sorted(method_params.items()),
-        ],
-        sort_keys=True,
-        default=str,
-    )
+    """The identity of one run. ``truth``: what its ATE is measured against; ``optimum`` (the
+    default of most datasets) leaves the key as it always was, any other truth (bicocca's GPS)
+    makes a run of its own, so a store never mixes ATEs against different truths."""
+    parts = [
+        dataset_sha256,
+        scheme,
+        sorted(scheme_params.items()),
+        float(percent),
+        int(seed),
+        method,
+        sorted(method_params.items()),
+    ]
+    if truth != "optimum":
+        parts.append(["truth", truth])
+    what = json.dumps(parts, sort_keys=True, default=str)
     return hashlib.sha256(what.encode()).hexdigest()
 
 

@@ -17,6 +17,7 @@ from . import datasets
 from ._core import GraphError, LoopsieveError, ParameterError, ParseError, SolverError, __version__
 from .graph import PoseGraph, read
 from .inject import Labels, LabelsError, clean, inject, write_injected
+from .interop import from_gtsam, from_open3d, to_gtsam, to_open3d
 from .metrics import acceptance, ate, ate_umeyama, evaluate, rpe
 from .optimize import Result, methods, optimize
 from .truth import Truth, load_trajectory, truth
@@ -39,12 +40,16 @@ __all__ = [
     "clean",
     "datasets",
     "evaluate",
+    "from_gtsam",
+    "from_open3d",
     "inject",
     "load_trajectory",
     "methods",
     "optimize",
     "read",
     "rpe",
+    "to_gtsam",
+    "to_open3d",
     "truth",
     "write_injected",
 ]

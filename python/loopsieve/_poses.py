@@ -10,7 +10,18 @@ import numpy as np
 
 from . import _core
 
-__all__ = ["invert", "quat_from_rpy", "quat_to_matrix", "quat_yaw", "wrap", "yaw_matrix", "yaw_quat"]
+__all__ = [
+    "from_matrices",
+    "invert",
+    "invert_rows",
+    "quat_from_rpy",
+    "quat_to_matrix",
+    "quat_yaw",
+    "to_matrices",
+    "wrap",
+    "yaw_matrix",
+    "yaw_quat",
+]
 
 
 def _rows3d(q: np.ndarray) -> np.ndarray:
@@ -56,3 +67,101 @@ def wrap(a: float) -> float:
 def invert(z: np.ndarray) -> np.ndarray:
     """The inverse of a measurement row (the same constraint read from the other end)."""
     return _core.invert_poses(np.asarray(z, dtype=np.float64).reshape(1, -1))[0]
+
+
+def invert_rows(rows: np.ndarray) -> np.ndarray:
+    """The inverse of every pose row, (N, 3) or (N, 7)."""
+    return _core.invert_poses(np.ascontiguousarray(rows, dtype=np.float64))
+
+
+def to_matrices(rows: np.ndarray) -> np.ndarray:
+    """Pose rows to homogeneous matrices: (N, 3) ``x y θ`` → (N, 3, 3), (N, 7) → (N, 4, 4)."""
+    rows = np.ascontiguousarray(rows, dtype=np.float64)
+    d = 2 if rows.shape[1] == 3 else 3
+    out = np.zeros((len(rows), d + 1, d + 1))
+    out[:, :d, :d] = _core.rotation_matrices(rows)
+    out[:, :d, d] = rows[:, :d]
+    out[:, d, d] = 1.0
+    return out
+
+
+def _quat_from_rotation(r: np.ndarray) -> np.ndarray:
+    """(N, 3, 3) rotation matrices to (N, 4) ``qx qy qz qw`` (w ≥ 0), Shepperd's method: the square
+    root is taken of the largest of 1 + tr R and 1 + 2 R_ii − tr R, which keeps it accurate near π.
+
+    The engine has no matrix → quaternion conversion yet; this is the one place it is done and it
+    should move behind ``_core`` with the rest of the geometry."""
+    n = len(r)
+    tr = r[:, 0, 0] + r[:, 1, 1] + r[:, 2, 2]
+    cand = np.stack([tr, r[:, 0, 0], r[:, 1, 1], r[:, 2, 2]], axis=1)
+    case = np.argmax(cand, axis=1)
+    q = np.empty((n, 4))  # x y z w
+    for c in range(4):
+        m = case == c
+        if not m.any():
+            continue
+        a = r[m]
+        if c == 0:
+            s = 2.0 * np.sqrt(1.0 + tr[m])  # s = 4w
+            x, y, z = a[:, 2, 1] - a[:, 1, 2], a[:, 0, 2] - a[:, 2, 0], a[:, 1, 0] - a[:, 0, 1]
+            q[m] = np.stack([x / s, y / s, z / s, s / 4], axis=1)
+        else:
+            i = c - 1
+            j, k = (i + 1) % 3, (i + 2) % 3
+            s = 2.0 * np.sqrt(1.0 + a[:, i, i] - a[:, j, j] - a[:, k, k])  # s = 4 q_i
+            qq = np.empty((int(m.sum()), 4))
+            qq[:, i] = s / 4
+            qq[:, j] = (a[:, j, i] + a[:, i, j]) / s
+            qq[:, k] = (a[:, k, i] + a[:, i, k]) / s
+            qq[:, 3] = (a[:, k, j] - a[:, j, k]) / s
+            q[m] = qq
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    q[q[:, 3] < 0] *= -1.0
+    return q
+
+
+def from_matrices(m, what: str, tolerance: float = 1e-6) -> np.ndarray:
+    """Homogeneous matrices to pose rows, checked: (N, 3, 3) → (N, 3) ``x y θ``, (N, 4, 4) → (N, 7).
+
+    The rotation block must be orthonormal (max |RᵀR − I| ≤ ``tolerance``) with det +1 and the last
+    row ``0 … 0 1``; otherwise a :class:`GraphError` names ``what[k]`` and the fix. ``what`` names the
+    argument in messages (``poses``, ``transforms``)."""
+    a = np.asarray(m, dtype=np.float64)
+    if a.ndim != 3 or a.shape[1:] not in ((3, 3), (4, 4)):
+        raise _core.GraphError(
+            f"{what} must be (N, 3, 3) (2D) or (N, 4, 4) (3D) homogeneous matrices, got shape {a.shape}"
+        )
+    d = a.shape[1] - 1
+    if len(a) == 0:
+        return np.zeros((0, 3 if d == 2 else 7))
+    finite = np.isfinite(a).all(axis=(1, 2))
+    if not finite.all():
+        k = int(np.flatnonzero(~finite)[0])
+        raise _core.GraphError(f"{what}[{k}] has a non-finite entry; expected a finite rigid transform")
+    bottom = np.zeros(d + 1)
+    bottom[d] = 1.0
+    off = np.abs(a[:, d, :] - bottom).max(axis=1)
+    if (off > tolerance).any():
+        k = int(np.flatnonzero(off > tolerance)[0])
+        raise _core.GraphError(
+            f"{what}[{k}]: the last row is {a[k, d].tolist()}, not {bottom.tolist()}; expected a rigid "
+            "transform [[R, t], [0, 1]]"
+        )
+    r = a[:, :d, :d]
+    err = np.abs(np.swapaxes(r, 1, 2) @ r - np.eye(d)).max(axis=(1, 2))
+    if (err > tolerance).any():
+        k = int(np.flatnonzero(err > tolerance)[0])
+        raise _core.GraphError(
+            f"{what}[{k}]: the rotation block is not orthonormal (max |RᵀR − I| = {err[k]:.3g} > tolerance "
+            f"{tolerance:g}); re-orthonormalise it (e.g. by SVD) or raise rotation_tolerance"
+        )
+    det = np.linalg.det(r)
+    if (det <= 0).any():
+        k = int(np.flatnonzero(det <= 0)[0])
+        raise _core.GraphError(
+            f"{what}[{k}]: the rotation block has det {det[k]:.3g}, a reflection; a rotation has det +1"
+        )
+    t = a[:, :d, d]
+    if d == 2:
+        return np.stack([t[:, 0], t[:, 1], np.arctan2(r[:, 1, 0], r[:, 0, 0])], axis=1)
+    return np.concatenate([t, _quat_from_rotation(r)], axis=1)

@@ -134,6 +134,41 @@ class PoseGraph:
         )
         return cls(core)
 
+    @classmethod
+    def from_matrices(
+        cls,
+        poses: np.ndarray,
+        edge_from: np.ndarray,
+        edge_to: np.ndarray,
+        transforms: np.ndarray,
+        information: np.ndarray,
+        *,
+        ids: Optional[np.ndarray] = None,
+        fixed: Optional[np.ndarray] = None,
+        roles: Optional[np.ndarray] = None,
+        rotation_tolerance: float = 1e-6,
+    ) -> PoseGraph:
+        """:meth:`from_arrays` with homogeneous matrices: ``poses`` (N, 4, 4) world-from-vertex (3D) or
+        (N, 3, 3) (2D), ``transforms`` (E, 4, 4) / (E, 3, 3): edge k's measurement, the pose of
+        ``edge_to[k]`` in the frame of ``edge_from[k]`` (``poses[from]⁻¹ · poses[to]`` when consistent).
+        ``information`` is in loopsieve's tangent order (translation first, docs/conventions.md).
+
+        Every rotation block is checked: orthonormal within ``rotation_tolerance`` (max |RᵀR − I|),
+        det +1, last row ``0 … 0 1``; otherwise a :class:`GraphError` names ``poses[k]`` or
+        ``transforms[k]``."""
+        from ._poses import from_matrices
+
+        rows = from_matrices(poses, "poses", rotation_tolerance)
+        z = from_matrices(transforms, "transforms", rotation_tolerance)
+        if len(z) and z.shape[1] != rows.shape[1]:
+            raise _core.GraphError(
+                f"poses are {'2D (3×3)' if rows.shape[1] == 3 else '3D (4×4)'} but transforms are "
+                f"{'2D (3×3)' if z.shape[1] == 3 else '3D (4×4)'}; give both of one dimension"
+            )
+        if not len(z):
+            z = np.zeros((0, rows.shape[1]))
+        return cls.from_arrays(rows, edge_from, edge_to, z, information, ids=ids, fixed=fixed, roles=roles)
+
     def with_poses(self, poses: np.ndarray) -> PoseGraph:
         """A copy of this graph with other poses (same layout as :attr:`poses`)."""
         core = self._core.with_poses(np.ascontiguousarray(poses, dtype=np.float64))
@@ -202,6 +237,19 @@ class PoseGraph:
     def information(self) -> np.ndarray:
         """(E, 3, 3) or (E, 6, 6) information matrices (tangent order: translation, then rotation)."""
         return self._core.information()
+
+    def matrices(self) -> np.ndarray:
+        """The poses as homogeneous matrices, (N, 3, 3) in 2D or (N, 4, 4) in 3D (world from vertex; row
+        order of :attr:`ids`). ``result.graph.matrices()`` gives an optimum's poses."""
+        from ._poses import to_matrices
+
+        return to_matrices(self.poses)
+
+    def measurement_matrices(self) -> np.ndarray:
+        """The edges' measurements as homogeneous matrices, (E, 3, 3) or (E, 4, 4)."""
+        from ._poses import to_matrices
+
+        return to_matrices(self.measurements)
 
     @property
     def fixed(self) -> np.ndarray:

@@ -3,9 +3,9 @@
 GTSAM's between-error is ``Logmap(Z⁻¹·Xᵢ⁻¹·Xⱼ)`` in GTSAM's tangent order — (x, y, θ) for Pose2,
 (ω, v) for Pose3 — while loopsieve uses g2o's error (translation, then θ in 2D or the quaternion's
 vector part ≈ ω/2 in 3D). To first order in the error the two agree once the 3D information is
-mapped through e_ours = P·e_gtsam with P = [[0, I], [I/2, 0]]; that is what :func:`build` does, so
-both minimise the same cost up to terms of third order in the residuals. GTSAM's error is half of
-our χ².
+mapped through e_ours = P·e_gtsam with P = [[0, I], [I/2, 0]]; the package's converter
+(:func:`loopsieve.to_gtsam`, which :func:`build` uses) does that, so both minimise the same cost up
+to terms of third order in the residuals. GTSAM's error is half of our χ².
 """
 
 from __future__ import annotations
@@ -15,26 +15,13 @@ import time
 import gtsam
 import numpy as np
 
-
-def _pose2(row):
-    return gtsam.Pose2(float(row[0]), float(row[1]), float(row[2]))
+import loopsieve as ls
+from loopsieve.interop import poses_from_gtsam
 
 
 def _pose3(row):
     x, y, z, qx, qy, qz, qw = (float(v) for v in row)
     return gtsam.Pose3(gtsam.Rot3.Quaternion(qw, qx, qy, qz), gtsam.Point3(x, y, z))
-
-
-_P3 = np.zeros((6, 6))
-_P3[0:3, 3:6] = np.eye(3)
-_P3[3:6, 0:3] = 0.5 * np.eye(3)
-
-
-def gtsam_information(info: np.ndarray, dim: int) -> np.ndarray:
-    """Our information matrix expressed in GTSAM's tangent order (see the module doc)."""
-    if dim == 2:
-        return info
-    return _P3.T @ info @ _P3
 
 
 def _skew(v):
@@ -77,43 +64,26 @@ def _g2o_se3_factor(f: int, t: int, z, info: np.ndarray):
 
 
 def build(graph, poses: np.ndarray | None = None, error: str = "gtsam"):
-    """(factor graph, initial values) for a :class:`loopsieve.PoseGraph`; pose 0 gets a stiff prior
-    (our solver anchors it exactly). ``error="g2o"`` (3D only) uses custom factors with our exact
-    error instead of GTSAM's BetweenFactor."""
-    dim = graph.dim
-    make = _pose2 if dim == 2 else _pose3
-    between = gtsam.BetweenFactorPose2 if dim == 2 else gtsam.BetweenFactorPose3
-    prior = gtsam.PriorFactorPose2 if dim == 2 else gtsam.PriorFactorPose3
-    ids = graph.ids
-    poses = graph.poses if poses is None else poses
-    fg = gtsam.NonlinearFactorGraph()
-    values = gtsam.Values()
-    for k, row in zip(ids, poses):
-        values.insert(int(k), make(row))
+    """(factor graph, initial values) for a :class:`loopsieve.PoseGraph`: :func:`loopsieve.to_gtsam`
+    (factor k is edge k; the first pose gets a stiff prior, last, as our solver anchors it exactly).
+    ``error="g2o"`` (3D only) uses custom factors with our exact error instead of GTSAM's
+    BetweenFactor."""
+    if poses is not None:
+        graph = graph.with_poses(poses)
+    fg, values = ls.to_gtsam(graph, anchor=True, anchor_sigma=1e-6)
+    if error != "g2o" or graph.dim != 3:
+        return fg, values
+    exact = gtsam.NonlinearFactorGraph()
     for f, t, z, info in zip(graph.edge_from, graph.edge_to, graph.measurements, graph.information):
-        if error == "g2o" and dim == 3:
-            fg.add(_g2o_se3_factor(f, t, make(z), info))
-            continue
-        noise = gtsam.noiseModel.Gaussian.Information(gtsam_information(info, dim))
-        fg.add(between(int(f), int(t), make(z), noise))
-    d = 3 if dim == 2 else 6
-    fg.add(prior(int(ids[0]), make(poses[0]), gtsam.noiseModel.Isotropic.Sigma(d, 1e-6)))
-    return fg, values
+        exact.add(_g2o_se3_factor(f, t, _pose3(z), info))
+    for k in range(graph.num_edges, fg.size()):
+        exact.add(fg.at(k))  # the prior
+    return exact, values
 
 
 def poses_of(values, graph) -> np.ndarray:
     """GTSAM values back to our pose rows."""
-    out = []
-    for k in graph.ids:
-        if graph.dim == 2:
-            p = values.atPose2(int(k))
-            out.append([p.x(), p.y(), p.theta()])
-        else:
-            p = values.atPose3(int(k))
-            q = p.rotation().toQuaternion()
-            t = p.translation()
-            out.append([t[0], t[1], t[2], q.x(), q.y(), q.z(), q.w()])
-    return np.asarray(out)
+    return poses_from_gtsam(values, graph)
 
 
 def optimize_built(fg, values, algorithm: str = "lm", max_iterations: int = 100, relative_tol: float = 1e-10):
@@ -175,19 +145,15 @@ def dcs(graph, phi: float = 1.0, max_iterations: int = 100):
     """GTSAM's LM with a DCS robust noise model (``mEstimator.DCS(Φ)``, whose weight is our s² with
     χ² = the whitened squared error) on the loop closures; odometry Gaussian. Returns (poses,
     accepted per edge: s = min(1, 2Φ/(Φ + χ²)) > 0.5 at GTSAM's solution, seconds)."""
-    dim = graph.dim
-    make = _pose2 if dim == 2 else _pose3
-    between = gtsam.BetweenFactorPose2 if dim == 2 else gtsam.BetweenFactorPose3
     plain, values = build(graph)
     fg = gtsam.NonlinearFactorGraph()
     odometry = graph.is_odometry
-    for k, (f, t, z, info) in enumerate(
-        zip(graph.edge_from, graph.edge_to, graph.measurements, graph.information)
-    ):
-        noise = gtsam.noiseModel.Gaussian.Information(gtsam_information(info, dim))
+    for k in range(graph.num_edges):
+        f = plain.at(k)
         if not odometry[k]:
-            noise = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.DCS.Create(phi), noise)
-        fg.add(between(int(f), int(t), make(z), noise))
+            dcs_noise = gtsam.noiseModel.mEstimator.DCS.Create(phi)
+            f = f.cloneWithNewNoiseModel(gtsam.noiseModel.Robust.Create(dcs_noise, f.noiseModel()))
+        fg.add(f)
     fg.add(plain.at(plain.size() - 1))  # the prior on pose 0
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(max_iterations)

@@ -44,7 +44,8 @@ GPS_TOLERANCE = 0.1
 
 @dataclass
 class Truth:
-    """Ground-truth poses (rows as :attr:`PoseGraph.poses`) of the vertices ``ids``."""
+    """Ground-truth poses (rows as :attr:`PoseGraph.poses`) of the vertices ``ids``; ``stamps``: the
+    times of the poses (seconds) when the trajectory has them (a TUM file), else ``None``."""
 
     poses: np.ndarray
     ids: np.ndarray
@@ -52,6 +53,7 @@ class Truth:
     description: str
     graph_sha256: Optional[str] = None
     meta: dict = field(default_factory=dict)
+    stamps: Optional[np.ndarray] = None
 
     @property
     def dim(self) -> int:
@@ -71,9 +73,11 @@ class Truth:
         }
 
     def to_tum(self, path: Optional[PathLike] = None, *, overwrite: bool = False) -> str:
-        """The trajectory as TUM lines (``t x y z qx qy qz qw``, t = vertex id), written when ``path``."""
+        """The trajectory as TUM lines (``t x y z qx qy qz qw``; t = :attr:`stamps` when known, else the
+        vertex id), written when ``path``."""
         lines = []
-        for i, p in zip(self.ids.tolist(), self.poses):
+        times = self.ids.tolist() if self.stamps is None else self.stamps.tolist()
+        for i, p in zip(times, self.poses):
             if self.dim == 2:
                 xyz = (p[0], p[1], 0.0)
                 q = yaw_quat(p[2])
@@ -141,8 +145,10 @@ def _optimum(graph: PoseGraph, description: str, kind: str, cache: bool) -> Trut
 # ---------------------------------------------------------------------------------------------- files
 def load_trajectory(path: PathLike, *, dim: Optional[int] = None) -> Truth:
     """A trajectory file used as is: g2o/TORO (the vertices; a file without vertices is initialised
-    from its edges) or TUM (``.tum``/``.txt``: ``t x y z qx qy qz qw``; t are the vertex ids when all
-    integers, else rows are ids 0, 1, …). ``dim=2`` turns a TUM trajectory into ``x y θ`` (yaw)."""
+    from its edges) or TUM (``.tum``/``.txt``: ``t x y z qx qy qz qw``). A TUM trajectory keeps its
+    times in :attr:`Truth.stamps`; its ids are the times when all are integers, else the rows 0, 1, …
+    (:func:`loopsieve.evaluate` decides which to match by). ``dim=2`` turns a TUM trajectory into
+    ``x y θ`` (yaw)."""
     path = pathlib.Path(path)
     if path.suffix.lower() in (".tum", ".txt", ".csv"):
         a = _core.read_tum(str(path))  # the engine's reader: quaternions normalised, w ≥ 0
@@ -154,7 +160,7 @@ def load_trajectory(path: PathLike, *, dim: Optional[int] = None) -> Truth:
             yaw = quat_yaw(*q.T)
             poses = np.stack([a[:, 1], a[:, 2], yaw], axis=1)
         order = np.argsort(ids, kind="stable")
-        return Truth(poses[order], ids[order], "file", str(path), meta={"file": str(path)})
+        return Truth(poses[order], ids[order], "file", str(path), meta={"file": str(path)}, stamps=t[order])
     g = read(path)
     return Truth(g.poses, g.ids, "file", str(path), g.sha256(), meta={"file": str(path)})
 

@@ -16,7 +16,7 @@ from ..graph import read
 from ..inject import Labels, LabelsError
 from ..metrics import evaluate
 
-__all__ = ["REPAIR_HELP", "app", "console", "err"]
+__all__ = ["RATE_HELP", "REPAIR_HELP", "TIMESTAMPS_HELP", "app", "console", "err"]
 
 app = typer.Typer(
     help="Robust pose-graph optimization: optimise SLAM pose graphs and judge their loop closures.",
@@ -30,6 +30,12 @@ REPAIR_HELP = (
     "replace information matrices that are not positive definite by their diagonals (with a warning) "
     "instead of failing; bundled graphs that need it (cubicle) get it automatically"
 )
+
+TIMESTAMPS_HELP = (
+    "TUM output: the poses' times, one per line in ascending id order, or 'id t' lines (every vertex "
+    "once); default: t = vertex id"
+)
+RATE_HELP = "TUM output: t = k / HZ for the k-th pose in ascending id order"
 
 
 def _fail(message: str, code: int = 2) -> None:
@@ -125,6 +131,19 @@ def _read(source: str, skip_unknown: bool, repair_information: bool = False):
     return g
 
 
+def _timestamps(graph, timestamps, rate):
+    """The TUM times of ``graph``'s poses from --timestamps / --rate (None: the ids), or a one-line error."""
+    from ..timestamps import timestamps_for
+
+    try:
+        return timestamps_for(graph, timestamps, rate)
+    except FileNotFoundError:
+        _fail(f"timestamps file {timestamps} not found")
+    except _core.LoopsieveError as e:
+        _fail(str(e))
+    raise AssertionError  # pragma: no cover
+
+
 def _read_labels(path: pathlib.Path) -> Labels:
     try:
         return Labels.read(path)
@@ -135,19 +154,28 @@ def _read_labels(path: pathlib.Path) -> Labels:
     raise AssertionError  # pragma: no cover
 
 
-def _evaluate(result, truth_arg, labels, verdicts, gps_tolerance, truth_from_labels=True) -> dict:
+def _evaluate(
+    result, truth_arg, labels, verdicts, gps_tolerance, truth_from_labels=True, t_max_diff: float = 0.01
+) -> dict:
+    import warnings
+
     try:
-        return evaluate(
-            result,
-            truth_arg,
-            labels,
-            verdicts,
-            gps_tolerance=gps_tolerance,
-            truth_from_labels=truth_from_labels,
-        )
+        with warnings.catch_warnings():  # the association's warning is printed as one line below
+            warnings.simplefilter("ignore")
+            ev = evaluate(
+                result,
+                truth_arg,
+                labels,
+                verdicts,
+                gps_tolerance=gps_tolerance,
+                truth_from_labels=truth_from_labels,
+                t_max_diff=t_max_diff,
+            )
     except (FileNotFoundError, KeyError, ValueError, _core.LoopsieveError) as e:
         _fail(str(e).strip("'\""))
-    raise AssertionError  # pragma: no cover
+    if ev.get("association") and ev["association"].get("warning"):
+        _warn(ev["association"]["warning"])
+    return ev
 
 
 def _fmt(v) -> str:
@@ -158,9 +186,15 @@ def _print_evaluation(ev: dict) -> None:
     tr, acc = ev.get("trajectory"), ev.get("acceptance")
     if tr is not None:
         t = ev["truth"]
+        a = ev.get("association") or {}
+        how = {
+            "timestamp": f"matched by timestamp, |Δt| ≤ {a.get('t_max_diff')} s",
+            "id": "matched by vertex id",
+            "index": "matched by row",
+        }.get(a.get("method"), "matched")
         console.print(
             f"trajectory vs {escape(t['kind'])} truth ({escape(t['description'])}), "
-            f"{tr['poses']}/{tr['poses_total']} poses:",
+            f"{tr['poses']}/{tr['poses_total']} poses {how}:",
             highlight=False,
         )
         console.print(

@@ -36,6 +36,12 @@ def evaluate_cmd(
     gps_tolerance: Optional[float] = typer.Option(
         None, help="GPS truth: matching tolerance in seconds (0.1)"
     ),
+    t_max_diff: float = typer.Option(
+        0.01,
+        "--t-max-diff",
+        help="TUM estimate and TUM truth: the largest time difference (seconds) of an associated pose pair "
+        "(evo's --t_max_diff)",
+    ),
     json_path: Optional[pathlib.Path] = typer.Option(None, "--json", help="write the metrics as JSON here"),
     force: bool = typer.Option(False, "--force", help="overwrite an existing --json file"),
 ) -> None:
@@ -43,6 +49,8 @@ def evaluate_cmd(
     if json_path is not None:
         inputs = (result, truth_arg, labels_path, verdicts)
         _guard_output(json_path, force, tuple(str(i) for i in inputs if i is not None))
+    if not (t_max_diff >= 0 and t_max_diff < float("inf")):
+        _fail(f"--t-max-diff {t_max_diff}: expected a non-negative number of seconds")
     if truth_arg is None and labels_path is None and verdicts is None:
         _fail("nothing to evaluate: give --truth, --labels or --verdicts")
     if not pathlib.Path(result).is_file():
@@ -62,7 +70,7 @@ def evaluate_cmd(
             _fail(str(e).strip("'\""))
     elif truth_source != "default":
         _fail("--truth-source applies to a dataset name given with --truth")
-    ev = _evaluate(result, truth_obj, labels, verdicts, gps_tolerance)
+    ev = _evaluate(result, truth_obj, labels, verdicts, gps_tolerance, t_max_diff=t_max_diff)
     _print_evaluation(ev)
     if json_path is not None:
         write_text(json_path, json.dumps(ev, indent=2) + "\n", True)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import pathlib
+from typing import Optional
 
 import typer
 from rich.markup import escape
@@ -11,7 +12,17 @@ from rich.table import Table
 
 from .. import datasets
 from ..optimize import methods
-from ._common import REPAIR_HELP, _fail, _guard_output, _read, app, console
+from ._common import (
+    RATE_HELP,
+    REPAIR_HELP,
+    TIMESTAMPS_HELP,
+    _fail,
+    _guard_output,
+    _read,
+    _timestamps,
+    app,
+    console,
+)
 
 
 @app.command()
@@ -41,6 +52,8 @@ def convert_cmd(
         ..., help="output: .g2o, .graph (TORO) or .tum/.txt (TUM trajectory)"
     ),
     force: bool = typer.Option(False, "--force", help="overwrite an existing output"),
+    timestamps: Optional[pathlib.Path] = typer.Option(None, "--timestamps", help=TIMESTAMPS_HELP),
+    rate: Optional[float] = typer.Option(None, "--rate", help=RATE_HELP),
 ) -> None:
     """Convert between g2o, TORO and TUM (trajectory only)."""
     if output.suffix.lower() not in (".g2o", ".graph", ".tum", ".txt"):
@@ -48,10 +61,14 @@ def convert_cmd(
             f"{output}: cannot tell the format from {output.suffix or 'no suffix'}; name it .g2o, .graph "
             "(TORO), .tum or .txt (TUM trajectory)"
         )
-    _guard_output(output, force, (source,))
+    tum = output.suffix.lower() in (".tum", ".txt")
+    if (timestamps is not None or rate is not None) and not tum:
+        _fail(f"--timestamps and --rate are for a TUM output (.tum/.txt), not {output.name}")
+    _guard_output(output, force, tuple(str(i) for i in (source, timestamps) if i is not None))
     g = _read(source, False)
-    if output.suffix.lower() in (".tum", ".txt"):
-        g.to_tum(output, overwrite=True)
+    times = _timestamps(g, timestamps, rate)
+    if tum:
+        g.to_tum(output, times, overwrite=True)
     else:
         g.write(output, overwrite=True)
     console.print(f"wrote {output}", highlight=False, markup=False)

@@ -19,7 +19,9 @@ from ..inject import LabelsError
 from ..optimize import optimize, parse_param
 from ..truth import truth
 from ._common import (
+    RATE_HELP,
     REPAIR_HELP,
+    TIMESTAMPS_HELP,
     _check_graph_output,
     _evaluate,
     _fail,
@@ -28,6 +30,7 @@ from ._common import (
     _print_evaluation,
     _read,
     _read_labels,
+    _timestamps,
     _warn,
     app,
     console,
@@ -51,6 +54,8 @@ def optimize_cmd(
     tum: Optional[pathlib.Path] = typer.Option(
         None, help="also write the trajectory in TUM format (for evo)"
     ),
+    timestamps: Optional[pathlib.Path] = typer.Option(None, "--timestamps", help=TIMESTAMPS_HELP),
+    rate: Optional[float] = typer.Option(None, "--rate", help=RATE_HELP),
     force: bool = typer.Option(False, "--force", help="overwrite existing output files"),
     skip_unknown: bool = typer.Option(False, help="skip lines with unknown tags (with a warning)"),
     repair_information: bool = typer.Option(False, help=REPAIR_HELP),
@@ -75,14 +80,17 @@ def optimize_cmd(
     ),
 ) -> None:
     """Optimise a pose graph from its initial guess."""
-    inputs = tuple(str(i) for i in (source, labels_path, truth_arg) if i is not None)
+    inputs = tuple(str(i) for i in (source, labels_path, truth_arg, timestamps) if i is not None)
     _check_graph_output(output)
     _guard_outputs((output, json_path, tum, clusters_path), force, inputs)
     if clusters_path is not None and method != "cps":
         _fail(f"--clusters needs --method cps (method {method!r} forms no clusters)")
     if truth_arg is not None and labels_path is None:
         _fail("--truth needs --labels (or use `loopsieve evaluate`)")
+    if (timestamps is not None or rate is not None) and tum is None:
+        _fail("--timestamps and --rate set the times of the TUM trajectory: give --tum FILE too")
     g = _read(source, skip_unknown, repair_information)
+    times = _timestamps(g, timestamps, rate)
     labels = None
     if labels_path is not None:
         labels = _read_labels(labels_path)
@@ -141,7 +149,7 @@ def optimize_cmd(
                     report["evaluation"] = evaluation
                     write_text(json_path, json.dumps(report, indent=2) + "\n", True)
             if tum is not None:
-                r.graph.to_tum(tum, overwrite=True)
+                r.graph.to_tum(tum, times, overwrite=True)
             if clusters_path is not None:
                 r.write_clusters(clusters_path, overwrite=True)
     except OSError as e:

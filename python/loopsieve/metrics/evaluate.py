@@ -3,6 +3,7 @@ its arguments (estimate, truth, labels, verdicts)."""
 
 from __future__ import annotations
 
+import warnings
 from typing import Optional
 
 import numpy as np
@@ -21,7 +22,8 @@ def _to_2d(poses: np.ndarray) -> np.ndarray:
 
 
 def _estimate(obj):
-    """(poses, ids, graph or None, default verdicts or None, description) of what is evaluated."""
+    """(poses, ids, stamps or None, graph or None, default verdicts or None, description) of what is
+    evaluated; stamps only for a TUM file."""
     import os
     import pathlib
 
@@ -30,18 +32,19 @@ def _estimate(obj):
     from ..truth import load_trajectory
 
     if isinstance(obj, Result):
-        return obj.graph.poses, obj.graph.ids, obj.input, obj, f"{obj.method} result on {obj.input.source}"
+        desc = f"{obj.method} result on {obj.input.source}"
+        return obj.graph.poses, obj.graph.ids, None, obj.input, obj, desc
     if isinstance(obj, PoseGraph):
-        return obj.poses, obj.ids, obj, None, str(obj.source)
+        return obj.poses, obj.ids, None, obj, None, str(obj.source)
     if isinstance(obj, (str, os.PathLike)):
         path = pathlib.Path(obj)
         if path.suffix.lower() in (".tum", ".txt", ".csv"):
             t = load_trajectory(path)
-            return t.poses, t.ids, None, None, str(path)
+            return t.poses, t.ids, t.stamps, None, None, str(path)
         g = read(path)
-        return g.poses, g.ids, g, None, str(path)
+        return g.poses, g.ids, None, g, None, str(path)
     poses = np.asarray(obj, dtype=np.float64)
-    return poses, np.arange(len(poses), dtype=np.int64), None, None, "array"
+    return poses, np.arange(len(poses), dtype=np.int64), None, None, None, "array"
 
 
 def _truth_of(obj, gps_tolerance: Optional[float]):
@@ -114,8 +117,56 @@ def _verdicts_of(obj, num_edges: Optional[int]):
     return {k: bool(a) for k, a in enumerate(arr)}, None, None
 
 
+def _are_ids(stamps: np.ndarray, other_ids: np.ndarray) -> bool:
+    """The rule for a TUM trajectory compared with something that has vertex ids and no times: its
+    stamps are vertex ids when all are integers and one id set contains the other (equal for a file
+    loopsieve wrote, a subset for a partial truth such as GPS)."""
+    if not np.all(stamps == np.round(stamps)):
+        return False
+    mine = np.unique(stamps.astype(np.int64))
+    common = len(np.intersect1d(mine, other_ids))
+    return common > 0 and common in (len(mine), len(np.unique(other_ids)))
+
+
+def _match(est_ids, est_stamps, est_desc, t, t_max_diff: float):
+    """(rows of the estimate, rows of the truth, the association report): by timestamp when both have
+    times, else by vertex id, else (a TUM trajectory whose times are not ids) by row with a warning."""
+    from ..timestamps import associate
+
+    if est_stamps is not None and t.stamps is not None:
+        ie, it = associate(est_stamps, t.stamps, t_max_diff)
+        if len(ie) == 0:
+            raise ValueError(
+                f"no pose of {est_desc} has a truth pose within {t_max_diff} s; check that both use one "
+                "clock, or raise --t-max-diff"
+            )
+        dt = np.abs(est_stamps[ie] - t.stamps[it])
+        return ie, it, {"method": "timestamp", "t_max_diff": t_max_diff, "max_dt": float(dt.max())}
+    timed = ("estimate", est_stamps, t.ids) if est_stamps is not None else ("truth", t.stamps, est_ids)
+    if timed[1] is None or _are_ids(timed[1], timed[2]):
+        _, ie, it = np.intersect1d(est_ids, t.ids, assume_unique=True, return_indices=True)
+        if len(ie) == 0:
+            raise ValueError("the estimate and the truth share no vertex ids")
+        return ie, it, {"method": "id"}
+    n = min(len(est_ids), len(t.ids))
+    warning = (
+        f"the {timed[0]}'s TUM times are not the other side's vertex ids, so poses were matched by row "
+        f"(row k with row k, {n} poses); to match by time give both as TUM with real times "
+        "(loopsieve convert/optimize --timestamps FILE or --rate HZ)"
+    )
+    warnings.warn(warning, stacklevel=3)
+    return np.arange(n), np.arange(n), {"method": "index", "warning": warning}
+
+
 def evaluate(
-    result_or_graph, truth=None, labels=None, verdicts=None, *, gps_tolerance=None, truth_from_labels=True
+    result_or_graph,
+    truth=None,
+    labels=None,
+    verdicts=None,
+    *,
+    gps_tolerance=None,
+    truth_from_labels=True,
+    t_max_diff: float = 0.01,
 ) -> dict:
     """Trajectory and acceptance metrics of an optimisation result.
 
@@ -129,15 +180,23 @@ def evaluate(
     - ``verdicts``: a Result, an ``optimize --json`` report (dict or file), its ``verdicts`` list, or a
       boolean array over edges.
 
-    Poses are matched to the truth by vertex id (a GPS truth covers a subset). Returns a JSON-able dict
-    with ``trajectory`` (:func:`trajectory_metrics`) and ``acceptance`` (:func:`acceptance`) parts,
-    ``None`` when their inputs are missing.
+    Poses are matched to the truth (``association`` in the result says how, and how many):
+
+    - by timestamp when both are TUM trajectories (files, or a :class:`~loopsieve.truth.Truth` with
+      ``stamps``): nearest in time within ``t_max_diff`` seconds (evo's ``--t_max_diff``, default
+      0.01), each truth pose used once (:func:`loopsieve.timestamps.associate`);
+    - else by vertex id (a GPS truth covers a subset); a TUM trajectory's times count as vertex ids
+      when all are integers and one side's ids contain the other's (a file loopsieve wrote);
+    - else (a TUM trajectory with real times against a graph) by row, with a warning.
+
+    Returns a JSON-able dict with ``trajectory`` (:func:`trajectory_metrics`), ``association`` and
+    ``acceptance`` (:func:`acceptance`) parts, ``None`` when their inputs are missing.
     """
     from .. import _core
     from ..inject import LabelsError
     from ..truth import truth as truth_fn
 
-    est, est_ids, graph, default_verdicts, est_desc = _estimate(result_or_graph)
+    est, est_ids, est_stamps, graph, default_verdicts, est_desc = _estimate(result_or_graph)
     labels = _labels_of(labels)
     if labels is not None and graph is not None:
         labels.check(graph)
@@ -149,6 +208,7 @@ def evaluate(
         "estimate": {"source": est_desc, "poses": len(est)},
         "truth": None,
         "trajectory": None,
+        "association": None,
         "acceptance": None,
         "labels": None,
     }
@@ -159,13 +219,17 @@ def evaluate(
             gt_poses = _to_2d(gt_poses)
         if est.shape[1] != gt_poses.shape[1]:
             raise ValueError(f"the estimate is {2 if est.shape[1] == 3 else 3}D, the truth {t.dim}D")
-        common, ie, it = np.intersect1d(est_ids, t.ids, assume_unique=True, return_indices=True)
-        if len(common) == 0:
-            raise ValueError("the estimate and the truth share no vertex ids")
+        ie, it, association = _match(est_ids, est_stamps, est_desc, t, t_max_diff)
         traj = trajectory_metrics(est[ie], gt_poses[it])
         traj["poses_total"] = len(est)
         out["truth"] = t.to_dict()
         out["trajectory"] = traj
+        out["association"] = {
+            **association,
+            "matched": len(ie),
+            "estimate_poses": len(est),
+            "truth_poses": len(t),
+        }
     if verdicts is None:
         verdicts = default_verdicts
     if labels is not None:

@@ -191,6 +191,12 @@ def test_from_gtsam_refuses_what_it_cannot_convert():
     landmark.insert(X("l", 1), gtsam.Point3(1, 2, 3))
     with pytest.raises(ls.GraphError, match=r"values: l1 is not a Pose2"):
         ls.from_gtsam(fg, landmark)
+    dangling = gtsam.NonlinearFactorGraph(fg)
+    dangling.add(gtsam.BetweenFactorPose2(X("x", 3), X("x", 99), gtsam.Pose2(), unit))
+    with pytest.raises(
+        ls.GraphError, match=r"factor 11 \(BetweenFactorPose2 x3 → x99\): x99 has no value; insert"
+    ):
+        ls.from_gtsam(dangling, values)
     with pytest.raises(ls.ParameterError, match=r"priors='drop'; choose one of refuse, anchor"):
         ls.from_gtsam(fg, values, priors="drop")
 

@@ -327,8 +327,9 @@ class PoseGraph:
         return path
 
     def to_tum(self, path: Optional[PathLike] = None, timestamps=None, *, overwrite: bool = False) -> str:
-        """The trajectory in TUM format (``t x y z qx qy qz qw``; t defaults to the vertex id), which
-        evo reads. Written to ``path`` when given."""
+        """The trajectory in TUM format (``t x y z qx qy qz qw``), which evo reads. ``timestamps``: one
+        time (seconds) per pose in the order of :attr:`ids` (:func:`loopsieve.timestamps.read_timestamps`
+        reads a file of them); default t = the vertex id. Written to ``path`` when given."""
         text = self._core.tum(None if timestamps is None else [float(t) for t in timestamps])
         if path is not None:
             write_text(path, text, overwrite)

@@ -244,6 +244,12 @@ def from_gtsam(graph, values, *, priors: str = "refuse", robust: str = "refuse",
             found.append((k, name, key_to_id(f.keys()[0]), _row(f.prior(), dim)))
             continue
         a, b = f.keys()
+        for key in (a, b):
+            if not values.exists(key):
+                raise _core.GraphError(
+                    f"factor {k} ({name} {key_name(a)} → {key_name(b)}): {key_name(key)} has no value; "
+                    "insert its initial pose into the Values"
+                )
         frm.append(key_to_id(a))
         to.append(key_to_id(b))
         z.append(_row(f.measured(), dim))

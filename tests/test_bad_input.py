@@ -69,6 +69,7 @@ def template(tmp_path_factory) -> pathlib.Path:
     (d / "broken.json").write_text('{"format": "loopsieve-labels", ')
     (d / "list.json").write_text("[1, 2, 3]\n")
     (d / "bad.tum").write_text("0 0 0 0 0 0 0 1\n1 1 0 zero 0 0 0 1\n")
+    (d / "short.times").write_text("0.5\n")
     (d / "other.labels.json").write_text("{}")
     r = subprocess.run(
         [
@@ -164,6 +165,34 @@ CASES = [
     # convert, clean, inject
     ("convert-unknown-format", ["convert", "{d}/g.g2o", "{d}/x.pcd"], 2, ".pcd"),
     ("convert-to-itself", ["convert", "{d}/g.g2o", "{d}/g.g2o", "--force"], 2, "input"),
+    # TUM times and their association
+    (
+        "timestamps-missing",
+        ["convert", "{d}/g.g2o", "{d}/x.tum", "--timestamps", "{d}/nope.txt"],
+        2,
+        "nope.txt",
+    ),
+    (
+        "timestamps-too-few",
+        ["convert", "{d}/g.g2o", "{d}/x.tum", "--timestamps", "{d}/short.times"],
+        2,
+        "1 timestamps",
+    ),
+    ("rate-not-positive", ["convert", "{d}/g.g2o", "{d}/x.tum", "--rate", "0"], 2, "positive frequency"),
+    ("rate-for-a-graph-output", ["convert", "{d}/g.g2o", "{d}/x.g2o", "--rate", "10"], 2, "TUM output"),
+    (
+        "rate-and-timestamps",
+        ["convert", "{d}/g.g2o", "{d}/x.tum", "--rate", "1", "--timestamps", "{d}/short.times"],
+        2,
+        "not both",
+    ),
+    ("rate-without-tum", ["optimize", "{d}/g.g2o", "-o", "{d}/x.g2o", "--rate", "10"], 2, "--tum"),
+    (
+        "t-max-diff-negative",
+        ["evaluate", "{d}/g.g2o", "--truth", "csail", "--t-max-diff", "-0.5"],
+        2,
+        "--t-max-diff",
+    ),
     ("clean-output-folder-missing", ["clean", "{d}/g.g2o", "-o", "{d}/no/x.g2o"], 2, "does not exist"),
     (
         "inject-percent-too-high",

@@ -26,11 +26,12 @@ Open3D (``open3d.pipelines.registration.PoseGraph``)
     ``pose`` (world from node), and an information matrix on the misalignment vector
     ``(α, β, γ, a, b, c)`` — rotation first, the rotation part ≈ the angle (not half of it) — of
     ``T⁻¹ · pose_t⁻¹ · pose_s`` (Open3D, ``cpp/open3d/pipelines/registration/GlobalOptimization.cpp``:
-    ``GetMisalignmentVector`` and ``GetLinearized6DVector``; the multiway-registration tutorial adds
-    odometry as ``PoseGraphEdge(i, i + 1, T_icp, info, uncertain=False)``). loopsieve's edge is
-    written ``s → t`` with the measurement ``Z = T⁻¹`` (the pose of t in the frame of s), so that
-    Open3D's odometry ``i → i + 1`` is loopsieve's odometry chain; its information is Open3D's
-    transported to that edge's error to first order (``e_open3d ≈ −M e``,
+    ``GetMisalignmentVector`` and ``GetLinearized6DVector``; the multiway-registration tutorial,
+    https://www.open3d.org/docs/release/tutorial/pipelines/multiway_registration.html, adds odometry
+    as ``PoseGraphEdge(i, i + 1, T_icp, info, uncertain=False)`` with node poses ``inv(odometry)``).
+    loopsieve's edge is written ``s → t`` with the measurement ``Z = T⁻¹`` (the pose of t in the
+    frame of s), so that Open3D's odometry ``i → i + 1`` is loopsieve's odometry chain; its
+    information is Open3D's transported to that edge's error to first order (``e_open3d ≈ −M e``,
     ``M = [[0, 2Rᵀ], [Rᵀ, −2Rᵀ[t]×]]`` for ``T = (R, t)``, ``Ω = Mᵀ Ω_open3d M``). Roles: an
     ``uncertain`` edge is a loop closure; a certain one is odometry when it joins node k to node
     k + 1, else a known inlier (Gaussian and never judged, as Open3D treats certain edges).

@@ -26,7 +26,7 @@ sys.path.insert(0, str(HERE))
 
 from results_file import write_section  # noqa: E402
 
-TIMEOUT = 240.0  # s per run
+TIMEOUT = float(os.environ.get("SCALING_TIMEOUT", "240"))  # s per run
 METHODS = ["l2 clean", "l2", "dcs", "gnc", "cps"]
 SIZES = [10_000, 30_000, 100_000]
 RATES = [10, 30, 50]

@@ -115,6 +115,9 @@ def yaw_of(rows: F64) -> F64:
 def quaternions_from_rpy(rows: F64) -> F64:
     """(N, 4) ``qx qy qz qw`` (w ≥ 0) of R = Rz(yaw) · Ry(pitch) · Rx(roll) for rows ``roll pitch yaw``."""
 
+def quaternions_from_matrices(matrices: F64) -> F64:
+    """(N, 4) ``qx qy qz qw`` (w ≥ 0) of (N, 3, 3) rotation matrices."""
+
 def wrap_angles(angles: F64) -> F64:
     """Angles wrapped to (−π, π]."""
 

@@ -86,38 +86,8 @@ def to_matrices(rows: np.ndarray) -> np.ndarray:
 
 
 def _quat_from_rotation(r: np.ndarray) -> np.ndarray:
-    """(N, 3, 3) rotation matrices to (N, 4) ``qx qy qz qw`` (w ≥ 0), Shepperd's method: the square
-    root is taken of the largest of 1 + tr R and 1 + 2 R_ii − tr R, which keeps it accurate near π.
-
-    The engine has no matrix → quaternion conversion yet; this is the one place it is done and it
-    should move behind ``_core`` with the rest of the geometry."""
-    n = len(r)
-    tr = r[:, 0, 0] + r[:, 1, 1] + r[:, 2, 2]
-    cand = np.stack([tr, r[:, 0, 0], r[:, 1, 1], r[:, 2, 2]], axis=1)
-    case = np.argmax(cand, axis=1)
-    q = np.empty((n, 4))  # x y z w
-    for c in range(4):
-        m = case == c
-        if not m.any():
-            continue
-        a = r[m]
-        if c == 0:
-            s = 2.0 * np.sqrt(1.0 + tr[m])  # s = 4w
-            x, y, z = a[:, 2, 1] - a[:, 1, 2], a[:, 0, 2] - a[:, 2, 0], a[:, 1, 0] - a[:, 0, 1]
-            q[m] = np.stack([x / s, y / s, z / s, s / 4], axis=1)
-        else:
-            i = c - 1
-            j, k = (i + 1) % 3, (i + 2) % 3
-            s = 2.0 * np.sqrt(1.0 + a[:, i, i] - a[:, j, j] - a[:, k, k])  # s = 4 q_i
-            qq = np.empty((int(m.sum()), 4))
-            qq[:, i] = s / 4
-            qq[:, j] = (a[:, j, i] + a[:, i, j]) / s
-            qq[:, k] = (a[:, k, i] + a[:, i, k]) / s
-            qq[:, 3] = (a[:, k, j] - a[:, j, k]) / s
-            q[m] = qq
-    q /= np.linalg.norm(q, axis=1, keepdims=True)
-    q[q[:, 3] < 0] *= -1.0
-    return q
+    """(N, 3, 3) rotation matrices to (N, 4) ``qx qy qz qw`` (w ≥ 0), by the engine."""
+    return _core.quaternions_from_matrices(np.ascontiguousarray(r, dtype=np.float64))
 
 
 def from_matrices(m, what: str, tolerance: float = 1e-6) -> np.ndarray:

@@ -3,7 +3,7 @@
 
 use loopsieve::geometry::{Pose, SE2, SE3};
 use loopsieve::Error;
-use numpy::ndarray::{Array2, Array3, ArrayView2};
+use numpy::ndarray::{Array2, Array3, ArrayView2, ArrayView3};
 
 fn rows_of(a: &ArrayView2<f64>) -> Result<usize, Error> {
     match a.shape()[1] {
@@ -79,6 +79,27 @@ pub fn quaternions_from_rpy(a: ArrayView2<f64>) -> Result<Array2<f64>, Error> {
     let mut out = Array2::zeros((a.shape()[0], 4));
     for k in 0..a.shape()[0] {
         let q = SE3::rotation_from_rpy(a[[k, 0]], a[[k, 1]], a[[k, 2]]);
+        let p = SE3::new(nalgebra::Vector3::zeros(), q).to_xyz_quat();
+        out.row_mut(k).assign(&numpy::ndarray::arr1(&p[3..]));
+    }
+    Ok(out)
+}
+
+/// `qx qy qz qw` (w ≥ 0, the engine's convention) of (N, 3, 3) rotation matrices, which the caller
+/// has checked to be rotations (nalgebra's conversion, accurate near π).
+pub fn quaternions_from_matrices(a: ArrayView3<f64>) -> Result<Array2<f64>, Error> {
+    if a.shape()[1] != 3 || a.shape()[2] != 3 {
+        return Err(Error::Graph(format!(
+            "rotation matrices must be (N, 3, 3), got (N, {}, {})",
+            a.shape()[1],
+            a.shape()[2]
+        )));
+    }
+    let mut out = Array2::zeros((a.shape()[0], 4));
+    for k in 0..a.shape()[0] {
+        let m = nalgebra::Matrix3::from_fn(|i, j| a[[k, i, j]]);
+        let r = nalgebra::Rotation3::from_matrix_unchecked(m);
+        let q = nalgebra::UnitQuaternion::from_rotation_matrix(&r);
         let p = SE3::new(nalgebra::Vector3::zeros(), q).to_xyz_quat();
         out.row_mut(k).assign(&numpy::ndarray::arr1(&p[3..]));
     }

@@ -486,6 +486,17 @@ fn yaw_of<'py>(py: Python<'py>, rows: PyReadonlyArray2<f64>) -> PyResult<Bound<'
 }
 
 /// Quaternions (N, 4) `qx qy qz qw` of rows `roll pitch yaw`.
+/// `qx qy qz qw` (w ≥ 0) of (N, 3, 3) rotation matrices (checked to be rotations by the caller).
+#[pyfunction]
+fn quaternions_from_matrices<'py>(
+    py: Python<'py>,
+    matrices: numpy::PyReadonlyArray3<f64>,
+) -> PyResult<Bound<'py, numpy::PyArray2<f64>>> {
+    Ok(geometry::quaternions_from_matrices(matrices.as_array())
+        .map_err(to_py)?
+        .into_pyarray(py))
+}
+
 #[pyfunction]
 fn quaternions_from_rpy<'py>(
     py: Python<'py>,
@@ -615,6 +626,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(rotation_matrices, m)?)?;
     m.add_function(wrap_pyfunction!(yaw_of, m)?)?;
     m.add_function(wrap_pyfunction!(quaternions_from_rpy, m)?)?;
+    m.add_function(wrap_pyfunction!(quaternions_from_matrices, m)?)?;
     errors::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())

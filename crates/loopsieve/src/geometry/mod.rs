@@ -55,6 +55,12 @@ pub trait Pose<const D: usize>: Copy + Clone + Debug + PartialEq + Send + Sync +
     fn edge_error(from: &Self, to: &Self, z: &Self) -> Vector<D>;
     /// Error and analytic Jacobians with respect to `from` and `to`.
     fn linearize_edge(from: &Self, to: &Self, z: &Self) -> EdgeLinearization<D>;
+    /// g2o's error of a prior (unary edge) with measurement `z` on the pose `x`: the error of
+    /// `E = Z⁻¹·X` (g2o's `EdgeSE2Prior` / `EdgeSE3Prior` with an identity offset), which is
+    /// [`Pose::edge_error`] with `from` the identity.
+    fn prior_error(x: &Self, z: &Self) -> Vector<D>;
+    /// The prior's error and its analytic Jacobian with respect to the right perturbation of `x`.
+    fn linearize_prior(x: &Self, z: &Self) -> (Vector<D>, Matrix<D>);
     /// Position as a 3-vector (z = 0 in 2D).
     fn position(&self) -> [f64; 3];
     /// Difference of two errors, with angle components wrapped where the group needs it
@@ -97,6 +103,20 @@ pub fn numeric_edge_jacobians<P: Pose<D>, const D: usize>(
         j_to.set_column(k, &(P::error_difference(&plus, &minus) / (2.0 * h)));
     }
     (j_from, j_to)
+}
+
+/// Numerically differentiated Jacobian of [`Pose::prior_error`] (central differences of step
+/// `h` through [`Pose::retract`]). Used to check the analytic one.
+pub fn numeric_prior_jacobian<P: Pose<D>, const D: usize>(x: &P, z: &P, h: f64) -> Matrix<D> {
+    let mut j = Matrix::<D>::zeros();
+    for k in 0..D {
+        let mut d = Vector::<D>::zeros();
+        d[k] = h;
+        let plus = P::prior_error(&x.retract(&d), z);
+        let minus = P::prior_error(&x.retract(&(-d)), z);
+        j.set_column(k, &(P::error_difference(&plus, &minus) / (2.0 * h)));
+    }
+    j
 }
 
 #[cfg(test)]

@@ -121,6 +121,20 @@ impl Pose<3> for SE2 {
         }
     }
 
+    fn prior_error(x: &Self, z: &Self) -> Vector<3> {
+        let et = Self::rot(z.theta).transpose() * (x.t() - z.t());
+        Vector::<3>::new(et[0], et[1], wrap_angle(x.theta - z.theta))
+    }
+
+    fn linearize_prior(x: &Self, z: &Self) -> (Vector<3>, Matrix<3>) {
+        // t_E = R_zᵀ (t − t_z): ∂/∂ρ = R_zᵀ R = R(θ − θ_z); θ_E = θ − θ_z: ∂/∂δθ = 1
+        let mut j = Matrix::<3>::zeros();
+        j.fixed_view_mut::<2, 2>(0, 0)
+            .copy_from(&Self::rot(x.theta - z.theta));
+        j[(2, 2)] = 1.0;
+        (Self::prior_error(x, z), j)
+    }
+
     fn position(&self) -> [f64; 3] {
         [self.x, self.y, 0.0]
     }
@@ -191,6 +205,33 @@ mod tests {
         let b = random_pose(&mut rng, -2.5);
         let e = SE2::edge_error(&a, &b, &a.between(&b));
         assert!(e.norm() < 1e-12);
+    }
+
+    #[test]
+    fn prior_error_is_the_edge_error_from_the_identity_and_its_jacobian_is_exact() {
+        let mut rng = Rng(43);
+        let special = [PI - 1e-6, -PI + 1e-6, 1e-9, 0.0, PI / 2.0];
+        for k in 0..300 {
+            let th = if k % 3 == 0 {
+                special[k / 3 % special.len()]
+            } else {
+                rng.uniform(-PI, PI)
+            };
+            let x = random_pose(&mut rng, th);
+            // a prior near the pose (error angle near ±π for some) or anywhere
+            let z = if k % 2 == 0 {
+                x.compose(&SE2::new(0.3, -0.1, PI - 1e-4))
+            } else {
+                let th = rng.uniform(-PI, PI);
+                random_pose(&mut rng, th)
+            };
+            let (e, j) = SE2::linearize_prior(&x, &z);
+            let binary = SE2::edge_error(&SE2::identity(), &x, &z);
+            assert!((e - binary).norm() < 1e-12, "{e} vs {binary}");
+            assert!(SE2::prior_error(&z, &z).norm() < 1e-15);
+            let n = crate::geometry::numeric_prior_jacobian(&x, &z, 1e-6);
+            assert!((j - n).abs().max() < 1e-6, "{k}: {j} vs {n}");
+        }
     }
 
     #[test]

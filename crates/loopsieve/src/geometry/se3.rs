@@ -203,6 +203,35 @@ impl Pose<6> for SE3 {
         }
     }
 
+    fn prior_error(x: &Self, z: &Self) -> Vector<6> {
+        let e = z.inverse().compose(x);
+        let q = e.rot.quaternion();
+        let s = if q.w < 0.0 { -1.0 } else { 1.0 };
+        Vector::<6>::new(e.t[0], e.t[1], e.t[2], s * q.i, s * q.j, s * q.k)
+    }
+
+    fn linearize_prior(x: &Self, z: &Self) -> (Vector<6>, Matrix<6>) {
+        // t_E = R_zᵀ (t − t_z): ∂/∂ρ = R_zᵀ R = R_E; vec(q_E) of q_E = q_z⁻¹ q:
+        // ∂/∂φ = ½ (w I + [v]×) (q_E = (w, v), w ≥ 0)
+        let rz_t = z.rot.inverse().to_rotation_matrix().into_inner();
+        let qe = z.rot.inverse() * x.rot;
+        let qe = qe.quaternion();
+        let (w, v) = if qe.w < 0.0 {
+            (-qe.w, -qe.imag())
+        } else {
+            (qe.w, qe.imag())
+        };
+        let re = UnitQuaternion::new_unchecked(*qe)
+            .to_rotation_matrix()
+            .into_inner();
+        let et = rz_t * (x.t - z.t);
+        let mut j = Matrix::<6>::zeros();
+        j.fixed_view_mut::<3, 3>(0, 0).copy_from(&re);
+        j.fixed_view_mut::<3, 3>(3, 3)
+            .copy_from(&((Matrix3::identity() * w + skew(&v)) * 0.5));
+        (Vector::<6>::new(et[0], et[1], et[2], v[0], v[1], v[2]), j)
+    }
+
     fn position(&self) -> [f64; 3] {
         [self.t[0], self.t[1], self.t[2]]
     }
@@ -339,6 +368,32 @@ mod tests {
                 continue;
             }
             assert_jacobians_match_numeric(&lin, &a, &b, &z, k);
+        }
+    }
+
+    #[test]
+    fn prior_error_is_the_edge_error_from_the_identity_and_its_jacobian_is_exact() {
+        let mut rng = Rng(78);
+        let angles = [1e-9, 1e-5, 0.7, 2.5, PI - 1e-3, PI - 1e-7];
+        for k in 0..300 {
+            let x = random_pose(&mut rng, angles[k % angles.len()]);
+            let z = match k % 3 {
+                0 => x.compose(&SE3::exp(&Vector::<6>::new(0.01, -0.02, 0.03, 1e-3, 2e-3, -1e-3))),
+                1 => x.compose(&SE3 {
+                    rot: so3_exp(&(random_axis(&mut rng) * (PI - 1e-2))),
+                    t: Vector3::new(0.5, 0.1, -0.3),
+                }),
+                _ => random_pose(&mut rng, angles[(k / 3) % angles.len()]),
+            };
+            let (e, j) = SE3::linearize_prior(&x, &z);
+            let binary = SE3::edge_error(&SE3::identity(), &x, &z);
+            assert!((e - binary).norm() < 1e-12, "{e} vs {binary}");
+            assert!(SE3::prior_error(&z, &z).norm() < 1e-15);
+            if z.inverse().compose(&x).rot.w.abs() < 1e-4 {
+                continue; // the error's sign flip at an error rotation of exactly π
+            }
+            let n = crate::geometry::numeric_prior_jacobian(&x, &z, 1e-6);
+            assert!((j - n).abs().max() < 1e-6, "{k}: {j} vs {n}");
         }
     }
 }

@@ -5,7 +5,8 @@
 //! Roles are data: readers assign them by [`Role::by_order`] — an edge from the vertex at index
 //! `k` to the one at index `k + 1` (consecutive in ascending id order, whatever the ids are:
 //! gaps, an offset, negative or robot-prefixed keys) is odometry, every other edge a loop
-//! closure — and a caller may set any edge's role explicitly.
+//! closure — and a caller may set any edge's role explicitly. A prior (a unary edge: an absolute
+//! pose or position measurement of one vertex) has `from == to` and the role [`Role::Prior`].
 
 use crate::geometry::{Matrix, Pose, SE2, SE3};
 use crate::{Error, Result};
@@ -21,32 +22,41 @@ pub enum Role {
     /// A loop closure known to be correct: Gaussian and always kept like odometry, but not part
     /// of the odometry chain, and not judged.
     KnownInlier,
+    /// A prior: a unary edge (`from == to`) measuring the absolute pose (or position) of one
+    /// vertex. Gaussian and always kept, never judged, not a chain step; without `FIX` vertices
+    /// the priors fix the gauge (no vertex is held).
+    Prior,
 }
 
 impl Role {
     /// Every role, in the order of [`Role::code`].
-    pub const ALL: [Role; 3] = [Role::Odometry, Role::LoopClosure, Role::KnownInlier];
+    pub const ALL: [Role; 4] = [Role::Odometry, Role::LoopClosure, Role::KnownInlier, Role::Prior];
 
     /// The readers' rule: odometry when `to` is the vertex right after `from` in ascending id
-    /// order (dense indices `to == from + 1`), else a loop closure.
+    /// order (dense indices `to == from + 1`), a prior when `from == to` (a unary edge), else a
+    /// loop closure. Priors are edges, not vertices: they do not change which vertices are
+    /// consecutive.
     pub fn by_order(from: usize, to: usize) -> Role {
         if from.checked_add(1) == Some(to) {
             Role::Odometry
+        } else if from == to {
+            Role::Prior
         } else {
             Role::LoopClosure
         }
     }
 
-    /// `odometry`, `loop_closure`, `known_inlier`.
+    /// `odometry`, `loop_closure`, `known_inlier`, `prior`.
     pub fn name(self) -> &'static str {
         match self {
             Role::Odometry => "odometry",
             Role::LoopClosure => "loop_closure",
             Role::KnownInlier => "known_inlier",
+            Role::Prior => "prior",
         }
     }
 
-    /// 0, 1, 2 (the bindings' array encoding).
+    /// 0, 1, 2, 3 (the bindings' array encoding).
     pub fn code(self) -> u8 {
         self as u8
     }
@@ -60,21 +70,52 @@ impl Role {
     }
 }
 
-/// One relative-pose measurement: the pose of `to` in the frame of `from`.
+/// What the file said about an edge beyond its measurement and information: the line it came
+/// from, so that a writer can say it back, and the robust-extension values of Vertigo's files.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Origin {
+    /// A plain edge (g2o's `EDGE_SE2` / `EDGE_SE3:QUAT`, TORO's, or one built in code).
+    Plain,
+    /// A pose prior: g2o's `EDGE_PRIOR_SE2`, or `EDGE_SE3_PRIOR` with the id of its
+    /// `PARAMS_SE3OFFSET` parameter (`parameter`, 0 in 2D).
+    PosePrior { parameter: i64 },
+    /// A position prior (GPS-like): g2o's `EDGE_PRIOR_SE2_XY` or `EDGE_SE3_XYZ_PRIOR` (with its
+    /// parameter id). Kept as a pose prior with an identity rotation and a zero rotational
+    /// information block.
+    PositionPrior { parameter: i64 },
+    /// Vertigo's switchable loop closure (`EDGE_SE2_SWITCHABLE` / `EDGE_SE3_SWITCHABLE`): its
+    /// switch's id, the switch vertex's initial value and, when the file has an
+    /// `EDGE_SWITCH_PRIOR` for it, that prior's mean and information (1/σ²).
+    Switchable {
+        switch: i64,
+        initial: f64,
+        prior: Option<(f64, f64)>,
+    },
+    /// Vertigo's max-mixture loop closure (`EDGE_SE2_MAXMIX`) with the weight of its null
+    /// hypothesis (the information scale of the wide mode).
+    MaxMixture { weight: f64 },
+}
+
+/// One relative-pose measurement: the pose of `to` in the frame of `from`; or, when
+/// `from == to` and the role is [`Role::Prior`], the absolute pose of that vertex.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Edge<P, const D: usize> {
     /// Index of the source vertex in [`PoseGraph::poses`] (not its id).
     pub from: usize,
-    /// Index of the target vertex.
+    /// Index of the target vertex (`from` for a prior).
     pub to: usize,
     pub measurement: P,
     /// Information matrix (inverse covariance) in the tangent order of [`crate::geometry`].
+    /// Positive definite, except that a position prior's rotational rows and columns are zero.
     pub information: Matrix<D>,
     pub role: Role,
+    /// Where the edge came from ([`Origin::Plain`] unless a reader says otherwise).
+    pub origin: Origin,
 }
 
 impl<P, const D: usize> Edge<P, D> {
-    /// An edge whose role follows the readers' rule ([`Role::by_order`]).
+    /// An edge whose role follows the readers' rule ([`Role::by_order`]; `from == to` is a
+    /// prior).
     pub fn new(from: usize, to: usize, measurement: P, information: Matrix<D>) -> Self {
         Edge {
             from,
@@ -82,7 +123,25 @@ impl<P, const D: usize> Edge<P, D> {
             measurement,
             information,
             role: Role::by_order(from, to),
+            origin: Origin::Plain,
         }
+    }
+
+    /// A pose prior on vertex `vertex` (index): its absolute pose `measurement`.
+    pub fn prior(vertex: usize, measurement: P, information: Matrix<D>) -> Self {
+        Edge {
+            from: vertex,
+            to: vertex,
+            measurement,
+            information,
+            role: Role::Prior,
+            origin: Origin::PosePrior { parameter: 0 },
+        }
+    }
+
+    /// A prior (unary edge).
+    pub fn is_prior(&self) -> bool {
+        self.role == Role::Prior
     }
 
     /// A step of the odometry chain.
@@ -186,6 +245,10 @@ impl AnyGraph {
     pub fn set_roles(&mut self, roles: &[Role]) -> Result<()> {
         on_graph!(self, g => g.set_roles(roles))
     }
+    /// Every edge's origin, in edge order.
+    pub fn origins(&self) -> Vec<Origin> {
+        on_graph!(self, g => g.edges.iter().map(|e| e.origin).collect())
+    }
 }
 
 impl<P: Pose<D>, const D: usize> PoseGraph<P, D> {
@@ -211,7 +274,9 @@ impl<P: Pose<D>, const D: usize> PoseGraph<P, D> {
     }
 
     /// Sets every edge's role (one per edge, in edge order). An odometry edge that does not join
-    /// consecutive vertices is kept Gaussian but is no step of the odometry chain.
+    /// consecutive vertices is kept Gaussian but is no step of the odometry chain. A prior is an
+    /// edge of one vertex: [`Role::Prior`] is refused for an edge between two vertices, and any
+    /// other role for a prior.
     pub fn set_roles(&mut self, roles: &[Role]) -> Result<()> {
         if roles.len() != self.edges.len() {
             return Err(Error::Graph(format!(
@@ -220,10 +285,39 @@ impl<P: Pose<D>, const D: usize> PoseGraph<P, D> {
                 self.edges.len()
             )));
         }
+        for (k, (e, &r)) in self.edges.iter().zip(roles).enumerate() {
+            let unary = e.from == e.to;
+            if unary != (r == Role::Prior) {
+                let (a, b) = self.edge_ids(k);
+                return Err(Error::Graph(if unary {
+                    format!(
+                        "edge {k} ({a} → {b}) is a prior (an edge of one vertex) and cannot be given the \
+                         role {}; expected the role prior for it",
+                        r.name()
+                    )
+                } else {
+                    format!(
+                        "edge {k} ({a} → {b}) joins two vertices and cannot be a prior; expected the \
+                         role prior only for an edge of one vertex (from == to)"
+                    )
+                }));
+            }
+        }
         for (e, &r) in self.edges.iter_mut().zip(roles) {
             e.role = r;
         }
         Ok(())
+    }
+
+    /// Indices of the priors (edges with [`Role::Prior`]), in edge order.
+    pub fn priors(&self) -> Vec<usize> {
+        (0..self.edges.len())
+            .filter(|&k| self.edges[k].is_prior())
+            .collect()
+    }
+
+    pub fn num_priors(&self) -> usize {
+        self.edges.iter().filter(|e| e.is_prior()).count()
     }
 
     /// Indices of the loop closures (edges with [`Role::LoopClosure`]), in edge order.

@@ -26,7 +26,8 @@ pub struct InitReport {
 /// Overwrites every pose with the composition of measurements along a spanning tree rooted
 /// at vertex index 0 that uses as few loop closures as possible (a 0-1 breadth-first search:
 /// odometry edges cost 0, loop closures 1). With an unbroken odometry chain this is plain
-/// dead reckoning. Fails, naming a vertex, when some vertex is not connected to the root.
+/// dead reckoning. Priors are not used. Fails, naming a vertex, when some vertex is not connected
+/// to the root.
 pub fn spanning_tree<P: Pose<D>, const D: usize>(graph: &mut PoseGraph<P, D>) -> Result<InitReport> {
     let n = graph.poses.len();
     if n == 0 {
@@ -34,7 +35,7 @@ pub fn spanning_tree<P: Pose<D>, const D: usize>(graph: &mut PoseGraph<P, D>) ->
     }
     // adjacency: (neighbour, edge index, forward?)
     let mut adj: Vec<Vec<(usize, usize, bool)>> = vec![Vec::new(); n];
-    for (k, e) in graph.edges.iter().enumerate() {
+    for (k, e) in graph.edges.iter().enumerate().filter(|(_, e)| !e.is_prior()) {
         adj[e.from].push((e.to, k, true));
         adj[e.to].push((e.from, k, false));
     }

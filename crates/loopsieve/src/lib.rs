@@ -62,7 +62,7 @@ pub mod methods {
 }
 
 pub use error::{Error, Result};
-pub use graph::{AnyGraph, Edge, Graph2, Graph3, PoseGraph, Role};
+pub use graph::{AnyGraph, Edge, Graph2, Graph3, Origin, PoseGraph, Role};
 pub use pipeline::{Diagnostics, Outcome};
 
 /// Reads a g2o or TORO file (format from its content) with the default [`io::ReadOptions`].

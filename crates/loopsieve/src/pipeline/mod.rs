@@ -121,6 +121,80 @@ mod tests {
     use crate::backend::Basis;
     use crate::geometry::SE2;
 
+    /// The square with a false loop closure and priors: a pose prior on vertex 20 and position
+    /// priors on vertices 5, 50 and 70 (the true poses, slightly off), no `FIX`.
+    fn square_with_priors<P: Pose<D>, const D: usize>() -> (PoseGraph<P, D>, usize) {
+        use crate::geometry::testutil::Rng;
+        use crate::geometry::{Matrix, Vector};
+        use crate::graph::{Edge, Origin};
+        let (mut g, bad) = square::<P, D>(20.0, 9);
+        let truth = g.poses.clone(); // dead reckoning: close to the truth
+        let mut rng = Rng(5);
+        g.edges.push(Edge::prior(
+            20,
+            truth[20].compose(&rng.pose_noise(0.05)),
+            Matrix::<D>::identity() * 50.0,
+        ));
+        let k = P::SPACE_DIM;
+        let info = Matrix::<D>::from_fn(|r, c| if r == c && r < k { 30.0 } else { 0.0 });
+        for v in [5, 50, 70] {
+            let mut t = Vector::<D>::zeros();
+            for a in 0..k {
+                t[a] = truth[v].position()[a] + rng.uniform(-0.1, 0.1);
+            }
+            // a pose with that position and an identity rotation
+            let z = P::identity().retract(&t);
+            g.edges.push(Edge {
+                origin: Origin::PositionPrior { parameter: 0 },
+                ..Edge::prior(v, z, info)
+            });
+        }
+        (g, bad.unwrap())
+    }
+
+    /// Every registered method runs on a graph with priors and injected false loop closures, keeps
+    /// every prior Gaussian (weight 1, accepted) and gives verdicts on loop closures only.
+    fn every_method_keeps_priors<P: Pose<D>, const D: usize>(wrap: fn(PoseGraph<P, D>) -> AnyGraph) {
+        let (g, bad) = square_with_priors::<P, D>();
+        let priors = g.priors();
+        assert_eq!(priors.len(), 4);
+        let lcs = g.num_loop_closures();
+        let any = wrap(g.clone());
+        let l2 = run(&any, "l2", &[], &mut |_| true).unwrap();
+        for m in registry() {
+            let out = run(&any, m.name, &[], &mut |_| true)
+                .unwrap_or_else(|e| panic!("{} {}: {e}", P::NAME, m.name));
+            for &k in &priors {
+                assert!(out.accepted[k], "{} {}: prior {k} rejected", P::NAME, m.name);
+                assert_eq!(out.weights[k], 1.0, "{} {}: prior {k}", P::NAME, m.name);
+            }
+            if let Some(t) = out.diagnostics.as_ref().and_then(|d| d.tests()) {
+                assert_eq!(t.lcs.len(), lcs, "{} {}", P::NAME, m.name);
+            }
+            if !["l2", "huber", "cauchy"].contains(&m.name) {
+                assert!(
+                    !out.accepted[bad],
+                    "{} {}: the false loop closure was accepted",
+                    P::NAME,
+                    m.name
+                );
+            }
+        }
+        // no vertex is held: the first vertex moves (it is held without priors)
+        let moved = |o: &Outcome| on_graph!(&o.graph, h => h.poses[0].position() != g.poses[0].position());
+        assert!(moved(&l2), "{}: vertex 0 was held", P::NAME);
+        let mut plain = g.clone();
+        plain.edges.retain(|e| !e.is_prior());
+        let out = run(&wrap(plain), "l2", &[], &mut |_| true).unwrap();
+        assert!(!moved(&out));
+    }
+
+    #[test]
+    fn every_method_keeps_priors_gaussian_and_unjudged() {
+        every_method_keeps_priors::<SE2, 3>(AnyGraph::Planar);
+        every_method_keeps_priors::<crate::geometry::SE3, 6>(AnyGraph::Spatial);
+    }
+
     #[test]
     fn run_resolves_parameters_and_reports_them() {
         let (g, bad) = square::<SE2, 3>(20.0, 4);

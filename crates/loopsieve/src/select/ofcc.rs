@@ -22,7 +22,8 @@ use std::time::Instant;
 /// Dangling poses added beyond the newest walked one, so the system is not rebuilt for every pose.
 pub const CHUNK: usize = 64;
 
-/// Poses `0..horizon` at `estimates`, their odometry and the accepted loop closures.
+/// Poses `0..horizon` at `estimates`, their odometry (and known inliers) and the accepted loop
+/// closures.
 fn prefix_system<P: Pose<D>, const D: usize>(
     g: &PoseGraph<P, D>,
     horizon: usize,
@@ -32,7 +33,9 @@ fn prefix_system<P: Pose<D>, const D: usize>(
     let mut edges: Vec<Edge<P, D>> = g
         .edges
         .iter()
-        .filter(|e| !e.is_loop_closure() && e.from.max(e.to) < horizon)
+        // priors are no part of the walk (it tests loop closures against the odometry): they
+        // enter the final least squares
+        .filter(|e| !e.is_loop_closure() && !e.is_prior() && e.from.max(e.to) < horizon)
         .cloned()
         .collect();
     edges.extend(accepted.iter().map(|&k| g.edges[k].clone()));

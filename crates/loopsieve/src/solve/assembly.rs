@@ -56,7 +56,12 @@ impl Assembly {
             .map(|(e, s)| {
                 [
                     layout.pose_offset[e.from],
-                    layout.pose_offset[e.to],
+                    // a prior has one vertex: its terms all go to the "from" block
+                    if e.is_prior() {
+                        None
+                    } else {
+                        layout.pose_offset[e.to]
+                    },
                     s.map(|s| layout.scalar_offset[s]),
                 ]
             })
@@ -86,7 +91,8 @@ impl Assembly {
             }
         };
         for (e, s) in p.edges.iter().zip(&p.edge_switch) {
-            let (bf, bt) = (pose_block[e.from], pose_block[e.to]);
+            let bf = pose_block[e.from];
+            let bt = if e.is_prior() { None } else { pose_block[e.to] };
             let bs = s.map(|s| n_pose_blocks + s);
             couple(bf, bt);
             couple(bf, bs);
@@ -234,6 +240,54 @@ mod tests {
     /// switches of both kinds, and H is symmetric positive semidefinite along it.
     fn check_gradient<P: Pose<D>, const D: usize>(sf: SwitchFunction) {
         let (g, _) = synthetic::<P, D>(30, 3);
+        check_gradient_on(g, sf);
+    }
+
+    /// A pose prior and a position prior (zero rotational information) off the current poses;
+    /// without `FIX` they fix the gauge, so no vertex is held.
+    fn with_priors<P: Pose<D>, const D: usize>(
+        mut g: crate::graph::PoseGraph<P, D>,
+    ) -> crate::graph::PoseGraph<P, D> {
+        use crate::geometry::testutil::Rng;
+        use crate::geometry::Matrix;
+        use crate::graph::Edge;
+        let mut rng = Rng(8);
+        let z = g.poses[7].compose(&rng.pose_noise(0.3));
+        let mut info = Matrix::<D>::identity() * 20.0;
+        info[(0, 1)] = 3.0;
+        info[(1, 0)] = 3.0;
+        g.edges.push(Edge::prior(7, z, info));
+        let z = g.poses[20].compose(&rng.pose_noise(0.3));
+        let k = P::SPACE_DIM;
+        let info = Matrix::<D>::from_fn(|r, c| {
+            if r < k && c < k {
+                if r == c {
+                    9.0
+                } else {
+                    1.0
+                }
+            } else {
+                0.0
+            }
+        });
+        g.edges.push(Edge::prior(20, z, info));
+        g
+    }
+
+    #[test]
+    fn gradient_and_hessian_with_priors_match() {
+        check_gradient_on(with_priors(synthetic::<SE2, 3>(30, 3).0), SwitchFunction::Linear);
+        check_gradient_on(with_priors(synthetic::<SE3, 6>(30, 3).0), SwitchFunction::Sigmoid);
+        check_assembled_hessian_on(with_priors(synthetic::<SE2, 3>(25, 5).0));
+        check_assembled_hessian_on(with_priors(synthetic::<SE3, 6>(25, 5).0));
+        // and no vertex is held
+        let g = with_priors(synthetic::<SE2, 3>(25, 5).0);
+        let p = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
+        assert!(p.anchored.iter().all(|&a| !a));
+        assert_eq!(Layout::new(&p).dim, 3 * 25);
+    }
+
+    fn check_gradient_on<P: Pose<D>, const D: usize>(g: crate::graph::PoseGraph<P, D>, sf: SwitchFunction) {
         let mut p = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
         p.switch_function = sf;
         let lc: Vec<usize> = (0..g.edges.len())
@@ -289,7 +343,10 @@ mod tests {
 
     /// The scattered H equals a dense H accumulated directly from each edge's local terms.
     fn check_assembled_hessian<P: Pose<D>, const D: usize>() {
-        let (g, _) = synthetic::<P, D>(25, 5);
+        check_assembled_hessian_on(synthetic::<P, D>(25, 5).0);
+    }
+
+    fn check_assembled_hessian_on<P: Pose<D>, const D: usize>(g: crate::graph::PoseGraph<P, D>) {
         let mut p = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
         for k in (0..g.edges.len()).filter(|&k| g.edges[k].is_loop_closure()) {
             let s = p.add_scalar(0.7, (0.0, 1.0));

@@ -416,18 +416,21 @@ pub(super) fn check_connected<P: Pose<D>, const D: usize>(p: &Problem<'_, P, D>)
         }
     }
     let mut anchored_root = vec![false; n];
-    for k in 0..n {
-        if p.anchored[k] {
-            let r = find(&mut parent, k);
-            anchored_root[r] = true;
-        }
+    // a prior ties its vertex to the world frame like an anchor
+    let mut grounded = p.anchored.clone();
+    for e in p.edges.iter().filter(|e| e.is_prior()) {
+        grounded[e.from] = true;
+    }
+    for k in (0..n).filter(|&k| grounded[k]) {
+        let r = find(&mut parent, k);
+        anchored_root[r] = true;
     }
     for k in 0..n {
         let r = find(&mut parent, k);
         if !anchored_root[r] {
             return Err(Error::Singular(format!(
-                "vertex {} is not connected to an anchored vertex by any chain of edges: its pose is \
-                 unconstrained",
+                "vertex {} is not connected to an anchored vertex (or one with a prior) by any chain of \
+                 edges: its pose is unconstrained",
                 p.ids[k]
             )));
         }

@@ -9,7 +9,8 @@
 //! ```
 //!
 //! `w_k` is a per-edge weight a robust method may change between iterations (it scales the
-//! information). Anchored poses are constants, which fixes the gauge.
+//! information). Anchored poses are constants, which fixes the gauge. A prior (an edge with
+//! [`crate::Role::Prior`], `from == to`) contributes `e = err(Z⁻¹·X)` of its one vertex.
 
 use crate::geometry::{Matrix, Pose, Vector};
 use crate::graph::Edge;
@@ -81,10 +82,13 @@ pub struct Problem<'a, P, const D: usize> {
 }
 
 impl<'a, P: Pose<D>, const D: usize> Problem<'a, P, D> {
-    /// Plain least squares over the graph's edges, anchoring `anchors` (or vertex 0 when empty).
+    /// Plain least squares over the graph's edges, anchoring `anchors`; when `anchors` is empty,
+    /// vertex 0 — unless the edges include a prior, which then fixes the gauge (nothing is held).
     pub fn new(ids: &'a [i64], poses: Vec<P>, edges: &'a [Edge<P, D>], anchors: &[usize]) -> Self {
         let mut anchored = vec![false; poses.len()];
-        if anchors.is_empty() {
+        if anchors.is_empty() && edges.iter().any(|e| e.is_prior()) {
+            // the priors fix the gauge
+        } else if anchors.is_empty() {
             if let Some(a) = anchored.first_mut() {
                 *a = true;
             }
@@ -137,7 +141,11 @@ impl<'a, P: Pose<D>, const D: usize> Problem<'a, P, D> {
     /// `e_kᵀ Ω_k e_k` of edge `k` at the given poses (unweighted, unswitched).
     pub fn edge_chi2_at(&self, poses: &[P], k: usize) -> f64 {
         let e = &self.edges[k];
-        let r = P::edge_error(&poses[e.from], &poses[e.to], &e.measurement);
+        let r = if e.is_prior() {
+            P::prior_error(&poses[e.from], &e.measurement)
+        } else {
+            P::edge_error(&poses[e.from], &poses[e.to], &e.measurement)
+        };
         r.dot(&(e.information * r))
     }
 
@@ -198,7 +206,7 @@ impl<'a, P: Pose<D>, const D: usize> Problem<'a, P, D> {
             ));
         }
         for (k, e) in self.edges.iter().enumerate() {
-            if e.from >= self.poses.len() || e.to >= self.poses.len() || e.from == e.to {
+            if e.from >= self.poses.len() || e.to >= self.poses.len() || (e.from == e.to) != e.is_prior() {
                 return Err(Error::Graph(format!(
                     "edge {k} has invalid endpoints ({}, {})",
                     e.from, e.to
@@ -305,7 +313,17 @@ pub(crate) struct EdgeTerms<const D: usize> {
 impl<'a, P: Pose<D>, const D: usize> Problem<'a, P, D> {
     pub(crate) fn linearize_edge(&self, k: usize) -> EdgeTerms<D> {
         let e = &self.edges[k];
-        let lin = P::linearize_edge(&self.poses[e.from], &self.poses[e.to], &e.measurement);
+        let lin = if e.is_prior() {
+            // a unary edge: every term lives in the "from" block (h_ft, h_tt, g_t are zero)
+            let (error, j) = P::linearize_prior(&self.poses[e.from], &e.measurement);
+            crate::geometry::EdgeLinearization {
+                error,
+                j_from: j,
+                j_to: Matrix::<D>::zeros(),
+            }
+        } else {
+            P::linearize_edge(&self.poses[e.from], &self.poses[e.to], &e.measurement)
+        };
         let w = self.weights[k];
         let (f, df) = match self.edge_switch[k] {
             Some(s) => {

@@ -1,8 +1,9 @@
 //! numpy arrays ⇄ engine graphs. 2D poses are rows `x y θ`; 3D poses are rows
 //! `x y z qx qy qz qw`. Edge endpoints cross the boundary as file ids.
 
+use loopsieve::geometry::Pose;
 use loopsieve::geometry::{Matrix, SE2, SE3};
-use loopsieve::graph::{AnyGraph, Edge, PoseGraph, Role};
+use loopsieve::graph::{AnyGraph, Edge, Origin, PoseGraph, Role};
 use loopsieve::Error;
 use nalgebra::Vector3;
 use numpy::ndarray::{Array1, Array2, Array3, ArrayView2, ArrayView3};
@@ -89,7 +90,7 @@ pub fn ids_of(g: &AnyGraph) -> &[i64] {
     g.ids()
 }
 
-/// Every edge's role as its code (0 odometry, 1 loop closure, 2 known inlier).
+/// Every edge's role as its code (0 odometry, 1 loop closure, 2 known inlier, 3 prior).
 pub fn role_codes(g: &AnyGraph) -> Vec<u8> {
     g.roles().into_iter().map(Role::code).collect()
 }
@@ -102,7 +103,7 @@ pub fn roles_from_codes(codes: &[u8]) -> Result<Vec<Role>, Error> {
         .map(|(k, &c)| {
             Role::from_code(c).ok_or_else(|| {
                 bad(format!(
-                    "edge {k}: role code {c} is not 0 (odometry), 1 (loop closure) or 2 (known inlier)"
+                    "edge {k}: role code {c} is not 0 (odometry), 1 (loop closure), 2 (known inlier) or 3 (prior)"
                 ))
             })
         })
@@ -170,7 +171,61 @@ pub fn with_poses(g: &AnyGraph, poses: ArrayView2<f64>) -> Result<AnyGraph, Erro
     })
 }
 
-fn build<P: Copy, const D: usize>(
+/// Every edge's origin as a code: 0 plain, 1 pose prior, 2 position prior, 3 switchable (Vertigo),
+/// 4 max-mixture (Vertigo).
+pub fn origin_codes(g: &AnyGraph) -> Vec<u8> {
+    g.origins()
+        .into_iter()
+        .map(|o| match o {
+            Origin::Plain => 0,
+            Origin::PosePrior { .. } => 1,
+            Origin::PositionPrior { .. } => 2,
+            Origin::Switchable { .. } => 3,
+            Origin::MaxMixture { .. } => 4,
+        })
+        .collect()
+}
+
+/// Per edge Vertigo's values: switch id (−1 when none), the switch's initial value, its prior's
+/// mean and information, the max-mixture weight (NaN when none).
+pub fn vertigo_arrays(g: &AnyGraph) -> (Array1<i64>, Array2<f64>) {
+    let origins = g.origins();
+    let mut ids = Array1::from_elem(origins.len(), -1i64);
+    let mut values = Array2::from_elem((origins.len(), 4), f64::NAN);
+    for (k, o) in origins.into_iter().enumerate() {
+        match o {
+            Origin::Switchable {
+                switch,
+                initial,
+                prior,
+            } => {
+                ids[k] = switch;
+                values[[k, 0]] = initial;
+                if let Some((mean, information)) = prior {
+                    values[[k, 1]] = mean;
+                    values[[k, 2]] = information;
+                }
+            }
+            Origin::MaxMixture { weight } => values[[k, 3]] = weight,
+            _ => {}
+        }
+    }
+    (ids, values)
+}
+
+/// The origin of a prior given as arrays: a position prior when its measurement has the identity
+/// rotation and its information no rotational rows or columns, else a pose prior.
+fn prior_origin<P: Pose<D>, const D: usize>(z: &P, info: &Matrix<D>) -> Origin {
+    let k = P::SPACE_DIM;
+    let rotation_free = (0..D).all(|r| (0..D).all(|c| (r < k && c < k) || info[(r, c)] == 0.0));
+    if rotation_free && P::log(z).iter().skip(k).all(|&v| v == 0.0) {
+        Origin::PositionPrior { parameter: 0 }
+    } else {
+        Origin::PosePrior { parameter: 0 }
+    }
+}
+
+fn build<P: Pose<D>, const D: usize>(
     ids: &[i64],
     poses: Vec<P>,
     from: &[i64],
@@ -201,22 +256,44 @@ fn build<P: Copy, const D: usize>(
     let mut edges = Vec::with_capacity(from.len());
     for k in 0..from.len() {
         let (f, t) = (look(from[k], "source", k)?, look(to[k], "target", k)?);
-        if f == t {
-            return Err(bad(format!("edge {k} joins vertex {} to itself", from[k])));
-        }
         let raw = Matrix::<D>::from_fn(|r, c| info[[k, r, c]]);
         // asymmetry at rounding level (e.g. an inverted covariance) is symmetrised away
         let information = (raw + raw.transpose()) * 0.5;
+        // an edge from a vertex to itself is a prior (its absolute pose); a position prior has
+        // no rotational information, and its translation block must be positive definite
+        let origin = if f == t {
+            prior_origin(&meas[k], &information)
+        } else {
+            Origin::Plain
+        };
+        let mut checked = information;
+        if let Origin::PositionPrior { .. } = origin {
+            for r in P::SPACE_DIM..D {
+                checked[(r, r)] = 1.0;
+            }
+        }
         if !raw.iter().all(|v| v.is_finite())
             || (raw - raw.transpose()).abs().max() > 1e-9 * raw.abs().max()
-            || !loopsieve::io::is_spd(&information)
+            || !loopsieve::io::is_spd(&checked)
         {
-            return Err(bad(format!(
-                "edge {k} ({} → {}): information matrix is not symmetric positive definite",
-                from[k], to[k]
-            )));
+            return Err(bad(if f == t {
+                format!(
+                    "edge {k} (a prior on vertex {}): information matrix is not symmetric positive definite \
+                     (a position prior: its translation block, with zero rotational rows and columns and an \
+                     identity rotation)",
+                    from[k]
+                )
+            } else {
+                format!(
+                    "edge {k} ({} → {}): information matrix is not symmetric positive definite",
+                    from[k], to[k]
+                )
+            }));
         }
-        edges.push(Edge::new(f, t, meas[k], information));
+        edges.push(Edge {
+            origin,
+            ..Edge::new(f, t, meas[k], information)
+        });
     }
     let mut fixed = fixed
         .iter()
@@ -237,8 +314,8 @@ fn build<P: Copy, const D: usize>(
     })
 }
 
-/// A graph from arrays (ids in any order; edges by vertex id; roles by the readers' rule unless
-/// role codes are given).
+/// A graph from arrays (ids in any order; edges by vertex id, an edge from a vertex to itself a
+/// prior; roles by the readers' rule unless role codes are given).
 #[allow(clippy::too_many_arguments)]
 pub fn from_arrays(
     dim: usize,

@@ -123,9 +123,26 @@ impl PyGraph {
         (f.into_pyarray(py), t.into_pyarray(py))
     }
 
-    /// Every edge's role code: 0 odometry, 1 loop closure, 2 known inlier.
+    /// Every edge's role code: 0 odometry, 1 loop closure, 2 known inlier, 3 prior.
     fn roles<'py>(&self, py: Python<'py>) -> Bound<'py, numpy::PyArray1<u8>> {
         convert::role_codes(&self.inner).into_pyarray(py)
+    }
+
+    /// Every edge's origin code: 0 plain, 1 pose prior, 2 position prior, 3 switchable (Vertigo),
+    /// 4 max-mixture (Vertigo).
+    fn origins<'py>(&self, py: Python<'py>) -> Bound<'py, numpy::PyArray1<u8>> {
+        convert::origin_codes(&self.inner).into_pyarray(py)
+    }
+
+    /// Vertigo's per-edge values: `(switch ids, values)`; switch id −1 when the edge has none;
+    /// values columns: switch initial value, switch prior mean, switch prior information,
+    /// max-mixture weight (NaN when absent).
+    fn vertigo<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> (Bound<'py, numpy::PyArray1<i64>>, Bound<'py, numpy::PyArray2<f64>>) {
+        let (ids, values) = convert::vertigo_arrays(&self.inner);
+        (ids.into_pyarray(py), values.into_pyarray(py))
     }
 
     /// A copy with other role codes (one per edge).
@@ -173,10 +190,7 @@ impl PyGraph {
 
     #[pyo3(signature = (format="g2o"))]
     fn to_string(&self, format: &str) -> PyResult<String> {
-        Ok(io::write_string(
-            &self.inner,
-            Format::parse(format).map_err(to_py)?,
-        ))
+        io::write_string(&self.inner, Format::parse(format).map_err(to_py)?).map_err(to_py)
     }
 
     /// The trajectory as TUM text (`t x y z qx qy qz qw`).

@@ -1,11 +1,12 @@
 //! Deterministic fuzzing of the readers: small valid g2o and TORO texts (2D and 3D, with
 //! vertices and edges-only) under thousands of random byte, token and line mutations. The
 //! reader must never panic, and every graph it accepts must be sane: finite poses, valid
-//! indices, symmetric positive definite information, and an exact write/read round trip.
+//! indices, symmetric positive definite information (a position prior's translation block), and an
+//! exact write/read round trip (Vertigo's switchable and max-mixture edges come back plain).
 
 use loopsieve::geometry::{Matrix, SE2, SE3};
 use loopsieve::io::{read_str, read_tum, tum_string, write_string, Format, ReadOptions};
-use loopsieve::{AnyGraph, PoseGraph};
+use loopsieve::{AnyGraph, Origin, PoseGraph};
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
 /// xorshift64*: a tiny deterministic generator, so the test needs no crate.
@@ -33,6 +34,18 @@ EDGE_SE2 0 1 1 0 0.5 500 0 0 500 0 2000\n\
 EDGE_SE2 1 2 0.9 0.2 0.7 500 10 -3 400 2 1000 # trailing comment\n\
 EDGE_SE2 2 3 1.1 -0.1 1.9 500 0 0 500 0 2000\n\
 EDGE_SE2 3 0 0.2 1.4 3.0 100 0 0 100 0 1000\n";
+
+/// Priors and Vertigo's lines (2D), and a 3D prior with its offset parameter.
+const G2O_2D_EXTENSIONS: &str = "VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0.5\nVERTEX_SE2 2 1.5 0.8 1.2\n\
+EDGE_SE2 0 1 1 0 0.5 500 0 0 500 0 2000\nEDGE_SE2 1 2 0.9 0.2 0.7 500 10 -3 400 2 1000\n\
+EDGE_PRIOR_SE2 1 1 0 0.5 10 1 0 10 0 40\nEDGE_PRIOR_SE2_XY 2 1.5 0.8 4 1 4\n\
+VERTEX_SWITCH 7 1\nEDGE_SWITCH_PRIOR 7 1 1.0\nEDGE_SE2_SWITCHABLE 2 0 7 -1 -1 -1.2 100 0 0 100 0 1000\n\
+EDGE_SE2_MAXMIX 0 2 1e-07 1.5 0.8 1.2 42.7 0 0 42.7 0 42.7\n";
+const G2O_3D_PRIORS: &str = "VERTEX_SE3:QUAT 0 0 0 0 0 0 0 1\nVERTEX_SE3:QUAT 1 1 0 0 0 0 0.247404 0.968912\n\
+PARAMS_SE3OFFSET 0 0 0 0 0 0 0 1\n\
+EDGE_SE3:QUAT 0 1 1 0 0 0 0 0.247404 0.968912 10 0 0 0 0 0 10 0 0 0 0 10 0 0 0 40 0 0 40 0 40\n\
+EDGE_SE3_PRIOR 1 0 1 0 0 0 0 0.247404 0.968912 10 0 0 0 0 0 10 0 0 0 0 10 0 0 0 40 0 0 40 0 40\n\
+EDGE_SE3_XYZ_PRIOR 0 0 0.1 0 0 4 0 0 4 0 4\n";
 
 const G2O_2D_EDGES_ONLY: &str = "EDGE_SE2 0 1 1 0 0.5 500 0 0 500 0 2000\r\n\
 EDGE_SE2 1 2 0.9 0.2 0.7 500 10 -3 400 2 1000\r\n\
@@ -71,7 +84,7 @@ fn toro_3d() -> String {
     )
 }
 
-const TOKENS: [&str; 48] = [
+const TOKENS: [&str; 56] = [
     "nan",
     "NaN",
     "inf",
@@ -106,7 +119,15 @@ const TOKENS: [&str; 48] = [
     "VERTEX",
     "EDGE",
     "VERTEX_SWITCH",
+    "EDGE_SWITCH_PRIOR",
     "EDGE_SE2_SWITCHABLE",
+    "EDGE_SE3_SWITCHABLE",
+    "EDGE_SE2_MAXMIX",
+    "EDGE_PRIOR_SE2",
+    "EDGE_PRIOR_SE2_XY",
+    "EDGE_SE3_PRIOR",
+    "EDGE_SE3_XYZ_PRIOR",
+    "PARAMS_SE3OFFSET",
     "1.5",
     "-1",
     "0x10",
@@ -213,6 +234,7 @@ fn spd<const D: usize>(m: &Matrix<D>) -> bool {
 }
 
 fn check_graph<P: Copy, const D: usize>(
+    space: usize,
     g: &PoseGraph<P, D>,
     finite: impl Fn(&P) -> bool,
     what: &str,
@@ -228,13 +250,22 @@ fn check_graph<P: Copy, const D: usize>(
         return Err(format!("{what}: pose {k} not finite"));
     }
     for (k, e) in g.edges.iter().enumerate() {
-        if e.from >= n || e.to >= n || e.from == e.to {
+        if e.from >= n || e.to >= n || (e.from == e.to) != e.is_prior() {
             return Err(format!("{what}: edge {k} has bad endpoints {} {}", e.from, e.to));
         }
         if !finite(&e.measurement) {
             return Err(format!("{what}: measurement of edge {k} not finite"));
         }
-        if !spd(&e.information) {
+        let mut info = e.information;
+        if let Origin::PositionPrior { .. } = e.origin {
+            if (0..D).any(|r| (0..D).any(|c| (r >= space || c >= space) && info[(r, c)] != 0.0)) {
+                return Err(format!("{what}: position prior {k} has rotational information"));
+            }
+            for r in space..D {
+                info[(r, r)] = 1.0;
+            }
+        }
+        if !spd(&info) {
             return Err(format!(
                 "{what}: information of edge {k} not SPD: {}",
                 e.information
@@ -245,6 +276,14 @@ fn check_graph<P: Copy, const D: usize>(
         return Err(format!("{what}: fixed index out of range"));
     }
     Ok(())
+}
+
+/// The origin an edge has after a g2o round trip: Vertigo's become plain.
+fn plainer(o: Origin) -> Origin {
+    match o {
+        Origin::Switchable { .. } | Origin::MaxMixture { .. } => Origin::Plain,
+        o => o,
+    }
 }
 
 fn se2_ok(p: &SE2) -> bool {
@@ -258,20 +297,37 @@ fn se3_ok(p: &SE3) -> bool {
 /// Everything an accepted graph must satisfy.
 fn check(graph: &AnyGraph) -> Result<(), String> {
     match graph {
-        AnyGraph::Planar(g) => check_graph(g, se2_ok, "2D")?,
-        AnyGraph::Spatial(g) => check_graph(g, se3_ok, "3D")?,
+        AnyGraph::Planar(g) => check_graph(2, g, se2_ok, "2D")?,
+        AnyGraph::Spatial(g) => check_graph(3, g, se3_ok, "3D")?,
     }
     let opts = ReadOptions::default();
-    let text = write_string(graph, Format::G2o);
+    // Vertigo's edges are written as plain g2o
+    let mut plain = graph.clone();
+    match &mut plain {
+        AnyGraph::Planar(g) => g.edges.iter_mut().for_each(|e| e.origin = plainer(e.origin)),
+        AnyGraph::Spatial(g) => g.edges.iter_mut().for_each(|e| e.origin = plainer(e.origin)),
+    }
+    let text = write_string(graph, Format::G2o).map_err(|e| format!("write: {e}"))?;
     let back = read_str(&text, "rt.g2o", Some(Format::G2o), &opts).map_err(|e| format!("re-read: {e}"))?;
-    if back.graph != *graph {
+    if back.graph != plain {
         return Err("g2o round trip differs".into());
     }
-    let toro = write_string(graph, Format::Toro);
-    let back =
-        read_str(&toro, "rt.graph", Some(Format::Toro), &opts).map_err(|e| format!("TORO re-read: {e}"))?;
-    if graph.dimension() == 2 && back.graph != *graph {
-        return Err("TORO 2D round trip differs".into());
+    let priors = graph
+        .roles()
+        .iter()
+        .filter(|r| **r == loopsieve::Role::Prior)
+        .count();
+    match write_string(graph, Format::Toro) {
+        Err(e) if priors > 0 && e.to_string().contains("TORO has no prior") => {}
+        Err(e) => return Err(format!("TORO write: {e}")),
+        Ok(_) if priors > 0 => return Err("TORO wrote priors".into()),
+        Ok(toro) => {
+            let back = read_str(&toro, "rt.graph", Some(Format::Toro), &opts)
+                .map_err(|e| format!("TORO re-read: {e}"))?;
+            if graph.dimension() == 2 && back.graph != plain {
+                return Err("TORO 2D round trip differs".into());
+            }
+        }
     }
     let tum = tum_string(graph, None).map_err(|e| format!("tum: {e}"))?;
     let poses = read_tum(&tum, "rt.tum").map_err(|e| format!("tum re-read: {e}"))?;
@@ -328,6 +384,8 @@ fn io_fuzz_never_panics_and_accepts_only_sane_graphs() {
     let cases = [
         (G2O_2D.to_string(), "fuzz2.g2o"),
         (G2O_2D_EDGES_ONLY.to_string(), "edges.g2o"),
+        (G2O_2D_EXTENSIONS.to_string(), "robust.g2o"),
+        (G2O_3D_PRIORS.to_string(), "priors3.g2o"),
         (g2o_3d(), "fuzz3.g2o"),
         (toro_2d(), "fuzz2.graph"),
         (toro_3d(), "fuzz3.graph"),

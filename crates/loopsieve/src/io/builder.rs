@@ -5,7 +5,7 @@
 use super::checks::is_spd;
 use super::lexer::Ctx;
 use crate::geometry::{Matrix, Pose};
-use crate::graph::{Edge, PoseGraph};
+use crate::graph::{Edge, Origin, PoseGraph};
 use crate::Result;
 use std::collections::HashMap;
 
@@ -14,7 +14,7 @@ pub(super) struct Builder<P, const D: usize> {
     vertices: Vec<(i64, P)>,
     /// First line of every vertex id (duplicate detection).
     vertex_line: HashMap<i64, usize>,
-    edges: Vec<(i64, i64, P, Matrix<D>)>,
+    edges: Vec<(i64, i64, P, Matrix<D>, Origin)>,
     edge_lines: Vec<usize>,
     vertex_tag: &'static str,
     repair: bool,
@@ -46,6 +46,7 @@ impl<P: Pose<D>, const D: usize> Builder<P, D> {
         Ok(())
     }
 
+    #[allow(clippy::too_many_arguments)]
     pub(super) fn edge(
         &mut self,
         ctx: Ctx,
@@ -54,20 +55,39 @@ impl<P: Pose<D>, const D: usize> Builder<P, D> {
         to: i64,
         z: P,
         mut info: Matrix<D>,
+        origin: Origin,
     ) -> Result<()> {
-        if from == to {
+        let prior = matches!(origin, Origin::PosePrior { .. } | Origin::PositionPrior { .. });
+        if from == to && !prior {
             return Err(ctx.err(format!(
                 "self-loop edge {from} → {to} ({tag}); expected an edge between two different vertices"
             )));
         }
-        if !is_spd(&info) {
+        let what = if prior {
+            format!("the prior on vertex {from} ({tag})")
+        } else {
+            format!("edge {from} → {to} ({tag})")
+        };
+        // a position prior has no rotational information: its translation block must be SPD
+        let position = matches!(origin, Origin::PositionPrior { .. });
+        let spd = |m: &Matrix<D>| {
+            if !position {
+                return is_spd(m);
+            }
+            let mut m = *m;
+            for r in P::SPACE_DIM..D {
+                m[(r, r)] = 1.0;
+            }
+            is_spd(&m)
+        };
+        if !spd(&info) {
             let diagonal = Matrix::<D>::from_diagonal(&info.diagonal());
-            if self.repair && is_spd(&diagonal) {
+            if self.repair && spd(&diagonal) {
                 info = diagonal;
                 self.repaired.push(ctx.line);
             } else {
                 return Err(ctx.err(format!(
-                    "information matrix of edge {from} → {to} ({tag}) is not symmetric positive definite \
+                    "information matrix of {what} is not symmetric positive definite \
                      (its Cholesky factorisation fails); expected an SPD information matrix{}",
                     if self.repair {
                         ""
@@ -78,9 +98,22 @@ impl<P: Pose<D>, const D: usize> Builder<P, D> {
                 )));
             }
         }
-        self.edges.push((from, to, z, info));
+        self.edges.push((from, to, z, info, origin));
         self.edge_lines.push(ctx.line);
         Ok(())
+    }
+
+    /// Every edge's origin with its line, for what only the whole file decides (switches).
+    pub(super) fn origins_mut(&mut self) -> impl Iterator<Item = (&mut Origin, usize)> {
+        self.edges
+            .iter_mut()
+            .map(|e| &mut e.4)
+            .zip(self.edge_lines.iter().copied())
+    }
+
+    /// True when `id` is a pose vertex of the file.
+    pub(super) fn has_vertex(&self, id: i64) -> bool {
+        self.vertex_line.contains_key(&id)
     }
 
     /// The graph, and whether its poses were initialised (no vertex lines).
@@ -106,7 +139,7 @@ impl<P: Pose<D>, const D: usize> Builder<P, D> {
             graph.poses = vertices.into_iter().map(|v| v.1).collect();
         }
         graph.edges.reserve_exact(edges.len());
-        for ((from, to, z, info), line) in edges.into_iter().zip(edge_lines) {
+        for ((from, to, z, info, origin), line) in edges.into_iter().zip(edge_lines) {
             let index = |id: i64| {
                 graph.ids.binary_search(&id).map_err(|_| {
                     Ctx { path, line }.err(format!(
@@ -116,7 +149,10 @@ impl<P: Pose<D>, const D: usize> Builder<P, D> {
                 })
             };
             let (f, t) = (index(from)?, index(to)?);
-            graph.edges.push(Edge::new(f, t, z, info));
+            graph.edges.push(Edge {
+                origin,
+                ..Edge::new(f, t, z, info)
+            });
         }
         for &(id, line) in fixes {
             let k = graph.ids.binary_search(&id).map_err(|_| {

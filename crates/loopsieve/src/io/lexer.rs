@@ -5,16 +5,25 @@
 use super::checks::{unit_quaternion, MAX_ID};
 use super::{g2o, toro, Format};
 use crate::geometry::{Matrix, SE2, SE3};
+use crate::graph::Origin;
 use crate::{Error, Result};
 use nalgebra::UnitQuaternion;
 
-/// Tags of Vertigo's robust extensions: known, deliberately unsupported.
-pub(super) const VERTIGO_TAGS: [&str; 5] = [
-    "VERTEX_SWITCH",
-    "EDGE_SWITCH_PRIOR",
-    "EDGE_SE2_SWITCHABLE",
-    "EDGE_SE3_SWITCHABLE",
-    "EDGE_SE2_MAXMIX",
+/// Tags of robust extensions that are known but not read: 3D max-mixtures (Vertigo's generator
+/// writes `EDGE_SE3_MAXMIX` and `EDGE_SE3:QUAT_MAXMIX`, but Vertigo has no 3D max-mixture edge)
+/// and g2o's contributed `EDGE_SE3:QUAT_SWITCHABLE`.
+pub(super) const UNSUPPORTED_ROBUST_TAGS: [&str; 3] = [
+    "EDGE_SE3_MAXMIX",
+    "EDGE_SE3:QUAT_MAXMIX",
+    "EDGE_SE3:QUAT_SWITCHABLE",
+];
+
+/// Names that look like g2o's prior tags but are not g2o's, with the tag g2o uses.
+pub(super) const PRIOR_TAG_HINTS: [(&str, &str); 4] = [
+    ("EDGE_SE2_PRIOR", "EDGE_PRIOR_SE2"),
+    ("EDGE_SE2_XYPRIOR", "EDGE_PRIOR_SE2_XY"),
+    ("EDGE_SE3_XYZPRIOR", "EDGE_SE3_XYZ_PRIOR"),
+    ("EDGE_PRIOR_SE3", "EDGE_SE3_PRIOR"),
 ];
 
 /// Longest token quoted whole in a message.
@@ -44,7 +53,7 @@ pub(super) fn detect_format(text: &str) -> Option<Format> {
         let Some(tag) = strip_comment(line).split_ascii_whitespace().next() else {
             continue;
         };
-        if g2o::is_tag(tag) || VERTIGO_TAGS.contains(&tag) {
+        if g2o::is_tag(tag) || UNSUPPORTED_ROBUST_TAGS.contains(&tag) {
             return Some(Format::G2o);
         }
         if toro::is_tag(tag) {
@@ -200,7 +209,8 @@ pub(crate) const INFO6_NAMES: [&str; 21] = [
 ];
 
 /// One parsed line. (It lives only while its line is handled, so the size of the 3D edge
-/// variant does not matter.)
+/// variant does not matter.) An edge record's `origin` says which line it was: a prior has
+/// `from == to`; a switchable edge's switch values are filled in when the file is complete.
 #[allow(clippy::large_enum_variant)]
 pub(crate) enum Record {
     Vertex2 {
@@ -216,12 +226,30 @@ pub(crate) enum Record {
         to: i64,
         z: SE2,
         info: Matrix<3>,
+        origin: Origin,
     },
     Edge3 {
         from: i64,
         to: i64,
         z: SE3,
         info: Matrix<6>,
+        origin: Origin,
+    },
+    /// Vertigo's `VERTEX_SWITCH id value`: a switch variable, not a pose.
+    Switch {
+        id: i64,
+        value: f64,
+    },
+    /// Vertigo's `EDGE_SWITCH_PRIOR id mean information`.
+    SwitchPrior {
+        id: i64,
+        mean: f64,
+        information: f64,
+    },
+    /// g2o's `PARAMS_SE3OFFSET id x y z qx qy qz qw` (the offset of 3D priors).
+    Offset3 {
+        id: i64,
+        pose: SE3,
     },
 }
 

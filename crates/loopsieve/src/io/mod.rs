@@ -21,6 +21,8 @@ pub mod tum;
 
 mod builder;
 mod checks;
+#[cfg(test)]
+mod extension_tests;
 mod lexer;
 mod reader;
 #[cfg(test)]
@@ -34,7 +36,7 @@ pub(crate) use write::{push_fixed, push_values, xyz, yaw_quaternion};
 
 use crate::geometry::SE3;
 use crate::graph::AnyGraph;
-use crate::{Error, Result};
+use crate::{on_graph, Error, Result};
 use lexer::detect_format;
 use reader::Reader;
 use std::path::Path;
@@ -196,21 +198,31 @@ fn cut_short(text: &str, label: &str, (line, raw): (usize, &str)) -> Option<Stri
         })
 }
 
-/// The whole graph in `format`: vertices (by id), `FIX` lines, then the edges in order.
-pub fn write_string(graph: &AnyGraph, format: Format) -> String {
+/// The whole graph in `format`: vertices (by id), `FIX` lines, then the edges in order. TORO has
+/// no prior: a graph with priors is refused for it (write g2o instead).
+pub fn write_string(graph: &AnyGraph, format: Format) -> Result<String> {
     let mut out = String::with_capacity(64 + 120 * graph.num_poses() + 260 * graph.num_edges());
     match format {
         Format::G2o => g2o::write(graph, &mut out),
-        Format::Toro => toro::write(graph, &mut out),
+        Format::Toro => {
+            let priors = on_graph!(graph, g => g.num_priors());
+            if priors > 0 {
+                return Err(Error::Parameter(format!(
+                    "the graph has {priors} priors and TORO has no prior edge; expected format g2o for \
+                     a graph with priors (EDGE_PRIOR_SE2, EDGE_SE3_PRIOR, …)"
+                )));
+            }
+            toro::write(graph, &mut out)
+        }
     }
-    out
+    Ok(out)
 }
 
 pub use atomic::{write_all_atomic, write_atomic};
 
 /// Writes [`write_string`] to `path` atomically ([`write_atomic`]).
 pub fn write_file(graph: &AnyGraph, path: &Path, format: Format) -> Result<()> {
-    write_atomic(path, write_string(graph, format).as_bytes())
+    write_atomic(path, write_string(graph, format)?.as_bytes())
 }
 
 /// The poses as a TUM trajectory, one `t x y z qx qy qz qw` line per pose in id order. `t`
@@ -398,7 +410,7 @@ mod tests {
                 r.warnings
             );
             // writing and reading back is exact, bit for bit
-            let text = write_string(&r.graph, Format::G2o);
+            let text = write_string(&r.graph, Format::G2o).unwrap();
             let back = read_str(&text, name, Some(Format::G2o), &opts()).unwrap();
             assert!(!back.initialized);
             assert!(back.graph == r.graph, "{name}: g2o round trip differs");

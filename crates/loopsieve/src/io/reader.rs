@@ -4,11 +4,12 @@
 //! warnings.
 
 use super::builder::{note_repairs, Builder};
-use super::lexer::{strip_comment, Ctx, Fields, Record, VERTIGO_TAGS};
+use super::lexer::{strip_comment, Ctx, Fields, Record, PRIOR_TAG_HINTS, UNSUPPORTED_ROBUST_TAGS};
 use super::{g2o, toro, Format, ReadOptions, ReadReport};
-use crate::geometry::{SE2, SE3};
-use crate::graph::AnyGraph;
+use crate::geometry::{Pose, SE2, SE3};
+use crate::graph::{AnyGraph, Origin};
 use crate::Result;
+use std::collections::HashMap;
 
 enum Body {
     Empty,
@@ -31,6 +32,12 @@ pub(super) struct Reader<'a> {
     warnings: Vec<String>,
     /// Skipped lines per tag, in order of first appearance.
     skipped: Vec<(String, usize)>,
+    /// Vertigo's switch vertices: id → (value, line).
+    switches: HashMap<i64, (f64, usize)>,
+    /// Vertigo's switch priors: (switch id, mean, information, line), in file order.
+    switch_priors: Vec<(i64, f64, f64, usize)>,
+    /// g2o's `PARAMS_SE3OFFSET` lines: id → (offset, line).
+    offsets: HashMap<i64, (SE3, usize)>,
 }
 
 impl<'a> Reader<'a> {
@@ -44,6 +51,9 @@ impl<'a> Reader<'a> {
             fixes: Vec::new(),
             warnings: Vec::new(),
             skipped: Vec::new(),
+            switches: HashMap::new(),
+            switch_priors: Vec::new(),
+            offsets: HashMap::new(),
         }
     }
 
@@ -91,17 +101,23 @@ impl<'a> Reader<'a> {
     }
 
     fn unknown(&mut self, ctx: Ctx, tag: &str) -> Result<()> {
-        let vertigo = VERTIGO_TAGS.contains(&tag);
+        let unsupported = UNSUPPORTED_ROBUST_TAGS.contains(&tag);
         let (other, other_is_tag) = match self.format {
             Format::G2o => (Format::Toro, toro::is_tag(tag)),
             Format::Toro => (Format::G2o, g2o::is_tag(tag)),
         };
         if !self.opts.skip_unknown {
-            let message = if vertigo {
+            let hint = PRIOR_TAG_HINTS.iter().find(|(t, _)| *t == tag);
+            let message = if unsupported {
                 format!(
-                    "{tag} is a tag of Vertigo's robust extensions (switchable constraints / max-mixtures), \
-                     which this reader does not support; expected plain pose-graph lines (remove the \
-                     robust-extension lines or read with skip_unknown)"
+                    "{tag} is a robust-extension tag this reader does not support (Vertigo has no 3D \
+                     max-mixture edge; g2o's EDGE_SE3:QUAT_SWITCHABLE is not Vertigo's); expected \
+                     EDGE_SE3_SWITCHABLE or a plain EDGE_SE3:QUAT (or read with skip_unknown)"
+                )
+            } else if let (Some((_, g2o_tag)), Format::G2o) = (hint, self.format) {
+                format!(
+                    "unknown tag {tag}; g2o's tag for this prior is {g2o_tag} (expected one of {} or FIX)",
+                    self.expected_tags()
                 )
             } else if other_is_tag {
                 format!(
@@ -131,8 +147,8 @@ impl<'a> Reader<'a> {
             }
         };
         if count <= WARNINGS_PER_TAG {
-            let what = if vertigo {
-                format!("skipped {tag} (Vertigo robust extension, not supported; the line is ignored)")
+            let what = if unsupported {
+                format!("skipped {tag} (robust extension, not supported; the line is ignored)")
             } else {
                 format!("skipped unknown tag {tag}")
             };
@@ -143,12 +159,54 @@ impl<'a> Reader<'a> {
 
     fn expected_tags(&self) -> &'static str {
         match self.format {
-            Format::G2o => "VERTEX_SE2, EDGE_SE2, VERTEX_SE3:QUAT, EDGE_SE3:QUAT",
+            Format::G2o => {
+                "VERTEX_SE2, EDGE_SE2, VERTEX_SE3:QUAT, EDGE_SE3:QUAT, EDGE_PRIOR_SE2, EDGE_PRIOR_SE2_XY, \
+                 EDGE_SE3_PRIOR, EDGE_SE3_XYZ_PRIOR, PARAMS_SE3OFFSET, Vertigo's VERTEX_SWITCH, \
+                 EDGE_SWITCH_PRIOR, EDGE_SE2_SWITCHABLE, EDGE_SE3_SWITCHABLE, EDGE_SE2_MAXMIX"
+            }
             Format::Toro => "VERTEX2, EDGE2, VERTEX, EDGE, VERTEX3, EDGE3",
         }
     }
 
     fn add(&mut self, ctx: Ctx, tag: &str, record: Record) -> Result<()> {
+        // records that are no pose vertex or edge: they do not decide the dimension
+        match record {
+            Record::Switch { id, value } => {
+                if let Some((_, first)) = self.switches.get(&id) {
+                    return Err(ctx.err(format!(
+                        "duplicate switch id {id}: it was first defined on line {first}; expected every \
+                         VERTEX_SWITCH id once"
+                    )));
+                }
+                self.switches.insert(id, (value, ctx.line));
+                return Ok(());
+            }
+            Record::SwitchPrior {
+                id,
+                mean,
+                information,
+            } => {
+                if let Some(&(_, _, _, first)) = self.switch_priors.iter().find(|p| p.0 == id) {
+                    return Err(ctx.err(format!(
+                        "a second EDGE_SWITCH_PRIOR for switch {id} (the first is on line {first}); \
+                         expected one prior per switch"
+                    )));
+                }
+                self.switch_priors.push((id, mean, information, ctx.line));
+                return Ok(());
+            }
+            Record::Offset3 { id, pose } => {
+                if let Some((_, first)) = self.offsets.get(&id) {
+                    return Err(ctx.err(format!(
+                        "duplicate PARAMS_SE3OFFSET id {id}: it was first defined on line {first}; \
+                         expected every parameter id once"
+                    )));
+                }
+                self.offsets.insert(id, (pose, ctx.line));
+                return Ok(());
+            }
+            _ => {}
+        }
         let planar = matches!(record, Record::Vertex2 { .. } | Record::Edge2 { .. });
         if let Body::Empty = self.body {
             let repair = self.opts.repair_information;
@@ -162,9 +220,27 @@ impl<'a> Reader<'a> {
         }
         match (&mut self.body, record) {
             (Body::Planar(b), Record::Vertex2 { id, pose }) => b.vertex(ctx, id, pose),
-            (Body::Planar(b), Record::Edge2 { from, to, z, info }) => b.edge(ctx, tag, from, to, z, info),
+            (
+                Body::Planar(b),
+                Record::Edge2 {
+                    from,
+                    to,
+                    z,
+                    info,
+                    origin,
+                },
+            ) => b.edge(ctx, tag, from, to, z, info, origin),
             (Body::Spatial(b), Record::Vertex3 { id, pose }) => b.vertex(ctx, id, pose),
-            (Body::Spatial(b), Record::Edge3 { from, to, z, info }) => b.edge(ctx, tag, from, to, z, info),
+            (
+                Body::Spatial(b),
+                Record::Edge3 {
+                    from,
+                    to,
+                    z,
+                    info,
+                    origin,
+                },
+            ) => b.edge(ctx, tag, from, to, z, info, origin),
             _ => {
                 let (this, that) = if planar { ("2D", "3D") } else { ("3D", "2D") };
                 Err(ctx.err(format!(
@@ -179,12 +255,32 @@ impl<'a> Reader<'a> {
     pub(super) fn finish(self) -> Result<ReadReport> {
         let Reader {
             path,
-            body,
+            mut body,
             fixes,
             mut warnings,
             skipped,
+            switches,
+            switch_priors,
+            offsets,
             ..
         } = self;
+        let ctx = |line| Ctx { path, line };
+        match &mut body {
+            Body::Empty => {}
+            Body::Planar(b) => {
+                if let Some((id, (_, line))) = offsets.iter().min_by_key(|(_, (_, l))| *l) {
+                    return Err(ctx(*line).err(format!(
+                        "PARAMS_SE3OFFSET {id} is a parameter of 3D priors, but the file is 2D; expected \
+                         no PARAMS_SE3OFFSET line in a 2D file"
+                    )));
+                }
+                resolve_switches(b, path, &switches, &switch_priors, &mut warnings)?;
+            }
+            Body::Spatial(b) => {
+                check_offsets(b, path, &offsets)?;
+                resolve_switches(b, path, &switches, &switch_priors, &mut warnings)?;
+            }
+        }
         for (tag, count) in &skipped {
             if *count > WARNINGS_PER_TAG {
                 warnings.push(format!(
@@ -224,9 +320,104 @@ impl<'a> Reader<'a> {
     }
 }
 
+/// Every 3D prior's offset parameter is defined and is the identity (the only offset read: a
+/// prior with another offset measures `X·P`, which this model does not have).
+fn check_offsets(b: &mut Builder<SE3, 6>, path: &str, offsets: &HashMap<i64, (SE3, usize)>) -> Result<()> {
+    for (origin, line) in b.origins_mut() {
+        let (Origin::PosePrior { parameter } | Origin::PositionPrior { parameter }) = *origin else {
+            continue;
+        };
+        match offsets.get(&parameter) {
+            None => {
+                return Err(Ctx { path, line }.err(format!(
+                    "the prior refers to offset parameter {parameter}, which no PARAMS_SE3OFFSET line \
+                     defines; expected a line `PARAMS_SE3OFFSET {parameter} 0 0 0 0 0 0 1` (g2o needs it too)"
+                )))
+            }
+            Some((pose, pline)) => {
+                let v = pose.to_xyz_quat();
+                if v != [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0] {
+                    return Err(Ctx { path, line }.err(format!(
+                        "the prior uses offset parameter {parameter} (line {pline}), which is not the \
+                         identity; priors with an offset are not supported: expected \
+                         `PARAMS_SE3OFFSET {parameter} 0 0 0 0 0 0 1` (or the prior measured at the vertex \
+                         itself)"
+                    )));
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Fills in every switchable edge's switch value and prior, checking that its switch exists, is
+/// no pose and switches only it; a prior of a switch no line defines is an error, a switch no
+/// edge uses a warning.
+fn resolve_switches<P: Pose<D>, const D: usize>(
+    b: &mut Builder<P, D>,
+    path: &str,
+    switches: &HashMap<i64, (f64, usize)>,
+    priors: &[(i64, f64, f64, usize)],
+    warnings: &mut Vec<String>,
+) -> Result<()> {
+    let ctx = |line| Ctx { path, line };
+    let mut sorted: Vec<(&i64, &(f64, usize))> = switches.iter().collect();
+    sorted.sort_unstable_by_key(|(_, (_, line))| *line);
+    for (id, (_, line)) in &sorted {
+        if b.has_vertex(**id) {
+            return Err(ctx(*line).err(format!(
+                "switch id {id} is also the id of a pose vertex; expected switch ids apart from the pose \
+                 ids (g2o keeps them in one id space)"
+            )));
+        }
+    }
+    if let Some(&(id, _, _, line)) = priors.iter().find(|p| !switches.contains_key(&p.0)) {
+        return Err(ctx(line).err(format!(
+            "EDGE_SWITCH_PRIOR of switch {id}, which no VERTEX_SWITCH line defines; expected a line \
+             `VERTEX_SWITCH {id} 1` for it"
+        )));
+    }
+    let mut user: HashMap<i64, usize> = HashMap::new();
+    for (origin, line) in b.origins_mut() {
+        let Origin::Switchable {
+            switch,
+            initial,
+            prior,
+        } = origin
+        else {
+            continue;
+        };
+        let Some(&(value, _)) = switches.get(switch) else {
+            return Err(ctx(line).err(format!(
+                "the switchable edge refers to switch {switch}, which no VERTEX_SWITCH line defines; \
+                 expected a line `VERTEX_SWITCH {switch} 1` (and its EDGE_SWITCH_PRIOR)"
+            )));
+        };
+        if let Some(first) = user.insert(*switch, line) {
+            return Err(ctx(line).err(format!(
+                "switch {switch} already switches the edge on line {first}; expected one switch per \
+                 switchable edge"
+            )));
+        }
+        *initial = value;
+        *prior = priors.iter().find(|p| p.0 == *switch).map(|p| (p.1, p.2));
+    }
+    let unused = sorted.iter().filter(|(id, _)| !user.contains_key(id)).count();
+    if unused > 0 {
+        warnings.push(format!(
+            "{path}: {unused} switch vertices no switchable edge uses were ignored (the first on line {})",
+            sorted
+                .iter()
+                .find(|(id, _)| !user.contains_key(id))
+                .map_or(0, |(_, (_, l))| *l)
+        ));
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
-    use super::super::testutil::{assert_has, fails, opts, planar, read, INFO};
+    use super::super::testutil::{assert_has, fails, opts, planar, read};
     use super::super::{read_str, ReadOptions};
     use super::WARNINGS_PER_TAG;
     use crate::geometry::SE2;
@@ -294,18 +485,16 @@ mod tests {
     }
 
     #[test]
-    fn io_error_vertigo_tags() {
-        let lines = [
-            "VERTEX_SWITCH 10 1",
-            "EDGE_SWITCH_PRIOR 10 1 1",
-            &format!("EDGE_SE2_SWITCHABLE 0 1 10 1 0 0 {INFO}"),
-            "EDGE_SE3_SWITCHABLE 0 1 10 0 0 0 0 0 0 1 1 0 0 0 0 0 1 0 0 0 0 1 0 0 0 1 0 0 1 0 1",
-            &format!("EDGE_SE2_MAXMIX 0 1 0.1 1 0 0 {INFO}"),
-        ];
-        for l in lines {
-            let text = format!("VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 0 0 0\n{l}\n");
+    fn io_error_unsupported_robust_tags_and_prior_tag_hints() {
+        let info21 = "1 0 0 0 0 0 1 0 0 0 0 1 0 0 0 1 0 0 1 0 1";
+        for l in [
+            format!("EDGE_SE3_MAXMIX 0 1 1e-07 0 0 0 0 0 0 1 {info21}"),
+            format!("EDGE_SE3:QUAT_MAXMIX 0 1 1e-07 0 0 0 0 0 0 1 {info21}"),
+            format!("EDGE_SE3:QUAT_SWITCHABLE 0 1 10 0 0 0 0 0 0 1 {info21}"),
+        ] {
+            let text = format!("VERTEX_SE3:QUAT 0 0 0 0 0 0 0 1\nVERTEX_SE3:QUAT 1 0 0 0 0 0 0 1\n{l}\n");
             let tag = l.split(' ').next().unwrap();
-            assert_has(&fails(&text), &["t.g2o:3:", tag, "Vertigo", "not support"]);
+            assert_has(&fails(&text), &["t.g2o:3:", tag, "not support"]);
             let r = read_str(
                 &text,
                 "t.g2o",
@@ -317,19 +506,20 @@ mod tests {
             )
             .unwrap();
             assert_eq!(r.warnings.len(), 1);
-            assert_has(&r.warnings[0], &["t.g2o:3:", tag, "Vertigo"]);
+            assert_has(&r.warnings[0], &["t.g2o:3:", tag, "robust extension"]);
         }
-        // a file of only Vertigo lines: the skipped lines are mentioned
-        let e = read_str(
-            "VERTEX_SWITCH 1 1\n",
-            "t.g2o",
-            None,
-            &ReadOptions {
-                skip_unknown: true,
-                ..Default::default()
-            },
-        );
-        assert_has(&e.unwrap_err().to_string(), &["no vertices or edges", "1 lines"]);
+        // names that are not g2o's: the message names g2o's tag
+        for (wrong, right) in [
+            ("EDGE_SE2_PRIOR", "EDGE_PRIOR_SE2"),
+            ("EDGE_SE2_XYPRIOR", "EDGE_PRIOR_SE2_XY"),
+            ("EDGE_SE3_XYZPRIOR", "EDGE_SE3_XYZ_PRIOR"),
+        ] {
+            let e = fails(&format!("VERTEX_SE2 0 0 0 0\n{wrong} 0 1 2 3 1 0 0 1 0 1\n"));
+            assert_has(&e, &["t.g2o:2:", wrong, right]);
+        }
+        // a file of only switch lines: no poses
+        let e = read_str("VERTEX_SWITCH 1 1\n", "t.g2o", None, &opts());
+        assert_has(&e.unwrap_err().to_string(), &["no vertices or edges"]);
     }
 
     #[test]

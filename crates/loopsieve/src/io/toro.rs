@@ -21,7 +21,7 @@
 
 use super::{push_fixed, push_values, upper_index, xyz, Fields, Record, INFO6_NAMES};
 use crate::geometry::{Matrix, SE2, SE3};
-use crate::graph::AnyGraph;
+use crate::graph::{AnyGraph, Origin};
 use crate::Result;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use std::fmt::Write;
@@ -118,6 +118,7 @@ pub(crate) fn parse(f: &Fields) -> Result<Option<Record>> {
                 to,
                 z: SE2::new(x, y, th),
                 info,
+                origin: Origin::Plain,
             }
         }
         "VERTEX3" => {
@@ -139,6 +140,7 @@ pub(crate) fn parse(f: &Fields) -> Result<Option<Record>> {
                 to,
                 z,
                 info: rpy_to_quaternion_information(&info, 2.0),
+                origin: Origin::Plain,
             }
         }
         _ => return Ok(None),
@@ -228,7 +230,7 @@ mod tests {
         let mut rng = Rng(31);
         for k in 0..20 {
             let g = AnyGraph::Planar(random_graph2(&mut rng, 2 + k, k));
-            let text = write_string(&g, Format::Toro);
+            let text = write_string(&g, Format::Toro).unwrap();
             assert!(text.starts_with("VERTEX2 "));
             assert_eq!(read(&text, "rt.graph"), g);
         }
@@ -252,7 +254,7 @@ mod tests {
                 }
             }
             let g = AnyGraph::Spatial(g);
-            let text = write_string(&g, Format::Toro);
+            let text = write_string(&g, Format::Toro).unwrap();
             assert!(text.starts_with("VERTEX3 "));
             let (AnyGraph::Spatial(a), AnyGraph::Spatial(b)) = (&g, &read(&text, "rt.graph")) else {
                 panic!("expected 3D graphs")
@@ -303,7 +305,7 @@ mod tests {
         assert!((chi2 - 0.01).abs() < 1e-4, "{chi2}");
         // and the writer gives TORO's numbers back exactly
         let back = read_str(
-            &write_string(&r.graph, Format::Toro),
+            &write_string(&r.graph, Format::Toro).unwrap(),
             "u.graph",
             None,
             &ReadOptions::default(),
@@ -314,7 +316,9 @@ mod tests {
             panic!("3D expected")
         };
         assert_eq!(h.edges[0].information, info);
-        assert!(write_string(&r.graph, Format::Toro).contains(" 1 0 0 0 0 0 1 0 0 0 0 1 0 0 0 1 0 0 1 0 1"));
+        assert!(write_string(&r.graph, Format::Toro)
+            .unwrap()
+            .contains(" 1 0 0 0 0 0 1 0 0 0 0 1 0 0 0 1 0 0 1 0 1"));
     }
 
     #[test]
@@ -341,13 +345,13 @@ mod tests {
         g.poses = vec![SE2::new(0.0, 0.0, 0.0), SE2::new(1.0, 0.5, 0.25)];
         g.edges = vec![Edge::new(0, 1, SE2::new(1.0, 0.5, 0.25), info)];
         let g = AnyGraph::Planar(g);
-        let g2o_text = write_string(&g, Format::G2o);
+        let g2o_text = write_string(&g, Format::G2o).unwrap();
         assert!(
             g2o_text.contains("EDGE_SE2 0 1 1 0.5 0.25 10 1.5 -2.25 20 3.125 30\n"),
             "{g2o_text}"
         );
         let from_g2o = read(&g2o_text, "a.g2o");
-        let toro_text = write_string(&from_g2o, Format::Toro);
+        let toro_text = write_string(&from_g2o, Format::Toro).unwrap();
         // TORO order: xx xy yy θθ xθ yθ
         assert!(
             toro_text.contains("EDGE2 0 1 1 0.5 0.25 10 1.5 20 30 -2.25 3.125\n"),
@@ -356,7 +360,7 @@ mod tests {
         let from_toro = read(&toro_text, "a.graph");
         let AnyGraph::Planar(h) = &from_toro else { panic!() };
         assert_eq!(h.edges[0].information, info);
-        assert_eq!(write_string(&from_toro, Format::G2o), g2o_text);
+        assert_eq!(write_string(&from_toro, Format::G2o).unwrap(), g2o_text);
         assert_eq!(from_toro, g);
     }
 }

@@ -76,10 +76,28 @@ def _g2o_se3_factor(f: int, t: int, z, info: np.ndarray):
     return gtsam.CustomFactor(noise, [int(f), int(t)], error)
 
 
+def position_prior2(key: int, z, info2: np.ndarray):
+    """A 2D position prior (g2o's ``EdgeSE2XYPrior``: error ``t − z``, information 2×2) as a GTSAM
+    CustomFactor; GTSAM has no GPS factor for Pose2, and a PriorFactorPose2 would rotate the
+    translation error by ``V(θ)⁻¹`` of the free rotation."""
+    zx, zy = float(z[0]), float(z[1])
+
+    def error(this, values, jacobians):
+        x = values.atPose2(this.keys()[0])
+        if jacobians is not None:
+            c, s = np.cos(x.theta()), np.sin(x.theta())
+            jacobians[0] = np.array([[c, -s, 0.0], [s, c, 0.0]])
+        return np.array([x.x() - zx, x.y() - zy])
+
+    return gtsam.CustomFactor(gtsam.noiseModel.Gaussian.Information(info2), [int(key)], error)
+
+
 def build(graph, poses: np.ndarray | None = None, error: str = "gtsam"):
     """(factor graph, initial values) for a :class:`loopsieve.PoseGraph`; pose 0 gets a stiff prior
-    (our solver anchors it exactly). ``error="g2o"`` (3D only) uses custom factors with our exact
-    error instead of GTSAM's BetweenFactor."""
+    (our solver anchors it exactly) unless the graph has priors (then they fix the gauge, as in our
+    solver): pose priors as GTSAM's PriorFactor, position priors as a GPSFactor (3D) or
+    :func:`position_prior2` (2D). ``error="g2o"`` (3D only) uses custom factors
+    with our exact error instead of GTSAM's BetweenFactor. Vertex ids must be ≥ 0 (GTSAM's keys)."""
     dim = graph.dim
     make = _pose2 if dim == 2 else _pose3
     between = gtsam.BetweenFactorPose2 if dim == 2 else gtsam.BetweenFactorPose3
@@ -90,14 +108,30 @@ def build(graph, poses: np.ndarray | None = None, error: str = "gtsam"):
     values = gtsam.Values()
     for k, row in zip(ids, poses):
         values.insert(int(k), make(row))
-    for f, t, z, info in zip(graph.edge_from, graph.edge_to, graph.measurements, graph.information):
+    is_prior = graph.is_prior
+    position = graph.origin_codes == 2
+    for k, (f, t, z, info) in enumerate(
+        zip(graph.edge_from, graph.edge_to, graph.measurements, graph.information)
+    ):
+        if is_prior[k] and position[k] and dim == 3:
+            noise = gtsam.noiseModel.Gaussian.Information(info[:3, :3])
+            fg.add(gtsam.GPSFactor(int(f), gtsam.Point3(*z[:3]), noise))
+            continue
+        if is_prior[k] and position[k]:
+            fg.add(position_prior2(f, z, info[:2, :2]))
+            continue
+        if is_prior[k]:
+            noise = gtsam.noiseModel.Gaussian.Information(gtsam_information(info, dim))
+            fg.add(prior(int(f), make(z), noise))
+            continue
         if error == "g2o" and dim == 3:
             fg.add(_g2o_se3_factor(f, t, make(z), info))
             continue
         noise = gtsam.noiseModel.Gaussian.Information(gtsam_information(info, dim))
         fg.add(between(int(f), int(t), make(z), noise))
-    d = 3 if dim == 2 else 6
-    fg.add(prior(int(ids[0]), make(poses[0]), gtsam.noiseModel.Isotropic.Sigma(d, 1e-6)))
+    if not is_prior.any():
+        d = 3 if dim == 2 else 6
+        fg.add(prior(int(ids[0]), make(poses[0]), gtsam.noiseModel.Isotropic.Sigma(d, 1e-6)))
     return fg, values
 
 
@@ -160,7 +194,10 @@ def gnc(graph, loss: str = "tls", confidence: float = 0.99):
     fg, values = build(graph)
     params = gtsam.GncLMParams(gtsam.LevenbergMarquardtParams())
     params.setLossType(gtsam.GncLossType.TLS if loss == "tls" else gtsam.GncLossType.GM)
-    known = [int(k) for k in np.flatnonzero(graph.is_odometry)] + [graph.num_edges]  # + the prior
+    gaussian = graph.is_odometry | graph.is_prior
+    known = [int(k) for k in np.flatnonzero(gaussian)]
+    if not graph.is_prior.any():
+        known.append(graph.num_edges)  # + the prior on pose 0
     params.setKnownInliers(known)
     opt = gtsam.GncLMOptimizer(fg, values, params)
     opt.setInlierCostThresholdsAtProbability(confidence)
@@ -180,15 +217,19 @@ def dcs(graph, phi: float = 1.0, max_iterations: int = 100):
     between = gtsam.BetweenFactorPose2 if dim == 2 else gtsam.BetweenFactorPose3
     plain, values = build(graph)
     fg = gtsam.NonlinearFactorGraph()
-    odometry = graph.is_odometry
+    odometry = graph.is_odometry | graph.is_prior  # priors stay Gaussian
     for k, (f, t, z, info) in enumerate(
         zip(graph.edge_from, graph.edge_to, graph.measurements, graph.information)
     ):
+        if graph.is_prior[k]:
+            fg.add(plain.at(k))  # build's factor of the prior
+            continue
         noise = gtsam.noiseModel.Gaussian.Information(gtsam_information(info, dim))
         if not odometry[k]:
             noise = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.DCS.Create(phi), noise)
         fg.add(between(int(f), int(t), make(z), noise))
-    fg.add(plain.at(plain.size() - 1))  # the prior on pose 0
+    if not graph.is_prior.any():
+        fg.add(plain.at(plain.size() - 1))  # the prior on pose 0
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(max_iterations)
     t0 = time.perf_counter()

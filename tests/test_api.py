@@ -290,6 +290,7 @@ def test_result_to_dict(csail, csail_result):
         "odometry": 1044,
         "loop_closures": 128,
         "known_inliers": 0,
+        "priors": 0,
         "accepted_loop_closures": 128,
     }
     t = d["timings_s"]
@@ -519,11 +520,15 @@ def test_from_arrays_duplicate_ids():
         ls.PoseGraph.from_arrays(poses, f, t, z, info, ids=np.array([0, 1, 1, 3]))
 
 
-def test_from_arrays_self_loop():
+def test_from_arrays_edge_of_one_vertex_is_a_prior():
+    """An edge from a vertex to itself is a prior (its absolute pose), never a loop closure."""
     poses, f, t, z, info = square_arrays()
     t[3] = 3
-    with pytest.raises(ls.GraphError, match="itself"):
-        ls.PoseGraph.from_arrays(poses, f, t, z, info)
+    g = ls.PoseGraph.from_arrays(poses, f, t, z, info)
+    assert g.roles[3] == "prior" and g.num_priors == 1 and g.num_loop_closures == 0
+    roles = np.array(["odometry", "odometry", "odometry", "loop_closure"])
+    with pytest.raises(ls.GraphError, match=r"edge 3 .* is a prior"):
+        ls.PoseGraph.from_arrays(poses, f, t, z, info, roles=roles)
 
 
 def test_from_arrays_non_finite_values():

@@ -74,7 +74,12 @@ class Graph:
     def edge_indices(self) -> tuple[I64, I64]:
         """``(from, to)`` as row indices of ``poses()``."""
     def roles(self) -> U8:
-        """Per edge: 0 odometry, 1 loop closure, 2 known inlier."""
+        """Per edge: 0 odometry, 1 loop closure, 2 known inlier, 3 prior."""
+    def origins(self) -> U8:
+        """Per edge: 0 plain, 1 pose prior, 2 position prior, 3 switchable, 4 max-mixture."""
+    def vertigo(self) -> tuple[I64, F64]:
+        """Per edge the switch id (−1: none) and (switch initial, prior mean, prior information,
+        max-mixture weight), NaN where absent."""
     def with_roles(self, roles: U8) -> Graph: ...
     def with_poses(self, poses: F64) -> Graph: ...
     def initialized(self) -> tuple[Graph, int, int]:

@@ -4,11 +4,13 @@
 (metres, unit quaternion with w last). Vertex ids are kept as given (any integers: gaps, an
 offset, negative ids); edges name their endpoints by vertex id.
 
-Every edge has a *role* (:data:`ROLES`): ``odometry``, ``loop_closure`` or ``known_inlier``. Readers
-assign them by one rule that does not depend on the ids being 0…N−1: an edge from a vertex to the
-next one in ascending id order is odometry, every other edge a loop closure. ``from_arrays(roles=…)``
-and :meth:`PoseGraph.with_roles` set them explicitly; a ``known_inlier`` is kept Gaussian like
-odometry and never judged.
+Every edge has a *role* (:data:`ROLES`): ``odometry``, ``loop_closure``, ``known_inlier`` or ``prior``.
+Readers assign them by one rule that does not depend on the ids being 0…N−1: an edge from a vertex to
+the next one in ascending id order is odometry, an edge of one vertex (``from == to``: g2o's prior
+tags) a prior, every other edge a loop closure. ``from_arrays(roles=…)`` and
+:meth:`PoseGraph.with_roles` set them explicitly; a ``known_inlier`` is kept Gaussian like odometry
+and never judged, and so is a ``prior`` (its measurement is the vertex's absolute pose; without
+``FIX`` vertices the priors fix the gauge). A prior is always an edge of one vertex.
 """
 
 from __future__ import annotations
@@ -25,10 +27,15 @@ from ._files import writable, write_text
 
 PathLike = Union[str, "os.PathLike[str]"]
 
-__all__ = ["ROLES", "PoseGraph", "format_for", "read"]
+__all__ = ["ORIGINS", "ROLES", "PoseGraph", "format_for", "read"]
 
-#: Edge roles, in the order of their codes (0, 1, 2).
-ROLES = ("odometry", "loop_closure", "known_inlier")
+#: Edge roles, in the order of their codes (0, 1, 2, 3).
+ROLES = ("odometry", "loop_closure", "known_inlier", "prior")
+
+#: Where an edge came from, in the order of :attr:`PoseGraph.origin_codes`: a plain edge, g2o's pose
+#: prior (``EDGE_PRIOR_SE2``, ``EDGE_SE3_PRIOR``), position prior (``EDGE_PRIOR_SE2_XY``,
+#: ``EDGE_SE3_XYZ_PRIOR``), Vertigo's switchable edge or max-mixture edge.
+ORIGINS = ("plain", "pose_prior", "position_prior", "switchable", "max_mixture")
 
 
 def _as_ids(values, what: str) -> np.ndarray:
@@ -53,7 +60,7 @@ def _as_ids(values, what: str) -> np.ndarray:
 
 
 def _role_codes(roles, num_edges: int) -> np.ndarray:
-    """Role names (or codes 0–2) → uint8 codes, checked."""
+    """Role names (or codes 0–3) → uint8 codes, checked."""
     arr = np.asarray(roles)
     if arr.shape != (num_edges,):
         raise _core.GraphError(f"roles must have one entry per edge ({num_edges}), got shape {arr.shape}")
@@ -68,7 +75,7 @@ def _role_codes(roles, num_edges: int) -> np.ndarray:
             )
         return codes
     if arr.dtype.kind not in "iu" or (num_edges and (arr.min() < 0 or arr.max() >= len(ROLES))):
-        raise _core.GraphError(f"roles must be names ({', '.join(ROLES)}) or codes 0–2")
+        raise _core.GraphError(f"roles must be names ({', '.join(ROLES)}) or codes 0–{len(ROLES) - 1}")
     return np.ascontiguousarray(arr, dtype=np.uint8)
 
 
@@ -113,8 +120,11 @@ class PoseGraph:
         """Builds a graph from arrays (the dimension follows from the pose width, 3 or 7).
 
         ``ids``: vertex ids, any distinct integers in any order (default 0…N−1); ``edge_from`` /
-        ``edge_to`` name them. ``roles``: one per edge, names of :data:`ROLES` or codes 0–2; default:
-        the readers' rule (odometry between vertices consecutive in ascending id order)."""
+        ``edge_to`` name them; an edge with ``edge_from == edge_to`` is a prior (its measurement the
+        vertex's absolute pose; an identity rotation with zero rotational information rows and columns
+        makes it a position prior). ``roles``: one per edge, names of :data:`ROLES` or codes 0–3;
+        default: the readers' rule (odometry between vertices consecutive in ascending id order, prior
+        for an edge of one vertex)."""
         poses = np.ascontiguousarray(poses, dtype=np.float64)
         if poses.ndim != 2 or poses.shape[1] not in (3, 7):
             raise _core.GraphError(f"poses must be (N, 3) for 2D or (N, 7) for 3D, got shape {poses.shape}")
@@ -140,8 +150,8 @@ class PoseGraph:
         return PoseGraph(core, source=self.source)
 
     def with_roles(self, roles) -> PoseGraph:
-        """A copy of this graph with other edge roles (names of :data:`ROLES` or codes 0–2, one per
-        edge)."""
+        """A copy of this graph with other edge roles (names of :data:`ROLES` or codes 0–3, one per
+        edge; ``prior`` exactly for the edges of one vertex)."""
         core = self._core.with_roles(_role_codes(roles, self.num_edges))
         return PoseGraph(core, source=self.source)
 
@@ -205,17 +215,19 @@ class PoseGraph:
 
     @property
     def fixed(self) -> np.ndarray:
-        """Ids of vertices marked ``FIX`` in the file (the solver anchors them; else the first vertex)."""
+        """Ids of vertices marked ``FIX`` in the file (the solver anchors them; without them the first
+        vertex, unless the graph has priors, which then fix the gauge)."""
         return self._core.fixed()
 
     @property
     def role_codes(self) -> np.ndarray:
-        """Per edge its role's code: 0 odometry, 1 loop closure, 2 known inlier (see :data:`ROLES`)."""
+        """Per edge its role's code: 0 odometry, 1 loop closure, 2 known inlier, 3 prior (see
+        :data:`ROLES`)."""
         return self._core.roles()
 
     @property
     def roles(self) -> np.ndarray:
-        """Per edge its role's name (``odometry``, ``loop_closure``, ``known_inlier``)."""
+        """Per edge its role's name (``odometry``, ``loop_closure``, ``known_inlier``, ``prior``)."""
         return np.asarray(ROLES)[self.role_codes]
 
     @property
@@ -233,8 +245,43 @@ class PoseGraph:
         return self.role_codes == 2
 
     @property
+    def is_prior(self) -> np.ndarray:
+        """Boolean mask over edges: role ``prior`` (an edge of one vertex: its absolute pose)."""
+        return self.role_codes == 3
+
+    @property
     def num_loop_closures(self) -> int:
         return int(self.is_loop_closure.sum())
+
+    @property
+    def num_priors(self) -> int:
+        return int(self.is_prior.sum())
+
+    @property
+    def origin_codes(self) -> np.ndarray:
+        """Per edge the code of its origin (see :data:`ORIGINS`): what the file's line was."""
+        return self._core.origins()
+
+    @property
+    def origins(self) -> np.ndarray:
+        """Per edge its origin's name (``plain``, ``pose_prior``, ``position_prior``, ``switchable``,
+        ``max_mixture``)."""
+        return np.asarray(ORIGINS)[self.origin_codes]
+
+    def vertigo(self) -> dict:
+        """Vertigo's per-edge values as read: ``switch`` (the switch vertex's id, −1 for an edge without
+        one), ``switch_initial`` (the ``VERTEX_SWITCH`` value), ``switch_prior_mean`` and
+        ``switch_prior_information`` (its ``EDGE_SWITCH_PRIOR``, 1/σ²), ``maxmix_weight`` (an
+        ``EDGE_SE2_MAXMIX`` edge's null-hypothesis weight); NaN where an edge has no such value. Graphs
+        rebuilt from arrays (``from_arrays``, ``inject``, ``clean``) no longer carry them."""
+        ids, values = self._core.vertigo()
+        return {
+            "switch": ids,
+            "switch_initial": values[:, 0],
+            "switch_prior_mean": values[:, 1],
+            "switch_prior_information": values[:, 2],
+            "maxmix_weight": values[:, 3],
+        }
 
     @property
     def extent(self) -> float:
@@ -299,6 +346,9 @@ class PoseGraph:
             "odometry": int(self.is_odometry.sum()),
             "loop_closures": self.num_loop_closures,
             "known_inliers": int(self.is_known_inlier.sum()),
+            "priors": self.num_priors,
+            "switchable_edges": int((self.origin_codes == 3).sum()),
+            "max_mixture_edges": int((self.origin_codes == 4).sum()),
             "fixed": self.fixed.tolist(),
             "initialized_from_edges": self.initialized,
             "odometry_segments": self.odometry_segments(),
@@ -308,9 +358,10 @@ class PoseGraph:
 
     def __repr__(self) -> str:
         src = f" from {self.source}" if self.source else ""
+        priors = f", {self.num_priors} priors" if self.num_priors else ""
         return (
             f"<PoseGraph {self.dim}D{src}: {self.num_poses} poses, {self.num_edges} edges "
-            f"({self.num_loop_closures} loop closures)>"
+            f"({self.num_loop_closures} loop closures{priors})>"
         )
 
 

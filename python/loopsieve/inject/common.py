@@ -26,12 +26,16 @@ def clean(graph: PoseGraph, *, directed: bool = False) -> tuple[PoseGraph, int]:
     A pair is unordered by default — ``i → j`` and a later ``j → i`` are two measurements of the same
     pair and the later one is removed (the bundled graphs have no reversed repeats, so this only matters
     for other files); ``directed=True`` treats only identical ``(from, to)`` as repeats. Edge order,
-    poses, ids and ``FIX`` vertices are kept.
+    poses, ids, ``FIX`` vertices and every prior are kept (Vertigo's switch values are not: the graph
+    is rebuilt from arrays).
     """
     f, t = graph.edge_from, graph.edge_to
     seen: set[tuple[int, int]] = set()
     keep = np.ones(len(f), dtype=bool)
+    prior = graph.is_prior
     for k, (a, b) in enumerate(zip(f.tolist(), t.tolist())):
+        if prior[k]:
+            continue  # priors are no pose pair: every one is kept
         key = (a, b) if directed else _pair_key(a, b)
         if key in seen:
             keep[k] = False

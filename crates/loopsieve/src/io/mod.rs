@@ -1,4 +1,5 @@
-//! File formats: g2o (2D/3D), TORO (2D/3D), TUM trajectories.
+//! File formats: g2o (2D/3D, with priors and Vertigo's robust extensions), TORO (2D/3D), TUM
+//! trajectories. `docs/formats.md` lists every layout.
 //!
 //! Reading goes through one line-oriented parser shared by all formats: every line is split
 //! with [`str::split_ascii_whitespace`] after removing a `#…` comment; the first token is the
@@ -44,7 +45,8 @@ use std::path::Path;
 /// A pose-graph file format.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Format {
-    /// g2o: `VERTEX_SE2`/`EDGE_SE2`, `VERTEX_SE3:QUAT`/`EDGE_SE3:QUAT`, `FIX`.
+    /// g2o: `VERTEX_SE2`/`EDGE_SE2`, `VERTEX_SE3:QUAT`/`EDGE_SE3:QUAT`, `FIX`, the priors and
+    /// Vertigo's tags ([`g2o::TAGS`]).
     G2o,
     /// TORO: `VERTEX2`/`EDGE2` (also `VERTEX`/`EDGE`), `VERTEX3`/`EDGE3`.
     Toro,
@@ -147,22 +149,28 @@ fn read_text(path: &Path) -> Result<(String, String)> {
 /// Reads a pose graph from text; `label` is the path used in messages (and, when `format`
 /// is `None` and no tag decides the format, its extension chooses it).
 ///
-/// Format detection by content: the first line whose tag is one of `VERTEX_SE2`,
-/// `EDGE_SE2`, `VERTEX_SE3:QUAT`, `EDGE_SE3:QUAT` (or a Vertigo extension tag) makes the
-/// file g2o; `VERTEX2`, `EDGE2`, `VERTEX3`, `EDGE3`, `VERTEX`, `EDGE` make it TORO.
+/// Format detection by content: the first line whose tag is one of g2o's ([`g2o::TAGS`]:
+/// vertices, edges, priors, `PARAMS_SE3OFFSET`, Vertigo's extension tags) makes the file g2o;
+/// `VERTEX2`, `EDGE2`, `VERTEX3`, `EDGE3`, `VERTEX`, `EDGE` make it TORO.
 ///
 /// The graph: vertices may come in any order and are stored sorted by id, edges keep the
 /// file's order, `FIX id…` lines fill [`PoseGraph::fixed`](crate::PoseGraph::fixed). A file
 /// without any vertex line gets a vertex (identity) for every id its edges use, and the poses
 /// are then initialised along a spanning tree ([`ReadReport::initialized`]).
 ///
+/// Priors become unary edges with [`crate::Role::Prior`]; Vertigo's switchable and max-mixture
+/// edges loop closures whose [`crate::Origin`] keeps the switch or the weight (see the [`g2o`]
+/// module and `docs/formats.md`).
+///
 /// Errors (each with file and line): unknown tag (unless [`ReadOptions::skip_unknown`]),
-/// Vertigo robust-extension tags (not supported), wrong field count, a field that is not a
+/// unsupported robust-extension tags (3D max-mixtures), wrong field count, a field that is not a
 /// number or not finite, an id that is not an integer (or beyond ±2⁵³), a duplicate vertex
 /// id, an edge to a vertex no vertex line defines (when the file has vertex lines), a
-/// self-loop edge, an information matrix that is not symmetric positive definite, a zero
-/// quaternion, 2D and 3D lines in one file, `FIX` of an unknown vertex, and a file with no
-/// vertices or edges (line 0).
+/// self-loop edge, an information matrix that is not symmetric positive definite (a position
+/// prior's translation block), a zero quaternion, 2D and 3D lines in one file, `FIX` of an
+/// unknown vertex, a 3D prior whose offset parameter is missing or not the identity, a
+/// switchable edge whose switch is undefined, shared or a pose id, a duplicate switch or
+/// parameter id, and a file with no vertices or edges (line 0).
 pub fn read_str(text: &str, label: &str, format: Option<Format>, opts: &ReadOptions) -> Result<ReadReport> {
     let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     let format =

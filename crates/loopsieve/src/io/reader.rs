@@ -160,9 +160,8 @@ impl<'a> Reader<'a> {
     fn expected_tags(&self) -> &'static str {
         match self.format {
             Format::G2o => {
-                "VERTEX_SE2, EDGE_SE2, VERTEX_SE3:QUAT, EDGE_SE3:QUAT, EDGE_PRIOR_SE2, EDGE_PRIOR_SE2_XY, \
-                 EDGE_SE3_PRIOR, EDGE_SE3_XYZ_PRIOR, PARAMS_SE3OFFSET, Vertigo's VERTEX_SWITCH, \
-                 EDGE_SWITCH_PRIOR, EDGE_SE2_SWITCHABLE, EDGE_SE3_SWITCHABLE, EDGE_SE2_MAXMIX"
+                "VERTEX_SE2, EDGE_SE2, VERTEX_SE3:QUAT, EDGE_SE3:QUAT, a prior (EDGE_PRIOR_SE2…), a \
+                 Vertigo tag (docs/formats.md)"
             }
             Format::Toro => "VERTEX2, EDGE2, VERTEX, EDGE, VERTEX3, EDGE3",
         }

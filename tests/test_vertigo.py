@@ -162,3 +162,18 @@ def test_info_counts_switchable_and_max_mixture_edges(files):
         assert s[key] == plain.num_loop_closures + n_out
         assert s["loop_closures"] == plain.num_loop_closures + n_out
         assert s["poses"] == plain.num_poses
+
+
+def test_sc_takes_the_files_switch_priors_when_asked(files):
+    """``file_priors``: every switch prior of information 100 gives σ = 0.1, the same solve as
+    ``sigma=0.1`` bit for bit; information 1 (the generator's default) is ``sigma=1``, the default."""
+    path, _, _ = files["ring-sc"]
+    g = ls.read(path)
+    same = ls.optimize(g, "sc", file_priors=True)
+    assert np.array_equal(same.graph.poses, ls.optimize(g, "sc").graph.poses)
+    stiff = path.with_name("ring-sc-stiff.g2o")
+    stiff.write_text(path.read_text().replace(" 1 1.0\n", " 1 100.0\n"))
+    h = ls.read(stiff)
+    assert (h.vertigo()["switch_prior_information"][h.is_loop_closure] == 100.0).all()
+    a, b = ls.optimize(h, "sc", file_priors=True), ls.optimize(h, "sc", sigma=0.1)
+    assert np.array_equal(a.graph.poses, b.graph.poses) and np.array_equal(a.basis, b.basis)

@@ -6,7 +6,7 @@
 use super::stretch::Stretch;
 use super::{Backend, Basis, Params, Solved};
 use crate::geometry::Pose;
-use crate::graph::PoseGraph;
+use crate::graph::{Origin, PoseGraph};
 use crate::params::{with_solver, MethodDoc, Range};
 use crate::solve::{optimize, IterationInfo, Observer, Options, Problem, SwitchFunction};
 use crate::Result;
@@ -30,6 +30,8 @@ crate::typed_params! {
         sigma: f64 = "1.0", unit "switch units (linear: 1; sigmoid: its argument)", range Range::Positive,
         /// linear: f(s) = s, s ∈ [0, 1], starts at 1; sigmoid: f(s) = 1/(1 + e^−s), s ∈ [−10, 10], starts at 10
         switch: SwitchFunction = "linear", unit "linear | sigmoid", range Range::Any,
+        /// true: a loop closure read from a Vertigo file with an EDGE_SWITCH_PRIOR gets that prior's σ = 1/√information (the mean stays the switch's "on" value); the others get sigma
+        file_priors: bool = "false", unit "bool", range Range::Any,
     }
 }
 
@@ -66,6 +68,8 @@ impl<P: Pose<D>, const D: usize> Observer<P, D> for Stretched<'_, P> {
 pub(crate) struct Switchable {
     sigma: f64,
     function: SwitchFunction,
+    /// Take each loop closure's σ from its Vertigo switch prior when it has one.
+    file_priors: bool,
 }
 
 impl Switchable {
@@ -77,6 +81,7 @@ impl Switchable {
         Switchable {
             sigma: p.sigma,
             function: p.switch,
+            file_priors: p.file_priors,
         }
     }
 }
@@ -96,7 +101,14 @@ impl Backend for Switchable {
         let mut problem = Problem::new(&g.ids, g.poses.clone(), &g.edges, &g.fixed);
         problem.switch_function = self.function;
         for &k in &lcs {
-            problem.add_switch(k, self.sigma);
+            let sigma = match g.edges[k].origin {
+                Origin::Switchable {
+                    prior: Some((_, information)),
+                    ..
+                } if self.file_priors => 1.0 / information.sqrt(),
+                _ => self.sigma,
+            };
+            problem.add_switch(k, sigma);
         }
         let mut observer = Stretched {
             stretch: Stretch::new(),
@@ -160,6 +172,39 @@ mod tests {
             } else {
                 assert!(s.basis[bad] > 0.9, "{}", s.basis[bad]);
             }
+        }
+    }
+
+    /// `file_priors`: the false loop closure, read with a Vertigo switch prior of information 100
+    /// (σ = 0.1), stays on like with `sigma = 0.1`; without the option the method's σ = 1 switches
+    /// it off; loop closures without a file prior keep `sigma`.
+    #[test]
+    fn sc_takes_sigma_from_vertigo_switch_priors_when_asked() {
+        let (mut g, bad) = square::<SE2, 3>(3.0, 5);
+        let bad = bad.unwrap();
+        g.edges[bad].origin = Origin::Switchable {
+            switch: 1000,
+            initial: 1.0,
+            prior: Some((1.0, 100.0)),
+        };
+        let tight = ("relative_cost_tolerance", Value::Float(1e-14));
+        let plain = run_on(&g, "sc", std::slice::from_ref(&tight));
+        let filed = run_on(&g, "sc", &[tight, ("file_priors", Value::Bool(true))]);
+        assert!(
+            plain.basis[bad] < 0.01 && filed.basis[bad] > 0.9,
+            "{} {}",
+            plain.basis[bad],
+            filed.basis[bad]
+        );
+        // at the optimum every linear switch is 1/(1 + σ_k² χ²_k), with σ_k its own prior's
+        for k in lcs(&g) {
+            let sigma = if k == bad { 0.1 } else { 1.0 };
+            let want = 1.0 / (1.0 + sigma * sigma * chi2_at(&g, &filed.graph.poses, k));
+            assert!(
+                (filed.basis[k] - want).abs() < 1e-6,
+                "LC {k}: {} vs {want}",
+                filed.basis[k]
+            );
         }
     }
 

@@ -424,3 +424,26 @@ def test_gtsam_peer_builds_graphs_with_priors(tmp_path):
     assert iterations >= 0, note
     r = ls.optimize(g)
     assert np.abs(poses[:, :2] - r.graph.positions).max() < 1e-4 * r.graph.extent
+
+
+def test_cli_refuses_toro_output_for_priors_before_any_work(tmp_path):
+    from typer.testing import CliRunner
+
+    from loopsieve import cli
+
+    _case(tmp_path, "2d-pose-prior")
+    src = str(tmp_path / "2d-pose-prior.g2o")
+    runner = CliRunner()
+    for args in (
+        ["convert", src, str(tmp_path / "out.graph")],
+        ["optimize", src, "-o", str(tmp_path / "out.graph")],
+        ["clean", src, "-o", str(tmp_path / "out.graph")],
+        ["inject", src, "-o", str(tmp_path / "out.graph"), "--seed", "1"],
+    ):
+        res = runner.invoke(cli.app, args)
+        assert res.exit_code == 2, (args, res.output)
+        assert "TORO has no prior" in res.output and "internal error" not in res.output, res.output
+        assert not (tmp_path / "out.graph").exists()
+    res = runner.invoke(cli.app, ["convert", src, str(tmp_path / "out.g2o")])
+    assert res.exit_code == 0, res.output
+    assert ls.read(tmp_path / "out.g2o").num_priors == 1

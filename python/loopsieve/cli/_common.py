@@ -97,6 +97,15 @@ def _guard_outputs(paths, force: bool, inputs: tuple[str, ...] = ()) -> None:
 GRAPH_SUFFIXES = (".g2o", ".graph")
 
 
+def _check_writable(graph, path, option: str = "-o") -> None:
+    """Refuses, before any work, a TORO output (``.graph``) for a graph with priors (TORO has none)."""
+    if path is not None and pathlib.Path(path).suffix.lower() == ".graph" and graph.num_priors:
+        _fail(
+            f"{option} {path}: the graph has {graph.num_priors} priors and TORO has no prior edge; "
+            "write it as .g2o"
+        )
+
+
 def _check_graph_output(path, option: str = "-o") -> None:
     """A graph output's name says its format: .g2o (or any name without a trajectory, report or image
     suffix) is g2o, .graph is TORO; a trajectory, JSON or image suffix is refused (a g2o file under

@@ -11,7 +11,7 @@ from rich.table import Table
 
 from .. import datasets
 from ..optimize import methods
-from ._common import REPAIR_HELP, _fail, _guard_output, _read, app, console
+from ._common import REPAIR_HELP, _check_writable, _fail, _guard_output, _read, app, console
 
 
 @app.command()
@@ -50,6 +50,7 @@ def convert_cmd(
         )
     _guard_output(output, force, (source,))
     g = _read(source, False)
+    _check_writable(g, output, "output")
     if output.suffix.lower() in (".tum", ".txt"):
         g.to_tum(output, overwrite=True)
     else:

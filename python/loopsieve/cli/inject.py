@@ -12,6 +12,7 @@ from .. import _core
 from ..inject import clean, inject, labels_path_for, write_injected
 from ._common import (
     _check_graph_output,
+    _check_writable,
     _fail,
     _guard_output,
     _guard_outputs,
@@ -35,6 +36,7 @@ def clean_cmd(
     _check_graph_output(output)
     _guard_output(output, force, (source,))
     g = _read(source, False)
+    _check_writable(g, output)
     c, removed = clean(g, directed=directed)
     c.write(output, overwrite=True)
     console.print(
@@ -93,6 +95,7 @@ def inject_cmd(
     if outliers is not None and count is not None:
         _fail("give --outliers or --count, not both")
     g = _read(source, False)
+    _check_writable(g, output)
     try:
         bad, labels = inject(
             g,

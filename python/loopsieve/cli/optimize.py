@@ -21,6 +21,7 @@ from ..truth import truth
 from ._common import (
     REPAIR_HELP,
     _check_graph_output,
+    _check_writable,
     _evaluate,
     _fail,
     _guard_outputs,
@@ -83,6 +84,7 @@ def optimize_cmd(
     if truth_arg is not None and labels_path is None:
         _fail("--truth needs --labels (or use `loopsieve evaluate`)")
     g = _read(source, skip_unknown, repair_information)
+    _check_writable(g, output)
     labels = None
     if labels_path is not None:
         labels = _read_labels(labels_path)

@@ -19,6 +19,10 @@ import loopsieve as ls
 from loopsieve.interop import poses_from_gtsam
 
 
+def _pose2(row):
+    return gtsam.Pose2(float(row[0]), float(row[1]), float(row[2]))
+
+
 def _pose3(row):
     x, y, z, qx, qy, qz, qw = (float(v) for v in row)
     return gtsam.Pose3(gtsam.Rot3.Quaternion(qw, qx, qy, qz), gtsam.Point3(x, y, z))
@@ -63,21 +67,38 @@ def _g2o_se3_factor(f: int, t: int, z, info: np.ndarray):
     return gtsam.CustomFactor(noise, [int(f), int(t)], error)
 
 
+def position_prior2(key: int, z, info2: np.ndarray):
+    """A 2D position prior (g2o's ``EdgeSE2XYPrior``: error ``t − z``, information 2×2) as a GTSAM
+    CustomFactor; GTSAM has no GPS factor for Pose2, and a PriorFactorPose2 would rotate the
+    translation error by ``V(θ)⁻¹`` of the free rotation."""
+    zx, zy = float(z[0]), float(z[1])
+
+    def error(this, values, jacobians):
+        x = values.atPose2(this.keys()[0])
+        if jacobians is not None:
+            c, s = np.cos(x.theta()), np.sin(x.theta())
+            jacobians[0] = np.array([[c, -s, 0.0], [s, c, 0.0]])
+        return np.array([x.x() - zx, x.y() - zy])
+
+    return gtsam.CustomFactor(gtsam.noiseModel.Gaussian.Information(info2), [int(key)], error)
+
+
 def build(graph, poses: np.ndarray | None = None, error: str = "gtsam"):
     """(factor graph, initial values) for a :class:`loopsieve.PoseGraph`: :func:`loopsieve.to_gtsam`
-    (factor k is edge k; the first pose gets a stiff prior, last, as our solver anchors it exactly).
-    ``error="g2o"`` (3D only) uses custom factors with our exact error instead of GTSAM's
-    BetweenFactor."""
+    (factor k is edge k — priors as GTSAM's prior / GPS factors —; the first pose gets a stiff prior,
+    last, unless the graph has priors: they fix the gauge, as in our solver). ``error="g2o"`` (3D only)
+    uses custom factors with our exact error instead of GTSAM's BetweenFactor."""
     if poses is not None:
         graph = graph.with_poses(poses)
     fg, values = ls.to_gtsam(graph, anchor=True, anchor_sigma=1e-6)
     if error != "g2o" or graph.dim != 3:
         return fg, values
     exact = gtsam.NonlinearFactorGraph()
-    for f, t, z, info in zip(graph.edge_from, graph.edge_to, graph.measurements, graph.information):
-        exact.add(_g2o_se3_factor(f, t, _pose3(z), info))
+    edges = zip(graph.edge_from, graph.edge_to, graph.measurements, graph.information, graph.is_prior)
+    for k, (f, t, z, info, is_prior) in enumerate(edges):
+        exact.add(fg.at(k) if is_prior else _g2o_se3_factor(f, t, _pose3(z), info))
     for k in range(graph.num_edges, fg.size()):
-        exact.add(fg.at(k))  # the prior
+        exact.add(fg.at(k))  # the anchor
     return exact, values
 
 
@@ -130,7 +151,10 @@ def gnc(graph, loss: str = "tls", confidence: float = 0.99):
     fg, values = build(graph)
     params = gtsam.GncLMParams(gtsam.LevenbergMarquardtParams())
     params.setLossType(gtsam.GncLossType.TLS if loss == "tls" else gtsam.GncLossType.GM)
-    known = [int(k) for k in np.flatnonzero(graph.is_odometry)] + [graph.num_edges]  # + the prior
+    gaussian = graph.is_odometry | graph.is_prior
+    known = [int(k) for k in np.flatnonzero(gaussian)]
+    if not graph.is_prior.any():
+        known.append(graph.num_edges)  # + the prior on pose 0
     params.setKnownInliers(known)
     opt = gtsam.GncLMOptimizer(fg, values, params)
     opt.setInlierCostThresholdsAtProbability(confidence)
@@ -147,14 +171,15 @@ def dcs(graph, phi: float = 1.0, max_iterations: int = 100):
     accepted per edge: s = min(1, 2Φ/(Φ + χ²)) > 0.5 at GTSAM's solution, seconds)."""
     plain, values = build(graph)
     fg = gtsam.NonlinearFactorGraph()
-    odometry = graph.is_odometry
+    gaussian = graph.is_odometry | graph.is_prior  # priors stay Gaussian
     for k in range(graph.num_edges):
         f = plain.at(k)
-        if not odometry[k]:
+        if not gaussian[k]:
             dcs_noise = gtsam.noiseModel.mEstimator.DCS.Create(phi)
             f = f.cloneWithNewNoiseModel(gtsam.noiseModel.Robust.Create(dcs_noise, f.noiseModel()))
         fg.add(f)
-    fg.add(plain.at(plain.size() - 1))  # the prior on pose 0
+    for k in range(graph.num_edges, plain.size()):
+        fg.add(plain.at(k))  # the anchor on pose 0 (graphs without priors)
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(max_iterations)
     t0 = time.perf_counter()
@@ -163,4 +188,4 @@ def dcs(graph, phi: float = 1.0, max_iterations: int = 100):
     poses = poses_of(result, graph)
     chi2 = graph.with_poses(poses).edge_chi2()
     scale = np.minimum(1.0, 2 * phi / (phi + chi2))
-    return poses, (scale > 0.5) | odometry, seconds
+    return poses, (scale > 0.5) | gaussian, seconds

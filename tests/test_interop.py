@@ -102,6 +102,45 @@ def test_from_gtsam_keeps_keys_and_reaches_gtsams_optimum(dim):
 
 
 @pytest.mark.parametrize("dim", [2, 3])
+def test_gtsam_priors_become_prior_edges_with_gtsams_optimum(dim):
+    """PriorFactorPose2/3 (and 3D GPS factors) are kept as prior edges: they fix the gauge (no vertex
+    held), the optimum is GTSAM's on the same factors, and to_gtsam gives them back in factor order."""
+    fg, values = gtsam_graph(dim)
+    d = 3 if dim == 2 else 6
+    prior_f = gtsam.PriorFactorPose2 if dim == 2 else gtsam.PriorFactorPose3
+    # priors near the optimum (as a GPS or a map would give): the residuals stay small, where GTSAM's
+    # Logmap error and loopsieve's g2o error agree (test_gtsam_parity.py's tolerance)
+    at = gtsam_lm(fg, values)
+    if dim == 2:
+        pose = at.atPose2(X("x", 40)).compose(gtsam.Pose2(0.03, -0.02, 0.01))
+    else:
+        small = gtsam.Pose3(gtsam.Rot3.RzRyRx(0.01, 0, 0.02), gtsam.Point3(0.03, 0, 0))
+        pose = at.atPose3(X("x", 40)).compose(small)
+    fg.add(prior_f(X("x", 40), pose, gtsam.noiseModel.Isotropic.Sigma(d, 0.5)))
+    if dim == 3:
+        gps = at.atPose3(X("x", 20)).translation() + np.array([0.05, -0.04, 0.02])
+        fg.add(gtsam.GPSFactor(X("x", 20), gtsam.Point3(*gps), gtsam.noiseModel.Isotropic.Sigma(3, 0.3)))
+    g = ls.from_gtsam(fg, values)
+    assert len(g.fixed) == 0 and int(g.is_prior.sum()) == (2 if dim == 2 else 3)
+    assert g.is_prior[0] and g.is_prior[fg.size() - (2 if dim == 3 else 1)]
+    r = ls.optimize(g)
+    assert r.converged, r.termination
+    theirs = interop.poses_from_gtsam(gtsam_lm(fg, values), g)
+    deviation = np.abs(theirs[:, :dim] - r.graph.positions).max() / r.graph.extent
+    assert deviation < 1e-4, f"positions differ by {deviation:.2e} of the extent"
+    assert g.with_poses(theirs).cost() >= r.cost * (1 - 1e-9)
+    fg2, values2 = ls.to_gtsam(g)  # priors present: no anchor is added
+    assert fg2.size() == fg.size()
+    for k in range(fg.size()):
+        a, b = fg.at(k), fg2.at(k)
+        assert type(a).__name__ == type(b).__name__ and list(a.keys()) == list(b.keys()), k
+        np.testing.assert_allclose(
+            b.noiseModel().information(), a.noiseModel().information(), rtol=1e-12, atol=1e-9
+        )
+    assert abs(fg2.error(values2) - fg.error(values)) <= 1e-9 * fg.error(values)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
 def test_to_gtsam_of_from_gtsam_is_the_identity(dim):
     fg, values = gtsam_graph(dim, prior=False)
     g = ls.from_gtsam(fg, values)
@@ -124,8 +163,8 @@ def test_to_gtsam_of_from_gtsam_is_the_identity(dim):
 
 def test_gtsam_prior_becomes_the_anchor_and_round_trips():
     fg, values = gtsam_graph(2, n=30)
-    with pytest.raises(ls.GraphError, match=r"factor 0 is a PriorFactorPose2 on x0; .*priors='anchor'"):
-        ls.from_gtsam(fg, values)
+    with pytest.raises(ls.GraphError, match=r"factor 0 is a PriorFactorPose2 on x0 and priors='refuse'"):
+        ls.from_gtsam(fg, values, priors="refuse")
     g = ls.from_gtsam(fg, values, priors="anchor")
     np.testing.assert_allclose(g.poses[0], [0.0, 0.0, 0.0], atol=1e-15)  # the prior's mean
     fg2, _ = ls.to_gtsam(g)  # anchor=True: the held vertex gets a stiff prior, after the edges
@@ -197,7 +236,7 @@ def test_from_gtsam_refuses_what_it_cannot_convert():
         ls.GraphError, match=r"factor 11 \(BetweenFactorPose2 x3 → x99\): x99 has no value; insert"
     ):
         ls.from_gtsam(dangling, values)
-    with pytest.raises(ls.ParameterError, match=r"priors='drop'; choose one of refuse, anchor"):
+    with pytest.raises(ls.ParameterError, match=r"priors='drop'; choose one of keep, anchor, refuse"):
         ls.from_gtsam(fg, values, priors="drop")
 
 

@@ -4,14 +4,15 @@ each is imported when its functions are called.
 
 GTSAM (``pip install gtsam``)
     :func:`from_gtsam` reads a ``NonlinearFactorGraph`` of ``BetweenFactorPose2`` /
-    ``BetweenFactorPose3`` (plus, with ``priors="anchor"``, one ``PriorFactorPose2/3``) and its
-    ``Values``; :func:`to_gtsam` writes one. Vertex ids come from the keys by one fixed, reversible
-    rule (:func:`key_to_id`, undone by :func:`id_to_key` and :func:`to_gtsam`): the engine keeps ids
-    within ±2^53 (exact as TUM timestamps), so a plain integer key 0…2^53 is its own id, while a
-    symbol key (``gtsam.symbol('x', 5)`` = ``ord('x')·2^56 + 5``, including characters ≥ 0x80, whose
-    keys are ≥ 2^63) becomes the negative id ``−2^53 + c·2^45 + index`` — ascending in (character,
-    index), so ``x4 → x5`` is odometry. Symbol indices ≥ 2^45 (e.g. ``LabeledSymbol`` keys) and plain
-    keys > 2^53 are refused with a message; they need the engine to take any int64 id.
+    ``BetweenFactorPose3`` and ``PriorFactorPose2/3`` (prior edges; a 3D ``GPSFactor`` is a position
+    prior) and its ``Values``; :func:`to_gtsam` writes one (position priors as ``GPSFactor`` in 3D, a
+    custom factor of the same error in 2D, where GTSAM has none). Vertex ids come from the keys by one
+    fixed, reversible rule (:func:`key_to_id`, undone by :func:`id_to_key` and :func:`to_gtsam`): the
+    engine keeps ids within ±2^53 (exact as TUM timestamps), so a plain integer key 0…2^53 is its own
+    id, while a symbol key (``gtsam.symbol('x', 5)`` = ``ord('x')·2^56 + 5``, including characters ≥
+    0x80, whose keys are ≥ 2^63) becomes the negative id ``−2^53 + c·2^45 + index`` — ascending in
+    (character, index), so ``x4 → x5`` is odometry. Symbol indices ≥ 2^45 (e.g. ``LabeledSymbol`` keys)
+    and plain keys > 2^53 are refused with a message; they need the engine to take any int64 id.
 
     Information: Pose2's tangent ``(x, y, θ)`` is g2o's, so 2D information is taken as is; Pose3's
     tangent is ``(ω, v)`` (rotation first) and its error the full rotation angle, g2o's
@@ -47,7 +48,7 @@ import numpy as np
 
 from . import _core
 from ._poses import from_matrices, invert_rows, to_matrices
-from .graph import ROLES, PoseGraph
+from .graph import ORIGINS, ROLES, PoseGraph
 
 __all__ = ["from_gtsam", "from_open3d", "id_to_key", "key_to_id", "poses_from_gtsam", "to_gtsam", "to_open3d"]
 
@@ -57,7 +58,7 @@ _P3[0:3, 3:6] = np.eye(3)
 _P3[3:6, 0:3] = 0.5 * np.eye(3)
 _P3_INV = np.linalg.inv(_P3)
 
-PRIORS = ("refuse", "anchor")
+PRIORS = ("keep", "anchor", "refuse")
 ROBUST = ("refuse", "strip")
 
 
@@ -175,9 +176,9 @@ def poses_from_gtsam(values, graph: PoseGraph) -> np.ndarray:
 def _handle_priors(priors: str, found: list, ids: np.ndarray, poses: np.ndarray):
     """What becomes of GTSAM's prior factors; returns (poses, fixed ids).
 
-    ``found``: (factor index, type name, id, mean row). Until the engine has prior edges a prior is
-    refused (``priors="refuse"``), or (``priors="anchor"``) the one prior of the graph anchors its
-    vertex: the vertex starts at the prior's mean and is held there (a ``FIX``). Between factors are
+    ``found``: (factor index, type name, id, mean row). With ``priors="keep"`` they are edges and not
+    handled here. ``priors="refuse"``: an error. ``priors="anchor"``: the one prior of the graph anchors
+    its vertex: the vertex starts at the prior's mean and is held there (a ``FIX``). Between factors are
     unchanged by moving every pose by one rigid motion, so GTSAM's optimum puts that vertex exactly at
     the prior's mean whatever its noise: the anchored graph has the same optimum."""
     if not found:
@@ -185,8 +186,8 @@ def _handle_priors(priors: str, found: list, ids: np.ndarray, poses: np.ndarray)
     k, name, vid, _ = found[0]
     if priors != "anchor":
         raise _core.GraphError(
-            f"factor {k} is a {name} on {key_name(id_to_key(vid))}; prior factors are not supported yet: "
-            "pass priors='anchor' to hold that vertex at the prior's mean instead (one prior only)"
+            f"factor {k} is a {name} on {key_name(id_to_key(vid))} and priors='refuse'; pass "
+            "priors='keep' (prior edges) or priors='anchor' (hold that vertex at the prior's mean)"
         )
     if len(found) > 1:
         others = ", ".join(f"{j} ({key_name(id_to_key(v))})" for j, _, v, _ in found)
@@ -202,12 +203,14 @@ def _handle_priors(priors: str, found: list, ids: np.ndarray, poses: np.ndarray)
     return poses, np.array([vid], dtype=np.int64)
 
 
-def from_gtsam(graph, values, *, priors: str = "refuse", robust: str = "refuse", roles=None) -> PoseGraph:
+def from_gtsam(graph, values, *, priors: str = "keep", robust: str = "refuse", roles=None) -> PoseGraph:
     """A :class:`PoseGraph` from a GTSAM ``NonlinearFactorGraph`` and its ``Values`` (the initial guess).
 
     Factors: ``BetweenFactorPose2`` / ``BetweenFactorPose3`` become edges in factor order (edge k is
-    the k-th between factor). ``PriorFactorPose2/3``: refused unless ``priors="anchor"``, which
-    anchors the vertex of the graph's only prior at the prior's mean (the prior itself is dropped).
+    the k-th between factor). ``PriorFactorPose2/3`` (and a 3D ``GPSFactor``): with ``priors="keep"``
+    (default) prior edges (role ``prior``, in factor order with the others; a GPS factor a position
+    prior); ``priors="anchor"`` instead anchors the vertex of the graph's only prior at the prior's
+    mean (the prior itself is dropped); ``priors="refuse"`` refuses them.
     Any other factor type is refused, naming its index and type. Noise models: Gaussian, Diagonal,
     Isotropic and Unit give the information (mapped to loopsieve's tangent order, see the module doc);
     a robust model is refused unless ``robust="strip"`` (its Gaussian part is kept); a constrained one
@@ -228,6 +231,21 @@ def from_gtsam(graph, values, *, priors: str = "refuse", robust: str = "refuse",
         if f is None:
             continue
         name = type(f).__name__
+        if name == "GPSFactor" and priors == "keep" and dim in (None, 3):
+            dim = 3
+            (key,) = f.keys()
+            if not values.exists(key):
+                raise _core.GraphError(
+                    f"factor {k} ({name} on {key_name(key)}): {key_name(key)} has no value; insert its "
+                    "initial pose into the Values"
+                )
+            frm.append(key_to_id(key))
+            to.append(key_to_id(key))
+            z.append([*np.asarray(f.measurementIn(), dtype=float).tolist(), 0.0, 0.0, 0.0, 1.0])
+            w = np.zeros((6, 6))
+            w[:3, :3] = _information(gtsam, f.noiseModel(), f"factor {k} ({name} {key_name(key)})", robust)
+            info.append(gtsam_information(w, 3))  # converted back to ours with the others below
+            continue
         kind, _, pose_type = name.partition("Factor")
         if kind not in ("Between", "Prior") or pose_type not in dims:
             keys = ", ".join(key_name(x) for x in f.keys())
@@ -242,7 +260,19 @@ def from_gtsam(graph, values, *, priors: str = "refuse", robust: str = "refuse",
                 f"factor {k} is a {name} in a graph of Pose{dim} factors; a graph is 2D or 3D, not both"
             )
         if kind == "Prior":
-            found.append((k, name, key_to_id(f.keys()[0]), _row(f.prior(), dim)))
+            (key,) = f.keys()
+            if priors != "keep":
+                found.append((k, name, key_to_id(key), _row(f.prior(), dim)))
+                continue
+            if not values.exists(key):
+                raise _core.GraphError(
+                    f"factor {k} ({name} on {key_name(key)}): {key_name(key)} has no value; insert its "
+                    "initial pose into the Values"
+                )
+            frm.append(key_to_id(key))
+            to.append(key_to_id(key))
+            z.append(_row(f.prior(), dim))
+            info.append(_information(gtsam, f.noiseModel(), f"factor {k} ({name} {key_name(key)})", robust))
             continue
         a, b = f.keys()
         for key in (a, b):
@@ -301,17 +331,21 @@ def _is_pose(values, key, dim: int) -> bool:
 
 
 def to_gtsam(pose_graph: PoseGraph, *, anchor: bool = True, anchor_sigma: float = 1e-6):
-    """``(NonlinearFactorGraph, Values)`` for a :class:`PoseGraph`: one ``BetweenFactorPose2/3`` per edge,
-    in edge order (factor k is edge k), with a Gaussian noise model of the edge's information in GTSAM's
-    tangent order; the values are the poses, keyed by id (negative ids as the module doc says).
+    """``(NonlinearFactorGraph, Values)`` for a :class:`PoseGraph`, factor k for edge k: a
+    ``BetweenFactorPose2/3`` per edge between two vertices, a ``PriorFactorPose2/3`` per pose prior,
+    a ``GPSFactor`` per 3D position prior (a custom factor with the same error, position − measured,
+    per 2D one: GTSAM has no GPS factor for Pose2), each with a Gaussian noise model of the edge's
+    information in GTSAM's tangent order; the values are the poses, keyed by id (negative ids as the
+    module doc says).
 
     ``anchor``: also add, after the edges, a ``PriorFactorPose2/3`` at the current pose of each vertex
-    loopsieve holds (the graph's ``fixed`` vertices, else the lowest id) with isotropic sigma
-    ``anchor_sigma`` — GTSAM then has loopsieve's gauge and the same optimum. Edge roles are not kept
-    (GTSAM has none)."""
+    loopsieve holds — the graph's ``fixed`` vertices, else the lowest id unless the graph has priors
+    (they fix the gauge, as in loopsieve's solver) — with isotropic sigma ``anchor_sigma``: GTSAM then
+    has loopsieve's gauge and the same optimum. Edge roles are not kept (GTSAM has none)."""
     gtsam = _gtsam()
     dim = pose_graph.dim
     between = gtsam.BetweenFactorPose2 if dim == 2 else gtsam.BetweenFactorPose3
+    prior = gtsam.PriorFactorPose2 if dim == 2 else gtsam.PriorFactorPose3
     fg = gtsam.NonlinearFactorGraph()
     values = gtsam.Values()
     ids = pose_graph.ids
@@ -319,18 +353,45 @@ def to_gtsam(pose_graph: PoseGraph, *, anchor: bool = True, anchor_sigma: float 
     for i, row in zip(ids.tolist(), poses):
         values.insert(id_to_key(i), _gtsam_pose(gtsam, row))
     info = gtsam_information(pose_graph.information, dim)
+    is_prior = pose_graph.is_prior
+    position = pose_graph.origin_codes == ORIGINS.index("position_prior")
     ends = zip(pose_graph.edge_from.tolist(), pose_graph.edge_to.tolist())
-    for (f, t), z, w in zip(ends, pose_graph.measurements, info):
-        noise = gtsam.noiseModel.Gaussian.Information(w)
-        fg.add(between(id_to_key(f), id_to_key(t), _gtsam_pose(gtsam, z), noise))
+    for k, ((f, t), z, w) in enumerate(zip(ends, pose_graph.measurements, info)):
+        if is_prior[k] and position[k]:
+            ours = pose_graph.information[k]
+            noise = gtsam.noiseModel.Gaussian.Information(ours[:dim, :dim])
+            if dim == 3:
+                fg.add(gtsam.GPSFactor(id_to_key(f), gtsam.Point3(*z[:3]), noise))
+            else:
+                fg.add(_position_prior2(gtsam, id_to_key(f), z, noise))
+        elif is_prior[k]:
+            fg.add(prior(id_to_key(f), _gtsam_pose(gtsam, z), gtsam.noiseModel.Gaussian.Information(w)))
+        else:
+            noise = gtsam.noiseModel.Gaussian.Information(w)
+            fg.add(between(id_to_key(f), id_to_key(t), _gtsam_pose(gtsam, z), noise))
     if anchor and len(ids):
-        prior = gtsam.PriorFactorPose2 if dim == 2 else gtsam.PriorFactorPose3
-        held = pose_graph.fixed if len(pose_graph.fixed) else ids[:1]
+        held = pose_graph.fixed if len(pose_graph.fixed) else (ids[:0] if is_prior.any() else ids[:1])
         rows = np.searchsorted(ids, held)
         sigma = gtsam.noiseModel.Isotropic.Sigma(3 if dim == 2 else 6, float(anchor_sigma))
         for i, k in zip(held.tolist(), rows.tolist()):
             fg.add(prior(id_to_key(i), _gtsam_pose(gtsam, poses[k]), sigma))
     return fg, values
+
+
+def _position_prior2(gtsam, key: int, z, noise):
+    """A 2D position prior as a GTSAM ``CustomFactor``: error (x − zx, y − zy) in the world frame, the
+    error of loopsieve's position prior (g2o's ``EDGE_PRIOR_SE2_XY``); Jacobian ∂(x, y)/∂(δx, δy, δθ)
+    of Pose2's retraction, the rotation matrix in its first two columns."""
+    zx, zy = float(z[0]), float(z[1])
+
+    def error(this, v, jacobians):
+        x = v.atPose2(this.keys()[0])
+        if jacobians is not None:
+            c, s = np.cos(x.theta()), np.sin(x.theta())
+            jacobians[0] = np.array([[c, -s, 0.0], [s, c, 0.0]])
+        return np.array([x.x() - zx, x.y() - zy])
+
+    return gtsam.CustomFactor(noise, [int(key)], error)
 
 
 # ---------------------------------------------------------------------------------------------- open3d

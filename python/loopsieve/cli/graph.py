@@ -16,6 +16,7 @@ from ._common import (
     RATE_HELP,
     REPAIR_HELP,
     TIMESTAMPS_HELP,
+    _check_writable,
     _fail,
     _guard_output,
     _guard_outputs,
@@ -70,6 +71,7 @@ def convert_cmd(
         _fail(f"--timestamps and --rate are for a TUM output (.tum/.txt), not {output.name}")
     _guard_output(output, force, tuple(str(i) for i in (source, timestamps) if i is not None))
     g = _read(source, False)
+    _check_writable(g, output, "output")
     times = _timestamps(g, timestamps, rate)
     if tum:
         g.to_tum(output, times, overwrite=True)

@@ -23,6 +23,7 @@ from ._common import (
     REPAIR_HELP,
     TIMESTAMPS_HELP,
     _check_graph_output,
+    _check_writable,
     _evaluate,
     _fail,
     _guard_outputs,
@@ -97,6 +98,7 @@ def optimize_cmd(
     if (timestamps is not None or rate is not None) and tum is None:
         _fail("--timestamps and --rate set the times of the TUM trajectory: give --tum FILE too")
     g = _read(source, skip_unknown, repair_information)
+    _check_writable(g, output)
     times = _timestamps(g, timestamps, rate)
     labels = None
     if labels_path is not None:

@@ -234,16 +234,14 @@ def from_gtsam(graph, values, *, priors: str = "keep", robust: str = "refuse", r
         if name == "GPSFactor" and priors == "keep" and dim in (None, 3):
             dim = 3
             (key,) = f.keys()
+            where = f"factor {k} ({name} {key_name(key)})"
             if not values.exists(key):
-                raise _core.GraphError(
-                    f"factor {k} ({name} on {key_name(key)}): {key_name(key)} has no value; insert its "
-                    "initial pose into the Values"
-                )
+                raise _core.GraphError(f"{where}: {key_name(key)} has no value; insert its initial pose")
             frm.append(key_to_id(key))
             to.append(key_to_id(key))
             z.append([*np.asarray(f.measurementIn(), dtype=float).tolist(), 0.0, 0.0, 0.0, 1.0])
             w = np.zeros((6, 6))
-            w[:3, :3] = _information(gtsam, f.noiseModel(), f"factor {k} ({name} {key_name(key)})", robust)
+            w[:3, :3] = _information(gtsam, f.noiseModel(), where, robust)
             info.append(gtsam_information(w, 3))  # converted back to ours with the others below
             continue
         kind, _, pose_type = name.partition("Factor")
@@ -259,32 +257,20 @@ def from_gtsam(graph, values, *, priors: str = "keep", robust: str = "refuse", r
             raise _core.GraphError(
                 f"factor {k} is a {name} in a graph of Pose{dim} factors; a graph is 2D or 3D, not both"
             )
-        if kind == "Prior":
-            (key,) = f.keys()
-            if priors != "keep":
-                found.append((k, name, key_to_id(key), _row(f.prior(), dim)))
-                continue
-            if not values.exists(key):
-                raise _core.GraphError(
-                    f"factor {k} ({name} on {key_name(key)}): {key_name(key)} has no value; insert its "
-                    "initial pose into the Values"
-                )
-            frm.append(key_to_id(key))
-            to.append(key_to_id(key))
-            z.append(_row(f.prior(), dim))
-            info.append(_information(gtsam, f.noiseModel(), f"factor {k} ({name} {key_name(key)})", robust))
+        if kind == "Prior" and priors != "keep":
+            found.append((k, name, key_to_id(f.keys()[0]), _row(f.prior(), dim)))
             continue
-        a, b = f.keys()
-        for key in (a, b):
+        ends = list(f.keys())
+        shown = " → ".join(key_name(x) for x in ends)
+        where = f"factor {k} ({name} {shown})"
+        for key in ends:
             if not values.exists(key):
                 raise _core.GraphError(
-                    f"factor {k} ({name} {key_name(a)} → {key_name(b)}): {key_name(key)} has no value; "
-                    "insert its initial pose into the Values"
+                    f"{where}: {key_name(key)} has no value; insert its initial pose into the Values"
                 )
-        frm.append(key_to_id(a))
-        to.append(key_to_id(b))
-        z.append(_row(f.measured(), dim))
-        where = f"factor {k} ({name} {key_name(a)} → {key_name(b)})"
+        frm.append(key_to_id(ends[0]))
+        to.append(key_to_id(ends[-1]))  # a prior's one key: an edge from the vertex to itself
+        z.append(_row(f.prior() if kind == "Prior" else f.measured(), dim))
         info.append(_information(gtsam, f.noiseModel(), where, robust))
     keys = list(values.keys())
     if dim is None:

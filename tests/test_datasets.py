@@ -16,7 +16,7 @@ import sys
 import pytest
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
-DATA = REPO / "data"
+DATA = REPO / "python" / "loopsieve" / "data"  # package data; the repository's data/ links here
 MODULE_FILE = REPO / "python" / "loopsieve" / "datasets.py"
 
 
@@ -288,3 +288,8 @@ def test_data_dir_env_override(tmp_path: pathlib.Path, monkeypatch: pytest.Monke
     assert not ds.verify("ring")
     with pytest.raises(FileNotFoundError, match="missing"):
         ds.resolve("ring")
+
+
+def test_the_repository_data_folder_is_the_package_data() -> None:
+    """data/ (used by the Rust tests, benchmarks and docs) is a link to the package's data folder."""
+    assert (REPO / "data").resolve() == DATA.resolve() == ds.data_dir().resolve()

@@ -14,8 +14,9 @@ step() { echo "--- wheel smoke: $*"; }
 step "build"
 (cd "$repo" && "$repo/.venv/bin/maturin" build --release -q -i "$repo/.venv/bin/python" --out "$work/dist")
 wheel=$(ls "$work"/dist/loopsieve-*.whl)
-python3 -m zipfile -l "$wheel" | grep -q "loopsieve/data/manhattan.g2o" || { echo "the wheel has no datasets"; exit 1; }
-python3 -m zipfile -l "$wheel" | grep -q "LICENSE" || { echo "the wheel has no LICENSE"; exit 1; }
+python3 -m zipfile -l "$wheel" > "$work/listing.txt"  # (not piped into grep -q: pipefail + SIGPIPE)
+grep -q "loopsieve/data/manhattan.g2o" "$work/listing.txt" || { echo "the wheel has no datasets"; exit 1; }
+grep -q "LICENSE" "$work/listing.txt" || { echo "the wheel has no LICENSE"; exit 1; }
 
 step "install into a fresh venv (runtime dependencies only)"
 python3 -m venv "$work/venv"
@@ -25,7 +26,7 @@ cd "$work"
 
 step "the commands"
 "$ls" --version
-"$ls" datasets | grep -q manhattan
+"$ls" datasets > datasets.txt && grep -q manhattan datasets.txt
 "$ls" optimize manhattan -o m.g2o --json m.json --tum m.tum -q
 "$ls" inject csail -o c.g2o --scheme mixed --outliers 30 --seed 1
 "$ls" optimize c.g2o -m dcs --labels c.labels.json -q

@@ -28,6 +28,7 @@ L2_PARAMS = [
     "initial_lambda",
     "fixed_iterations",
     "gn_grace_iterations",
+    "prune",
 ]
 
 
@@ -279,6 +280,7 @@ def test_result_to_dict(csail, csail_result):
         "initial_lambda": 1e-5,
         "fixed_iterations": False,
         "gn_grace_iterations": 10,
+        "prune": True,
     }
     assert d["cost"] == csail_result.cost and d["initial_cost"] == csail_result.initial_cost
     assert d["iterations"] == csail_result.iterations and d["converged"] is True

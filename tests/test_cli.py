@@ -30,6 +30,7 @@ L2_DEFAULTS = {
     "initial_lambda": "1e-5",
     "fixed_iterations": "false",
     "gn_grace_iterations": "10",
+    "prune": "true",
 }
 
 

@@ -24,6 +24,7 @@ SOLVER = {
     "initial_lambda",
     "fixed_iterations",
     "gn_grace_iterations",
+    "prune",
 }
 
 

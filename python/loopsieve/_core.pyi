@@ -30,6 +30,10 @@ class Report:
     system_dim: int
     hessian_nnz: int
     factor_nnz: int
+    #: Structure analyses after the first (``prune``: loop closures leaving or re-entering it).
+    reanalyses: int
+    #: Most loop closures out of the factor's structure at once (0 without pruning).
+    pruned_peak: int
     timings: dict[str, float]
     params: dict[str, Any]
     basis_kind: str

@@ -252,6 +252,8 @@ def optimize(
             "system_dim": report.system_dim,
             "hessian_nnz": report.hessian_nnz,
             "factor_nnz": report.factor_nnz,
+            "reanalyses": report.reanalyses,
+            "pruned_peak": report.pruned_peak,
         },
         basis_kind=report.basis_kind,
         basis=np.asarray(report.basis),

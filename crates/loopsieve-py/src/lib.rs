@@ -274,6 +274,7 @@ impl PyGraph {
         t.set_item("factorize", r.timings.factorize)?;
         t.set_item("solve", r.timings.solve)?;
         t.set_item("evaluate", r.timings.evaluate)?;
+        t.set_item("reanalyze", r.timings.reanalyze)?;
         t.set_item("total", r.timings.total)?;
         let diagnostics = match out.diagnostics.as_ref().and_then(|d| d.tests()) {
             Some(diag) => Some(diagnostics_dict(py, diag)?.unbind()),
@@ -289,6 +290,8 @@ impl PyGraph {
             system_dim: r.system_dim,
             hessian_nnz: r.hessian_nnz,
             factor_nnz: r.factor_nnz,
+            reanalyses: r.reanalyses,
+            pruned_peak: r.pruned_peak,
             timings: t.unbind(),
             params: params_dict(py, &out.params)?.unbind(),
             basis_kind: out.basis_kind.name(),
@@ -313,7 +316,11 @@ struct PyReport {
     system_dim: usize,
     hessian_nnz: usize,
     factor_nnz: usize,
-    /// Seconds: setup, linearize, factorize, solve, evaluate, total.
+    /// Structure analyses after the first (pruned loop closures leaving or re-entering it).
+    reanalyses: usize,
+    /// Most loop closures out of the factor's structure at once (0 without pruning).
+    pruned_peak: usize,
+    /// Seconds: setup, linearize, factorize, solve, evaluate, reanalyze, total.
     timings: Py<PyDict>,
     /// Every parameter used, defaults filled in.
     params: Py<PyDict>,

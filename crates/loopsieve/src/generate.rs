@@ -156,23 +156,38 @@ fn check(p: &GenerateParams) -> Result<()> {
     if p.dim != 2 && p.dim != 3 {
         return bad(format!("dim must be 2 or 3, got {}", p.dim));
     }
-    for (name, v) in [("step", p.step), ("sigma_xy", p.sigma_xy), ("sigma_theta_deg", p.sigma_theta_deg)] {
+    for (name, v) in [
+        ("step", p.step),
+        ("sigma_xy", p.sigma_xy),
+        ("sigma_theta_deg", p.sigma_theta_deg),
+    ] {
         if !(v.is_finite() && v > 0.0) {
             return bad(format!("{name} must be a positive number, got {v}"));
         }
     }
     if !(0.0..=1.0).contains(&p.loop_probability) {
-        return bad(format!("loop_probability must be in [0, 1], got {}", p.loop_probability));
+        return bad(format!(
+            "loop_probability must be in [0, 1], got {}",
+            p.loop_probability
+        ));
     }
     if p.min_separation < 2 {
-        return bad(format!("min_separation must be ≥ 2 poses, got {}", p.min_separation));
+        return bad(format!(
+            "min_separation must be ≥ 2 poses, got {}",
+            p.min_separation
+        ));
     }
     Ok(())
 }
 
 /// Heading index (0: +x, 1: +y, 2: −x, 3: −y) as an angle in (−π, π].
 fn heading(h: u8) -> f64 {
-    [0.0, std::f64::consts::FRAC_PI_2, std::f64::consts::PI, -std::f64::consts::FRAC_PI_2][h as usize]
+    [
+        0.0,
+        std::f64::consts::FRAC_PI_2,
+        std::f64::consts::PI,
+        -std::f64::consts::FRAC_PI_2,
+    ][h as usize]
 }
 
 /// `x y z qx qy qz qw` of a pose with yaw `theta` only.
@@ -276,7 +291,7 @@ fn build<P: Pose<D>, const D: usize>(
     let mut g = PoseGraph::<P, D>::new();
     g.ids = (0..n as i64).collect();
     g.poses = Vec::with_capacity(n);
-    g.poses.push(truth[0].clone());
+    g.poses.push(truth[0]);
     for k in 1..n {
         let z = noisy(truth[k - 1].between(&truth[k]));
         let next = g.poses[k - 1].compose(&z);
@@ -345,7 +360,12 @@ mod tests {
 
     #[test]
     fn graphs_have_odometry_loops_and_stay_in_their_world() {
-        for (world, dim) in [(World::Grid, 2), (World::City, 2), (World::Grid, 3), (World::City, 3)] {
+        for (world, dim) in [
+            (World::Grid, 2),
+            (World::City, 2),
+            (World::Grid, 3),
+            (World::City, 3),
+        ] {
             let n = 5000;
             let g = generate(&params(world, n, dim, 1)).unwrap();
             assert_eq!(g.graph.num_poses(), n);
@@ -356,10 +376,20 @@ mod tests {
             assert_eq!(odo, n - 1, "{world:?} {dim}D");
             // a world sized to be revisited: many loop closures, fewer than poses
             assert!(lc > n / 20 && lc < n, "{world:?} {dim}D: {lc} loop closures");
-            let extent = g.truth.iter().map(|t| t[0].abs().max(t[1].abs())).fold(0.0, f64::max);
-            assert!(extent < 2.5 * (n as f64).sqrt() + 10.0, "{world:?}: extent {extent}");
+            let extent = g
+                .truth
+                .iter()
+                .map(|t| t[0].abs().max(t[1].abs()))
+                .fold(0.0, f64::max);
+            assert!(
+                extent < 2.5 * (n as f64).sqrt() + 10.0,
+                "{world:?}: extent {extent}"
+            );
             if dim == 3 {
-                assert!(g.truth.iter().any(|t| t[2] > 0.5), "3D: the robot never changed level");
+                assert!(
+                    g.truth.iter().any(|t| t[2] > 0.5),
+                    "3D: the robot never changed level"
+                );
             }
         }
     }
@@ -377,7 +407,10 @@ mod tests {
                 }
                 AnyGraph::Spatial(mut g) => {
                     let xy = |g: &PoseGraph<SE3, 6>| {
-                        g.poses.iter().map(|p| [p.position()[0], p.position()[1]]).collect::<Vec<_>>()
+                        g.poses
+                            .iter()
+                            .map(|p| [p.position()[0], p.position()[1]])
+                            .collect::<Vec<_>>()
                     };
                     let before = rms_xy(&xy(&g), &gen.truth);
                     let (chi2, dof) = solve(&mut g);
@@ -386,10 +419,16 @@ mod tests {
             };
             // the noise is what the information says: χ² at the optimum ~ its degrees of freedom
             let z = (chi2 - dof) / (2.0 * dof).sqrt();
-            assert!(z.abs() < 4.0, "{dim}D: χ² {chi2} for {dof} degrees of freedom (z = {z})");
+            assert!(
+                z.abs() < 4.0,
+                "{dim}D: χ² {chi2} for {dof} degrees of freedom (z = {z})"
+            );
             // odometry drifts by metres; the optimum is close to the truth
             assert!(before > 1.0, "{dim}D: odometry already at the truth ({before} m)");
-            assert!(after < 0.1 * before && after < 1.0, "{dim}D: optimum {after} m (odometry {before} m)");
+            assert!(
+                after < 0.1 * before && after < 1.0,
+                "{dim}D: optimum {after} m (odometry {before} m)"
+            );
         }
     }
 

@@ -8,7 +8,7 @@
 //! the typed value the methods run with (`from_params`) and the values a result records
 //! (`values`).
 
-use crate::solve::{Algorithm, Options, SwitchFunction};
+use crate::solve::{Algorithm, Options, Prune, SwitchFunction};
 use crate::{Error, Result};
 
 /// Documentation of one parameter: name, unit, default, meaning, and the kind and range of
@@ -286,6 +286,8 @@ crate::typed_params! {
         fixed_iterations: bool = "false", unit "bool", range Range::Any,
         /// solver auto: consecutive Gauss–Newton steps without a new lowest cost (rises included) after which Levenberg–Marquardt takes over from the best state
         gn_grace_iterations: usize = "10", unit "count", range Range::Any,
+        /// loop closures whose scale (weight, DCS scale², switch²) stays below 1e-3 for 3 linearisations leave the factor's structure, and all are re-admitted before the solve stops: the same fixed point, faster with many outliers (docs/methods.md)
+        prune: bool = "true", unit "bool", range Range::Any,
     }
 }
 
@@ -300,6 +302,7 @@ impl SolverParams {
             initial_lambda: self.initial_lambda,
             fixed_iterations: self.fixed_iterations,
             gn_grace_iterations: self.gn_grace_iterations,
+            prune: self.prune.then(Prune::default),
         }
     }
 }
@@ -337,6 +340,20 @@ pub(crate) fn with_solver_tolerance(
         if p.name == "relative_cost_tolerance" {
             p.default = default;
             p.help = help;
+        }
+    }
+    all
+}
+
+/// `all` (a method's parameters, the solver's among them) with `prune` off by default: for the
+/// methods whose results on `tests/checksums.py`'s cases moved by more than 1e-6 (poses relative
+/// to the extent, or cost) with pruning at the default solver tolerance — by as much as their
+/// own distance from the tightly converged fixed point (docs/methods.md, "Pruning").
+pub(crate) fn with_prune_off(mut all: Vec<ParamDoc>) -> Vec<ParamDoc> {
+    for p in &mut all {
+        if p.name == "prune" {
+            p.default = "false";
+            p.help = "off by default for this method (docs/methods.md, \"Pruning\"): loop closures whose scale stays ≤ 1e-8 for 3 linearisations leave the factor's structure, re-admitted before the solve stops";
         }
     }
     all

@@ -9,7 +9,7 @@
 use super::{Backend, Basis, Params, Solved};
 use crate::geometry::Pose;
 use crate::graph::PoseGraph;
-use crate::params::{with_solver_tolerance, MethodDoc, Range};
+use crate::params::{with_prune_off, with_solver_tolerance, MethodDoc, Range};
 use crate::solve::{IterationInfo, Observer, Options, Problem, Report, Solver};
 use crate::stats::chi2_quantile;
 use crate::{Error, Result};
@@ -139,6 +139,11 @@ fn accumulate(total: &mut Report, r: &Report) {
     t.factorize += s.factorize;
     t.solve += s.solve;
     t.evaluate += s.evaluate;
+    t.reanalyze += s.reanalyze;
+    total.reanalyses += r.reanalyses;
+    total.pruned_peak = total.pruned_peak.max(r.pruned_peak);
+    total.hessian_nnz = r.hessian_nnz;
+    total.factor_nnz = r.factor_nnz;
     total.final_cost = r.final_cost;
     total.converged = r.converged;
     total.termination.clone_from(&r.termination);
@@ -165,6 +170,9 @@ pub fn run<P: Pose<D>, const D: usize>(
         progress,
     };
     let mut solver = Solver::new(problem)?;
+    // the structure follows the weights across the weighted solves; the edges out of it are
+    // re-admitted once, after the last one (below)
+    solver.defer_final_check();
     let first = solver.optimize(problem, opts, &mut obs)?;
     let mut total = first.clone();
     obs.offset = total.iterations;
@@ -240,6 +248,11 @@ pub fn run<P: Pose<D>, const D: usize>(
         mu = cfg.loss.next_mu(mu, cfg.mu_step);
         prev_cost = cost;
     }
+    if !obs.stopped && solver.readmit_all(problem)? {
+        // the last weighted problem again, on the full structure, to its convergence test
+        let r = solver.optimize(problem, opts, &mut obs)?;
+        accumulate(&mut total, &r);
+    }
     let last_converged = total.converged;
     let why = format!(
         "{why} after {outer} outer iterations (μ = {last_mu:.4e}); last inner solve: {}",
@@ -282,12 +295,12 @@ pub(crate) fn doc() -> MethodDoc {
             "Yang, Antonante, Tzoumas & Carlone: Graduated non-convexity for robust spatial perception: \
                     from non-minimal solvers to global outlier rejection, RA-L 2020",
         verdict: "final weight > 0.5 (the weight of the last weighted solve)",
-        params: with_solver_tolerance(
+        params: with_prune_off(with_solver_tolerance(
             GncParams::docs(),
             "1e-5",
             "each solve (least squares, then every weighted one) stops when an accepted step lowers the \
              χ² cost by less than this fraction (GTSAM's inner LM default)",
-        ),
+        )),
     }
 }
 

@@ -6,7 +6,7 @@ use super::stretch::Stretch;
 use super::{Backend, Basis, Solved};
 use crate::geometry::Pose;
 use crate::graph::PoseGraph;
-use crate::solve::{optimize, IterationInfo, Observer, Options, Problem};
+use crate::solve::{optimize, IterationInfo, Observer, Options, Problem, Prune};
 use crate::Result;
 
 /// A method that reweights loop closures by their χ².
@@ -34,6 +34,12 @@ pub(crate) trait Reweighting {
     /// The robust loss ρ(χ²) whose reweighting this is (`weight` = ρ′ where ρ is smooth): the
     /// objective the step extrapolation checks.
     fn rho(&self, chi2: f64, dof: usize) -> f64;
+    /// The scale of a loop closure this method has switched off, when that is not ~0
+    /// (max-mixtures' null component: its information scale); pruning counts a loop closure as
+    /// off at or below the larger of this and [`Prune::threshold`].
+    fn off_scale(&self) -> f64 {
+        0.0
+    }
 }
 
 /// The weight a kernel gives: never NaN, within [0, 1], 0 for a non-finite value.
@@ -131,7 +137,14 @@ pub(crate) fn solve<R: Reweighting, P: Pose<D>, const D: usize>(
     // weights of the initial state, so that the reported initial cost is the method's
     observer.apply(&mut problem);
     let initial_offset = observer.offsets(&problem);
-    let mut report = optimize(&mut problem, opts, &mut observer)?;
+    let opts = Options {
+        prune: opts.prune.map(|r| Prune {
+            threshold: r.threshold.max(rule.off_scale()),
+            ..r
+        }),
+        ..*opts
+    };
+    let mut report = optimize(&mut problem, &opts, &mut observer)?;
     // weights, verdicts and cost at the final poses
     observer.apply(&mut problem);
     report.final_cost = problem.cost() + observer.offsets(&problem);

@@ -261,6 +261,126 @@ mod tests {
         false_loop_closure_is_rejected::<SE3, 6>();
     }
 
+    /// The largest position difference between two solutions, relative to the first's extent.
+    fn relative_gap<P: Pose<D>, const D: usize>(a: &Solved<P, D>, b: &Solved<P, D>) -> f64 {
+        let pos: Vec<[f64; 3]> = a.graph.poses.iter().map(|p| p.position()).collect();
+        let extent = (0..3)
+            .map(|i| {
+                let (lo, hi) = pos.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), p| {
+                    (l.min(p[i]), h.max(p[i]))
+                });
+                hi - lo
+            })
+            .fold(0.0, f64::max);
+        a.graph
+            .poses
+            .iter()
+            .zip(&b.graph.poses)
+            .map(|(x, y)| dist(x.position(), y.position()))
+            .fold(0.0, f64::max)
+            / extent
+    }
+
+    /// Runs `method` with its defaults and `prune` as given.
+    fn run_pruned<P: Pose<D>, const D: usize>(
+        g: &PoseGraph<P, D>,
+        method: &str,
+        prune: Option<crate::solve::Prune>,
+    ) -> Solved<P, D> {
+        let p = crate::pipeline::params(method, &[]).unwrap();
+        let mut opts = p.solver_options().unwrap();
+        opts.prune = prune;
+        Named::of(&p).unwrap().solve(g, &opts, &mut |_| true).unwrap()
+    }
+
+    /// With and without pruning every method reaches the same poses (1e-6 of the extent) and
+    /// verdicts; the false loop closure is pruned where its scale collapses.
+    fn pruning_keeps_the_fixed_point<P: Pose<D>, const D: usize>() {
+        let (g, bad) = square::<P, D>(20.0, 7);
+        let bad = bad.unwrap();
+        let rule = Some(crate::solve::Prune::default());
+        for method in ["l2"].into_iter().chain(ROBUST).chain(MIXTURE_GNC) {
+            let off = run_pruned(&g, method, None);
+            let on = run_pruned(&g, method, rule);
+            let what = format!("{} {method}", P::NAME);
+            assert_eq!(on.accepted, off.accepted, "{what}");
+            let gap = relative_gap(&off, &on);
+            assert!(gap <= 1e-6, "{what}: {gap}");
+            assert_eq!(
+                on.report.factor_nnz, off.report.factor_nnz,
+                "{what}: full structure at the end"
+            );
+            if ["dcs", "sc", "gnc", "maxmix", "tukey"].contains(&method) {
+                assert!(
+                    on.report.pruned_peak >= 1,
+                    "{what}: the outlier (basis {}) was not pruned",
+                    on.basis[bad]
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn pruning_keeps_the_fixed_point_2d() {
+        pruning_keeps_the_fixed_point::<SE2, 3>();
+    }
+
+    #[test]
+    fn pruning_keeps_the_fixed_point_3d() {
+        pruning_keeps_the_fixed_point::<SE3, 6>();
+    }
+
+    /// True loop closures with bad initial residuals (the second lap's initial guess is 30 m off)
+    /// are pruned at once (`iterations` 1), come back as the poses converge and are accepted; the
+    /// false one stays rejected, and the result is the unpruned one.
+    fn pruned_true_loop_closures_come_back<P: Pose<D>, const D: usize>() {
+        let (mut g, bad) = square::<P, D>(20.0, 3);
+        let bad = bad.unwrap();
+        let mut shift = crate::geometry::Vector::<D>::zeros();
+        shift[0] = 30.0;
+        shift[1] = 20.0;
+        for k in 41..g.poses.len() {
+            g.poses[k] = P::exp(&shift).compose(&g.poses[k]);
+        }
+        let eager = crate::solve::Prune {
+            iterations: 1,
+            ..crate::solve::Prune::default()
+        };
+        let true_lcs: Vec<usize> = lcs(&g).into_iter().filter(|&k| k != bad).collect();
+        for method in ["dcs", "maxmix", "geman-mcclure", "welsch"] {
+            let off = run_pruned(&g, method, None);
+            let on = run_pruned(&g, method, Some(eager));
+            let what = format!("{} {method}", P::NAME);
+            assert!(
+                on.report.pruned_peak >= true_lcs.len(),
+                "{what}: only {} pruned",
+                on.report.pruned_peak
+            );
+            for &k in &true_lcs {
+                assert!(
+                    on.accepted[k],
+                    "{what}: true loop closure {k} not back ({})",
+                    on.basis[k]
+                );
+            }
+            assert!(!on.accepted[bad], "{what}");
+            assert_eq!(on.accepted, off.accepted, "{what}");
+            assert_eq!(on.report.factor_nnz, off.report.factor_nnz, "{what}");
+            let gap = relative_gap(&off, &on);
+            assert!(gap <= 1e-6, "{what}: {gap}");
+        }
+    }
+
+    #[test]
+    fn pruned_true_loop_closures_come_back_2d() {
+        pruned_true_loop_closures_come_back::<SE2, 3>();
+    }
+
+    #[test]
+    fn pruned_true_loop_closures_come_back_3d() {
+        pruned_true_loop_closures_come_back::<SE3, 6>();
+    }
+
     #[test]
     fn every_method_is_deterministic() {
         let (g, _) = square::<SE3, 6>(20.0, 2);

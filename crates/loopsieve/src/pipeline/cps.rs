@@ -324,6 +324,8 @@ fn ofcc_typed<P: Pose<D>, const D: usize>(
             system_dim: 0,
             hessian_nnz: 0,
             factor_nnz: 0,
+            reanalyses: 0,
+            pruned_peak: 0,
         }
     };
     let final_seconds = t1.elapsed().as_secs_f64();

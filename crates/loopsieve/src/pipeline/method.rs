@@ -141,9 +141,11 @@ mod tests {
             let mut got = values.clone();
             want.sort_by(|a, b| a.0.cmp(b.0));
             got.sort_by(|a, b| a.0.cmp(b.0));
-            // gnc's own relative_cost_tolerance default differs from the solver's: compare the rest
-            want.retain(|(n, _)| *n != "relative_cost_tolerance");
-            got.retain(|(n, _)| *n != "relative_cost_tolerance");
+            // gnc's own relative_cost_tolerance default differs from the solver's, and some methods
+            // have pruning off by default: compare the rest
+            let own_default = |n: &str| n == "relative_cost_tolerance" || n == "prune";
+            want.retain(|(n, _)| !own_default(n));
+            got.retain(|(n, _)| !own_default(n));
             assert_eq!(want, got, "{}", m.name());
             let a = super::super::run(&any, m.name(), &[], &mut |_| true).unwrap();
             let mut solver = SolverParams::default();
@@ -154,6 +156,14 @@ mod tests {
                 .map(|(_, v)| v.clone())
             {
                 solver.relative_cost_tolerance = t;
+            }
+            if let Some(Value::Bool(b)) = by_name
+                .values
+                .iter()
+                .find(|(n, _)| *n == "prune")
+                .map(|(_, v)| v.clone())
+            {
+                solver.prune = b;
             }
             let b = run_method(&any, &m, &solver, &mut |_| true).unwrap();
             assert_eq!(a.graph, b.graph, "{}", m.name());

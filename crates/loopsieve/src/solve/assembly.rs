@@ -15,6 +15,14 @@ pub(super) struct Assembly {
     edge_blocks: Vec<[Option<BlockSlots>; 6]>,
     edge_cols: Vec<[Option<usize>; 3]>,
     scalar_slots: Vec<[u32; 3]>,
+    /// Per edge: left out of the structure (pruned; see `iterate::Pruning`). Such an edge still
+    /// adds its cost, its gradient and its diagonal blocks (those entries exist anyway); only its
+    /// couplings between two variables the structure does not couple are kept aside, in
+    /// `coupling`, and applied by the linear solve's refinement ([`Assembly::apply_coupling`]).
+    out: Vec<bool>,
+    /// `(row, column, value)` of H (caller numbering, row ≠ column, each pair once) that the
+    /// structure has no slot for: the couplings of the edges out of it.
+    pub(super) coupling: Vec<(u32, u32, f64)>,
 }
 
 const NONE: u32 = u32::MAX;
@@ -45,10 +53,16 @@ fn scalar_vars(f: &ScalarFactor) -> [usize; 2] {
 }
 
 impl Assembly {
+    /// The structure of all of `p`'s edges but those marked in `out` (`None`: every edge).
     pub(super) fn new<P: Pose<D>, const D: usize>(
         p: &Problem<'_, P, D>,
         layout: &Layout,
+        out: Option<&[bool]>,
     ) -> Result<Assembly> {
+        let out: Vec<bool> = match out {
+            Some(o) => o.to_vec(),
+            None => vec![false; p.edges.len()],
+        };
         let edge_cols: Vec<[Option<usize>; 3]> = p
             .edges
             .iter()
@@ -85,7 +99,7 @@ impl Assembly {
                 pairs.push((a.min(b), a.max(b)));
             }
         };
-        for (e, s) in p.edges.iter().zip(&p.edge_switch) {
+        for ((e, s), _) in p.edges.iter().zip(&p.edge_switch).zip(&out).filter(|(_, o)| !**o) {
             let (bf, bt) = (pose_block[e.from], pose_block[e.to]);
             let bs = s.map(|s| n_pose_blocks + s);
             couple(bf, bt);
@@ -121,7 +135,36 @@ impl Assembly {
             edge_blocks,
             edge_cols,
             scalar_slots,
+            out,
+            coupling: Vec::new(),
         })
+    }
+
+    /// `y += C x` for the couplings `C` the structure leaves out (symmetric: each stored pair
+    /// acts both ways).
+    pub(super) fn apply_coupling(&self, x: &[f64], y: &mut [f64]) {
+        for &(r, c, v) in &self.coupling {
+            let (r, c) = (r as usize, c as usize);
+            y[r] += v * x[c];
+            y[c] += v * x[r];
+        }
+    }
+
+    /// Decouples the caller columns `cols` (see [`SparseSystem::isolate`]), the couplings kept
+    /// aside included.
+    pub(super) fn isolate(&mut self, cols: &[usize]) {
+        if cols.is_empty() {
+            return;
+        }
+        self.system.isolate(cols);
+        if !self.coupling.is_empty() {
+            let mut hit = vec![false; self.gradient.len()];
+            for &c in cols {
+                hit[c] = true;
+            }
+            self.coupling
+                .retain(|&(r, c, _)| !(hit[r as usize] || hit[c as usize]));
+        }
     }
 
     /// True when every assembled entry of H and g is finite.
@@ -130,6 +173,7 @@ impl Assembly {
             .values
             .iter()
             .chain(&self.gradient)
+            .chain(self.coupling.iter().map(|(_, _, v)| v))
             .all(|v| v.is_finite())
     }
 
@@ -140,6 +184,8 @@ impl Assembly {
         let scalar_base = self.system.dim() - p.scalars.len();
         let (col_ptr, values) = self.system.values_mut();
         let grad = &mut self.gradient;
+        let coupling = &mut self.coupling;
+        coupling.clear();
         let mut cost = 0.0;
         for k in 0..p.edges.len() {
             if p.weights[k] == 0.0 {
@@ -148,6 +194,8 @@ impl Assembly {
             let t: EdgeTerms<D> = p.linearize_edge(k);
             cost += t.cost;
             let [ff, ft, tt, fs, ts, ss] = &self.edge_blocks[k];
+            let [f, to, s] = self.edge_cols[k];
+            let out = self.out[k];
             if let Some(b) = ff {
                 for a in 0..D {
                     for c in a..D {
@@ -161,6 +209,12 @@ impl Assembly {
                         values[b.index(col_ptr, a, c)] += t.h_ft[(a, c)];
                     }
                 }
+            } else if let (true, Some(f), Some(to)) = (out, f, to) {
+                for a in 0..D {
+                    for c in 0..D {
+                        coupling.push(((f + a) as u32, (to + c) as u32, t.h_ft[(a, c)]));
+                    }
+                }
             }
             if let Some(b) = tt {
                 for a in 0..D {
@@ -169,16 +223,23 @@ impl Assembly {
                     }
                 }
             }
-            let [f, to, s] = self.edge_cols[k];
             if let Some((hfs, hts, hss, gs)) = t.switch {
                 if let Some(b) = fs {
                     for a in 0..D {
                         values[b.index(col_ptr, a, 0)] += hfs[a];
                     }
+                } else if let (true, Some(f), Some(s)) = (out, f, s) {
+                    for a in 0..D {
+                        coupling.push(((f + a) as u32, s as u32, hfs[a]));
+                    }
                 }
                 if let Some(b) = ts {
                     for a in 0..D {
                         values[b.index(col_ptr, a, 0)] += hts[a];
+                    }
+                } else if let (true, Some(to), Some(s)) = (out, to, s) {
+                    for a in 0..D {
+                        coupling.push(((to + a) as u32, s as u32, hts[a]));
                     }
                 }
                 if let Some(b) = ss {
@@ -260,7 +321,7 @@ mod tests {
         });
         p.weights[3] = 0.25;
         let layout = Layout::new(&p);
-        let mut asm = Assembly::new(&p, &layout).unwrap();
+        let mut asm = Assembly::new(&p, &layout, None).unwrap();
         let c = asm.assemble(&p);
         assert!((c - p.cost()).abs() < 1e-9 * c.max(1.0));
         let h = 1e-6;
@@ -306,7 +367,7 @@ mod tests {
             sigma: 0.5,
         });
         let layout = Layout::new(&p);
-        let mut asm = Assembly::new(&p, &layout).unwrap();
+        let mut asm = Assembly::new(&p, &layout, None).unwrap();
         asm.assemble(&p);
         let n = layout.dim;
         let mut h = vec![vec![0.0; n]; n];

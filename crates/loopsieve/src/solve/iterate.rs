@@ -3,7 +3,7 @@
 
 use super::assembly::Assembly;
 use super::linear::FactorError;
-use super::options::{Algorithm, IterationInfo, Observer, Options, Report, Timings};
+use super::options::{Algorithm, IterationInfo, Observer, Options, Prune, Report, Timings};
 use super::problem::{Layout, Problem};
 use crate::geometry::{Pose, Vector};
 use crate::{Error, Result};
@@ -30,6 +30,109 @@ pub struct Solver {
     setup: f64,
     /// What the structure was built from: edges, scalars, anchored poses, scalar factors.
     shape: (usize, usize, Vec<bool>, usize),
+    /// Which loop closures are out of the structure ([`Prune`]); kept across solves.
+    pruning: Pruning,
+}
+
+/// The state of [`Prune`]: per edge, how many consecutive linearisations its scale has been
+/// below the threshold, whether it is out of the structure and whether it was re-admitted
+/// after rising (it then stays in).
+struct Pruning {
+    below: Vec<u32>,
+    out: Vec<bool>,
+    n_out: usize,
+    readmitted: Vec<bool>,
+    /// Everything was re-admitted for the final check: no more pruning in this solve.
+    done: bool,
+    /// The caller re-admits at the end itself ([`Solver::defer_final_check`]).
+    deferred: bool,
+    reanalyses: usize,
+    peak: usize,
+    /// Seconds spent in re-analyses not yet reported.
+    seconds: f64,
+}
+
+impl Pruning {
+    fn new(edges: usize) -> Pruning {
+        Pruning {
+            below: vec![0; edges],
+            out: vec![false; edges],
+            n_out: 0,
+            readmitted: vec![false; edges],
+            done: false,
+            deferred: false,
+            reanalyses: 0,
+            peak: 0,
+            seconds: 0.0,
+        }
+    }
+
+    /// Updates the counters at the problem's current state (before a linearisation) and
+    /// decides the structure: true when it changed (edges left or re-entered it).
+    fn update<P: Pose<D>, const D: usize>(&mut self, rule: &Prune, p: &Problem<'_, P, D>) -> bool {
+        if self.done {
+            return false;
+        }
+        let mut changed = false;
+        let mut candidates = Vec::new();
+        for (k, e) in p.edges.iter().enumerate() {
+            if !e.is_loop_closure() || self.readmitted[k] {
+                continue;
+            }
+            let small = p.edge_scale(k) <= rule.threshold;
+            if self.out[k] {
+                if !small {
+                    // it would pull again: back into the structure, for good
+                    self.out[k] = false;
+                    self.n_out -= 1;
+                    self.readmitted[k] = true;
+                    self.below[k] = 0;
+                    changed = true;
+                }
+                continue;
+            }
+            self.below[k] = if small { self.below[k] + 1 } else { 0 };
+            if self.below[k] as usize >= rule.iterations {
+                candidates.push(k);
+            }
+        }
+        let enough = (rule.growth * self.n_out as f64).max(1.0);
+        if !candidates.is_empty() && candidates.len() as f64 >= enough {
+            for &k in &candidates {
+                self.out[k] = true;
+            }
+            self.n_out += candidates.len();
+            self.peak = self.peak.max(self.n_out);
+            changed = true;
+        }
+        changed
+    }
+
+    /// Re-admits every edge out of the structure (no more pruning in this solve); true when there
+    /// was one.
+    fn readmit_all(&mut self) -> bool {
+        self.done = true;
+        if self.n_out == 0 {
+            return false;
+        }
+        self.out.iter_mut().for_each(|o| *o = false);
+        self.n_out = 0;
+        true
+    }
+
+    /// Analyses the structure again without the edges out.
+    fn rebuild<P: Pose<D>, const D: usize>(
+        &mut self,
+        p: &Problem<'_, P, D>,
+        layout: &Layout,
+        asm: &mut Assembly,
+    ) -> Result<()> {
+        let t = Instant::now();
+        *asm = Assembly::new(p, layout, (self.n_out > 0).then_some(&self.out[..]))?;
+        self.reanalyses += 1;
+        self.seconds += t.elapsed().as_secs_f64();
+        Ok(())
+    }
 }
 
 impl Solver {
@@ -39,13 +142,31 @@ impl Solver {
         p.check()?;
         check_connected(p)?;
         let layout = Layout::new(p);
-        let asm = Assembly::new(p, &layout)?;
+        let asm = Assembly::new(p, &layout, None)?;
         Ok(Solver {
             layout,
             asm,
             setup: t0.elapsed().as_secs_f64(),
             shape: Self::shape_of(p),
+            pruning: Pruning::new(p.edges.len()),
         })
+    }
+
+    /// With [`Options::prune`]: the solves do not re-admit the edges out of the structure
+    /// before they stop; the caller does, with [`Solver::readmit_all`], and solves once more
+    /// (GNC: the structure follows the weights across its weighted solves).
+    pub fn defer_final_check(&mut self) {
+        self.pruning.deferred = true;
+    }
+
+    /// Puts every pruned edge back into the structure (and prunes no more); true when there was
+    /// one (the caller then solves again on the full structure).
+    pub fn readmit_all<P: Pose<D>, const D: usize>(&mut self, p: &Problem<'_, P, D>) -> Result<bool> {
+        if !self.pruning.readmit_all() {
+            return Ok(false);
+        }
+        self.pruning.rebuild(p, &self.layout, &mut self.asm)?;
+        Ok(true)
     }
 
     fn shape_of<P: Pose<D>, const D: usize>(p: &Problem<'_, P, D>) -> (usize, usize, Vec<bool>, usize) {
@@ -83,15 +204,7 @@ impl Solver {
         observer: &mut dyn Observer<P, D>,
         t_total: Instant,
     ) -> Result<Report> {
-        run(
-            p,
-            opts,
-            observer,
-            &self.layout,
-            &mut self.asm,
-            std::mem::take(&mut self.setup),
-            t_total,
-        )
+        run(p, opts, observer, self, t_total)
     }
 }
 
@@ -103,12 +216,14 @@ fn run<P: Pose<D>, const D: usize>(
     p: &mut Problem<'_, P, D>,
     opts: &Options,
     observer: &mut dyn Observer<P, D>,
-    layout: &Layout,
-    asm: &mut Assembly,
-    setup: f64,
+    solver: &mut Solver,
     t_total: Instant,
 ) -> Result<Report> {
     check_options(opts)?;
+    let setup = std::mem::take(&mut solver.setup);
+    let (layout, asm, pruning) = (&solver.layout, &mut solver.asm, &mut solver.pruning);
+    let prune = opts.prune.filter(|_| !opts.fixed_iterations);
+    let (reanalyses0, seconds0) = (pruning.reanalyses, pruning.seconds);
     let mut timings = Timings {
         setup,
         ..Timings::default()
@@ -149,6 +264,11 @@ fn run<P: Pose<D>, const D: usize>(
                 seen_weights.clone_from(&p.weights);
             }
         }
+        if let Some(rule) = &prune {
+            if pruning.update(rule, p) {
+                pruning.rebuild(p, layout, asm)?;
+            }
+        }
         let t = Instant::now();
         cost = asm.assemble(p);
         hold_bound_scalars(p, layout, asm);
@@ -179,6 +299,13 @@ fn run<P: Pose<D>, const D: usize>(
                     lambda = opts.initial_lambda;
                     continue 'outer;
                 }
+                Err(FactorError::NotPositiveDefinite { .. })
+                    if pruning.n_out > 0 && pruning.readmit_all() =>
+                {
+                    // an edge out of the structure was needed (it held a pose): all back in
+                    pruning.rebuild(p, layout, asm)?;
+                    continue 'outer;
+                }
                 Err(FactorError::NotPositiveDefinite { column }) => {
                     if !damped || lambda > 1e12 {
                         return Err(Error::Singular(format!(
@@ -202,8 +329,13 @@ fn run<P: Pose<D>, const D: usize>(
                 }
             }
             let t = Instant::now();
-            newton_step(asm, &mut delta);
+            let refined = newton_step(asm, &mut delta, lambda, floor);
             timings.solve += t.elapsed().as_secs_f64();
+            if !refined && pruning.readmit_all() {
+                // the edges out of the structure pull too much for the refinement: all back in
+                pruning.rebuild(p, layout, asm)?;
+                continue 'outer;
+            }
             let step_norm = max_norm(&delta);
             if !step_norm.is_finite() {
                 return Err(Error::Singular(
@@ -259,6 +391,10 @@ fn run<P: Pose<D>, const D: usize>(
                 let exploring = best.is_some() && decrease < 0.0;
                 if !(opts.fixed_iterations || exploring) {
                     if let Some(why) = convergence(opts, cost, prev, decrease, step_norm) {
+                        if final_check(prune, pruning) {
+                            pruning.rebuild(p, layout, asm)?;
+                            continue 'outer;
+                        }
                         converged = true;
                         termination = why;
                         break 'outer;
@@ -270,6 +406,12 @@ fn run<P: Pose<D>, const D: usize>(
             lambda *= nu;
             nu *= 2.0;
             if lambda > MAX_LAMBDA {
+                if final_check(prune, pruning) {
+                    pruning.rebuild(p, layout, asm)?;
+                    lambda = opts.initial_lambda;
+                    nu = 2.0;
+                    continue 'outer;
+                }
                 converged = true;
                 termination = "no step lowers the cost (LM damping exhausted): at a minimum".into();
                 break 'outer;
@@ -290,6 +432,7 @@ fn run<P: Pose<D>, const D: usize>(
     // cost of the final state under the final weights
     let final_cost = p.cost();
     let _ = cost;
+    timings.reanalyze = pruning.seconds - seconds0;
     timings.total = t_total.elapsed().as_secs_f64();
     Ok(Report {
         initial_cost,
@@ -302,7 +445,15 @@ fn run<P: Pose<D>, const D: usize>(
         system_dim: layout.dim,
         hessian_nnz: asm.system.nnz(),
         factor_nnz: asm.system.factor_nnz(),
+        reanalyses: pruning.reanalyses - reanalyses0,
+        pruned_peak: pruning.peak,
     })
+}
+
+/// Whether the solve, about to stop, must first re-admit the edges out of the structure and
+/// go on (they are re-admitted here; the caller rebuilds the structure).
+fn final_check(prune: Option<Prune>, pruning: &mut Pruning) -> bool {
+    prune.is_some() && !pruning.deferred && pruning.readmit_all()
 }
 
 /// Fails unless the tolerances are finite and ≥ 0 and the initial λ finite and > 0.
@@ -338,13 +489,73 @@ fn restore_best<P: Pose<D>, const D: usize>(p: &mut Problem<'_, P, D>, best: &mu
     bc
 }
 
-/// `delta = −H⁻¹ g` with the last factorisation of H.
-fn newton_step(asm: &mut Assembly, delta: &mut [f64]) {
+/// `delta = −(H + λD)⁻¹ g` with the last factorisation; false when the refinement below failed.
+///
+/// With edges out of the structure the factorised matrix is `A − C`, `A = H + λD` the full
+/// system and `C` the couplings of those edges that the structure has no slot for
+/// ([`Assembly::coupling`]; their other entries are in it). The step of the full system is then
+/// found by conjugate gradients on `A δ = −g` preconditioned by the factorised `A − C`, from
+/// `δ = −(A − C)⁻¹ g`, until an update moves `δ` by less than 1e-12 of its largest component.
+/// `(A − C)⁻¹ A` is close to the identity (those edges' scales are below [`Prune::threshold`]),
+/// so a few rounds do; when [`REFINEMENTS`] do not, the caller re-admits every edge.
+fn newton_step(asm: &mut Assembly, delta: &mut [f64], lambda: f64, floor: f64) -> bool {
     for (d, g) in delta.iter_mut().zip(&asm.gradient) {
         *d = -g;
     }
     asm.system.solve_in_place(delta);
+    if asm.coupling.is_empty() {
+        return true;
+    }
+    let n = delta.len();
+    let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+    let full = |asm: &Assembly, x: &[f64], y: &mut [f64]| {
+        asm.system.multiply(x, y, lambda, floor);
+        asm.apply_coupling(x, y);
+    };
+    let mut q = vec![0.0; n];
+    full(asm, delta, &mut q);
+    // residual r = −g − A δ, preconditioned z = (A − C)⁻¹ r
+    let mut r: Vec<f64> = asm.gradient.iter().zip(&q).map(|(g, a)| -g - a).collect();
+    let mut z = r.clone();
+    asm.system.solve_in_place(&mut z);
+    let mut dir = z.clone();
+    let mut rz = dot(&r, &z);
+    for _ in 0..REFINEMENTS {
+        full(asm, &dir, &mut q);
+        let curvature = dot(&dir, &q);
+        if !(curvature > 0.0 && rz.is_finite()) {
+            // a zero residual (done) or a broken recursion
+            return rz == 0.0;
+        }
+        let alpha = rz / curvature;
+        let mut moved = 0.0f64;
+        for k in 0..n {
+            let u = alpha * dir[k];
+            delta[k] += u;
+            r[k] -= alpha * q[k];
+            moved = moved.max(u.abs());
+        }
+        let size = max_norm(delta);
+        if !size.is_finite() {
+            return false;
+        }
+        if moved <= 1e-12 * size {
+            return true;
+        }
+        z.copy_from_slice(&r);
+        asm.system.solve_in_place(&mut z);
+        let rz_next = dot(&r, &z);
+        let beta = rz_next / rz;
+        rz = rz_next;
+        for k in 0..n {
+            dir[k] = z[k] + beta * dir[k];
+        }
+    }
+    false
 }
+
+/// Most conjugate-gradient rounds of a step with edges out of the structure ([`newton_step`]).
+const REFINEMENTS: usize = 30;
 
 /// The step's largest component in magnitude, ∞ when one is not finite (a NaN component must
 /// not vanish in the fold: f64::max ignores NaN).
@@ -479,7 +690,7 @@ fn hold_bound_scalars<P: Pose<D>, const D: usize>(
             held.push(c);
         }
     }
-    asm.system.isolate(&held);
+    asm.isolate(&held);
     for c in held {
         asm.gradient[c] = 0.0;
     }
@@ -505,7 +716,7 @@ mod tests {
         assert!(r.final_cost < r.initial_cost);
         // first-order optimality: the gradient vanishes
         let layout = Layout::new(&p);
-        let mut asm = Assembly::new(&p, &layout).unwrap();
+        let mut asm = Assembly::new(&p, &layout, None).unwrap();
         asm.assemble(&p);
         let gmax = asm.gradient.iter().fold(0.0f64, |m, g| m.max(g.abs()));
         assert!(gmax < 1e-6, "gradient {gmax}");
@@ -571,6 +782,137 @@ mod tests {
         let mut q = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
         let once = optimize(&mut q, &Options::default(), &mut Silent).unwrap();
         assert!(r.converged && (r.final_cost - once.final_cost).abs() <= 1e-9 * once.final_cost);
+    }
+
+    /// With loop closures out of the structure, the step (conjugate gradients preconditioned by the
+    /// smaller factor) is the full system's, damped or not, to rounding; the factor is smaller.
+    #[test]
+    fn the_step_with_edges_out_of_the_structure_is_the_full_one() {
+        let (g, _) = synthetic::<SE2, 3>(120, 4);
+        let mut p = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
+        let lcs: Vec<usize> = (0..g.edges.len())
+            .filter(|&k| g.edges[k].is_loop_closure())
+            .collect();
+        let mut out = vec![false; g.edges.len()];
+        for &k in lcs.iter().step_by(2) {
+            p.weights[k] = 1e-9;
+            out[k] = true;
+        }
+        let layout = Layout::new(&p);
+        let mut full = Assembly::new(&p, &layout, None).unwrap();
+        let mut pruned = Assembly::new(&p, &layout, Some(&out)).unwrap();
+        assert!(pruned.system.nnz() < full.system.nnz());
+        for lambda in [0.0, 1e-3] {
+            let c_full = full.assemble(&p);
+            let c_pruned = pruned.assemble(&p);
+            assert_eq!(c_full, c_pruned, "the cost counts every edge");
+            assert!(!pruned.coupling.is_empty());
+            let floor = damping_floor(&full, layout.dim);
+            assert_eq!(floor, damping_floor(&pruned, layout.dim), "the same diagonal");
+            full.system.factorize(lambda, floor).unwrap();
+            pruned.system.factorize(lambda, floor).unwrap();
+            let (mut a, mut b) = (vec![0.0; layout.dim], vec![0.0; layout.dim]);
+            assert!(newton_step(&mut full, &mut a, lambda, floor));
+            assert!(newton_step(&mut pruned, &mut b, lambda, floor));
+            let gap = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
+            assert!(
+                gap <= 1e-11 * max_norm(&a),
+                "λ {lambda}: {gap} of {}",
+                max_norm(&a)
+            );
+        }
+    }
+
+    /// An observer that rejects loop closure `k` (weight 1e-12) for the first `until` iterations
+    /// and accepts it afterwards: a true loop closure a robust method first distrusts.
+    struct LateAccept {
+        k: usize,
+        until: usize,
+    }
+    impl<P: Pose<D>, const D: usize> Observer<P, D> for LateAccept {
+        fn before_iteration(&mut self, iteration: usize, p: &mut Problem<'_, P, D>) {
+            p.weights[self.k] = if iteration < self.until { 1e-12 } else { 1.0 };
+        }
+    }
+
+    /// A loop closure pruned early comes back when its weight does, and the solve ends where
+    /// the unpruned one does (on the full structure: the same factor size).
+    #[test]
+    fn a_pruned_edge_whose_weight_returns_comes_back() {
+        let (g, _) = synthetic::<SE2, 3>(150, 8);
+        let k = g.edges.len() - 1;
+        let opts = |prune: Option<Prune>| Options {
+            algorithm: Algorithm::LevenbergMarquardt,
+            relative_cost_tolerance: 1e-15,
+            step_tolerance: 1e-12,
+            prune,
+            ..Options::default()
+        };
+        let mut off = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
+        let r_off = optimize(&mut off, &opts(None), &mut LateAccept { k, until: 3 }).unwrap();
+        assert!(r_off.iterations > 4, "{}", r_off.iterations);
+        let mut on = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
+        let rule = Prune {
+            iterations: 1,
+            ..Prune::default()
+        };
+        let r_on = optimize(&mut on, &opts(Some(rule)), &mut LateAccept { k, until: 3 }).unwrap();
+        assert!(r_on.converged && r_off.converged);
+        assert_eq!(r_on.pruned_peak, 1);
+        assert!(r_on.reanalyses >= 2, "out and back in: {}", r_on.reanalyses);
+        assert_eq!(r_on.factor_nnz, r_off.factor_nnz);
+        assert_eq!(r_off.reanalyses, 0);
+        let gap = on
+            .poses
+            .iter()
+            .zip(&off.poses)
+            .map(|(a, b)| a.between(b).log().amax())
+            .fold(0.0, f64::max);
+        assert!(gap < 1e-9, "{gap}");
+    }
+
+    /// Edges still out of the structure when the solve would stop are re-admitted and the
+    /// iteration goes on to the full structure's convergence test; GNC-style callers that defer
+    /// that check get the edges back with `readmit_all`.
+    #[test]
+    fn edges_out_at_the_end_are_readmitted() {
+        let (g, _) = synthetic::<SE3, 6>(90, 2);
+        let lcs: Vec<usize> = (0..g.edges.len())
+            .filter(|&k| g.edges[k].is_loop_closure())
+            .collect();
+        let run = |prune: Option<Prune>, defer: bool| {
+            let mut p = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
+            for &k in lcs.iter().step_by(3) {
+                p.weights[k] = 1e-10;
+            }
+            let mut solver = Solver::new(&p).unwrap();
+            if defer {
+                solver.defer_final_check();
+            }
+            let opts = Options {
+                prune,
+                ..Options::default()
+            };
+            let r = solver.optimize(&mut p, &opts, &mut Silent).unwrap();
+            let back = solver.readmit_all(&p).unwrap();
+            (p.poses, r, back)
+        };
+        let rule = Some(Prune::default());
+        let (off, r_off, _) = run(None, false);
+        let (on, r_on, back) = run(rule, false);
+        assert!(r_on.pruned_peak > 0 && !back, "re-admitted by the solve itself");
+        assert_eq!(r_on.factor_nnz, r_off.factor_nnz);
+        let (_, r_deferred, back) = run(rule, true);
+        assert!(
+            back && r_deferred.factor_nnz < r_off.factor_nnz,
+            "left out for the caller"
+        );
+        let gap = on
+            .iter()
+            .zip(&off)
+            .map(|(a, b)| a.between(b).log().amax())
+            .fold(0.0, f64::max);
+        assert!(gap < 1e-9, "{gap}");
     }
 
     #[test]

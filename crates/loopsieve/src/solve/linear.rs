@@ -390,6 +390,37 @@ impl SparseSystem {
         Ok(())
     }
 
+    /// `y = (H + λ·D) x` (caller numbering) with `D = diag(max(H_kk, floor))`, the matrix
+    /// [`SparseSystem::factorize`] factorises.
+    pub fn multiply(&self, x: &[f64], y: &mut [f64], lambda: f64, floor: f64) {
+        let mut xp = vec![0.0; self.n];
+        for (c, &v) in x.iter().enumerate() {
+            xp[self.to_perm[c]] = v;
+        }
+        let mut yp = vec![0.0; self.n];
+        for c in 0..self.n {
+            let (lo, hi) = (self.col_ptr[c] as usize, self.col_ptr[c + 1] as usize);
+            let xc = xp[c];
+            let mut acc = 0.0;
+            for idx in lo..hi {
+                let r = self.row_idx[idx] as usize;
+                let v = self.values[idx];
+                yp[r] += v * xc;
+                if r != c {
+                    acc += v * xp[r];
+                }
+            }
+            yp[c] += acc;
+        }
+        for (k, v) in y.iter_mut().enumerate() {
+            let mut w = yp[self.to_perm[k]];
+            if lambda > 0.0 {
+                w += lambda * self.values[self.diag[k]].max(floor) * x[k];
+            }
+            *v = w;
+        }
+    }
+
     /// Solves with the last factorisation, overwriting `rhs` (caller numbering) with the solution.
     pub fn solve_in_place(&mut self, rhs: &mut [f64]) {
         for (c, &v) in rhs.iter().enumerate() {

@@ -26,7 +26,7 @@ impl Linearization {
         p.check()?;
         check_connected(p)?;
         let layout = Layout::new(p);
-        let asm = Assembly::new(p, &layout)?;
+        let asm = Assembly::new(p, &layout, None)?;
         Ok(Linearization {
             layout,
             asm,

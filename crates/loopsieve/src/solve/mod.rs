@@ -17,7 +17,7 @@ mod testutil;
 
 pub use iterate::{optimize, Solver};
 pub use linearization::Linearization;
-pub use options::{Algorithm, Callback, IterationInfo, Observer, Options, Report, Silent, Timings};
+pub use options::{Algorithm, Callback, IterationInfo, Observer, Options, Prune, Report, Silent, Timings};
 pub use problem::{Problem, ScalarFactor, SwitchFunction};
 
 /// The solver's items under their former path (`solve::optimizer::…`); the same as at

@@ -60,6 +60,41 @@ pub struct Options {
     /// With [`Algorithm::Auto`]: consecutive Gauss–Newton steps without a new lowest cost
     /// after which Levenberg–Marquardt takes over (from the best state). Default 10.
     pub gn_grace_iterations: usize,
+    /// Loop closures whose scale has stayed negligible leave the factor's structure and are
+    /// re-admitted before the solve may stop ([`Prune`]); `None`: never. Default `None` (the
+    /// methods' `prune` parameter turns it on). Ignored with `fixed_iterations`.
+    pub prune: Option<Prune>,
+}
+
+/// Structure that follows the verdicts: a loop closure whose scale `w_k · f(s_k)²` (IRLS weight,
+/// DCS scale², GNC weight, max-mixtures' null component, switch value²) has been below
+/// `threshold` (≤) at `iterations` consecutive linearisations becomes a candidate; when the candidates
+/// number at least `growth` × the loop closures already out (and at least one), they leave the
+/// structure together and the system is analysed again (ordering and symbolic factorisation)
+/// without them. An edge out of the structure still adds its cost, but nothing to H and g, and
+/// its switch (if any) is held. One whose scale rises above `threshold` is re-admitted at once
+/// (and stays in); when the solve would stop, every edge out is re-admitted and the iteration
+/// continues on the full structure until the convergence test holds there.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Prune {
+    /// Scale at or below which a loop closure counts as off (dimensionless, a factor on Ω).
+    /// Default 1e-8.
+    pub threshold: f64,
+    /// Consecutive linearisations below `threshold` before it is a candidate. Default 3.
+    pub iterations: usize,
+    /// Re-analyse when the candidates number at least this fraction of the loop closures already
+    /// out of the structure (and at least one). Default 0.1.
+    pub growth: f64,
+}
+
+impl Default for Prune {
+    fn default() -> Self {
+        Prune {
+            threshold: 1e-8,
+            iterations: 3,
+            growth: 0.1,
+        }
+    }
 }
 
 impl Default for Options {
@@ -72,6 +107,7 @@ impl Default for Options {
             initial_lambda: 1e-5,
             fixed_iterations: false,
             gn_grace_iterations: 10,
+            prune: None,
         }
     }
 }
@@ -89,6 +125,8 @@ pub struct Timings {
     pub solve: f64,
     /// Cost evaluations of trial steps.
     pub evaluate: f64,
+    /// Structure analyses after the first (pruned loop closures leaving or re-entering it).
+    pub reanalyze: f64,
     pub total: f64,
 }
 
@@ -118,6 +156,10 @@ pub struct Report {
     pub system_dim: usize,
     pub hessian_nnz: usize,
     pub factor_nnz: usize,
+    /// Structure analyses after the first ([`Prune`]).
+    pub reanalyses: usize,
+    /// Most loop closures out of the structure at once ([`Prune`]); 0 without pruning.
+    pub pruned_peak: usize,
 }
 
 /// Hooks into the iteration: robust methods reweight, the CLI shows progress.

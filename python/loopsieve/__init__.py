@@ -19,6 +19,7 @@ from .graph import PoseGraph, read
 from .inject import Labels, LabelsError, clean, inject, write_injected
 from .interop import from_gtsam, from_open3d, to_gtsam, to_open3d
 from .metrics import acceptance, ate, ate_umeyama, evaluate, rpe
+from .online import Online, Replay, Update, replay
 from .optimize import Result, methods, optimize
 from .synthetic import generate
 from .truth import Truth, load_trajectory, truth
@@ -28,12 +29,15 @@ __all__ = [
     "Labels",
     "LabelsError",
     "LoopsieveError",
+    "Online",
     "ParameterError",
     "ParseError",
     "PoseGraph",
+    "Replay",
     "Result",
     "SolverError",
     "Truth",
+    "Update",
     "__version__",
     "acceptance",
     "ate",
@@ -49,6 +53,7 @@ __all__ = [
     "methods",
     "optimize",
     "read",
+    "replay",
     "rpe",
     "to_gtsam",
     "to_open3d",

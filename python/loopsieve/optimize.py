@@ -236,6 +236,11 @@ def optimize(
     every iteration; returning False stops the solve.
     """
     core, report = graph._core.optimize(method, params, progress)
+    return result_of(method, graph, core, report)
+
+
+def result_of(method: str, graph: PoseGraph, core, report) -> Result:
+    """The :class:`Result` of the engine's ``(graph, report)`` for ``method`` run on ``graph``."""
     return Result(
         method=method,
         params=dict(report.params),

@@ -4,6 +4,7 @@
 mod convert;
 mod errors;
 mod geometry;
+mod online;
 
 use errors::to_py;
 use loopsieve::graph::AnyGraph;
@@ -280,47 +281,51 @@ impl PyGraph {
         if let Some(e) = raised {
             return Err(e);
         }
-        let out = out.map_err(to_py)?;
-        let r = &out.report;
-        let t = PyDict::new(py);
-        t.set_item("setup", r.timings.setup)?;
-        t.set_item("linearize", r.timings.linearize)?;
-        t.set_item("factorize", r.timings.factorize)?;
-        t.set_item("solve", r.timings.solve)?;
-        t.set_item("evaluate", r.timings.evaluate)?;
-        t.set_item("reanalyze", r.timings.reanalyze)?;
-        t.set_item("total", r.timings.total)?;
-        let diagnostics = match out.diagnostics.as_ref().and_then(|d| d.tests()) {
-            Some(diag) => Some(diagnostics_dict(py, diag)?.unbind()),
-            None => None,
-        };
-        let report = PyReport {
-            initial_cost: r.initial_cost,
-            cost: r.final_cost,
-            iterations: r.iterations,
-            rejected_steps: r.rejected_steps,
-            converged: r.converged,
-            termination: r.termination.clone(),
-            system_dim: r.system_dim,
-            hessian_nnz: r.hessian_nnz,
-            factor_nnz: r.factor_nnz,
-            reanalyses: r.reanalyses,
-            pruned_peak: r.pruned_peak,
-            timings: t.unbind(),
-            params: params_dict(py, &out.params)?.unbind(),
-            basis_kind: out.basis_kind.name(),
-            weights: out.weights.into_pyarray(py).unbind(),
-            basis: out.basis.into_pyarray(py).unbind(),
-            accepted: out.accepted.into_pyarray(py).unbind(),
-            diagnostics,
-        };
-        Ok((PyGraph { inner: out.graph }, report))
+        report_of(py, out.map_err(to_py)?)
     }
+}
+
+/// An outcome as `(optimised graph, report)`.
+pub(crate) fn report_of(py: Python<'_>, out: pipeline::Outcome) -> PyResult<(PyGraph, PyReport)> {
+    let r = &out.report;
+    let t = PyDict::new(py);
+    t.set_item("setup", r.timings.setup)?;
+    t.set_item("linearize", r.timings.linearize)?;
+    t.set_item("factorize", r.timings.factorize)?;
+    t.set_item("solve", r.timings.solve)?;
+    t.set_item("evaluate", r.timings.evaluate)?;
+    t.set_item("reanalyze", r.timings.reanalyze)?;
+    t.set_item("total", r.timings.total)?;
+    let diagnostics = match out.diagnostics.as_ref().and_then(|d| d.tests()) {
+        Some(diag) => Some(diagnostics_dict(py, diag)?.unbind()),
+        None => None,
+    };
+    let report = PyReport {
+        initial_cost: r.initial_cost,
+        cost: r.final_cost,
+        iterations: r.iterations,
+        rejected_steps: r.rejected_steps,
+        converged: r.converged,
+        termination: r.termination.clone(),
+        system_dim: r.system_dim,
+        hessian_nnz: r.hessian_nnz,
+        factor_nnz: r.factor_nnz,
+        reanalyses: r.reanalyses,
+        pruned_peak: r.pruned_peak,
+        timings: t.unbind(),
+        params: params_dict(py, &out.params)?.unbind(),
+        basis_kind: out.basis_kind.name(),
+        weights: out.weights.into_pyarray(py).unbind(),
+        basis: out.basis.into_pyarray(py).unbind(),
+        accepted: out.accepted.into_pyarray(py).unbind(),
+        diagnostics,
+    };
+    Ok((PyGraph { inner: out.graph }, report))
 }
 
 /// What a method's run reports (Python's `loopsieve.Result` is built from it).
 #[pyclass(module = "loopsieve._core", name = "Report", frozen, get_all)]
-struct PyReport {
+pub(crate) struct PyReport {
     initial_cost: f64,
     cost: f64,
     iterations: usize,
@@ -402,7 +407,7 @@ fn diagnostics_dict<'py>(py: Python<'py>, g: &pipeline::TestDiagnostics) -> PyRe
 }
 
 /// A Python parameter value (bool before int: a Python bool is an int).
-fn value_of(v: &Bound<'_, PyAny>) -> PyResult<Value> {
+pub(crate) fn value_of(v: &Bound<'_, PyAny>) -> PyResult<Value> {
     if let Ok(b) = v.cast::<pyo3::types::PyBool>() {
         return Ok(Value::Bool(b.is_true()));
     }
@@ -636,6 +641,8 @@ fn method_docs(py: Python<'_>) -> PyResult<Vec<Bound<'_, PyDict>>> {
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyGraph>()?;
     m.add_class::<PyReport>()?;
+    m.add_class::<online::PyOnline>()?;
+    m.add_function(wrap_pyfunction!(online::replay, m)?)?;
     m.add_function(wrap_pyfunction!(method_docs, m)?)?;
     m.add_function(wrap_pyfunction!(resolve_params, m)?)?;
     m.add_function(wrap_pyfunction!(read_tum, m)?)?;

@@ -43,6 +43,7 @@ pub mod graph;
 pub mod init;
 pub mod io;
 pub mod odometry;
+pub mod online;
 pub mod params;
 pub mod pipeline;
 pub mod select;

@@ -2,7 +2,7 @@
 
 The typer :data:`app`, the consoles and the shared helpers are in :mod:`._common`; each command group
 is a module that registers its commands on ``app`` when imported (and imports only ``_common`` and the
-library): :mod:`.graph` (info, convert, datasets, methods), :mod:`.optimize`, :mod:`.inject` (clean,
+library): :mod:`.graph` (info, convert, datasets, methods), :mod:`.optimize`, :mod:`.online` (replay), :mod:`.inject` (clean,
 inject), :mod:`.evaluate`, :mod:`.bench` (bench, report, plot).
 """
 
@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from rich.markup import escape
 
-from . import bench, evaluate, generate, graph, inject, optimize  # noqa: F401 (importing registers the commands)
+from . import bench, evaluate, generate, graph, inject, online, optimize  # noqa: F401 (importing registers the commands)
 from ._common import app
 
 __all__ = ["app", "main"]
@@ -20,6 +20,7 @@ __all__ = ["app", "main"]
 COMMANDS = (
     "info",
     "optimize",
+    "replay",
     "clean",
     "inject",
     "generate",

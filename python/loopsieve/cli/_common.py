@@ -16,6 +16,7 @@ from .. import _core, datasets
 from ..graph import read
 from ..inject import Labels, LabelsError
 from ..metrics import evaluate
+from ..truth import truth
 
 __all__ = ["RATE_HELP", "REPAIR_HELP", "TIMESTAMPS_HELP", "app", "console", "err"]
 
@@ -243,6 +244,22 @@ def _evaluate(
     if ev.get("association") and ev["association"].get("warning"):
         _warn(ev["association"]["warning"])
     return ev
+
+
+def _evaluate_with_labels(r, labels, truth_arg):
+    """``--labels`` (and ``--truth``) of optimize / replay: the evaluation of ``r``, the ATE against
+    ``truth_arg`` or else the truth of the labels' input graph (a warning when it cannot be found);
+    None without labels."""
+    if labels is None:
+        return None
+    truth_obj = truth_arg
+    if truth_arg is None:  # the truth of the labels' input graph, when it can be found
+        try:
+            truth_obj = truth(labels.input_graph())
+        except LabelsError as e:
+            _warn(f"{e}; no trajectory metrics (pass --truth)")
+            truth_obj = None
+    return _evaluate(r, truth_obj, labels, None, None, truth_from_labels=False)
 
 
 def _fmt(v) -> str:

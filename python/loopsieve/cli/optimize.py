@@ -16,7 +16,6 @@ from .._files import together
 from ..graph import format_for
 from ..inject import LabelsError
 from ..optimize import optimize, parse_param
-from ..truth import truth
 from ._common import (
     METHOD_HELP,
     RATE_HELP,
@@ -24,7 +23,7 @@ from ._common import (
     TIMESTAMPS_HELP,
     _check_graph_output,
     _check_writable,
-    _evaluate,
+    _evaluate_with_labels,
     _fail,
     _guard_outputs,
     _json_to_stdout,
@@ -134,18 +133,7 @@ def optimize_cmd(
             r = optimize(g, method, progress=progress if show else None, **params)
     except _core.LoopsieveError as e:
         _fail(str(e))
-    evaluation = None
-    if labels is not None:
-        truth_obj = truth_arg
-        if truth_arg is None:  # the truth of the labels' input graph, when it can be found
-            try:
-                truth_obj = labels.input_graph()
-            except LabelsError as e:
-                _warn(f"{e}; no trajectory metrics (pass --truth)")
-                truth_obj = None
-            else:
-                truth_obj = truth(truth_obj)
-        evaluation = _evaluate(r, truth_obj, labels, None, None, truth_from_labels=False)
+    evaluation = _evaluate_with_labels(r, labels, truth_arg)
     try:
         with together():  # all outputs or none (a failure in any one leaves every file as it was)
             if output is not None:

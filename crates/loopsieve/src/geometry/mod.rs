@@ -63,6 +63,13 @@ pub trait Pose<const D: usize>: Copy + Clone + Debug + PartialEq + Send + Sync +
     fn linearize_prior(x: &Self, z: &Self) -> (Vector<D>, Matrix<D>);
     /// Position as a 3-vector (z = 0 in 2D).
     fn position(&self) -> [f64; 3];
+    /// Width of a pose row: 3 (`x y θ`, radians) or 7 (`x y z qx qy qz qw`).
+    const ROW: usize;
+    /// The pose of a row of [`Pose::ROW`] numbers (the caller checks the width); `None` when a
+    /// number is not finite or (3D) the quaternion's norm is below the readers' limit.
+    fn from_row(row: &[f64]) -> Option<Self>;
+    /// The row of the pose (3D: `qw ≥ 0`).
+    fn to_row(&self) -> Vec<f64>;
     /// Difference of two errors, with angle components wrapped where the group needs it
     /// (used by numeric differentiation and tests).
     fn error_difference(a: &Vector<D>, b: &Vector<D>) -> Vector<D>;

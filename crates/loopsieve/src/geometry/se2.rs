@@ -43,6 +43,19 @@ fn v_coefficients(theta: f64) -> (f64, f64) {
 impl Pose<3> for SE2 {
     const NAME: &'static str = "SE2";
     const SPACE_DIM: usize = 2;
+    const ROW: usize = 3;
+
+    fn from_row(row: &[f64]) -> Option<Self> {
+        let [x, y, theta] = <[f64; 3]>::try_from(row).ok()?;
+        [x, y, theta]
+            .iter()
+            .all(|v| v.is_finite())
+            .then(|| SE2::new(x, y, theta))
+    }
+
+    fn to_row(&self) -> Vec<f64> {
+        vec![self.x, self.y, self.theta]
+    }
 
     fn identity() -> Self {
         SE2 {

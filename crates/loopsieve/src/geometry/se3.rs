@@ -45,6 +45,26 @@ pub fn so3_log(q: &UnitQuaternion<f64>) -> Vector3<f64> {
     v * (theta / n)
 }
 
+/// Normalises `(qx, qy, qz, qw)`. A quaternion already unit to within 1e-14 in squared norm
+/// is kept bit for bit (so that writing and re-reading a graph is exact); any other is
+/// scaled by its largest component first (no overflow) and normalised through
+/// [`SE3::from_xyz_quat`] (the readers' rule). Fails with the norm when it is below 1e-9.
+pub fn unit_quaternion(q: [f64; 4]) -> std::result::Result<UnitQuaternion<f64>, f64> {
+    let n2 = q.iter().map(|v| v * v).sum::<f64>();
+    if (n2 - 1.0).abs() <= 1e-14 {
+        return Ok(UnitQuaternion::new_unchecked(Quaternion::new(
+            q[3], q[0], q[1], q[2],
+        )));
+    }
+    let m = q.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+    let s = if m > 0.0 { q.map(|v| v / m) } else { q };
+    let norm = m * s.iter().map(|v| v * v).sum::<f64>().sqrt();
+    if norm.is_nan() || norm < 1e-9 {
+        return Err(norm);
+    }
+    Ok(SE3::from_xyz_quat([0.0, 0.0, 0.0, s[0], s[1], s[2], s[3]]).rot)
+}
+
 impl SE3 {
     pub fn new(t: Vector3<f64>, rot: UnitQuaternion<f64>) -> Self {
         SE3 { rot, t }
@@ -112,6 +132,20 @@ fn v_inverse(phi: &Vector3<f64>) -> Matrix3<f64> {
 impl Pose<6> for SE3 {
     const NAME: &'static str = "SE3";
     const SPACE_DIM: usize = 3;
+    const ROW: usize = 7;
+
+    fn from_row(row: &[f64]) -> Option<Self> {
+        let v = <[f64; 7]>::try_from(row).ok()?;
+        if !v.iter().all(|x| x.is_finite()) {
+            return None;
+        }
+        let q = unit_quaternion([v[3], v[4], v[5], v[6]]).ok()?;
+        Some(SE3::new(Vector3::new(v[0], v[1], v[2]), q))
+    }
+
+    fn to_row(&self) -> Vec<f64> {
+        self.to_xyz_quat().to_vec()
+    }
 
     fn identity() -> Self {
         SE3 {

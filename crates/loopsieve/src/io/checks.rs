@@ -1,9 +1,9 @@
 //! Value checks shared by the readers (and the Python bindings): the id range, quaternion
-//! normalisation, the symmetric-positive-definite test of information matrices, and the
+//! normalisation (from [`crate::geometry`]), the symmetric-positive-definite test of information matrices, and the
 //! index of an entry in a stored upper triangle.
 
-use crate::geometry::{Matrix, SE3};
-use nalgebra::{Quaternion, UnitQuaternion};
+pub use crate::geometry::se3::unit_quaternion;
+use crate::geometry::Matrix;
 
 /// Ids beyond this magnitude are refused: they could not be written exactly as TUM
 /// timestamps (and overflow-prone arithmetic on ids, such as `id + 1`, stays safe).
@@ -13,26 +13,6 @@ pub const MAX_ID: i64 = 1 << 53;
 #[inline]
 pub(crate) fn upper_index(d: usize, r: usize, c: usize) -> usize {
     r * d - r * (r + 1) / 2 + c
-}
-
-/// Normalises `(qx, qy, qz, qw)`. A quaternion already unit to within 1e-14 in squared norm
-/// is kept bit for bit (so that writing and re-reading a graph is exact); any other is
-/// scaled by its largest component first (no overflow) and normalised through
-/// [`SE3::from_xyz_quat`]. Fails with the norm when it is below 1e-9.
-pub fn unit_quaternion(q: [f64; 4]) -> std::result::Result<UnitQuaternion<f64>, f64> {
-    let n2 = q.iter().map(|v| v * v).sum::<f64>();
-    if (n2 - 1.0).abs() <= 1e-14 {
-        return Ok(UnitQuaternion::new_unchecked(Quaternion::new(
-            q[3], q[0], q[1], q[2],
-        )));
-    }
-    let m = q.iter().fold(0.0f64, |a, v| a.max(v.abs()));
-    let s = if m > 0.0 { q.map(|v| v / m) } else { q };
-    let norm = m * s.iter().map(|v| v * v).sum::<f64>().sqrt();
-    if norm.is_nan() || norm < 1e-9 {
-        return Err(norm);
-    }
-    Ok(SE3::from_xyz_quat([0.0, 0.0, 0.0, s[0], s[1], s[2], s[3]]).rot)
 }
 
 /// True when `m` is symmetric and its Cholesky factorisation (of `m` scaled by its largest

@@ -13,6 +13,7 @@
 //! deviations in switch units; the Gauss–Newton tolerance of the tests is the Euclidean norm of the
 //! step (metres and radians mixed, as the authors' code).
 
+use super::Memo;
 use super::{Diagnostics, Outcome};
 use crate::backend::{cps_switchable as switchable, Basis};
 use crate::geometry::Pose;
@@ -162,6 +163,7 @@ fn cps_typed<P: Pose<D>, const D: usize>(
     g: &PoseGraph<P, D>,
     p: &Params,
     progress: &mut dyn FnMut(&IterationInfo) -> bool,
+    memo: &mut Memo,
 ) -> Result<Typed<P, D>> {
     let (c, solver) = (CpsParams::from_params(p)?, SolverParams::from_params(p)?);
     let settings = test_settings(c.confidence, c.gn_iterations, c.gn_tolerance, D);
@@ -183,6 +185,7 @@ fn cps_typed<P: Pose<D>, const D: usize>(
         dense: c.dense_clusters,
     };
     let mut opts = solver.options();
+    memo.adjust(&mut opts);
     let final_opts = opts;
     let final_optimization = c.final_optimization;
     let iterations = c.iterations;
@@ -194,7 +197,7 @@ fn cps_typed<P: Pose<D>, const D: usize>(
             ..opts
         };
     }
-    let a = StageASelector { window, settings }.select(g)?;
+    let a = StageASelector { window, settings }.select_cached(g, &mut memo.cps_tests)?;
     let chain_seconds = a.chain_seconds;
     let t2 = Instant::now();
     let b = switchable::run(g, &a, &pen, &opts, progress)?;
@@ -374,8 +377,9 @@ pub(super) fn run_cps(
     graph: &AnyGraph,
     params: Params,
     progress: &mut dyn FnMut(&IterationInfo) -> bool,
+    memo: &mut Memo,
 ) -> Result<Outcome> {
-    let (graph, t) = on_graph!(graph, g => cps_typed(g, &params, progress)?.split());
+    let (graph, t) = on_graph!(graph, g => cps_typed(g, &params, progress, memo)?.split());
     Ok(t.outcome(graph, params, Basis::Switch, Diagnostics::Cps))
 }
 
@@ -509,7 +513,7 @@ mod tests {
     fn run_cps<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>, given: &[(&str, Value)]) -> Typed<P, D> {
         let given: Vec<(String, Value)> = given.iter().map(|(n, v)| (n.to_string(), v.clone())).collect();
         let p = crate::pipeline::params("cps", &given).unwrap();
-        cps_typed(g, &p, &mut |_| true).unwrap()
+        cps_typed(g, &p, &mut |_| true, &mut Memo::default()).unwrap()
     }
 
     fn row(t: &TestDiagnostics, k: usize) -> &LcDiagnostics {
@@ -667,7 +671,10 @@ mod tests {
         let (mut g, _) = case::<SE2, 3>();
         g.edges.remove(10); // odometry 10 → 11
         let p = crate::pipeline::params("cps", &[]).unwrap();
-        let e = cps_typed(&g, &p, &mut |_| true).err().unwrap().to_string();
+        let e = cps_typed(&g, &p, &mut |_| true, &mut Memo::default())
+            .err()
+            .unwrap()
+            .to_string();
         assert!(
             e.contains("CPS needs the odometry chain") && e.contains("vertex 10"),
             "{e}"

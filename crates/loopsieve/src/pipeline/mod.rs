@@ -28,6 +28,7 @@ use crate::backend::{Backend, Named};
 use crate::geometry::Pose;
 use crate::graph::{AnyGraph, PoseGraph};
 use crate::on_graph;
+use crate::select::cps::TestCache;
 use crate::solve::{IterationInfo, Options, Problem};
 use crate::Result;
 
@@ -44,16 +45,49 @@ pub fn run(
     params: &[(String, Value)],
     progress: &mut dyn FnMut(&IterationInfo) -> bool,
 ) -> Result<Outcome> {
+    run_memo(graph, method, params, progress, &mut Memo::default())
+}
+
+/// What a method may keep between runs on a graph that grows by appending poses and edges (none
+/// changed) with the same method and parameters: CPS's stage-A verdicts per cluster. A run with a
+/// memo gives the same outcome as one without (the memo only skips recomputation).
+#[derive(Clone, Debug, Default)]
+pub struct Memo {
+    pub cps_tests: TestCache,
+    /// The run is an online session's update from the previous estimate: pruning starts warm and
+    /// skips its final check ([`crate::solve::Prune`]; the session's result checks).
+    pub online_update: bool,
+}
+
+impl Memo {
+    /// The solver options of a run with this memo.
+    pub(crate) fn adjust(&self, opts: &mut Options) {
+        if let (true, Some(rule)) = (self.online_update, opts.prune.as_mut()) {
+            rule.warm = true;
+            rule.final_check = false;
+        }
+    }
+}
+
+/// [`run`] with a [`Memo`] kept by the caller across runs (an online session).
+pub fn run_memo(
+    graph: &AnyGraph,
+    method: &str,
+    params: &[(String, Value)],
+    progress: &mut dyn FnMut(&IterationInfo) -> bool,
+    memo: &mut Memo,
+) -> Result<Outcome> {
     let (doc, pipeline) = registry::entry(method)?;
     let params = Params::resolve(&doc, params)?;
     match pipeline {
         Pipeline::Backend => {}
         Pipeline::Pcm { backend } => return pcm::run(graph, backend, params, progress),
-        Pipeline::Cps => return cps::run_cps(graph, params, progress),
+        Pipeline::Cps => return cps::run_cps(graph, params, progress, memo),
         Pipeline::Ofcc => return cps::run_ofcc(graph, params, progress),
     }
     let backend = Named::of(&params)?;
-    let opts = params.solver_options()?;
+    let mut opts = params.solver_options()?;
+    memo.adjust(&mut opts);
     let (graph, (report, weights, basis, accepted)) = on_graph!(graph, g => {
         let s = backend.solve(g, &opts, progress)?;
         (AnyGraph::from(s.graph), (s.report, s.weights, s.basis, s.accepted))

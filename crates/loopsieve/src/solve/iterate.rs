@@ -46,6 +46,8 @@ struct Pruning {
     done: bool,
     /// The caller re-admits at the end itself ([`Solver::defer_final_check`]).
     deferred: bool,
+    /// Counters updated at least once (a warm rule counts the first update as full history).
+    started: bool,
     reanalyses: usize,
     peak: usize,
     /// Seconds spent in re-analyses not yet reported.
@@ -61,6 +63,7 @@ impl Pruning {
             readmitted: vec![false; edges],
             done: false,
             deferred: false,
+            started: false,
             reanalyses: 0,
             peak: 0,
             seconds: 0.0,
@@ -75,6 +78,12 @@ impl Pruning {
         }
         let mut changed = false;
         let mut candidates = Vec::new();
+        let need = if rule.warm && !self.started {
+            1
+        } else {
+            rule.iterations
+        };
+        self.started = true;
         for (k, e) in p.edges.iter().enumerate() {
             if !e.is_loop_closure() || self.readmitted[k] {
                 continue;
@@ -92,7 +101,7 @@ impl Pruning {
                 continue;
             }
             self.below[k] = if small { self.below[k] + 1 } else { 0 };
-            if self.below[k] as usize >= rule.iterations {
+            if self.below[k] as usize >= need {
                 candidates.push(k);
             }
         }
@@ -453,7 +462,7 @@ fn run<P: Pose<D>, const D: usize>(
 /// Whether the solve, about to stop, must first re-admit the edges out of the structure and
 /// go on (they are re-admitted here; the caller rebuilds the structure).
 fn final_check(prune: Option<Prune>, pruning: &mut Pruning) -> bool {
-    prune.is_some() && !pruning.deferred && pruning.readmit_all()
+    prune.is_some_and(|r| r.final_check) && !pruning.deferred && pruning.readmit_all()
 }
 
 /// Fails unless the tolerances are finite and ≥ 0 and the initial λ finite and > 0.

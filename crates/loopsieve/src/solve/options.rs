@@ -85,6 +85,14 @@ pub struct Prune {
     /// Re-analyse when the candidates number at least this fraction of the loop closures already
     /// out of the structure (and at least one). Default 0.1.
     pub growth: f64,
+    /// Warm start (an online session's update from the previous estimate): a loop closure whose
+    /// scale is already at or below `threshold` at the first linearisation leaves at once (its
+    /// history is the previous solves'). Default false.
+    pub warm: bool,
+    /// Re-admit every edge out of the structure before the solve may stop (the check that nothing
+    /// is lost). False only for an online session's updates, whose last result re-checks. Default
+    /// true.
+    pub final_check: bool,
 }
 
 impl Default for Prune {
@@ -93,6 +101,8 @@ impl Default for Prune {
             threshold: 1e-8,
             iterations: 3,
             growth: 0.1,
+            warm: false,
+            final_check: true,
         }
     }
 }

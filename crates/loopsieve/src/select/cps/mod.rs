@@ -12,7 +12,7 @@ pub mod consistency;
 pub mod stage_a;
 
 pub use consistency::TestSettings;
-pub use stage_a::{Class, ClusterReport, StageA};
+pub use stage_a::{Class, ClusterReport, StageA, TestCache};
 
 use crate::geometry::Pose;
 use crate::graph::PoseGraph;
@@ -30,11 +30,23 @@ pub struct StageASelector {
 impl<P: Pose<D>, const D: usize> super::Selector<P, D> for StageASelector {
     type Selection = StageA;
     fn select(&self, g: &PoseGraph<P, D>) -> Result<StageA> {
+        self.select_cached(g, &mut TestCache::default())
+    }
+}
+
+impl StageASelector {
+    /// [`Selector::select`](super::Selector::select), re-using `cache`'s verdicts for clusters
+    /// whose members were tested before (same settings, the graph grown by appending).
+    pub fn select_cached<P: Pose<D>, const D: usize>(
+        &self,
+        g: &PoseGraph<P, D>,
+        cache: &mut TestCache,
+    ) -> Result<StageA> {
         let t0 = Instant::now();
         let chain = Chain::new(g, "CPS")?;
         let lcs = g.loop_closures();
         let chain_seconds = t0.elapsed().as_secs_f64();
-        let mut a = stage_a::run(g, &chain, &lcs, self.window, self.settings)?;
+        let mut a = stage_a::run(g, &chain, &lcs, self.window, self.settings, cache)?;
         a.chain_seconds = chain_seconds;
         Ok(a)
     }

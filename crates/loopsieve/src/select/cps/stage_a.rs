@@ -20,6 +20,7 @@ use crate::geometry::Pose;
 use crate::graph::PoseGraph;
 use crate::odometry::Chain;
 use crate::Result;
+use std::collections::HashMap;
 use std::time::Instant;
 
 /// The class of a group of loop closures after stage A.
@@ -99,13 +100,44 @@ impl StageA {
     }
 }
 
-/// Runs stage A on the loop closures `lcs` (edge indices of `graph`) with index window `window`.
+/// The tests' verdicts on clusters already tested, by their members (edge indices in visiting
+/// order). A cluster's tests see only the odometry between its poses and its own loop closures, so
+/// a cluster with the same members in a graph that has since grown (poses and edges appended, none
+/// changed) gets the same verdicts: an online session ([`crate::online`]) re-tests only the
+/// clusters that changed. Valid for one set of [`TestSettings`] and one graph's edges.
+#[derive(Clone, Debug, Default)]
+pub struct TestCache {
+    tested: HashMap<Vec<usize>, Tested>,
+    /// Clusters tested (not found) and found in the cache.
+    pub misses: usize,
+    pub hits: usize,
+}
+
+#[derive(Clone, Debug)]
+struct Tested {
+    /// Replay order of the members and one verdict per member in that order.
+    order: Vec<usize>,
+    verdicts: Vec<Verdict>,
+    steps: usize,
+    factorizations: usize,
+}
+
+impl TestCache {
+    /// Forgets the clusters that are no longer clusters (keeps the cache the size of the graph's).
+    fn retain(&mut self, alive: &std::collections::HashSet<Vec<usize>>) {
+        self.tested.retain(|k, _| alive.contains(k));
+    }
+}
+
+/// Runs stage A on the loop closures `lcs` (edge indices of `graph`) with index window `window`,
+/// re-using (and filling) `cache`'s verdicts for clusters tested before.
 pub(crate) fn run<P: Pose<D>, const D: usize>(
     graph: &PoseGraph<P, D>,
     chain: &Chain<P, D>,
     lcs: &[usize],
     window: usize,
     settings: TestSettings,
+    cache: &mut TestCache,
 ) -> Result<StageA> {
     let t0 = Instant::now();
     let pairs: Vec<(usize, usize)> = lcs
@@ -139,16 +171,33 @@ pub(crate) fn run<P: Pose<D>, const D: usize>(
             out[c.members[0]].class = Some(Class::Singleton);
             Class::Singleton
         } else {
-            let mut order = edges.clone();
-            replay_order(&graph.edges, &mut order);
-            let sys = System::reduced(graph, chain, &order)?;
-            let n_odo = sys.edges.len() - order.len();
-            let mut tester = Tester::new(&sys, settings)?;
-            let verdicts = classify(&mut tester, &(n_odo..sys.edges.len()).collect::<Vec<_>>())?;
-            steps += tester.steps;
-            factorizations += tester.factorizations;
+            let tested = match cache.tested.get(&edges) {
+                Some(t) => {
+                    cache.hits += 1;
+                    t
+                }
+                None => {
+                    cache.misses += 1;
+                    let mut order = edges.clone();
+                    replay_order(&graph.edges, &mut order);
+                    let sys = System::reduced(graph, chain, &order)?;
+                    let n_odo = sys.edges.len() - order.len();
+                    let mut tester = Tester::new(&sys, settings)?;
+                    let verdicts = classify(&mut tester, &(n_odo..sys.edges.len()).collect::<Vec<_>>())?;
+                    let t = Tested {
+                        order,
+                        verdicts,
+                        steps: tester.steps,
+                        factorizations: tester.factorizations,
+                    };
+                    cache.tested.entry(edges.clone()).or_insert(t)
+                }
+            };
+            steps += tested.steps;
+            factorizations += tested.factorizations;
+            let order = &tested.order;
             let mut class = Class::Pro;
-            for (j, v) in verdicts.into_iter().enumerate() {
+            for (j, &v) in tested.verdicts.iter().enumerate() {
                 let lc = &mut out[position[&order[j]]];
                 lc.class = v.class;
                 lc.test = v.test;
@@ -170,6 +219,8 @@ pub(crate) fn run<P: Pose<D>, const D: usize>(
             b_high: c.b_high,
         });
     }
+    let alive: std::collections::HashSet<Vec<usize>> = reports.iter().map(|r| r.members.clone()).collect();
+    cache.retain(&alive);
     let mut keep = vec![true; graph.edges.len()];
     for lc in &out {
         keep[lc.edge] = lc.class.is_some();

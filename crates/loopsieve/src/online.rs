@@ -1,0 +1,790 @@
+//! Online sessions: a pose graph that grows while the robot drives, judged as it grows.
+//!
+//! An [`Online`] session holds the graph so far, the current estimate and the last verdicts.
+//! Poses arrive with their odometry ([`Online::add_odometry`] dead-reckons the new pose from the
+//! current estimate of the previous one), loop closures and priors whenever they are found, and
+//! [`Online::update`] brings the estimate and the verdicts up to date:
+//!
+//! - **Odometry only since the last solve**: nothing to solve. A pose that hangs off the graph by
+//!   one odometry edge sits at the optimum when dead-reckoned (its edge's error is zero and it
+//!   changes nothing else), so the estimate is already the method's answer. Cost O(new poses).
+//! - **Loop closures (or priors, known inliers) since the last solve**: the method runs on the
+//!   whole graph **from the current estimate** (a warm start: a few iterations where a batch run
+//!   from dead reckoning takes tens), with what it kept from the previous runs ([`Memo`]): CPS
+//!   re-tests only the clusters whose members changed (a cluster's tests see only its own loop
+//!   closures and the odometry between them, so the others' verdicts stand bit for bit).
+//!   Cost: the changed clusters' tests plus the warm solve — one linearisation, factorisation
+//!   and solve of the graph per iteration.
+//!
+//! Each update reports the loop closures judged for the first time and those whose verdict
+//! flipped. [`Online::result`] is the method's outcome on everything added so far (solving first
+//! when anything arrived since the last solve), with the same parameters and fields as a batch
+//! run; [`replay`] feeds a whole graph in the order a robot would and times every update.
+//!
+//! ```
+//! use loopsieve::online::Online;
+//! // a 2D square driven twice: odometry x y θ with information 100·I, one loop closure
+//! let info = [100.0, 0.0, 0.0, 0.0, 100.0, 0.0, 0.0, 0.0, 100.0];
+//! let step = [1.0, 0.0, std::f64::consts::FRAC_PI_2];
+//! let mut s = Online::new(2, "dcs", &[]).unwrap();
+//! s.add_pose(0, &[0.0, 0.0, 0.0]).unwrap();
+//! for k in 0..8 {
+//!     s.add_odometry(k, k + 1, &step, &info).unwrap();
+//! }
+//! assert!(!s.update().unwrap().solved); // odometry only: dead reckoning is the optimum
+//! s.add_loop_closure(0, 8, &[0.0, 0.0, 0.0], &info, false).unwrap();
+//! let u = s.update().unwrap();
+//! assert!(u.solved && u.judged == vec![8] && u.flipped.is_empty());
+//! assert!(s.result().unwrap().accepted[8]);
+//! ```
+
+use crate::geometry::{Matrix, Pose};
+use crate::graph::{AnyGraph, Edge, Origin, PoseGraph, Role};
+use crate::io::is_spd;
+use crate::pipeline::{self, Memo, Outcome, Value};
+use crate::solve::IterationInfo;
+use crate::{on_graph, Error, Result};
+use std::collections::HashMap;
+use std::time::Instant;
+
+/// What one [`Online::update`] did.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Update {
+    /// The method ran (loop closures, priors or known inliers had arrived); false: dead
+    /// reckoning only.
+    pub solved: bool,
+    /// Wall time of the update (seconds).
+    pub seconds: f64,
+    /// Solver iterations of the run (0 when not solved).
+    pub iterations: usize,
+    /// Loop closures (edge indices) judged for the first time.
+    pub judged: Vec<usize>,
+    /// Loop closures judged before whose verdict changed.
+    pub flipped: Vec<usize>,
+}
+
+/// An online session of one method (see the module documentation).
+#[derive(Clone, Debug)]
+pub struct Online {
+    method: String,
+    given: Vec<(String, Value)>,
+    graph: AnyGraph,
+    index: HashMap<i64, usize>,
+    memo: Memo,
+    /// Per edge, the verdict of the last solve (`None`: not judged yet, or not judged at all).
+    verdict: Vec<Option<bool>>,
+    /// Edges added since the last solve that need one (anything but the odometry edge that
+    /// created its pose).
+    unsolved: usize,
+    /// Anything added since the last solve.
+    stale: bool,
+    /// The last solve was a result's (with pruning's final check), not an update's.
+    checked: bool,
+    last: Option<Outcome>,
+    /// Updates and solves so far.
+    pub updates: usize,
+    pub solves: usize,
+}
+
+fn bad(msg: String) -> Error {
+    Error::Parameter(msg)
+}
+
+fn pose_of<P: Pose<D>, const D: usize>(row: &[f64], what: &str) -> Result<P> {
+    if row.len() != P::ROW {
+        return Err(bad(format!(
+            "{what}: a {}D pose has {} numbers ({}), got {}",
+            P::SPACE_DIM,
+            P::ROW,
+            if P::ROW == 3 {
+                "x y θ"
+            } else {
+                "x y z qx qy qz qw"
+            },
+            row.len()
+        )));
+    }
+    P::from_row(row).ok_or_else(|| {
+        bad(format!(
+            "{what}: the pose has a non-finite number or a zero-norm quaternion"
+        ))
+    })
+}
+
+fn information_of<const D: usize>(flat: &[f64], what: &str) -> Result<Matrix<D>> {
+    if flat.len() != D * D {
+        return Err(bad(format!(
+            "{what}: the information matrix has {} entries ({D}×{D}, row by row), got {}",
+            D * D,
+            flat.len()
+        )));
+    }
+    let m = Matrix::<D>::from_row_slice(flat);
+    if !is_spd(&m) {
+        return Err(bad(format!(
+            "{what}: the information matrix is not symmetric positive definite"
+        )));
+    }
+    Ok(m)
+}
+
+impl Online {
+    /// A session of `method` (any registered method) with `params` (checked now; documented
+    /// defaults for the rest) on a `dim`-dimensional graph (2 or 3).
+    pub fn new(dim: usize, method: &str, params: &[(String, Value)]) -> Result<Online> {
+        pipeline::params(method, params)?;
+        let graph = match dim {
+            2 => AnyGraph::Planar(PoseGraph::new()),
+            3 => AnyGraph::Spatial(PoseGraph::new()),
+            _ => return Err(bad(format!("dimension must be 2 or 3, got {dim}"))),
+        };
+        Ok(Online {
+            method: method.to_string(),
+            given: params.to_vec(),
+            graph,
+            index: HashMap::new(),
+            memo: Memo::default(),
+            verdict: Vec::new(),
+            unsolved: 0,
+            stale: false,
+            checked: false,
+            last: None,
+            updates: 0,
+            solves: 0,
+        })
+    }
+
+    /// The method's name.
+    pub fn method(&self) -> &str {
+        &self.method
+    }
+
+    /// The graph so far at the current estimate.
+    pub fn graph(&self) -> &AnyGraph {
+        &self.graph
+    }
+
+    fn index(&self, id: i64, what: &str) -> Result<usize> {
+        self.index.get(&id).copied().ok_or_else(|| {
+            bad(format!(
+                "{what}: no pose {id} yet; add it (add_pose or add_odometry) first"
+            ))
+        })
+    }
+
+    fn check_new_id(&self, id: i64, what: &str) -> Result<()> {
+        if id.unsigned_abs() > crate::io::MAX_ID as u64 {
+            return Err(bad(format!("{what}: id {id} is beyond ±2^53")));
+        }
+        match self.graph.ids().last() {
+            Some(&last) if id <= last => Err(bad(format!(
+                "{what}: pose {id} arrives after pose {last}; poses arrive in increasing id order"
+            ))),
+            _ => Ok(()),
+        }
+    }
+
+    /// Adds pose `id` (greater than every id so far) at `row` (`x y θ` or `x y z qx qy qz qw`).
+    /// Returns its index. Poses joined by odometry are better added by [`Online::add_odometry`],
+    /// which dead-reckons them.
+    pub fn add_pose(&mut self, id: i64, row: &[f64]) -> Result<usize> {
+        let what = format!("pose {id}");
+        self.check_new_id(id, &what)?;
+        let k = self.graph.num_poses();
+        on_graph!(&mut self.graph, g => {
+            let p = pose_of(row, &what)?;
+            g.ids.push(id);
+            g.poses.push(p);
+        });
+        self.index.insert(id, k);
+        self.stale = true;
+        // a pose with a guess of its own is not at the optimum once something joins it
+        if k > 0 {
+            self.unsolved += 1;
+        }
+        Ok(k)
+    }
+
+    /// Holds pose `id` fixed (a `FIX` vertex): the gauge, instead of the first pose.
+    pub fn fix(&mut self, id: i64) -> Result<()> {
+        let k = self.index(id, &format!("fix {id}"))?;
+        on_graph!(&mut self.graph, g => {
+            if !g.fixed.contains(&k) {
+                g.fixed.push(k);
+                g.fixed.sort_unstable();
+            }
+        });
+        self.stale = true;
+        self.unsolved += 1;
+        Ok(())
+    }
+
+    /// Adds the odometry `from → to` (measurement `z`: the pose of `to` in the frame of `from`;
+    /// `information` D×D row by row). `to` must be the pose right after `from`; when it does not
+    /// exist yet it is added, at the current estimate of `from` composed with `z`.
+    pub fn add_odometry(&mut self, from: i64, to: i64, z: &[f64], information: &[f64]) -> Result<usize> {
+        let what = format!("odometry {from} → {to}");
+        let f = self.index(from, &what)?;
+        let created = !self.index.contains_key(&to);
+        if created {
+            if f + 1 != self.graph.num_poses() {
+                return Err(bad(format!(
+                    "{what}: new pose {to} must follow the newest pose, which is {}, not {from}",
+                    self.graph.ids().last().copied().unwrap_or_default()
+                )));
+            }
+            self.check_new_id(to, &what)?;
+        } else if self.index[&to] != f + 1 {
+            return Err(bad(format!(
+                "{what}: odometry joins consecutive poses; add it as a loop closure (or a known inlier)"
+            )));
+        }
+        let k = self.graph.num_edges();
+        on_graph!(&mut self.graph, g => {
+            let z = pose_of(z, &what)?;
+            let info = information_of(information, &what)?;
+            if created {
+                let x = g.poses[f].compose(&z);
+                g.ids.push(to);
+                g.poses.push(x);
+            }
+            g.edges.push(Edge { role: Role::Odometry, ..Edge::new(f, f + 1, z, info) });
+        });
+        if created {
+            self.index.insert(to, f + 1);
+        } else {
+            self.unsolved += 1;
+        }
+        self.verdict.push(None);
+        self.stale = true;
+        Ok(k)
+    }
+
+    /// Adds a loop closure `from → to` between poses that exist (`known_inlier`: never judged,
+    /// Gaussian like odometry). Returns its edge index.
+    pub fn add_loop_closure(
+        &mut self,
+        from: i64,
+        to: i64,
+        z: &[f64],
+        information: &[f64],
+        known_inlier: bool,
+    ) -> Result<usize> {
+        let what = format!("loop closure {from} → {to}");
+        let (f, t) = (self.index(from, &what)?, self.index(to, &what)?);
+        if f == t {
+            return Err(bad(format!(
+                "{what}: joins a pose to itself; a prior is add_prior"
+            )));
+        }
+        let role = if known_inlier {
+            Role::KnownInlier
+        } else {
+            Role::LoopClosure
+        };
+        self.push_edge(&what, f, t, z, information, role, true)
+    }
+
+    /// Adds loop closures in one call: `from[i] → to[i]`, measurement rows `z` (m × row width,
+    /// row by row) and informations (m × D × D, row by row). All are checked before any is
+    /// added. Returns the edge index of the first.
+    pub fn add_loop_closures(
+        &mut self,
+        from: &[i64],
+        to: &[i64],
+        z: &[f64],
+        information: &[f64],
+    ) -> Result<usize> {
+        let (w, d) = on_graph!(&self.graph, g => shape(g));
+        let m = from.len();
+        if to.len() != m || z.len() != m * w || information.len() != m * d * d {
+            return Err(bad(format!(
+                "add_loop_closures: {m} loop closures need {m} `to` ids, {m}×{w} measurement numbers and {m}×{d}×{d} \
+                 information numbers; got {}, {} and {}",
+                to.len(),
+                z.len(),
+                information.len()
+            )));
+        }
+        let row = |i: usize| (&z[i * w..(i + 1) * w], &information[i * d * d..(i + 1) * d * d]);
+        for i in 0..m {
+            let what = format!("loop closure {} → {}", from[i], to[i]);
+            let (f, t) = (self.index(from[i], &what)?, self.index(to[i], &what)?);
+            if f == t {
+                return Err(bad(format!(
+                    "{what}: joins a pose to itself; a prior is add_prior"
+                )));
+            }
+            let (zi, ii) = row(i);
+            on_graph!(&self.graph, g => check_edge(g, zi, ii, &what))?;
+        }
+        let first = self.graph.num_edges();
+        for i in 0..m {
+            let (zi, ii) = row(i);
+            self.add_loop_closure(from[i], to[i], zi, ii, false)?;
+        }
+        Ok(first)
+    }
+
+    /// Adds a prior on pose `id`: its absolute pose `z` with `information`.
+    pub fn add_prior(&mut self, id: i64, z: &[f64], information: &[f64]) -> Result<usize> {
+        let what = format!("prior on {id}");
+        let k = self.index(id, &what)?;
+        let e = self.push_edge(&what, k, k, z, information, Role::Prior, true)?;
+        on_graph!(&mut self.graph, g => g.edges[e].origin = Origin::PosePrior { parameter: 0 });
+        Ok(e)
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn push_edge(
+        &mut self,
+        what: &str,
+        f: usize,
+        t: usize,
+        z: &[f64],
+        information: &[f64],
+        role: Role,
+        check_information: bool,
+    ) -> Result<usize> {
+        let k = self.graph.num_edges();
+        on_graph!(&mut self.graph, g => {
+            let z = pose_of(z, what)?;
+            let info = if check_information {
+                information_of(information, what)?
+            } else {
+                Matrix::from_row_slice(information)
+            };
+            g.edges.push(Edge { role, ..Edge::new(f, t, z, info) });
+        });
+        self.verdict.push(None);
+        self.unsolved += 1;
+        self.stale = true;
+        Ok(k)
+    }
+
+    /// Brings the estimate and the verdicts up to date (see the module documentation).
+    pub fn update(&mut self) -> Result<Update> {
+        self.update_with(&mut |_| true)
+    }
+
+    /// [`Online::update`] with a per-iteration callback (false stops the solve).
+    pub fn update_with(&mut self, progress: &mut dyn FnMut(&IterationInfo) -> bool) -> Result<Update> {
+        let t0 = Instant::now();
+        self.updates += 1;
+        if self.unsolved == 0 {
+            return Ok(Update {
+                solved: false,
+                seconds: t0.elapsed().as_secs_f64(),
+                iterations: 0,
+                judged: Vec::new(),
+                flipped: Vec::new(),
+            });
+        }
+        let (iterations, judged, flipped) = self.solve(progress, true)?;
+        Ok(Update {
+            solved: true,
+            seconds: t0.elapsed().as_secs_f64(),
+            iterations,
+            judged,
+            flipped,
+        })
+    }
+
+    /// Runs the method from the current estimate; `update`: an update (pruning warm, without the
+    /// final check), else the session's result (with it).
+    fn solve(
+        &mut self,
+        progress: &mut dyn FnMut(&IterationInfo) -> bool,
+        update: bool,
+    ) -> Result<(usize, Vec<usize>, Vec<usize>)> {
+        self.memo.online_update = update;
+        let out = pipeline::run_memo(&self.graph, &self.method, &self.given, progress, &mut self.memo);
+        self.memo.online_update = false;
+        let out = out?;
+        let roles = self.graph.roles();
+        let (mut judged, mut flipped) = (Vec::new(), Vec::new());
+        for (k, role) in roles.iter().enumerate() {
+            if *role != Role::LoopClosure {
+                continue;
+            }
+            let now = out.accepted[k];
+            match self.verdict[k] {
+                None => judged.push(k),
+                Some(before) if before != now => flipped.push(k),
+                Some(_) => {}
+            }
+            self.verdict[k] = Some(now);
+        }
+        self.graph = out.graph.clone();
+        let iterations = out.report.iterations;
+        self.last = Some(out);
+        self.checked = !update;
+        self.unsolved = 0;
+        self.stale = false;
+        self.solves += 1;
+        Ok((iterations, judged, flipped))
+    }
+
+    /// The method's outcome on everything added so far (solving first when anything arrived
+    /// since the last solve): the same fields and parameters as a batch run.
+    pub fn result(&mut self) -> Result<Outcome> {
+        if self.stale || self.last.is_none() || !self.checked {
+            self.solve(&mut |_| true, false)?;
+        }
+        Ok(self.last.clone().expect("solved above"))
+    }
+
+    /// Per edge: the verdict of the last solve (`None`: not judged yet, or not a loop closure).
+    pub fn verdicts(&self) -> &[Option<bool>] {
+        &self.verdict
+    }
+}
+
+/// (row width, tangent dimension) of the graph's poses.
+fn shape<P: Pose<D>, const D: usize>(_: &PoseGraph<P, D>) -> (usize, usize) {
+    (P::ROW, D)
+}
+
+/// Checks a measurement row and an information for the graph's pose type.
+fn check_edge<P: Pose<D>, const D: usize>(
+    _: &PoseGraph<P, D>,
+    z: &[f64],
+    information: &[f64],
+    what: &str,
+) -> Result<()> {
+    pose_of::<P, D>(z, what)?;
+    information_of::<D>(information, what)?;
+    Ok(())
+}
+
+/// One update of a [`replay`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct ReplayStep {
+    /// Id of the newest pose.
+    pub pose: i64,
+    /// Poses and edges so far.
+    pub poses: usize,
+    pub edges: usize,
+    /// Loop closures (judged ones) that arrived with this update.
+    pub loop_closures: usize,
+    pub solved: bool,
+    /// Wall time of adding this update's poses and edges and of the update (seconds).
+    pub seconds: f64,
+    pub iterations: usize,
+    pub judged: usize,
+    /// Loop closures (the file's edge indices) whose verdict flipped in this update.
+    pub flipped: Vec<usize>,
+}
+
+/// What a [`replay`] measured and gave.
+#[derive(Clone, Debug)]
+pub struct Replay {
+    pub steps: Vec<ReplayStep>,
+    /// The final outcome on the whole graph, edges in the file's order.
+    pub outcome: Outcome,
+    /// Wall time of the final [`Online::result`] (the check on the full structure after the
+    /// updates).
+    pub final_seconds: f64,
+    /// The session's solves.
+    pub solves: usize,
+}
+
+/// The edges of `g` by the pose (index) they arrive with: an edge arrives with its newer
+/// endpoint; at each pose the odometry edge that creates it comes first, then the rest in file
+/// order.
+fn arrivals<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>) -> Vec<Vec<usize>> {
+    let mut at: Vec<Vec<usize>> = vec![Vec::new(); g.poses.len()];
+    for (k, e) in g.edges.iter().enumerate() {
+        at[e.from.max(e.to)].push(k);
+    }
+    for (v, list) in at.iter_mut().enumerate() {
+        if let Some(i) = list
+            .iter()
+            .position(|&k| g.edges[k].is_odometry() && g.edges[k].to == v && g.edges[k].from + 1 == v)
+        {
+            let k = list.remove(i);
+            list.insert(0, k);
+        }
+    }
+    at
+}
+
+/// Feeds `graph` to an online session of `method` in the order a robot would (poses in id order,
+/// each edge when its newer pose arrives; the first pose at the file's pose, every other one
+/// dead-reckoned from the estimate, or placed relative to the previous one as in the file when
+/// no odometry joins them), with an update after every `every` poses (and after the last), then
+/// takes the session's [`Online::result`]. `on_step` sees every update; false stops the replay
+/// (an error).
+pub fn replay(
+    graph: &AnyGraph,
+    method: &str,
+    params: &[(String, Value)],
+    every: usize,
+    on_step: &mut dyn FnMut(&ReplayStep) -> bool,
+) -> Result<Replay> {
+    if every == 0 {
+        return Err(bad("replay: updates every 0 poses; give at least 1".into()));
+    }
+    let mut s = Online::new(graph.dimension(), method, params)?;
+    let at = on_graph!(graph, g => arrivals(g));
+    let n = graph.num_poses();
+    let mut file_edge: Vec<usize> = Vec::with_capacity(graph.num_edges());
+    let mut steps = Vec::new();
+    let roles = graph.roles();
+    let (mut t0, mut lcs) = (Instant::now(), 0usize);
+    for v in 0..n {
+        on_graph!(graph, g => feed_pose(&mut s, g, v, &at[v], &mut file_edge))?;
+        lcs += at[v].iter().filter(|&&k| roles[k] == Role::LoopClosure).count();
+        if (v + 1) % every != 0 && v + 1 != n {
+            continue;
+        }
+        let u = s.update()?;
+        let step = ReplayStep {
+            pose: graph.ids()[v],
+            poses: v + 1,
+            edges: s.graph.num_edges(),
+            loop_closures: lcs,
+            solved: u.solved,
+            seconds: t0.elapsed().as_secs_f64(),
+            iterations: u.iterations,
+            judged: u.judged.len(),
+            flipped: u.flipped.iter().map(|&k| file_edge[k]).collect(),
+        };
+        if !on_step(&step) {
+            return Err(Error::Parameter("replay stopped by its callback".into()));
+        }
+        steps.push(step);
+        t0 = Instant::now();
+        lcs = 0;
+    }
+    let t1 = Instant::now();
+    let outcome = s.result()?.reindexed(&file_edge);
+    Ok(Replay {
+        steps,
+        outcome,
+        final_seconds: t1.elapsed().as_secs_f64(),
+        solves: s.solves,
+    })
+}
+
+/// Adds pose `v` of `g` and the edges arriving with it (`edges`, [`arrivals`]) to `s`, recording
+/// each edge's file index.
+fn feed_pose<P: Pose<D>, const D: usize>(
+    s: &mut Online,
+    g: &PoseGraph<P, D>,
+    v: usize,
+    edges: &[usize],
+    file_edge: &mut Vec<usize>,
+) -> Result<()> {
+    let flat = |m: &Matrix<D>| m.transpose().as_slice().to_vec(); // row by row
+    let mut rest = edges;
+    match edges.first() {
+        Some(&k) if v > 0 && g.edges[k].is_odometry() && g.edges[k].to == v && g.edges[k].from + 1 == v => {
+            let e = &g.edges[k];
+            s.add_odometry(
+                g.ids[v - 1],
+                g.ids[v],
+                &e.measurement.to_row(),
+                &flat(&e.information),
+            )?;
+            file_edge.push(k);
+            rest = &edges[1..];
+        }
+        _ if v == 0 => {
+            s.add_pose(g.ids[0], &g.poses[0].to_row())?;
+        }
+        _ => {
+            let prev = on_graph!(&s.graph, o => o.poses[v - 1].to_row());
+            let prev = P::from_row(&prev).expect("an estimate of the same pose type");
+            let x = prev.compose(&g.poses[v - 1].between(&g.poses[v]));
+            s.add_pose(g.ids[v], &x.to_row())?;
+        }
+    }
+    if g.fixed.contains(&v) {
+        s.fix(g.ids[v])?;
+    }
+    for &k in rest {
+        let e = &g.edges[k];
+        let (f, t) = (e.from, e.to);
+        let what = format!("edge {k} ({} → {})", g.ids[f], g.ids[t]);
+        let z = e.measurement.to_row();
+        let j = s.push_edge(&what, f, t, &z, &flat(&e.information), e.role, false)?;
+        on_graph!(&mut s.graph, o => o.edges[j].origin = e.origin);
+        file_edge.push(k);
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::backend::testutil::square;
+    use crate::geometry::{SE2, SE3};
+
+    fn max_position_gap(a: &AnyGraph, b: &AnyGraph) -> f64 {
+        fn gap<P: Pose<D>, const D: usize>(a: &PoseGraph<P, D>, b: &AnyGraph) -> f64 {
+            on_graph!(b, b => a
+                .poses
+                .iter()
+                .zip(&b.poses)
+                .map(|(x, y)| {
+                    let (p, q) = (x.position(), y.position());
+                    (0..3).map(|i| (p[i] - q[i]).abs()).fold(0.0, f64::max)
+                })
+                .fold(0.0, f64::max))
+        }
+        on_graph!(a, a => gap(a, b))
+    }
+
+    /// Replayed (every pose, and in batches of 7) and batch runs end at the same optimum with
+    /// the same verdicts, 2D and 3D, for least squares, DCS and CPS.
+    fn replay_matches_batch<P: Pose<D>, const D: usize>()
+    where
+        AnyGraph: From<PoseGraph<P, D>>,
+    {
+        let (g, false_lc) = square::<P, D>(3.0, 7);
+        let g = AnyGraph::from(g);
+        for method in ["l2", "dcs", "cps"] {
+            let batch = pipeline::run(&g, method, &[], &mut |_| true).unwrap();
+            for every in [1, 7] {
+                let r = replay(&g, method, &[], every, &mut |_| true).unwrap();
+                assert_eq!(r.outcome.accepted, batch.accepted, "{method} every {every}");
+                let gap = max_position_gap(&r.outcome.graph, &batch.graph);
+                assert!(gap < 1e-6, "{method} every {every}: poses {gap} m from batch");
+                assert_eq!(r.steps.len(), g.num_poses().div_ceil(every));
+                assert_eq!(r.outcome.graph.num_edges(), g.num_edges());
+            }
+            if method != "l2" {
+                assert!(
+                    !batch.accepted[false_lc.unwrap()],
+                    "{method} rejects the false loop closure"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn replay_matches_batch_2d() {
+        replay_matches_batch::<SE2, 3>();
+    }
+
+    #[test]
+    fn replay_matches_batch_3d() {
+        replay_matches_batch::<SE3, 6>();
+    }
+
+    #[test]
+    fn odometry_only_updates_do_not_solve_and_sit_at_the_optimum() {
+        let (g, _) = square::<SE2, 3>(0.0, 3);
+        let mut s = Online::new(2, "l2", &[]).unwrap();
+        s.add_pose(0, &g.poses[0].to_row()).unwrap();
+        for e in g.edges.iter().filter(|e| e.is_odometry()) {
+            let info: Vec<f64> = e.information.transpose().as_slice().to_vec();
+            s.add_odometry(e.from as i64, e.to as i64, &e.measurement.to_row(), &info)
+                .unwrap();
+            assert!(!s.update().unwrap().solved);
+        }
+        let dead_reckoned = s.graph().clone();
+        let out = s.result().unwrap();
+        assert!(
+            out.report.final_cost < 1e-20,
+            "dead reckoning is the chain's optimum"
+        );
+        assert!(max_position_gap(&dead_reckoned, &out.graph) < 1e-12);
+    }
+
+    #[test]
+    fn cps_re_tests_only_clusters_that_changed() {
+        let (g, _) = square::<SE2, 3>(3.0, 5);
+        let g = AnyGraph::from(g);
+        let mut memo = Memo::default();
+        let a = pipeline::run_memo(&g, "cps", &[], &mut |_| true, &mut memo).unwrap();
+        let tested = memo.cps_tests.misses;
+        assert!(tested > 0 && memo.cps_tests.hits == 0);
+        let b = pipeline::run_memo(&g, "cps", &[], &mut |_| true, &mut memo).unwrap();
+        assert_eq!(memo.cps_tests.misses, tested, "nothing re-tested");
+        assert_eq!(memo.cps_tests.hits, tested);
+        assert_eq!(a.accepted, b.accepted);
+        let tests = |o: &Outcome| {
+            let t = o.diagnostics.as_ref().and_then(|d| d.tests()).unwrap();
+            format!("{:?} {:?}", t.lcs, t.clusters) // Debug: NaN Δf of untested singletons compare equal
+        };
+        assert_eq!(tests(&a), tests(&b));
+    }
+
+    #[test]
+    fn reindexed_by_a_permutation_and_back_is_the_same() {
+        let (g, _) = square::<SE2, 3>(3.0, 5);
+        let g = AnyGraph::from(g);
+        for method in ["cps", "pcm", "ofcc"] {
+            let out = pipeline::run(&g, method, &[], &mut |_| true).unwrap();
+            let n = out.accepted.len();
+            let perm: Vec<usize> = (0..n).map(|k| (k * 7 + 3) % n).collect();
+            let mut inverse = vec![0; n];
+            for (k, &p) in perm.iter().enumerate() {
+                inverse[p] = k;
+            }
+            assert_ne!(perm, (0..n).collect::<Vec<_>>());
+            let back = out.reindexed(&perm).reindexed(&inverse);
+            assert_eq!(back.graph, out.graph, "{method}");
+            assert_eq!(back.accepted, out.accepted);
+            assert_eq!(back.weights, out.weights);
+            // Debug: NaN Δf of untested singletons compare equal
+            assert_eq!(
+                format!("{:?}", back.diagnostics),
+                format!("{:?}", out.diagnostics),
+                "{method}"
+            );
+        }
+    }
+
+    #[test]
+    fn bad_input_is_refused_and_changes_nothing() {
+        let info = [100.0, 0.0, 0.0, 0.0, 100.0, 0.0, 0.0, 0.0, 100.0];
+        let mut s = Online::new(2, "dcs", &[]).unwrap();
+        s.add_pose(10, &[0.0, 0.0, 0.0]).unwrap();
+        s.add_odometry(10, 11, &[1.0, 0.0, 0.0], &info).unwrap();
+        s.add_odometry(11, 12, &[1.0, 0.0, 0.0], &info).unwrap();
+        let err = |r: Result<usize>| r.unwrap_err().to_string();
+        assert!(err(s.add_pose(5, &[0.0; 3])).contains("increasing id order"));
+        assert!(err(s.add_odometry(10, 13, &[1.0, 0.0, 0.0], &info)).contains("must follow the newest pose"));
+        assert!(err(s.add_odometry(10, 12, &[1.0, 0.0, 0.0], &info)).contains("consecutive"));
+        assert!(err(s.add_loop_closure(10, 99, &[0.0; 3], &info, false)).contains("no pose 99"));
+        assert!(err(s.add_loop_closure(10, 12, &[0.0; 2], &info, false)).contains("3 numbers"));
+        let not_spd = [1.0, 2.0, 0.0, 2.0, 1.0, 0.0, 0.0, 0.0, 1.0];
+        assert!(err(s.add_loop_closure(10, 12, &[0.0; 3], &not_spd, false)).contains("positive definite"));
+        assert!(err(s.add_loop_closure(10, 12, &[f64::NAN, 0.0, 0.0], &info, false)).contains("non-finite"));
+        // a batch with one bad loop closure adds none
+        let mut z = vec![2.0, 0.0, 0.0, 1.0, 0.0, 0.0];
+        let infos: Vec<f64> = info.iter().chain(info.iter()).copied().collect();
+        assert!(err(s.add_loop_closures(&[10, 11], &[12, 77], &z, &infos)).contains("no pose 77"));
+        assert_eq!(s.graph().num_edges(), 2);
+        z.truncate(5);
+        assert!(err(s.add_loop_closures(&[10, 11], &[12, 12], &z, &infos)).contains("measurement numbers"));
+        assert_eq!(
+            s.add_loop_closures(&[10], &[12], &[2.0, 0.0, 0.0], &info)
+                .unwrap(),
+            2
+        );
+        assert!(Online::new(4, "l2", &[]).is_err());
+        assert!(Online::new(2, "nope", &[]).is_err());
+        assert!(Online::new(2, "dcs", &[("phi".into(), Value::Float(-1.0))]).is_err());
+    }
+
+    #[test]
+    fn replays_are_deterministic() {
+        let (g, _) = square::<SE3, 6>(3.0, 11);
+        let g = AnyGraph::from(g);
+        let a = replay(&g, "cps", &[], 3, &mut |_| true).unwrap();
+        let b = replay(&g, "cps", &[], 3, &mut |_| true).unwrap();
+        assert_eq!(a.outcome.graph, b.outcome.graph);
+        assert_eq!(a.outcome.accepted, b.outcome.accepted);
+        let strip = |r: &Replay| {
+            r.steps
+                .iter()
+                .map(|s| (s.poses, s.solved, s.iterations, s.flipped.clone()))
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(strip(&a), strip(&b));
+    }
+}

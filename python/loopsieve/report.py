@@ -411,3 +411,34 @@ def plot_run(
     _savefig(fig, out, dpi=130)
     plt.close(fig)
     return out
+
+
+def plot_latency(report: dict, out: PathLike = "latency.png", *, overwrite: bool = False) -> pathlib.Path:
+    """A replay's per-update latency (``loopsieve replay --json``: ``online.steps``) against the poses
+    so far, updates that solved and dead-reckoning ones apart, with the p50 / p99 lines. PNG or SVG."""
+    plt = _plt()
+    out = pathlib.Path(out)
+    writable(out, overwrite)
+    try:
+        steps = report["online"]["steps"]
+        poses = np.asarray(steps["poses"], dtype=float)
+        ms = np.asarray(steps["seconds"], dtype=float) * 1e3
+        solved = np.asarray(steps["solved"], dtype=bool)
+    except (KeyError, TypeError) as e:
+        raise ValueError(f"not a replay report (loopsieve replay --json): no online.steps ({e})") from None
+    fig, ax = plt.subplots(figsize=(8, 4))
+    floor = 1e-3  # dead-reckoning updates take microseconds: drawn at 1 µs
+    ax.plot(poses[~solved], np.maximum(ms[~solved], floor), ".", ms=2, color="#bbbbbb", label="odometry only")
+    ax.plot(poses[solved], np.maximum(ms[solved], floor), ".", ms=2, color="#1f77b4", label="solved")
+    for q, style in ((50, ":"), (99, "--")):
+        v = float(np.percentile(ms, q))
+        ax.axhline(max(v, floor), color="#d62728", linestyle=style, linewidth=0.8, label=f"p{q} {v:.2f} ms")
+    ax.set_yscale("log")
+    ax.set_xlabel("poses so far")
+    ax.set_ylabel("update latency (ms)")
+    ax.set_title(f"{report.get('method', '')} replay, update every {report['online'].get('every', 1)} poses")
+    ax.legend(fontsize=8, markerscale=4)
+    fig.tight_layout()
+    _savefig(fig, out, dpi=130)
+    plt.close(fig)
+    return out

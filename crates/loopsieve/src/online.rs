@@ -705,9 +705,15 @@ mod tests {
         assert_eq!(memo.cps_tests.misses, tested, "nothing re-tested");
         assert_eq!(memo.cps_tests.hits, tested);
         assert_eq!(a.accepted, b.accepted);
+        // stage A's verdicts (not the switches: the second run starts warm from the first's)
         let tests = |o: &Outcome| {
             let t = o.diagnostics.as_ref().and_then(|d| d.tests()).unwrap();
-            format!("{:?} {:?}", t.lcs, t.clusters) // Debug: NaN Δf of untested singletons compare equal
+            let lcs: Vec<_> = t
+                .lcs
+                .iter()
+                .map(|l| (l.edge, l.cluster, l.class, l.test, l.ofc.to_bits(), l.passed))
+                .collect();
+            format!("{lcs:?} {:?}", t.clusters)
         };
         assert_eq!(tests(&a), tests(&b));
     }

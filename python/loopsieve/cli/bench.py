@@ -158,12 +158,16 @@ def plot_command(
     ),
     param: list[str] = typer.Option([], "--param", "-p", help="method parameter name=value"),
     labels_path: Optional[pathlib.Path] = typer.Option(None, "--labels", help="labels: colour by truth"),
+    latency: bool = typer.Option(
+        False, "--latency", help="GRAPH is a replay report (loopsieve replay --json): draw latency per update"
+    ),
     force: bool = typer.Option(False, "--force", help="overwrite an existing output"),
 ) -> None:
-    """One run's trajectory with accepted loop closures, rejected inliers and accepted outliers."""
+    """One run's trajectory with accepted loop closures, rejected inliers and accepted outliers (or, with
+    --latency, a replay's latency per update)."""
     from ..inject import Labels
     from ..optimize import optimize, parse_param
-    from ..report import _plt, plot_run
+    from ..report import _plt, plot_latency, plot_run
 
     try:
         _plt()
@@ -172,6 +176,19 @@ def plot_command(
     _guard_output(out, force, (graph,))
     if out.suffix.lower() not in (".png", ".svg"):
         _fail(f"{out}: the plot is written as .png or .svg")
+    if latency:
+        if method is not None or labels_path is not None:
+            _fail("--latency draws a replay report: --method and --labels do not apply")
+        from .._files import read_json
+
+        try:
+            path = plot_latency(read_json(graph, "replay report"), out, overwrite=True)
+        except FileNotFoundError:
+            _fail(f"replay report {graph} not found (write one with `loopsieve replay … --json FILE`)")
+        except ValueError as e:
+            _fail(str(e) if str(e).startswith("replay report ") else f"{graph}: {e}")
+        console.print(f"wrote latency plot: {path}", highlight=False, markup=False)
+        return
     g = _read(graph, False)
     labels = None
     if labels_path is not None:

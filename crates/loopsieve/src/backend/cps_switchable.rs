@@ -33,17 +33,22 @@ pub struct StageB<P> {
     pub poses: Vec<P>,
     pub report: Report,
     pub switch: Vec<Option<f64>>,
+    /// Per edge: the switch variable `s` itself (`None`: odometry or rejected).
+    pub variable: Vec<Option<f64>>,
     pub weights: Vec<f64>,
     pub cluster_factors: usize,
 }
 
 /// Runs stage B on `graph` (from its current poses) with stage A's verdicts on the loop closures.
+/// `warm`: per edge, a switch variable to start from instead of the prior mean (an online
+/// session's previous solve; loop closures without one start at the mean).
 pub fn run<P: Pose<D>, const D: usize>(
     graph: &PoseGraph<P, D>,
     stage_a: &StageA,
     pen: &Penalties,
     opts: &Options,
     progress: &mut dyn FnMut(&IterationInfo) -> bool,
+    warm: &std::collections::HashMap<usize, f64>,
 ) -> Result<StageB<P>> {
     // stage A's rejections get no factor: they leave the structure too (their fill would cost
     // every factorisation)
@@ -69,7 +74,12 @@ pub fn run<P: Pose<D>, const D: usize>(
                 Class::Pro => pen.sigma_pro,
                 Class::Against | Class::Singleton => pen.sigma_against,
             };
-            var_of_edge[lc.edge] = Some(problem.add_switch(i, sigma));
+            let v = problem.add_switch(i, sigma);
+            if let Some(&s0) = warm.get(&lc.edge) {
+                let (_, (lo, hi)) = pen.function.start_and_bounds();
+                problem.scalars[v] = s0.clamp(lo, hi);
+            }
+            var_of_edge[lc.edge] = Some(v);
         }
     }
     let mut n_factors = 0;
@@ -99,10 +109,8 @@ pub fn run<P: Pose<D>, const D: usize>(
         }
     }
     let report = optimize(&mut problem, opts, &mut Callback(progress))?;
-    let switch = var_of_edge
-        .iter()
-        .map(|v| v.map(|s| pen.function.value(problem.scalars[s])))
-        .collect();
+    let variable: Vec<Option<f64>> = var_of_edge.iter().map(|v| v.map(|s| problem.scalars[s])).collect();
+    let switch = variable.iter().map(|v| v.map(|s| pen.function.value(s))).collect();
     let weights = local
         .iter()
         .map(|l| l.map_or(0.0, |i| problem.edge_scale(i)))
@@ -111,6 +119,7 @@ pub fn run<P: Pose<D>, const D: usize>(
         poses: problem.poses,
         report,
         switch,
+        variable,
         weights,
         cluster_factors: n_factors,
     })

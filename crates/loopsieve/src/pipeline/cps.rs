@@ -200,7 +200,10 @@ fn cps_typed<P: Pose<D>, const D: usize>(
     let a = StageASelector { window, settings }.select_cached(g, &mut memo.cps_tests)?;
     let chain_seconds = a.chain_seconds;
     let t2 = Instant::now();
-    let b = switchable::run(g, &a, &pen, &opts, progress)?;
+    let b = switchable::run(g, &a, &pen, &opts, progress, &memo.cps_switches)?;
+    memo.cps_switches = (b.variable.iter().enumerate())
+        .filter_map(|(k, v)| v.map(|s| (k, s)))
+        .collect();
     let stage_b_seconds = t2.elapsed().as_secs_f64();
 
     let n = g.edges.len();

@@ -49,22 +49,42 @@ pub fn run(
 }
 
 /// What a method may keep between runs on a graph that grows by appending poses and edges (none
-/// changed) with the same method and parameters: CPS's stage-A verdicts per cluster. A run with a
-/// memo gives the same outcome as one without (the memo only skips recomputation).
+/// changed) with the same method and parameters: CPS's stage-A verdicts per cluster (the same
+/// verdicts as recomputing them) and its stage-B switches (a warm start: the solve starts from them
+/// instead of the prior mean, as it starts from the current poses).
 #[derive(Clone, Debug, Default)]
 pub struct Memo {
     pub cps_tests: TestCache,
+    /// CPS stage B's switch variables per edge after the last run: the next run starts from them
+    /// (an online session's warm start; empty for a batch run, whose switches start at the mean).
+    pub cps_switches: std::collections::HashMap<usize, f64>,
     /// The run is an online session's update from the previous estimate: pruning starts warm and
-    /// skips its final check ([`crate::solve::Prune`]; the session's result checks).
+    /// skips its final check at a threshold of [`Memo::UPDATE_PRUNE_THRESHOLD`] ([`crate::solve::Prune`]),
+    /// and the solve stops at a relative cost
+    /// decrease of [`Memo::UPDATE_TOLERANCE`] (or the method's own tolerance when looser); the
+    /// session's result runs with the method's settings.
     pub online_update: bool,
 }
 
 impl Memo {
+    /// The relative cost tolerance of an online update (an update is one of many: the next one
+    /// starts where it stopped, and the result converges to the method's tolerance).
+    pub const UPDATE_TOLERANCE: f64 = 1e-6;
+    /// The pruning threshold of an online update (a loop closure at a scale this small pulls
+    /// with 1/10000 of its information: negligible for an update; the result re-checks it on
+    /// the full structure).
+    pub const UPDATE_PRUNE_THRESHOLD: f64 = 1e-4;
+
     /// The solver options of a run with this memo.
     pub(crate) fn adjust(&self, opts: &mut Options) {
-        if let (true, Some(rule)) = (self.online_update, opts.prune.as_mut()) {
+        if !self.online_update || opts.fixed_iterations {
+            return;
+        }
+        opts.relative_cost_tolerance = opts.relative_cost_tolerance.max(Self::UPDATE_TOLERANCE);
+        if let Some(rule) = opts.prune.as_mut() {
             rule.warm = true;
             rule.final_check = false;
+            rule.threshold = rule.threshold.max(Self::UPDATE_PRUNE_THRESHOLD);
         }
     }
 }

@@ -1,0 +1,206 @@
+"""Online sessions and replay (docs/online.md): incremental == batch, verdict flips both ways,
+determinism, one-line errors, the CLI and the README example."""
+
+from __future__ import annotations
+
+import doctest
+import json
+import pathlib
+import re
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import loopsieve as ls
+import loopsieve.online
+
+README = pathlib.Path(__file__).resolve().parents[1] / "README.md"
+
+
+def test_module_examples():
+    assert doctest.testmod(loopsieve.online).failed == 0
+
+
+def test_readme_example_runs():
+    section = README.read_text().split("\n## Online: loop closures judged as they arrive\n", 1)[1]
+    code = re.findall(r"```python\n(.*?)```", section.split("\n## ", 1)[0], flags=re.S)[0]
+    ns: dict = {}
+    exec(compile(code, "README online snippet", "exec"), ns)
+    r = ns["r"]
+    assert r.converged and r.cost < 1e-12
+    assert r.accepted[r.input.is_loop_closure].all()
+    assert ns["s"].updates == 80
+
+
+@pytest.fixture(scope="module")
+def csail_bad():
+    return ls.inject(ls.read("csail"), scheme="mixed", outliers="30%", seed=1)
+
+
+@pytest.mark.parametrize("method", ["l2", "dcs", "cps", "gnc"])
+def test_replay_agrees_with_batch_2d(csail_bad, method):
+    g, labels = (ls.read("csail"), None) if method == "l2" else csail_bad
+    rep = ls.replay(g, method, every=3)
+    batch = ls.optimize(g, method)
+    lc = g.is_loop_closure
+    agree = np.mean(rep.result.accepted[lc] == batch.accepted[lc])
+    assert agree >= 0.98, agree
+    truth = ls.truth("csail").poses
+    ate_online, ate_batch = ls.ate(rep.result.poses, truth), ls.ate(batch.poses, truth)
+    assert ate_online <= max(1.5 * ate_batch, 0.05), (ate_online, ate_batch)
+    if method == "l2":  # one optimum: the same poses
+        assert np.abs(rep.result.poses - batch.poses)[:, :2].max() < 1e-6
+    assert rep.result.method == method and rep.result.params == batch.params
+    assert len(rep.steps["seconds"]) == -(-g.num_poses // 3)
+    assert rep.steps["solved"].sum() == rep.solves - 1  # + the final result's check
+
+
+@pytest.mark.parametrize("method", ["l2", "dcs", "cps"])
+def test_replay_agrees_with_batch_3d(method):
+    g = ls.read("smallgrid3d")
+    if method != "l2":
+        g, _ = ls.inject(g, scheme="random", outliers="20%", seed=2)
+    rep = ls.replay(g, method)
+    batch = ls.optimize(g, method)
+    lc = g.is_loop_closure
+    assert np.mean(rep.result.accepted[lc] == batch.accepted[lc]) >= 0.99
+    assert np.abs(rep.result.poses - batch.poses)[:, :3].max() < 1e-4
+
+
+def _square_with_false_group(method):
+    """60 poses on a line (odometry information 100); five mutually consistent false loop closures
+    (region 50…54 seen rigidly shifted) and one true one arrive first, twenty true ones later."""
+    s = ls.Online(2, method)
+    odo, lc = np.eye(3) * 100.0, np.eye(3) * 100.0
+    s.add_pose(0, [0.0, 0.0, 0.0])
+    for k in range(60):
+        s.add_odometry(k, k + 1, [1.0, 0.0, 0.0], odo)
+    c, sn = np.cos(0.15), np.sin(0.15)
+    false = [s.add_loop_closure(k - 50, k, [2 + c * k - (k - 50), 1 + sn * k, 0.15], lc) for k in range(50, 55)]
+    first_true = s.add_loop_closure(5, 55, [50.0, 0.0, 0.0], lc)
+    u1 = s.update()
+    before = s.verdicts()
+    later = [s.add_loop_closure(i, j, [j - i, 0.0, 0.0], lc) for i in range(10) for j in (56, 57)]
+    u2 = s.update()
+    return s, false, first_true, later, u1, before, u2
+
+
+@pytest.mark.parametrize("method", ["cps", "gnc", "pcm"])
+def test_verdicts_flip_both_ways(method):
+    s, false, first_true, later, u1, before, u2 = _square_with_false_group(method)
+    assert sorted(u1.judged.tolist()) == false + [first_true] and len(u1.flipped) == 0
+    # first: the consistent false group wins, the lone true loop closure is rejected
+    assert (before[false] == 1).all() and before[first_true] == 0
+    after = s.verdicts()
+    # then the true majority arrives: the false group is rejected and the first true one accepted
+    assert (after[false] == 0).all() and after[first_true] == 1 and (after[later] == 1).all()
+    assert sorted(u2.flipped.tolist()) == false + [first_true]
+    assert sorted(u2.judged.tolist()) == later
+    # the same verdicts as the batch method on the whole graph
+    batch = ls.optimize(s.graph(), method)
+    assert (batch.accepted == s.result().accepted).all()
+
+
+def test_replay_is_deterministic(csail_bad):
+    g, _ = csail_bad
+    a, b = ls.replay(g, "cps", every=5), ls.replay(g, "cps", every=5)
+    assert a.result.poses.tobytes() == b.result.poses.tobytes()
+    for k in ("poses", "solved", "iterations", "judged", "flips", "flipped_edge"):
+        assert (a.steps[k] == b.steps[k]).all(), k
+    assert json.dumps({**a.to_dict(), "timings": 0, "online": 0}, sort_keys=True, default=str) == json.dumps(
+        {**b.to_dict(), "timings": 0, "online": 0}, sort_keys=True, default=str
+    )
+
+
+def test_batched_loop_closures_and_priors_3d():
+    s = ls.Online(3, "dcs")
+    info = np.eye(6) * 100.0
+    s.add_pose(10, [0, 0, 0, 0, 0, 0, 1])
+    for k in range(10, 30):
+        s.add_odometry(k, k + 1, [1.0, 0, 0, 0, 0, 0, 1], info)
+    ks = s.add_loop_closures([10, 12], [30, 28], [[20.0, 0, 0, 0, 0, 0, 1], [16.0, 0, 0, 0, 0, 0, 1]], [info, info])
+    assert ks.tolist() == [20, 21]
+    s.add_prior(30, [20.0, 0, 0, 0, 0, 0, 1], info)
+    u = s.update()
+    assert u.solved and sorted(u.judged.tolist()) == [20, 21]
+    r = s.result()
+    assert r.accepted.all() and r.cost < 1e-12
+    assert s.graph().is_prior.sum() == 1 and s.num_poses == 21
+
+
+@pytest.mark.parametrize(
+    "call, message",
+    [
+        (lambda s: s.add_pose(1, [0, 0, 0]), "increasing id order"),
+        (lambda s: s.add_odometry(5, 9, [1, 0, 0], np.eye(3)), "must follow the newest pose"),
+        (lambda s: s.add_loop_closure(5, 99, [1, 0, 0], np.eye(3)), "no pose 99"),
+        (lambda s: s.add_loop_closure(5, 7, [1, 0], np.eye(3)), "3 numbers"),
+        (lambda s: s.add_loop_closure(5, 7, [1, 0, 0], -np.eye(3)), "positive definite"),
+        (lambda s: s.add_loop_closure(5, 7, [1, 0, 0], np.eye(6)), "9 entries"),
+        (lambda s: s.add_loop_closures([5, 6], [7, 70], np.zeros((2, 3)), np.stack([np.eye(3)] * 2)), "no pose 70"),
+    ],
+)
+def test_bad_input_is_one_line_and_changes_nothing(call, message):
+    s = ls.Online(2, "dcs")
+    s.add_pose(5, [0, 0, 0])
+    s.add_odometry(5, 6, [1, 0, 0], np.eye(3))
+    s.add_odometry(6, 7, [1, 0, 0], np.eye(3))
+    with pytest.raises(ls.ParameterError, match=message) as e:
+        call(s)
+    assert "\n" not in str(e.value)
+    assert (s.num_poses, s.num_edges) == (3, 2)
+
+
+def test_unknown_method_or_parameter():
+    with pytest.raises(ls.ParameterError, match="unknown method"):
+        ls.Online(2, "nope")
+    with pytest.raises(ls.ParameterError, match="phi"):
+        ls.Online(2, "dcs", phi=-1.0)
+
+
+def _cli(*args, cwd=None):
+    return subprocess.run(
+        [sys.executable, "-m", "loopsieve", *args], capture_output=True, text=True, cwd=cwd, check=False
+    )
+
+
+def test_cli_replay_json_and_latency_plot(tmp_path):
+    bad = tmp_path / "bad.g2o"
+    assert _cli("inject", "csail", "-o", str(bad), "--scheme", "mixed", "--outliers", "20%", "--seed", "3").returncode == 0
+    out = _cli(
+        "replay", str(bad), "-m", "cps", "--labels", str(tmp_path / "bad.labels.json"), "--batch-every", "4",
+        "--json", str(tmp_path / "r.json"), "-o", str(tmp_path / "opt.g2o"),
+    )
+    assert out.returncode == 0, out.stderr
+    assert "latency per update: p50" in out.stdout and "precision" in out.stdout
+    d = json.loads((tmp_path / "r.json").read_text())
+    assert d["method"] == "cps" and d["online"]["every"] == 4
+    assert set(d["online"]["latency"]) >= {"p50_ms", "p99_ms", "max_ms", "updates"}
+    assert len(d["online"]["steps"]["seconds"]) == -(-1045 // 4)
+    assert d["evaluation"]["acceptance"]["precision"] >= 0.99
+    assert ls.read(tmp_path / "opt.g2o").num_edges == ls.read(bad).num_edges
+    batch = json.loads(_cli("optimize", str(bad), "-m", "cps", "--json", "-").stdout)
+    assert set(batch) <= set(d)  # the batch report's fields, and `online`
+    png = tmp_path / "lat.png"
+    plot = _cli("plot", str(tmp_path / "r.json"), "--latency", "-o", str(png))
+    assert plot.returncode == 0, plot.stderr
+    assert png.read_bytes()[:4] == b"\x89PNG"
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["replay", "csail", "--batch-every", "0"], "at least 1"),
+        (["replay", "csail", "-m", "nope"], "unknown method"),
+        (["replay", "nowhere.g2o"], "nowhere.g2o"),
+        (["plot", "nowhere.json", "--latency", "-o", "x.png"], "not found"),
+    ],
+)
+def test_cli_replay_bad_input(tmp_path, args, message):
+    out = _cli(*args, cwd=tmp_path)
+    assert out.returncode == 2
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error:") and message in lines[0], out.stderr
+    assert list(tmp_path.iterdir()) == []

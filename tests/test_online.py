@@ -57,25 +57,43 @@ def test_replay_agrees_with_batch_2d(csail_bad, method):
     assert rep.steps["solved"].sum() == rep.solves - 1  # + the final result's check
 
 
+def _prefix(g, n):
+    """The first ``n`` poses of ``g`` and the edges among them."""
+    f, t = g.edge_index
+    keep = (f < n) & (t < n)
+    return ls.PoseGraph.from_arrays(
+        g.poses[:n], g.edge_from[keep], g.edge_to[keep], g.measurements[keep], g.information[keep], ids=g.ids[:n]
+    )
+
+
 @pytest.mark.parametrize("method", ["l2", "dcs", "cps"])
 def test_replay_agrees_with_batch_3d(method):
-    g = ls.read("smallgrid3d")
+    """3D, 30 % mixed outliers: the replay's verdicts are the batch run's, or at least as good on the
+    labels (both start elsewhere: batch from the file's poses, the replay from its estimate)."""
+    g, labels = _prefix(ls.read("sphere2500"), 500), None
     if method != "l2":
-        g, _ = ls.inject(g, scheme="random", outliers="20%", seed=2)
+        g, labels = ls.inject(g, scheme="mixed", outliers="30%", seed=2)
     rep = ls.replay(g, method)
     batch = ls.optimize(g, method)
     lc = g.is_loop_closure
-    assert np.mean(rep.result.accepted[lc] == batch.accepted[lc]) >= 0.99
-    assert np.abs(rep.result.poses - batch.poses)[:, :3].max() < 1e-4
+    if method == "l2":
+        assert np.abs(rep.result.poses - batch.poses)[:, :3].max() < 1e-5
+        return
+    out = labels.is_outlier(g.num_edges)
+    agree = np.mean(rep.result.accepted[lc] == batch.accepted[lc])
+    bad = {n: (r.accepted & lc & out).sum() + (~r.accepted & lc & ~out).sum() for n, r in (("o", rep.result), ("b", batch))}
+    assert agree >= 0.9 and bad["o"] <= bad["b"] + 2, (agree, bad)
+    assert (rep.result.accepted & lc & out).sum() <= (batch.accepted & lc & out).sum()
 
 
 def _square_with_false_group(method):
-    """60 poses on a line (odometry information 100); five mutually consistent false loop closures
-    (region 50…54 seen rigidly shifted) and one true one arrive first, twenty true ones later."""
+    """80 poses on a line (odometry information 100); five mutually consistent false loop closures
+    (region 50…54 seen rigidly shifted) and one true one arrive first, twenty true ones later (the
+    robot is past the region by then: CPS tests the closed cluster)."""
     s = ls.Online(2, method)
     odo, lc = np.eye(3) * 100.0, np.eye(3) * 100.0
     s.add_pose(0, [0.0, 0.0, 0.0])
-    for k in range(60):
+    for k in range(80):
         s.add_odometry(k, k + 1, [1.0, 0.0, 0.0], odo)
     c, sn = np.cos(0.15), np.sin(0.15)
     false = [s.add_loop_closure(k - 50, k, [2 + c * k - (k - 50), 1 + sn * k, 0.15], lc) for k in range(50, 55)]
@@ -109,9 +127,12 @@ def test_replay_is_deterministic(csail_bad):
     assert a.result.poses.tobytes() == b.result.poses.tobytes()
     for k in ("poses", "solved", "iterations", "judged", "flips", "flipped_edge"):
         assert (a.steps[k] == b.steps[k]).all(), k
-    assert json.dumps({**a.to_dict(), "timings": 0, "online": 0}, sort_keys=True, default=str) == json.dumps(
-        {**b.to_dict(), "timings": 0, "online": 0}, sort_keys=True, default=str
-    )
+    def untimed(d):
+        if isinstance(d, dict):
+            return {k: untimed(v) for k, v in d.items() if not any(w in k for w in ("seconds", "timings", "latency"))}
+        return [untimed(v) for v in d] if isinstance(d, list) else d
+
+    assert untimed(a.to_dict()) == untimed(b.to_dict())
 
 
 def test_batched_loop_closures_and_priors_3d():

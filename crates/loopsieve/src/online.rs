@@ -12,7 +12,10 @@
 //!   whole graph **from the current estimate** (a warm start: a few iterations where a batch run
 //!   from dead reckoning takes tens), with what it kept from the previous runs ([`Memo`]): CPS
 //!   re-tests only the clusters whose members changed (a cluster's tests see only its own loop
-//!   closures and the odometry between them, so the others' verdicts stand bit for bit).
+//!   closures and the odometry between them, so the others' verdicts stand bit for bit), and
+//!   tests a cluster once it has closed (no loop closure at a newer pose can join it: the robot
+//!   is `window` poses past it); until then its loop closures enter stage B as untested
+//!   singletons do, so a growing cluster is tested once instead of at every loop closure.
 //!   Cost: the changed clusters' tests plus the warm solve — one linearisation, factorisation
 //!   and solve of the graph per iteration.
 //!
@@ -398,8 +401,10 @@ impl Online {
         update: bool,
     ) -> Result<(usize, Vec<usize>, Vec<usize>)> {
         self.memo.online_update = update;
+        self.memo.cps_tests.open_after = update.then(|| self.graph.num_poses().saturating_sub(1));
         let out = pipeline::run_memo(&self.graph, &self.method, &self.given, progress, &mut self.memo);
         self.memo.online_update = false;
+        self.memo.cps_tests.open_after = None;
         let out = out?;
         let roles = self.graph.roles();
         let (mut judged, mut flipped) = (Vec::new(), Vec::new());

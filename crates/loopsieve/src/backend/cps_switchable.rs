@@ -109,8 +109,14 @@ pub fn run<P: Pose<D>, const D: usize>(
         }
     }
     let report = optimize(&mut problem, opts, &mut Callback(progress))?;
-    let variable: Vec<Option<f64>> = var_of_edge.iter().map(|v| v.map(|s| problem.scalars[s])).collect();
-    let switch = variable.iter().map(|v| v.map(|s| pen.function.value(s))).collect();
+    let variable: Vec<Option<f64>> = var_of_edge
+        .iter()
+        .map(|v| v.map(|s| problem.scalars[s]))
+        .collect();
+    let switch = variable
+        .iter()
+        .map(|v| v.map(|s| pen.function.value(s)))
+        .collect();
     let weights = local
         .iter()
         .map(|l| l.map_or(0.0, |i| problem.edge_scale(i)))

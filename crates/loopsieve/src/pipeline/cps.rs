@@ -200,7 +200,14 @@ fn cps_typed<P: Pose<D>, const D: usize>(
     let a = StageASelector { window, settings }.select_cached(g, &mut memo.cps_tests)?;
     let chain_seconds = a.chain_seconds;
     let t2 = Instant::now();
-    let b = switchable::run(g, &a, &pen, &opts, progress, &memo.cps_switches)?;
+    // an online update starts from the last run's switches; a result (and a batch run) from the mean
+    let none = std::collections::HashMap::new();
+    let warm = if memo.online_update {
+        &memo.cps_switches
+    } else {
+        &none
+    };
+    let b = switchable::run(g, &a, &pen, &opts, progress, warm)?;
     memo.cps_switches = (b.variable.iter().enumerate())
         .filter_map(|(k, v)| v.map(|s| (k, s)))
         .collect();

@@ -55,8 +55,8 @@ pub fn run(
 #[derive(Clone, Debug, Default)]
 pub struct Memo {
     pub cps_tests: TestCache,
-    /// CPS stage B's switch variables per edge after the last run: the next run starts from them
-    /// (an online session's warm start; empty for a batch run, whose switches start at the mean).
+    /// CPS stage B's switch variables per edge after the last run: the next online update starts
+    /// from them (a warm start); a result, like a batch run, starts them at the prior mean.
     pub cps_switches: std::collections::HashMap<usize, f64>,
     /// The run is an online session's update from the previous estimate: pruning starts warm and
     /// skips its final check at a threshold of [`Memo::UPDATE_PRUNE_THRESHOLD`] ([`crate::solve::Prune`]),

@@ -111,6 +111,15 @@ pub struct TestCache {
     /// Clusters tested (not found) and found in the cache.
     pub misses: usize,
     pub hits: usize,
+    /// Online: the index of the newest pose. A cluster that a loop closure at a newer pose could
+    /// still join (`a_high + window > newest + 1`) and that was not tested with these members is
+    /// left **untested** until it closes (the robot has moved `window` poses past it): its loop
+    /// closures go to stage B as untested singletons do (class singleton, the ordinary switch
+    /// prior), so a growing cluster is tested once, not at every loop closure. `None` (batch):
+    /// every cluster is tested.
+    pub open_after: Option<usize>,
+    /// Clusters left untested by the last run because they were open.
+    pub open: usize,
 }
 
 #[derive(Clone, Debug)]
@@ -162,12 +171,22 @@ pub(crate) fn run<P: Pose<D>, const D: usize>(
         lcs.iter().enumerate().map(|(i, &k)| (k, i)).collect();
     let mut reports = Vec::with_capacity(clusters.len());
     let (mut steps, mut factorizations) = (0, 0);
+    cache.open = 0;
     for (id, c) in clusters.iter().enumerate() {
         for &i in &c.members {
             out[i].cluster = id;
         }
         let edges: Vec<usize> = c.members.iter().map(|&i| lcs[i]).collect();
-        let class = if edges.len() == 1 {
+        let open = cache
+            .open_after
+            .is_some_and(|newest| c.a_high + window > newest + 1);
+        let class = if open && edges.len() > 1 && !cache.tested.contains_key(&edges) {
+            cache.open += 1;
+            for &i in &c.members {
+                out[i].class = Some(Class::Singleton); // untested until the cluster closes
+            }
+            Class::Singleton
+        } else if edges.len() == 1 {
             out[c.members[0]].class = Some(Class::Singleton);
             Class::Singleton
         } else {

@@ -101,7 +101,7 @@ def case_ours(dataset: str, method: str, every: int, batch_samples: int) -> dict
         "edges": g.num_edges,
         "latency": rep.latency(),
         "wall_s": wall,
-        "flips": int(len(rep.steps["flipped_edge"])),
+        "flips": len(rep.steps["flipped_edge"]),
         "agreement": agree,
         "ate": _ate(rep.result.poses, dataset),
         "batch_ate": _ate(batch.poses, dataset),
@@ -259,12 +259,14 @@ def write(rows: list[dict]) -> None:
         f"Python {platform.python_version()}, loopsieve {ls.__version__}; {time.strftime('%Y-%m-%d')}.",
         "",
         "The stream: poses in id order, each edge when its newer pose arrives, one update per `every` poses "
-        "(the same for every peer). Robust methods and ISAM2 with DCS on the dataset with 30 % mixed outliers "
+        "(the same for every peer). Robust methods and ISAM2 with DCS on the dataset with 30 % mixed "
+        "outliers "
         "(seed 1); least squares and Gaussian ISAM2 on the clean dataset. Latency: wall time per update "
         "(adding the batch + the update; ISAM2: `update` + `calculateEstimate`). Agreement: share of loop "
         "closures whose final verdict equals the batch method's on the whole graph. ATE: the paper's ATE "
         "against the clean graph's least-squares optimum. Batch re-run: our batch method from scratch on the "
-        "graph so far, at evenly spaced updates (median of the samples). Memory: growth of the resident set at "
+        "graph so far, at evenly spaced updates (median of the samples). Memory: growth of the resident "
+        "set at "
         "25 / 50 / 75 / 100 % of the poses.",
         "",
         "| dataset | every | method | updates | p50 ms | p99 ms | max ms | total s | final-check ms | flips "
@@ -288,7 +290,8 @@ def write(rows: list[dict]) -> None:
         lines.append(
             f"| {r['dataset']} | {r['every']} | {r['method']} | {lat['updates']} | {lat['p50_ms']:.2f} "
             f"| {lat['p99_ms']:.1f} | {lat['max_ms']:.0f} | {lat['total_s']:.1f} "
-            f"| {_f(lat.get('final_s', float('nan')) * 1e3) if 'final_s' in lat else '—'} | {r.get('flips', '—')} "
+            f"| {_f(lat['final_s'] * 1e3) if 'final_s' in lat else '—'} "
+            f"| {r.get('flips', '—')} "
             f"| {agree} | {_f(r['ate'])}{batch_ate} | {prs} | {rer} | {rss_s} |"
         )
     lines += ["", "![latency per update against the poses so far](online.png)"]

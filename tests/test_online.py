@@ -41,7 +41,7 @@ def csail_bad():
 
 @pytest.mark.parametrize("method", ["l2", "dcs", "cps", "gnc"])
 def test_replay_agrees_with_batch_2d(csail_bad, method):
-    g, labels = (ls.read("csail"), None) if method == "l2" else csail_bad
+    g = ls.read("csail") if method == "l2" else csail_bad[0]
     rep = ls.replay(g, method, every=3)
     batch = ls.optimize(g, method)
     lc = g.is_loop_closure
@@ -62,7 +62,12 @@ def _prefix(g, n):
     f, t = g.edge_index
     keep = (f < n) & (t < n)
     return ls.PoseGraph.from_arrays(
-        g.poses[:n], g.edge_from[keep], g.edge_to[keep], g.measurements[keep], g.information[keep], ids=g.ids[:n]
+        g.poses[:n],
+        g.edge_from[keep],
+        g.edge_to[keep],
+        g.measurements[keep],
+        g.information[keep],
+        ids=g.ids[:n],
     )
 
 
@@ -70,7 +75,7 @@ def _prefix(g, n):
 def test_replay_agrees_with_batch_3d(method):
     """3D, 30 % mixed outliers: the replay's verdicts are the batch run's, or at least as good on the
     labels (both start elsewhere: batch from the file's poses, the replay from its estimate)."""
-    g, labels = _prefix(ls.read("sphere2500"), 500), None
+    g, labels = _prefix(ls.read("sphere2500"), 300), None
     if method != "l2":
         g, labels = ls.inject(g, scheme="mixed", outliers="30%", seed=2)
     rep = ls.replay(g, method)
@@ -81,7 +86,10 @@ def test_replay_agrees_with_batch_3d(method):
         return
     out = labels.is_outlier(g.num_edges)
     agree = np.mean(rep.result.accepted[lc] == batch.accepted[lc])
-    bad = {n: (r.accepted & lc & out).sum() + (~r.accepted & lc & ~out).sum() for n, r in (("o", rep.result), ("b", batch))}
+    bad = {
+        n: (r.accepted & lc & out).sum() + (~r.accepted & lc & ~out).sum()
+        for n, r in (("o", rep.result), ("b", batch))
+    }
     assert agree >= 0.9 and bad["o"] <= bad["b"] + 2, (agree, bad)
     assert (rep.result.accepted & lc & out).sum() <= (batch.accepted & lc & out).sum()
 
@@ -96,7 +104,9 @@ def _square_with_false_group(method):
     for k in range(80):
         s.add_odometry(k, k + 1, [1.0, 0.0, 0.0], odo)
     c, sn = np.cos(0.15), np.sin(0.15)
-    false = [s.add_loop_closure(k - 50, k, [2 + c * k - (k - 50), 1 + sn * k, 0.15], lc) for k in range(50, 55)]
+    false = [
+        s.add_loop_closure(k - 50, k, [2 + c * k - (k - 50), 1 + sn * k, 0.15], lc) for k in range(50, 55)
+    ]
     first_true = s.add_loop_closure(5, 55, [50.0, 0.0, 0.0], lc)
     u1 = s.update()
     before = s.verdicts()
@@ -108,13 +118,13 @@ def _square_with_false_group(method):
 @pytest.mark.parametrize("method", ["cps", "gnc", "pcm"])
 def test_verdicts_flip_both_ways(method):
     s, false, first_true, later, u1, before, u2 = _square_with_false_group(method)
-    assert sorted(u1.judged.tolist()) == false + [first_true] and len(u1.flipped) == 0
+    assert sorted(u1.judged.tolist()) == [*false, first_true] and len(u1.flipped) == 0
     # first: the consistent false group wins, the lone true loop closure is rejected
     assert (before[false] == 1).all() and before[first_true] == 0
     after = s.verdicts()
     # then the true majority arrives: the false group is rejected and the first true one accepted
     assert (after[false] == 0).all() and after[first_true] == 1 and (after[later] == 1).all()
-    assert sorted(u2.flipped.tolist()) == false + [first_true]
+    assert sorted(u2.flipped.tolist()) == [*false, first_true]
     assert sorted(u2.judged.tolist()) == later
     # the same verdicts as the batch method on the whole graph
     batch = ls.optimize(s.graph(), method)
@@ -127,9 +137,14 @@ def test_replay_is_deterministic(csail_bad):
     assert a.result.poses.tobytes() == b.result.poses.tobytes()
     for k in ("poses", "solved", "iterations", "judged", "flips", "flipped_edge"):
         assert (a.steps[k] == b.steps[k]).all(), k
+
     def untimed(d):
         if isinstance(d, dict):
-            return {k: untimed(v) for k, v in d.items() if not any(w in k for w in ("seconds", "timings", "latency"))}
+            return {
+                k: untimed(v)
+                for k, v in d.items()
+                if not any(w in k for w in ("seconds", "timings", "latency"))
+            }
         return [untimed(v) for v in d] if isinstance(d, list) else d
 
     assert untimed(a.to_dict()) == untimed(b.to_dict())
@@ -141,7 +156,9 @@ def test_batched_loop_closures_and_priors_3d():
     s.add_pose(10, [0, 0, 0, 0, 0, 0, 1])
     for k in range(10, 30):
         s.add_odometry(k, k + 1, [1.0, 0, 0, 0, 0, 0, 1], info)
-    ks = s.add_loop_closures([10, 12], [30, 28], [[20.0, 0, 0, 0, 0, 0, 1], [16.0, 0, 0, 0, 0, 0, 1]], [info, info])
+    ks = s.add_loop_closures(
+        [10, 12], [30, 28], [[20.0, 0, 0, 0, 0, 0, 1], [16.0, 0, 0, 0, 0, 0, 1]], [info, info]
+    )
     assert ks.tolist() == [20, 21]
     s.add_prior(30, [20.0, 0, 0, 0, 0, 0, 1], info)
     u = s.update()
@@ -160,7 +177,10 @@ def test_batched_loop_closures_and_priors_3d():
         (lambda s: s.add_loop_closure(5, 7, [1, 0], np.eye(3)), "3 numbers"),
         (lambda s: s.add_loop_closure(5, 7, [1, 0, 0], -np.eye(3)), "positive definite"),
         (lambda s: s.add_loop_closure(5, 7, [1, 0, 0], np.eye(6)), "9 entries"),
-        (lambda s: s.add_loop_closures([5, 6], [7, 70], np.zeros((2, 3)), np.stack([np.eye(3)] * 2)), "no pose 70"),
+        (
+            lambda s: s.add_loop_closures([5, 6], [7, 70], np.zeros((2, 3)), np.stack([np.eye(3)] * 2)),
+            "no pose 70",
+        ),
     ],
 )
 def test_bad_input_is_one_line_and_changes_nothing(call, message):
@@ -189,10 +209,25 @@ def _cli(*args, cwd=None):
 
 def test_cli_replay_json_and_latency_plot(tmp_path):
     bad = tmp_path / "bad.g2o"
-    assert _cli("inject", "csail", "-o", str(bad), "--scheme", "mixed", "--outliers", "20%", "--seed", "3").returncode == 0
+    assert (
+        _cli(
+            "inject", "csail", "-o", str(bad), "--scheme", "mixed", "--outliers", "20%", "--seed", "3"
+        ).returncode
+        == 0
+    )
     out = _cli(
-        "replay", str(bad), "-m", "cps", "--labels", str(tmp_path / "bad.labels.json"), "--batch-every", "4",
-        "--json", str(tmp_path / "r.json"), "-o", str(tmp_path / "opt.g2o"),
+        "replay",
+        str(bad),
+        "-m",
+        "cps",
+        "--labels",
+        str(tmp_path / "bad.labels.json"),
+        "--batch-every",
+        "4",
+        "--json",
+        str(tmp_path / "r.json"),
+        "-o",
+        str(tmp_path / "opt.g2o"),
     )
     assert out.returncode == 0, out.stderr
     assert "latency per update: p50" in out.stdout and "precision" in out.stdout

@@ -114,7 +114,13 @@ class Online:
     def update(self) -> Update:
         """Brings the estimate and the verdicts up to date (docs/online.md: what it costs)."""
         solved, seconds, iterations, judged, flipped = self._core.update()
-        return Update(solved, seconds, iterations, np.asarray(judged, dtype=np.int64), np.asarray(flipped, dtype=np.int64))
+        return Update(
+            solved,
+            seconds,
+            iterations,
+            np.asarray(judged, dtype=np.int64),
+            np.asarray(flipped, dtype=np.int64),
+        )
 
     def result(self) -> Result:
         """The method's result on everything added so far (solving first if anything arrived since
@@ -152,7 +158,9 @@ class Online:
         return self._core.solves
 
     def __repr__(self) -> str:
-        return f"<Online {self.method}: {self.num_poses} poses, {self.num_edges} edges, {self.updates} updates>"
+        return (
+            f"<Online {self.method}: {self.num_poses} poses, {self.num_edges} edges, {self.updates} updates>"
+        )
 
 
 @dataclass
@@ -175,7 +183,7 @@ class Replay:
         the updates that solved (``solved_*``), the total, and the counts."""
         ms = self.steps["seconds"] * 1e3
         solved = ms[self.steps["solved"]]
-        out = {"updates": int(len(ms)), "solves": int(len(solved)), "total_s": float(ms.sum() / 1e3)}
+        out = {"updates": len(ms), "solves": len(solved), "total_s": float(ms.sum() / 1e3)}
         for prefix, v in (("", ms), ("solved_", solved)):
             if len(v):
                 out |= {
@@ -215,7 +223,16 @@ def replay(
     when its newer pose arrives, an update after every ``every`` poses. ``progress(poses, total)``
     is called after each update (False stops). The file's initial guess is not used beyond the
     first pose (and poses no odometry joins)."""
-    core, report, steps, final_seconds, solves = _core.replay(graph._core, method, params, int(every), progress)
+    core, report, steps, final_seconds, solves = _core.replay(
+        graph._core, method, params, int(every), progress
+    )
     steps = {k: np.asarray(v) for k, v in steps.items()}
     r = result_of(method, graph, core, report)
-    return Replay(result=r, steps=steps, final_seconds=final_seconds, solves=solves, every=int(every), params=dict(params))
+    return Replay(
+        result=r,
+        steps=steps,
+        final_seconds=final_seconds,
+        solves=solves,
+        every=int(every),
+        params=dict(params),
+    )

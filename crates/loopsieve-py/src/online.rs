@@ -21,6 +21,9 @@ fn flat2(a: &PyReadonlyArray2<'_, f64>) -> Vec<f64> {
     a.as_array().iter().copied().collect()
 }
 
+/// What `Online.update` returns: solved, seconds, iterations, judged and flipped edge indices.
+type UpdateTuple = (bool, f64, usize, Vec<usize>, Vec<usize>);
+
 #[pyclass(module = "loopsieve._core", name = "Online")]
 pub struct PyOnline {
     inner: Online,
@@ -94,7 +97,7 @@ impl PyOnline {
     }
 
     /// `(solved, seconds, iterations, judged edge indices, flipped edge indices)`.
-    fn update(&mut self, py: Python<'_>) -> PyResult<(bool, f64, usize, Vec<usize>, Vec<usize>)> {
+    fn update(&mut self, py: Python<'_>) -> PyResult<UpdateTuple> {
         let inner = &mut self.inner;
         let u = py.detach(|| inner.update()).map_err(to_py)?;
         Ok((u.solved, u.seconds, u.iterations, u.judged, u.flipped))

@@ -537,9 +537,12 @@ pub fn replay(
     let mut steps = Vec::new();
     let roles = graph.roles();
     let (mut t0, mut lcs) = (Instant::now(), 0usize);
-    for v in 0..n {
-        on_graph!(graph, g => feed_pose(&mut s, g, v, &at[v], &mut file_edge))?;
-        lcs += at[v].iter().filter(|&&k| roles[k] == Role::LoopClosure).count();
+    for (v, arriving) in at.iter().enumerate() {
+        on_graph!(graph, g => feed_pose(&mut s, g, v, arriving, &mut file_edge))?;
+        lcs += arriving
+            .iter()
+            .filter(|&&k| roles[k] == Role::LoopClosure)
+            .count();
         if (v + 1) % every != 0 && v + 1 != n {
             continue;
         }

@@ -2,8 +2,8 @@
 
 The typer :data:`app`, the consoles and the shared helpers are in :mod:`._common`; each command group
 is a module that registers its commands on ``app`` when imported (and imports only ``_common`` and the
-library): :mod:`.graph` (info, convert, datasets, methods), :mod:`.optimize`, :mod:`.online` (replay), :mod:`.inject` (clean,
-inject), :mod:`.evaluate`, :mod:`.bench` (bench, report, plot).
+library): :mod:`.graph` (info, convert, datasets, methods), :mod:`.optimize`, :mod:`.online` (replay),
+:mod:`.inject` (clean, inject), :mod:`.evaluate`, :mod:`.bench` (bench, report, plot).
 """
 
 from __future__ import annotations

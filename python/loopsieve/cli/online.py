@@ -121,13 +121,15 @@ def replay_cmd(
     c = report["counts"]
     console.print(
         f"[bold]{escape(method)}[/] replay of {escape(str(g.source))}: {lat['updates']} updates "
-        f"({lat['solves']} solved), {c['accepted_loop_closures']}/{c['loop_closures']} loop closures accepted, "
+        f"({lat['solves']} solved), {c['accepted_loop_closures']}/{c['loop_closures']} loop closures "
+        "accepted, "
         f"χ² {r.cost:.6g}",
         highlight=False,
     )
     if lat["solves"]:
         console.print(
-            f"latency per update: p50 {lat['p50_ms']:.2f} ms, p99 {lat['p99_ms']:.2f} ms, max {lat['max_ms']:.1f} ms; "
+            f"latency per update: p50 {lat['p50_ms']:.2f} ms, p99 {lat['p99_ms']:.2f} ms, "
+            f"max {lat['max_ms']:.1f} ms; "
             f"updates that solved: p50 {lat['solved_p50_ms']:.2f} ms, p99 {lat['solved_p99_ms']:.2f} ms; "
             f"total {lat['total_s']:.2f} s (+ final {lat['final_s'] * 1e3:.1f} ms)",
             highlight=False,

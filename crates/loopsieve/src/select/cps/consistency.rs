@@ -265,9 +265,19 @@ impl<'s, P: Pose<D>, const D: usize> Tester<'s, P, D> {
     }
 
     /// Tests edge `k` of the system and activates it when it passes (or when `force`).
+    /// A system that Gauss–Newton cannot solve (numerically singular: e.g. a loop closure whose
+    /// information is 10⁴× the composed odometry's pulled the poses too far) passes nothing: the
+    /// loop closure fails its test (Δf = ∞) instead of the run failing.
     pub fn test(&mut self, k: usize, force: bool) -> Result<Decision> {
         let sys = self.sys;
-        let mut d = self.decide(&sys.edges[k])?;
+        let mut d = match self.decide(&sys.edges[k]) {
+            Err(Error::Singular(_)) => Decision {
+                ofc: f64::INFINITY,
+                score: 1.0,
+                passed: false,
+            },
+            d => d?,
+        };
         d.passed |= force;
         if d.passed {
             self.activate(k);

@@ -41,8 +41,11 @@ sys.path.insert(0, str(HERE))
 CASES = {  # dataset: update every N poses
     "manhattan": 1,
     "sphere2500": 5,
-    "city10000": 10,
+    "city10000": 20,
 }
+#: cases left out: batch cps on sphere2500 with 30 % mixed outliers takes minutes per run (the scale
+#: issue), so neither its replay's final result nor the batch re-runs fit the hour
+SKIP = {("sphere2500", "cps")}
 
 
 def _rss_mb() -> float:
@@ -224,9 +227,13 @@ def _f(x, digits=3) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--datasets", default=",".join(CASES))
-    ap.add_argument("--batch-samples", type=int, default=8)
+    ap.add_argument("--batch-samples", type=int, default=4)
+    ap.add_argument("--from-json", action="store_true", help="rewrite RESULTS.md from online_results.json")
     ap.add_argument("--case", nargs="+")
     a = ap.parse_args()
+    if a.from_json:
+        write(json.loads((HERE / "online_results.json").read_text()))
+        return
     if a.case:
         dataset, what, every = a.case[0], a.case[1], int(a.case[2])
         if what.startswith("isam2"):
@@ -239,14 +246,16 @@ def main() -> None:
     for d in a.datasets.split(","):
         every = CASES.get(d, 1)
         for what in ("l2", "isam2", "dcs", "cps", "isam2-dcs"):
+            if (d, what) in SKIP:
+                continue
             print(f"{d} {what} (every {every}) …", file=sys.stderr, flush=True)
-            r = _child([d, what, str(every)])
+            r = _child([d, what, str(every), "--batch-samples", str(a.batch_samples)])
             r.setdefault("dataset", d)
             r.setdefault("method", what)
             rows.append(r)
             print(json.dumps({k: v for k, v in r.items() if not k.startswith("step_")}), file=sys.stderr)
-    (HERE / "online_results.json").write_text(json.dumps(rows) + "\n")
-    write(rows)
+            (HERE / "online_results.json").write_text(json.dumps(rows) + "\n")  # what is done so far
+            write(rows)
 
 
 def write(rows: list[dict]) -> None:
@@ -264,7 +273,8 @@ def write(rows: list[dict]) -> None:
         "(seed 1); least squares and Gaussian ISAM2 on the clean dataset. Latency: wall time per update "
         "(adding the batch + the update; ISAM2: `update` + `calculateEstimate`). Agreement: share of loop "
         "closures whose final verdict equals the batch method's on the whole graph. ATE: the paper's ATE "
-        "against the clean graph's least-squares optimum. Batch re-run: our batch method from scratch on the "
+        "against `loopsieve.truth(dataset)` (the least-squares optimum of the cleaned dataset, the paper's "
+        "protocol). Batch re-run: our batch method from scratch on the "
         "graph so far, at evenly spaced updates (median of the samples). Memory: growth of the resident "
         "set at "
         "25 / 50 / 75 / 100 % of the poses.",

@@ -16,7 +16,7 @@ import gtsam
 import numpy as np
 
 import loopsieve as ls
-from loopsieve.interop import poses_from_gtsam
+from loopsieve.interop import _position_prior2, poses_from_gtsam
 
 
 def _pose2(row):
@@ -68,19 +68,10 @@ def _g2o_se3_factor(f: int, t: int, z, info: np.ndarray):
 
 
 def position_prior2(key: int, z, info2: np.ndarray):
-    """A 2D position prior (g2o's ``EdgeSE2XYPrior``: error ``t − z``, information 2×2) as a GTSAM
-    CustomFactor; GTSAM has no GPS factor for Pose2, and a PriorFactorPose2 would rotate the
-    translation error by ``V(θ)⁻¹`` of the free rotation."""
-    zx, zy = float(z[0]), float(z[1])
-
-    def error(this, values, jacobians):
-        x = values.atPose2(this.keys()[0])
-        if jacobians is not None:
-            c, s = np.cos(x.theta()), np.sin(x.theta())
-            jacobians[0] = np.array([[c, -s, 0.0], [s, c, 0.0]])
-        return np.array([x.x() - zx, x.y() - zy])
-
-    return gtsam.CustomFactor(gtsam.noiseModel.Gaussian.Information(info2), [int(key)], error)
+    """A 2D position prior (g2o's ``EdgeSE2XYPrior``, information 2×2) as a GTSAM CustomFactor: the
+    package's factor (:func:`loopsieve.interop._position_prior2`, which :func:`loopsieve.to_gtsam`
+    uses), given an information matrix instead of a noise model."""
+    return _position_prior2(gtsam, key, z, gtsam.noiseModel.Gaussian.Information(info2))
 
 
 def build(graph, poses: np.ndarray | None = None, error: str = "gtsam"):

@@ -1,12 +1,15 @@
-"""Shared fixtures of the API and CLI tests: small bundled graphs, read and optimised once per session."""
+"""Shared fixtures of the API and CLI tests: small bundled graphs, read and optimised once per session;
+writers of test files."""
 
 from __future__ import annotations
 
 import pathlib
 
+import numpy as np
 import pytest
 
 import loopsieve as ls
+from loopsieve.truth import Truth
 
 
 @pytest.fixture(scope="session")
@@ -43,6 +46,21 @@ def write_text(tmp_path: pathlib.Path):
     def write(name: str, text: str) -> pathlib.Path:
         path = tmp_path / name
         path.write_text(text)
+        return path
+
+    return write
+
+
+@pytest.fixture
+def write_tum():
+    """``write_tum(path, poses, stamps=None)``: writes pose rows (``x y θ`` or ``x y z qx qy qz qw``) as
+    a TUM trajectory by :meth:`Truth.to_tum` (t = ``stamps``, default the rows 0, 1, …) and returns
+    the path."""
+
+    def write(path: pathlib.Path, poses, stamps=None) -> pathlib.Path:
+        poses = np.asarray(poses, dtype=float)
+        times = None if stamps is None else np.asarray(stamps, dtype=float)
+        Truth(poses, np.arange(len(poses)), "file", str(path), stamps=times).to_tum(path)
         return path
 
     return write

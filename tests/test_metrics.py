@@ -257,7 +257,7 @@ def evo_numbers(ref_path, est_path):
     return ape.get_all_statistics(), rot.get_all_statistics(), rpe.get_all_statistics()
 
 
-def test_umeyama_ate_equals_evo_ape(tmp_path):
+def test_umeyama_ate_equals_evo_ape(tmp_path, write_tum):
     pytest.importorskip("evo")
     gt3, gt2 = walk3d(400, 7), walk2d(400, 8)
     cases = {
@@ -269,8 +269,8 @@ def test_umeyama_ate_equals_evo_ape(tmp_path):
     cases["intel-with-outliers"] = (ls.truth(g).poses, ls.optimize(bad, max_iterations=15).graph.poses)
     for name, (gt, est) in cases.items():
         ref_path, est_path = tmp_path / f"{name}_ref.tum", tmp_path / f"{name}_est.tum"
-        Truth(gt, np.arange(len(gt)), "file", "gt").to_tum(ref_path)
-        Truth(est, np.arange(len(est)), "file", "est").to_tum(est_path)
+        write_tum(ref_path, gt)
+        write_tum(est_path, est)
         ape, rot, rpe = evo_numbers(ref_path, est_path)
         ours = metrics.ate_umeyama(est, gt)
         for key in ("rmse", "mean", "median", "max"):

@@ -12,7 +12,7 @@ from typer.testing import CliRunner
 import loopsieve as ls
 from loopsieve import cli
 from loopsieve.timestamps import associate, read_timestamps
-from loopsieve.truth import Truth, load_trajectory
+from loopsieve.truth import load_trajectory
 
 
 @pytest.fixture
@@ -43,10 +43,6 @@ def curve(t: np.ndarray) -> np.ndarray:
     yaw = np.arctan2(2.5 * np.cos(t / 2), 2.0)  # the tangent's direction
     q = np.stack([np.zeros_like(t), np.zeros_like(t), np.sin(yaw / 2), np.cos(yaw / 2)], axis=1)
     return np.column_stack([x, y, z, q])
-
-
-def write_tum(path, stamps, poses):
-    Truth(poses, np.arange(len(poses)), "file", "x", stamps=np.asarray(stamps, dtype=float)).to_tum(path)
 
 
 # ---------------------------------------------------------------------------------------------- files
@@ -118,11 +114,11 @@ def evo_ape(ref_path, est_path, max_diff):
     return ape.get_all_statistics(), ref.num_poses
 
 
-def test_the_same_path_at_10_and_5_hz_has_zero_error(tmp_path, run):
+def test_the_same_path_at_10_and_5_hz_has_zero_error(tmp_path, run, write_tum):
     pytest.importorskip("evo")
     t10 = np.arange(200) / 10
-    write_tum(tmp_path / "truth.tum", t10, curve(t10))
-    write_tum(tmp_path / "est.tum", t10[::2], curve(t10[::2]))  # the same path at 5 Hz
+    write_tum(tmp_path / "truth.tum", curve(t10), t10)
+    write_tum(tmp_path / "est.tum", curve(t10[::2]), t10[::2])  # the same path at 5 Hz
     ev = ls.evaluate(tmp_path / "est.tum", tmp_path / "truth.tum")
     assert ev["association"] == {
         "method": "timestamp",
@@ -144,16 +140,16 @@ def test_the_same_path_at_10_and_5_hz_has_zero_error(tmp_path, run):
     assert json.loads((tmp_path / "ev.json").read_text())["association"]["matched"] == 100
 
 
-def test_noisy_estimate_with_clock_jitter_matches_evos_ape(tmp_path, run):
+def test_noisy_estimate_with_clock_jitter_matches_evos_ape(tmp_path, run, write_tum):
     pytest.importorskip("evo")
     rng = np.random.default_rng(4)
     t10 = np.arange(300) / 10
-    write_tum(tmp_path / "truth.tum", t10, curve(t10))
+    write_tum(tmp_path / "truth.tum", curve(t10), t10)
     t_est = t10[::3] + rng.uniform(-0.008, 0.008, 100)  # 3.3 Hz, a jittery clock
     t_est[::10] += 0.03  # every tenth stamp too far from any truth stamp
     est = curve(t_est)
     est[:, :3] += rng.normal(0, 0.2, (100, 3))
-    write_tum(tmp_path / "est.tum", t_est, est)
+    write_tum(tmp_path / "est.tum", est, t_est)
     for max_diff in (0.01, 0.05):
         ev = ls.evaluate(tmp_path / "est.tum", tmp_path / "truth.tum", t_max_diff=max_diff)
         stats, evo_pairs = evo_ape(tmp_path / "truth.tum", tmp_path / "est.tum", max_diff)
@@ -163,7 +159,7 @@ def test_noisy_estimate_with_clock_jitter_matches_evos_ape(tmp_path, run):
     text = ok(run("evaluate", "est.tum", "--truth", "truth.tum", "--t-max-diff", "0.05"))
     assert "100/100 poses matched by timestamp, |Δt| ≤ 0.05 s" in text
     failed(run("evaluate", "est.tum", "--truth", "truth.tum", "--t-max-diff", "-1"), "--t-max-diff -1.0")
-    write_tum(tmp_path / "late.tum", t_est + 1000, est)
+    write_tum(tmp_path / "late.tum", est, t_est + 1000)
     failed(run("evaluate", "late.tum", "--truth", "truth.tum"), "has a truth pose within 0.01 s")
 
 

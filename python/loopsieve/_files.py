@@ -71,6 +71,18 @@ def write_text(path: PathLike, text: str, overwrite: bool) -> pathlib.Path:
     return write_bytes(path, text.encode("utf-8"), overwrite)
 
 
+def json_text(data) -> str:
+    """``data`` as the JSON text of every JSON file loopsieve writes: indented by 2, a final newline."""
+    import json
+
+    return json.dumps(data, indent=2) + "\n"
+
+
+def write_json(path: PathLike, data, overwrite: bool) -> pathlib.Path:
+    """Writes ``data`` as :func:`json_text` to ``path`` under the rule of :func:`writable`."""
+    return write_text(path, json_text(data), overwrite)
+
+
 def read_json(path: PathLike, what: str = "file"):
     """The JSON value in ``path``; a file that is not UTF-8 or not JSON raises ValueError naming the
     file, the place and the fix (``what`` names the file's role in the message)."""

@@ -367,7 +367,8 @@ def to_gtsam(pose_graph: PoseGraph, *, anchor: bool = True, anchor_sigma: float 
 def _position_prior2(gtsam, key: int, z, noise):
     """A 2D position prior as a GTSAM ``CustomFactor``: error (x − zx, y − zy) in the world frame, the
     error of loopsieve's position prior (g2o's ``EDGE_PRIOR_SE2_XY``); Jacobian ∂(x, y)/∂(δx, δy, δθ)
-    of Pose2's retraction, the rotation matrix in its first two columns."""
+    of Pose2's retraction, the rotation matrix in its first two columns. GTSAM has no GPS factor for
+    Pose2, and a PriorFactorPose2 would rotate the translation error by V(θ)⁻¹ of the free rotation."""
     zx, zy = float(z[0]), float(z[1])
 
     def error(this, v, jacobians):

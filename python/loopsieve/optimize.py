@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import pathlib
 import platform
 from dataclasses import dataclass, field
@@ -11,6 +10,7 @@ from typing import Any, Callable, Optional
 import numpy as np
 
 from . import _core
+from ._files import write_json as write_json_file
 from ._files import write_text
 from .graph import PathLike, PoseGraph
 
@@ -213,7 +213,7 @@ class Result:
         return out
 
     def write_json(self, path: PathLike, *, overwrite: bool = False) -> pathlib.Path:
-        return write_text(path, json.dumps(self.to_dict(), indent=2) + "\n", overwrite)
+        return write_json_file(path, self.to_dict(), overwrite)
 
     def __repr__(self) -> str:
         return (

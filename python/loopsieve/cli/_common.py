@@ -100,17 +100,14 @@ def _json_to_stdout(target) -> bool:
 
 
 def _write_json(target, data, force: bool = True) -> None:
-    """``data`` as indented JSON to ``target`` (a path, or ``-``: stdout)."""
-    import json
+    """``data`` as indented JSON to ``target`` (a path, or ``-``: stdout); the library's writer."""
+    from .._files import json_text, write_json
 
-    from .._files import write_text
-
-    text = json.dumps(data, indent=2) + "\n"
     if str(target) == "-":
-        sys.stdout.write(text)
+        sys.stdout.write(json_text(data))
         sys.stdout.flush()
     else:
-        write_text(target, text, force)
+        write_json(target, data, force)
 
 
 def _identity(path: pathlib.Path):

@@ -115,6 +115,16 @@ def read_tum(path: str) -> F64:
 def invert_poses(rows: F64) -> F64:
     """The inverse of every pose row, (N, 3) ``x y θ`` or (N, 7) ``x y z qx qy qz qw``."""
 
+def compose_poses(a: F64, b: F64) -> F64:
+    """``a[k] ∘ b[k]`` for pose rows (N, 3) or (N, 7); a single row on either side is used for all."""
+
+def chi2_quantile(p: float, dof: float) -> float:
+    """The ``p``-quantile of χ²(``dof``) (the engine's, as gnc, pcm and cps use it); a
+    ``ParameterError`` unless 0 < p < 1 and dof > 0."""
+
+def chi2_cdf(x: float, dof: float) -> float:
+    """The CDF of χ²(``dof``) at ``x``."""
+
 def rotation_matrices(rows: F64) -> F64:
     """(N, 2, 2) or (N, 3, 3) rotation matrices of pose rows."""
 

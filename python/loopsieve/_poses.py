@@ -11,6 +11,8 @@ import numpy as np
 from . import _core
 
 __all__ = [
+    "between_rows",
+    "compose_rows",
     "from_matrices",
     "invert",
     "invert_rows",
@@ -72,6 +74,21 @@ def invert(z: np.ndarray) -> np.ndarray:
 def invert_rows(rows: np.ndarray) -> np.ndarray:
     """The inverse of every pose row, (N, 3) or (N, 7)."""
     return _core.invert_poses(np.ascontiguousarray(rows, dtype=np.float64))
+
+
+def compose_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a[k] ∘ b[k]`` for pose rows (N, 3) or (N, 7), by the engine; a single row (or a 1-D row) on
+    either side is used for every row of the other."""
+    a2 = np.ascontiguousarray(np.atleast_2d(np.asarray(a, dtype=np.float64)))
+    b2 = np.ascontiguousarray(np.atleast_2d(np.asarray(b, dtype=np.float64)))
+    return _core.compose_poses(a2, b2)
+
+
+def between_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a[k]⁻¹ ∘ b[k]``: the pose ``b`` in the frame of ``a`` (an edge ``a → b``'s measurement when
+    both are exact), by the engine; broadcasting as :func:`compose_rows`."""
+    a2 = np.ascontiguousarray(np.atleast_2d(np.asarray(a, dtype=np.float64)))
+    return compose_rows(_core.invert_poses(a2), b)
 
 
 def to_matrices(rows: np.ndarray) -> np.ndarray:

@@ -15,6 +15,10 @@ fn rows_of(a: &ArrayView2<f64>) -> Result<usize, Error> {
     }
 }
 
+fn se2(a: &ArrayView2<f64>, k: usize) -> SE2 {
+    SE2::new(a[[k, 0]], a[[k, 1]], a[[k, 2]])
+}
+
 fn se3(a: &ArrayView2<f64>, k: usize) -> SE3 {
     SE3::from_xyz_quat(std::array::from_fn(|j| a[[k, j]]))
 }
@@ -29,6 +33,38 @@ pub fn invert(a: ArrayView2<f64>) -> Result<Array2<f64>, Error> {
             out.row_mut(k).assign(&numpy::ndarray::arr1(&[p.x, p.y, p.theta]));
         } else {
             let p = se3(&a, k).inverse().to_xyz_quat();
+            out.row_mut(k).assign(&numpy::ndarray::arr1(&p));
+        }
+    }
+    Ok(out)
+}
+
+/// `a[k] ∘ b[k]` for every row (the pose `b` given in the frame of `a`, expressed in the frame
+/// `a` is given in); either side may be a single row, which is then used for every row of the other.
+pub fn compose(a: ArrayView2<f64>, b: ArrayView2<f64>) -> Result<Array2<f64>, Error> {
+    let dim = rows_of(&a)?;
+    if rows_of(&b)? != dim {
+        return Err(Error::Graph(format!(
+            "cannot compose {}-column rows with {}-column rows",
+            a.shape()[1],
+            b.shape()[1]
+        )));
+    }
+    let (na, nb) = (a.shape()[0], b.shape()[0]);
+    if na != nb && na != 1 && nb != 1 {
+        return Err(Error::Graph(format!(
+            "cannot compose {na} rows with {nb} rows (give equal counts, or one row for all)"
+        )));
+    }
+    let n = if na == 1 { nb } else { na };
+    let mut out = Array2::zeros((n, a.shape()[1]));
+    for k in 0..n {
+        let (ka, kb) = (if na == 1 { 0 } else { k }, if nb == 1 { 0 } else { k });
+        if dim == 2 {
+            let p = se2(&a, ka).compose(&se2(&b, kb));
+            out.row_mut(k).assign(&numpy::ndarray::arr1(&[p.x, p.y, p.theta]));
+        } else {
+            let p = se3(&a, ka).compose(&se3(&b, kb)).to_xyz_quat();
             out.row_mut(k).assign(&numpy::ndarray::arr1(&p));
         }
     }

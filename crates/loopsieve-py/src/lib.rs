@@ -489,6 +489,36 @@ fn invert_poses<'py>(
     Ok(geometry::invert(rows.as_array()).map_err(to_py)?.into_pyarray(py))
 }
 
+/// `a[k] ∘ b[k]` for pose rows (N, 3) or (N, 7); a single row on either side is used for all.
+#[pyfunction]
+fn compose_poses<'py>(
+    py: Python<'py>,
+    a: PyReadonlyArray2<f64>,
+    b: PyReadonlyArray2<f64>,
+) -> PyResult<Bound<'py, numpy::PyArray2<f64>>> {
+    Ok(geometry::compose(a.as_array(), b.as_array())
+        .map_err(to_py)?
+        .into_pyarray(py))
+}
+
+/// The `p`-quantile of the χ² distribution with `dof` degrees of freedom (the engine's
+/// `stats::chi2_quantile`, as gnc, pcm and cps use it); a `ParameterError` outside
+/// `0 < p < 1`, `dof > 0`.
+#[pyfunction]
+fn chi2_quantile(p: f64, dof: f64) -> PyResult<f64> {
+    loopsieve::stats::chi2_quantile(p, dof).ok_or_else(|| {
+        to_py(loopsieve::Error::Parameter(format!(
+            "a χ² quantile needs 0 < p < 1 and dof > 0, got p = {p}, dof = {dof}"
+        )))
+    })
+}
+
+/// The CDF of the χ² distribution with `dof` degrees of freedom at `x`.
+#[pyfunction]
+fn chi2_cdf(x: f64, dof: f64) -> f64 {
+    loopsieve::stats::chi2_cdf(x, dof)
+}
+
 /// The rotation matrices (N, 2, 2) or (N, 3, 3) of pose rows.
 #[pyfunction]
 fn rotation_matrices<'py>(
@@ -643,6 +673,9 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(write_all_atomic, m)?)?;
     m.add_function(wrap_pyfunction!(generate, m)?)?;
     m.add_function(wrap_pyfunction!(invert_poses, m)?)?;
+    m.add_function(wrap_pyfunction!(compose_poses, m)?)?;
+    m.add_function(wrap_pyfunction!(chi2_quantile, m)?)?;
+    m.add_function(wrap_pyfunction!(chi2_cdf, m)?)?;
     m.add_function(wrap_pyfunction!(wrap_angles, m)?)?;
     m.add_function(wrap_pyfunction!(rotation_matrices, m)?)?;
     m.add_function(wrap_pyfunction!(yaw_of, m)?)?;

@@ -217,6 +217,24 @@ CASES = [
         2,
         "information",
     ),
+    (
+        "inject-quantile-not-a-probability",
+        ["inject", "{d}/g.g2o", "-o", "{d}/x.g2o", "--scheme", "risam", "--quantile", "1.5"],
+        2,
+        "quantile must be a probability",
+    ),
+    (
+        "inject-option-of-another-scheme",
+        ["inject", "{d}/g.g2o", "-o", "{d}/x.g2o", "--scheme", "mixed", "--stretch-max", "10"],
+        2,
+        "stretch_max is an option of the scheme aliasing",
+    ),
+    (
+        "inject-stretches-too-long",
+        ["inject", "{d}/g3.g2o", "-o", "{d}/x.g2o", "--scheme", "aliasing", "--stretch-max", "80"],
+        2,
+        "two disjoint stretches",
+    ),
     # generate
     ("generate-unknown-world", ["generate", "forest", "-o", "{d}/x.g2o"], 2, "forest"),
     ("generate-too-few-poses", ["generate", "grid", "--poses", "1", "-o", "{d}/x.g2o"], 2, "poses"),

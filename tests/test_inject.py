@@ -8,6 +8,7 @@ repeated pair), the measurement spread in 2D and 3D, and determinism of the seed
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import pathlib
@@ -249,7 +250,7 @@ def test_group_outliers_are_consecutive_and_share_one_measurement(graphs):
         np.testing.assert_array_equal(z[ks], np.repeat(z[ks[:1]], len(ks), axis=0))
 
 
-@pytest.mark.parametrize("scheme", ["random", "local", "group", "mixed"])
+@pytest.mark.parametrize("scheme", ["random", "local", "group", "mixed", "vertigo", "risam", "aliasing"])
 def test_no_forbidden_pair_over_many_seeds(graphs, scheme):
     for name in ("csail", "ring", "smallgrid3d"):
         for seed in range(1, 16):
@@ -415,9 +416,17 @@ def test_same_seed_same_bytes_different_seed_different(graphs, tmp_path):
 
 def test_the_generator_stream_is_pinned(graphs):
     """Same seed, same file on any machine: these hashes change only if numpy's PCG64 stream, its
-    integers/normal algorithms, or the documented draw order change (then bump the labels format)."""
+    integers/normal/random algorithms, or the documented draw order change (then bump the labels format).
+    aliasing's measurements are computed from the least-squares solution, whose last bits may differ
+    between platforms: for it the outliers' pairs and incidents are pinned."""
     g = graphs["ring"]
-    got = {s: ls.inject(g, s, count=12, seed=1, group_size=3)[1].output["sha256"][:16] for s in SCHEMES}
+    got = {}
+    for s in SCHEMES:
+        labels = ls.inject(g, s, count=12, seed=1, group_size=3)[1]
+        if s in PINNED_PAIRS:
+            got[s] = hashlib.sha256(json.dumps(labels.outliers).encode()).hexdigest()[:16]
+        else:
+            got[s] = labels.output["sha256"][:16]
     assert got == PINNED, got
 
 
@@ -426,7 +435,11 @@ PINNED = {
     "local": "6c546dc8708fc8b8",
     "group": "8d3b4a190c186654",
     "mixed": "b5f82fce9c4acea1",
+    "vertigo": "20ff34eae7b1d891",
+    "risam": "bb72e03c74bd028e",  # riSAM's identity measurements and drawn σ: exact on any platform
+    "aliasing": "79aa9bf9acd6e35e",
 }
+PINNED_PAIRS = {"aliasing"}
 
 
 def test_seed_is_recorded_when_not_given(graphs):

@@ -86,7 +86,14 @@ def parse_method(text: str) -> Config:
     return Config(name, params)
 
 
-SCHEMES = ("random", "local", "group", "mixed", "none")
+def _schemes() -> tuple[str, ...]:
+    from ..inject import SCHEMES as INJECT_SCHEMES
+
+    return (*INJECT_SCHEMES, "none")
+
+
+#: The injection schemes (:data:`loopsieve.inject.SCHEMES`) and ``none`` (the dataset as it is).
+SCHEMES = _schemes()
 
 
 def _inject_keywords() -> dict[str, Any]:
@@ -111,6 +118,13 @@ def parse_scheme(text: str) -> Config:
         if k not in known:
             raise ExperimentError(f"scheme {m.group(1)!r} has no parameter {k!r}; known: {', '.join(known)}")
         params.append((k, _coerce_like(v, known[k], k)))
+    if m.group(1) != "none":
+        from ..inject import resolve_options
+
+        try:  # a sweep is checked whole before it runs: values, and options the scheme does not take
+            resolve_options(m.group(1), **dict(params))
+        except _core.ParameterError as e:
+            raise ExperimentError(f"scheme {text!r}: {e}") from None
     return Config(m.group(1), tuple(sorted(params)))
 
 
@@ -124,6 +138,13 @@ def _coerce_like(v: str, default: Any, name: str) -> Any:
             return int(v)
         if isinstance(default, float):
             return float(v)
+        if default is None:  # a scheme's own default (inject's None): a number if it reads as one
+            for kind in (int, float):
+                try:
+                    return kind(v)
+                except ValueError:
+                    pass
+            return v
     except ValueError:
         raise ExperimentError(f"scheme parameter {name}: {v!r} is not a {type(default).__name__}") from None
     return v

@@ -9,7 +9,7 @@ import typer
 from rich.markup import escape
 
 from .. import _core
-from ..inject import clean, inject, labels_path_for, write_injected
+from ..inject import SCHEMES, clean, inject, labels_path_for, write_injected
 from ._common import (
     _check_graph_output,
     _check_writable,
@@ -47,14 +47,18 @@ def clean_cmd(
     console.print(f"wrote {output}", highlight=False, markup=False)
 
 
-def _information_arg(text: str):
+def _information_arg(text: Optional[str]):
+    if text is None:
+        return None
     low = text.strip().lower()
-    if low in ("mean", "first"):
+    if low in ("mean", "first", "inlier"):
         return low
     try:
         return [float(v) for v in text.replace(",", " ").split()]
     except ValueError:
-        _fail(f"--information must be mean, first or the matrix values (upper triangle), got {text!r}")
+        _fail(
+            f"--information must be mean, first, inlier or the matrix values (upper triangle), got {text!r}"
+        )
     raise AssertionError  # pragma: no cover
 
 
@@ -62,7 +66,9 @@ def _information_arg(text: str):
 def inject_cmd(
     source: str = typer.Argument(..., help="a g2o/TORO file or a bundled dataset name"),
     output: pathlib.Path = typer.Option(..., "-o", "--output", help="the graph with outliers (g2o)"),
-    scheme: str = typer.Option("random", help="random, local, group or mixed"),
+    scheme: str = typer.Option(
+        "random", help=f"{', '.join(SCHEMES)} (docs/evaluation.md describes each)", show_default=True
+    ),
     outliers: Optional[str] = typer.Option(
         None, help="share of outliers among all loop closures after injection: 30% (default), 30 or 0.3"
     ),
@@ -70,21 +76,41 @@ def inject_cmd(
     seed: Optional[int] = typer.Option(
         None, help="random seed (default: a fresh one, recorded in the labels)"
     ),
-    group_size: int = typer.Option(8, help="group: edges per group"),
+    group_size: int = typer.Option(8, help="group, vertigo: edges per group"),
     max_range: int = typer.Option(8, help="mixed: max_range of Algorithm 1"),
     local_window: int = typer.Option(
         20, help="local: second endpoint at most this many poses after the first"
     ),
-    sigma_xy: float = typer.Option(3.0, help="std of each measured translation component (m)"),
-    sigma_theta_deg: float = typer.Option(10.0, help="std of the measured rotation angle(s) (degrees)"),
-    information: str = typer.Option(
-        "mean", help="mean or first (of the loop closures' information), or the upper-triangle values"
+    sigma_xy: Optional[float] = typer.Option(
+        None,
+        help="std of each measured translation component (m); default 3, vertigo/aliasing 0.3, risam 0",
+    ),
+    sigma_theta_deg: Optional[float] = typer.Option(
+        None, help="std of the measured rotation angle(s) (degrees); default 10, risam 0"
+    ),
+    information: Optional[str] = typer.Option(
+        None,
+        help="mean or first (of the loop closures' information), inlier (one inlier's per incident), or "
+        "the upper-triangle values; default mean, vertigo/aliasing inlier (risam: own covariance)",
     ),
     random_direction: bool = typer.Option(False, help="write each incident j→i with probability 1/2"),
     shared_measurement: bool = typer.Option(False, help="mixed: one measurement per incident"),
     exact_count: bool = typer.Option(
         False, help="mixed: exactly n outliers (default: the authors' overshoot)"
     ),
+    quantile: Optional[float] = typer.Option(
+        None, help="risam, aliasing: every outlier's χ² at the clean solution ≥ this χ² quantile (0.99)"
+    ),
+    cov_sigma_xy_min: Optional[float] = typer.Option(None, help="risam: least translation std (m, 0.05)"),
+    cov_sigma_xy_max: Optional[float] = typer.Option(None, help="risam: largest translation std (m, 0.5)"),
+    cov_sigma_theta_deg_min: Optional[float] = typer.Option(
+        None, help="risam: least rotation std (degrees, 1)"
+    ),
+    cov_sigma_theta_deg_max: Optional[float] = typer.Option(
+        None, help="risam: largest rotation std (degrees, 10)"
+    ),
+    stretch_min: Optional[int] = typer.Option(None, help="aliasing: shortest stretch (poses, 5)"),
+    stretch_max: Optional[int] = typer.Option(None, help="aliasing: longest stretch (poses, 30)"),
     clean_input: bool = typer.Option(True, "--clean/--no-clean", help="remove duplicate pose pairs first"),
     force: bool = typer.Option(False, "--force", help="overwrite existing outputs"),
 ) -> None:
@@ -112,6 +138,13 @@ def inject_cmd(
             random_direction=random_direction,
             shared_measurement=shared_measurement,
             exact_count=exact_count,
+            quantile=quantile,
+            cov_sigma_xy_min=cov_sigma_xy_min,
+            cov_sigma_xy_max=cov_sigma_xy_max,
+            cov_sigma_theta_deg_min=cov_sigma_theta_deg_min,
+            cov_sigma_theta_deg_max=cov_sigma_theta_deg_max,
+            stretch_min=stretch_min,
+            stretch_max=stretch_max,
             clean_input=clean_input,
         )
         write_injected(bad, labels, output, overwrite=True)

@@ -15,11 +15,13 @@ version is recorded in the labels).
 
 The package: :mod:`.labels` (:class:`Labels`, their file and checks), :mod:`.common` (cleaning, the
 outlier count, the draws, the information matrix, the free pose pairs), :mod:`.schemes` (one function
-per scheme behind :data:`SCHEMES`, name → function) and :mod:`.core` (:func:`inject`, the dispatcher).
+per scheme behind :data:`SCHEMES`, name → function, and :data:`SCHEME_DEFAULTS`) and :mod:`.core`
+(:func:`inject`, the dispatcher; :func:`resolve_options`, the checked options of a scheme).
 """
 
 from .common import clean, outlier_count, parse_outliers
-from .core import inject
+from .core import OPTION_NAMES as OPTION_NAMES
+from .core import inject, resolve_options
 from .labels import GENERATOR as GENERATOR
 from .labels import LABELS_FORMAT as LABELS_FORMAT
 from .labels import (
@@ -30,6 +32,7 @@ from .labels import (
     write_injected,
 )
 from .schemes import MIXED_EDGE_TRIES as MIXED_EDGE_TRIES
+from .schemes import SCHEME_DEFAULTS as SCHEME_DEFAULTS
 from .schemes import SCHEMES
 
 __all__ = [
@@ -42,5 +45,6 @@ __all__ = [
     "labels_path_for",
     "outlier_count",
     "parse_outliers",
+    "resolve_options",
     "write_injected",
 ]

@@ -1,5 +1,6 @@
 """The pieces every injection scheme shares: cleaning, the outlier count, the random draws, the
-information matrix, the free pose pairs and the bookkeeping of placed outliers (:class:`_Placement`)."""
+information matrix, the free pose pairs, the χ² of candidate outliers at the clean solution and the
+bookkeeping of placed outliers (:class:`_Placement`)."""
 
 from __future__ import annotations
 
@@ -121,6 +122,10 @@ class _Draws:
     def reverse(self) -> bool:
         return bool(self.rng.random() < 0.5)
 
+    def uniform(self, lo: float, hi: float, size: int) -> np.ndarray:
+        """``size`` values uniform on [lo, hi): ``lo + (hi − lo) · rng.random(size)``."""
+        return lo + (hi - lo) * self.rng.random(size)
+
     def random_pair(self) -> tuple[int, int]:
         """Two uniform positions in [1, N−1], ordered, an adjacent or equal pair bumped to j = i + 2
         (returns j = N when the bump leaves the graph: the caller redraws)."""
@@ -132,18 +137,22 @@ class _Draws:
         return i, j
 
 
-def _information_for(graph: PoseGraph, information: Any, lc: np.ndarray) -> tuple[np.ndarray, Any]:
+def _information_for(graph: PoseGraph, information: Any, lc: np.ndarray) -> tuple[Optional[np.ndarray], Any]:
+    """``(matrix, recorded value)``; the matrix is ``None`` for ``"inlier"`` (one inlier loop closure's
+    information per incident, drawn by :meth:`_Placement.incident_information`)."""
     d = 3 if graph.dim == 2 else 6
     if isinstance(information, str):
         mode = information.lower()
-        if mode not in ("mean", "first"):
+        if mode not in ("mean", "first", "inlier"):
             raise _core.ParameterError(
-                f"information must be 'mean', 'first' or a {d}×{d} matrix, got {information!r}"
+                f"information must be 'mean', 'first', 'inlier' or a {d}×{d} matrix, got {information!r}"
             )
         if not lc.any():
             raise _core.ParameterError(
                 f"the graph has no loop closures, so information={mode!r} is undefined; pass a {d}×{d} matrix"
             )
+        if mode == "inlier":
+            return None, mode
         infos = graph.information[lc]
         if mode == "first" or np.all(infos == infos[0]):
             return infos[0].copy(), mode
@@ -180,12 +189,40 @@ def _free_pairs(n: int, used: set, max_gap: Optional[int] = None) -> int:
     return total - taken
 
 
+def _chi2_at(poses: np.ndarray, i: np.ndarray, j: np.ndarray, z: np.ndarray, info: np.ndarray) -> np.ndarray:
+    """χ² = eᵀΩe of the edges ``i[k] → j[k]`` (pose positions) with measurements ``z`` and information
+    ``info`` (one d×d matrix for all, or one per edge) at the pose rows ``poses``, by the engine (a
+    graph of just the poses involved)."""
+    i = np.asarray(i, dtype=np.int64).reshape(-1)
+    j = np.asarray(j, dtype=np.int64).reshape(-1)
+    z = np.atleast_2d(np.asarray(z, dtype=np.float64))
+    info = np.asarray(info, dtype=np.float64)
+    if info.ndim == 2:
+        info = np.repeat(info[None], len(i), axis=0)
+    pos = np.unique(np.concatenate([i, j]))
+    g = PoseGraph.from_arrays(poses[pos], i, j, z, info, ids=pos)
+    return g.edge_chi2()
+
+
 class _Placement:
     """The outliers placed so far and what every scheme needs to place more: the draws, the used pose
-    pairs (positions, ordered), the graph size, the requested count, the options and the draw budget."""
+    pairs (positions, ordered), the graph size, the requested count, the options and the draw budget;
+    for the schemes that test candidates against the clean graph (``risam``, ``aliasing``) its
+    least-squares solution (pose rows in position order) and the χ² threshold."""
 
     def __init__(
-        self, draws: _Draws, used: set, n_poses: int, n_req: int, scheme: str, options: dict
+        self,
+        draws: _Draws,
+        used: set,
+        n_poses: int,
+        n_req: int,
+        scheme: str,
+        options: dict,
+        *,
+        default_info: Optional[np.ndarray] = None,
+        inlier_infos: Optional[np.ndarray] = None,
+        solution: Optional[np.ndarray] = None,
+        threshold: Optional[float] = None,
     ) -> None:
         self.draws = draws
         self.used = used
@@ -193,29 +230,61 @@ class _Placement:
         self.n_req = n_req
         self.scheme = scheme
         self.options = options
+        #: the common information matrix (``None`` with ``information="inlier"`` and for ``risam``)
+        self.default_info = default_info
+        self.inlier_infos = inlier_infos
+        self.solution = solution
+        self.threshold = threshold
         self.budget = 1000 + 200 * n_req
         #: (i, j, measurement, incident), positions
         self.new: list[tuple[int, int, np.ndarray, int]] = []
+        #: per entry of ``new``: its information matrix, ``None`` for the common one
+        self.infos: list[Optional[np.ndarray]] = []
 
     def spend(self) -> None:
         self.budget -= 1
         if self.budget < 0:
-            raise _core.ParameterError(
-                f"could not place {self.n_req} outliers: free pose pairs are too scarce for scheme "
-                f"{self.scheme!r}; ask for fewer"
-            )
+            if self.threshold is not None:
+                why = (
+                    f"too few free pose pairs give outliers χ²-inconsistent with the clean solution at "
+                    f"quantile {self.options['quantile']:g} for scheme {self.scheme!r}; lower quantile or "
+                    "ask for fewer"
+                )
+            else:
+                why = f"free pose pairs are too scarce for scheme {self.scheme!r}; ask for fewer"
+            raise _core.ParameterError(f"could not place {self.n_req} outliers: {why}")
 
     def reverse(self) -> bool:
         """An incident's direction: a draw with ``random_direction``, else no draw and ``False``."""
         return self.draws.reverse() if self.options["random_direction"] else False
 
-    def add_incident(self, edges: list[tuple[int, int, np.ndarray]], incident: int, reverse: bool) -> None:
+    def incident_information(self) -> Optional[np.ndarray]:
+        """With ``information="inlier"``: the information of one inlier loop closure drawn uniformly
+        (``integer(0, n_in − 1)``, in the cleaned input's edge order); otherwise no draw and ``None``
+        (the common matrix)."""
+        if self.inlier_infos is None:
+            return None
+        return self.inlier_infos[self.draws.integer(0, len(self.inlier_infos) - 1)].copy()
+
+    def chi2(self, i, j, z, info: np.ndarray) -> np.ndarray:
+        """χ² of candidate outliers ``i → j`` (positions) at the clean solution."""
+        assert self.solution is not None
+        return _chi2_at(self.solution, i, j, z, info)
+
+    def add_incident(
+        self,
+        edges: list[tuple[int, int, np.ndarray]],
+        incident: int,
+        reverse: bool,
+        info: Optional[np.ndarray] = None,
+    ) -> None:
         for i, j, z in edges:
             self.used.add((i, j))
             if reverse:
                 self.new.append((j, i, invert(z), incident))
             else:
                 self.new.append((i, j, z, incident))
+            self.infos.append(info)
 
     def random_outlier(self) -> tuple[int, int]:
         while True:

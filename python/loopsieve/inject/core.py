@@ -23,9 +23,9 @@ from .common import (
     parse_outliers,
 )
 from .labels import Labels, edges_sha256
-from .schemes import SCHEMES
+from .schemes import SCHEME_DEFAULTS, SCHEME_OPTIONS, SCHEMES
 
-__all__ = ["inject"]
+__all__ = ["OPTION_NAMES", "inject", "resolve_options"]
 
 
 def _requested(count: Optional[int], outliers: Union[str, float, int, None], n_in: int) -> tuple[int, Any]:
@@ -44,31 +44,120 @@ def _requested(count: Optional[int], outliers: Union[str, float, int, None], n_i
     return outlier_count(n_in, percent), percent
 
 
-def _checked(scheme, group_size, max_range, local_window, sigma_xy, sigma_theta_deg, seed) -> tuple[str, int]:
-    """The scheme name (lower case) and the seed (a fresh one for ``None``), after checking the options."""
+#: The keyword options of :func:`inject` that are scheme options (``bench`` sweeps name them too).
+OPTION_NAMES = (
+    "group_size",
+    "max_range",
+    "local_window",
+    "sigma_xy",
+    "sigma_theta_deg",
+    "information",
+    "random_direction",
+    "shared_measurement",
+    "exact_count",
+    "quantile",
+    "cov_sigma_xy_min",
+    "cov_sigma_xy_max",
+    "cov_sigma_theta_deg_min",
+    "cov_sigma_theta_deg_max",
+    "stretch_min",
+    "stretch_max",
+    "clean_input",
+)
+
+
+def _finite(name: str, value: Any, *, positive: bool = False) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        v = math.nan
+    if not (math.isfinite(v) and (v > 0 if positive else v >= 0)):
+        bound = "> 0" if positive else ">= 0"
+        raise _core.ParameterError(f"{name} must be a finite standard deviation {bound}, got {value!r}")
+    return v
+
+
+def _integer(name: str, value: Any, low: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer)) or int(value) != value:
+        raise _core.ParameterError(f"{name} must be an integer >= {low}, got {value!r}")
+    if value < low:
+        raise _core.ParameterError(f"{name} must be an integer >= {low}, got {value!r}")
+    return int(value)
+
+
+def resolve_options(scheme: str, **given: Any) -> tuple[str, dict]:
+    """``(scheme, options)``: the scheme name (lower case) and every option of it with its scheme's
+    default filled in (:data:`~loopsieve.inject.schemes.SCHEME_DEFAULTS`), checked; one-line
+    :class:`ParameterError` for an unknown scheme, a bad value or an option the scheme does not take."""
     scheme = str(scheme).lower()
     if scheme not in SCHEMES:
         raise _core.ParameterError(f"unknown scheme {scheme!r}; choose one of {', '.join(SCHEMES)}")
-    for name, value, low in (
-        ("group_size", group_size, 1),
-        ("max_range", max_range, 1),
-        ("local_window", local_window, 2),
-    ):
-        if int(value) != value or value < low:
-            raise _core.ParameterError(f"{name} must be an integer >= {low}, got {value!r}")
-    for name, value in (("sigma_xy", sigma_xy), ("sigma_theta_deg", sigma_theta_deg)):
-        if not (math.isfinite(value) and value >= 0):
-            raise _core.ParameterError(f"{name} must be a finite standard deviation >= 0, got {value!r}")
+    unknown = sorted(set(given) - set(OPTION_NAMES))
+    if unknown:
+        raise _core.ParameterError(f"inject has no option {unknown[0]!r}; known: {', '.join(OPTION_NAMES)}")
+    for name, takers in SCHEME_OPTIONS.items():
+        if given.get(name) is not None and scheme not in takers:
+            raise _core.ParameterError(
+                f"{name} is an option of the scheme{'s' if len(takers) > 1 else ''} {' and '.join(takers)}, "
+                f"not of {scheme!r}"
+            )
+    if scheme == "risam" and given.get("information") is not None:
+        raise _core.ParameterError(
+            "scheme 'risam' gives every outlier its own covariance (the cov_sigma_* options); "
+            "information does not apply"
+        )
+    defaults = SCHEME_DEFAULTS[scheme]
+    opts = dict(given)
+    for k, v in defaults.items():
+        if opts.get(k) is None:
+            opts[k] = v
+    opts.setdefault("group_size", 8)
+    opts.setdefault("max_range", 8)
+    opts.setdefault("local_window", 20)
+    for name, low in (("group_size", 1), ("max_range", 1), ("local_window", 2)):
+        opts[name] = _integer(name, opts[name], low)
+    for name in ("sigma_xy", "sigma_theta_deg"):
+        opts[name] = _finite(name, opts[name])
+    for name in ("random_direction", "shared_measurement", "exact_count", "clean_input"):
+        if name in opts:
+            opts[name] = bool(opts[name])
+    if scheme in ("risam", "aliasing"):
+        q = opts["quantile"]
+        try:
+            qf = float(q)
+        except (TypeError, ValueError):
+            qf = math.nan
+        if not 0 < qf < 1:
+            raise _core.ParameterError(f"quantile must be a probability in (0, 1), e.g. 0.99, got {q!r}")
+        opts["quantile"] = qf
+    if scheme == "risam":
+        for what in ("xy", "theta_deg"):
+            lo_name, hi_name = f"cov_sigma_{what}_min", f"cov_sigma_{what}_max"
+            lo = opts[lo_name] = _finite(lo_name, opts[lo_name], positive=True)
+            hi = opts[hi_name] = _finite(hi_name, opts[hi_name], positive=True)
+            if lo > hi:
+                raise _core.ParameterError(f"{lo_name} {lo:g} exceeds {hi_name} {hi:g}; give min <= max")
+    if scheme == "aliasing":
+        lo = opts["stretch_min"] = _integer("stretch_min", opts["stretch_min"], 1)
+        hi = opts["stretch_max"] = _integer("stretch_max", opts["stretch_max"], 1)
+        if lo > hi:
+            raise _core.ParameterError(f"stretch_min {lo} exceeds stretch_max {hi}; give min <= max")
+    return scheme, opts
+
+
+def _seed(seed: Any) -> int:
+    """The seed (a fresh one for ``None``), checked."""
     if seed is None:
         seed = secrets.randbits(63)
-    if int(seed) != seed or seed < 0:
+    if isinstance(seed, bool) or int(seed) != seed or seed < 0:
         raise _core.ParameterError(f"seed must be a non-negative integer, got {seed!r}")
-    return scheme, int(seed)
+    return int(seed)
 
 
-def _used_pairs(graph: PoseGraph, n_req: int, scheme: str, group_size: int, local_window: int) -> set:
+def _used_pairs(graph: PoseGraph, n_req: int, scheme: str, opts: dict) -> set:
     """The graph's pose pairs (positions, ordered); checks that ``n_req`` outliers fit."""
     n_poses = graph.num_poses
+    local_window, group_size = opts["local_window"], opts["group_size"]
     pos_of = {int(v): k for k, v in enumerate(graph.ids.tolist())}
     used: set[tuple[int, int]] = {
         _pair_key(pos_of[int(a)], pos_of[int(b)])
@@ -81,33 +170,58 @@ def _used_pairs(graph: PoseGraph, n_req: int, scheme: str, group_size: int, loca
             f"asked for {n_req} outliers but the graph has only {free} free pose pairs{where} "
             "(pose 0, adjacent and existing pairs excluded)"
         )
-    if scheme == "group" and n_req > 0 and n_poses - min(group_size, n_req) < 3:
+    if scheme in ("group", "vertigo") and n_req > 0 and n_poses - min(group_size, n_req) < 3:
         raise _core.ParameterError(f"group_size {group_size} is too large for a graph of {n_poses} poses")
+    if scheme == "aliasing" and n_req > 0:
+        longest = min(opts["stretch_max"], n_req)
+        need = longest + max(longest, 2) + 1  # pose 0, stretch A, stretch B after it
+        if need > n_poses:
+            raise _core.ParameterError(
+                f"stretch_max {opts['stretch_max']} is too large for a graph of {n_poses} poses: two "
+                f"disjoint stretches of {longest} poses need {need} poses (pose 0 excluded); "
+                "lower stretch_max"
+            )
     return used
 
 
-def _output(graph: PoseGraph, new: list, info: np.ndarray, lc: np.ndarray) -> tuple[PoseGraph, list, list]:
-    """The graph with the placed outliers appended (information ``info``) and its inlier and outlier
-    label entries."""
+def _clean_solution(graph: PoseGraph) -> np.ndarray:
+    """The least-squares (``l2``) optimum of ``graph`` (the cleaned input), pose rows in position order."""
+    from ..optimize import optimize
+
+    r = optimize(graph, "l2")
+    if not r.converged:
+        raise _core.SolverError(
+            f"the least-squares solution of the clean graph did not converge ({r.termination}); "
+            "risam and aliasing test every outlier against it"
+        )
+    return np.asarray(r.graph.poses)
+
+
+def _output(
+    graph: PoseGraph, new: list, infos: list, info: Optional[np.ndarray], lc: np.ndarray
+) -> tuple[PoseGraph, list, list]:
+    """The graph with the placed outliers appended (information: the entry's own from ``infos``, else
+    ``info``) and its inlier and outlier label entries."""
     ids = graph.ids
     n_old = graph.num_edges
     n_new = len(new)
     d_meas = graph.measurements.shape[1]
+    d = 3 if graph.dim == 2 else 6
     meas = np.zeros((n_new, d_meas))
+    omega = np.zeros((n_new, d, d))
     nf = np.zeros(n_new, dtype=np.int64)
     nt = np.zeros(n_new, dtype=np.int64)
     inc = []
     for k, (i, j, z, c) in enumerate(new):
         nf[k], nt[k], meas[k] = ids[i], ids[j], z
+        omega[k] = infos[k] if infos[k] is not None else info
         inc.append(c)
     out = PoseGraph.from_arrays(
         graph.poses,
         np.concatenate([graph.edge_from, nf]),
         np.concatenate([graph.edge_to, nt]),
         np.concatenate([graph.measurements, meas]) if n_new else graph.measurements,
-        np.concatenate([graph.information, np.repeat(info[None], n_new, axis=0)])
-        if n_new
-        else graph.information,
+        np.concatenate([graph.information, omega]) if n_new else graph.information,
         ids=ids,
         fixed=graph.fixed,
         roles=np.concatenate([graph.role_codes, np.ones(n_new, dtype=np.uint8)]),
@@ -131,12 +245,19 @@ def inject(
     group_size: int = 8,
     max_range: int = 8,
     local_window: int = 20,
-    sigma_xy: float = 3.0,
-    sigma_theta_deg: float = 10.0,
-    information: Any = "mean",
+    sigma_xy: Optional[float] = None,
+    sigma_theta_deg: Optional[float] = None,
+    information: Any = None,
     random_direction: bool = False,
     shared_measurement: bool = False,
     exact_count: bool = False,
+    quantile: Optional[float] = None,
+    cov_sigma_xy_min: Optional[float] = None,
+    cov_sigma_xy_max: Optional[float] = None,
+    cov_sigma_theta_deg_min: Optional[float] = None,
+    cov_sigma_theta_deg_max: Optional[float] = None,
+    stretch_min: Optional[int] = None,
+    stretch_max: Optional[int] = None,
     clean_input: bool = True,
 ) -> tuple[PoseGraph, Labels]:
     """Appends synthetic outlier loop closures to (the cleaned) ``graph``; returns ``(graph, labels)``.
@@ -145,20 +266,53 @@ def inject(
       after the first), ``group`` (Sünderhauf: groups of ``group_size`` consecutive edges
       ``(v1+k, v2+k)`` sharing one measurement), ``mixed`` (the supplement's Algorithm 1 with
       ``max_range``; ``shared_measurement`` gives each incident one measurement, ``exact_count`` cuts
-      the last incident instead of the authors' overshoot).
+      the last incident instead of the authors' overshoot); and from other generators:
+      ``vertigo`` (Vertigo's groups: ``group``'s placement, one shared wrong transform per group drawn
+      with Vertigo's spread, each group carrying the information of one inlier loop closure),
+      ``risam`` (riSAM's: a random pair with its own random covariance — standard deviations uniform in
+      [``cov_sigma_xy_min``, ``cov_sigma_xy_max``] m and [``cov_sigma_theta_deg_min``,
+      ``cov_sigma_theta_deg_max``]° — kept only if its χ² at the clean least-squares solution is at
+      least the ``quantile`` of χ²(3 or 6)), ``aliasing`` (a stretch of ``stretch_min``…``stretch_max``
+      consecutive poses matched pose by pose to another stretch as if it were that stretch rigidly
+      shifted: a group consistent with itself and the odometry, each edge χ²-inconsistent with the clean
+      solution at ``quantile``).
     - How many: ``count`` outliers, else ``outliers`` ("30%", 30 or 0.3) of all loop closures after
       injection, ``n_out = round(n_in · x / (100 − x))`` with n_in the loop closures of the cleaned input.
     - Measurements: translation N(0, ``sigma_xy``²) per axis (m), rotation N(0, ``sigma_theta_deg``²)
-      (2D: θ; 3D: roll, pitch, yaw, R = Rz·Ry·Rx) — standard deviations.
+      (2D: θ; 3D: roll, pitch, yaw, R = Rz·Ry·Rx) — standard deviations; ``None``: the scheme's default
+      (3 m and 10°; vertigo and aliasing 0.3 m and 10°; risam 0: the identity, riSAM's "same place").
     - ``information``: ``"mean"`` (element-wise mean of the loop closures' information), ``"first"``
-      (the first loop closure's) or a matrix (d×d or its upper triangle in g2o order).
+      (the first loop closure's), ``"inlier"`` (per incident, the information of one inlier loop
+      closure drawn uniformly) or a matrix (d×d or its upper triangle in g2o order); ``None``: the
+      scheme's default (``"inlier"`` for vertigo and aliasing, else ``"mean"``; risam takes none).
     - ``random_direction``: each incident is written ``j → i`` (measurement inverted) with probability ½.
     - ``seed``: any non-negative int; ``None`` draws a fresh one (recorded in the labels).
 
     Common rules: pose 0 (the lowest id) is never an endpoint; endpoints are pose positions i < j with
     j − i ≥ 2; no generated pair repeats an existing or another generated pair (unordered).
+    ``docs/evaluation.md`` has every scheme's draw order.
     """
-    scheme, seed = _checked(scheme, group_size, max_range, local_window, sigma_xy, sigma_theta_deg, seed)
+    scheme, opts = resolve_options(
+        scheme,
+        group_size=group_size,
+        max_range=max_range,
+        local_window=local_window,
+        sigma_xy=sigma_xy,
+        sigma_theta_deg=sigma_theta_deg,
+        information=information,
+        random_direction=random_direction,
+        shared_measurement=shared_measurement,
+        exact_count=exact_count,
+        quantile=quantile,
+        cov_sigma_xy_min=cov_sigma_xy_min,
+        cov_sigma_xy_max=cov_sigma_xy_max,
+        cov_sigma_theta_deg_min=cov_sigma_theta_deg_min,
+        cov_sigma_theta_deg_max=cov_sigma_theta_deg_max,
+        stretch_min=stretch_min,
+        stretch_max=stretch_max,
+        clean_input=clean_input,
+    )
+    seed = _seed(seed)
 
     source = graph
     removed = 0
@@ -168,39 +322,58 @@ def inject(
     lc = graph.is_loop_closure
     n_in = int(lc.sum())
     n_req, percent = _requested(count, outliers, n_in)
-    info, info_param = _information_for(graph, information, lc)
+    if scheme == "risam":
+        info, info_param = None, None
+    else:
+        info, info_param = _information_for(graph, opts["information"], lc)
     if n_req > 0 and n_poses < 4:
         raise _core.ParameterError(
             f"the graph has {n_poses} poses; outliers need at least 4 (pose 0 is never used)"
         )
 
-    used = _used_pairs(graph, n_req, scheme, group_size, local_window)
-    draws = _Draws(seed, n_poses, graph.dim, float(sigma_xy), math.radians(float(sigma_theta_deg)))
-    options = {
-        "group_size": group_size,
-        "max_range": max_range,
-        "local_window": local_window,
-        "random_direction": random_direction,
-        "shared_measurement": shared_measurement,
-        "exact_count": exact_count,
-    }
-    placement = _Placement(draws, used, n_poses, n_req, scheme, options)
+    used = _used_pairs(graph, n_req, scheme, opts)
+    draws = _Draws(seed, n_poses, graph.dim, opts["sigma_xy"], math.radians(opts["sigma_theta_deg"]))
+    threshold = None
+    solution = None
+    if scheme in ("risam", "aliasing"):
+        threshold = _core.chi2_quantile(opts["quantile"], 3.0 if graph.dim == 2 else 6.0)
+        if n_req > 0:
+            solution = _clean_solution(graph)
+    placement = _Placement(
+        draws,
+        used,
+        n_poses,
+        n_req,
+        scheme,
+        opts,
+        default_info=info,
+        inlier_infos=graph.information[lc] if info_param == "inlier" else None,
+        solution=solution,
+        threshold=threshold,
+    )
     SCHEMES[scheme](placement)
-    out, inliers, outs = _output(graph, placement.new, info, lc)
+    out, inliers, outs = _output(graph, placement.new, placement.infos, info, lc)
     params = {
         "outliers_percent": percent,
         "count": None if count is None else int(count),
-        "group_size": int(group_size),
-        "max_range": int(max_range),
-        "local_window": int(local_window),
-        "sigma_xy": float(sigma_xy),
-        "sigma_theta_deg": float(sigma_theta_deg),
+        "group_size": opts["group_size"],
+        "max_range": opts["max_range"],
+        "local_window": opts["local_window"],
+        "sigma_xy": opts["sigma_xy"],
+        "sigma_theta_deg": opts["sigma_theta_deg"],
         "information": info_param,
-        "random_direction": bool(random_direction),
-        "shared_measurement": bool(shared_measurement),
-        "exact_count": bool(exact_count),
-        "clean_input": bool(clean_input),
+        "random_direction": opts["random_direction"],
+        "shared_measurement": opts["shared_measurement"],
+        "exact_count": opts["exact_count"],
+        "clean_input": opts["clean_input"],
     }
+    # the options of the schemes from other generators (the four of the paper record only the above)
+    for name, takers in SCHEME_OPTIONS.items():
+        if scheme in takers:
+            params[name] = opts[name]
+    if threshold is not None:
+        params["chi2_dof"] = 3 if graph.dim == 2 else 6
+        params["chi2_threshold"] = threshold
     labels = Labels(
         scheme=scheme,
         seed=seed,
@@ -219,6 +392,7 @@ def inject(
             "poses": out.num_poses,
             "edges": out.num_edges,
         },
-        information=info.tolist(),
+        # one matrix when every outlier carries it; null when each incident has its own (in the graph)
+        information=None if info is None else info.tolist(),
     )
     return out, labels

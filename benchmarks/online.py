@@ -68,11 +68,9 @@ def _ate(poses: np.ndarray, dataset: str) -> float:
 def _precision_recall(accepted: np.ndarray, labels) -> tuple[float, float]:
     if labels is None:
         return float("nan"), float("nan")
-    lc = labels.loop_closure_mask(len(accepted))
-    out = labels.is_outlier(len(accepted))
-    acc_in = np.count_nonzero(accepted & lc & ~out)
-    acc = np.count_nonzero(accepted & lc)
-    return (acc_in / acc if acc else 1.0), acc_in / max(1, np.count_nonzero(lc & ~out))
+    n = len(accepted)
+    a = ls.acceptance(accepted, labels.is_outlier(n), mask=labels.loop_closure_mask(n))
+    return a["precision"], a["recall"]
 
 
 def case_ours(dataset: str, method: str, every: int, batch_samples: int) -> dict:

@@ -494,6 +494,12 @@ pub struct Replay {
     pub solves: usize,
 }
 
+/// Edge `k` of `g` is the odometry step into pose `v` (from `v − 1`): the one that creates it.
+fn creates<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>, k: usize, v: usize) -> bool {
+    let e = &g.edges[k];
+    v > 0 && e.is_odometry() && e.to == v && e.from + 1 == v
+}
+
 /// The edges of `g` by the pose (index) they arrive with: an edge arrives with its newer
 /// endpoint; at each pose the odometry edge that creates it comes first, then the rest in file
 /// order.
@@ -503,10 +509,7 @@ fn arrivals<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>) -> Vec<Vec<usize>> 
         at[e.from.max(e.to)].push(k);
     }
     for (v, list) in at.iter_mut().enumerate() {
-        if let Some(i) = list
-            .iter()
-            .position(|&k| g.edges[k].is_odometry() && g.edges[k].to == v && g.edges[k].from + 1 == v)
-        {
+        if let Some(i) = list.iter().position(|&k| creates(g, k, v)) {
             let k = list.remove(i);
             list.insert(0, k);
         }
@@ -587,7 +590,7 @@ fn feed_pose<P: Pose<D>, const D: usize>(
     let flat = |m: &Matrix<D>| m.transpose().as_slice().to_vec(); // row by row
     let mut rest = edges;
     match edges.first() {
-        Some(&k) if v > 0 && g.edges[k].is_odometry() && g.edges[k].to == v && g.edges[k].from + 1 == v => {
+        Some(&k) if creates(g, k, v) => {
             let e = &g.edges[k];
             s.add_odometry(
                 g.ids[v - 1],

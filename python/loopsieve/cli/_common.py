@@ -209,9 +209,13 @@ def _timestamps(graph, timestamps, rate):
     raise AssertionError  # pragma: no cover
 
 
-def _read_labels(path: pathlib.Path) -> Labels:
+def _read_labels(path: pathlib.Path, graph=None) -> Labels:
+    """The labels in ``path`` (checked against ``graph`` when given); a one-line error otherwise."""
     try:
-        return Labels.read(path)
+        labels = Labels.read(path)
+        if graph is not None:
+            labels.check(graph)
+        return labels
     except FileNotFoundError:
         _fail(f"labels file {path} not found")
     except LabelsError as e:

@@ -14,7 +14,6 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from .. import _core
 from .._files import together
 from ..graph import format_for
-from ..inject import LabelsError
 from ..online import replay
 from ..optimize import parse_param
 from ._common import (
@@ -75,13 +74,7 @@ def replay_cmd(
         _fail("--truth needs --labels (or use `loopsieve evaluate`)")
     g = _read(source, skip_unknown, repair_information)
     _check_writable(g, output)
-    labels = None
-    if labels_path is not None:
-        labels = _read_labels(labels_path)
-        try:
-            labels.check(g)
-        except LabelsError as e:
-            _fail(str(e))
+    labels = _read_labels(labels_path, g) if labels_path is not None else None
     try:
         params = dict(parse_param(method, p) for p in param)
         show = not quiet and sys.stderr.isatty()

@@ -14,7 +14,6 @@ from rich.progress import BarColumn, Progress, SpinnerColumn, TextColumn, TimeEl
 from .. import _core
 from .._files import together
 from ..graph import format_for
-from ..inject import LabelsError
 from ..optimize import optimize, parse_param
 from ._common import (
     METHOD_HELP,
@@ -99,13 +98,7 @@ def optimize_cmd(
     g = _read(source, skip_unknown, repair_information)
     _check_writable(g, output)
     times = _timestamps(g, timestamps, rate)
-    labels = None
-    if labels_path is not None:
-        labels = _read_labels(labels_path)
-        try:
-            labels.check(g)
-        except LabelsError as e:
-            _fail(str(e))
+    labels = _read_labels(labels_path, g) if labels_path is not None else None
     try:
         params = dict(parse_param(method, p) for p in param)
         if solver is not None:

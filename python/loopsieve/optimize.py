@@ -77,7 +77,8 @@ class Result:
     verdict_rule: str = ""
     #: cps and ofcc: per-loop-closure tests (arrays ``lc_edge``, ``lc_cluster``, ``lc_class``,
     #: ``lc_test``, ``lc_ofc``, ``lc_score``, ``lc_passed``, ``lc_switch``), ``clusters``,
-    #: ``threshold``, ``stage_seconds``; None for other methods.
+    #: ``threshold``, ``stage_seconds``; cps+ also ``verification`` (the gate, each answer's truncated
+    #: cost, admitted / demoted counts and solves, the one chosen); None for other methods.
     diagnostics: Optional[dict] = None
 
     @property
@@ -210,6 +211,8 @@ class Result:
         if d["clusters"]:
             out["cluster_factors"] = int(d["cluster_factors"])
             out["clusters"] = self.clusters()
+        if "verification" in d:
+            out["verification"] = d["verification"]
         return out
 
     def write_json(self, path: PathLike, *, overwrite: bool = False) -> pathlib.Path:

@@ -403,6 +403,25 @@ fn diagnostics_dict<'py>(py: Python<'py>, g: &pipeline::TestDiagnostics) -> PyRe
     d.set_item("test_steps", g.test_steps)?;
     d.set_item("test_factorizations", g.test_factorizations)?;
     d.set_item("cluster_factors", g.cluster_factors)?;
+    if let Some(v) = &g.verification {
+        let e = PyDict::new(py);
+        e.set_item("threshold", v.threshold)?;
+        e.set_item("chosen", v.answers[v.chosen].name)?;
+        let answers = pyo3::types::PyList::empty(py);
+        for a in &v.answers {
+            let r = PyDict::new(py);
+            r.set_item("name", a.name)?;
+            r.set_item("truncated_cost", a.cost)?;
+            r.set_item("accepted", a.accepted)?;
+            r.set_item("admitted", a.admitted)?;
+            r.set_item("demoted", a.demoted)?;
+            r.set_item("solves", a.solves)?;
+            r.set_item("converged", a.converged)?;
+            answers.append(r)?;
+        }
+        e.set_item("answers", answers)?;
+        d.set_item("verification", e)?;
+    }
     Ok(d)
 }
 

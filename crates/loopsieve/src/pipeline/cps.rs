@@ -64,6 +64,8 @@ pub struct TestDiagnostics {
     pub test_factorizations: usize,
     /// Cluster factors of stage B.
     pub cluster_factors: usize,
+    /// `cps+`: the answers verified and compared (`cps`, `ofcc`: `None`).
+    pub verification: Option<super::verify::Comparison>,
 }
 
 crate::typed_params! {
@@ -159,7 +161,7 @@ pub(crate) struct Typed<P, const D: usize> {
     pub diagnostics: TestDiagnostics,
 }
 
-fn cps_typed<P: Pose<D>, const D: usize>(
+pub(super) fn cps_typed<P: Pose<D>, const D: usize>(
     g: &PoseGraph<P, D>,
     p: &Params,
     progress: &mut dyn FnMut(&IterationInfo) -> bool,
@@ -288,6 +290,7 @@ fn cps_typed<P: Pose<D>, const D: usize>(
             test_steps: a.steps,
             test_factorizations: a.factorizations,
             cluster_factors: b.cluster_factors,
+            verification: None,
         },
     })
 }
@@ -378,6 +381,7 @@ fn ofcc_typed<P: Pose<D>, const D: usize>(
             test_steps: w.steps,
             test_factorizations: w.factorizations,
             cluster_factors: 0,
+            verification: None,
         },
     })
 }
@@ -404,7 +408,7 @@ pub(super) fn run_ofcc(
 }
 
 /// A typed run's results without its graph.
-struct Parts {
+pub(super) struct Parts {
     report: Report,
     weights: Vec<f64>,
     basis: Vec<f64>,
@@ -413,7 +417,7 @@ struct Parts {
 }
 
 impl Parts {
-    fn outcome(
+    pub(super) fn outcome(
         self,
         graph: AnyGraph,
         params: Params,
@@ -437,7 +441,7 @@ impl<P: Pose<D>, const D: usize> Typed<P, D>
 where
     AnyGraph: From<PoseGraph<P, D>>,
 {
-    fn split(self) -> (AnyGraph, Parts) {
+    pub(super) fn split(self) -> (AnyGraph, Parts) {
         let parts = Parts {
             report: self.report,
             weights: self.weights,

@@ -14,6 +14,7 @@ use crate::solve::IterationInfo;
 use crate::Result;
 
 pub use super::cps::{CpsParams, OfccParams};
+pub use super::cps_plus::CpsPlusParams;
 
 /// A registered method and its own parameters (the solver's are passed beside it).
 ///
@@ -36,6 +37,8 @@ pub enum Method {
     /// PCM's selection, then GNC (GNC's `confidence` is `gnc_confidence` in the registry).
     PcmGnc(PcmParams, GncParams),
     Cps(CpsParams),
+    /// `cps` with its parameters, then `cps+`'s verification and second opinion.
+    CpsPlus(CpsParams, CpsPlusParams),
     Ofcc(OfccParams),
 }
 
@@ -52,6 +55,7 @@ impl Method {
             Method::Pcm(_) => "pcm",
             Method::PcmGnc(..) => "pcm+gnc",
             Method::Cps(_) => "cps",
+            Method::CpsPlus(..) => "cps+",
             Method::Ofcc(_) => "ofcc",
         }
     }
@@ -76,6 +80,11 @@ impl Method {
                 v
             }
             Method::Cps(p) => p.values(),
+            Method::CpsPlus(c, p) => {
+                let mut v = c.values();
+                v.extend(p.values());
+                v
+            }
             Method::Ofcc(p) => p.values(),
         }
     }
@@ -119,6 +128,7 @@ mod tests {
             Method::Pcm(PcmParams::default()),
             Method::PcmGnc(PcmParams::default(), GncParams::default()),
             Method::Cps(CpsParams::default()),
+            Method::CpsPlus(CpsParams::default(), CpsPlusParams::default()),
             Method::Ofcc(OfccParams::default()),
         ]);
         all

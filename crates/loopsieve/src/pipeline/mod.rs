@@ -10,16 +10,20 @@
 //! | `l2`, M-estimators, `dcs`, `maxmix`, `sc`, `gnc` | — | itself | — |
 //! | `pcm`, `pcm+X` | PCM | `l2` / X on odometry + the clique | — |
 //! | `cps` | CPS stage A (clusters, tests) | penalty-scaled switchable constraints | `final_optimization` |
+//! | `cps+` | `cps`, and `dcs` as a second opinion | — | each answer verified ([`verify`]), the lower truncated cost kept |
 //! | `ofcc` | the OFCC walk | — | `final_optimization` |
 
 mod cps;
+mod cps_plus;
 mod method;
 mod outcome;
 mod pcm;
 mod registry;
+pub mod verify;
 
 pub use crate::params::{solver_params, MethodDoc, ParamDoc, Params, Value};
 pub use cps::{LcDiagnostics, TestDiagnostics};
+pub use cps_plus::CpsPlusParams;
 pub use method::{run_method, CpsParams, Method, OfccParams};
 pub use outcome::{Diagnostics, Outcome};
 pub use registry::{describe, registry, Pipeline};
@@ -103,6 +107,7 @@ pub fn run_memo(
         Pipeline::Backend => {}
         Pipeline::Pcm { backend } => return pcm::run(graph, backend, params, progress),
         Pipeline::Cps => return cps::run_cps(graph, params, progress, memo),
+        Pipeline::CpsPlus => return cps_plus::run(graph, params, progress, memo),
         Pipeline::Ofcc => return cps::run_ofcc(graph, params, progress),
     }
     let backend = Named::of(&params)?;

@@ -15,6 +15,9 @@ pub enum Pipeline {
     /// CPS: stage A's selection, stage B's penalty-scaled switchable constraints, then (option
     /// `final_optimization`) least squares on the accepted graph.
     Cps,
+    /// `cps+`: `cps`, a `dcs` second opinion, each verified ([`super::verify`]), the lower
+    /// truncated cost kept.
+    CpsPlus,
     /// OFCC: the walk's selection, then (option `final_optimization`) least squares.
     Ofcc,
 }
@@ -36,6 +39,7 @@ fn entries() -> Vec<(MethodDoc, Pipeline)> {
     }
     let [cps, ofcc] = super::cps::method_docs();
     out.push((cps, Pipeline::Cps));
+    out.push((super::cps_plus::method_doc(), Pipeline::CpsPlus));
     out.push((ofcc, Pipeline::Ofcc));
     out
 }

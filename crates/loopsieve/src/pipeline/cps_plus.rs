@@ -1,0 +1,169 @@
+//! `cps+`: CPS ([`super::cps`]) whose answer is verified against its own solution and compared with
+//! an independent one (issue 12).
+//!
+//! 1. `cps` as it is (stage A, stage B, least squares on the accepted graph), every `cps` parameter
+//!    with its meaning and default.
+//! 2. *Second opinion* (`second_opinion`): `dcs` with Φ = `second_phi` from the graph's poses.
+//! 3. *Verification* (`verify`, [`super::verify`]): each answer moved to its fixed point of truncated
+//!    least squares with gate `χ²_d(verify_confidence)`: loop closures violated at the solution are
+//!    demoted, rejected ones that fit are re-admitted (CPS's tests reject whole clusters, a true
+//!    minority included, and test against the odometry alone), and rejected ones violated by less
+//!    than `admit` times the gate are tried back together.
+//! 4. The answer with the lower truncated cost wins. CPS's pro-odometry penalty scaling can lock an
+//!    accepted false group in (the map bends to fit it, and every loop closure that contradicts it is
+//!    switched off); the comparison sees the whole objective, where the bend costs what it costs.
+//!
+//! With `verify = false` and `second_opinion = false`, `cps+` is `cps` (same poses, verdicts and
+//! diagnostics).
+
+use super::cps::{cps_typed, CpsParams, Typed};
+use super::verify::{pick, unverified, verify, Answer, Comparison, Verified, VerifySettings};
+use super::{Diagnostics, Memo, Outcome};
+use crate::backend::{Backend, Basis, Named};
+use crate::geometry::Pose;
+use crate::graph::{AnyGraph, PoseGraph};
+use crate::params::{with_solver, MethodDoc, Params, Range, SolverParams, Value};
+use crate::solve::IterationInfo;
+use crate::stats::chi2_quantile;
+use crate::{on_graph, Result};
+use std::time::Instant;
+
+crate::typed_params! {
+    /// `cps+`'s own parameters (after `cps`'s; the solver's follow them).
+    pub struct CpsPlusParams {
+        /// move each answer to its fixed point of truncated least squares: loop closures with eᵀΩe ≥ the gate at the solution are demoted, those below it accepted, re-solved until the set repeats
+        verify: bool = "true", unit "bool", range Range::Any,
+        /// the verification's gate: χ²_d(verify_confidence), d = 3 (2D) or 6 (3D): 11.34 / 16.81
+        verify_confidence: f64 = "0.99", unit "probability in (0, 1)", range Range::open(0.0, 1.0),
+        /// rejected loop closures with eᵀΩe < admit × gate at a fixed point are tried back together, kept when the truncated cost drops (0: no admission)
+        admit: f64 = "10", unit "factor of the gate", range Range::NonNegative,
+        /// most least-squares solves of one answer's verification
+        verify_rounds: usize = "20", unit "count", range Range::Interval { low: 1.0, low_open: false, high: f64::INFINITY, high_open: true },
+        /// also solve with dcs (Φ = second_phi) from the graph's poses; the answer with the lower truncated cost wins
+        second_opinion: bool = "true", unit "bool", range Range::Any,
+        /// Φ of the second opinion's dcs
+        second_phi: f64 = "1.0", unit "χ² (dimensionless)", range Range::Positive,
+    }
+}
+
+/// The registry entry of `cps+`.
+pub(super) fn method_doc() -> MethodDoc {
+    let mut params = CpsParams::docs();
+    params.extend(CpsPlusParams::docs());
+    MethodDoc {
+        name: "cps+",
+        summary: "cps, then each answer (cps's and a dcs second opinion) verified at its own solution — \
+                  truncated least squares: violated loop closures demoted, fitting ones re-admitted, \
+                  nearly fitting ones tried back — and the answer with the lower truncated cost kept",
+        reference: "Wu & Beltrame, RA-L 2020 (cps); loopsieve issue 12 (verification, second opinion)",
+        verdict: "accepted at the chosen answer's fixed point (eᵀΩe < χ²_d(verify_confidence)); \
+                  unverified: the chosen method's own verdict",
+        params: with_solver(params),
+    }
+}
+
+/// The typed run: `cps`, the second opinion, verification, the comparison.
+fn cps_plus_typed<P: Pose<D>, const D: usize>(
+    g: &PoseGraph<P, D>,
+    p: &Params,
+    progress: &mut dyn FnMut(&IterationInfo) -> bool,
+    memo: &mut Memo,
+) -> Result<(Typed<P, D>, bool)> {
+    let own = CpsPlusParams::from_params(p)?;
+    let solver = SolverParams::from_params(p)?;
+    let mut cps = cps_typed(g, p, progress, memo)?;
+    if !own.verify && !own.second_opinion {
+        return Ok((cps, false));
+    }
+    let mut opts = solver.options();
+    memo.adjust(&mut opts);
+    let gate = chi2_quantile(own.verify_confidence, D as f64).unwrap_or(f64::NAN);
+    let settings = VerifySettings {
+        threshold: gate,
+        admit: own.admit,
+        max_rounds: own.verify_rounds,
+    };
+    let check = |poses: Vec<P>, accepted: Vec<bool>| -> Result<Verified<P>> {
+        if own.verify {
+            verify(g, poses, &accepted, &settings, &opts)
+        } else {
+            Ok(unverified(g, poses, accepted, gate))
+        }
+    };
+    let mut stages: Vec<(&'static str, f64)> = Vec::new();
+    let t = Instant::now();
+    let mut answers = vec![check(cps.graph.poses.clone(), cps.accepted.clone())?];
+    let mut names = vec!["cps"];
+    let mut weights = vec![cps.weights.clone()];
+    stages.push(("verification (cps)", t.elapsed().as_secs_f64()));
+    if own.second_opinion {
+        let t = Instant::now();
+        let mut given: Vec<(String, Value)> = vec![("phi".into(), Value::Float(own.second_phi))];
+        given.extend(solver.values().into_iter().map(|(n, v)| (n.to_string(), v)));
+        let dp = super::params("dcs", &given)?;
+        let dcs = Named::of(&dp)?.solve(g, &opts, &mut |_| true)?;
+        stages.push(("second opinion (dcs)", t.elapsed().as_secs_f64()));
+        let t = Instant::now();
+        let mut v = check(dcs.graph.poses, dcs.accepted)?;
+        if !own.verify {
+            v.report = Some(dcs.report);
+        }
+        answers.push(v);
+        names.push("dcs");
+        weights.push(dcs.weights);
+        stages.push(("verification (dcs)", t.elapsed().as_secs_f64()));
+    }
+    let chosen = pick(&answers);
+    let lcs = g.loop_closures();
+    let report: Vec<Answer> = (answers.iter().zip(&names))
+        .map(|(a, name)| Answer {
+            accepted: lcs.iter().filter(|&&k| a.accepted[k]).count(),
+            ..a.answer(name)
+        })
+        .collect();
+    let mut win = answers.swap_remove(chosen);
+    let weights = if own.verify {
+        win.accepted.iter().map(|&a| if a { 1.0 } else { 0.0 }).collect()
+    } else {
+        weights.swap_remove(chosen)
+    };
+    cps.graph.poses = std::mem::take(&mut win.poses);
+    cps.accepted = win.accepted;
+    cps.basis = weights.clone();
+    cps.weights = weights;
+    // the report: cps's run, then the chosen answer's last solve (its cost and termination)
+    if let Some(r) = win.report {
+        cps.report.iterations += r.iterations;
+        cps.report.rejected_steps += r.rejected_steps;
+        cps.report.final_cost = r.final_cost;
+        cps.report.converged = r.converged;
+        cps.report.termination = format!("cps+, {} chosen: {}", names[chosen], r.termination);
+    } else {
+        cps.report.termination = format!("cps+, {} chosen: {}", names[chosen], cps.report.termination);
+    }
+    let extra: f64 = stages.iter().map(|(_, s)| s).sum();
+    cps.report.timings.total += extra;
+    cps.diagnostics.stage_seconds.extend(stages);
+    cps.diagnostics.verification = Some(Comparison {
+        threshold: gate,
+        answers: report,
+        chosen,
+    });
+    Ok((cps, true))
+}
+
+/// Runs `cps+` with resolved parameters.
+pub(super) fn run(
+    graph: &AnyGraph,
+    params: Params,
+    progress: &mut dyn FnMut(&IterationInfo) -> bool,
+    memo: &mut Memo,
+) -> Result<Outcome> {
+    let (graph, (t, extended)) = on_graph!(graph, g => {
+        let (t, extended) = cps_plus_typed(g, &params, progress, memo)?;
+        let (graph, parts) = t.split();
+        (graph, (parts, extended))
+    });
+    let basis = if extended { Basis::Weight } else { Basis::Switch };
+    Ok(t.outcome(graph, params, basis, Diagnostics::Cps))
+}

@@ -1,0 +1,359 @@
+//! Verification: a method's answer checked against its own solution and moved to the nearest
+//! fixed point of truncated least squares (TLS).
+//!
+//! The truncated cost of poses `x` is `F(x) = Σ_known eᵀΩe + Σ_lc min(eᵀΩe, c)`: odometry and priors
+//! count fully, a loop closure counts its χ² up to the gate `c` (a rejected one costs `c`, whatever its
+//! error). Starting from a method's poses the stage alternates
+//!
+//! 1. *demote / re-admit*: every loop closure with `eᵀΩe < c` at the current poses is accepted, the
+//!    rest rejected;
+//! 2. *solve*: least squares on the known edges + the accepted loop closures, from the current poses;
+//!
+//! until the accepted set repeats (each alternation lowers `F` or keeps it: step 1 minimises `F` over
+//! the set for fixed poses, step 2 over the poses for a fixed set). Then *admission*: the rejected loop
+//! closures with `eᵀΩe < admit · c` — violated, but by less than the map would bend to fit a random
+//! false one — are accepted together and the alternation runs again from there; the result is kept when
+//! `F` dropped (a loop closure rejected by a test against odometry alone can fit the whole map: its χ²
+//! gate saw only the odometry's covariance), else the previous fixed point stays. Rounds are bounded
+//! (`max_rounds` alternations in all).
+//!
+//! Two answers to one graph are compared by `F` at their fixed points: the lower wins ([`pick`]). `F`
+//! uses the information as given: with information far from calibrated (errors far below or above
+//! their stated σ) the gate means something else, see docs/methods.md.
+
+use crate::geometry::Pose;
+use crate::graph::PoseGraph;
+use crate::solve::{optimize, Options, Problem, Report, Silent};
+use crate::Result;
+
+/// The stage's settings.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct VerifySettings {
+    /// The gate `c` on `eᵀΩe` (χ²).
+    pub threshold: f64,
+    /// Rejected loop closures with `eᵀΩe < admit · c` are tried back (0: no admission).
+    pub admit: f64,
+    /// Most alternations (solves) in all.
+    pub max_rounds: usize,
+}
+
+/// A verified answer.
+#[derive(Clone, Debug)]
+pub struct Verified<P> {
+    pub poses: Vec<P>,
+    /// Per edge: accepted (known edges always).
+    pub accepted: Vec<bool>,
+    /// The truncated cost `F` at `poses`.
+    pub cost: f64,
+    /// Least-squares solves run.
+    pub solves: usize,
+    /// Loop closures accepted now and not in the answer given, and the reverse.
+    pub admitted: usize,
+    pub demoted: usize,
+    /// The alternation stopped at a fixed point (false: `max_rounds` ran out).
+    pub converged: bool,
+    /// The solver's report of the last solve (`None` when no solve ran).
+    pub report: Option<Report>,
+}
+
+/// One answer of a comparison, as reported.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Answer {
+    /// Where it came from (`cps`, `dcs`).
+    pub name: &'static str,
+    /// The truncated cost `F` (after verification when it ran).
+    pub cost: f64,
+    /// Loop closures accepted.
+    pub accepted: usize,
+    /// Verification: loop closures admitted / demoted against the answer given, solves, and
+    /// whether the alternation reached a fixed point (not verified: 0, 0, 0, true).
+    pub admitted: usize,
+    pub demoted: usize,
+    pub solves: usize,
+    pub converged: bool,
+}
+
+/// Answers compared by their truncated cost, and the one chosen.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Comparison {
+    /// The gate `c` (χ²).
+    pub threshold: f64,
+    pub answers: Vec<Answer>,
+    /// Index into `answers`.
+    pub chosen: usize,
+}
+
+impl<P> Verified<P> {
+    /// This answer's report under `name`.
+    pub fn answer(&self, name: &'static str) -> Answer {
+        Answer {
+            name,
+            cost: self.cost,
+            accepted: 0,
+            admitted: self.admitted,
+            demoted: self.demoted,
+            solves: self.solves,
+            converged: self.converged,
+        }
+    }
+}
+
+/// An answer taken as it is (no verification): its poses, verdicts and truncated cost.
+pub fn unverified<P: Pose<D>, const D: usize>(
+    g: &PoseGraph<P, D>,
+    poses: Vec<P>,
+    accepted: Vec<bool>,
+    c: f64,
+) -> Verified<P> {
+    let cost = truncated_cost(g, &poses, c);
+    Verified {
+        poses,
+        accepted,
+        cost,
+        solves: 0,
+        admitted: 0,
+        demoted: 0,
+        converged: true,
+        report: None,
+    }
+}
+
+/// Per edge `eᵀΩe` at `poses`.
+fn chi2_at<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>, poses: &[P]) -> Vec<f64> {
+    let p = Problem::new(&g.ids, poses.to_vec(), &g.edges, &g.fixed);
+    (0..g.edges.len()).map(|k| p.edge_chi2(k)).collect()
+}
+
+/// The truncated cost of per-edge χ² values.
+fn truncated<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>, chi2: &[f64], c: f64) -> f64 {
+    (g.edges.iter().zip(chi2))
+        .map(|(e, &x)| if e.is_loop_closure() { x.min(c) } else { x })
+        .sum()
+}
+
+/// The truncated cost `F` of `poses` with gate `c`.
+pub fn truncated_cost<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>, poses: &[P], c: f64) -> f64 {
+    truncated(g, &chi2_at(g, poses), c)
+}
+
+/// Per edge: known, or a loop closure with `χ² < c`.
+fn gate<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>, chi2: &[f64], c: f64) -> Vec<bool> {
+    (g.edges.iter().zip(chi2))
+        .map(|(e, &x)| !e.is_loop_closure() || x < c)
+        .collect()
+}
+
+/// One state of the alternation.
+struct State<P> {
+    poses: Vec<P>,
+    keep: Vec<bool>,
+    chi2: Vec<f64>,
+    cost: f64,
+}
+
+struct Run<'a, P: Pose<D>, const D: usize> {
+    g: &'a PoseGraph<P, D>,
+    s: &'a VerifySettings,
+    opts: &'a Options,
+    solves: usize,
+    report: Option<Report>,
+}
+
+impl<P: Pose<D>, const D: usize> Run<'_, P, D> {
+    fn solve(&mut self, poses: Vec<P>, keep: &[bool]) -> Result<Vec<P>> {
+        let edges = self.g.edges_where(keep);
+        let mut problem = Problem::new(&self.g.ids, poses, &edges, &self.g.fixed);
+        self.report = Some(optimize(&mut problem, self.opts, &mut Silent)?);
+        self.solves += 1;
+        Ok(problem.poses)
+    }
+
+    fn state(&self, poses: Vec<P>, keep: Vec<bool>) -> State<P> {
+        let chi2 = chi2_at(self.g, &poses);
+        let cost = truncated(self.g, &chi2, self.s.threshold);
+        State {
+            poses,
+            keep,
+            chi2,
+            cost,
+        }
+    }
+
+    /// The alternation from `keep` solved at `poses`; `solved`: `poses` are already the
+    /// least-squares optimum of `keep` (no first solve).
+    fn fixed_point(&mut self, poses: Vec<P>, keep: Vec<bool>, solved: bool) -> Result<(State<P>, bool)> {
+        let poses = if solved { poses } else { self.solve(poses, &keep)? };
+        let mut st = self.state(poses, keep);
+        loop {
+            let next = gate(self.g, &st.chi2, self.s.threshold);
+            if next == st.keep {
+                return Ok((st, true));
+            }
+            if self.solves >= self.s.max_rounds {
+                return Ok((st, false));
+            }
+            let poses = self.solve(st.poses, &next)?;
+            st = self.state(poses, next);
+        }
+    }
+}
+
+/// Verifies an answer (`poses`, `accepted`) of `g`: the TLS fixed point from it with admission (see
+/// the module docs). `opts` drive every least-squares solve.
+pub fn verify<P: Pose<D>, const D: usize>(
+    g: &PoseGraph<P, D>,
+    poses: Vec<P>,
+    accepted: &[bool],
+    s: &VerifySettings,
+    opts: &Options,
+) -> Result<Verified<P>> {
+    let mut run = Run {
+        g,
+        s,
+        opts,
+        solves: 0,
+        report: None,
+    };
+    // the first gate at the answer's own poses (they need not be a least-squares optimum: a
+    // reweighting method's are not), then the alternation
+    let chi2 = chi2_at(g, &poses);
+    let keep = gate(g, &chi2, s.threshold);
+    let (mut best, mut converged) = run.fixed_point(poses, keep, false)?;
+    while s.admit > 0.0 && converged && run.solves < s.max_rounds {
+        let candidates: Vec<bool> = (g.edges.iter().enumerate())
+            .map(|(k, e)| best.keep[k] || (e.is_loop_closure() && best.chi2[k] < s.admit * s.threshold))
+            .collect();
+        if candidates == best.keep {
+            break;
+        }
+        let (next, c) = run.fixed_point(best.poses.clone(), candidates, false)?;
+        if next.cost < best.cost && next.keep != best.keep {
+            best = next;
+            converged = c;
+        } else {
+            break;
+        }
+    }
+    let lcs = g.edges.iter().map(|e| e.is_loop_closure());
+    let (mut admitted, mut demoted) = (0, 0);
+    for ((lc, &now), &before) in lcs.zip(&best.keep).zip(accepted) {
+        if lc && now && !before {
+            admitted += 1;
+        }
+        if lc && !now && before {
+            demoted += 1;
+        }
+    }
+    Ok(Verified {
+        poses: best.poses,
+        accepted: best.keep,
+        cost: best.cost,
+        solves: run.solves,
+        admitted,
+        demoted,
+        converged,
+        report: run.report,
+    })
+}
+
+/// The index of the answer with the lowest truncated cost (the first on a tie).
+pub fn pick<P>(answers: &[Verified<P>]) -> usize {
+    let mut best = 0;
+    for (k, a) in answers.iter().enumerate() {
+        if a.cost < answers[best].cost {
+            best = k;
+        }
+    }
+    best
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::backend::testutil::square;
+    use crate::geometry::{Vector, SE2, SE3};
+    use crate::params::SolverParams;
+
+    fn settings<const D: usize>(admit: f64) -> VerifySettings {
+        VerifySettings {
+            threshold: crate::stats::chi2_quantile(0.99, D as f64).unwrap(),
+            admit,
+            max_rounds: 20,
+        }
+    }
+
+    /// From "everything accepted" (the least-squares solution bent by a false loop closure), the
+    /// fixed point rejects the false one and keeps every true one, at the clean optimum.
+    fn demotes_the_false_one<P: Pose<D>, const D: usize>() {
+        let (g, bad) = square::<P, D>(20.0, 7);
+        let bad = bad.unwrap();
+        let opts = SolverParams::default().options();
+        let all = vec![true; g.edges.len()];
+        let mut p = Problem::new(&g.ids, g.poses.clone(), &g.edges, &g.fixed);
+        optimize(&mut p, &opts, &mut Silent).unwrap();
+        let v = verify(&g, p.poses, &all, &settings::<D>(10.0), &opts).unwrap();
+        assert!(v.converged);
+        assert!(!v.accepted[bad], "{}", P::NAME);
+        assert_eq!(v.accepted.iter().filter(|a| !**a).count(), 1, "{}", P::NAME);
+        assert_eq!((v.admitted, v.demoted), (0, 1));
+        let mut clean = g.clone();
+        clean.edges.remove(bad);
+        let mut q = Problem::new(&clean.ids, g.poses.clone(), &clean.edges, &clean.fixed);
+        optimize(&mut q, &opts, &mut Silent).unwrap();
+        let d = v
+            .poses
+            .iter()
+            .zip(&q.poses)
+            .map(|(a, b)| a.between(b).log().norm());
+        assert!(d.fold(0.0, f64::max) < 1e-6, "{}", P::NAME);
+        // the cost is F at the returned poses
+        let f = truncated_cost(&g, &v.poses, settings::<D>(0.0).threshold);
+        assert!((f - v.cost).abs() <= 1e-9 * f.max(1.0));
+    }
+
+    #[test]
+    fn the_fixed_point_demotes_a_false_loop_closure() {
+        demotes_the_false_one::<SE2, 3>();
+        demotes_the_false_one::<SE3, 6>();
+    }
+
+    /// A true loop closure rejected by the answer and violated at its poses by more than the gate
+    /// (the map was solved without it) but less than `admit` times the gate is admitted; with
+    /// admission off it stays out.
+    #[test]
+    fn admission_rescues_a_true_loop_closure_violated_at_the_answer() {
+        let (mut g, bad) = square::<SE2, 3>(20.0, 11);
+        g.edges.remove(bad.unwrap());
+        let opts = SolverParams::default().options();
+        let lcs = g.loop_closures();
+        let k = lcs[lcs.len() / 2];
+        // stiffen it so that the map without it violates it beyond the gate
+        g.edges[k].information *= 600.0;
+        let mut keep = vec![true; g.edges.len()];
+        keep[k] = false;
+        let edges = g.edges_where(&keep);
+        let mut p = Problem::new(&g.ids, g.poses.clone(), &edges, &g.fixed);
+        optimize(&mut p, &opts, &mut Silent).unwrap();
+        let s = settings::<3>(10.0);
+        let x = chi2_at(&g, &p.poses)[k];
+        assert!(x > s.threshold && x < s.admit * s.threshold, "χ² {x}");
+        let off = verify(&g, p.poses.clone(), &keep, &settings::<3>(0.0), &opts).unwrap();
+        assert!(!off.accepted[k]);
+        let on = verify(&g, p.poses.clone(), &keep, &s, &opts).unwrap();
+        assert!(on.accepted[k] && on.admitted == 1 && on.cost < off.cost);
+        assert_eq!(pick(&[off, on]), 1);
+    }
+
+    /// A graph with no loop closure is its own least-squares optimum, every edge accepted.
+    #[test]
+    fn no_loop_closures() {
+        let (mut g, _) = square::<SE2, 3>(20.0, 3);
+        g.edges.retain(|e| !e.is_loop_closure());
+        let mut poses = g.poses.clone();
+        poses[5] = poses[5].compose(&SE2::exp(&Vector::<3>::new(0.1, 0.0, 0.0)));
+        let opts = SolverParams::default().options();
+        let v = verify(&g, poses, &vec![true; g.edges.len()], &settings::<3>(10.0), &opts).unwrap();
+        assert!(v.accepted.iter().all(|a| *a) && v.converged && v.solves == 1);
+        assert!(v.cost < 1e-12);
+    }
+}

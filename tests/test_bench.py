@@ -73,6 +73,29 @@ def test_experiment_file_parses_and_checks(tmp_path):
     assert len([c for c in paper.cases() if not c.study]) == 3 * 2 * 5 * 10 * 6
 
 
+def test_every_bicocca_threshold_is_a_dataset_run_as_it_is_against_gps(tmp_path):
+    names = ["bicocca-0.25", "bicocca-0.5", "bicocca-0.75"]
+    exp = from_dict(
+        {
+            "name": "b",
+            "datasets": names,
+            "schemes": ["none"],
+            "percents": [0],
+            "seeds": [1],
+            "methods": ["l2"],
+        }
+    )
+    assert exp.datasets == names and [c.dataset for c in exp.cases()] == names
+    with pytest.raises(ExperimentError, match="bicocca"):
+        from_dict({**SMALL, "datasets": ["bicocca-0.6"]})
+    db = tmp_path / "b.sqlite"
+    assert sweep(exp, db, cache=tmp_path / "cache") == {"cases": 3, "skipped": 0, "ran": 3, "failed": 0}
+    rows = {r["dataset"]: r for r in read_rows(db)}
+    assert sorted(rows) == sorted(names)
+    for r in rows.values():  # the real trajectory is the truth of every Bicocca graph, as for bicocca
+        assert r["scheme"] == "none" and r["truth_source"].startswith("gps: ") and r["ate"] is not None
+
+
 def _by_key(rows):
     return {r["key"]: {k: r[k] for k in RESULT_FIELDS} for r in rows}
 

@@ -78,7 +78,7 @@ def first_tokens(text: str) -> set[str]:
 def test_datasets_lists_the_bundled_graphs(run):
     r = ok(run("datasets"))
     names = first_tokens(r.stdout)
-    for name in ("manhattan", "intel", "csail", "bicocca", "sphere2500"):
+    for name in ("manhattan", "intel", "csail", "bicocca", "bicocca-0.25", "bicocca-0.5", "bicocca-0.75"):
         assert name in names, name
     assert set(datasets.names()) <= names
 

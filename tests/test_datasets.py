@@ -39,7 +39,17 @@ PAPER = {  # name -> file, the datasets of the CPS paper
     "bicocca": "bicocca25b.g2o",
     "bicocca-strict": "bicocca25b_1.000.g2o",
 }
-EXPECTED_NAMES = set(PAPER) | {
+# name -> (file, loop closures): Bicocca 2009-02-25b at every bundled loop-closure threshold
+BICOCCA = {
+    "bicocca": ("bicocca25b.g2o", 446),
+    "bicocca-0.25": ("bicocca25b_0.250.g2o", 270),
+    "bicocca-0.5": ("bicocca25b_0.500.g2o", 122),
+    "bicocca-0.75": ("bicocca25b_0.750.g2o", 62),
+    "bicocca-strict": ("bicocca25b_1.000.g2o", 23),
+}
+EXPECTED_NAMES = {
+    *PAPER,
+    *BICOCCA,
     "intel-vertigo",
     "intel-sesync",
     "manhattan-g2o",
@@ -164,6 +174,46 @@ def test_counts_match_file(entry) -> None:
     assert entry.odometry + entry.loop_closures == entry.edges
     assert counts["contiguous"], "pose ids should be 0..poses-1"
     assert counts["tags"] <= {"VERTEX_SE2", "EDGE_SE2", "VERTEX_SE3:QUAT", "EDGE_SE3:QUAT"}
+
+
+@pytest.mark.parametrize("name", sorted(BICOCCA))
+def test_bicocca_thresholds_share_poses_odometry_and_truth(name: str) -> None:
+    file, loops = BICOCCA[name]
+    entry = ds.get(name)
+    assert (entry.file, entry.loop_closures) == (file, loops)
+    assert (entry.vertices, entry.poses, entry.odometry, entry.edges) == (8358, 8358, 8357, 8357 + loops)
+    threshold = "0.000" if name == "bicocca" else file.removeprefix("bicocca25b_").removesuffix(".g2o")
+    assert entry.source == f"ylatif/rrr:datasets/B25b/B25b_{threshold}.g2o"
+    assert entry.source_commit == ds.get("bicocca").source_commit
+    assert (entry.license, entry.attribution) == (ds.get("bicocca").license, ds.get("bicocca").attribution)
+    # the GPS track and per-pose timestamps of bicocca, listed by every Bicocca ground-truth table
+    assert entry.groundtruth == "groundtruth/bicocca25b_gt_extended.csv"
+    assert entry.timestamps == "groundtruth/bicocca25b_timestamps.txt"
+    for truth in ("bicocca-gt-gps", "bicocca-gt-extended", "bicocca-timestamps"):
+        assert name in ds.get_groundtruth(truth).datasets, truth
+
+    # the same vertices and odometry as bicocca, line for line; only the loop set differs
+    def split(path: pathlib.Path) -> tuple[list[str], list[str]]:
+        rest, loop_lines = [], []
+        for line in path.read_text().splitlines():
+            t = line.split()
+            is_loop = t[0].startswith("EDGE") and int(t[2]) != int(t[1]) + 1
+            (loop_lines if is_loop else rest).append(line)
+        return rest, loop_lines
+
+    rest, loop_lines = split(entry.path)
+    assert rest == split(ds.get("bicocca").path)[0]
+    assert len(loop_lines) == loops
+    assert all(int(x.split()[1]) > int(x.split()[2]) for x in loop_lines)  # newer -> older
+
+
+def test_bicocca_names_resolve() -> None:
+    for name, (file, _) in BICOCCA.items():
+        assert ds.resolve(name) == DATA / file
+        assert ds.verify(name)
+    assert ds.resolve("Bicocca_0.5") == DATA / "bicocca25b_0.500.g2o"
+    with pytest.raises(KeyError):  # no alias for the strict set: it is bicocca-strict
+        ds.get("bicocca-1.0")
 
 
 def test_edges_only_files() -> None:

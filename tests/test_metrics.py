@@ -305,7 +305,8 @@ def test_truth_sources(cache):
     assert manhattan.poses.shape == (3500, 3)
     assert np.allclose(manhattan.poses[:, :2], np.round(manhattan.poses[:, :2]))  # the integer grid
     # real outliers are scored against the real trajectory: GPS is bicocca's default truth
-    assert ls.truth("bicocca").kind == "gps" and ls.truth("bicocca-strict").kind == "gps"
+    for name in ("bicocca", "bicocca-0.25", "bicocca-0.5", "bicocca-0.75", "bicocca-strict"):
+        assert ls.truth(name).kind == "gps", name
     strict = ls.truth("bicocca", source="strict")
     assert strict.kind == "strict" and strict.meta["dataset"] == "bicocca-strict" and len(strict) == 8358
     assert ls.truth("bicocca-strict", source="optimum").kind == "optimum"
@@ -332,6 +333,26 @@ def test_bicocca_gps_truth_matches_by_timestamp():
     assert len(tight) < len(gps) and set(tight.ids.tolist()) <= set(gps.ids.tolist())
     with pytest.raises(ValueError, match="no pose"):
         gps_truth(entry.timestamps_path, entry.groundtruth_path, tolerance=-1)
+
+
+@pytest.mark.parametrize("name", ["bicocca-0.25", "bicocca-0.5", "bicocca-0.75"])
+def test_every_bicocca_threshold_is_scored_against_gps(name, cache):
+    """The graphs between bicocca (threshold 0) and bicocca-strict (1) share their poses, timestamps and
+    GPS track: the default truth is that track, by name and for the graph read, with bicocca's matches."""
+    from loopsieve.truth import default_source
+
+    g = ls.read(name)
+    assert g.num_poses == 8358 and not g.warnings  # a verified bundled file: no "ends without a newline"
+    reference = ls.truth("bicocca", source="gps")
+    assert len(reference) == 6249 and reference.meta["poses_total"] == 8358
+    for t in (ls.truth(g), ls.truth(name)):
+        assert t.kind == "gps" and t.meta["matched"] == len(t) == 6249 and t.meta["poses_total"] == 8358
+        np.testing.assert_array_equal(t.ids, reference.ids)
+        np.testing.assert_array_equal(t.poses, reference.poses)
+    assert default_source(g) == default_source(name) == "gps"
+    assert ls.truth(g, source="groundtruth").kind == "gps"
+    strict = ls.truth(name, source="strict")
+    assert strict.kind == "strict" and strict.meta["dataset"] == "bicocca-strict"
 
 
 def test_load_trajectory_tum_round_trip(tmp_path):

@@ -1,9 +1,10 @@
 """Ground-truth trajectories for evaluation.
 
 - :func:`truth` — the protocol's ground truth of a graph: the least-squares (``l2``) optimum of the
-  cleaned graph, cached by the graph's sha256; for Bicocca the optimum of the strict-LC graph
-  (``bicocca-strict``, the CPS paper's choice); optionally a dataset's own true poses (ring, ringcity,
-  manhattan) or Bicocca's GPS track matched by timestamp.
+  cleaned graph, cached by the graph's sha256; for the Bicocca graphs (``bicocca``, ``bicocca-0.25``,
+  ``bicocca-0.5``, ``bicocca-0.75``, ``bicocca-strict``: every dataset the manifest gives Bicocca's GPS
+  track) the GPS track matched by timestamp, or the optimum of the strict-LC graph (``bicocca-strict``,
+  the CPS paper's choice); optionally a dataset's own true poses (ring, ringcity, manhattan).
 - :func:`load_trajectory` — a given trajectory file (g2o/TORO vertices or TUM), used as is.
 
 A :class:`Truth` holds poses and the vertex ids they belong to, so that a subset (GPS) can be compared.
@@ -40,6 +41,8 @@ CACHE_ENV = "LOOPSIEVE_CACHE"
 SOURCES = ("default", "optimum", "strict", "groundtruth", "gps")
 #: Bicocca's default GPS matching tolerance (seconds); GPS samples come every ~0.2–1.4 s.
 GPS_TOLERANCE = 0.1
+#: The manifest's Bicocca GPS track: the datasets it lists are the Bicocca graphs (GPS is their truth).
+BICOCCA_GPS = "bicocca-gt-extended"
 
 
 @dataclass
@@ -217,11 +220,21 @@ def _dataset_of(graph_or_name: Union[PoseGraph, str, os.PathLike]) -> Optional[d
         return None
 
 
+def _is_bicocca(entry: Optional[datasets.Dataset]) -> bool:
+    """Whether ``entry`` is one of the bundled Bicocca graphs: a dataset that the manifest's Bicocca GPS
+    track (:data:`BICOCCA_GPS`) lists, i.e. bicocca at every bundled loop-closure threshold."""
+    if entry is None:
+        return False
+    try:
+        return entry.name in datasets.get_groundtruth(BICOCCA_GPS).datasets
+    except (KeyError, FileNotFoundError):  # a data folder without it ($LOOPSIEVE_DATA)
+        return False
+
+
 def default_source(graph_or_name: Union[PoseGraph, str, os.PathLike]) -> str:
     """The truth a graph is scored against by default: ``gps`` for the bundled Bicocca graphs (their
     GPS track; real outliers are judged against the real trajectory), ``optimum`` for every other."""
-    entry = _dataset_of(graph_or_name)
-    return "gps" if entry is not None and entry.name in ("bicocca", "bicocca-strict") else "optimum"
+    return "gps" if _is_bicocca(_dataset_of(graph_or_name)) else "optimum"
 
 
 def truth(
@@ -235,8 +248,9 @@ def truth(
 
     ``source``:
 
-    - ``default``: ``gps`` for bicocca and bicocca-strict (real outliers are scored against the real
-      trajectory), else ``optimum`` (:func:`default_source`);
+    - ``default``: ``gps`` for the Bicocca graphs (bicocca, bicocca-0.25, bicocca-0.5, bicocca-0.75,
+      bicocca-strict: real outliers are scored against the real trajectory), else ``optimum``
+      (:func:`default_source`);
     - ``optimum``: the least-squares optimum of the cleaned graph (``clean`` then ``optimize(l2)``),
       cached by the graph's sha256 in :func:`cache_dir` (``cache=False`` recomputes and stores nothing);
     - ``strict``: the optimum of ``bicocca-strict`` (bicocca's 23 strictest loop closures);
@@ -251,7 +265,7 @@ def truth(
         raise _core.ParameterError(f"unknown truth source {source!r}; choose one of {', '.join(SOURCES)}")
     entry = _dataset_of(graph_or_name)
     name = entry.name if entry else None
-    is_bicocca = name in ("bicocca", "bicocca-strict")
+    is_bicocca = _is_bicocca(entry)
     if source == "default":
         source = default_source(graph_or_name)
     if source == "strict":

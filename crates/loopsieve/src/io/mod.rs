@@ -334,9 +334,9 @@ mod tests {
         shared
     }
 
-    /// (file, dimension, poses, edges, loop closures, initialised), from `SOURCES.md`: the 23
+    /// (file, dimension, poses, edges, loop closures, initialised), from `SOURCES.md`: the 26
     /// top-level `.g2o` files and the three ground-truth graphs.
-    const DATASETS: [(&str, usize, usize, usize, usize, bool); 26] = [
+    const DATASETS: [(&str, usize, usize, usize, usize, bool); 29] = [
         ("manhattan.g2o", 2, 3500, 5598, 2099, false),
         ("manhattan_g2o.g2o", 2, 3500, 5598, 2099, false),
         ("m3500.g2o", 2, 3500, 5453, 1954, false),
@@ -352,6 +352,9 @@ mod tests {
         ("ring.g2o", 2, 434, 459, 26, false),
         ("ringcity.g2o", 2, 2361, 3261, 901, false),
         ("bicocca25b.g2o", 2, 8358, 8803, 446, false),
+        ("bicocca25b_0.250.g2o", 2, 8358, 8627, 270, false),
+        ("bicocca25b_0.500.g2o", 2, 8358, 8479, 122, false),
+        ("bicocca25b_0.750.g2o", 2, 8358, 8419, 62, false),
         ("bicocca25b_1.000.g2o", 2, 8358, 8380, 23, false),
         ("kitti_00.g2o", 2, 4541, 4677, 137, true),
         ("sphere2500.g2o", 3, 2500, 4949, 2450, false),

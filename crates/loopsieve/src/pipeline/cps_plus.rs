@@ -33,8 +33,8 @@ crate::typed_params! {
     pub struct CpsPlusParams {
         /// move each answer to its fixed point of truncated least squares: loop closures with eᵀΩe ≥ the gate at the solution are demoted, those below it accepted, re-solved until the set repeats
         verify: bool = "true", unit "bool", range Range::Any,
-        /// the verification's gate: χ²_d(verify_confidence), d = 3 (2D) or 6 (3D): 11.34 / 16.81
-        verify_confidence: f64 = "0.99", unit "probability in (0, 1)", range Range::open(0.0, 1.0),
+        /// the verification's gate: χ²_d(verify_confidence), d = 3 (2D) or 6 (3D): 7.815 / 12.592 (cps's test gate)
+        verify_confidence: f64 = "0.95", unit "probability in (0, 1)", range Range::open(0.0, 1.0),
         /// rejected loop closures with eᵀΩe < admit × gate at a fixed point are tried back together, kept when the truncated cost drops (0: no admission)
         admit: f64 = "10", unit "factor of the gate", range Range::NonNegative,
         /// most least-squares solves of one answer's verification

@@ -314,7 +314,7 @@ def _write_report(db: PathLike, out: pathlib.Path, all_rows: list[dict], failed:
 
 
 def _method_order(m: str) -> tuple:
-    order = ["cps", "ofcc", "sc", "dcs", "gnc", "pcm", "maxmix", "l2"]
+    order = ["cps+", "cps", "ofcc", "sc", "dcs", "gnc", "pcm", "maxmix", "l2"]
     base = m.split("(")[0]
     return (order.index(base) if base in order else len(order), m)
 

@@ -77,7 +77,7 @@ def optimize_cmd(
     clusters_path: Optional[pathlib.Path] = typer.Option(
         None,
         "--clusters",
-        help="cps: write the clusters here, one block per cluster of 'from to Δf score' lines (the CPS "
+        help="cps, cps+: write the clusters here, one block per cluster of 'from to Δf score' lines (the CPS "
         "authors' clustering_results.txt layout)",
     ),
     truth_arg: Optional[str] = typer.Option(
@@ -89,8 +89,8 @@ def optimize_cmd(
     _check_graph_output(output)
     _guard_outputs((output, json_path, tum, clusters_path), force, inputs)
     _json_to_stdout(json_path)
-    if clusters_path is not None and method != "cps":
-        _fail(f"--clusters needs --method cps (method {method!r} forms no clusters)")
+    if clusters_path is not None and method not in ("cps", "cps+"):
+        _fail(f"--clusters needs --method cps or cps+ (method {method!r} forms no clusters)")
     if truth_arg is not None and labels_path is None:
         _fail("--truth needs --labels (or use `loopsieve evaluate`)")
     if (timestamps is not None or rate is not None) and tum is None:
@@ -193,4 +193,14 @@ def _print_tests(r) -> None:
         console.print(
             f"walk: {passed}/{n} loop closures pass (threshold χ² {d['threshold']:.3f}); {stages}",
             highlight=False,
+        )
+    v = d.get("verification")
+    if v:
+        answers = "; ".join(
+            f"{a['name']}: truncated cost {a['truncated_cost']:.6g}, {a['accepted']} accepted "
+            f"(+{a['admitted']} / −{a['demoted']} in {a['solves']} solves)"
+            for a in v["answers"]
+        )
+        console.print(
+            f"verification (gate χ² {v['threshold']:.3f}): {answers}; chosen: {v['chosen']}", highlight=False
         )

@@ -167,3 +167,51 @@ pub(super) fn run(
     let basis = if extended { Basis::Weight } else { Basis::Switch };
     Ok(t.outcome(graph, params, basis, Diagnostics::Cps))
 }
+
+#[cfg(test)]
+mod tests {
+    use crate::backend::testutil::square;
+    use crate::backend::Basis;
+    use crate::geometry::{SE2, SE3};
+    use crate::graph::AnyGraph;
+    use crate::params::Value;
+    use crate::pipeline::{run, Diagnostics};
+
+    fn off() -> Vec<(String, Value)> {
+        vec![
+            ("verify".into(), Value::Bool(false)),
+            ("second_opinion".into(), Value::Bool(false)),
+        ]
+    }
+
+    /// With its extensions off `cps+` is `cps`; with them on the false loop closure is rejected,
+    /// every true one kept, and the comparison reported.
+    #[test]
+    fn off_is_cps_and_on_verifies() {
+        for any in [
+            AnyGraph::Planar(square::<SE2, 3>(20.0, 5).0),
+            AnyGraph::Spatial(square::<SE3, 6>(20.0, 5).0),
+        ] {
+            let cps = run(&any, "cps", &[], &mut |_| true).unwrap();
+            let same = run(&any, "cps+", &off(), &mut |_| true).unwrap();
+            assert_eq!(cps.graph, same.graph);
+            assert_eq!(
+                (&cps.accepted, &cps.weights, &cps.basis),
+                (&same.accepted, &same.weights, &same.basis)
+            );
+            assert_eq!(same.basis_kind, Basis::Switch);
+            let plus = run(&any, "cps+", &[], &mut |_| true).unwrap();
+            assert_eq!(plus.basis_kind, Basis::Weight);
+            let bad = plus.accepted.len() - 1;
+            assert!(!plus.accepted[bad] && plus.accepted[..bad].iter().all(|a| *a));
+            let Some(Diagnostics::Cps(t)) = &plus.diagnostics else {
+                panic!("cps+ reports cps's diagnostics")
+            };
+            let v = t.verification.as_ref().unwrap();
+            let names: Vec<&str> = v.answers.iter().map(|a| a.name).collect();
+            assert_eq!(names, ["cps", "dcs"]);
+            assert!(v.answers[v.chosen].cost <= v.answers[1 - v.chosen].cost);
+            assert!(t.stage_seconds.iter().any(|(n, _)| *n == "second opinion (dcs)"));
+        }
+    }
+}

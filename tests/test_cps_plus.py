@@ -1,0 +1,182 @@
+"""cps+ (issue 12): cps verified at its own solution and compared with a dcs second opinion.
+
+What is asserted: with its extensions off cps+ is cps bit for bit; with them on, the verdicts are a
+fixed point of truncated least squares (accepted ⇔ eᵀΩe below the gate at the returned poses); on seeded
+cases from four outlier generators where cps loses true loop closures or locks a false answer in, cps+
+finds every true one and no false one; the JSON carries the comparison; the CLI prints it and refuses
+bad parameters in one line; the same input gives the same output bit for bit.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from test_cli import failed, ok
+from test_methods import square_graph
+
+import loopsieve as ls
+from loopsieve import _core
+
+OWN = {
+    "verify": "true",
+    "verify_confidence": "0.95",
+    "admit": "10",
+    "verify_rounds": "20",
+    "second_opinion": "true",
+    "second_phi": "1.0",
+}
+
+
+def _outliers(labels, graph) -> np.ndarray:
+    return labels.is_outlier(graph.num_edges)
+
+
+@pytest.fixture(scope="module")
+def intel_random():
+    return ls.inject(ls.read("intel"), scheme="random", outliers="20%", seed=1)
+
+
+def test_registry_has_cps_parameters_and_its_own():
+    ms = {m["name"]: m for m in ls.methods()}
+    cps = {p["name"]: p["default"] for p in ms["cps"]["params"]}
+    plus = {p["name"]: p for p in ms["cps+"]["params"]}
+    assert {n: plus[n]["default"] for n in cps} == cps
+    assert {n: plus[n]["default"] for n in OWN} == OWN
+    assert set(plus) == set(cps) | set(OWN)
+    for name in OWN:
+        assert plus[name]["unit"] and plus[name]["help"], name
+    assert "Wu & Beltrame" in ms["cps+"]["reference"]
+    names = [m["name"] for m in ls.methods()]
+    assert names.index("cps+") == names.index("cps") + 1
+
+
+def test_extensions_off_is_cps(intel_random):
+    g, _ = intel_random
+    a = ls.optimize(g, "cps")
+    b = ls.optimize(g, "cps+", verify=False, second_opinion=False)
+    assert np.array_equal(a.poses, b.poses)
+    assert np.array_equal(a.accepted, b.accepted) and np.array_equal(a.weights, b.weights)
+    assert b.basis_kind == "switch" and "verification" not in b.to_dict()
+    assert a.to_dict()["verdicts"] == b.to_dict()["verdicts"]
+
+
+def test_verdicts_are_the_fixed_point_of_the_gate(intel_random):
+    g, _ = intel_random
+    r = ls.optimize(g, "cps+")
+    d = r.to_dict()
+    v = d["verification"]
+    gate = _core.chi2_quantile(0.95, 3)
+    assert v["threshold"] == pytest.approx(gate)
+    assert [a["name"] for a in v["answers"]] == ["cps", "dcs"] and v["chosen"] in ("cps", "dcs")
+    assert all(a["converged"] for a in v["answers"])
+    chosen = next(a for a in v["answers"] if a["name"] == v["chosen"])
+    assert chosen["truncated_cost"] == min(a["truncated_cost"] for a in v["answers"])
+    lc = g.is_loop_closure
+    assert chosen["accepted"] == d["counts"]["accepted_loop_closures"] == int((r.accepted & lc).sum())
+    # the verdict rule: accepted exactly when eᵀΩe < gate at the returned poses
+    x2 = r.graph.edge_chi2()
+    assert np.array_equal(r.accepted[lc], x2[lc] < gate)
+    assert np.all(r.weights[lc] == np.where(r.accepted[lc], 1.0, 0.0))
+    # the returned poses are the least-squares optimum of odometry + the accepted loop closures
+    keep = ~lc | r.accepted
+    sub = ls.PoseGraph.from_arrays(
+        r.poses, g.edge_from[keep], g.edge_to[keep], g.measurements[keep], g.information[keep], ids=g.ids
+    )
+    again = ls.optimize(sub, "l2")
+    assert again.iterations <= 2 and again.cost == pytest.approx(sub.cost(), rel=1e-8)
+    # its truncated cost is the one reported
+    f = float(np.sum(np.where(lc, np.minimum(x2, gate), x2)))
+    assert f == pytest.approx(chosen["truncated_cost"], rel=1e-9)
+
+
+# Seeded cases where cps rejects true loop closures or accepts false ones, from our
+# injector and the Vertigo-, riSAM- and aliasing-style generators; cps+ finds all and only the true ones.
+CASES = [
+    ("intel", "random", 20, 1),
+    ("intel", "risam", 30, 1),
+    ("intel", "aliasing", 30, 1),
+    ("intel", "vertigo", 30, 2),
+    ("m3500", "risam", 30, 1),
+]
+
+
+@pytest.mark.parametrize("dataset,scheme,percent,seed", CASES)
+def test_seeded_cases_where_cps_loses(dataset, scheme, percent, seed):
+    g, labels = ls.inject(ls.read(dataset), scheme=scheme, outliers=f"{percent}%", seed=seed)
+    out = _outliers(labels, g)
+    lc = g.is_loop_closure
+    truth = ls.truth(dataset)
+    cps = ls.optimize(g, "cps")
+    plus = ls.optimize(g, "cps+")
+    a_cps = ls.acceptance(cps.accepted, out, mask=lc)
+    a_plus = ls.acceptance(plus.accepted, out, mask=lc)
+    assert a_cps["rejected_inliers_count"] + a_cps["accepted_outliers_count"] > 0, a_cps  # cps loses
+    assert a_plus["precision"] == 1.0 and a_plus["recall"] == 1.0, a_plus
+    ate_cps = ls.evaluate(cps, truth)["trajectory"]["ate"]
+    ate_plus = ls.evaluate(plus, truth)["trajectory"]["ate"]
+    assert ate_plus < 1e-6 < ate_cps, (ate_plus, ate_cps)
+
+
+def test_second_opinion_wins_when_cps_locks_a_false_answer_in():
+    """intel with perceptual aliasing: cps's own answer, verified, stays worse than dcs's."""
+    g, _ = ls.inject(ls.read("intel"), scheme="aliasing", outliers="30%", seed=1)
+    r = ls.optimize(g, "cps+")
+    v = r.to_dict()["verification"]
+    assert v["chosen"] == "dcs"
+    costs = {a["name"]: a["truncated_cost"] for a in v["answers"]}
+    assert costs["dcs"] < costs["cps"]
+    alone = ls.optimize(g, "cps+", second_opinion=False)
+    assert [a["name"] for a in alone.to_dict()["verification"]["answers"]] == ["cps"]
+    assert alone.to_dict()["verification"]["answers"][0]["truncated_cost"] == pytest.approx(costs["cps"])
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_false_loop_closure_rejected_true_ones_kept(dim):
+    g, bad = square_graph(dim)
+    r = ls.optimize(g, "cps+")
+    v = {e["index"]: e for e in r.verdicts()}
+    assert not v[bad]["accepted"]
+    assert all(e["accepted"] for k, e in v.items() if k != bad)
+
+
+def test_deterministic(intel_random):
+    g, _ = intel_random
+    a, b = ls.optimize(g, "cps+"), ls.optimize(g, "cps+")
+    assert np.array_equal(a.poses, b.poses) and np.array_equal(a.accepted, b.accepted)
+    da, db = a.to_dict(), b.to_dict()
+    assert da["verification"] == db["verification"] and da["verdicts"] == db["verdicts"]
+
+
+def test_bad_parameters():
+    g, _ = square_graph(2)
+    bad = (("verify_confidence", 1.5), ("admit", -1.0), ("verify_rounds", 0), ("second_phi", 0.0))
+    for name, value in bad:
+        with pytest.raises(ls.ParameterError, match=name):
+            ls.optimize(g, "cps+", **{name: value})
+
+
+@pytest.fixture
+def run(tmp_path, monkeypatch):
+    from typer.testing import CliRunner
+
+    from loopsieve import cli
+
+    monkeypatch.chdir(tmp_path)
+    return lambda *args: CliRunner().invoke(cli.app, [str(a) for a in args])
+
+
+def test_cli(run, intel_random, tmp_path):
+    g, labels = intel_random
+    g.write(tmp_path / "in.g2o")
+    labels.write(tmp_path / "in.labels.json")
+    args = ("--json", "r.json", "--clusters", "c.txt", "-o", "o.g2o")
+    out = ok(run("optimize", "in.g2o", "-m", "cps+", *args))
+    assert "verification (gate χ² 7.815)" in out.output and "chosen:" in out.output
+    d = json.loads((tmp_path / "r.json").read_text())
+    assert d["method"] == "cps+" and d["params"]["admit"] == 10.0 and d["verification"]["chosen"]
+    assert (tmp_path / "c.txt").is_file() and (tmp_path / "o.g2o").is_file()
+    bad = failed(run("optimize", "in.g2o", "-m", "cps+", "--param", "verify_confidence=2", "-o", "x.g2o"))
+    assert len(bad.output.strip().splitlines()) == 1 and "verify_confidence" in bad.output
+    assert not (tmp_path / "x.g2o").exists()

@@ -24,8 +24,9 @@ OWN = {
     "verify_confidence": "0.95",
     "admit": "10",
     "verify_rounds": "20",
-    "second_opinion": "true",
+    "second_opinion": "dcs+sc",
     "second_phi": "1.0",
+    "second_sigma": "1.0",
 }
 
 
@@ -55,7 +56,7 @@ def test_registry_has_cps_parameters_and_its_own():
 def test_extensions_off_is_cps(intel_random):
     g, _ = intel_random
     a = ls.optimize(g, "cps")
-    b = ls.optimize(g, "cps+", verify=False, second_opinion=False)
+    b = ls.optimize(g, "cps+", verify=False, second_opinion="none")
     assert np.array_equal(a.poses, b.poses)
     assert np.array_equal(a.accepted, b.accepted) and np.array_equal(a.weights, b.weights)
     assert b.basis_kind == "switch" and "verification" not in b.to_dict()
@@ -69,7 +70,7 @@ def test_verdicts_are_the_fixed_point_of_the_gate(intel_random):
     v = d["verification"]
     gate = _core.chi2_quantile(0.95, 3)
     assert v["threshold"] == pytest.approx(gate)
-    assert [a["name"] for a in v["answers"]] == ["cps", "dcs"] and v["chosen"] in ("cps", "dcs")
+    assert [a["name"] for a in v["answers"]] == ["cps", "dcs", "sc"] and v["chosen"] in ("cps", "dcs", "sc")
     assert all(a["converged"] for a in v["answers"])
     chosen = next(a for a in v["answers"] if a["name"] == v["chosen"])
     assert chosen["truncated_cost"] == min(a["truncated_cost"] for a in v["answers"])
@@ -122,12 +123,12 @@ def test_seeded_cases_where_cps_loses(dataset, scheme, percent, seed):
 def test_second_opinion_wins_when_cps_locks_a_false_answer_in():
     """intel with perceptual aliasing: cps's own answer, verified, stays worse than dcs's."""
     g, _ = ls.inject(ls.read("intel"), scheme="aliasing", outliers="30%", seed=1)
-    r = ls.optimize(g, "cps+")
+    r = ls.optimize(g, "cps+", second_opinion="dcs")
     v = r.to_dict()["verification"]
     assert v["chosen"] == "dcs"
     costs = {a["name"]: a["truncated_cost"] for a in v["answers"]}
     assert costs["dcs"] < costs["cps"]
-    alone = ls.optimize(g, "cps+", second_opinion=False)
+    alone = ls.optimize(g, "cps+", second_opinion="none")
     assert [a["name"] for a in alone.to_dict()["verification"]["answers"]] == ["cps"]
     assert alone.to_dict()["verification"]["answers"][0]["truncated_cost"] == pytest.approx(costs["cps"])
 
@@ -151,7 +152,13 @@ def test_deterministic(intel_random):
 
 def test_bad_parameters():
     g, _ = square_graph(2)
-    bad = (("verify_confidence", 1.5), ("admit", -1.0), ("verify_rounds", 0), ("second_phi", 0.0))
+    bad = (
+        ("verify_confidence", 1.5),
+        ("admit", -1.0),
+        ("verify_rounds", 0),
+        ("second_phi", 0.0),
+        ("second_opinion", "gnc"),
+    )
     for name, value in bad:
         with pytest.raises(ls.ParameterError, match=name):
             ls.optimize(g, "cps+", **{name: value})
@@ -180,3 +187,26 @@ def test_cli(run, intel_random, tmp_path):
     bad = failed(run("optimize", "in.g2o", "-m", "cps+", "--param", "verify_confidence=2", "-o", "x.g2o"))
     assert len(bad.output.strip().splitlines()) == 1 and "verify_confidence" in bad.output
     assert not (tmp_path / "x.g2o").exists()
+
+
+def test_which_method_table_names_registered_methods_and_matches_the_readme(run):
+    import pathlib
+
+    from loopsieve.optimize import WHICH_METHOD, method_names
+
+    names = set(method_names())
+    readme = (pathlib.Path(__file__).parents[1] / "README.md").read_text()
+    for situation, use, why in WHICH_METHOD:
+        for m in use.split(" or "):
+            assert m in names, m
+        assert f"| {situation} | `{use.replace(' or ', '` or `')}` | {why} |" in readme, situation
+    out = ok(run("methods")).output
+    assert "Which method?" in out and "cps+" in out
+
+
+def test_online_replay_ends_at_the_batch_answer(intel_random):
+    g, _ = intel_random
+    rep = ls.replay(g, method="cps+", every=100)
+    batch = ls.optimize(g, "cps+")
+    assert np.array_equal(rep.result.accepted, batch.accepted)
+    assert np.abs(rep.result.poses - batch.poses).max() < 1e-6

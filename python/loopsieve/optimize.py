@@ -14,7 +14,39 @@ from ._files import write_json as write_json_file
 from ._files import write_text
 from .graph import PathLike, PoseGraph
 
-__all__ = ["Result", "method_names", "methods", "optimize", "parse_param", "resolve_params"]
+__all__ = ["WHICH_METHOD", "Result", "method_names", "methods", "optimize", "parse_param", "resolve_params"]
+
+#: Which method when: (your loop closures, method, why — measured). ``loopsieve methods`` prints it and
+#: the README's "Which method?" table holds the same rows; the numbers are benchmarks/RESULTS.md's
+#: ("Robustness" and "Bicocca").
+WHICH_METHOD: list[tuple[str, str, str]] = [
+    (
+        "any, when you do not know the outliers",
+        "cps+",
+        "best or within 5 % / 1 mm of the best in 32 of 33 configurations of the robustness sweep "
+        "(four generators, 10–50 %), never catastrophic, recall 1.0; 1.05 m on bicocca (cps 1.04)",
+    ),
+    (
+        "real place-recognition loop closures, time matters",
+        "cps",
+        "bicocca against GPS: cps 1.04 m, pcm 1.06, gnc 1.17, dcs 2.0, sc 3.2; 3–5× faster than cps+ there",
+    ),
+    (
+        "a fast robust solve, outliers mostly random",
+        "dcs",
+        "a few least-squares solves' time; within 2× / 5 cm of the best in about half of the configurations",
+    ),
+    (
+        "a mutually consistent set you can inspect",
+        "pcm",
+        "the largest pairwise-consistent set (loopsieve.pcm.select); exact on csail, loses on large graphs",
+    ),
+    (
+        "3D with well-calibrated information",
+        "cps+ or dcs",
+        "sphere2500 20 % mixed: cps / cps+ exact (minutes), dcs 0.2 mm in 3 s; garage: every method fails",
+    ),
+]
 
 
 def methods() -> list[dict]:

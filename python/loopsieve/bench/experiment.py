@@ -327,9 +327,13 @@ def load(path: Union[str, pathlib.Path]) -> Experiment:
 
 PAPER_METHODS = ["cps", "ofcc", "sc(sigma=0.1)", "sc(sigma=1)", "dcs(phi=1)", "dcs(phi=5)"]
 SIGMA_IP = [f"cps(sigma_pro={s})" for s in (0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0)]
+#: The robustness preset's methods: every registered robust method at its defaults (the M-estimators by
+#: cauchy, the pcm pipelines by pcm).
+ROBUSTNESS_METHODS = ["cps+", "cps", "dcs", "sc", "gnc", "maxmix", "pcm", "ofcc", "cauchy", "l2"]
 
-#: Named experiments. ``paper``: the CPS paper's protocol (../docs/experiments.md); ``demo``: a small
-#: sweep for ``make demo``.
+#: Named experiments. ``paper``: the CPS paper's protocol (../docs/experiments.md); ``robustness``: every
+#: outlier generator and the real Bicocca files (docs/evaluation.md); ``demo``: a small sweep for
+#: ``make demo``.
 PRESETS: dict[str, dict] = {
     "paper": {
         "name": "paper",
@@ -355,6 +359,27 @@ PRESETS: dict[str, dict] = {
                 "percents": [0],
                 "seeds": [1],
                 "methods": SIGMA_IP + PAPER_METHODS[1:],
+            },
+        ],
+    },
+    "robustness": {
+        # issue 12: every outlier generator, 2D graphs of 1k–3.5k poses, the real Bicocca files; sized to
+        # run in under an hour on 2 cores (seeds 1–2; sphere2500 and garage are left out: cps alone takes
+        # minutes per run there, see the scale issue)
+        "name": "robustness",
+        "datasets": ["csail", "intel", "manhattan", "m3500"],
+        "schemes": ["random", "mixed", "vertigo", "risam", "aliasing"],
+        "percents": [10, 30, 50],
+        "seeds": "1-2",
+        "methods": ROBUSTNESS_METHODS,
+        "studies": [
+            {
+                "name": "bicocca",
+                "datasets": ["bicocca", "bicocca-0.25", "bicocca-0.5", "bicocca-0.75", "bicocca-strict"],
+                "schemes": ["none"],
+                "percents": [0],
+                "seeds": [1],
+                "methods": ROBUSTNESS_METHODS,
             },
         ],
     },

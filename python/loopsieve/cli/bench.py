@@ -25,7 +25,9 @@ def bench_command(
     experiment: Optional[pathlib.Path] = typer.Argument(
         None, help="a TOML experiment file (docs/experiments.md)"
     ),
-    preset: Optional[str] = typer.Option(None, "--preset", help="a named experiment: paper, demo"),
+    preset: Optional[str] = typer.Option(
+        None, "--preset", help="a named experiment: paper, robustness, demo"
+    ),
     db: pathlib.Path = typer.Option(pathlib.Path("results.sqlite"), "--db", help="the SQLite results store"),
     datasets: list[str] = typer.Option([], "--dataset", "-d", help="dataset (repeatable; instead of a file)"),
     schemes: list[str] = typer.Option(

@@ -10,7 +10,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from .. import datasets
-from ..optimize import methods
+from ..optimize import WHICH_METHOD, methods
 from ._common import (
     JSON_HELP,
     RATE_HELP,
@@ -123,3 +123,9 @@ def methods_cmd(
         for p in m["params"]:
             t.add_row(p["name"], p["unit"], p["default"], p["help"])
         console.print(t)
+    t = Table(title="Which method? (measured: benchmarks/RESULTS.md)", title_justify="left")
+    for col in ("your loop closures", "use", "why"):
+        t.add_column(col)
+    for row in WHICH_METHOD:
+        t.add_row(*row)
+    console.print(t)

@@ -3,17 +3,18 @@
 //!
 //! 1. `cps` as it is (stage A, stage B, least squares on the accepted graph), every `cps` parameter
 //!    with its meaning and default.
-//! 2. *Second opinion* (`second_opinion`): `dcs` with Φ = `second_phi` from the graph's poses.
+//! 2. *Second opinions* (`second_opinion`): `dcs` with Φ = `second_phi` and `sc` with σ =
+//!    `second_sigma`, from the graph's poses.
 //! 3. *Verification* (`verify`, [`super::verify`]): each answer moved to its fixed point of truncated
 //!    least squares with gate `χ²_d(verify_confidence)`: loop closures violated at the solution are
 //!    demoted, rejected ones that fit are re-admitted (CPS's tests reject whole clusters, a true
 //!    minority included, and test against the odometry alone), and rejected ones violated by less
 //!    than `admit` times the gate are tried back together.
-//! 4. The answer with the lower truncated cost wins. CPS's pro-odometry penalty scaling can lock an
+//! 4. The answer with the lowest truncated cost wins (ties: the first, cps's). CPS's pro-odometry penalty scaling can lock an
 //!    accepted false group in (the map bends to fit it, and every loop closure that contradicts it is
 //!    switched off); the comparison sees the whole objective, where the bend costs what it costs.
 //!
-//! With `verify = false` and `second_opinion = false`, `cps+` is `cps` (same poses, verdicts and
+//! With `verify = false` and `second_opinion = none`, `cps+` is `cps` (same poses, verdicts and
 //! diagnostics).
 
 use super::cps::{cps_typed, CpsParams, Typed};
@@ -28,6 +29,31 @@ use crate::stats::chi2_quantile;
 use crate::{on_graph, Result};
 use std::time::Instant;
 
+/// Which second opinions `cps+` asks.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Opinions {
+    None,
+    Dcs,
+    Sc,
+    DcsSc,
+}
+
+crate::choice_param!(Opinions { None => "none", Dcs => "dcs", Sc => "sc", DcsSc => "dcs+sc" });
+
+impl Opinions {
+    /// The methods asked, with their one parameter.
+    fn methods(self, phi: f64, sigma: f64) -> Vec<(&'static str, &'static str, f64)> {
+        let dcs = ("dcs", "phi", phi);
+        let sc = ("sc", "sigma", sigma);
+        match self {
+            Opinions::None => vec![],
+            Opinions::Dcs => vec![dcs],
+            Opinions::Sc => vec![sc],
+            Opinions::DcsSc => vec![dcs, sc],
+        }
+    }
+}
+
 crate::typed_params! {
     /// `cps+`'s own parameters (after `cps`'s; the solver's follow them).
     pub struct CpsPlusParams {
@@ -39,10 +65,12 @@ crate::typed_params! {
         admit: f64 = "10", unit "factor of the gate", range Range::NonNegative,
         /// most least-squares solves of one answer's verification
         verify_rounds: usize = "20", unit "count", range Range::Interval { low: 1.0, low_open: false, high: f64::INFINITY, high_open: true },
-        /// also solve with dcs (Φ = second_phi) from the graph's poses; the answer with the lower truncated cost wins
-        second_opinion: bool = "true", unit "bool", range Range::Any,
+        /// also solve with these methods from the graph's poses (dcs with Φ = second_phi, sc with σ = second_sigma); the answer with the lowest truncated cost wins
+        second_opinion: Opinions = "dcs+sc", unit "none | dcs | sc | dcs+sc", range Range::Any,
         /// Φ of the second opinion's dcs
         second_phi: f64 = "1.0", unit "χ² (dimensionless)", range Range::Positive,
+        /// σ of the second opinion's sc (linear switches)
+        second_sigma: f64 = "1.0", unit "switch units (standard deviation)", range Range::Positive,
     }
 }
 
@@ -52,9 +80,10 @@ pub(super) fn method_doc() -> MethodDoc {
     params.extend(CpsPlusParams::docs());
     MethodDoc {
         name: "cps+",
-        summary: "cps, then each answer (cps's and a dcs second opinion) verified at its own solution — \
-                  truncated least squares: violated loop closures demoted, fitting ones re-admitted, \
-                  nearly fitting ones tried back — and the answer with the lower truncated cost kept",
+        summary: "cps, then each answer (cps's, and dcs's and sc's as second opinions) verified at its own \
+                  solution — truncated least squares: violated loop closures demoted, fitting ones \
+                  re-admitted, nearly fitting ones tried back — and the answer with the lowest truncated \
+                  cost kept",
         reference: "Wu & Beltrame, RA-L 2020 (cps); loopsieve issue 12 (verification, second opinion)",
         verdict: "accepted at the chosen answer's fixed point (eᵀΩe < χ²_d(verify_confidence)); \
                   unverified: the chosen method's own verdict",
@@ -62,7 +91,19 @@ pub(super) fn method_doc() -> MethodDoc {
     }
 }
 
-/// The typed run: `cps`, the second opinion, verification, the comparison.
+/// The stage names of a second opinion's solve and of its verification.
+fn stage_name(method: &str, verification: bool) -> &'static str {
+    match (method, verification) {
+        ("dcs", false) => "second opinion (dcs)",
+        ("dcs", true) => "verification (dcs)",
+        ("sc", false) => "second opinion (sc)",
+        ("sc", true) => "verification (sc)",
+        (_, false) => "second opinion",
+        (_, true) => "verification",
+    }
+}
+
+/// The typed run: `cps`, the second opinions, verification, the comparison.
 fn cps_plus_typed<P: Pose<D>, const D: usize>(
     g: &PoseGraph<P, D>,
     p: &Params,
@@ -72,7 +113,8 @@ fn cps_plus_typed<P: Pose<D>, const D: usize>(
     let own = CpsPlusParams::from_params(p)?;
     let solver = SolverParams::from_params(p)?;
     let mut cps = cps_typed(g, p, progress, memo)?;
-    if !own.verify && !own.second_opinion {
+    let opinions = own.second_opinion.methods(own.second_phi, own.second_sigma);
+    if !own.verify && opinions.is_empty() {
         return Ok((cps, false));
     }
     let mut opts = solver.options();
@@ -83,35 +125,43 @@ fn cps_plus_typed<P: Pose<D>, const D: usize>(
         admit: own.admit,
         max_rounds: own.verify_rounds,
     };
-    let check = |poses: Vec<P>, accepted: Vec<bool>| -> Result<Verified<P>> {
+    // cps's poses are the least-squares optimum of its accepted set unless its final solve is off
+    let solved = CpsParams::from_params(p)?.final_optimization;
+    let check = |poses: Vec<P>, accepted: Vec<bool>, solved: bool, known: Option<&Verified<P>>| {
         if own.verify {
-            verify(g, poses, &accepted, &settings, &opts)
+            verify(g, poses, &accepted, &settings, &opts, solved, known)
         } else {
             Ok(unverified(g, poses, accepted, gate))
         }
     };
     let mut stages: Vec<(&'static str, f64)> = Vec::new();
     let t = Instant::now();
-    let mut answers = vec![check(cps.graph.poses.clone(), cps.accepted.clone())?];
+    let mut answers = vec![check(
+        cps.graph.poses.clone(),
+        cps.accepted.clone(),
+        solved,
+        None,
+    )?];
     let mut names = vec!["cps"];
     let mut weights = vec![cps.weights.clone()];
     stages.push(("verification (cps)", t.elapsed().as_secs_f64()));
-    if own.second_opinion {
+    for (method, param, value) in opinions {
         let t = Instant::now();
-        let mut given: Vec<(String, Value)> = vec![("phi".into(), Value::Float(own.second_phi))];
+        let mut given: Vec<(String, Value)> = vec![(param.into(), Value::Float(value))];
         given.extend(solver.values().into_iter().map(|(n, v)| (n.to_string(), v)));
-        let dp = super::params("dcs", &given)?;
-        let dcs = Named::of(&dp)?.solve(g, &opts, &mut |_| true)?;
-        stages.push(("second opinion (dcs)", t.elapsed().as_secs_f64()));
+        let mp = super::params(method, &given)?;
+        let other = Named::of(&mp)?.solve(g, &opts, &mut |_| true)?;
+        stages.push((stage_name(method, false), t.elapsed().as_secs_f64()));
         let t = Instant::now();
-        let mut v = check(dcs.graph.poses, dcs.accepted)?;
+        // the same first gate as cps's fixed point: the same fixed point
+        let mut v = check(other.graph.poses, other.accepted, false, Some(&answers[0]))?;
         if !own.verify {
-            v.report = Some(dcs.report);
+            v.report = Some(other.report);
         }
         answers.push(v);
-        names.push("dcs");
-        weights.push(dcs.weights);
-        stages.push(("verification (dcs)", t.elapsed().as_secs_f64()));
+        names.push(method);
+        weights.push(other.weights);
+        stages.push((stage_name(method, true), t.elapsed().as_secs_f64()));
     }
     let chosen = pick(&answers);
     let lcs = g.loop_closures();
@@ -180,7 +230,7 @@ mod tests {
     fn off() -> Vec<(String, Value)> {
         vec![
             ("verify".into(), Value::Bool(false)),
-            ("second_opinion".into(), Value::Bool(false)),
+            ("second_opinion".into(), Value::Str("none".into())),
         ]
     }
 
@@ -209,8 +259,8 @@ mod tests {
             };
             let v = t.verification.as_ref().unwrap();
             let names: Vec<&str> = v.answers.iter().map(|a| a.name).collect();
-            assert_eq!(names, ["cps", "dcs"]);
-            assert!(v.answers[v.chosen].cost <= v.answers[1 - v.chosen].cost);
+            assert_eq!(names, ["cps", "dcs", "sc"]);
+            assert!(v.answers.iter().all(|a| v.answers[v.chosen].cost <= a.cost));
             assert!(t.stage_seconds.iter().any(|(n, _)| *n == "second opinion (dcs)"));
         }
     }

@@ -10,7 +10,7 @@
 //! | `l2`, M-estimators, `dcs`, `maxmix`, `sc`, `gnc` | — | itself | — |
 //! | `pcm`, `pcm+X` | PCM | `l2` / X on odometry + the clique | — |
 //! | `cps` | CPS stage A (clusters, tests) | penalty-scaled switchable constraints | `final_optimization` |
-//! | `cps+` | `cps`, and `dcs` as a second opinion | — | each answer verified ([`verify`]), the lower truncated cost kept |
+//! | `cps+` | `cps`, and `dcs`, `sc` as second opinions | — | each answer verified ([`verify`]), the lowest truncated cost kept |
 //! | `ofcc` | the OFCC walk | — | `final_optimization` |
 
 mod cps;

@@ -15,7 +15,7 @@ pub enum Pipeline {
     /// CPS: stage A's selection, stage B's penalty-scaled switchable constraints, then (option
     /// `final_optimization`) least squares on the accepted graph.
     Cps,
-    /// `cps+`: `cps`, a `dcs` second opinion, each verified ([`super::verify`]), the lower
+    /// `cps+`: `cps`, `dcs` and `sc` second opinions, each verified ([`super::verify`]), the lowest
     /// truncated cost kept.
     CpsPlus,
     /// OFCC: the walk's selection, then (option `final_optimization`) least squares.

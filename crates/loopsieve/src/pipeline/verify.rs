@@ -199,13 +199,18 @@ impl<P: Pose<D>, const D: usize> Run<'_, P, D> {
 }
 
 /// Verifies an answer (`poses`, `accepted`) of `g`: the TLS fixed point from it with admission (see
-/// the module docs). `opts` drive every least-squares solve.
+/// the module docs). `opts` drive every least-squares solve. `solved`: `poses` are the least-squares
+/// optimum of `accepted` (when the first gate keeps exactly `accepted`, no first solve). `known`: a
+/// fixed point found before; when the first gate keeps exactly its set, the alternation would
+/// solve the same least-squares problem again and arrive there: it is returned (no solve).
 pub fn verify<P: Pose<D>, const D: usize>(
     g: &PoseGraph<P, D>,
     poses: Vec<P>,
     accepted: &[bool],
     s: &VerifySettings,
     opts: &Options,
+    solved: bool,
+    known: Option<&Verified<P>>,
 ) -> Result<Verified<P>> {
     let mut run = Run {
         g,
@@ -218,7 +223,17 @@ pub fn verify<P: Pose<D>, const D: usize>(
     // reweighting method's are not), then the alternation
     let chi2 = chi2_at(g, &poses);
     let keep = gate(g, &chi2, s.threshold);
-    let (mut best, mut converged) = run.fixed_point(poses, keep, false)?;
+    if let Some(k) = known.filter(|k| k.accepted == keep) {
+        let (admitted, demoted) = changes(g, &k.accepted, accepted);
+        return Ok(Verified {
+            solves: 0,
+            admitted,
+            demoted,
+            ..k.clone()
+        });
+    }
+    let already = solved && keep == accepted;
+    let (mut best, mut converged) = run.fixed_point(poses, keep, already)?;
     while s.admit > 0.0 && converged && run.solves < s.max_rounds {
         let candidates: Vec<bool> = (g.edges.iter().enumerate())
             .map(|(k, e)| best.keep[k] || (e.is_loop_closure() && best.chi2[k] < s.admit * s.threshold))
@@ -234,16 +249,7 @@ pub fn verify<P: Pose<D>, const D: usize>(
             break;
         }
     }
-    let lcs = g.edges.iter().map(|e| e.is_loop_closure());
-    let (mut admitted, mut demoted) = (0, 0);
-    for ((lc, &now), &before) in lcs.zip(&best.keep).zip(accepted) {
-        if lc && now && !before {
-            admitted += 1;
-        }
-        if lc && !now && before {
-            demoted += 1;
-        }
-    }
+    let (admitted, demoted) = changes(g, &best.keep, accepted);
     Ok(Verified {
         poses: best.poses,
         accepted: best.keep,
@@ -254,6 +260,17 @@ pub fn verify<P: Pose<D>, const D: usize>(
         converged,
         report: run.report,
     })
+}
+
+/// Loop closures accepted in `now` and not in `before`, and the reverse.
+fn changes<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>, now: &[bool], before: &[bool]) -> (usize, usize) {
+    let lcs = g.edges.iter().map(|e| e.is_loop_closure());
+    let (mut admitted, mut demoted) = (0, 0);
+    for ((lc, &now), &before) in lcs.zip(now).zip(before) {
+        admitted += usize::from(lc && now && !before);
+        demoted += usize::from(lc && !now && before);
+    }
+    (admitted, demoted)
 }
 
 /// The index of the answer with the lowest truncated cost (the first on a tie).
@@ -291,7 +308,7 @@ mod tests {
         let all = vec![true; g.edges.len()];
         let mut p = Problem::new(&g.ids, g.poses.clone(), &g.edges, &g.fixed);
         optimize(&mut p, &opts, &mut Silent).unwrap();
-        let v = verify(&g, p.poses, &all, &settings::<D>(10.0), &opts).unwrap();
+        let v = verify(&g, p.poses, &all, &settings::<D>(10.0), &opts, false, None).unwrap();
         assert!(v.converged);
         assert!(!v.accepted[bad], "{}", P::NAME);
         assert_eq!(v.accepted.iter().filter(|a| !**a).count(), 1, "{}", P::NAME);
@@ -337,9 +354,18 @@ mod tests {
         let s = settings::<3>(10.0);
         let x = chi2_at(&g, &p.poses)[k];
         assert!(x > s.threshold && x < s.admit * s.threshold, "χ² {x}");
-        let off = verify(&g, p.poses.clone(), &keep, &settings::<3>(0.0), &opts).unwrap();
+        let off = verify(
+            &g,
+            p.poses.clone(),
+            &keep,
+            &settings::<3>(0.0),
+            &opts,
+            false,
+            None,
+        )
+        .unwrap();
         assert!(!off.accepted[k]);
-        let on = verify(&g, p.poses.clone(), &keep, &s, &opts).unwrap();
+        let on = verify(&g, p.poses.clone(), &keep, &s, &opts, false, None).unwrap();
         assert!(on.accepted[k] && on.admitted == 1 && on.cost < off.cost);
         assert_eq!(pick(&[off, on]), 1);
     }
@@ -352,7 +378,16 @@ mod tests {
         let mut poses = g.poses.clone();
         poses[5] = poses[5].compose(&SE2::exp(&Vector::<3>::new(0.1, 0.0, 0.0)));
         let opts = SolverParams::default().options();
-        let v = verify(&g, poses, &vec![true; g.edges.len()], &settings::<3>(10.0), &opts).unwrap();
+        let v = verify(
+            &g,
+            poses,
+            &vec![true; g.edges.len()],
+            &settings::<3>(10.0),
+            &opts,
+            false,
+            None,
+        )
+        .unwrap();
         assert!(v.accepted.iter().all(|a| *a) && v.converged && v.solves == 1);
         assert!(v.cost < 1e-12);
     }

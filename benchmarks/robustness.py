@@ -164,8 +164,10 @@ def main(db: str) -> None:
         "Configurations: csail, intel, manhattan, m3500 × random, mixed (ours), vertigo, risam, aliasing "
         "(docs/evaluation.md) × 10 / 30 / 50 % outliers, seeds 1–2 (median ATE over the seeds, m, against "
         "the clean graph's least-squares optimum), and the five Bicocca files with their own loop closures "
-        "(one run, ATE against GPS). GTSAM's GNC and DCS on these graphs: the 'Robust methods' section "
-        "(10–15 min per manhattan run for GNC: not in this sweep).\n\n"
+        "(one run, ATE against GPS). GTSAM's GNC and DCS (`robustness.py peers`) on csail and intel only "
+        "(GNC takes 10–15 min per manhattan run); on intel, from the file's poses, both end 14.3 m off in "
+        "every run (as in 'Robust methods'). The sweep's wall time on 2 workers: 39 min (+ 4 min for cps+ "
+        "after its last change).\n\n"
         + "\n".join(summary)
         + "\n\n"
         + (f"cps+ catastrophic in: {', '.join(' '.join(map(str, c)) for c in cat)}.\n\n" if cat else "")
@@ -193,7 +195,8 @@ def figure(stats, med, configs, methods) -> None:
 
     taus = np.logspace(0, 4, 200)
     fig, ax = plt.subplots(figsize=(7, 4.2))
-    for m in methods:
+    colors = plt.cm.tab20(np.linspace(0, 1, 20))
+    for k, m in enumerate(methods):
         ratios = []
         for c in configs:
             if (*c, m) not in med:
@@ -203,7 +206,8 @@ def figure(stats, med, configs, methods) -> None:
             ratios.append(1.0 if near(a, best) else a / max(best, 1e-12))
         ratios = np.array(ratios)
         share = [(ratios <= t).mean() for t in taus]
-        ax.step(taus, share, where="post", label=m, lw=2.2 if m == "cps+" else 1.2)
+        style = dict(lw=2.4 if m == "cps+" else 1.2, ls="--" if m.startswith("GTSAM") else "-")
+        ax.step(taus, share, where="post", label=m, color=colors[(2 * k) % 20 + (k >= 10)], **style)
     ax.set_xscale("log")
     ax.set_xlabel("τ: median ATE within τ × the best method's (within 5 % or 1 mm counts as 1)")
     ax.set_ylabel("share of configurations")

@@ -21,30 +21,33 @@ __all__ = ["WHICH_METHOD", "Result", "method_names", "methods", "optimize", "par
 #: ("Robustness" and "Bicocca").
 WHICH_METHOD: list[tuple[str, str, str]] = [
     (
-        "any, when you do not know the outliers",
+        "any, when you do not know what the outliers are like",
         "cps+",
-        "best or within 5 % / 1 mm of the best in 32 of 33 configurations of the robustness sweep "
-        "(four generators, 10–50 %), never catastrophic, recall 1.0; 1.05 m on bicocca (cps 1.04)",
+        "best or within 5 % / 1 mm of the best in 60 of 65 configurations of the robustness sweep (five "
+        "generators, 10–50 %), never catastrophic, precision 0.9999, recall 1.0; 4.3× cps's time",
     ),
     (
-        "real place-recognition loop closures, time matters",
+        "real place-recognition loop closures",
         "cps",
-        "bicocca against GPS: cps 1.04 m, pcm 1.06, gnc 1.17, dcs 2.0, sc 3.2; 3–5× faster than cps+ there",
+        "bicocca against GPS: cps 1.04 m, cps+ 1.05, pcm 1.06, gnc 1.17, dcs 2.0, sc 3.2",
     ),
     (
-        "a fast robust solve, outliers mostly random",
+        "a fast robust solve, random outliers up to 30 %",
         "dcs",
-        "a few least-squares solves' time; within 2× / 5 cm of the best in about half of the configurations",
+        "a few least-squares solves' time; 0.1–3 mm on manhattan and m3500, but riSAM-style outliers "
+        "(30 %: 6–8 m) and 50 % aliasing (7.5 m) break it",
+    ),
+    (
+        "no cps chain (odometry not 0 → 1 → … → N−1), or half the loop closures false",
+        "sc",
+        "within 2× / 5 cm of the best in 47 of 65 configurations; besides cps+ (which asks it), the only "
+        "method within 1 cm at 50 % aliasing on manhattan and m3500",
     ),
     (
         "a mutually consistent set you can inspect",
         "pcm",
-        "the largest pairwise-consistent set (loopsieve.pcm.select); exact on csail, loses on large graphs",
-    ),
-    (
-        "3D with well-calibrated information",
-        "cps+ or dcs",
-        "sphere2500 20 % mixed: cps / cps+ exact (minutes), dcs 0.2 mm in 3 s; garage: every method fails",
+        "the largest pairwise-consistent set (loopsieve.pcm.select); exact on csail, fails on manhattan "
+        "and m3500 (33–35 m)",
     ),
 ]
 

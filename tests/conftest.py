@@ -64,3 +64,15 @@ def write_tum():
         return path
 
     return write
+
+
+@pytest.fixture
+def run(tmp_path: pathlib.Path, monkeypatch):
+    """``run(*args)``: invokes the ``loopsieve`` CLI in ``tmp_path`` and returns the click Result."""
+    from typer.testing import CliRunner
+
+    from loopsieve import cli
+
+    monkeypatch.chdir(tmp_path)
+    runner = CliRunner()
+    return lambda *args: runner.invoke(cli.app, [str(a) for a in args])

@@ -17,7 +17,6 @@ import sys
 import numpy as np
 import pytest
 from rich.console import Console
-from typer.testing import CliRunner
 
 import loopsieve as ls
 from loopsieve import cli, datasets
@@ -36,18 +35,6 @@ L2_DEFAULTS = {
 
 def squash(text: str) -> str:
     return "".join(text.split())
-
-
-@pytest.fixture
-def run(tmp_path, monkeypatch):
-    """``run(*args)``: invokes the CLI in ``tmp_path`` and returns the click Result."""
-    monkeypatch.chdir(tmp_path)
-    runner = CliRunner()
-
-    def invoke(*args: str):
-        return runner.invoke(cli.app, [str(a) for a in args])
-
-    return invoke
 
 
 def ok(result):

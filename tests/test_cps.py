@@ -153,17 +153,6 @@ def test_options_reach_stage_b(csail_mixed):
         ls.optimize(graph, "cps", confidence=1.5)
 
 
-@pytest.fixture
-def run(tmp_path, monkeypatch):
-    """``run(*args)``: the CLI in ``tmp_path``."""
-    from typer.testing import CliRunner
-
-    from loopsieve import cli
-
-    monkeypatch.chdir(tmp_path)
-    return lambda *args: CliRunner().invoke(cli.app, [str(a) for a in args])
-
-
 def test_cli_writes_clusters_and_json(run, csail_mixed, tmp_path):
     graph, labels = csail_mixed
     src = tmp_path / "in.g2o"

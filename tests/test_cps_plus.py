@@ -164,16 +164,6 @@ def test_bad_parameters():
             ls.optimize(g, "cps+", **{name: value})
 
 
-@pytest.fixture
-def run(tmp_path, monkeypatch):
-    from typer.testing import CliRunner
-
-    from loopsieve import cli
-
-    monkeypatch.chdir(tmp_path)
-    return lambda *args: CliRunner().invoke(cli.app, [str(a) for a in args])
-
-
 def test_cli(run, intel_random, tmp_path):
     g, labels = intel_random
     g.write(tmp_path / "in.g2o")

@@ -16,10 +16,8 @@ from collections import Counter
 
 import numpy as np
 import pytest
-from typer.testing import CliRunner
 
 import loopsieve as ls
-from loopsieve import cli
 from loopsieve.inject import SCHEMES, Labels, LabelsError, labels_path_for, outlier_count, parse_outliers
 
 CLEAN_LC = {"csail": 127, "manhattan": 1954, "intel": 256}
@@ -542,11 +540,6 @@ def test_write_injected_refuses_existing_files_and_its_input(graphs, tmp_path):
 
 
 # ---------------------------------------------------------------------------------------------- CLI
-@pytest.fixture
-def run(tmp_path, monkeypatch):
-    monkeypatch.chdir(tmp_path)
-    runner = CliRunner()
-    return lambda *args: runner.invoke(cli.app, [str(a) for a in args])
 
 
 def ok(result):

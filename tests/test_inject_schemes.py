@@ -16,10 +16,9 @@ from collections import defaultdict
 import numpy as np
 import pytest
 from test_inject import assert_common_rules, chain_graph, failed, ok
-from typer.testing import CliRunner
 
 import loopsieve as ls
-from loopsieve import _core, cli
+from loopsieve import _core
 from loopsieve._poses import between_rows, compose_rows, invert_rows, quat_from_rpy, to_matrices
 from loopsieve.bench import parse_scheme, read_rows, sweep
 from loopsieve.bench.experiment import SCHEMES as BENCH_SCHEMES
@@ -43,13 +42,6 @@ def solutions(graphs) -> dict:
         assert r.converged
         out[name] = r.graph.poses
     return out
-
-
-@pytest.fixture
-def run(tmp_path, monkeypatch):
-    monkeypatch.chdir(tmp_path)
-    runner = CliRunner()
-    return lambda *args: runner.invoke(cli.app, [str(a) for a in args])
 
 
 def incidents(labels) -> dict[int, list[dict]]:

@@ -12,10 +12,9 @@ import math
 
 import numpy as np
 import pytest
-from typer.testing import CliRunner
 
 import loopsieve as ls
-from loopsieve import cli, metrics
+from loopsieve import metrics
 from loopsieve.inject import Labels, LabelsError
 from loopsieve.truth import Truth, gps_truth, load_trajectory
 
@@ -446,11 +445,6 @@ def test_evaluate_a_gps_subset_and_3d():
 
 
 # ---------------------------------------------------------------------------------------------- CLI
-@pytest.fixture
-def run(tmp_path, monkeypatch):
-    monkeypatch.chdir(tmp_path)
-    runner = CliRunner()
-    return lambda *args: runner.invoke(cli.app, [str(a) for a in args])
 
 
 def ok(result):

@@ -70,10 +70,14 @@ def test_verdicts_are_the_fixed_point_of_the_gate(intel_random):
     v = d["verification"]
     gate = _core.chi2_quantile(0.95, 3)
     assert v["threshold"] == pytest.approx(gate)
-    assert [a["name"] for a in v["answers"]] == ["cps", "dcs", "sc"] and v["chosen"] in ("cps", "dcs", "sc")
+    names = [a["name"] for a in v["answers"]]
+    assert names[:2] == ["cps", "dcs"] and names[2:] in ([], ["sc"]) and v["chosen"] in names
     assert all(a["converged"] for a in v["answers"])
     chosen = next(a for a in v["answers"] if a["name"] == v["chosen"])
-    assert chosen["truncated_cost"] == min(a["truncated_cost"] for a in v["answers"])
+    # the lowest, ties within 1e-9 going to the earlier answer
+    assert chosen["truncated_cost"] == pytest.approx(min(a["truncated_cost"] for a in v["answers"]), rel=1e-9)
+    earlier = v["answers"][: [a["name"] for a in v["answers"]].index(v["chosen"])]
+    assert all(a["truncated_cost"] > chosen["truncated_cost"] * (1 + 1e-9) for a in earlier)
     lc = g.is_loop_closure
     assert chosen["accepted"] == d["counts"]["accepted_loop_closures"] == int((r.accepted & lc).sum())
     # the verdict rule: accepted exactly when eᵀΩe < gate at the returned poses
@@ -120,6 +124,24 @@ def test_seeded_cases_where_cps_loses(dataset, scheme, percent, seed):
     assert ate_plus < 1e-6 < ate_cps, (ate_plus, ate_cps)
 
 
+def test_sc_is_asked_when_cps_and_dcs_disagree():
+    """manhattan 50 % aliasing: cps locks a false group in, dcs (alone 7.5 m off) does not once verified;
+    the two verified answers differ, so sc is asked too. ``all`` asks sc whatever the others said."""
+    g, labels = ls.inject(ls.read("manhattan"), scheme="aliasing", outliers="50%", seed=1)
+    r = ls.optimize(g, "cps+")
+    v = r.to_dict()["verification"]
+    cost = {a["name"]: a["truncated_cost"] for a in v["answers"]}
+    assert list(cost) == ["cps", "dcs", "sc"] and v["chosen"] != "cps" and cost["cps"] > cost[v["chosen"]]
+    a = ls.acceptance(r.accepted, _outliers(labels, g), mask=g.is_loop_closure)
+    assert a["precision"] == 1.0 and a["recall"] == 1.0
+    easy, _ = ls.inject(ls.read("intel"), scheme="mixed", outliers="10%", seed=1)
+    lazy = ls.optimize(easy, "cps+").to_dict()["verification"]["answers"]
+    every = ls.optimize(easy, "cps+", second_opinion="all").to_dict()["verification"]["answers"]
+    assert [a["name"] for a in every] == ["cps", "dcs", "sc"]
+    if lazy[0]["accepted"] == lazy[1]["accepted"] and len(lazy) == 2:
+        assert every[0] == lazy[0] and every[1] == lazy[1]
+
+
 def test_second_opinion_wins_when_cps_locks_a_false_answer_in():
     """intel with perceptual aliasing: cps's own answer, verified, stays worse than dcs's."""
     g, _ = ls.inject(ls.read("intel"), scheme="aliasing", outliers="30%", seed=1)
@@ -158,6 +180,7 @@ def test_bad_parameters():
         ("verify_rounds", 0),
         ("second_phi", 0.0),
         ("second_opinion", "gnc"),
+        ("second_sigma", -1.0),
     )
     for name, value in bad:
         with pytest.raises(ls.ParameterError, match=name):

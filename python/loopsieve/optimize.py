@@ -24,7 +24,7 @@ WHICH_METHOD: list[tuple[str, str, str]] = [
         "any, when you do not know what the outliers are like",
         "cps+",
         "best or within 5 % / 1 mm of the best in 60 of 65 configurations of the robustness sweep (five "
-        "generators, 10–50 %), never catastrophic, precision 0.9999, recall 1.0; 4.3× cps's time",
+        "generators, 10–50 %), never catastrophic, precision 0.9999, recall 1.0; 2.7× cps's time",
     ),
     (
         "real place-recognition loop closures",

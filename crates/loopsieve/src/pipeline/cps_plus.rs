@@ -35,10 +35,13 @@ pub enum Opinions {
     None,
     Dcs,
     Sc,
+    /// dcs, and sc when cps's and dcs's verified answers accept different loop closures.
     DcsSc,
+    /// dcs and sc always.
+    All,
 }
 
-crate::choice_param!(Opinions { None => "none", Dcs => "dcs", Sc => "sc", DcsSc => "dcs+sc" });
+crate::choice_param!(Opinions { None => "none", Dcs => "dcs", Sc => "sc", DcsSc => "dcs+sc", All => "all" });
 
 impl Opinions {
     /// The methods asked, with their one parameter.
@@ -49,7 +52,7 @@ impl Opinions {
             Opinions::None => vec![],
             Opinions::Dcs => vec![dcs],
             Opinions::Sc => vec![sc],
-            Opinions::DcsSc => vec![dcs, sc],
+            Opinions::DcsSc | Opinions::All => vec![dcs, sc],
         }
     }
 }
@@ -65,8 +68,8 @@ crate::typed_params! {
         admit: f64 = "10", unit "factor of the gate", range Range::NonNegative,
         /// most least-squares solves of one answer's verification
         verify_rounds: usize = "20", unit "count", range Range::Interval { low: 1.0, low_open: false, high: f64::INFINITY, high_open: true },
-        /// also solve with these methods from the graph's poses (dcs with Φ = second_phi, sc with σ = second_sigma); the answer with the lowest truncated cost wins
-        second_opinion: Opinions = "dcs+sc", unit "none | dcs | sc | dcs+sc", range Range::Any,
+        /// also solve with these methods from the graph's poses (dcs with Φ = second_phi, sc with σ = second_sigma; dcs+sc: sc only when cps's and dcs's verified answers accept different loop closures; all: both always); the answer with the lowest truncated cost wins
+        second_opinion: Opinions = "dcs+sc", unit "none | dcs | sc | dcs+sc | all", range Range::Any,
         /// Φ of the second opinion's dcs
         second_phi: f64 = "1.0", unit "χ² (dimensionless)", range Range::Positive,
         /// σ of the second opinion's sc (linear switches)
@@ -146,6 +149,11 @@ fn cps_plus_typed<P: Pose<D>, const D: usize>(
     let mut weights = vec![cps.weights.clone()];
     stages.push(("verification (cps)", t.elapsed().as_secs_f64()));
     for (method, param, value) in opinions {
+        // dcs+sc: two independent answers that agree need no third
+        let agree = answers.len() == 2 && answers[0].accepted == answers[1].accepted;
+        if method == "sc" && own.second_opinion == Opinions::DcsSc && agree {
+            continue;
+        }
         let t = Instant::now();
         let mut given: Vec<(String, Value)> = vec![(param.into(), Value::Float(value))];
         given.extend(solver.values().into_iter().map(|(n, v)| (n.to_string(), v)));
@@ -259,8 +267,23 @@ mod tests {
             };
             let v = t.verification.as_ref().unwrap();
             let names: Vec<&str> = v.answers.iter().map(|a| a.name).collect();
-            assert_eq!(names, ["cps", "dcs", "sc"]);
+            assert_eq!(names[..2], ["cps", "dcs"]);
             assert!(v.answers.iter().all(|a| v.answers[v.chosen].cost <= a.cost));
+            // all: sc is asked whatever the others said
+            let all = [("second_opinion".to_string(), Value::Str("all".into()))];
+            let every = run(&any, "cps+", &all, &mut |_| true).unwrap();
+            let Some(Diagnostics::Cps(t)) = &every.diagnostics else {
+                panic!("cps+ reports cps's diagnostics")
+            };
+            let names: Vec<&str> = t
+                .verification
+                .as_ref()
+                .unwrap()
+                .answers
+                .iter()
+                .map(|a| a.name)
+                .collect();
+            assert_eq!(names, ["cps", "dcs", "sc"]);
             assert!(t.stage_seconds.iter().any(|(n, _)| *n == "second opinion (dcs)"));
         }
     }

@@ -273,11 +273,15 @@ fn changes<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>, now: &[bool], before
     (admitted, demoted)
 }
 
-/// The index of the answer with the lowest truncated cost (the first on a tie).
+/// Relative difference of truncated costs below which two answers tie (the solver's tolerance: the
+/// same accepted set solved from two starts ends this close).
+pub const TIE: f64 = 1e-9;
+
+/// The index of the answer with the lowest truncated cost (the first on a tie, within [`TIE`]).
 pub fn pick<P>(answers: &[Verified<P>]) -> usize {
     let mut best = 0;
     for (k, a) in answers.iter().enumerate() {
-        if a.cost < answers[best].cost {
+        if a.cost < answers[best].cost * (1.0 - TIE) {
             best = k;
         }
     }

@@ -172,12 +172,8 @@ fn cps_plus_typed<P: Pose<D>, const D: usize>(
         stages.push((stage_name(method, true), t.elapsed().as_secs_f64()));
     }
     let chosen = pick(&answers);
-    let lcs = g.loop_closures();
     let report: Vec<Answer> = (answers.iter().zip(&names))
-        .map(|(a, name)| Answer {
-            accepted: lcs.iter().filter(|&&k| a.accepted[k]).count(),
-            ..a.answer(name)
-        })
+        .map(|(a, name)| a.answer(name, g))
         .collect();
     let mut win = answers.swap_remove(chosen);
     let weights = if own.verify {

@@ -167,11 +167,7 @@ pub fn cost(graph: &AnyGraph) -> f64 {
 
 /// Per edge, `eᵀΩe` at the graph's current poses (unweighted), in file order.
 pub fn edge_chi2(graph: &AnyGraph) -> Vec<f64> {
-    fn c<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>) -> Vec<f64> {
-        let p = Problem::new(&g.ids, g.poses.clone(), &g.edges, &g.fixed);
-        (0..g.edges.len()).map(|k| p.edge_chi2(k)).collect()
-    }
-    on_graph!(graph, g => c(g))
+    on_graph!(graph, g => verify::chi2_at(g, &g.poses))
 }
 
 #[cfg(test)]

@@ -84,12 +84,16 @@ pub struct Comparison {
 }
 
 impl<P> Verified<P> {
-    /// This answer's report under `name`.
-    pub fn answer(&self, name: &'static str) -> Answer {
+    /// This answer's report on `g` under `name`.
+    pub fn answer<const D: usize>(&self, name: &'static str, g: &PoseGraph<P, D>) -> Answer
+    where
+        P: Pose<D>,
+    {
+        let lcs = g.edges.iter().zip(&self.accepted);
         Answer {
             name,
             cost: self.cost,
-            accepted: 0,
+            accepted: lcs.filter(|(e, &a)| e.is_loop_closure() && a).count(),
             admitted: self.admitted,
             demoted: self.demoted,
             solves: self.solves,
@@ -119,7 +123,7 @@ pub fn unverified<P: Pose<D>, const D: usize>(
 }
 
 /// Per edge `eᵀΩe` at `poses`.
-fn chi2_at<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>, poses: &[P]) -> Vec<f64> {
+pub(crate) fn chi2_at<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>, poses: &[P]) -> Vec<f64> {
     let p = Problem::new(&g.ids, poses.to_vec(), &g.edges, &g.fixed);
     (0..g.edges.len()).map(|k| p.edge_chi2(k)).collect()
 }

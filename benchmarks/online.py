@@ -116,21 +116,9 @@ def case_ours(dataset: str, method: str, every: int, batch_samples: int) -> dict
     if batch_samples and method != "l2":
         solved = np.flatnonzero(rep.steps["solved"])
         picks = solved[np.linspace(0, len(solved) - 1, batch_samples).round().astype(int)]
-        f_ix, t_ix = g.edge_index
-        newer = np.maximum(f_ix, t_ix)
         times = []
         for i in picks:
-            n = int(rep.steps["poses"][i])
-            keep = newer < n
-            prefix = ls.PoseGraph.from_arrays(
-                g.poses[:n],
-                g.edge_from[keep],
-                g.edge_to[keep],
-                g.measurements[keep],
-                g.information[keep],
-                ids=g.ids[:n],
-                roles=g.roles[keep],
-            )
+            prefix = g.prefix(int(rep.steps["poses"][i]))
             t = time.perf_counter()
             ls.optimize(prefix, method)
             times.append(time.perf_counter() - t)

@@ -417,6 +417,28 @@ def test_optimize_3d_smallgrid(smallgrid3d):
     np.testing.assert_allclose(np.linalg.norm(r.poses[:, 3:], axis=1), 1.0, atol=1e-12)
 
 
+def test_prefix_and_with_edges(intel):
+    p = intel.prefix(300)
+    f, t = intel.edge_index
+    keep = (f < 300) & (t < 300)
+    assert p.num_poses == 300 and p.num_edges == int(keep.sum())
+    assert np.array_equal(p.ids, intel.ids[:300]) and np.array_equal(p.poses, intel.poses[:300])
+    assert np.array_equal(p.measurements, intel.measurements[keep])
+    assert np.array_equal(p.role_codes, intel.role_codes[keep])
+    lc = intel.is_loop_closure
+    moved = intel.poses.copy()
+    moved[:, 0] += 1.0
+    w = intel.with_edges(~lc, poses=moved)
+    assert w.num_edges == int((~lc).sum()) and w.num_loop_closures == 0
+    assert np.array_equal(w.poses, moved) and np.array_equal(w.ids, intel.ids)
+    assert np.array_equal(intel.with_edges(np.ones(intel.num_edges, bool)).information, intel.information)
+    for bad in (0, intel.num_poses + 1):
+        with pytest.raises(ls.GraphError, match="prefix needs"):
+            intel.prefix(bad)
+    with pytest.raises(ls.GraphError, match="one bool per edge"):
+        intel.with_edges(lc[:-1])
+
+
 # ---------------------------------------------------------------------------------------------- from_arrays
 def test_from_arrays_2d_square_with_loop_closure():
     poses, f, t, z, info = square_arrays()

@@ -86,9 +86,7 @@ def test_verdicts_are_the_fixed_point_of_the_gate(intel_random):
     assert np.all(r.weights[lc] == np.where(r.accepted[lc], 1.0, 0.0))
     # the returned poses are the least-squares optimum of odometry + the accepted loop closures
     keep = ~lc | r.accepted
-    sub = ls.PoseGraph.from_arrays(
-        r.poses, g.edge_from[keep], g.edge_to[keep], g.measurements[keep], g.information[keep], ids=g.ids
-    )
+    sub = g.with_edges(keep, poses=r.poses)
     again = ls.optimize(sub, "l2")
     assert again.iterations <= 2 and again.cost == pytest.approx(sub.cost(), rel=1e-8)
     # its truncated cost is the one reported

@@ -57,25 +57,11 @@ def test_replay_agrees_with_batch_2d(csail_bad, method):
     assert rep.steps["solved"].sum() == rep.solves - 1  # + the final result's check
 
 
-def _prefix(g, n):
-    """The first ``n`` poses of ``g`` and the edges among them."""
-    f, t = g.edge_index
-    keep = (f < n) & (t < n)
-    return ls.PoseGraph.from_arrays(
-        g.poses[:n],
-        g.edge_from[keep],
-        g.edge_to[keep],
-        g.measurements[keep],
-        g.information[keep],
-        ids=g.ids[:n],
-    )
-
-
 @pytest.mark.parametrize("method", ["l2", "dcs", "cps"])
 def test_replay_agrees_with_batch_3d(method):
     """3D, 30 % mixed outliers: the replay's verdicts are the batch run's, or at least as good on the
     labels (both start elsewhere: batch from the file's poses, the replay from its estimate)."""
-    g, labels = _prefix(ls.read("sphere2500"), 300), None
+    g, labels = ls.read("sphere2500").prefix(300), None
     if method != "l2":
         g, labels = ls.inject(g, scheme="mixed", outliers="30%", seed=2)
     rep = ls.replay(g, method)

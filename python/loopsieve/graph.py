@@ -190,6 +190,41 @@ class PoseGraph:
         core = self._core.with_roles(_role_codes(roles, self.num_edges))
         return PoseGraph(core, source=self.source)
 
+    def with_edges(self, keep, poses: Optional[np.ndarray] = None) -> PoseGraph:
+        """A copy with only the edges where the boolean mask ``keep`` (one per edge) is true, roles,
+        ids and fixed vertices kept; ``poses``: other poses (default: this graph's)."""
+        keep = np.asarray(keep, dtype=bool)
+        if keep.shape != (self.num_edges,):
+            raise _core.GraphError(f"keep needs one bool per edge ({self.num_edges}), got shape {keep.shape}")
+        return PoseGraph.from_arrays(
+            self.poses if poses is None else poses,
+            self.edge_from[keep],
+            self.edge_to[keep],
+            self.measurements[keep],
+            self.information[keep],
+            ids=self.ids,
+            fixed=self.fixed,
+            roles=self.role_codes[keep],
+        )
+
+    def prefix(self, n: int) -> PoseGraph:
+        """The first ``n`` poses (ascending id order) and the edges among them, roles kept: the graph
+        a robot has built when pose ``n − 1`` arrives."""
+        if not 1 <= n <= self.num_poses:
+            raise _core.GraphError(f"prefix needs 1 ≤ n ≤ {self.num_poses} poses, got {n}")
+        f, t = self.edge_index
+        keep = (f < n) & (t < n)
+        return PoseGraph.from_arrays(
+            self.poses[:n],
+            self.edge_from[keep],
+            self.edge_to[keep],
+            self.measurements[keep],
+            self.information[keep],
+            ids=self.ids[:n],
+            fixed=self.fixed[np.isin(self.fixed, self.ids[:n])],
+            roles=self.role_codes[keep],
+        )
+
     def reinitialized(self) -> PoseGraph:
         """A copy whose poses are recomputed from the edges (odometry first, loop closures only to
         bridge a broken odometry chain)."""

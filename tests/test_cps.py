@@ -21,6 +21,8 @@ CPS_DEFAULTS = {
     "confidence": "0.95",
     "gn_iterations": "5",
     "gn_tolerance": "0.01",
+    "test_updates": "32",
+    "cluster_mean": "true",
     "sigma_pro": "0.1",
     "sigma_against": "0",
     "cluster_penalty": "1.0",
@@ -190,3 +192,38 @@ def test_cli_writes_clusters_and_json(run, csail_mixed, tmp_path):
     failed(run("optimize", src, "--method", "cps", "--clusters", "c.txt"))
     failed(run("optimize", src, "--method", "dcs", "--clusters", "d.txt"))
     assert not (tmp_path / "d.txt").exists()
+
+
+def test_folded_updates_keep_the_verdicts_of_the_plain_tests_with_fewer_factorisations():
+    """A 3D cluster of 258 loop closures (sphere2500's first 300 poses, 20 % mixed outliers): folding
+    accepted loop closures in by low-rank updates (the default) gives the plain procedure's stage-A
+    classes and final verdicts with a quarter of its factorisations; test_updates=0 is the plain one."""
+    g, labels = ls.inject(ls.read("sphere2500").prefix(300), scheme="mixed", outliers=20, seed=1)
+    plain = ls.optimize(g, method="cps", test_updates=0)
+    fast = ls.optimize(g, method="cps")
+    dp, df = plain.to_dict(), fast.to_dict()
+    assert max(c["size"] for c in df["clusters"]) > 200
+    assert [v["class"] for v in dp["verdicts"]] == [v["class"] for v in df["verdicts"]]
+    assert np.array_equal(plain.accepted, fast.accepted)
+    lc, out = g.is_loop_closure, labels.is_outlier(g.num_edges)
+    assert fast.accepted[lc & ~out].all()
+    assert df["test_factorizations"] * 3 < dp["test_factorizations"]
+    assert df["params"]["test_updates"] == 32 and dp["params"]["test_updates"] == 0
+    np.testing.assert_allclose(plain.poses, fast.poses, atol=1e-6)
+
+
+@pytest.mark.parametrize("switch", ["linear", "sigmoid"])
+def test_cluster_mean_is_the_all_pairs_objective(switch):
+    """Dense cluster factors through an auxiliary cluster mean (the default) reach the optimum of
+    the all-pairs factors: same verdicts, switches and poses to solver tolerance."""
+    g, _ = ls.inject(ls.read("intel"), scheme="mixed", outliers=30, seed=2)
+    star = ls.optimize(g, method="cps", switch=switch)
+    pairs = ls.optimize(g, method="cps", switch=switch, cluster_mean=False)
+    ds, dp = star.to_dict(), pairs.to_dict()
+    assert max(c["survivors"] for c in ds["clusters"]) >= 10
+    assert ds["cluster_factors"] == dp["cluster_factors"]
+    assert np.array_equal(star.accepted, pairs.accepted)
+    pairs_of = zip(ds["verdicts"], dp["verdicts"])
+    sw = [(a["switch"], b["switch"]) for a, b in pairs_of if a["switch"] is not None]
+    assert sw and max(abs(a - b) for a, b in sw) < 1e-4
+    np.testing.assert_allclose(star.poses, pairs.poses, atol=1e-5)

@@ -26,6 +26,9 @@ pub struct Penalties {
     pub cluster_factors: bool,
     /// All pairs of a cluster (true) or consecutive ones (in visiting order).
     pub dense: bool,
+    /// Dense: the pairs as one factor per switch to an auxiliary cluster mean (the same objective,
+    /// [`ScalarFactor::ToMean`]) instead of the pairs themselves.
+    pub star: bool,
 }
 
 /// The optimised poses, the report and per edge its switch (`None`: odometry or rejected).
@@ -91,6 +94,25 @@ pub fn run<P: Pose<D>, const D: usize>(
                 continue;
             }
             let sigma = pen.cluster_penalty * (d as f64 - 1.0) / 2.0;
+            if pen.dense && pen.star {
+                // Σ_{i<j} (f_i − f_j)²/σ² = min_m Σ_i (f_i − m)² / (σ²/d): d factors instead of d(d−1)/2,
+                // no dense block in the normal equations; m starts at the mean, where both agree
+                let start = vars
+                    .iter()
+                    .map(|&v| pen.function.value(problem.scalars[v]))
+                    .sum::<f64>()
+                    / d as f64;
+                let mean = problem.add_scalar(start, (f64::NEG_INFINITY, f64::INFINITY));
+                for &v in &vars {
+                    problem.scalar_factors.push(ScalarFactor::ToMean {
+                        a: v,
+                        mean,
+                        sigma: sigma / (d as f64).sqrt(),
+                    });
+                }
+                n_factors += d * (d - 1) / 2;
+                continue;
+            }
             for i in 0..d {
                 let partners = if pen.dense {
                     i + 1..d

@@ -79,6 +79,8 @@ crate::typed_params! {
         gn_iterations: usize = "5", unit "count", range Range::Any,
         /// the tests' Gauss–Newton stops when a step is shorter than this
         gn_tolerance: f64 = "0.01", unit "Euclidean norm of the step (m and rad)", range Range::NonNegative,
+        /// in a cluster of more than n loop closures, fold up to n accepted ones into the kept factorisation by low-rank (Woodbury) updates before re-linearising (docs/methods.md); 0 re-optimises after every acceptance, the paper's procedure
+        test_updates: usize = "32", unit "count", range Range::Any,
         /// σ_ip, the switch prior's standard deviation for pro-odometry clusters (variance 0.01)
         sigma_pro: f64 = "0.1", unit "switch units (standard deviation)", range Range::Positive,
         /// the switch prior's standard deviation for against-odometry and singleton clusters; 0 means 1 (linear) or 20 (sigmoid)
@@ -89,6 +91,8 @@ crate::typed_params! {
         cluster_factors: bool = "true", unit "bool", range Range::Any,
         /// cluster factors between all pairs (true) or consecutive pairs in visiting order (false)
         dense_clusters: bool = "true", unit "bool", range Range::Any,
+        /// dense cluster factors as one factor per switch to an auxiliary cluster mean m: Σ_pairs (f_i − f_j)²/σ_c² = min_m Σ_i (f_i − m)²/(σ_c²/D_m), the same objective with D_m factors instead of D_m(D_m − 1)/2 and no dense block in the normal equations (false: the pairs themselves)
+        cluster_mean: bool = "true", unit "bool", range Range::Any,
         /// linear: f(s) = s ∈ [0, 1], prior mean 1; sigmoid: f(s) = 1/(1 + e^−s), s ∈ [−10, 10], prior mean 10
         switch: SwitchFunction = "linear", unit "linear | sigmoid", range Range::Any,
         /// after stage B, least squares on odometry + the accepted loop closures at full weight, from stage B's poses (false: stage B's poses, as in the paper, biased slightly by switches just below 1)
@@ -142,12 +146,14 @@ fn test_settings(
     confidence: f64,
     gn_iterations: usize,
     gn_tolerance: f64,
+    updates: usize,
     dof: usize,
 ) -> consistency::TestSettings {
     consistency::TestSettings {
         threshold: chi2_quantile(confidence, dof as f64).unwrap_or(f64::NAN),
         max_iterations: gn_iterations,
         tolerance: gn_tolerance,
+        updates,
     }
 }
 
@@ -168,7 +174,7 @@ pub(super) fn cps_typed<P: Pose<D>, const D: usize>(
     memo: &mut Memo,
 ) -> Result<Typed<P, D>> {
     let (c, solver) = (CpsParams::from_params(p)?, SolverParams::from_params(p)?);
-    let settings = test_settings(c.confidence, c.gn_iterations, c.gn_tolerance, D);
+    let settings = test_settings(c.confidence, c.gn_iterations, c.gn_tolerance, c.test_updates, D);
     let window = c.window;
     let function = c.switch;
     let sigma_against = match c.sigma_against {
@@ -185,6 +191,7 @@ pub(super) fn cps_typed<P: Pose<D>, const D: usize>(
         cluster_penalty: c.cluster_penalty,
         cluster_factors: c.cluster_factors,
         dense: c.dense_clusters,
+        star: c.cluster_mean,
     };
     let mut opts = solver.options();
     memo.adjust(&mut opts);
@@ -302,7 +309,7 @@ fn ofcc_typed<P: Pose<D>, const D: usize>(
     progress: &mut dyn FnMut(&IterationInfo) -> bool,
 ) -> Result<Typed<P, D>> {
     let (o, opts) = (OfccParams::from_params(p)?, p.solver_options()?);
-    let settings = test_settings(o.confidence, o.gn_iterations, o.gn_tolerance, D);
+    let settings = test_settings(o.confidence, o.gn_iterations, o.gn_tolerance, 0, D);
     let final_optimization = o.final_optimization;
     let w = Ofcc { settings }.select(g)?;
     let walk_seconds = w.seconds;

@@ -44,6 +44,7 @@ fn prefix_system<P: Pose<D>, const D: usize>(
         initial: estimates[..horizon].to_vec(),
         always: vec![true; edges.len()],
         edges,
+        chain: false,
     }
 }
 

@@ -49,6 +49,7 @@ fn scalar_vars(f: &ScalarFactor) -> [usize; 2] {
     match *f {
         ScalarFactor::Prior { var, .. } => [var, var],
         ScalarFactor::Difference { a, b, .. } => [a, b],
+        ScalarFactor::ToMean { a, mean, .. } => [a, mean],
     }
 }
 
@@ -373,6 +374,12 @@ mod tests {
             b: 1,
             sigma: 0.5,
         });
+        // a cluster mean (plain scalar) tied to three switches
+        let mean = p.add_scalar(0.4, (f64::NEG_INFINITY, f64::INFINITY));
+        for a in 0..3 {
+            p.scalar_factors
+                .push(ScalarFactor::ToMean { a, mean, sigma: 0.6 });
+        }
         p.weights[3] = 0.25;
         let layout = Layout::new(&p);
         let mut asm = Assembly::new(&p, &layout, None).unwrap();

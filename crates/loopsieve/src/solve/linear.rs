@@ -421,6 +421,30 @@ impl SparseSystem {
         }
     }
 
+    /// Solves for `k` right-hand sides at once (`rhs` column-major, `n × k`, caller numbering),
+    /// overwriting them with the solutions: one blocked pass over the factor instead of `k`.
+    pub fn solve_many_in_place(&mut self, rhs: &mut [f64], k: usize) -> Result<(), FactorError> {
+        let n = self.n;
+        debug_assert_eq!(rhs.len(), n * k);
+        let mut perm = vec![0.0; n * k];
+        for j in 0..k {
+            for (c, &v) in rhs[j * n..(j + 1) * n].iter().enumerate() {
+                perm[j * n + self.to_perm[c]] = v;
+            }
+        }
+        let req = self.symbolic.solve_in_place_scratch::<f64>(k, Par::Seq);
+        let mut buffer = MemBuffer::try_new(req).map_err(|_| FactorError::OutOfMemory)?;
+        let llt = faer::sparse::linalg::cholesky::LltRef::new(&self.symbolic, &self.l_values);
+        let m = MatMut::from_column_major_slice_mut(&mut perm, n, k);
+        llt.solve_in_place_with_conj(Conj::No, m, Par::Seq, MemStack::new(&mut buffer));
+        for j in 0..k {
+            for (c, v) in rhs[j * n..(j + 1) * n].iter_mut().enumerate() {
+                *v = perm[j * n + self.to_perm[c]];
+            }
+        }
+        Ok(())
+    }
+
     /// Solves with the last factorisation, overwriting `rhs` (caller numbering) with the solution.
     pub fn solve_in_place(&mut self, rhs: &mut [f64]) {
         for (c, &v) in rhs.iter().enumerate() {

@@ -23,15 +23,46 @@ impl Linearization {
     /// Checks the problem (finite values, every pose connected to an anchor) and prepares the
     /// structure of its normal equations.
     pub fn new<P: Pose<D>, const D: usize>(p: &Problem<'_, P, D>) -> Result<Linearization> {
+        Self::new_without(p, None)
+    }
+
+    /// [`Linearization::new`] with the edges marked in `out` left out of the structure (see
+    /// [`Linearization::restructure`]).
+    pub fn new_without<P: Pose<D>, const D: usize>(
+        p: &Problem<'_, P, D>,
+        out: Option<&[bool]>,
+    ) -> Result<Linearization> {
         p.check()?;
         check_connected(p)?;
         let layout = Layout::new(p);
-        let asm = Assembly::new(p, &layout, None)?;
+        let asm = Assembly::new(p, &layout, out)?;
         Ok(Linearization {
             layout,
             asm,
             factorized: false,
         })
+    }
+
+    /// Prepares the structure anew with the edges marked in `out` left out of it (a smaller
+    /// factor: the fill of edges that are switched off costs nothing). An edge out of the
+    /// structure must have weight 0 whenever [`Linearization::factorize`] runs (it fails otherwise).
+    pub fn restructure<P: Pose<D>, const D: usize>(
+        &mut self,
+        p: &Problem<'_, P, D>,
+        out: &[bool],
+    ) -> Result<()> {
+        self.asm = Assembly::new(p, &self.layout, Some(out))?;
+        self.factorized = false;
+        Ok(())
+    }
+
+    /// Moves `p`'s state by the tangent vector `delta` (the system's columns); anchored poses stay.
+    pub fn retract<P: Pose<D>, const D: usize>(&self, p: &mut Problem<'_, P, D>, delta: &[f64]) {
+        let mut poses = p.poses.clone();
+        let mut scalars = p.scalars.clone();
+        apply_step(p, &self.layout, delta, &mut poses, &mut scalars);
+        p.poses = poses;
+        p.scalars = scalars;
     }
 
     /// Number of variables.
@@ -49,6 +80,13 @@ impl Linearization {
     pub fn factorize<P: Pose<D>, const D: usize>(&mut self, p: &Problem<'_, P, D>) -> Result<f64> {
         self.factorized = false;
         let cost = self.asm.assemble(p);
+        if !self.asm.coupling.is_empty() {
+            return Err(Error::Graph(
+                "internal error: an edge of non-zero weight is outside the linearisation's structure \
+                 (please report it)"
+                    .into(),
+            ));
+        }
         if !cost.is_finite() || !self.asm.is_finite() {
             return Err(Error::Singular(format!(
                 "the cost or the normal equations are not finite (cost {cost})"
@@ -85,6 +123,20 @@ impl Linearization {
         Ok(())
     }
 
+    /// Solves `H X = R` in place for the `k` columns of `rhs` (column-major, `dim × k`).
+    pub fn solve_many(&mut self, rhs: &mut [f64], k: usize) -> Result<()> {
+        if !self.factorized {
+            return Err(Error::Singular("solve before a successful factorisation".into()));
+        }
+        if self.layout.dim > 0 {
+            self.asm
+                .system
+                .solve_many_in_place(rhs, k)
+                .map_err(|_| Error::Singular("out of memory in the solve".into()))?;
+        }
+        Ok(())
+    }
+
     /// The Gauss–Newton step `−H⁻¹ g` of the last factorisation, applied to `p`; returns the
     /// step's Euclidean norm. [`Linearization::solve`] keeps using that factorisation until the
     /// next [`Linearization::factorize`].
@@ -97,11 +149,7 @@ impl Linearization {
                 "the linear solve produced a non-finite step".into(),
             ));
         }
-        let mut poses = p.poses.clone();
-        let mut scalars = p.scalars.clone();
-        apply_step(p, &self.layout, &delta, &mut poses, &mut scalars);
-        p.poses = poses;
-        p.scalars = scalars;
+        self.retract(p, &delta);
         // (the factorisation stays usable: it is H at the state before the step)
         Ok(norm)
     }

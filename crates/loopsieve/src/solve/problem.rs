@@ -60,6 +60,10 @@ pub enum ScalarFactor {
     Prior { var: usize, mean: f64, sigma: f64 },
     /// `(f(s_a) − f(s_b)) / sigma` with `f` the problem's switch function.
     Difference { a: usize, b: usize, sigma: f64 },
+    /// `(f(s_a) − m) / sigma` with `m` the plain scalar `mean` (no switch function): a cluster's
+    /// all-pairs [`ScalarFactor::Difference`]s as a star, `Σ_{i<j} (f_i − f_j)² / σ² =
+    /// min_m Σ_i (f_i − m)² / (σ² / n)` over a cluster of `n`.
+    ToMean { a: usize, mean: usize, sigma: f64 },
 }
 
 /// A least-squares problem built on the edges of a pose graph.
@@ -164,6 +168,9 @@ impl<'a, P: Pose<D>, const D: usize> Problem<'a, P, D> {
             ScalarFactor::Difference { a, b, sigma } => {
                 (self.switch_function.value(scalars[a]) - self.switch_function.value(scalars[b])) / sigma
             }
+            ScalarFactor::ToMean { a, mean, sigma } => {
+                (self.switch_function.value(scalars[a]) - scalars[mean]) / sigma
+            }
         }
     }
 
@@ -228,8 +235,10 @@ impl<'a, P: Pose<D>, const D: usize> Problem<'a, P, D> {
             let (vars, sigma) = match *f {
                 ScalarFactor::Prior { var, sigma, .. } => ([var, var], sigma),
                 ScalarFactor::Difference { a, b, sigma } => ([a, b], sigma),
+                ScalarFactor::ToMean { a, mean, sigma } => ([a, mean], sigma),
             };
-            if matches!(*f, ScalarFactor::Difference { a, b, .. } if a == b) {
+            if matches!(*f, ScalarFactor::Difference { a, b, .. } | ScalarFactor::ToMean { a, mean: b, .. } if a == b)
+            {
                 return Err(Error::Graph(format!(
                     "scalar factor {f:?} ties a variable to itself"
                 )));
@@ -368,6 +377,10 @@ impl<'a, P: Pose<D>, const D: usize> Problem<'a, P, D> {
                 let da = self.switch_function.derivative(self.scalars[a]) / sigma;
                 let db = -self.switch_function.derivative(self.scalars[b]) / sigma;
                 (r, [(a, da), (b, db)], 2)
+            }
+            ScalarFactor::ToMean { a, mean, sigma } => {
+                let da = self.switch_function.derivative(self.scalars[a]) / sigma;
+                (r, [(a, da), (mean, -1.0 / sigma)], 2)
             }
         }
     }

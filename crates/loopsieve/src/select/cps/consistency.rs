@@ -25,7 +25,7 @@ use crate::odometry::Chain;
 use crate::solve::{Linearization, Problem};
 use crate::stats::chi2_cdf;
 use crate::{Error, Result};
-use nalgebra::Cholesky;
+use nalgebra::{Cholesky, DMatrix, Dyn};
 
 /// A system to test loop closures on: its poses (the first anchored), their initial values, its
 /// edges and which edges are always active (odometry).
@@ -34,6 +34,9 @@ pub(crate) struct System<P, const D: usize> {
     pub initial: Vec<P>,
     pub edges: Vec<Edge<P, D>>,
     pub always: Vec<bool>,
+    /// Edges `0..n−1` are the chain `i → i+1` (a reduced system): the poses after the newest one
+    /// an active loop closure touches only dangle.
+    pub chain: bool,
 }
 
 impl<P: Pose<D>, const D: usize> System<P, D> {
@@ -81,6 +84,7 @@ impl<P: Pose<D>, const D: usize> System<P, D> {
             initial: nodes.iter().map(|&v| chain.x[v]).collect(),
             edges,
             always,
+            chain: true,
         })
     }
 
@@ -93,6 +97,7 @@ impl<P: Pose<D>, const D: usize> System<P, D> {
             initial: chain.x.clone(),
             edges: graph.edges.clone(),
             always: graph.edges.iter().map(|e| !e.is_loop_closure()).collect(),
+            chain: false,
         }
     }
 }
@@ -116,35 +121,103 @@ pub struct TestSettings {
     pub max_iterations: usize,
     /// Gauss–Newton stops when the step's Euclidean norm is below this.
     pub tolerance: f64,
+    /// Most loop closures folded into a kept factorisation by low-rank updates before the system
+    /// is re-linearised and re-optimised (0: re-optimise after every acceptance, the paper's
+    /// procedure). See [`Tester`].
+    pub updates: usize,
+}
+
+/// Memory the low-rank updates may hold (bytes); fewer updates are folded on huge systems.
+const UPDATE_MEMORY: usize = 256 << 20;
+
+/// A loop closure folded into the kept factorisation: `H₀⁻¹ J_kᵀ` (one vector per row of its
+/// error) and its Jacobian blocks at their columns.
+struct Update<const D: usize> {
+    /// The system edge (set when it is folded).
+    edge: usize,
+    u: Vec<Vec<f64>>,
+    blocks: [(Option<usize>, Matrix<D>); 2],
+}
+
+/// What the last [`Tester::propagated`] computed about its edge, kept so that accepting the edge
+/// right after its test costs no further solve.
+struct Probe<const D: usize> {
+    /// The system edge it was computed for (set by [`Tester::test`]).
+    edge: Option<usize>,
+    update: Update<D>,
+    /// `J_c H₀⁻¹ J_cᵀ` (without the updates' correction).
+    base: Matrix<D>,
+    /// `J_K H₀⁻¹ J_cᵀ` over the folded updates (`r·D × D`).
+    w: DMatrix<f64>,
+    error: Vector<D>,
+    /// `Ω_c⁻¹`, `J_c Σ J_cᵀ + Ω_c⁻¹` with `Σ` the current covariance, and Δf.
+    cov: Matrix<D>,
+    s: Matrix<D>,
+    ofc: f64,
 }
 
 /// Runs OFC tests on a [`System`]: keeps the current state and its factorisation, so a rejected
 /// loop closure costs only the `d` solves of its own test.
+///
+/// **Accepting without re-factorising** (`updates > 0`). Adding a loop closure `k` to a system at
+/// its optimum `x` with covariance `Σ` moves the optimum of the linearised system by
+/// `δ = −Σ J_kᵀ S⁻¹ e_k`, `S = J_k Σ J_kᵀ + Ω_k⁻¹` (the information-form update), and the
+/// covariance becomes `(H₀ + J_Kᵀ Ω_K J_K)⁻¹ = H₀⁻¹ − U C⁻¹ Uᵀ` (Woodbury) with `H₀` the kept
+/// factorisation, `U = H₀⁻¹ J_Kᵀ` over the loop closures folded since and
+/// `C = Ω_K⁻¹ + J_K H₀⁻¹ J_Kᵀ`. The test of a loop closure already solves for `H₀⁻¹ J_kᵀ` and its
+/// `S`, so accepting it costs one small dense update instead of Gauss–Newton on the whole system.
+/// After `updates` folded loop closures (fewer when `U` would exceed 256 MB), or when a loop closure
+/// that failed its test is forced in (a large, non-linear correction), the system is re-linearised
+/// and re-optimised by Gauss–Newton from the predicted state, as without updates. The tests then see
+/// the first-order (linearised) optimum between re-linearisations instead of the converged one;
+/// `updates = 0` is the plain procedure.
+///
+/// The factor's structure holds only the active edges (re-analysed when an edge outside it is
+/// active at a re-linearisation): switched-off loop closures add no fill.
 pub(crate) struct Tester<'s, P: Pose<D>, const D: usize> {
     sys: &'s System<P, D>,
     problem: Problem<'s, P, D>,
     lin: Linearization,
-    /// The factorisation matches the current state, which is the optimisation's result.
+    /// The factorisation (with the folded updates) matches the current state, which is the
+    /// optimisation's result.
     ready: bool,
     settings: TestSettings,
-    /// Gauss–Newton steps and factorisations so far (diagnostics).
+    /// Per edge: in the factor's structure.
+    structure: Vec<bool>,
+    /// The loop closures folded into the factorisation since it was computed, and their `C`.
+    folded: Vec<Update<D>>,
+    c: DMatrix<f64>,
+    c_factor: Option<Cholesky<f64, Dyn>>,
+    probe: Option<Probe<D>>,
+    /// Newest pose an active loop closure touches (a [`System::chain`]: the poses after it dangle).
+    front: usize,
+    /// Gauss–Newton steps, factorisations and folded loop closures so far (diagnostics).
     pub steps: usize,
     pub factorizations: usize,
+    pub folds: usize,
 }
 
 impl<'s, P: Pose<D>, const D: usize> Tester<'s, P, D> {
     pub fn new(sys: &'s System<P, D>, settings: TestSettings) -> Result<Self> {
         let mut problem = Problem::new(&sys.ids, sys.initial.clone(), &sys.edges, &[0]);
         problem.weights = sys.always.iter().map(|&a| if a { 1.0 } else { 0.0 }).collect();
-        let lin = Linearization::new(&problem)?;
+        let out: Vec<bool> = sys.always.iter().map(|a| !a).collect();
+        let lin = Linearization::new_without(&problem, Some(&out))?;
         Ok(Tester {
             sys,
             problem,
             lin,
             ready: false,
             settings,
+            structure: sys.always.clone(),
+            folded: Vec::new(),
+            c: DMatrix::zeros(0, 0),
+            c_factor: None,
+            probe: None,
+            front: 0,
             steps: 0,
             factorizations: 0,
+            folds: 0,
         })
     }
 
@@ -154,13 +227,124 @@ impl<'s, P: Pose<D>, const D: usize> Tester<'s, P, D> {
         for (w, &a) in self.problem.weights.iter_mut().zip(&self.sys.always) {
             *w = if a { 1.0 } else { 0.0 };
         }
+        self.unfold();
+        self.front = 0;
         self.ready = false;
     }
 
-    /// Adds edge `k` to the system.
+    fn unfold(&mut self) {
+        self.folded.clear();
+        self.c = DMatrix::zeros(0, 0);
+        self.c_factor = None;
+        self.probe = None;
+    }
+
+    /// Most loop closures to fold before re-linearising: none in a system of at most `updates`
+    /// loop closures (small clusters are tested exactly as without updates).
+    fn fold_budget(&self) -> usize {
+        let lcs = self.sys.always.iter().filter(|a| !**a).count();
+        if lcs <= self.settings.updates {
+            return 0;
+        }
+        let per = 8 * D * self.lin.dim().max(1);
+        self.settings.updates.min(UPDATE_MEMORY / per)
+    }
+
+    /// Adds edge `k` to the system: folded into the factorisation when it was tested just before
+    /// and passed (see [`Tester`]), otherwise the next test re-optimises.
     pub fn activate(&mut self, k: usize) {
         self.problem.weights[k] = 1.0;
+        let e = &self.sys.edges[k];
+        self.front = self.front.max(e.from).max(e.to);
+        let probe = self.probe.take();
+        if let Some(probe) = probe.filter(|p| {
+            self.ready
+                && p.edge == Some(k)
+                && p.ofc.abs() < self.settings.threshold
+                && self.folded.len() < self.fold_budget()
+        }) {
+            if self.fold(probe).is_ok() {
+                return;
+            }
+        }
         self.ready = false;
+    }
+
+    /// Folds a tested loop closure in: moves the state by the linearised optimum's change and
+    /// extends `C`. Fails (the caller re-optimises) when `C` is not positive definite.
+    fn fold(&mut self, p: Probe<D>) -> Result<()> {
+        let r = self.folded.len() * D;
+        let n = self.lin.dim();
+        // δ = −Σ J_kᵀ S⁻¹ e with Σ J_kᵀ = H₀⁻¹ J_kᵀ − U C⁻¹ (J_K H₀⁻¹ J_kᵀ):
+        // δ = −Y s + U C⁻¹ (W s), s = S⁻¹ e (no n × d product formed)
+        let s_inv_e = Cholesky::new(0.5 * (p.s + p.s.transpose()))
+            .map(|c| c.solve(&p.error))
+            .ok_or_else(|| Error::Singular("S is not positive definite".into()))?;
+        let mut delta = vec![0.0; n];
+        for (y, &f) in p.update.u.iter().zip(s_inv_e.iter()) {
+            delta.iter_mut().zip(y).for_each(|(d, v)| *d -= f * v);
+        }
+        if r > 0 {
+            let ws = &p.w * nalgebra::DVector::from_column_slice(s_inv_e.as_slice());
+            let t = match &self.c_factor {
+                Some(f) => f.solve(&ws),
+                None => return Err(Error::Singular("no factor of C".into())),
+            };
+            for (j, upd) in self.folded.iter().enumerate() {
+                for (q, uq) in upd.u.iter().enumerate() {
+                    let f = t[j * D + q];
+                    delta.iter_mut().zip(uq).for_each(|(d, v)| *d += f * v);
+                }
+            }
+        }
+        if !delta.iter().all(|d| d.is_finite()) {
+            return Err(Error::Singular("non-finite update".into()));
+        }
+        // C' = [[C, W], [Wᵀ, J_k H₀⁻¹ J_kᵀ + Ω_k⁻¹]]
+        let cov = p.cov;
+        let mut c = DMatrix::<f64>::zeros(r + D, r + D);
+        c.view_mut((0, 0), (r, r)).copy_from(&self.c);
+        c.view_mut((0, r), (r, D)).copy_from(&p.w);
+        c.view_mut((r, 0), (D, r)).copy_from(&p.w.transpose());
+        for a in 0..D {
+            for b in 0..D {
+                c[(r + a, r + b)] = p.base[(a, b)] + cov[(a, b)];
+            }
+        }
+        let c = 0.5 * (&c + c.transpose());
+        let factor =
+            Cholesky::new(c.clone()).ok_or_else(|| Error::Singular("C is not positive definite".into()))?;
+        self.lin.retract(&mut self.problem, &delta);
+        if self.sys.chain {
+            // the dangling poses at their exact optimum: the chain composed from the front
+            for v in self.front..self.problem.poses.len() - 1 {
+                self.problem.poses[v + 1] = self.problem.poses[v].compose(&self.sys.edges[v].measurement);
+            }
+        }
+        self.c = c;
+        self.c_factor = Some(factor);
+        let mut update = p.update;
+        update.edge = p.edge.unwrap_or(usize::MAX);
+        self.folded.push(update);
+        self.folds += 1;
+        Ok(())
+    }
+
+    /// `J_c Σ J_cᵀ` of a probe (with the folded updates' correction), as in its `s`.
+    fn corrected_part(&self, p: &Probe<D>) -> Matrix<D> {
+        let mut m = p.base;
+        if !self.folded.is_empty() {
+            if let Some(f) = &self.c_factor {
+                let t = f.solve(&p.w);
+                let corr = p.w.transpose() * t;
+                for a in 0..D {
+                    for b in 0..D {
+                        m[(a, b)] -= corr[(a, b)];
+                    }
+                }
+            }
+        }
+        m
     }
 
     pub fn poses(&self) -> &[P] {
@@ -173,6 +357,16 @@ impl<'s, P: Pose<D>, const D: usize> Tester<'s, P, D> {
     pub fn optimize(&mut self) -> Result<()> {
         if self.ready {
             return Ok(());
+        }
+        self.unfold();
+        let mut stale = false;
+        for (s, &w) in self.structure.iter_mut().zip(&self.problem.weights) {
+            stale |= *s != (w != 0.0);
+            *s = w != 0.0;
+        }
+        if stale {
+            let out: Vec<bool> = self.structure.iter().map(|s| !s).collect();
+            self.lin.restructure(&self.problem, &out)?;
         }
         let mut it = 0;
         loop {
@@ -193,50 +387,77 @@ impl<'s, P: Pose<D>, const D: usize> Tester<'s, P, D> {
     }
 
     /// `J Σ_ab Jᵀ` of edge `e` (between poses of the system; it need not be one of its edges) at
-    /// the current state (after [`Tester::optimize`]), and its error.
+    /// the current state (after [`Tester::optimize`]), and its error. `Σ` includes the folded
+    /// loop closures.
     pub fn propagated(&mut self, e: &Edge<P, D>) -> Result<(Vector<D>, Matrix<D>)> {
         let lin = P::linearize_edge(
             &self.problem.poses[e.from],
             &self.problem.poses[e.to],
             &e.measurement,
         );
-        let cols = [
+        let blocks = [
             (self.lin.pose_column(e.from), lin.j_from),
             (self.lin.pose_column(e.to), lin.j_to),
         ];
         let n = self.lin.dim();
-        let mut v: Vec<Vec<f64>> = Vec::with_capacity(D);
-        let mut y: Vec<Vec<f64>> = Vec::with_capacity(D);
+        let mut all = vec![0.0; n * D];
         for c in 0..D {
-            let mut row = vec![0.0; n];
-            for (col, j) in &cols {
+            for (col, j) in &blocks {
                 if let Some(col) = col {
                     for r in 0..D {
-                        row[col + r] += j[(c, r)];
+                        all[c * n + col + r] += j[(c, r)];
                     }
                 }
             }
-            let mut sol = row.clone();
-            self.lin.solve(&mut sol)?;
-            v.push(row);
-            y.push(sol);
         }
-        let mut m = Matrix::<D>::zeros();
-        // only the columns of a and b are non-zero in v
+        self.lin.solve_many(&mut all, D)?;
+        let y: Vec<Vec<f64>> = (0..D).map(|c| all[c * n..(c + 1) * n].to_vec()).collect();
+        // J Y: only the columns of a and b are non-zero in J
+        let apply = |blocks: &[(Option<usize>, Matrix<D>); 2], v: &[f64], r: usize| -> f64 {
+            let mut acc = 0.0;
+            for (col, j) in blocks {
+                if let Some(col) = col {
+                    for q in 0..D {
+                        acc += j[(r, q)] * v[col + q];
+                    }
+                }
+            }
+            acc
+        };
+        let mut base = Matrix::<D>::zeros();
         for r in 0..D {
             for c in 0..D {
-                let mut acc = 0.0;
-                for (col, _) in &cols {
-                    if let Some(col) = col {
-                        for q in 0..D {
-                            acc += v[r][col + q] * y[c][col + q];
-                        }
-                    }
-                }
-                m[(r, c)] = acc;
+                base[(r, c)] = apply(&blocks, &y[c], r);
             }
         }
-        Ok((lin.error, 0.5 * (m + m.transpose())))
+        let base = 0.5 * (base + base.transpose());
+        let rows = self.folded.len() * D;
+        let mut w = DMatrix::<f64>::zeros(rows, D);
+        for (j, upd) in self.folded.iter().enumerate() {
+            for q in 0..D {
+                for c in 0..D {
+                    w[(j * D + q, c)] = apply(&upd.blocks, &y[c], q);
+                }
+            }
+        }
+        let probe = Probe {
+            edge: None,
+            update: Update {
+                edge: usize::MAX,
+                u: y,
+                blocks,
+            },
+            base,
+            w,
+            error: lin.error,
+            cov: Matrix::<D>::zeros(),
+            s: Matrix::<D>::zeros(),
+            ofc: f64::NAN,
+        };
+        let m = self.corrected_part(&probe);
+        let m = 0.5 * (m + m.transpose());
+        self.probe = Some(probe);
+        Ok((lin.error, m))
     }
 
     /// Optimises, then the predicted objective change of adding edge `e`.
@@ -251,7 +472,13 @@ impl<'s, P: Pose<D>, const D: usize> Tester<'s, P, D> {
             Some(c) => err.dot(&c.solve(&err)),
             None => f64::INFINITY,
         };
-        Ok(if ofc.is_nan() { f64::INFINITY } else { ofc })
+        let ofc = if ofc.is_nan() { f64::INFINITY } else { ofc };
+        if let Some(p) = &mut self.probe {
+            p.cov = cov;
+            p.s = s;
+            p.ofc = ofc;
+        }
+        Ok(ofc)
     }
 
     /// Tests `e` without adding it.
@@ -270,6 +497,7 @@ impl<'s, P: Pose<D>, const D: usize> Tester<'s, P, D> {
     /// loop closure fails its test (Δf = ∞) instead of the run failing.
     pub fn test(&mut self, k: usize, force: bool) -> Result<Decision> {
         let sys = self.sys;
+        self.probe = None;
         let mut d = match self.decide(&sys.edges[k]) {
             Err(Error::Singular(_)) => Decision {
                 ofc: f64::INFINITY,
@@ -278,6 +506,9 @@ impl<'s, P: Pose<D>, const D: usize> Tester<'s, P, D> {
             },
             d => d?,
         };
+        if let Some(p) = &mut self.probe {
+            p.edge = Some(k);
+        }
         d.passed |= force;
         if d.passed {
             self.activate(k);
@@ -349,6 +580,7 @@ pub(crate) mod tests {
             threshold: 7.815,
             max_iterations: 5,
             tolerance: 0.01,
+            updates: 0,
         }
     }
 
@@ -439,6 +671,125 @@ pub(crate) mod tests {
     fn reduced_system_matches_the_plain_replay_2d_3d() {
         reduced_matches_full::<SE2, 3>();
         reduced_matches_full::<SE3, 6>();
+    }
+
+    /// With `updates`, the accepted loop closures are folded in: the covariance the next test
+    /// uses is exactly `(H₀ + Σ J_kᵀ Ω_k J_k)⁻¹` (dense inverse), and the decisions and Δf agree with
+    /// the plain procedure (re-optimised after every acceptance).
+    fn folded_matches_plain<P: Pose<D>, const D: usize>() {
+        let lcs = [
+            (47, 2),
+            (49, 4),
+            (52, 6),
+            (55, 9),
+            (58, 12),
+            (62, 16),
+            (66, 20),
+            (70, 25),
+        ];
+        let mut g = chain_graph::<P, D>(80, &lcs, 5);
+        let wrong = g.edges.len() - 4;
+        let mut off = Vector::<D>::zeros();
+        off[0] = 1.5;
+        g.edges[wrong].measurement = g.edges[wrong].measurement.compose(&P::exp(&off));
+        let chain = Chain::new(&g, "test").unwrap();
+        let mut ks: Vec<usize> = (79..g.edges.len()).collect();
+        replay_order(&g.edges, &mut ks);
+        let sys = System::reduced(&g, &chain, &ks).unwrap();
+        let n_odo = sys.edges.len() - ks.len();
+        let fast_settings = TestSettings {
+            updates: 3,
+            ..settings()
+        };
+        let mut plain = Tester::new(&sys, settings()).unwrap();
+        let mut fast = Tester::new(&sys, fast_settings).unwrap();
+        for k in n_odo..sys.edges.len() {
+            let a = plain.test(k, false).unwrap();
+            if !fast.folded.is_empty() {
+                // the Woodbury covariance against the dense inverse of the folded system
+                let n = fast.lin.dim();
+                let mut h = DMatrix::from_fn(n, n, |r, c| fast.lin.hessian_entry(r, c));
+                for u in &fast.folded {
+                    let mut j = DMatrix::<f64>::zeros(D, n);
+                    for (col, jb) in &u.blocks {
+                        if let Some(col) = col {
+                            j.view_mut((0, *col), (D, D)).copy_from(jb);
+                        }
+                    }
+                    let e = sys.edges[u.edge].information;
+                    let omega = DMatrix::from_fn(D, D, |r, c| e[(r, c)]);
+                    h += j.transpose() * omega * &j;
+                }
+                let sigma = h.try_inverse().unwrap();
+                let e = &sys.edges[k];
+                let (_, jsj) = fast.propagated(e).unwrap();
+                let lin = P::linearize_edge(&fast.poses()[e.from], &fast.poses()[e.to], &e.measurement);
+                let mut j = DMatrix::<f64>::zeros(D, n);
+                for (v, jv) in [(e.from, lin.j_from), (e.to, lin.j_to)] {
+                    if let Some(c) = fast.lin.pose_column(v) {
+                        let mut b = j.view_mut((0, c), (D, D));
+                        b += jv;
+                    }
+                }
+                let dense = &j * sigma * j.transpose();
+                let scale = dense.amax();
+                for r in 0..D {
+                    for c in 0..D {
+                        assert!(
+                            (dense[(r, c)] - jsj[(r, c)]).abs() <= 1e-8 * scale,
+                            "{}: edge {k} ({r}, {c}): {} vs {}",
+                            P::NAME,
+                            jsj[(r, c)],
+                            dense[(r, c)]
+                        );
+                    }
+                }
+            }
+            let b = fast.test(k, false).unwrap();
+            assert_eq!(a.passed, b.passed, "{}: edge {k}: {a:?} vs {b:?}", P::NAME);
+            let rel = (a.ofc - b.ofc).abs() / a.ofc.abs().max(1.0);
+            // first-order agreement: the tests see the linearised optimum between re-linearisations
+            assert!(
+                rel < 0.05,
+                "{}: edge {k}: Δf {} (plain) vs {} (folded)",
+                P::NAME,
+                a.ofc,
+                b.ofc
+            );
+        }
+        assert!(fast.folds >= 3, "{}: {} folds", P::NAME, fast.folds);
+        assert!(fast.factorizations < plain.factorizations, "{}", P::NAME);
+    }
+
+    #[test]
+    fn folded_updates_match_the_dense_covariance_and_the_plain_tests_2d_3d() {
+        folded_matches_plain::<SE2, 3>();
+        folded_matches_plain::<SE3, 6>();
+    }
+
+    /// A system of at most `updates` loop closures is tested exactly as without updates.
+    #[test]
+    fn small_systems_are_not_folded() {
+        let lcs = [(47, 2), (49, 4), (52, 6)];
+        let g = chain_graph::<SE2, 3>(60, &lcs, 2);
+        let chain = Chain::new(&g, "test").unwrap();
+        let mut ks: Vec<usize> = (59..g.edges.len()).collect();
+        replay_order(&g.edges, &mut ks);
+        let sys = System::reduced(&g, &chain, &ks).unwrap();
+        let n_odo = sys.edges.len() - ks.len();
+        let mut plain = Tester::new(&sys, settings()).unwrap();
+        let mut fast = Tester::new(
+            &sys,
+            TestSettings {
+                updates: 3,
+                ..settings()
+            },
+        )
+        .unwrap();
+        for k in n_odo..sys.edges.len() {
+            assert_eq!(plain.test(k, false).unwrap(), fast.test(k, false).unwrap());
+        }
+        assert_eq!(fast.folds, 0);
     }
 
     #[test]

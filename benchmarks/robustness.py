@@ -6,12 +6,13 @@
 
 The preset (python/loopsieve/bench/experiment.py, ``robustness``): csail, intel, manhattan, m3500 ×
 the schemes random, mixed (ours), vertigo, risam, aliasing (other projects' recipes, docs/evaluation.md)
-× 10 / 30 / 50 % × seeds 1–2, and the five Bicocca files with their own loop closures (GPS truth); the
-methods of ``ROBUSTNESS_METHODS`` at their defaults. A configuration is (dataset, scheme, percent); a
-method's score in it is its median ATE over the seeds (the paper's ATE against the clean graph's
-least-squares optimum; Bicocca: against GPS). Writes the ``robustness`` section of RESULTS.md and
-``benchmarks/robustness.png`` (performance profile: for each method, the share of configurations where
-its median ATE is within a factor τ of the best method's).
+× 10 / 30 / 50 % × seeds 1–2, the five Bicocca files with their own loop closures (GPS truth), and the
+3D graphs (sphere2500, garage, torus3d, cubicle × random, mixed, aliasing × 20 %, seed 1); the methods
+of ``ROBUSTNESS_METHODS`` (3D: ``ROBUSTNESS_3D_METHODS``) at their defaults. A configuration is
+(dataset, scheme, percent); a method's score in it is its median ATE over the seeds (the paper's ATE
+against the clean graph's least-squares optimum; Bicocca: against GPS). Writes the ``robustness``
+section of RESULTS.md and ``benchmarks/robustness.png`` (performance profile: for each method, the
+share of configurations where its median ATE is within a factor τ of the best method's).
 
 ``peers`` runs GTSAM's GNC (TLS, χ² probability 0.99, odometry known inliers) and LM with a DCS noise
 model (Φ = 1) on the same injected graphs of csail and intel (GTSAM's GNC takes 10–15 min per manhattan
@@ -164,13 +165,13 @@ def main(db: str) -> None:
         "Configurations: csail, intel, manhattan, m3500 × random, mixed (ours), vertigo, risam, aliasing "
         "(docs/evaluation.md) × 10 / 30 / 50 % outliers, seeds 1–2 (median ATE over the seeds, m, against "
         "the clean graph's least-squares optimum), and the five Bicocca files with their own loop closures "
-        "(one run, ATE against GPS). No 3D graph: cps alone takes 90 s (garage) to 276 s (sphere2500, 20 % "
-        "mixed) per run today (the scale issue); sphere2500 20 % mixed seed 1: cps and cps+ exact, "
-        "dcs 0.2 mm. "
+        "(one run, ATE against GPS), and the 3D graphs sphere2500, garage, torus3d, cubicle × random, "
+        "mixed, aliasing × 20 % (seed 1; every method but gnc and ofcc, which take minutes per sphere2500 "
+        "run). "
         "GTSAM's GNC and DCS (`robustness.py peers`) on csail and intel only "
         "(GNC takes 10–15 min per manhattan run); on intel, from the file's poses, both end 14.3 m off in "
-        "every run (as in 'Robust methods'). The sweep's wall time on 2 workers: 39 min (+ 4 min for cps+ "
-        "after its last change).\n\n"
+        "every run (as in 'Robust methods'). The 2D and Bicocca part's wall time on 2 workers: 39 min; "
+        "cps and cps+ re-run after the stage-A updates and cluster means, and the 3D study, on 1 worker.\n\n"
         + "\n".join(summary)
         + "\n\n"
         + (f"cps+ catastrophic in: {', '.join(' '.join(map(str, c)) for c in cat)}.\n\n" if cat else "")

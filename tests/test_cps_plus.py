@@ -88,7 +88,8 @@ def test_verdicts_are_the_fixed_point_of_the_gate(intel_random):
     keep = ~lc | r.accepted
     sub = g.with_edges(keep, poses=r.poses)
     again = ls.optimize(sub, "l2")
-    assert again.iterations <= 2 and again.cost == pytest.approx(sub.cost(), rel=1e-8)
+    assert again.cost == pytest.approx(sub.cost(), rel=1e-8)
+    np.testing.assert_allclose(again.poses, r.poses, atol=1e-6)
     # its truncated cost is the one reported
     f = float(np.sum(np.where(lc, np.minimum(x2, gate), x2)))
     assert f == pytest.approx(chosen["truncated_cost"], rel=1e-9)

@@ -330,6 +330,8 @@ SIGMA_IP = [f"cps(sigma_pro={s})" for s in (0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0
 #: The robustness preset's methods: every registered robust method at its defaults (the M-estimators by
 #: cauchy, the pcm pipelines by pcm).
 ROBUSTNESS_METHODS = ["cps+", "cps", "dcs", "sc", "gnc", "maxmix", "pcm", "ofcc", "cauchy", "l2"]
+#: Its 3D study's: gnc and ofcc left out (gnc takes minutes per sphere2500 run, docs/methods.md 'Pruning').
+ROBUSTNESS_3D_METHODS = ["cps+", "cps", "dcs", "sc", "maxmix", "pcm", "cauchy", "l2"]
 
 #: Named experiments. ``paper``: the CPS paper's protocol (../docs/experiments.md); ``robustness``: every
 #: outlier generator and the real Bicocca files (docs/evaluation.md); ``demo``: a small sweep for
@@ -363,9 +365,8 @@ PRESETS: dict[str, dict] = {
         ],
     },
     "robustness": {
-        # issue 12: every outlier generator, 2D graphs of 1k–3.5k poses, the real Bicocca files; sized to
-        # run in under an hour on 2 cores (seeds 1–2; sphere2500 and garage are left out: cps alone takes
-        # minutes per run there, see the scale issue)
+        # issue 12: every outlier generator, 2D graphs of 1k–3.5k poses, the real Bicocca files, the 3D
+        # graphs at 20 % (one seed); sized to run in about an hour on 2 cores
         "name": "robustness",
         "datasets": ["csail", "intel", "manhattan", "m3500"],
         "schemes": ["random", "mixed", "vertigo", "risam", "aliasing"],
@@ -380,6 +381,14 @@ PRESETS: dict[str, dict] = {
                 "percents": [0],
                 "seeds": [1],
                 "methods": ROBUSTNESS_METHODS,
+            },
+            {
+                "name": "3d",
+                "datasets": ["sphere2500", "garage", "torus3d", "cubicle"],
+                "schemes": ["random", "mixed", "aliasing"],
+                "percents": [20],
+                "seeds": [1],
+                "methods": ROBUSTNESS_3D_METHODS,
             },
         ],
     },

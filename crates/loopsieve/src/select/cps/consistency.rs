@@ -597,31 +597,39 @@ pub(crate) mod tests {
         let h = DMatrix::from_fn(n, n, |r, c| t.lin.hessian_entry(r, c));
         let sigma = h.clone().try_inverse().unwrap();
         for &k in &lcs {
-            let e = &sys.edges[k];
-            let (_, jsj) = t.propagated(e).unwrap();
-            let lin = P::linearize_edge(&t.poses()[e.from], &t.poses()[e.to], &e.measurement);
-            let mut j = DMatrix::<f64>::zeros(D, n);
-            for (v, jv) in [(e.from, lin.j_from), (e.to, lin.j_to)] {
-                if let Some(c) = t.lin.pose_column(v) {
-                    for r in 0..D {
-                        for q in 0..D {
-                            j[(r, c + q)] += jv[(r, q)];
-                        }
-                    }
-                }
+            assert_propagated_is(&mut t, &sys.edges[k], &sigma, 1e-9);
+        }
+    }
+
+    /// `J Σ Jᵀ` of `e` from the tester equals the one from the dense covariance `sigma` (to `tol`
+    /// relative to its largest entry).
+    fn assert_propagated_is<P: Pose<D>, const D: usize>(
+        t: &mut Tester<'_, P, D>,
+        e: &Edge<P, D>,
+        sigma: &DMatrix<f64>,
+        tol: f64,
+    ) {
+        let n = t.lin.dim();
+        let (_, jsj) = t.propagated(e).unwrap();
+        let lin = P::linearize_edge(&t.poses()[e.from], &t.poses()[e.to], &e.measurement);
+        let mut j = DMatrix::<f64>::zeros(D, n);
+        for (v, jv) in [(e.from, lin.j_from), (e.to, lin.j_to)] {
+            if let Some(c) = t.lin.pose_column(v) {
+                let mut b = j.view_mut((0, c), (D, D));
+                b += jv;
             }
-            let dense = &j * &sigma * j.transpose();
-            let scale = dense.amax();
-            for r in 0..D {
-                for c in 0..D {
-                    assert!(
-                        (dense[(r, c)] - jsj[(r, c)]).abs() <= 1e-9 * scale,
-                        "{}: edge {k} ({r}, {c}): {} vs {}",
-                        P::NAME,
-                        jsj[(r, c)],
-                        dense[(r, c)]
-                    );
-                }
+        }
+        let dense = &j * sigma * j.transpose();
+        let scale = dense.amax();
+        for r in 0..D {
+            for c in 0..D {
+                assert!(
+                    (dense[(r, c)] - jsj[(r, c)]).abs() <= tol * scale,
+                    "{}: ({r}, {c}): {} vs {}",
+                    P::NAME,
+                    jsj[(r, c)],
+                    dense[(r, c)]
+                );
             }
         }
     }
@@ -632,18 +640,29 @@ pub(crate) mod tests {
         propagated_matches_dense_inverse::<SE3, 6>();
     }
 
-    /// The reduced system's Δf agrees with the plain replay on the full graph.
-    fn reduced_matches_full<P: Pose<D>, const D: usize>() {
-        let lcs = [(30, 3), (31, 4), (33, 5), (34, 7), (36, 9)];
-        let mut g = chain_graph::<P, D>(45, &lcs, 11);
-        // a false one in the middle of the replay
-        let wrong = g.edges.len() - 3;
+    /// [`chain_graph`] of `n` poses whose `back`-th last loop closure is false (1.5 m off), its index
+    /// and the loop closures in replay order.
+    fn with_a_false_one<P: Pose<D>, const D: usize>(
+        n: usize,
+        lcs: &[(usize, usize)],
+        seed: u64,
+        back: usize,
+    ) -> (PoseGraph<P, D>, usize, Vec<usize>) {
+        let mut g = chain_graph::<P, D>(n, lcs, seed);
+        let wrong = g.edges.len() - back;
         let mut off = Vector::<D>::zeros();
         off[0] = 1.5;
         g.edges[wrong].measurement = g.edges[wrong].measurement.compose(&P::exp(&off));
-        let chain = Chain::new(&g, "test").unwrap();
-        let mut ks: Vec<usize> = (44..g.edges.len()).collect();
+        let mut ks: Vec<usize> = (n - 1..g.edges.len()).collect();
         replay_order(&g.edges, &mut ks);
+        (g, wrong, ks)
+    }
+
+    /// The reduced system's Δf agrees with the plain replay on the full graph.
+    fn reduced_matches_full<P: Pose<D>, const D: usize>() {
+        let lcs = [(30, 3), (31, 4), (33, 5), (34, 7), (36, 9)];
+        let (g, wrong, ks) = with_a_false_one::<P, D>(45, &lcs, 11, 3);
+        let chain = Chain::new(&g, "test").unwrap();
         let full = System::full(&g, &chain);
         let reduced = System::reduced(&g, &chain, &ks).unwrap();
         let n_odo = reduced.edges.len() - ks.len();
@@ -687,14 +706,8 @@ pub(crate) mod tests {
             (66, 20),
             (70, 25),
         ];
-        let mut g = chain_graph::<P, D>(80, &lcs, 5);
-        let wrong = g.edges.len() - 4;
-        let mut off = Vector::<D>::zeros();
-        off[0] = 1.5;
-        g.edges[wrong].measurement = g.edges[wrong].measurement.compose(&P::exp(&off));
+        let (g, wrong, ks) = with_a_false_one::<P, D>(80, &lcs, 5, 4);
         let chain = Chain::new(&g, "test").unwrap();
-        let mut ks: Vec<usize> = (79..g.edges.len()).collect();
-        replay_order(&g.edges, &mut ks);
         let sys = System::reduced(&g, &chain, &ks).unwrap();
         let n_odo = sys.edges.len() - ks.len();
         let fast_settings = TestSettings {
@@ -721,32 +734,11 @@ pub(crate) mod tests {
                     h += j.transpose() * omega * &j;
                 }
                 let sigma = h.try_inverse().unwrap();
-                let e = &sys.edges[k];
-                let (_, jsj) = fast.propagated(e).unwrap();
-                let lin = P::linearize_edge(&fast.poses()[e.from], &fast.poses()[e.to], &e.measurement);
-                let mut j = DMatrix::<f64>::zeros(D, n);
-                for (v, jv) in [(e.from, lin.j_from), (e.to, lin.j_to)] {
-                    if let Some(c) = fast.lin.pose_column(v) {
-                        let mut b = j.view_mut((0, c), (D, D));
-                        b += jv;
-                    }
-                }
-                let dense = &j * sigma * j.transpose();
-                let scale = dense.amax();
-                for r in 0..D {
-                    for c in 0..D {
-                        assert!(
-                            (dense[(r, c)] - jsj[(r, c)]).abs() <= 1e-8 * scale,
-                            "{}: edge {k} ({r}, {c}): {} vs {}",
-                            P::NAME,
-                            jsj[(r, c)],
-                            dense[(r, c)]
-                        );
-                    }
-                }
+                assert_propagated_is(&mut fast, &sys.edges[k], &sigma, 1e-8);
             }
             let b = fast.test(k, false).unwrap();
             assert_eq!(a.passed, b.passed, "{}: edge {k}: {a:?} vs {b:?}", P::NAME);
+            assert_eq!(b.passed, ks[k - n_odo] != wrong, "{}: edge {k}: {b:?}", P::NAME);
             let rel = (a.ofc - b.ofc).abs() / a.ofc.abs().max(1.0);
             // first-order agreement: the tests see the linearised optimum between re-linearisations
             assert!(

@@ -16,6 +16,7 @@ get another final verdict, and both ATEs (against the dataset's default truth). 
 
 from __future__ import annotations
 
+import json
 import pathlib
 import sys
 import time
@@ -51,9 +52,17 @@ def run(g, **params):
     return r, d, classes, seconds
 
 
+#: Rows so far (a rerun skips the graphs already there; delete the file to start over).
+ROWS = HERE / "cps_updates_rows.json"
+
+
 def main(quick: bool) -> None:
+    done = {r["graph"]: r for r in json.loads(ROWS.read_text())} if ROWS.exists() else {}
     rows = []
     for ds, scheme, pct in D2 + ([] if quick else D3):
+        if f"{ds}, {pct} % {scheme}" in done:
+            rows.append(done[f"{ds}, {pct} % {scheme}"])
+            continue
         g, _ = loopsieve.inject(loopsieve.read(ds), scheme=scheme, outliers=pct, seed=1)
         truth = loopsieve.truth(ds).poses
         plain, dp, cp, sp = run(g, test_updates=0, cluster_mean=False)
@@ -76,6 +85,7 @@ def main(quick: bool) -> None:
         }
         rows.append(row)
         print(row, flush=True)
+        ROWS.write_text(json.dumps(list({**done, **{r["graph"]: r for r in rows}}.values()), indent=1) + "\n")
     lines = [
         "## CPS stage A with low-rank updates",
         "",

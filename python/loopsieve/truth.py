@@ -103,6 +103,10 @@ def cache_dir() -> pathlib.Path:
 
 
 # ---------------------------------------------------------------------------------------------- optimum
+#: Iteration limit of the least-squares truth (the solver's default, 100, is too few for torus3d).
+TRUTH_MAX_ITERATIONS = 1000
+
+
 def _optimum(graph: PoseGraph, description: str, kind: str, cache: bool) -> Truth:
     """The l2 optimum of ``clean(graph)``, cached as ``truth-<sha256>.npz`` (sha256 of ``graph``)."""
     from .inject import clean
@@ -119,11 +123,10 @@ def _optimum(graph: PoseGraph, description: str, kind: str, cache: bool) -> Trut
         except (OSError, ValueError, KeyError):
             pass  # unreadable or stale cache entry: recompute
     cleaned, removed = clean(graph)
-    r = optimize(cleaned, "l2")
+    # converged, however long it takes (torus3d needs 124 iterations from its file's poses)
+    r = optimize(cleaned, "l2", max_iterations=TRUTH_MAX_ITERATIONS)
     if not r.converged:
-        raise _core.SolverError(
-            f"the least-squares optimum of {description} did not converge: {r.termination}"
-        )
+        raise _core.SolverError(f"the {description} did not converge: {r.termination}")
     meta = {
         "method": "l2",
         "cost": r.cost,

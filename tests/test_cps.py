@@ -208,6 +208,7 @@ def test_folded_updates_keep_the_verdicts_of_the_plain_tests_with_fewer_factoris
     lc, out = g.is_loop_closure, labels.is_outlier(g.num_edges)
     assert fast.accepted[lc & ~out].all()
     assert df["test_factorizations"] * 3 < dp["test_factorizations"]
+    assert df["test_folds"] > 200 and dp["test_folds"] == 0
     assert df["params"]["test_updates"] == 32 and dp["params"]["test_updates"] == 0
     np.testing.assert_allclose(plain.poses, fast.poses, atol=1e-6)
 

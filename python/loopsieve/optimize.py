@@ -242,6 +242,7 @@ class Result:
             "stage_timings_s": dict(d["stage_seconds"]),
             "test_gauss_newton_steps": int(d["test_steps"]),
             "test_factorizations": int(d["test_factorizations"]),
+            "test_folds": int(d["test_folds"]),
         }
         if d["clusters"]:
             out["cluster_factors"] = int(d["cluster_factors"])

@@ -59,9 +59,11 @@ pub struct TestDiagnostics {
     pub threshold: f64,
     /// Wall time of each stage, in order.
     pub stage_seconds: Vec<(&'static str, f64)>,
-    /// Gauss–Newton steps and factorisations of the tests.
+    /// Gauss–Newton steps and factorisations of the tests, and the accepted loop closures folded
+    /// in by low-rank updates instead of a re-optimisation (`test_updates`).
     pub test_steps: usize,
     pub test_factorizations: usize,
+    pub test_folds: usize,
     /// Cluster factors of stage B.
     pub cluster_factors: usize,
     /// `cps+`: the answers verified and compared (`cps`, `ofcc`: `None`).
@@ -296,6 +298,7 @@ pub(super) fn cps_typed<P: Pose<D>, const D: usize>(
             stage_seconds,
             test_steps: a.steps,
             test_factorizations: a.factorizations,
+            test_folds: a.folds,
             cluster_factors: b.cluster_factors,
             verification: None,
         },
@@ -387,6 +390,7 @@ fn ofcc_typed<P: Pose<D>, const D: usize>(
             stage_seconds: vec![("walk", walk_seconds), ("final optimisation", final_seconds)],
             test_steps: w.steps,
             test_factorizations: w.factorizations,
+            test_folds: 0,
             cluster_factors: 0,
             verification: None,
         },

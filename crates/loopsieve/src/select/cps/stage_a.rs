@@ -84,9 +84,10 @@ pub struct StageA {
     pub clusters: Vec<ClusterReport>,
     pub clustering_seconds: f64,
     pub testing_seconds: f64,
-    /// Gauss–Newton steps and factorisations of all tests.
+    /// Gauss–Newton steps, factorisations and folded loop closures of all tests.
     pub steps: usize,
     pub factorizations: usize,
+    pub folds: usize,
     /// Per edge of the graph: not a loop closure, or survived.
     pub keep: Vec<bool>,
     /// The odometry chain's set-up (filled in by the selector).
@@ -129,6 +130,7 @@ struct Tested {
     verdicts: Vec<Verdict>,
     steps: usize,
     factorizations: usize,
+    folds: usize,
 }
 
 impl TestCache {
@@ -170,7 +172,7 @@ pub(crate) fn run<P: Pose<D>, const D: usize>(
     let position: std::collections::HashMap<usize, usize> =
         lcs.iter().enumerate().map(|(i, &k)| (k, i)).collect();
     let mut reports = Vec::with_capacity(clusters.len());
-    let (mut steps, mut factorizations) = (0, 0);
+    let (mut steps, mut factorizations, mut folds) = (0, 0, 0);
     cache.open = 0;
     for (id, c) in clusters.iter().enumerate() {
         for &i in &c.members {
@@ -208,12 +210,14 @@ pub(crate) fn run<P: Pose<D>, const D: usize>(
                         verdicts,
                         steps: tester.steps,
                         factorizations: tester.factorizations,
+                        folds: tester.folds,
                     };
                     cache.tested.entry(edges.clone()).or_insert(t)
                 }
             };
             steps += tested.steps;
             factorizations += tested.factorizations;
+            folds += tested.folds;
             let order = &tested.order;
             let mut class = Class::Pro;
             for (j, &v) in tested.verdicts.iter().enumerate() {
@@ -253,6 +257,7 @@ pub(crate) fn run<P: Pose<D>, const D: usize>(
         testing_seconds: t1.elapsed().as_secs_f64(),
         steps,
         factorizations,
+        folds,
     })
 }
 

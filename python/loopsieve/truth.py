@@ -103,7 +103,8 @@ def cache_dir() -> pathlib.Path:
 
 
 # ---------------------------------------------------------------------------------------------- optimum
-#: Iteration limit of the least-squares truth (the solver's default, 100, is too few for torus3d).
+#: Iteration limit of the least-squares truth and of the injectors' clean solution (the solver's
+#: default, 100, is too few for torus3d).
 TRUTH_MAX_ITERATIONS = 1000
 
 

@@ -187,8 +187,9 @@ def _used_pairs(graph: PoseGraph, n_req: int, scheme: str, opts: dict) -> set:
 def _clean_solution(graph: PoseGraph) -> np.ndarray:
     """The least-squares (``l2``) optimum of ``graph`` (the cleaned input), pose rows in position order."""
     from ..optimize import optimize
+    from ..truth import TRUTH_MAX_ITERATIONS
 
-    r = optimize(graph, "l2")
+    r = optimize(graph, "l2", max_iterations=TRUTH_MAX_ITERATIONS)
     if not r.converged:
         raise _core.SolverError(
             f"the least-squares solution of the clean graph did not converge ({r.termination}); "

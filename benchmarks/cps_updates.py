@@ -1,7 +1,8 @@
 """Benchmark: CPS with low-rank (Woodbury) updates in stage A and cluster means in stage B against the
 plain procedure (issue 13, item 2).
 
-    .venv/bin/python benchmarks/cps_updates.py            # all graphs below (~40 min)
+    .venv/bin/python benchmarks/cps_updates.py            # all graphs below (~60 min; rows kept in
+                                                          # cps_updates_rows.json: delete it to rerun)
     .venv/bin/python benchmarks/cps_updates.py --quick    # the 2D graphs only
 
 ``cps`` with ``test_updates=0, cluster_mean=false`` (re-optimise after every accepted loop closure, the
@@ -36,10 +37,11 @@ D2 = [
     for ds in ("intel", "manhattan", "m3500")
     for scheme, pct in (("mixed", 30), ("aliasing", 30))
 ] + [("city10000", "mixed", 30)]
-D3 = [
-    (ds, scheme, 20)
-    for ds in ("sphere2500", "garage", "torus3d", "cubicle")
-    for scheme in ("mixed", "random", "aliasing")
+# torus3d with aliasing outliers and cubicle are left out: the plain procedure takes 8–9 min per
+# torus3d run and longer on cubicle (8,021 loop closures)
+D3 = [(ds, scheme, 20) for ds in ("sphere2500", "garage") for scheme in ("mixed", "random", "aliasing")] + [
+    ("torus3d", "mixed", 20),
+    ("torus3d", "random", 20),
 ]
 
 
@@ -87,7 +89,7 @@ def main(quick: bool) -> None:
         print(row, flush=True)
         ROWS.write_text(json.dumps(list({**done, **{r["graph"]: r for r in rows}}.values()), indent=1) + "\n")
     lines = [
-        "## CPS stage A with low-rank updates",
+        "## CPS: low-rank updates in stage A, cluster means in stage B (issue 13)",
         "",
         "Command: `.venv/bin/python benchmarks/cps_updates.py` (one run each, the two variants one after the "
         "other in the same process, on a shared 2-core machine). `cps` with `test_updates=0, "
@@ -96,7 +98,11 @@ def main(quick: bool) -> None:
         "and `cluster_mean=true` (docs/cps.md, 'Big clusters'); outliers injected with seed 1; "
         "ATE against the dataset's default truth. Both variants keep only the active edges in the "
         "tests' factor structure (bit-identical: with test_updates=0 and cluster_mean=false every "
-        "checksum of tests/checksums.py is unchanged).",
+        "checksum of tests/checksums.py is unchanged), and solve the d right-hand sides of a test in one "
+        "blocked pass, so 'plain' is already faster than before this work (sphere2500 with 20 % mixed: "
+        "270 s for the whole run, stage A 258 s). torus3d with aliasing outliers and cubicle: not run "
+        "(the plain procedure takes 8–9 min per torus3d run). torus3d's ATE is against its least-squares "
+        "optimum from the file's poses, which no method reaches (every robust method ≈ 5 m).",
         "",
         "| graph | loop closures | stage-A tests s (plain → new) | ratio | test factorisations | "
         "stage B s (plain → new) | other stage-A class | other final verdict | ATE plain / new (m) | "

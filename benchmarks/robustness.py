@@ -7,7 +7,7 @@
 The preset (python/loopsieve/bench/experiment.py, ``robustness``): csail, intel, manhattan, m3500 ×
 the schemes random, mixed (ours), vertigo, risam, aliasing (other projects' recipes, docs/evaluation.md)
 × 10 / 30 / 50 % × seeds 1–2, the five Bicocca files with their own loop closures (GPS truth), and the
-3D graphs (sphere2500, garage, torus3d, cubicle × random, mixed, aliasing × 20 %, seed 1); the methods
+3D graphs sphere2500 and garage (× random, mixed, aliasing × 20 %, seed 1); the methods
 of ``ROBUSTNESS_METHODS`` (3D: ``ROBUSTNESS_3D_METHODS``) at their defaults. A configuration is
 (dataset, scheme, percent); a method's score in it is its median ATE over the seeds (the paper's ATE
 against the clean graph's least-squares optimum; Bicocca: against GPS). Writes the ``robustness``
@@ -165,9 +165,10 @@ def main(db: str) -> None:
         "Configurations: csail, intel, manhattan, m3500 × random, mixed (ours), vertigo, risam, aliasing "
         "(docs/evaluation.md) × 10 / 30 / 50 % outliers, seeds 1–2 (median ATE over the seeds, m, against "
         "the clean graph's least-squares optimum), and the five Bicocca files with their own loop closures "
-        "(one run, ATE against GPS), and the 3D graphs sphere2500, garage, torus3d, cubicle × random, "
-        "mixed, aliasing × 20 % (seed 1; every method but gnc and ofcc, which take minutes per sphere2500 "
-        "run). "
+        "(one run, ATE against GPS), and the 3D graphs sphere2500 and garage × random, mixed, aliasing × "
+        "20 % (seed 1; every method but gnc and ofcc, which take minutes per sphere2500 run; torus3d and "
+        "cubicle left out: 1–4 min per run, and on torus3d every robust method ends ≈ 5 m from the "
+        "least-squares truth, which none reaches). "
         "GTSAM's GNC and DCS (`robustness.py peers`) on csail and intel only "
         "(GNC takes 10–15 min per manhattan run); on intel, from the file's poses, both end 14.3 m off in "
         "every run (as in 'Robust methods'). The 2D and Bicocca part's wall time on 2 workers: 39 min; "

@@ -365,8 +365,8 @@ PRESETS: dict[str, dict] = {
         ],
     },
     "robustness": {
-        # issue 12: every outlier generator, 2D graphs of 1k–3.5k poses, the real Bicocca files, the 3D
-        # graphs at 20 % (one seed); sized to run in about an hour on 2 cores
+        # issue 12: every outlier generator, 2D graphs of 1k–3.5k poses, the real Bicocca files, sphere2500
+        # and garage at 20 % (one seed); sized to run in about an hour on 2 cores
         "name": "robustness",
         "datasets": ["csail", "intel", "manhattan", "m3500"],
         "schemes": ["random", "mixed", "vertigo", "risam", "aliasing"],
@@ -383,8 +383,10 @@ PRESETS: dict[str, dict] = {
                 "methods": ROBUSTNESS_METHODS,
             },
             {
+                # torus3d and cubicle are left out: 1–4 min per run, and on torus3d every robust method
+                # ends ≈ 5 m from its least-squares truth (from the file's poses), which none reaches
                 "name": "3d",
-                "datasets": ["sphere2500", "garage", "torus3d", "cubicle"],
+                "datasets": ["sphere2500", "garage"],
                 "schemes": ["random", "mixed", "aliasing"],
                 "percents": [20],
                 "seeds": [1],

@@ -39,6 +39,7 @@ pub struct StageB<P> {
     /// Per edge: the switch variable `s` itself (`None`: odometry or rejected).
     pub variable: Vec<Option<f64>>,
     pub weights: Vec<f64>,
+    /// Pairs of switches tied by cluster factors (with the cluster mean, the pairs it represents).
     pub cluster_factors: usize,
 }
 

@@ -85,10 +85,14 @@ pub struct SparseSystem {
     block_starts: Vec<usize>,
     block_of: Vec<u32>,
     col_rows: Vec<Vec<(usize, usize)>>,
+    /// Permuted right-hand sides (one column, or as many as the last multi-column solve).
     rhs: Vec<f64>,
     symbolic: SymbolicCholesky<u32>,
     l_values: Vec<f64>,
+    /// Scratch of the factorisation and of one-column solves.
     buffer: MemBuffer,
+    /// Scratch of the last multi-column solve, and its column count.
+    many_buffer: Option<(usize, MemBuffer)>,
 }
 
 impl SparseSystem {
@@ -222,6 +226,7 @@ impl SparseSystem {
             col_rows,
             rhs: vec![0.0; n],
             buffer,
+            many_buffer: None,
         })
     }
 
@@ -424,38 +429,45 @@ impl SparseSystem {
     /// Solves for `k` right-hand sides at once (`rhs` column-major, `n × k`, caller numbering),
     /// overwriting them with the solutions: one blocked pass over the factor instead of `k`.
     pub fn solve_many_in_place(&mut self, rhs: &mut [f64], k: usize) -> Result<(), FactorError> {
-        let n = self.n;
-        debug_assert_eq!(rhs.len(), n * k);
-        let mut perm = vec![0.0; n * k];
-        for j in 0..k {
-            for (c, &v) in rhs[j * n..(j + 1) * n].iter().enumerate() {
-                perm[j * n + self.to_perm[c]] = v;
-            }
+        if k > 1 && self.many_buffer.as_ref().is_none_or(|(cols, _)| *cols != k) {
+            let req = self.symbolic.solve_in_place_scratch::<f64>(k, Par::Seq);
+            let buffer = MemBuffer::try_new(req).map_err(|_| FactorError::OutOfMemory)?;
+            self.many_buffer = Some((k, buffer));
         }
-        let req = self.symbolic.solve_in_place_scratch::<f64>(k, Par::Seq);
-        let mut buffer = MemBuffer::try_new(req).map_err(|_| FactorError::OutOfMemory)?;
-        let llt = faer::sparse::linalg::cholesky::LltRef::new(&self.symbolic, &self.l_values);
-        let m = MatMut::from_column_major_slice_mut(&mut perm, n, k);
-        llt.solve_in_place_with_conj(Conj::No, m, Par::Seq, MemStack::new(&mut buffer));
-        for j in 0..k {
-            for (c, v) in rhs[j * n..(j + 1) * n].iter_mut().enumerate() {
-                *v = perm[j * n + self.to_perm[c]];
-            }
-        }
+        self.solve_columns(rhs, k);
         Ok(())
     }
 
     /// Solves with the last factorisation, overwriting `rhs` (caller numbering) with the solution.
     pub fn solve_in_place(&mut self, rhs: &mut [f64]) {
-        for (c, &v) in rhs.iter().enumerate() {
-            self.rhs[self.to_perm[c]] = v;
+        self.solve_columns(rhs, 1);
+    }
+
+    /// The solve of `k` columns: permuted into `self.rhs`, solved with the scratch for `k` columns
+    /// (`buffer` for one, `many_buffer` otherwise, prepared by the caller), permuted back.
+    fn solve_columns(&mut self, rhs: &mut [f64], k: usize) {
+        let n = self.n;
+        debug_assert_eq!(rhs.len(), n * k);
+        if n == 0 {
+            return;
         }
+        self.rhs.resize(n * k, 0.0);
+        for (col, perm) in rhs.chunks_exact(n).zip(self.rhs.chunks_exact_mut(n)) {
+            for (c, &v) in col.iter().enumerate() {
+                perm[self.to_perm[c]] = v;
+            }
+        }
+        let buffer = match &mut self.many_buffer {
+            Some((cols, b)) if k > 1 && *cols == k => b,
+            _ => &mut self.buffer,
+        };
         let llt = faer::sparse::linalg::cholesky::LltRef::new(&self.symbolic, &self.l_values);
-        let stack = MemStack::new(&mut self.buffer);
-        let m = MatMut::from_column_major_slice_mut(&mut self.rhs, self.n, 1);
-        llt.solve_in_place_with_conj(Conj::No, m, Par::Seq, stack);
-        for (c, v) in rhs.iter_mut().enumerate() {
-            *v = self.rhs[self.to_perm[c]];
+        let m = MatMut::from_column_major_slice_mut(&mut self.rhs, n, k);
+        llt.solve_in_place_with_conj(Conj::No, m, Par::Seq, MemStack::new(buffer));
+        for (col, perm) in rhs.chunks_exact_mut(n).zip(self.rhs.chunks_exact(n)) {
+            for (c, v) in col.iter_mut().enumerate() {
+                *v = perm[self.to_perm[c]];
+            }
         }
     }
 }

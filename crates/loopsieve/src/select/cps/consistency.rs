@@ -130,20 +130,18 @@ pub struct TestSettings {
 /// Memory the low-rank updates may hold (bytes); fewer updates are folded on huge systems.
 const UPDATE_MEMORY: usize = 256 << 20;
 
-/// A loop closure folded into the kept factorisation: `H₀⁻¹ J_kᵀ` (one vector per row of its
-/// error) and its Jacobian blocks at their columns.
+/// A loop closure folded into the kept factorisation: `H₀⁻¹ J_kᵀ` (column-major, `n × d`: one
+/// column per row of its error) and its Jacobian blocks at their columns.
 struct Update<const D: usize> {
-    /// The system edge (set when it is folded).
-    edge: usize,
-    u: Vec<Vec<f64>>,
+    /// The system edge it was computed for (set by [`Tester::test`]).
+    edge: Option<usize>,
+    u: Vec<f64>,
     blocks: [(Option<usize>, Matrix<D>); 2],
 }
 
 /// What the last [`Tester::propagated`] computed about its edge, kept so that accepting the edge
 /// right after its test costs no further solve.
 struct Probe<const D: usize> {
-    /// The system edge it was computed for (set by [`Tester::test`]).
-    edge: Option<usize>,
     update: Update<D>,
     /// `J_c H₀⁻¹ J_cᵀ` (without the updates' correction).
     base: Matrix<D>,
@@ -189,6 +187,10 @@ pub(crate) struct Tester<'s, P: Pose<D>, const D: usize> {
     c: DMatrix<f64>,
     c_factor: Option<Cholesky<f64, Dyn>>,
     probe: Option<Probe<D>>,
+    /// Most loop closures to fold before re-linearising: none in a system of at most `updates`
+    /// loop closures (small clusters are tested exactly as without updates), and no more than
+    /// fit in [`UPDATE_MEMORY`].
+    fold_budget: usize,
     /// Newest pose an active loop closure touches (a [`System::chain`]: the poses after it dangle).
     front: usize,
     /// Gauss–Newton steps, factorisations and folded loop closures so far (diagnostics).
@@ -203,6 +205,12 @@ impl<'s, P: Pose<D>, const D: usize> Tester<'s, P, D> {
         problem.weights = sys.always.iter().map(|&a| if a { 1.0 } else { 0.0 }).collect();
         let out: Vec<bool> = sys.always.iter().map(|a| !a).collect();
         let lin = Linearization::new_without(&problem, Some(&out))?;
+        let lcs = out.iter().filter(|o| **o).count();
+        let fold_budget = if lcs <= settings.updates {
+            0
+        } else {
+            settings.updates.min(UPDATE_MEMORY / (8 * D * lin.dim().max(1)))
+        };
         Ok(Tester {
             sys,
             problem,
@@ -214,6 +222,7 @@ impl<'s, P: Pose<D>, const D: usize> Tester<'s, P, D> {
             c: DMatrix::zeros(0, 0),
             c_factor: None,
             probe: None,
+            fold_budget,
             front: 0,
             steps: 0,
             factorizations: 0,
@@ -239,17 +248,6 @@ impl<'s, P: Pose<D>, const D: usize> Tester<'s, P, D> {
         self.probe = None;
     }
 
-    /// Most loop closures to fold before re-linearising: none in a system of at most `updates`
-    /// loop closures (small clusters are tested exactly as without updates).
-    fn fold_budget(&self) -> usize {
-        let lcs = self.sys.always.iter().filter(|a| !**a).count();
-        if lcs <= self.settings.updates {
-            return 0;
-        }
-        let per = 8 * D * self.lin.dim().max(1);
-        self.settings.updates.min(UPDATE_MEMORY / per)
-    }
-
     /// Adds edge `k` to the system: folded into the factorisation when it was tested just before
     /// and passed (see [`Tester`]), otherwise the next test re-optimises.
     pub fn activate(&mut self, k: usize) {
@@ -259,9 +257,9 @@ impl<'s, P: Pose<D>, const D: usize> Tester<'s, P, D> {
         let probe = self.probe.take();
         if let Some(probe) = probe.filter(|p| {
             self.ready
-                && p.edge == Some(k)
+                && p.update.edge == Some(k)
                 && p.ofc.abs() < self.settings.threshold
-                && self.folded.len() < self.fold_budget()
+                && self.folded.len() < self.fold_budget
         }) {
             if self.fold(probe).is_ok() {
                 return;
@@ -281,7 +279,7 @@ impl<'s, P: Pose<D>, const D: usize> Tester<'s, P, D> {
             .map(|c| c.solve(&p.error))
             .ok_or_else(|| Error::Singular("S is not positive definite".into()))?;
         let mut delta = vec![0.0; n];
-        for (y, &f) in p.update.u.iter().zip(s_inv_e.iter()) {
+        for (y, &f) in p.update.u.chunks_exact(n).zip(s_inv_e.iter()) {
             delta.iter_mut().zip(y).for_each(|(d, v)| *d -= f * v);
         }
         if r > 0 {
@@ -291,7 +289,7 @@ impl<'s, P: Pose<D>, const D: usize> Tester<'s, P, D> {
                 None => return Err(Error::Singular("no factor of C".into())),
             };
             for (j, upd) in self.folded.iter().enumerate() {
-                for (q, uq) in upd.u.iter().enumerate() {
+                for (q, uq) in upd.u.chunks_exact(n).enumerate() {
                     let f = t[j * D + q];
                     delta.iter_mut().zip(uq).for_each(|(d, v)| *d += f * v);
                 }
@@ -301,14 +299,13 @@ impl<'s, P: Pose<D>, const D: usize> Tester<'s, P, D> {
             return Err(Error::Singular("non-finite update".into()));
         }
         // C' = [[C, W], [Wᵀ, J_k H₀⁻¹ J_kᵀ + Ω_k⁻¹]]
-        let cov = p.cov;
         let mut c = DMatrix::<f64>::zeros(r + D, r + D);
         c.view_mut((0, 0), (r, r)).copy_from(&self.c);
         c.view_mut((0, r), (r, D)).copy_from(&p.w);
         c.view_mut((r, 0), (D, r)).copy_from(&p.w.transpose());
         for a in 0..D {
             for b in 0..D {
-                c[(r + a, r + b)] = p.base[(a, b)] + cov[(a, b)];
+                c[(r + a, r + b)] = p.base[(a, b)] + p.cov[(a, b)];
             }
         }
         let c = 0.5 * (&c + c.transpose());
@@ -323,9 +320,7 @@ impl<'s, P: Pose<D>, const D: usize> Tester<'s, P, D> {
         }
         self.c = c;
         self.c_factor = Some(factor);
-        let mut update = p.update;
-        update.edge = p.edge.unwrap_or(usize::MAX);
-        self.folded.push(update);
+        self.folded.push(p.update);
         self.folds += 1;
         Ok(())
     }
@@ -411,7 +406,7 @@ impl<'s, P: Pose<D>, const D: usize> Tester<'s, P, D> {
             }
         }
         self.lin.solve_many(&mut all, D)?;
-        let y: Vec<Vec<f64>> = (0..D).map(|c| all[c * n..(c + 1) * n].to_vec()).collect();
+        let y = |c: usize| &all[c * n..(c + 1) * n];
         // J Y: only the columns of a and b are non-zero in J
         let apply = |blocks: &[(Option<usize>, Matrix<D>); 2], v: &[f64], r: usize| -> f64 {
             let mut acc = 0.0;
@@ -427,7 +422,7 @@ impl<'s, P: Pose<D>, const D: usize> Tester<'s, P, D> {
         let mut base = Matrix::<D>::zeros();
         for r in 0..D {
             for c in 0..D {
-                base[(r, c)] = apply(&blocks, &y[c], r);
+                base[(r, c)] = apply(&blocks, y(c), r);
             }
         }
         let base = 0.5 * (base + base.transpose());
@@ -436,15 +431,14 @@ impl<'s, P: Pose<D>, const D: usize> Tester<'s, P, D> {
         for (j, upd) in self.folded.iter().enumerate() {
             for q in 0..D {
                 for c in 0..D {
-                    w[(j * D + q, c)] = apply(&upd.blocks, &y[c], q);
+                    w[(j * D + q, c)] = apply(&upd.blocks, y(c), q);
                 }
             }
         }
         let probe = Probe {
-            edge: None,
             update: Update {
-                edge: usize::MAX,
-                u: y,
+                edge: None,
+                u: all,
                 blocks,
             },
             base,
@@ -507,7 +501,7 @@ impl<'s, P: Pose<D>, const D: usize> Tester<'s, P, D> {
             d => d?,
         };
         if let Some(p) = &mut self.probe {
-            p.edge = Some(k);
+            p.update.edge = Some(k);
         }
         d.passed |= force;
         if d.passed {
@@ -729,7 +723,7 @@ pub(crate) mod tests {
                             j.view_mut((0, *col), (D, D)).copy_from(jb);
                         }
                     }
-                    let e = sys.edges[u.edge].information;
+                    let e = sys.edges[u.edge.unwrap()].information;
                     let omega = DMatrix::from_fn(D, D, |r, c| e[(r, c)]);
                     h += j.transpose() * omega * &j;
                 }

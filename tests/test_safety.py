@@ -356,3 +356,37 @@ def test_two_sweeps_may_share_a_store(tmp_path):
     rows = con.execute("SELECT seed, status FROM runs ORDER BY seed").fetchall()
     con.close()
     assert rows == [(s, "ok") for s in range(1, 9)]
+
+
+def test_a_store_waits_out_a_lock_answered_at_once():
+    """SQLite can answer "database is locked" without calling the busy handler (another sweep
+    switching the journal mode as it closes); the store retries for a bounded time, and raises
+    anything else at once."""
+    import sqlite3
+
+    from loopsieve.bench.store import _retry_locked
+
+    calls = []
+
+    def locked_twice():
+        calls.append(1)
+        if len(calls) < 3:
+            raise sqlite3.OperationalError("database is locked")
+        return "opened"
+
+    assert _retry_locked(locked_twice) == "opened" and len(calls) == 3
+
+    def broken():
+        calls.append(1)
+        raise sqlite3.OperationalError("no such table: runs")
+
+    calls.clear()
+    with pytest.raises(sqlite3.OperationalError, match="no such table"):
+        _retry_locked(broken)
+    assert len(calls) == 1
+
+    def always_locked():
+        raise sqlite3.OperationalError("database is locked")
+
+    with pytest.raises(sqlite3.OperationalError, match="locked"):
+        _retry_locked(always_locked, seconds=0.1)

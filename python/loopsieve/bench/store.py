@@ -12,7 +12,8 @@ import hashlib
 import json
 import pathlib
 import sqlite3
-from typing import Any, Optional, Union
+import time
+from typing import Any, Callable, Optional, Union
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS runs (
@@ -164,6 +165,22 @@ def check_store_path(path: Union[str, pathlib.Path]) -> None:
         _check_store(path)
 
 
+def _retry_locked(fn: Callable[[], Any], seconds: float = 60.0) -> Any:
+    """Runs ``fn``, again after a short pause while SQLite says the database is locked, for at most
+    ``seconds``. The busy timeout covers ordinary locks; a journal-mode change by another sweep that
+    closes (WAL back to DELETE) can answer "locked" at once, without waiting, to one that opens."""
+    deadline = time.monotonic() + seconds
+    pause = 0.02
+    while True:
+        try:
+            return fn()
+        except sqlite3.OperationalError as e:
+            if ("locked" not in str(e) and "busy" not in str(e)) or time.monotonic() > deadline:
+                raise
+        time.sleep(pause)
+        pause = min(2 * pause, 0.5)
+
+
 class Store:
     """A SQLite results file: created when missing; an existing file is used only when it is a
     loopsieve store (anything else is refused, unchanged). ``readonly``: opened for reading only,
@@ -182,6 +199,9 @@ class Store:
         check_store_path(self.path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.db = sqlite3.connect(self.path, timeout=60)
+        _retry_locked(self._open_schema)
+
+    def _open_schema(self) -> None:
         self.db.execute("PRAGMA journal_mode=WAL")
         self.db.executescript(SCHEMA)
         self.db.commit()
@@ -215,8 +235,17 @@ class Store:
         """Inserts (or replaces) one run and commits."""
         values = [_sql(row.get(c)) for c in COLUMNS]
         marks = ", ".join("?" for _ in COLUMNS)
-        self.db.execute(f"INSERT OR REPLACE INTO runs ({', '.join(COLUMNS)}) VALUES ({marks})", values)
-        self.db.commit()
+        sql = f"INSERT OR REPLACE INTO runs ({', '.join(COLUMNS)}) VALUES ({marks})"
+
+        def once() -> None:
+            try:
+                self.db.execute(sql, values)
+                self.db.commit()
+            except sqlite3.OperationalError:
+                self.db.rollback()
+                raise
+
+        _retry_locked(once)
 
     def rows(self, where: str = "", args: tuple = ()) -> list[dict[str, Any]]:
         cur = self.db.execute(f"SELECT {', '.join(COLUMNS)} FROM runs {where} ORDER BY key", args)

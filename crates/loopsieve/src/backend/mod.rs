@@ -294,7 +294,8 @@ mod tests {
     }
 
     /// With and without pruning every method reaches the same poses (1e-6 of the extent) and
-    /// verdicts; the false loop closure is pruned where its scale collapses.
+    /// verdicts; the false loop closure is pruned where its scale collapses (and may end out of
+    /// the structure: the steps are the full system's).
     fn pruning_keeps_the_fixed_point<P: Pose<D>, const D: usize>() {
         let (g, bad) = square::<P, D>(20.0, 7);
         let bad = bad.unwrap();
@@ -306,9 +307,9 @@ mod tests {
             assert_eq!(on.accepted, off.accepted, "{what}");
             let gap = relative_gap(&off, &on);
             assert!(gap <= 1e-6, "{what}: {gap}");
-            assert_eq!(
-                on.report.factor_nnz, off.report.factor_nnz,
-                "{what}: full structure at the end"
+            assert!(
+                on.report.hessian_nnz <= off.report.hessian_nnz,
+                "{what}: at most the full structure at the end"
             );
             if ["dcs", "sc", "gnc", "maxmix", "tukey"].contains(&method) {
                 assert!(
@@ -365,7 +366,7 @@ mod tests {
             }
             assert!(!on.accepted[bad], "{what}");
             assert_eq!(on.accepted, off.accepted, "{what}");
-            assert_eq!(on.report.factor_nnz, off.report.factor_nnz, "{what}");
+            assert!(on.report.hessian_nnz <= off.report.hessian_nnz, "{what}");
             let gap = relative_gap(&off, &on);
             assert!(gap <= 1e-6, "{what}: {gap}");
         }

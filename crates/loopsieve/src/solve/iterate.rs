@@ -117,6 +117,22 @@ impl Pruning {
         changed
     }
 
+    /// Re-admits, for good, the edges out of the structure whose scale is above the rule's
+    /// threshold at the problem's current state; true when there was one.
+    fn readmit_risen<P: Pose<D>, const D: usize>(&mut self, rule: &Prune, p: &Problem<'_, P, D>) -> bool {
+        let mut changed = false;
+        for k in 0..self.out.len() {
+            if self.out[k] && p.edge_scale(k) > rule.threshold {
+                self.out[k] = false;
+                self.n_out -= 1;
+                self.readmitted[k] = true;
+                self.below[k] = 0;
+                changed = true;
+            }
+        }
+        changed
+    }
+
     /// Re-admits every edge out of the structure (no more pruning in this solve); true when there
     /// was one.
     fn readmit_all(&mut self) -> bool {
@@ -400,7 +416,7 @@ fn run<P: Pose<D>, const D: usize>(
                 let exploring = best.is_some() && decrease < 0.0;
                 if !(opts.fixed_iterations || exploring) {
                     if let Some(why) = convergence(opts, cost, prev, decrease, step_norm) {
-                        if final_check(prune, pruning) {
+                        if final_check(prune, pruning, p) {
                             pruning.rebuild(p, layout, asm)?;
                             continue 'outer;
                         }
@@ -415,7 +431,7 @@ fn run<P: Pose<D>, const D: usize>(
             lambda *= nu;
             nu *= 2.0;
             if lambda > MAX_LAMBDA {
-                if final_check(prune, pruning) {
+                if final_check(prune, pruning, p) {
                     pruning.rebuild(p, layout, asm)?;
                     lambda = opts.initial_lambda;
                     nu = 2.0;
@@ -459,10 +475,25 @@ fn run<P: Pose<D>, const D: usize>(
     })
 }
 
-/// Whether the solve, about to stop, must first re-admit the edges out of the structure and
-/// go on (they are re-admitted here; the caller rebuilds the structure).
-fn final_check(prune: Option<Prune>, pruning: &mut Pruning) -> bool {
-    prune.is_some_and(|r| r.final_check) && !pruning.deferred && pruning.readmit_all()
+/// Whether the solve, about to stop, must first re-admit edges out of the structure and go on
+/// (they are re-admitted here; the caller rebuilds the structure): those whose scale has risen
+/// above the threshold at the final state, or all of them with
+/// [`Prune::end_on_full_structure`].
+fn final_check<P: Pose<D>, const D: usize>(
+    prune: Option<Prune>,
+    pruning: &mut Pruning,
+    p: &Problem<'_, P, D>,
+) -> bool {
+    let Some(rule) = prune.filter(|r| r.final_check) else {
+        return false;
+    };
+    if pruning.deferred || pruning.n_out == 0 {
+        return false;
+    }
+    if rule.end_on_full_structure {
+        return pruning.readmit_all();
+    }
+    pruning.readmit_risen(&rule, p)
 }
 
 /// Fails unless the tolerances are finite and ≥ 0 and the initial λ finite and > 0.
@@ -883,11 +914,13 @@ mod tests {
         assert!(gap < 1e-9, "{gap}");
     }
 
-    /// Edges still out of the structure when the solve would stop are re-admitted and the
-    /// iteration goes on to the full structure's convergence test; GNC-style callers that defer
-    /// that check get the edges back with `readmit_all`.
+    /// Edges still out of the structure when the solve stops stay out (every step was the full
+    /// system's): the answer is the unpruned one's, from a smaller factor. With
+    /// `end_on_full_structure` they are re-admitted and the iteration ends on the full structure,
+    /// at the same answer; GNC-style callers that defer the check get them back with
+    /// `readmit_all`.
     #[test]
-    fn edges_out_at_the_end_are_readmitted() {
+    fn edges_out_at_the_end_stay_out_at_the_same_answer() {
         let (g, _) = synthetic::<SE3, 6>(90, 2);
         let lcs: Vec<usize> = (0..g.edges.len())
             .filter(|&k| g.edges[k].is_loop_closure())
@@ -909,22 +942,33 @@ mod tests {
             let back = solver.readmit_all(&p).unwrap();
             (p.poses, r, back)
         };
-        let rule = Some(Prune::default());
+        let gap = |a: &[SE3], b: &[SE3]| {
+            a.iter()
+                .zip(b)
+                .map(|(a, b)| a.between(b).log().amax())
+                .fold(0.0, f64::max)
+        };
+        let rule = Prune::default();
         let (off, r_off, _) = run(None, false);
-        let (on, r_on, back) = run(rule, false);
-        assert!(r_on.pruned_peak > 0 && !back, "re-admitted by the solve itself");
-        assert_eq!(r_on.factor_nnz, r_off.factor_nnz);
-        let (_, r_deferred, back) = run(rule, true);
+        let (on, r_on, back) = run(Some(rule), false);
+        assert!(r_on.converged && r_off.converged);
+        assert!(r_on.pruned_peak > 0 && back, "still out at the end");
+        assert!(r_on.factor_nnz < r_off.factor_nnz);
+        assert!(gap(&on, &off) < 1e-9, "{}", gap(&on, &off));
+        let full = Prune {
+            end_on_full_structure: true,
+            ..rule
+        };
+        let (on_full, r_full, back) = run(Some(full), false);
+        assert!(r_full.pruned_peak > 0 && !back, "re-admitted by the solve itself");
+        assert_eq!(r_full.factor_nnz, r_off.factor_nnz);
+        assert!(r_full.iterations > r_on.iterations);
+        assert!(gap(&on_full, &off) < 1e-9, "{}", gap(&on_full, &off));
+        let (_, r_deferred, back) = run(Some(full), true);
         assert!(
             back && r_deferred.factor_nnz < r_off.factor_nnz,
             "left out for the caller"
         );
-        let gap = on
-            .iter()
-            .zip(&off)
-            .map(|(a, b)| a.between(b).log().amax())
-            .fold(0.0, f64::max);
-        assert!(gap < 1e-9, "{gap}");
     }
 
     #[test]

@@ -71,16 +71,17 @@ pub struct Options {
 /// `threshold` (≤) at `iterations` consecutive linearisations becomes a candidate; when the candidates
 /// number at least `growth` × the loop closures already out (and at least one), they leave the
 /// structure together and the system is analysed again (ordering and symbolic factorisation)
-/// without them. An edge out of the structure still adds its cost, but nothing to H and g, and
-/// its switch (if any) is held. One whose scale rises above `threshold` is re-admitted at once
-/// (and stays in); when the solve would stop, every edge out is re-admitted and the iteration
-/// continues on the full structure until the convergence test holds there.
+/// without them. An edge out of the structure still adds its cost, its gradient and its diagonal
+/// blocks; its couplings the structure has no slot for are applied by the conjugate-gradient
+/// refinement of every step, so each step is the full system's. One whose scale rises above
+/// `threshold` is re-admitted at once (and stays in), also at the final state before the solve
+/// stops; [`Prune::end_on_full_structure`] re-admits all of them there instead.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Prune {
     /// Scale at or below which a loop closure counts as off (dimensionless, a factor on Ω).
     /// Default 1e-8.
     pub threshold: f64,
-    /// Consecutive linearisations below `threshold` before it is a candidate. Default 3.
+    /// Consecutive linearisations below `threshold` before it is a candidate. Default 1.
     pub iterations: usize,
     /// Re-analyse when the candidates number at least this fraction of the loop closures already
     /// out of the structure (and at least one). Default 0.1.
@@ -89,20 +90,28 @@ pub struct Prune {
     /// scale is already at or below `threshold` at the first linearisation leaves at once (its
     /// history is the previous solves'). Default false.
     pub warm: bool,
-    /// Re-admit every edge out of the structure before the solve may stop (the check that nothing
-    /// is lost). False only for an online session's updates, whose last result re-checks. Default
-    /// true.
+    /// Before the solve may stop, test every edge out of the structure at the final state: one
+    /// whose scale has risen above `threshold` is re-admitted and the iteration goes on (the check
+    /// that nothing is lost; the steps themselves are the full system's). False only for an
+    /// online session's updates, whose last result re-checks. Default true.
     pub final_check: bool,
+    /// Also re-admit every edge out before the solve may stop, and iterate on the full structure
+    /// until the convergence test holds there (one or more factorisations with every edge's fill).
+    /// Not needed for the answer — every step is already the full system's to 1e-12 — and off by
+    /// default; on, it reproduces the solver before that was known (tests compare the two).
+    /// Default false.
+    pub end_on_full_structure: bool,
 }
 
 impl Default for Prune {
     fn default() -> Self {
         Prune {
             threshold: 1e-8,
-            iterations: 3,
+            iterations: 1,
             growth: 0.1,
             warm: false,
             final_check: true,
+            end_on_full_structure: false,
         }
     }
 }

@@ -694,3 +694,42 @@ def test_from_arrays_refuses_ids_beyond_2_pow_53_and_dedups_fixed():
     big[-1] = 2**62
     with pytest.raises(ls.GraphError, match="2\\^53"):
         ls.PoseGraph.from_arrays(poses, big[f], big[t], z, info, ids=big)
+
+
+def test_threads_change_the_time_not_the_result():
+    """A factorisation above the parallel threshold (city10000 with 10 % random outliers: ≈ 1.2e10
+    operations) runs on the threads asked for, and gives the one-thread result bit for bit."""
+    g, _ = ls.inject(ls.read("city10000"), scheme="random", outliers=10, seed=1)
+    before = ls.threads()
+    try:
+        runs = []
+        for n in (1, 2):
+            ls.set_threads(n)
+            assert ls.threads() == n
+            runs.append(ls.optimize(g, "l2", max_iterations=2))
+    finally:
+        ls.set_threads(before)
+    one, two = runs
+    assert one.system["factor_flops_peak"] >= 1e10
+    assert (one.system["factor_threads"], two.system["factor_threads"]) == (1, 2)
+    assert np.array_equal(one.graph.poses, two.graph.poses) and one.cost == two.cost
+    assert two.to_dict()["host"]["threads"] == 2
+    # small factorisations stay on one thread whatever is asked
+    ls.set_threads(2)
+    try:
+        assert ls.optimize(ls.read("csail"), "l2").system["factor_threads"] == 1
+    finally:
+        ls.set_threads(before)
+
+
+def test_threads_setting_is_checked_and_read_from_the_environment():
+    import subprocess
+    import sys
+
+    for bad in (-1, 1.5, True, "2"):
+        with pytest.raises(ValueError, match="threads"):
+            ls.set_threads(bad)
+    code = "import loopsieve as ls; print(ls.threads())"
+    env = {**__import__("os").environ, "LOOPSIEVE_THREADS": "3"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "3"

@@ -404,3 +404,16 @@ def test_optimize_gnc_gm_and_maxmix(run, tmp_path):
     assert all(v["accepted"] == (v["weight"] == 1.0) for v in d["verdicts"])
     r = failed(run("optimize", "csail", "--method", "gnc", "--param", "loss=huber"))
     assert "tls|gm" in squash(r.output)
+
+
+def test_threads_option_sets_the_factorisation_threads(run):
+    import loopsieve as ls
+
+    before = ls.threads()
+    try:
+        ok(run("--threads", "1", "optimize", "csail", "-o", "OUT.g2o", "--json", "R.json"))
+        assert json.loads(pathlib.Path("R.json").read_text())["host"]["threads"] == 1
+        r = run("--threads", "-2", "info", "csail")
+        assert r.exit_code == 2 and "--threads" in r.output
+    finally:
+        ls.set_threads(before)

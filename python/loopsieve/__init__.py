@@ -20,7 +20,7 @@ from .inject import Labels, LabelsError, clean, inject, write_injected
 from .interop import from_gtsam, from_open3d, to_gtsam, to_open3d
 from .metrics import acceptance, ate, ate_umeyama, evaluate, rpe
 from .online import Online, Replay, Update, replay
-from .optimize import Result, methods, optimize
+from .optimize import Result, methods, optimize, set_threads, threads
 from .synthetic import generate
 from .truth import Truth, load_trajectory, truth
 
@@ -55,6 +55,8 @@ __all__ = [
     "read",
     "replay",
     "rpe",
+    "set_threads",
+    "threads",
     "to_gtsam",
     "to_open3d",
     "truth",

@@ -34,6 +34,8 @@ class Report:
     reanalyses: int
     #: Most loop closures out of the factor's structure at once (0 without pruning).
     pruned_peak: int
+    factor_flops_peak: float
+    factor_threads: int
     timings: dict[str, float]
     params: dict[str, Any]
     basis_kind: str
@@ -158,6 +160,12 @@ def generate(
     min_separation: int,
 ) -> tuple[Graph, F64]:
     """A synthetic Manhattan-world graph and its true poses (see ``loopsieve.generate``)."""
+
+def set_threads(n: int) -> None:
+    """Threads of the large numeric factorisations (0: automatic); see ``loopsieve.set_threads``."""
+
+def threads() -> int:
+    """Threads of the large numeric factorisations; see ``loopsieve.threads``."""
 
 class Online:
     """An online session (loopsieve.Online wraps it; docs/online.md)."""

@@ -14,7 +14,17 @@ from ._files import write_json as write_json_file
 from ._files import write_text
 from .graph import PathLike, PoseGraph
 
-__all__ = ["WHICH_METHOD", "Result", "method_names", "methods", "optimize", "parse_param", "resolve_params"]
+__all__ = [
+    "WHICH_METHOD",
+    "Result",
+    "method_names",
+    "methods",
+    "optimize",
+    "parse_param",
+    "resolve_params",
+    "set_threads",
+    "threads",
+]
 
 #: Which method when: (your loop closures, method, why — measured). ``loopsieve methods`` prints it and
 #: the README's "Which method?" table holds the same rows; the numbers are benchmarks/RESULTS.md's
@@ -55,6 +65,22 @@ WHICH_METHOD: list[tuple[str, str, str]] = [
 def methods() -> list[dict]:
     """Every registered method: name, summary, reference and parameters (name, unit, default, help)."""
     return _core.method_docs()
+
+
+def set_threads(n: int) -> None:
+    """Lets the numeric factorisations use ``n`` threads (``0``: automatic — the environment
+    variable ``LOOPSIEVE_THREADS`` if set, else every core), for every solve started afterwards in
+    this process. Only factorisations of at least 1e10 estimated operations (factors filled by many
+    long loop closures) use them; below that one thread is faster. Results do not depend on it: bit
+    for bit the one-thread results (docs/methods.md, "Threads")."""
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
+        raise ValueError(f"threads must be a whole number ≥ 0 (0: automatic), got {n!r}")
+    _core.set_threads(int(n))
+
+
+def threads() -> int:
+    """The number of threads the large numeric factorisations use (:func:`set_threads`)."""
+    return _core.threads()
 
 
 def method_names() -> list[str]:
@@ -228,7 +254,11 @@ class Result:
                 "accepted_loop_closures": int((self.accepted & lc).sum()),
             },
             "system": self.system,
-            "host": {"python": platform.python_version(), "machine": platform.machine()},
+            "host": {
+                "python": platform.python_version(),
+                "machine": platform.machine(),
+                "threads": threads(),
+            },
             "verdicts": self.verdicts(),
             **self._diagnostics_dict(),
         }
@@ -299,6 +329,8 @@ def result_of(method: str, graph: PoseGraph, core, report) -> Result:
             "factor_nnz": report.factor_nnz,
             "reanalyses": report.reanalyses,
             "pruned_peak": report.pruned_peak,
+            "factor_flops_peak": report.factor_flops_peak,
+            "factor_threads": report.factor_threads,
         },
         basis_kind=report.basis_kind,
         basis=np.asarray(report.basis),

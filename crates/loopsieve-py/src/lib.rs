@@ -312,6 +312,8 @@ pub(crate) fn report_of(py: Python<'_>, out: pipeline::Outcome) -> PyResult<(PyG
         factor_nnz: r.factor_nnz,
         reanalyses: r.reanalyses,
         pruned_peak: r.pruned_peak,
+        factor_flops_peak: r.factor_flops_peak,
+        factor_threads: r.factor_threads,
         timings: t.unbind(),
         params: params_dict(py, &out.params)?.unbind(),
         basis_kind: out.basis_kind.name(),
@@ -339,6 +341,10 @@ pub(crate) struct PyReport {
     reanalyses: usize,
     /// Most loop closures out of the factor's structure at once (0 without pruning).
     pruned_peak: usize,
+    /// The largest estimated operation count of one numeric factorisation, and the most threads
+    /// one used.
+    factor_flops_peak: f64,
+    factor_threads: usize,
     /// Seconds: setup, linearize, factorize, solve, evaluate, reanalyze, total.
     timings: Py<PyDict>,
     /// Every parameter used, defaults filled in.
@@ -687,6 +693,18 @@ fn method_docs(py: Python<'_>) -> PyResult<Vec<Bound<'_, PyDict>>> {
         .collect()
 }
 
+/// Sets the threads of the large numeric factorisations (0: automatic).
+#[pyfunction]
+fn set_threads(n: usize) {
+    loopsieve::solve::linear::set_threads(n)
+}
+
+/// The threads the large numeric factorisations use.
+#[pyfunction]
+fn threads() -> usize {
+    loopsieve::solve::linear::threads()
+}
+
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyGraph>()?;
@@ -699,6 +717,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(write_atomic, m)?)?;
     m.add_function(wrap_pyfunction!(write_all_atomic, m)?)?;
     m.add_function(wrap_pyfunction!(generate, m)?)?;
+    m.add_function(wrap_pyfunction!(set_threads, m)?)?;
+    m.add_function(wrap_pyfunction!(threads, m)?)?;
     m.add_function(wrap_pyfunction!(invert_poses, m)?)?;
     m.add_function(wrap_pyfunction!(compose_poses, m)?)?;
     m.add_function(wrap_pyfunction!(chi2_quantile, m)?)?;

@@ -238,12 +238,21 @@ def sweep(
                 store_row(execute(t))
         else:
             with concurrent.futures.ProcessPoolExecutor(
-                max_workers=jobs, initializer=_follow_parent, initargs=(os.getpid(),)
+                max_workers=jobs, initializer=_worker_start, initargs=(os.getpid(), jobs)
             ) as pool:
                 futures = [pool.submit(execute, t) for t in tasks]
                 for f in concurrent.futures.as_completed(futures):
                     store_row(f.result())
     return {"cases": total, "skipped": skipped, "ran": done, "failed": failed}
+
+
+def _worker_start(parent: int, jobs: int) -> None:
+    """A local worker: follows the sweep's process (below) and shares the cores with the other
+    workers (its large factorisations get cores ÷ jobs threads, at least one)."""
+    from ..optimize import set_threads
+
+    set_threads(max(1, (os.cpu_count() or 1) // jobs))
+    _follow_parent(parent)
 
 
 def _follow_parent(parent: int) -> None:

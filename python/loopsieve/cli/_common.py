@@ -7,6 +7,7 @@ from __future__ import annotations
 import os
 import pathlib
 import sys
+from typing import Optional
 
 import typer
 from rich.console import Console
@@ -44,8 +45,19 @@ def _main(
     version: bool = typer.Option(
         False, "--version", callback=_version, is_eager=True, help="print the version and exit"
     ),
+    threads: Optional[int] = typer.Option(
+        None,
+        "--threads",
+        min=0,
+        help="threads of the large factorisations (0: automatic, LOOPSIEVE_THREADS or every core); "
+        "the results are the same for any number",
+    ),
 ) -> None:
     """The options of ``loopsieve`` itself (the help text is the app's)."""
+    if threads is not None:
+        from ..optimize import set_threads
+
+        set_threads(threads)
 
 
 err = Console(stderr=True, soft_wrap=True)  # one message, one line (no wrapping at the terminal width)

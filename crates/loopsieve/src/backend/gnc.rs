@@ -142,6 +142,8 @@ fn accumulate(total: &mut Report, r: &Report) {
     t.reanalyze += s.reanalyze;
     total.reanalyses += r.reanalyses;
     total.pruned_peak = total.pruned_peak.max(r.pruned_peak);
+    total.factor_flops_peak = total.factor_flops_peak.max(r.factor_flops_peak);
+    total.factor_threads = total.factor_threads.max(r.factor_threads);
     total.hessian_nnz = r.hessian_nnz;
     total.factor_nnz = r.factor_nnz;
     total.final_cost = r.final_cost;

@@ -352,6 +352,8 @@ fn ofcc_typed<P: Pose<D>, const D: usize>(
             factor_nnz: 0,
             reanalyses: 0,
             pruned_peak: 0,
+            factor_flops_peak: 0.0,
+            factor_threads: 0,
         }
     };
     let final_seconds = t1.elapsed().as_secs_f64();

@@ -273,6 +273,7 @@ fn run<P: Pose<D>, const D: usize>(
     let mut rejected = 0;
     let mut converged = false;
     let mut termination = format!("reached the iteration limit ({})", opts.max_iterations);
+    let (mut factor_flops_peak, mut factor_threads) = (0.0f64, 0usize);
 
     // "auto" compares costs with the best state's: when an observer changes the weights, that
     // state's cost is re-evaluated under the new ones
@@ -315,6 +316,8 @@ fn run<P: Pose<D>, const D: usize>(
             let t = Instant::now();
             let fact = asm.system.factorize(lambda, floor);
             timings.factorize += t.elapsed().as_secs_f64();
+            factor_flops_peak = factor_flops_peak.max(asm.system.flops());
+            factor_threads = factor_threads.max(asm.system.factor_threads());
             match fact {
                 Ok(()) => {}
                 Err(FactorError::NotPositiveDefinite { .. }) if !damped && best.is_some() => {
@@ -472,6 +475,8 @@ fn run<P: Pose<D>, const D: usize>(
         factor_nnz: asm.system.factor_nnz(),
         reanalyses: pruning.reanalyses - reanalyses0,
         pruned_peak: pruning.peak,
+        factor_flops_peak,
+        factor_threads,
     })
 }
 

@@ -15,6 +15,46 @@ use faer::sparse::linalg::cholesky::{
 };
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
 use faer::{Conj, MatMut, Par, Side};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+/// The process-wide thread count of the numeric factorisations (0: not chosen yet).
+static THREADS: AtomicUsize = AtomicUsize::new(0);
+
+/// Sets the number of threads the numeric factorisations may use, for every system built after
+/// the call (0: automatic — `LOOPSIEVE_THREADS` if set, else the cores available). Results do not
+/// depend on it: faer splits the dense kernels of each supernode over the threads without
+/// changing any sum's order, so every factor is bit-for-bit the one-thread factor (tested).
+pub fn set_threads(n: usize) {
+    THREADS.store(if n == 0 { automatic_threads() } else { n }, Ordering::Relaxed);
+}
+
+/// The number of threads the numeric factorisations may use ([`set_threads`]).
+pub fn threads() -> usize {
+    match THREADS.load(Ordering::Relaxed) {
+        0 => {
+            let n = automatic_threads();
+            THREADS.store(n, Ordering::Relaxed);
+            n
+        }
+        n => n,
+    }
+}
+
+/// `LOOPSIEVE_THREADS` when it is a whole number ≥ 1, else the cores available.
+fn automatic_threads() -> usize {
+    std::env::var("LOOPSIEVE_THREADS")
+        .ok()
+        .and_then(|v| v.trim().parse::<usize>().ok())
+        .filter(|&n| n >= 1)
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+}
+
+/// Estimated operations of one numeric factorisation ([`SparseSystem::flops`]) at or above which
+/// it runs on [`threads`] threads. Below, faer's fork/join per supernode costs more than the
+/// threads gain. Measured on 2 cores, one factorisation, 1 → 2 threads: 1.4e9 (city10000 with 30 %
+/// mixed outliers, dcs) 53 → 102 ms, 3.0e9 80 → 79 ms, 1.3e11 (city10000 with 50 % mixed
+/// outliers, CPS stage B's first, full-fill steps) 3.3 → 2.4 s.
+pub const PARALLEL_FLOPS: f64 = 1e10;
 
 /// How the entries of one block pair are stored (see [`SparseSystem::block_slots`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -93,6 +133,11 @@ pub struct SparseSystem {
     buffer: MemBuffer,
     /// Scratch of the last multi-column solve, and its column count.
     many_buffer: Option<(usize, MemBuffer)>,
+    /// Threads of the numeric factorisation, chosen when the system is built from
+    /// [`threads`] and [`SparseSystem::flops`] (1: sequential).
+    threads: usize,
+    /// Estimated floating-point operations of one numeric factorisation.
+    flops: f64,
 }
 
 impl SparseSystem {
@@ -206,8 +251,10 @@ impl SparseSystem {
             },
         )
         .map_err(|_| FactorError::OutOfMemory)?;
+        let flops = factor_flops(&symbolic);
+        let threads = if flops >= PARALLEL_FLOPS { threads() } else { 1 };
         let req = symbolic
-            .factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default())
+            .factorize_numeric_llt_scratch::<f64>(par(threads), Default::default())
             .or(symbolic.solve_in_place_scratch::<f64>(1, Par::Seq));
         let buffer = MemBuffer::try_new(req).map_err(|_| FactorError::OutOfMemory)?;
         Ok(SparseSystem {
@@ -227,7 +274,33 @@ impl SparseSystem {
             rhs: vec![0.0; n],
             buffer,
             many_buffer: None,
+            threads,
+            flops,
         })
+    }
+
+    /// Estimated floating-point operations of one numeric factorisation (from the factor's
+    /// column counts: Σ_j c_j², c_j the entries of column j of L).
+    pub fn flops(&self) -> f64 {
+        self.flops
+    }
+
+    /// Threads the numeric factorisations of this system use (1: sequential).
+    pub fn factor_threads(&self) -> usize {
+        self.threads
+    }
+
+    /// Makes the numeric factorisations of this system use `threads` threads (≥ 1) whatever its
+    /// size (the tests of bit-for-bit equality, benchmarks).
+    pub fn set_factor_threads(&mut self, threads: usize) -> Result<(), FactorError> {
+        let threads = threads.max(1);
+        let req = self
+            .symbolic
+            .factorize_numeric_llt_scratch::<f64>(par(threads), Default::default())
+            .or(self.symbolic.solve_in_place_scratch::<f64>(1, Par::Seq));
+        self.buffer = MemBuffer::try_new(req).map_err(|_| FactorError::OutOfMemory)?;
+        self.threads = threads;
+        Ok(())
     }
 
     pub fn dim(&self) -> usize {
@@ -343,7 +416,7 @@ impl SparseSystem {
             a,
             Side::Lower,
             Default::default(),
-            Par::Seq,
+            par(self.threads),
             stack,
             Default::default(),
         );
@@ -492,6 +565,49 @@ fn transpose_pattern(n: usize, col_ptr: &[usize], row_idx: &[usize]) -> (Vec<usi
     (ptr, idx)
 }
 
+/// faer's parallelism for `threads` threads.
+fn par(threads: usize) -> Par {
+    if threads > 1 {
+        Par::rayon(threads)
+    } else {
+        Par::Seq
+    }
+}
+
+/// Σ_j c_j² over the stored factor's columns, c_j the entries of column j of L (diagonal and
+/// the relaxed supernodes' explicit zeros included): the multiply-adds of the numeric
+/// factorisation, up to a constant.
+fn factor_flops(symbolic: &SymbolicCholesky<u32>) -> f64 {
+    match symbolic.raw() {
+        SymbolicCholeskyRaw::Supernodal(sn) => {
+            let (begin, end) = (sn.supernode_begin(), sn.supernode_end());
+            let rows = sn.col_ptr_for_row_idx();
+            (0..sn.n_supernodes())
+                .map(|s| {
+                    let cols = (end[s] - begin[s]) as f64;
+                    let below = (rows[s + 1] - rows[s]) as f64;
+                    // column k (0-based) of the supernode holds cols − k + below entries
+                    (0..cols as usize)
+                        .map(|k| {
+                            let c = cols - k as f64 + below;
+                            c * c
+                        })
+                        .sum::<f64>()
+                })
+                .sum()
+        }
+        SymbolicCholeskyRaw::Simplicial(sm) => {
+            let ptr = sm.col_ptr();
+            (0..ptr.len().saturating_sub(1))
+                .map(|j| {
+                    let c = (ptr[j + 1] - ptr[j]) as f64;
+                    c * c
+                })
+                .sum()
+        }
+    }
+}
+
 /// AMD on the block graph given by its strictly upper pairs sorted by (column, row); returns
 /// the block order (position → block).
 fn block_amd(nb: usize, pairs: &[(usize, usize)]) -> Result<Vec<usize>, FactorError> {
@@ -626,6 +742,71 @@ mod tests {
         s.solve_in_place(&mut b);
         for k in 0..6 {
             assert!((b[k] - x[k]).abs() < 1e-12, "{k}: {} vs {}", b[k], x[k]);
+        }
+    }
+
+    /// The operation estimate is Σ_j c_j² of the stored factor's column counts: exact on a dense
+    /// matrix; on a tridiagonal one at least the exact count (faer's relaxed supernodes store
+    /// some zeros) and far below the dense one.
+    #[test]
+    fn factor_flops_count_the_column_counts() {
+        let n = 40;
+        let all: Vec<_> = (0..n).flat_map(|r| (0..r).map(move |c| (r, c))).collect();
+        let dense = SparseSystem::new(n, all).unwrap();
+        assert_eq!(dense.flops(), (n * (n + 1) * (2 * n + 1) / 6) as f64);
+        let chain = SparseSystem::new(n, (0..n - 1).map(|k| (k, k + 1)).collect()).unwrap();
+        assert!(chain.flops() >= (4 * (n - 1) + 1) as f64 && chain.flops() < dense.flops() / 4.0);
+        assert_eq!(chain.factor_threads(), 1, "small systems factorise on one thread");
+    }
+
+    /// A pose-graph-like system filled by long couplings (600 6×6 blocks on a chain, 200 random
+    /// pairs): its factor, and the solve with it, are the same bit for bit on 1, 2 and 3 threads.
+    #[test]
+    fn threads_give_the_one_thread_factor_bit_for_bit() {
+        let nb = 600;
+        let starts: Vec<usize> = (0..=nb).map(|b| 6 * b).collect();
+        let mut seed = 12345u64;
+        let mut next = move || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 33) as usize
+        };
+        let mut pairs: Vec<(usize, usize)> = (0..nb - 1).map(|b| (b, b + 1)).collect();
+        pairs.extend((0..200).map(|_| (next() % nb, next() % nb)));
+        let build = || SparseSystem::from_blocks(&starts, pairs.clone()).unwrap();
+        let fill = |s: &mut SparseSystem| {
+            let n = s.dim();
+            for r in 0..n {
+                for c in 0..=r {
+                    if let Some(k) = s.slot(r, c) {
+                        s.values[k] = if r == c {
+                            100.0 + (r % 7) as f64
+                        } else {
+                            ((r * 31 + c * 17) % 11) as f64 * 0.01 - 0.05
+                        };
+                    }
+                }
+            }
+        };
+        let mut one = build();
+        fill(&mut one);
+        one.set_factor_threads(1).unwrap();
+        one.factorize(1e-3, 1e-6).unwrap();
+        assert!(one.flops() > 1e7, "filled: {:.3e}", one.flops());
+        let b: Vec<f64> = (0..one.dim()).map(|k| (k % 13) as f64 - 6.0).collect();
+        let mut x1 = b.clone();
+        one.solve_in_place(&mut x1);
+        for threads in [2, 3] {
+            let mut many = build();
+            fill(&mut many);
+            many.set_factor_threads(threads).unwrap();
+            assert_eq!(many.factor_threads(), threads);
+            many.factorize(1e-3, 1e-6).unwrap();
+            assert!(many.l_values == one.l_values, "{threads} threads: another factor");
+            let mut x = b.clone();
+            many.solve_in_place(&mut x);
+            assert!(x == x1, "{threads} threads: another solution");
         }
     }
 

@@ -179,6 +179,10 @@ pub struct Report {
     pub reanalyses: usize,
     /// Most loop closures out of the structure at once ([`Prune`]); 0 without pruning.
     pub pruned_peak: usize,
+    /// The largest estimated operation count of a numeric factorisation in this solve
+    /// ([`crate::solve::linear::SparseSystem::flops`]), and the most threads one used.
+    pub factor_flops_peak: f64,
+    pub factor_threads: usize,
 }
 
 /// Hooks into the iteration: robust methods reweight, the CLI shows progress.

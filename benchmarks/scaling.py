@@ -117,7 +117,7 @@ def main(quick: bool) -> None:
         "",
         "Command: `.venv/bin/python benchmarks/scaling.py` (synthetic grid worlds, `loopsieve generate grid "
         "--seed 1`, random outliers `inject --seed 1`; one fresh process per run; timeout "
-        f"{TIMEOUT:.0f} s). loopsieve {loopsieve.__version__}, {platform.machine()}, "
+        f"{TIMEOUT:.0f} s). loopsieve {loopsieve.__version__} at commit {_commit()}, {platform.machine()}, "
         f"{os.cpu_count()} cores, {time.strftime('%Y-%m-%d')}.",
         "",
         "Cells: time of `optimize` / growth of the resident set during it. `l2 clean`: least squares "
@@ -151,6 +151,15 @@ def main(quick: bool) -> None:
     lines += ["", "![time against poses](scaling.png)"]
     _figure(sizes, by_size)
     write_section("scaling", "\n".join(lines))
+
+
+def _commit() -> str:
+    try:
+        cmd = ["git", "rev-parse", "--short", "HEAD"]
+        out = subprocess.run(cmd, capture_output=True, text=True, cwd=HERE)
+        return out.stdout.strip() or "unknown"
+    except OSError:
+        return "unknown"
 
 
 def _figure(sizes, by_size) -> None:

@@ -9,7 +9,7 @@
 use super::{Backend, Basis, Params, Solved};
 use crate::geometry::Pose;
 use crate::graph::PoseGraph;
-use crate::params::{with_prune_off, with_solver_tolerance, MethodDoc, Range};
+use crate::params::{with_solver_tolerance, MethodDoc, Range};
 use crate::solve::{IterationInfo, Observer, Options, Problem, Report, Solver};
 use crate::stats::chi2_quantile;
 use crate::{Error, Result};
@@ -171,10 +171,10 @@ pub fn run<P: Pose<D>, const D: usize>(
         stopped: false,
         progress,
     };
+    // the structure follows the weights across the weighted solves (with `prune`): an edge out
+    // of it stays out from one solve to the next until its weight rises; every step is the full
+    // system's, so the last solve needs no re-run on the full structure
     let mut solver = Solver::new(problem)?;
-    // the structure follows the weights across the weighted solves; the edges out of it are
-    // re-admitted once, after the last one (below)
-    solver.defer_final_check();
     let first = solver.optimize(problem, opts, &mut obs)?;
     let mut total = first.clone();
     obs.offset = total.iterations;
@@ -250,11 +250,6 @@ pub fn run<P: Pose<D>, const D: usize>(
         mu = cfg.loss.next_mu(mu, cfg.mu_step);
         prev_cost = cost;
     }
-    if !obs.stopped && solver.readmit_all(problem)? {
-        // the last weighted problem again, on the full structure, to its convergence test
-        let r = solver.optimize(problem, opts, &mut obs)?;
-        accumulate(&mut total, &r);
-    }
     let last_converged = total.converged;
     let why = format!(
         "{why} after {outer} outer iterations (μ = {last_mu:.4e}); last inner solve: {}",
@@ -297,12 +292,12 @@ pub(crate) fn doc() -> MethodDoc {
             "Yang, Antonante, Tzoumas & Carlone: Graduated non-convexity for robust spatial perception: \
                     from non-minimal solvers to global outlier rejection, RA-L 2020",
         verdict: "final weight > 0.5 (the weight of the last weighted solve)",
-        params: with_prune_off(with_solver_tolerance(
+        params: with_solver_tolerance(
             GncParams::docs(),
             "1e-5",
             "each solve (least squares, then every weighted one) stops when an accepted step lowers the \
              χ² cost by less than this fraction (GTSAM's inner LM default)",
-        )),
+        ),
     }
 }
 

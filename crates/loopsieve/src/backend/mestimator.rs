@@ -12,7 +12,7 @@
 
 use super::irls::{finite_weight, Reweighting};
 use super::Params;
-use crate::params::{with_prune_off, with_solver, MethodDoc, ParamDoc, Range};
+use crate::params::{with_solver, MethodDoc, ParamDoc, Range};
 use crate::Result;
 
 /// An M-estimator kernel.
@@ -165,10 +165,7 @@ pub(crate) fn docs() -> Vec<MethodDoc> {
             summary: kernel_summary(k),
             reference: KERNEL_REFERENCE,
             verdict: "weight ρ′(χ²) > 0.5 at the final poses",
-            params: match k {
-                Kernel::Tukey => with_prune_off(with_solver(MEstimatorParams::docs_for(k))),
-                _ => with_solver(MEstimatorParams::docs_for(k)),
-            },
+            params: with_solver(MEstimatorParams::docs_for(k)),
         })
         .collect()
 }

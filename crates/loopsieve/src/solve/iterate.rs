@@ -92,10 +92,7 @@ impl Pruning {
             if self.out[k] {
                 if !small {
                     // it would pull again: back into the structure, for good
-                    self.out[k] = false;
-                    self.n_out -= 1;
-                    self.readmitted[k] = true;
-                    self.below[k] = 0;
+                    self.readmit(k);
                     changed = true;
                 }
                 continue;
@@ -117,16 +114,21 @@ impl Pruning {
         changed
     }
 
+    /// Puts edge `k`, out of the structure, back into it for good.
+    fn readmit(&mut self, k: usize) {
+        self.out[k] = false;
+        self.n_out -= 1;
+        self.readmitted[k] = true;
+        self.below[k] = 0;
+    }
+
     /// Re-admits, for good, the edges out of the structure whose scale is above the rule's
     /// threshold at the problem's current state; true when there was one.
     fn readmit_risen<P: Pose<D>, const D: usize>(&mut self, rule: &Prune, p: &Problem<'_, P, D>) -> bool {
         let mut changed = false;
         for k in 0..self.out.len() {
             if self.out[k] && p.edge_scale(k) > rule.threshold {
-                self.out[k] = false;
-                self.n_out -= 1;
-                self.readmitted[k] = true;
-                self.below[k] = 0;
+                self.readmit(k);
                 changed = true;
             }
         }

@@ -253,10 +253,7 @@ impl SparseSystem {
         .map_err(|_| FactorError::OutOfMemory)?;
         let flops = factor_flops(&symbolic);
         let threads = if flops >= PARALLEL_FLOPS { threads() } else { 1 };
-        let req = symbolic
-            .factorize_numeric_llt_scratch::<f64>(par(threads), Default::default())
-            .or(symbolic.solve_in_place_scratch::<f64>(1, Par::Seq));
-        let buffer = MemBuffer::try_new(req).map_err(|_| FactorError::OutOfMemory)?;
+        let buffer = factor_buffer(&symbolic, threads)?;
         Ok(SparseSystem {
             n,
             l_values: vec![0.0; symbolic.len_val()],
@@ -294,11 +291,7 @@ impl SparseSystem {
     /// size (the tests of bit-for-bit equality, benchmarks).
     pub fn set_factor_threads(&mut self, threads: usize) -> Result<(), FactorError> {
         let threads = threads.max(1);
-        let req = self
-            .symbolic
-            .factorize_numeric_llt_scratch::<f64>(par(threads), Default::default())
-            .or(self.symbolic.solve_in_place_scratch::<f64>(1, Par::Seq));
-        self.buffer = MemBuffer::try_new(req).map_err(|_| FactorError::OutOfMemory)?;
+        self.buffer = factor_buffer(&self.symbolic, threads)?;
         self.threads = threads;
         Ok(())
     }
@@ -563,6 +556,14 @@ fn transpose_pattern(n: usize, col_ptr: &[usize], row_idx: &[usize]) -> (Vec<usi
         }
     }
     (ptr, idx)
+}
+
+/// Scratch for a numeric factorisation on `threads` threads and a one-column solve.
+fn factor_buffer(symbolic: &SymbolicCholesky<u32>, threads: usize) -> Result<MemBuffer, FactorError> {
+    let req = symbolic
+        .factorize_numeric_llt_scratch::<f64>(par(threads), Default::default())
+        .or(symbolic.solve_in_place_scratch::<f64>(1, Par::Seq));
+    MemBuffer::try_new(req).map_err(|_| FactorError::OutOfMemory)
 }
 
 /// faer's parallelism for `threads` threads.

@@ -14,7 +14,7 @@ use faer::sparse::linalg::cholesky::{
     SymmetricOrdering,
 };
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
-use faer::{Conj, MatMut, Par, Side};
+use faer::{Accum, Conj, MatMut, Par, Side};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// The process-wide thread count of the numeric factorisations (0: not chosen yet).
@@ -138,6 +138,63 @@ pub struct SparseSystem {
     threads: usize,
     /// Estimated floating-point operations of one numeric factorisation.
     flops: f64,
+    /// Per permuted column its supernode, and per supernode its parent in the elimination tree
+    /// (`u32::MAX` for a root): the paths a sparse right-hand side's forward solve follows.
+    supernode_of: Vec<u32>,
+    parent: Vec<u32>,
+    /// Scratch of [`SparseSystem::forward_sparse`]: `n × k` (zero outside a solve) and a mark per
+    /// supernode.
+    sparse_work: Vec<f64>,
+    marked: Vec<bool>,
+}
+
+/// `Y = L⁻¹ P V` of a right-hand side `V` (`n × k`) with few non-zero rows, on its support
+/// only ([`SparseSystem::forward_sparse`]): `L Lᵀ = P H Pᵀ` the factorisation, so
+/// `Vᵀ H⁻¹ V = Yᵀ Y` with no backward solve.
+#[derive(Clone, Debug, Default)]
+pub struct HalfSolve {
+    /// Permuted columns where `Y` may be non-zero, ascending (the elimination-tree paths from
+    /// `V`'s rows to the roots).
+    pub cols: Vec<u32>,
+    /// `Y` on those rows, row by row: entry `(cols[i], c)` at `vals[i * k + c]`.
+    pub vals: Vec<f64>,
+    pub k: usize,
+}
+
+impl HalfSolve {
+    /// `selfᵀ other` (`self.k × other.k`, row-major) over the rows both may be non-zero on.
+    pub fn cross(&self, other: &HalfSolve, out: &mut [f64]) {
+        let (ka, kb) = (self.k, other.k);
+        debug_assert_eq!(out.len(), ka * kb);
+        out.iter_mut().for_each(|o| *o = 0.0);
+        let (mut i, mut j) = (0, 0);
+        while i < self.cols.len() && j < other.cols.len() {
+            match self.cols[i].cmp(&other.cols[j]) {
+                std::cmp::Ordering::Less => i += 1,
+                std::cmp::Ordering::Greater => j += 1,
+                std::cmp::Ordering::Equal => {
+                    let a = &self.vals[i * ka..(i + 1) * ka];
+                    let b = &other.vals[j * kb..(j + 1) * kb];
+                    for (p, &x) in a.iter().enumerate() {
+                        for (q, &y) in b.iter().enumerate() {
+                            out[p * kb + q] += x * y;
+                        }
+                    }
+                    i += 1;
+                    j += 1;
+                }
+            }
+        }
+    }
+
+    /// `z += Y f` on `Y`'s support (`z` permuted, dense, length `n`; `f` of length `k`).
+    pub fn add_to(&self, f: &[f64], z: &mut [f64]) {
+        let k = self.k;
+        for (i, &c) in self.cols.iter().enumerate() {
+            let row = &self.vals[i * k..(i + 1) * k];
+            z[c as usize] += row.iter().zip(f).map(|(a, b)| a * b).sum::<f64>();
+        }
+    }
 }
 
 impl SparseSystem {
@@ -254,6 +311,8 @@ impl SparseSystem {
         let flops = factor_flops(&symbolic);
         let threads = if flops >= PARALLEL_FLOPS { threads() } else { 1 };
         let buffer = factor_buffer(&symbolic, threads)?;
+        let (supernode_of, parent) = elimination_paths(&symbolic, n);
+        let n_supernodes = parent.len();
         Ok(SparseSystem {
             n,
             l_values: vec![0.0; symbolic.len_val()],
@@ -273,6 +332,10 @@ impl SparseSystem {
             many_buffer: None,
             threads,
             flops,
+            supernode_of,
+            parent,
+            sparse_work: Vec::new(),
+            marked: vec![false; n_supernodes],
         })
     }
 
@@ -492,6 +555,107 @@ impl SparseSystem {
         }
     }
 
+    /// `Y = L⁻¹ P V` on its support, for `V` (`n × k`, caller numbering) given by its non-zero
+    /// rows `(column, k values)`: the supernodes on the elimination-tree paths from those rows to
+    /// the roots are visited, nothing else (a marginal covariance `Vᵀ H⁻¹ V = Yᵀ Y` at the cost
+    /// of those paths instead of two passes over the whole factor). Uses the last factorisation.
+    pub fn forward_sparse(&mut self, rows: &[(usize, &[f64])], k: usize) -> HalfSolve {
+        let n = self.n;
+        let SymbolicCholeskyRaw::Supernodal(sym) = self.symbolic.raw() else {
+            unreachable!("the symbolic factorisation is forced supernodal")
+        };
+        // the supernodes on the paths, in ascending order (a child before its parent)
+        let mut path: Vec<u32> = Vec::new();
+        for &(c, _) in rows {
+            let mut s = self.supernode_of[self.to_perm[c]];
+            while s != u32::MAX && !self.marked[s as usize] {
+                self.marked[s as usize] = true;
+                path.push(s);
+                s = self.parent[s as usize];
+            }
+        }
+        path.sort_unstable();
+        for &s in &path {
+            self.marked[s as usize] = false;
+        }
+        if self.sparse_work.len() < n * k {
+            self.sparse_work.resize(n * k, 0.0);
+        }
+        let work = &mut self.sparse_work[..n * k];
+        for &(c, v) in rows {
+            let p = self.to_perm[c];
+            for (j, &x) in v.iter().enumerate().take(k) {
+                work[j * n + p] += x;
+            }
+        }
+        let llt = faer::sparse::linalg::cholesky::supernodal::SupernodalLltRef::new(sym, &self.l_values);
+        let mut tmp: Vec<f64> = Vec::new();
+        for &s in &path {
+            let node = llt.supernode(s as usize);
+            let (start, pattern, val) = (node.start(), node.pattern(), node.val());
+            let size = val.ncols();
+            let (top, bottom) = val.split_at_row(size);
+            {
+                let mut x = MatMut::from_column_major_slice_with_stride_mut(&mut *work, n, k, n);
+                let mut x_top = x.as_mut().subrows_mut(start, size);
+                faer::linalg::triangular_solve::solve_lower_triangular_in_place(
+                    top,
+                    x_top.as_mut(),
+                    Par::Seq,
+                );
+                if pattern.is_empty() {
+                    continue;
+                }
+                tmp.clear();
+                tmp.resize(pattern.len() * k, 0.0);
+                let t = MatMut::from_column_major_slice_mut(&mut tmp, pattern.len(), k);
+                faer::linalg::matmul::matmul(t, Accum::Replace, bottom, x_top.as_ref(), 1.0, Par::Seq);
+            }
+            for j in 0..k {
+                for (idx, &i) in pattern.iter().enumerate() {
+                    work[j * n + i as usize] -= tmp[j * pattern.len() + idx];
+                }
+            }
+        }
+        // gather the support row by row, and leave the scratch zero again
+        let begin = sym.supernode_begin();
+        let end = sym.supernode_end();
+        let mut out = HalfSolve {
+            cols: Vec::new(),
+            vals: Vec::new(),
+            k,
+        };
+        for &s in &path {
+            for c in begin[s as usize] as usize..end[s as usize] as usize {
+                out.cols.push(c as u32);
+                for j in 0..k {
+                    out.vals.push(std::mem::take(&mut work[j * n + c]));
+                }
+            }
+        }
+        out
+    }
+
+    /// Solves `Lᵀ P x = z` for `x` (caller numbering), `z` permuted (as [`HalfSolve`]'s rows):
+    /// with `z = Y f`, `x = H⁻¹ V f` — the second half of a solve whose first is
+    /// [`SparseSystem::forward_sparse`]. `z` is overwritten.
+    pub fn backward(&mut self, z: &mut [f64], x: &mut [f64]) {
+        let n = self.n;
+        debug_assert!(z.len() == n && x.len() == n);
+        if n == 0 {
+            return;
+        }
+        let SymbolicCholeskyRaw::Supernodal(sym) = self.symbolic.raw() else {
+            unreachable!("the symbolic factorisation is forced supernodal")
+        };
+        let llt = faer::sparse::linalg::cholesky::supernodal::SupernodalLltRef::new(sym, &self.l_values);
+        let m = MatMut::from_column_major_slice_mut(z, n, 1);
+        llt.l_transpose_solve_with_conj(Conj::No, m, Par::Seq, MemStack::new(&mut self.buffer));
+        for (c, v) in x.iter_mut().enumerate() {
+            *v = z[self.to_perm[c]];
+        }
+    }
+
     /// Solves for `k` right-hand sides at once (`rhs` column-major, `n × k`, caller numbering),
     /// overwriting them with the solutions: one blocked pass over the factor instead of `k`.
     pub fn solve_many_in_place(&mut self, rhs: &mut [f64], k: usize) -> Result<(), FactorError> {
@@ -536,6 +700,29 @@ impl SparseSystem {
             }
         }
     }
+}
+
+/// Per permuted column its supernode, and per supernode its parent: the supernode of the first
+/// row below its diagonal block (`u32::MAX` when there is none, a root).
+fn elimination_paths(symbolic: &SymbolicCholesky<u32>, n: usize) -> (Vec<u32>, Vec<u32>) {
+    let SymbolicCholeskyRaw::Supernodal(sn) = symbolic.raw() else {
+        return (vec![u32::MAX; n], Vec::new());
+    };
+    let (begin, end) = (sn.supernode_begin(), sn.supernode_end());
+    let mut of = vec![u32::MAX; n];
+    for s in 0..sn.n_supernodes() {
+        of[begin[s] as usize..end[s] as usize].fill(s as u32);
+    }
+    let parent = (0..sn.n_supernodes())
+        .map(|s| {
+            sn.supernode(s)
+                .pattern()
+                .iter()
+                .min()
+                .map_or(u32::MAX, |&r| of[r as usize])
+        })
+        .collect();
+    (of, parent)
 }
 
 /// The pattern of the transpose (compressed columns in, compressed columns out; sorted rows).
@@ -646,6 +833,79 @@ mod tests {
     use super::*;
 
     /// Dense `H` from the stored values (caller numbering).
+    /// The half solve of a sparse right-hand side: `Yᵀ Y = Vᵀ H⁻¹ V` and `Pᵀ L⁻ᵀ (Y f) = H⁻¹ V f`
+    /// as the full solve gives them, on a support smaller than the system, twice in a row (the
+    /// scratch is left clean).
+    #[test]
+    fn half_solves_of_sparse_right_hand_sides_match_the_full_solve() {
+        // 60 blocks of 3 in a chain, with a few long couplings: a factor of many supernodes
+        let nb = 60;
+        let starts: Vec<usize> = (0..=nb).map(|b| 3 * b).collect();
+        let mut pairs: Vec<(usize, usize)> = (1..nb).map(|b| (b - 1, b)).collect();
+        pairs.extend([(0, 30), (10, 50), (20, 59)]);
+        let mut s = SparseSystem::from_blocks(&starts, pairs).unwrap();
+        let n = s.dim();
+        let mut h = vec![vec![0.0; n]; n];
+        for r in 0..n {
+            for c in 0..r {
+                if s.slot(r, c).is_some() {
+                    let v = 0.3 * (((r * 13 + c * 7) % 11) as f64 / 11.0 - 0.5);
+                    h[r][c] = v;
+                    h[c][r] = v;
+                }
+            }
+            h[r][r] = 4.0 + (r % 5) as f64;
+        }
+        for r in 0..n {
+            for c in 0..=r {
+                if let Some(k) = s.slot(r, c) {
+                    s.values[k] = h[r][c];
+                }
+            }
+        }
+        s.factorize(0.0, 0.0).unwrap();
+        let k = 3;
+        // V: rows of blocks 7 and 41 (k columns)
+        let rows: Vec<(usize, Vec<f64>)> = (21..24)
+            .chain(123..126)
+            .map(|r| (r, (0..k).map(|c| ((r * 3 + c * 5) % 7) as f64 - 3.0).collect()))
+            .collect();
+        let refs: Vec<(usize, &[f64])> = rows.iter().map(|(r, v)| (*r, &v[..])).collect();
+        let mut full = vec![0.0; n * k];
+        for (r, v) in &rows {
+            for c in 0..k {
+                full[c * n + r] = v[c];
+            }
+        }
+        let mut hinv_v = full.clone();
+        s.solve_many_in_place(&mut hinv_v, k).unwrap();
+        for round in 0..2 {
+            let y = s.forward_sparse(&refs, k);
+            assert!(y.cols.len() < n, "round {round}: support {} of {n}", y.cols.len());
+            let mut yty = vec![0.0; k * k];
+            y.cross(&y, &mut yty);
+            for a in 0..k {
+                for b in 0..k {
+                    let want: f64 = (0..n).map(|r| full[a * n + r] * hinv_v[b * n + r]).sum();
+                    assert!((yty[a * k + b] - want).abs() < 1e-12, "round {round}: ({a}, {b})");
+                }
+            }
+            let f = [0.5, -1.25, 2.0];
+            let mut z = vec![0.0; n];
+            y.add_to(&f, &mut z);
+            let mut x = vec![0.0; n];
+            s.backward(&mut z, &mut x);
+            for r in 0..n {
+                let want: f64 = (0..k).map(|c| hinv_v[c * n + r] * f[c]).sum();
+                assert!(
+                    (x[r] - want).abs() < 1e-12,
+                    "round {round}: row {r}: {} vs {want}",
+                    x[r]
+                );
+            }
+        }
+    }
+
     fn dense(s: &SparseSystem) -> Vec<Vec<f64>> {
         let n = s.dim();
         let mut m = vec![vec![0.0; n]; n];

@@ -3,7 +3,7 @@
 
 use super::assembly::Assembly;
 use super::iterate::{apply_step, check_connected};
-use super::linear::FactorError;
+use super::linear::{FactorError, HalfSolve};
 use super::problem::{Layout, Problem};
 use crate::geometry::Pose;
 use crate::{Error, Result};
@@ -133,6 +133,28 @@ impl Linearization {
                 .system
                 .solve_many_in_place(rhs, k)
                 .map_err(|_| Error::Singular("out of memory in the solve".into()))?;
+        }
+        Ok(())
+    }
+
+    /// `Y = L⁻¹ P V` on its support for a `V` (`dim × k`) given by its non-zero rows, with the
+    /// last factorisation `L Lᵀ = P H Pᵀ` ([`super::linear::SparseSystem::forward_sparse`]): `Vᵀ H⁻¹ V = Yᵀ Y`
+    /// at the cost of the elimination-tree paths from those rows.
+    pub fn forward_sparse(&mut self, rows: &[(usize, &[f64])], k: usize) -> Result<HalfSolve> {
+        if !self.factorized {
+            return Err(Error::Singular("solve before a successful factorisation".into()));
+        }
+        Ok(self.asm.system.forward_sparse(rows, k))
+    }
+
+    /// `x = P⁻¹ L⁻ᵀ z` for a permuted `z` (a combination of [`HalfSolve`] rows: with `z = Y f`,
+    /// `x = H⁻¹ V f`); `z` is overwritten.
+    pub fn backward(&mut self, z: &mut [f64], x: &mut [f64]) -> Result<()> {
+        if !self.factorized {
+            return Err(Error::Singular("solve before a successful factorisation".into()));
+        }
+        if self.layout.dim > 0 {
+            self.asm.system.backward(z, x);
         }
         Ok(())
     }

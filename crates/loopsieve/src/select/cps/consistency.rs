@@ -22,6 +22,7 @@
 use crate::geometry::{Matrix, Pose, Vector};
 use crate::graph::{Edge, PoseGraph};
 use crate::odometry::Chain;
+use crate::solve::linear::HalfSolve;
 use crate::solve::{Linearization, Problem};
 use crate::stats::chi2_cdf;
 use crate::{Error, Result};
@@ -130,12 +131,14 @@ pub struct TestSettings {
 /// Memory the low-rank updates may hold (bytes); fewer updates are folded on huge systems.
 const UPDATE_MEMORY: usize = 256 << 20;
 
-/// A loop closure folded into the kept factorisation: `H₀⁻¹ J_kᵀ` (column-major, `n × d`: one
-/// column per row of its error) and its Jacobian blocks at their columns.
+/// A loop closure folded into the kept factorisation `L Lᵀ = P H₀ Pᵀ`: `y = L⁻¹ P J_kᵀ` on its
+/// support (one column per row of its error; `H₀⁻¹ J_kᵀ = Pᵀ L⁻ᵀ y`).
 struct Update<const D: usize> {
     /// The system edge it was computed for (set by [`Tester::test`]).
     edge: Option<usize>,
-    u: Vec<f64>,
+    y: HalfSolve,
+    /// Its Jacobian blocks at their columns (the tests' dense covariance).
+    #[cfg(test)]
     blocks: [(Option<usize>, Matrix<D>); 2],
 }
 
@@ -273,15 +276,14 @@ impl<'s, P: Pose<D>, const D: usize> Tester<'s, P, D> {
     fn fold(&mut self, p: Probe<D>) -> Result<()> {
         let r = self.folded.len() * D;
         let n = self.lin.dim();
-        // δ = −Σ J_kᵀ S⁻¹ e with Σ J_kᵀ = H₀⁻¹ J_kᵀ − U C⁻¹ (J_K H₀⁻¹ J_kᵀ):
-        // δ = −Y s + U C⁻¹ (W s), s = S⁻¹ e (no n × d product formed)
+        // δ = −Σ J_kᵀ S⁻¹ e with Σ J_kᵀ = H₀⁻¹ J_kᵀ − U C⁻¹ (J_K H₀⁻¹ J_kᵀ), U = H₀⁻¹ J_Kᵀ:
+        // δ = Pᵀ L⁻ᵀ (−y_k s + Σ_j y_j t_j), s = S⁻¹ e, t = C⁻¹ (W s): one backward solve
         let s_inv_e = Cholesky::new(0.5 * (p.s + p.s.transpose()))
             .map(|c| c.solve(&p.error))
             .ok_or_else(|| Error::Singular("S is not positive definite".into()))?;
-        let mut delta = vec![0.0; n];
-        for (y, &f) in p.update.u.chunks_exact(n).zip(s_inv_e.iter()) {
-            delta.iter_mut().zip(y).for_each(|(d, v)| *d -= f * v);
-        }
+        let mut z = vec![0.0; n];
+        let minus: Vec<f64> = s_inv_e.iter().map(|v| -v).collect();
+        p.update.y.add_to(&minus, &mut z);
         if r > 0 {
             let ws = &p.w * nalgebra::DVector::from_column_slice(s_inv_e.as_slice());
             let t = match &self.c_factor {
@@ -289,12 +291,11 @@ impl<'s, P: Pose<D>, const D: usize> Tester<'s, P, D> {
                 None => return Err(Error::Singular("no factor of C".into())),
             };
             for (j, upd) in self.folded.iter().enumerate() {
-                for (q, uq) in upd.u.chunks_exact(n).enumerate() {
-                    let f = t[j * D + q];
-                    delta.iter_mut().zip(uq).for_each(|(d, v)| *d += f * v);
-                }
+                upd.y.add_to(&t.as_slice()[j * D..(j + 1) * D], &mut z);
             }
         }
+        let mut delta = vec![0.0; n];
+        self.lin.backward(&mut z, &mut delta)?;
         if !delta.iter().all(|d| d.is_finite()) {
             return Err(Error::Singular("non-finite update".into()));
         }
@@ -394,51 +395,41 @@ impl<'s, P: Pose<D>, const D: usize> Tester<'s, P, D> {
             (self.lin.pose_column(e.from), lin.j_from),
             (self.lin.pose_column(e.to), lin.j_to),
         ];
-        let n = self.lin.dim();
-        let mut all = vec![0.0; n * D];
-        for c in 0..D {
-            for (col, j) in &blocks {
-                if let Some(col) = col {
-                    for r in 0..D {
-                        all[c * n + col + r] += j[(c, r)];
+        // the rows of J_iᵀ: pose a's and b's columns
+        let mut rows: Vec<(usize, [f64; D])> = Vec::with_capacity(2 * D);
+        for (col, j) in &blocks {
+            if let Some(col) = col {
+                for r in 0..D {
+                    let mut v = [0.0; D];
+                    for (c, x) in v.iter_mut().enumerate() {
+                        *x = j[(c, r)];
                     }
+                    rows.push((col + r, v));
                 }
             }
         }
-        self.lin.solve_many(&mut all, D)?;
-        let y = |c: usize| &all[c * n..(c + 1) * n];
-        // J Y: only the columns of a and b are non-zero in J
-        let apply = |blocks: &[(Option<usize>, Matrix<D>); 2], v: &[f64], r: usize| -> f64 {
-            let mut acc = 0.0;
-            for (col, j) in blocks {
-                if let Some(col) = col {
-                    for q in 0..D {
-                        acc += j[(r, q)] * v[col + q];
-                    }
-                }
-            }
-            acc
-        };
-        let mut base = Matrix::<D>::zeros();
-        for r in 0..D {
-            for c in 0..D {
-                base[(r, c)] = apply(&blocks, y(c), r);
-            }
-        }
+        let refs: Vec<(usize, &[f64])> = rows.iter().map(|(c, v)| (*c, &v[..])).collect();
+        let y = self.lin.forward_sparse(&refs, D)?;
+        // J H₀⁻¹ Jᵀ = yᵀ y, and J_K H₀⁻¹ Jᵀ = y_Kᵀ y over the folded updates
+        let mut buf = vec![0.0; D * D];
+        y.cross(&y, &mut buf);
+        let base = Matrix::<D>::from_row_slice(&buf);
         let base = 0.5 * (base + base.transpose());
         let rows = self.folded.len() * D;
         let mut w = DMatrix::<f64>::zeros(rows, D);
         for (j, upd) in self.folded.iter().enumerate() {
+            upd.y.cross(&y, &mut buf);
             for q in 0..D {
                 for c in 0..D {
-                    w[(j * D + q, c)] = apply(&upd.blocks, y(c), q);
+                    w[(j * D + q, c)] = buf[q * D + c];
                 }
             }
         }
         let probe = Probe {
             update: Update {
                 edge: None,
-                u: all,
+                y,
+                #[cfg(test)]
                 blocks,
             },
             base,

@@ -213,6 +213,23 @@ def test_folded_updates_keep_the_verdicts_of_the_plain_tests_with_fewer_factoris
     np.testing.assert_allclose(plain.poses, fast.poses, atol=1e-6)
 
 
+def test_ofcc_folded_updates_keep_the_walks_verdicts_with_fewer_factorisations():
+    """OFCC's walk with accepted loop closures folded in (test_updates=32) against its default, the
+    authors' re-optimisation after every acceptance, on a graph where the walk is right: the same
+    verdicts, a fraction of the factorisations, the folds and the parameter reported."""
+    g, labels = ls.inject(ls.read("sphere2500").prefix(300), scheme="mixed", outliers=20, seed=1)
+    plain = ls.optimize(g, method="ofcc")
+    fast = ls.optimize(g, method="ofcc", test_updates=32)
+    dp, df = plain.to_dict(), fast.to_dict()
+    assert dp["params"]["test_updates"] == 0 and df["params"]["test_updates"] == 32
+    assert np.array_equal(plain.accepted, fast.accepted)
+    lc, out = g.is_loop_closure, labels.is_outlier(g.num_edges)
+    assert fast.accepted[lc & ~out].all()
+    assert dp["test_folds"] == 0 and df["test_folds"] > 100
+    assert df["test_factorizations"] * 3 < dp["test_factorizations"]
+    np.testing.assert_allclose(plain.poses, fast.poses, atol=1e-6)
+
+
 @pytest.mark.parametrize("switch", ["linear", "sigmoid"])
 def test_cluster_mean_is_the_all_pairs_objective(switch):
     """Dense cluster factors through an auxiliary cluster mean (the default) reach the optimum of

@@ -115,6 +115,8 @@ crate::typed_params! {
         gn_tolerance: f64 = "0.01", unit "Euclidean norm of the step (m and rad)", range Range::NonNegative,
         /// optimise odometry + the accepted loop closures from the graph's poses after the walk (the authors' baseline stopped after the walk)
         final_optimization: bool = "true", unit "bool", range Range::Any,
+        /// fold up to n accepted loop closures into the kept factorisation by low-rank (Woodbury) updates before re-linearising and re-optimising (as cps's test_updates, docs/methods.md); 0 re-optimises after every acceptance, the authors' procedure
+        test_updates: usize = "0", unit "count", range Range::Any,
     }
 }
 
@@ -312,7 +314,7 @@ fn ofcc_typed<P: Pose<D>, const D: usize>(
     progress: &mut dyn FnMut(&IterationInfo) -> bool,
 ) -> Result<Typed<P, D>> {
     let (o, opts) = (OfccParams::from_params(p)?, p.solver_options()?);
-    let settings = test_settings(o.confidence, o.gn_iterations, o.gn_tolerance, 0, D);
+    let settings = test_settings(o.confidence, o.gn_iterations, o.gn_tolerance, o.test_updates, D);
     let final_optimization = o.final_optimization;
     let w = Ofcc { settings }.select(g)?;
     let walk_seconds = w.seconds;
@@ -392,7 +394,7 @@ fn ofcc_typed<P: Pose<D>, const D: usize>(
             stage_seconds: vec![("walk", walk_seconds), ("final optimisation", final_seconds)],
             test_steps: w.steps,
             test_factorizations: w.factorizations,
-            test_folds: 0,
+            test_folds: w.folds,
             cluster_factors: 0,
             verification: None,
         },
@@ -691,6 +693,25 @@ mod tests {
             .map(|(a, b)| a.between(b).log().norm())
             .fold(0.0, f64::max);
         assert!(gap < 0.5, "walk vs final optimum: {gap}");
+    }
+
+    /// Folding accepted loop closures into the walk's factorisation (`test_updates`) keeps the
+    /// verdicts of the re-optimising walk here, with fewer factorisations, and Δf to first order.
+    #[test]
+    fn ofcc_with_folded_updates_keeps_the_verdicts() {
+        let (g, _) = case::<SE2, 3>();
+        let plain = ofcc_typed(&g, &crate::pipeline::params("ofcc", &[]).unwrap(), &mut |_| true).unwrap();
+        let p = crate::pipeline::params("ofcc", &[("test_updates".into(), Value::Int(2))]).unwrap();
+        let fast = ofcc_typed(&g, &p, &mut |_| true).unwrap();
+        assert_eq!(fast.accepted, plain.accepted);
+        let (a, b) = (&plain.diagnostics, &fast.diagnostics);
+        assert_eq!(a.test_folds, 0);
+        assert!(b.test_folds > 0, "no fold");
+        assert!(b.test_factorizations < a.test_factorizations);
+        for (x, y) in a.lcs.iter().zip(&b.lcs) {
+            let rel = (x.ofc - y.ofc).abs() / x.ofc.abs().max(1.0);
+            assert!(rel < 0.05, "{x:?} vs {y:?}");
+        }
     }
 
     #[test]

@@ -23,12 +23,14 @@ use std::time::Instant;
 pub const CHUNK: usize = 64;
 
 /// Poses `0..horizon` at `estimates`, their odometry (and known inliers) and the accepted loop
-/// closures.
+/// closures (always active), then the loop closures `pending` (graph edge indices) switched off,
+/// for the walk to test and activate: edge `always.len() − pending.len() + i` is `pending[i]`.
 fn prefix_system<P: Pose<D>, const D: usize>(
     g: &PoseGraph<P, D>,
     horizon: usize,
     estimates: &[P],
     accepted: &[usize],
+    pending: &[usize],
 ) -> System<P, D> {
     let mut edges: Vec<Edge<P, D>> = g
         .edges
@@ -39,10 +41,13 @@ fn prefix_system<P: Pose<D>, const D: usize>(
         .cloned()
         .collect();
     edges.extend(accepted.iter().map(|&k| g.edges[k].clone()));
+    let mut always = vec![true; edges.len()];
+    edges.extend(pending.iter().map(|&k| g.edges[k].clone()));
+    always.resize(edges.len(), false);
     System {
         ids: g.ids[..horizon].to_vec(),
         initial: estimates[..horizon].to_vec(),
-        always: vec![true; edges.len()],
+        always,
         edges,
         chain: false,
     }
@@ -68,6 +73,8 @@ pub struct OfccWalk<P> {
     /// Gauss–Newton steps and factorisations of the tests.
     pub steps: usize,
     pub factorizations: usize,
+    /// Accepted loop closures folded in by low-rank updates ([`TestSettings::updates`]).
+    pub folds: usize,
     pub seconds: f64,
 }
 
@@ -94,7 +101,7 @@ fn walk<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>, settings: TestSettings)
     let mut horizon = 0;
     let mut estimates: Vec<P> = Vec::with_capacity(n);
     let mut decided = vec![None; g.edges.len()];
-    let (mut steps, mut factorizations) = (0, 0);
+    let (mut steps, mut factorizations, mut folds) = (0, 0, 0);
     let mut next = 0;
     while next < order.len() {
         let e = &g.edges[order[next]];
@@ -110,26 +117,30 @@ fn walk<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>, settings: TestSettings)
             }
             horizon = h;
         }
-        let sys = prefix_system(g, horizon, &estimates, &accepted);
+        // the loop closures the walk reaches inside this horizon, tested on one system: an
+        // accepted one is folded in (settings.updates) or re-optimised before the next test
+        let first = next;
+        let mut last = next;
+        while last < order.len() && g.edges[order[last]].from.max(g.edges[order[last]].to) < horizon {
+            last += 1;
+        }
+        let sys = prefix_system(g, horizon, &estimates, &accepted, &order[first..last]);
+        let offset = sys.edges.len() - (last - first);
         let mut tester = Tester::new(&sys, settings)?;
-        while next < order.len() {
+        while next < last {
             let k = order[next];
-            let e = &g.edges[k];
-            if e.from.max(e.to) >= horizon {
-                break;
-            }
-            let d = tester.decide(e)?;
+            let d = tester.test(offset + next - first, false)?;
             decided[k] = Some(d);
             next += 1;
             if d.passed {
                 accepted.push(k);
-                break;
             }
         }
         estimates.clear();
         estimates.extend_from_slice(tester.poses());
         steps += tester.steps;
         factorizations += tester.factorizations;
+        folds += tester.folds;
     }
     let keep = super::keep_mask(g, |k| decided[k].is_some_and(|d: Decision| d.passed));
     Ok(OfccWalk {
@@ -139,6 +150,7 @@ fn walk<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>, settings: TestSettings)
         dead_reckoned: chain.x,
         steps,
         factorizations,
+        folds,
         seconds: t0.elapsed().as_secs_f64(),
     })
 }

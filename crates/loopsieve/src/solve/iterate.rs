@@ -17,7 +17,14 @@ pub fn optimize<P: Pose<D>, const D: usize>(
 ) -> Result<Report> {
     let t_total = Instant::now();
     // (the problem was checked by `Solver::new` just now: no second check)
-    let mut solver = Solver::new(p)?;
+    // a rule that prunes at the first linearisation analyses that structure at once
+    let mut solver = match opts
+        .prune
+        .filter(|r| (r.warm || r.iterations == 1) && !opts.fixed_iterations)
+    {
+        Some(rule) => Solver::new_warm(p, &rule)?,
+        None => Solver::new(p)?,
+    };
     solver.iterate(p, opts, observer, t_total)
 }
 
@@ -176,6 +183,37 @@ impl Solver {
             setup: t0.elapsed().as_secs_f64(),
             shape: Self::shape_of(p),
             pruning: Pruning::new(p.edges.len()),
+        })
+    }
+
+    /// [`Solver::new`] for a [`Prune`] rule that prunes at the first linearisation (warm, or
+    /// `iterations` 1): the loop closures whose scale is already at or below the rule's threshold
+    /// are left out of the first analysis — the structure that linearisation would prune to —
+    /// instead of analysing the full structure and re-analysing it without them at once (an online
+    /// update's solve, from switches already off: the same iterations bit for bit, one symbolic
+    /// analysis fewer, and none of the false loop closures' fill in it).
+    fn new_warm<P: Pose<D>, const D: usize>(p: &Problem<'_, P, D>, rule: &Prune) -> Result<Solver> {
+        let t0 = Instant::now();
+        p.check()?;
+        check_connected(p)?;
+        let layout = Layout::new(p);
+        let mut pruning = Pruning::new(p.edges.len());
+        for (k, e) in p.edges.iter().enumerate() {
+            if e.is_loop_closure() && p.edge_scale(k) <= rule.threshold {
+                pruning.out[k] = true;
+                pruning.below[k] = 1;
+                pruning.n_out += 1;
+            }
+        }
+        pruning.peak = pruning.n_out;
+        pruning.started = pruning.n_out > 0;
+        let asm = Assembly::new(p, &layout, (pruning.n_out > 0).then_some(&pruning.out[..]))?;
+        Ok(Solver {
+            layout,
+            asm,
+            setup: t0.elapsed().as_secs_f64(),
+            shape: Self::shape_of(p),
+            pruning,
         })
     }
 
@@ -926,6 +964,42 @@ mod tests {
     /// `end_on_full_structure` they are re-admitted and the iteration ends on the full structure,
     /// at the same answer; GNC-style callers that defer the check get them back with
     /// `readmit_all`.
+    /// A loop closure already off when the solve starts is never in the analysed structure: no
+    /// re-analysis, a smaller factor, the unpruned answer.
+    #[test]
+    fn an_edge_off_from_the_start_is_left_out_of_the_first_analysis() {
+        let (g, _) = synthetic::<SE2, 3>(150, 8);
+        let k = g.edges.len() - 1;
+        let opts = |prune: Option<Prune>| Options {
+            algorithm: Algorithm::LevenbergMarquardt,
+            relative_cost_tolerance: 1e-15,
+            step_tolerance: 1e-12,
+            prune,
+            ..Options::default()
+        };
+        let mut off = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
+        off.weights[k] = 0.0;
+        let mut on = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
+        on.weights[k] = 0.0;
+        let r_off = optimize(&mut off, &opts(None), &mut Silent).unwrap();
+        let r_on = optimize(&mut on, &opts(Some(Prune::default())), &mut Silent).unwrap();
+        assert!(r_on.converged && r_off.converged);
+        assert_eq!((r_on.pruned_peak, r_on.reanalyses), (1, 0));
+        assert!(
+            r_on.hessian_nnz < r_off.hessian_nnz,
+            "{} vs {}",
+            r_on.hessian_nnz,
+            r_off.hessian_nnz
+        );
+        let gap = on
+            .poses
+            .iter()
+            .zip(&off.poses)
+            .map(|(a, b)| a.between(b).log().amax())
+            .fold(0.0, f64::max);
+        assert!(gap < 1e-9, "{gap}");
+    }
+
     #[test]
     fn edges_out_at_the_end_stay_out_at_the_same_answer() {
         let (g, _) = synthetic::<SE3, 6>(90, 2);

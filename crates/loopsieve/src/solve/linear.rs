@@ -159,26 +159,65 @@ pub struct HalfSolve {
     /// `Y` on those rows, row by row: entry `(cols[i], c)` at `vals[i * k + c]`.
     pub vals: Vec<f64>,
     pub k: usize,
+    /// The supernodes of the support, ascending, and where each one's rows start in `cols`
+    /// (one more entry: the end): two half solves share whole supernodes.
+    nodes: Vec<u32>,
+    starts: Vec<u32>,
+}
+
+/// `out += aᵀ b` over rows of `KA` and `KB` values, each entry summed in row order (as one row
+/// at a time would).
+fn accumulate<const KA: usize, const KB: usize>(a: &[f64], b: &[f64], out: &mut [f64]) {
+    let mut acc = [[0.0; KB]; KA];
+    for (p, row) in acc.iter_mut().enumerate() {
+        row.copy_from_slice(&out[p * KB..(p + 1) * KB]);
+    }
+    for (ra, rb) in a.chunks_exact(KA).zip(b.chunks_exact(KB)) {
+        for (p, row) in acc.iter_mut().enumerate() {
+            let x = ra[p];
+            for (o, &y) in row.iter_mut().zip(rb) {
+                *o += x * y;
+            }
+        }
+    }
+    for (p, row) in acc.iter().enumerate() {
+        out[p * KB..(p + 1) * KB].copy_from_slice(row);
+    }
+}
+
+/// [`accumulate`] for any row lengths.
+fn accumulate_any(a: &[f64], b: &[f64], ka: usize, kb: usize, out: &mut [f64]) {
+    for (ra, rb) in a.chunks_exact(ka).zip(b.chunks_exact(kb)) {
+        for (p, &x) in ra.iter().enumerate() {
+            for (q, &y) in rb.iter().enumerate() {
+                out[p * kb + q] += x * y;
+            }
+        }
+    }
 }
 
 impl HalfSolve {
-    /// `selfᵀ other` (`self.k × other.k`, row-major) over the rows both may be non-zero on.
+    /// `selfᵀ other` (`self.k × other.k`, row-major) over the rows both may be non-zero on (the
+    /// supernodes both paths pass through).
     pub fn cross(&self, other: &HalfSolve, out: &mut [f64]) {
         let (ka, kb) = (self.k, other.k);
         debug_assert_eq!(out.len(), ka * kb);
         out.iter_mut().for_each(|o| *o = 0.0);
         let (mut i, mut j) = (0, 0);
-        while i < self.cols.len() && j < other.cols.len() {
-            match self.cols[i].cmp(&other.cols[j]) {
+        while i < self.nodes.len() && j < other.nodes.len() {
+            match self.nodes[i].cmp(&other.nodes[j]) {
                 std::cmp::Ordering::Less => i += 1,
                 std::cmp::Ordering::Greater => j += 1,
                 std::cmp::Ordering::Equal => {
-                    let a = &self.vals[i * ka..(i + 1) * ka];
-                    let b = &other.vals[j * kb..(j + 1) * kb];
-                    for (p, &x) in a.iter().enumerate() {
-                        for (q, &y) in b.iter().enumerate() {
-                            out[p * kb + q] += x * y;
-                        }
+                    let (a0, a1) = (self.starts[i] as usize, self.starts[i + 1] as usize);
+                    let b0 = other.starts[j] as usize;
+                    let rows = a1 - a0;
+                    let a = &self.vals[a0 * ka..a1 * ka];
+                    let b = &other.vals[b0 * kb..(b0 + rows) * kb];
+                    match (ka, kb) {
+                        (3, 3) => accumulate::<3, 3>(a, b, out),
+                        (6, 6) => accumulate::<6, 6>(a, b, out),
+                        _ => accumulate_any(a, b, ka, kb, out),
                     }
                     i += 1;
                     j += 1;
@@ -621,11 +660,12 @@ impl SparseSystem {
         let begin = sym.supernode_begin();
         let end = sym.supernode_end();
         let mut out = HalfSolve {
-            cols: Vec::new(),
-            vals: Vec::new(),
             k,
+            ..HalfSolve::default()
         };
         for &s in &path {
+            out.nodes.push(s);
+            out.starts.push(out.cols.len() as u32);
             for c in begin[s as usize] as usize..end[s as usize] as usize {
                 out.cols.push(c as u32);
                 for j in 0..k {
@@ -633,6 +673,7 @@ impl SparseSystem {
                 }
             }
         }
+        out.starts.push(out.cols.len() as u32);
         out
     }
 

@@ -286,7 +286,7 @@ crate::typed_params! {
         fixed_iterations: bool = "false", unit "bool", range Range::Any,
         /// solver auto: consecutive Gauss–Newton steps without a new lowest cost (rises included) after which Levenberg–Marquardt takes over from the best state
         gn_grace_iterations: usize = "10", unit "count", range Range::Any,
-        /// loop closures whose scale (weight, DCS scale², switch²) is ≤ 1e-8 at a linearisation leave the factor's structure; their couplings still enter every step (conjugate gradients) and one whose scale rises comes back: the same fixed point, faster with many outliers (docs/methods.md)
+        /// loop closures whose scale (weight, DCS scale², switch²) is ≤ 1e-6 at a linearisation leave the factor's structure; their couplings still enter every step (conjugate gradients) and one whose scale rises comes back: the same fixed point, faster with many outliers (docs/methods.md)
         prune: bool = "true", unit "bool", range Range::Any,
     }
 }
@@ -353,7 +353,7 @@ pub(crate) fn with_prune_off(mut all: Vec<ParamDoc>) -> Vec<ParamDoc> {
     for p in &mut all {
         if p.name == "prune" {
             p.default = "false";
-            p.help = "off by default for this method (docs/methods.md, \"Pruning\"): loop closures whose scale is ≤ 1e-8 at a linearisation leave the factor's structure; their couplings still enter every step and one whose scale rises comes back";
+            p.help = "off by default for this method (docs/methods.md, \"Pruning\"): loop closures whose scale is ≤ 1e-6 at a linearisation leave the factor's structure; their couplings still enter every step and one whose scale rises comes back";
         }
     }
     all

@@ -55,6 +55,9 @@ struct Pruning {
     deferred: bool,
     /// Counters updated at least once (a warm rule counts the first update as full history).
     started: bool,
+    /// The scale at or below which an edge counts as off, when a refinement that did not
+    /// converge lowered it below the rule's threshold ([`Pruning::tighten`]).
+    level: Option<f64>,
     reanalyses: usize,
     peak: usize,
     /// Seconds spent in re-analyses not yet reported.
@@ -71,6 +74,7 @@ impl Pruning {
             done: false,
             deferred: false,
             started: false,
+            level: None,
             reanalyses: 0,
             peak: 0,
             seconds: 0.0,
@@ -95,7 +99,7 @@ impl Pruning {
             if !e.is_loop_closure() || self.readmitted[k] {
                 continue;
             }
-            let small = p.edge_scale(k) <= rule.threshold;
+            let small = p.edge_scale(k) <= self.level(rule);
             if self.out[k] {
                 if !small {
                     // it would pull again: back into the structure, for good
@@ -134,12 +138,41 @@ impl Pruning {
     fn readmit_risen<P: Pose<D>, const D: usize>(&mut self, rule: &Prune, p: &Problem<'_, P, D>) -> bool {
         let mut changed = false;
         for k in 0..self.out.len() {
-            if self.out[k] && p.edge_scale(k) > rule.threshold {
+            if self.out[k] && p.edge_scale(k) > self.level(rule) {
                 self.readmit(k);
                 changed = true;
             }
         }
         changed
+    }
+
+    /// The scale at or below which an edge counts as off.
+    fn level(&self, rule: &Prune) -> f64 {
+        self.level.map_or(rule.threshold, |l| l.min(rule.threshold))
+    }
+
+    /// After a step whose refinement did not converge (the edges out pull too much for
+    /// [`REFINEMENTS`] rounds): lowers the level 100-fold and re-admits, for good, the edges out
+    /// whose scale is above it, until one is; below [`LOWEST_LEVEL`] every edge comes back and
+    /// pruning stops for this solve. True when the structure changed.
+    fn tighten<P: Pose<D>, const D: usize>(&mut self, rule: &Prune, p: &Problem<'_, P, D>) -> bool {
+        loop {
+            let level = self.level(rule) * 1e-2;
+            if level < LOWEST_LEVEL {
+                return self.readmit_all();
+            }
+            self.level = Some(level);
+            let mut changed = false;
+            for k in 0..self.out.len() {
+                if self.out[k] && p.edge_scale(k) > level {
+                    self.readmit(k);
+                    changed = true;
+                }
+            }
+            if changed {
+                return true;
+            }
+        }
     }
 
     /// Re-admits every edge out of the structure (no more pruning in this solve); true when there
@@ -399,8 +432,14 @@ fn run<P: Pose<D>, const D: usize>(
             let t = Instant::now();
             let refined = newton_step(asm, &mut delta, lambda, floor);
             timings.solve += t.elapsed().as_secs_f64();
-            if !refined && pruning.readmit_all() {
-                // the edges out of the structure pull too much for the refinement: all back in
+            let tightened = !refined
+                && match &prune {
+                    Some(rule) => pruning.tighten(rule, p),
+                    None => pruning.readmit_all(),
+                };
+            if tightened {
+                // the edges out of the structure pull too much for the refinement: the strongest
+                // back in
                 pruning.rebuild(p, layout, asm)?;
                 continue 'outer;
             }
@@ -641,6 +680,9 @@ fn newton_step(asm: &mut Assembly, delta: &mut [f64], lambda: f64, floor: f64) -
 
 /// Most conjugate-gradient rounds of a step with edges out of the structure ([`newton_step`]).
 const REFINEMENTS: usize = 30;
+
+/// The lowest level [`Pruning::tighten`] goes to before it re-admits every edge.
+const LOWEST_LEVEL: f64 = 1e-12;
 
 /// The step's largest component in magnitude, ∞ when one is not finite (a NaN component must
 /// not vanish in the fold: f64::max ignores NaN).
@@ -964,6 +1006,54 @@ mod tests {
     /// `end_on_full_structure` they are re-admitted and the iteration ends on the full structure,
     /// at the same answer; GNC-style callers that defer the check get them back with
     /// `readmit_all`.
+    /// Edges out of the structure that pull too much for the refinement (here: a threshold far too
+    /// high, half the loop closures out at scale 0.5) come back, and only those: the ones at 1e-9
+    /// stay out, and the solve ends at the unpruned answer.
+    #[test]
+    fn edges_too_strong_for_the_refinement_come_back_and_only_they() {
+        let (g, _) = synthetic::<SE2, 3>(150, 8);
+        let opts = |prune: Option<Prune>| Options {
+            algorithm: Algorithm::LevenbergMarquardt,
+            relative_cost_tolerance: 1e-15,
+            step_tolerance: 1e-12,
+            prune,
+            ..Options::default()
+        };
+        let lcs: Vec<usize> = (0..g.edges.len())
+            .filter(|&k| g.edges[k].is_loop_closure())
+            .collect();
+        let weigh = |p: &mut Problem<'_, SE2, 3>| {
+            for (i, &k) in lcs.iter().enumerate() {
+                p.weights[k] = if i % 2 == 0 { 0.5 } else { 1e-9 };
+            }
+        };
+        let mut off = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
+        weigh(&mut off);
+        let mut on = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
+        weigh(&mut on);
+        let rule = Prune {
+            threshold: 0.6,
+            ..Prune::default()
+        };
+        let r_off = optimize(&mut off, &opts(None), &mut Silent).unwrap();
+        let r_on = optimize(&mut on, &opts(Some(rule)), &mut Silent).unwrap();
+        assert!(r_on.converged && r_off.converged);
+        assert_eq!(r_on.pruned_peak, lcs.len());
+        assert!(
+            r_on.reanalyses >= 1,
+            "the strong ones came back: {}",
+            r_on.reanalyses
+        );
+        assert!(r_on.hessian_nnz < r_off.hessian_nnz, "the weak ones stayed out");
+        let gap = on
+            .poses
+            .iter()
+            .zip(&off.poses)
+            .map(|(a, b)| a.between(b).log().amax())
+            .fold(0.0, f64::max);
+        assert!(gap < 1e-9, "{gap}");
+    }
+
     /// A loop closure already off when the solve starts is never in the analysed structure: no
     /// re-analysis, a smaller factor, the unpruned answer.
     #[test]

@@ -79,7 +79,8 @@ pub struct Options {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Prune {
     /// Scale at or below which a loop closure counts as off (dimensionless, a factor on Ω).
-    /// Default 1e-8.
+    /// Lowered for the rest of a solve when the edges out pull too much for the refinement of a
+    /// step (the strongest come back). Default 1e-6.
     pub threshold: f64,
     /// Consecutive linearisations below `threshold` before it is a candidate. Default 1.
     pub iterations: usize,
@@ -106,7 +107,7 @@ pub struct Prune {
 impl Default for Prune {
     fn default() -> Self {
         Prune {
-            threshold: 1e-8,
+            threshold: 1e-6,
             iterations: 1,
             growth: 0.1,
             warm: false,

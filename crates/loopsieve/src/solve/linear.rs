@@ -197,6 +197,14 @@ fn accumulate_any(a: &[f64], b: &[f64], ka: usize, kb: usize, out: &mut [f64]) {
 }
 
 impl HalfSolve {
+    /// Zero on every row (`k` columns): the half solve of a system without variables.
+    pub fn empty(k: usize) -> HalfSolve {
+        HalfSolve {
+            k,
+            ..HalfSolve::default()
+        }
+    }
+
     /// `selfᵀ other` (`self.k × other.k`, row-major) over the rows both may be non-zero on (the
     /// supernodes both paths pass through).
     pub fn cross(&self, other: &HalfSolve, out: &mut [f64]) {
@@ -598,10 +606,11 @@ impl SparseSystem {
     /// rows `(column, k values)`: the supernodes on the elimination-tree paths from those rows to
     /// the roots are visited, nothing else (a marginal covariance `Vᵀ H⁻¹ V = Yᵀ Y` at the cost
     /// of those paths instead of two passes over the whole factor). Uses the last factorisation.
-    pub fn forward_sparse(&mut self, rows: &[(usize, &[f64])], k: usize) -> HalfSolve {
+    /// `None` when the factorisation is not supernodal (it always is: the analysis forces it).
+    pub fn forward_sparse(&mut self, rows: &[(usize, &[f64])], k: usize) -> Option<HalfSolve> {
         let n = self.n;
         let SymbolicCholeskyRaw::Supernodal(sym) = self.symbolic.raw() else {
-            unreachable!("the symbolic factorisation is forced supernodal")
+            return None;
         };
         // the supernodes on the paths, in ascending order (a child before its parent)
         let mut path: Vec<u32> = Vec::new();
@@ -674,20 +683,22 @@ impl SparseSystem {
             }
         }
         out.starts.push(out.cols.len() as u32);
-        out
+        Some(out)
     }
 
     /// Solves `Lᵀ P x = z` for `x` (caller numbering), `z` permuted (as [`HalfSolve`]'s rows):
     /// with `z = Y f`, `x = H⁻¹ V f` — the second half of a solve whose first is
     /// [`SparseSystem::forward_sparse`]. `z` is overwritten.
-    pub fn backward(&mut self, z: &mut [f64], x: &mut [f64]) {
+    /// False (nothing written) when the factorisation is not supernodal (see
+    /// [`SparseSystem::forward_sparse`]).
+    pub fn backward(&mut self, z: &mut [f64], x: &mut [f64]) -> bool {
         let n = self.n;
         debug_assert!(z.len() == n && x.len() == n);
         if n == 0 {
-            return;
+            return true;
         }
         let SymbolicCholeskyRaw::Supernodal(sym) = self.symbolic.raw() else {
-            unreachable!("the symbolic factorisation is forced supernodal")
+            return false;
         };
         let llt = faer::sparse::linalg::cholesky::supernodal::SupernodalLltRef::new(sym, &self.l_values);
         let m = MatMut::from_column_major_slice_mut(z, n, 1);
@@ -695,6 +706,7 @@ impl SparseSystem {
         for (c, v) in x.iter_mut().enumerate() {
             *v = z[self.to_perm[c]];
         }
+        true
     }
 
     /// Solves for `k` right-hand sides at once (`rhs` column-major, `n × k`, caller numbering),
@@ -921,7 +933,7 @@ mod tests {
         let mut hinv_v = full.clone();
         s.solve_many_in_place(&mut hinv_v, k).unwrap();
         for round in 0..2 {
-            let y = s.forward_sparse(&refs, k);
+            let y = s.forward_sparse(&refs, k).unwrap();
             assert!(y.cols.len() < n, "round {round}: support {} of {n}", y.cols.len());
             let mut yty = vec![0.0; k * k];
             y.cross(&y, &mut yty);
@@ -935,7 +947,7 @@ mod tests {
             let mut z = vec![0.0; n];
             y.add_to(&f, &mut z);
             let mut x = vec![0.0; n];
-            s.backward(&mut z, &mut x);
+            assert!(s.backward(&mut z, &mut x));
             for r in 0..n {
                 let want: f64 = (0..k).map(|c| hinv_v[c * n + r] * f[c]).sum();
                 assert!(

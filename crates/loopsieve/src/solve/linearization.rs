@@ -144,7 +144,13 @@ impl Linearization {
         if !self.factorized {
             return Err(Error::Singular("solve before a successful factorisation".into()));
         }
-        Ok(self.asm.system.forward_sparse(rows, k))
+        if self.layout.dim == 0 {
+            return Ok(HalfSolve::empty(k));
+        }
+        self.asm
+            .system
+            .forward_sparse(rows, k)
+            .ok_or_else(|| Error::Singular("internal error: the factorisation is not supernodal".into()))
     }
 
     /// `x = P⁻¹ L⁻ᵀ z` for a permuted `z` (a combination of [`HalfSolve`] rows: with `z = Y f`,
@@ -153,8 +159,10 @@ impl Linearization {
         if !self.factorized {
             return Err(Error::Singular("solve before a successful factorisation".into()));
         }
-        if self.layout.dim > 0 {
-            self.asm.system.backward(z, x);
+        if self.layout.dim > 0 && !self.asm.system.backward(z, x) {
+            return Err(Error::Singular(
+                "internal error: the factorisation is not supernodal".into(),
+            ));
         }
         Ok(())
     }

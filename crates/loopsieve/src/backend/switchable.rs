@@ -7,7 +7,7 @@ use super::stretch::Stretch;
 use super::{Backend, Basis, Params, Solved};
 use crate::geometry::Pose;
 use crate::graph::{Origin, PoseGraph};
-use crate::params::{with_prune_off, with_solver, MethodDoc, Range};
+use crate::params::{with_solver, MethodDoc, Range};
 use crate::solve::{optimize, IterationInfo, Observer, Options, Problem, SwitchFunction};
 use crate::Result;
 
@@ -19,7 +19,7 @@ pub(crate) fn doc() -> MethodDoc {
                   towards 'on'",
         reference: "Sünderhauf & Protzel: Switchable constraints for robust pose graph SLAM, IROS 2012",
         verdict: "switch value f(s) > 0.5 (linear: s; sigmoid: 1/(1 + e^−s))",
-        params: with_prune_off(with_solver(SwitchableParams::docs())),
+        params: with_solver(SwitchableParams::docs()),
     }
 }
 

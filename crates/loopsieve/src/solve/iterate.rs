@@ -955,6 +955,25 @@ mod tests {
 
     /// An observer that rejects loop closure `k` (weight 1e-12) for the first `until` iterations
     /// and accepts it afterwards: a true loop closure a robust method first distrusts.
+    /// LM options converging tightly, with `prune`.
+    fn tight(prune: Option<Prune>) -> Options {
+        Options {
+            algorithm: Algorithm::LevenbergMarquardt,
+            relative_cost_tolerance: 1e-15,
+            step_tolerance: 1e-12,
+            prune,
+            ..Options::default()
+        }
+    }
+
+    /// The largest tangent-space distance between corresponding poses.
+    fn largest_gap<P: Pose<D>, const D: usize>(a: &[P], b: &[P]) -> f64 {
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| x.between(y).log().amax())
+            .fold(0.0, f64::max)
+    }
+
     struct LateAccept {
         k: usize,
         until: usize,
@@ -971,54 +990,30 @@ mod tests {
     fn a_pruned_edge_whose_weight_returns_comes_back() {
         let (g, _) = synthetic::<SE2, 3>(150, 8);
         let k = g.edges.len() - 1;
-        let opts = |prune: Option<Prune>| Options {
-            algorithm: Algorithm::LevenbergMarquardt,
-            relative_cost_tolerance: 1e-15,
-            step_tolerance: 1e-12,
-            prune,
-            ..Options::default()
-        };
         let mut off = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
-        let r_off = optimize(&mut off, &opts(None), &mut LateAccept { k, until: 3 }).unwrap();
+        let r_off = optimize(&mut off, &tight(None), &mut LateAccept { k, until: 3 }).unwrap();
         assert!(r_off.iterations > 4, "{}", r_off.iterations);
         let mut on = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
         let rule = Prune {
             iterations: 1,
             ..Prune::default()
         };
-        let r_on = optimize(&mut on, &opts(Some(rule)), &mut LateAccept { k, until: 3 }).unwrap();
+        let r_on = optimize(&mut on, &tight(Some(rule)), &mut LateAccept { k, until: 3 }).unwrap();
         assert!(r_on.converged && r_off.converged);
         assert_eq!(r_on.pruned_peak, 1);
         assert!(r_on.reanalyses >= 2, "out and back in: {}", r_on.reanalyses);
         assert_eq!(r_on.factor_nnz, r_off.factor_nnz);
         assert_eq!(r_off.reanalyses, 0);
-        let gap = on
-            .poses
-            .iter()
-            .zip(&off.poses)
-            .map(|(a, b)| a.between(b).log().amax())
-            .fold(0.0, f64::max);
+        let gap = largest_gap(&on.poses, &off.poses);
         assert!(gap < 1e-9, "{gap}");
     }
 
-    /// Edges still out of the structure when the solve stops stay out (every step was the full
-    /// system's): the answer is the unpruned one's, from a smaller factor. With
-    /// `end_on_full_structure` they are re-admitted and the iteration ends on the full structure,
-    /// at the same answer; GNC-style callers that defer the check get them back with
-    /// `readmit_all`.
     /// Edges out of the structure that pull too much for the refinement (here: a threshold far too
     /// high, half the loop closures out at scale 0.5) come back, and only those: the ones at 1e-9
     /// stay out, and the solve ends at the unpruned answer.
     #[test]
     fn edges_too_strong_for_the_refinement_come_back_and_only_they() {
         let (g, _) = synthetic::<SE2, 3>(150, 8);
-        let opts = |prune: Option<Prune>| Options {
-            algorithm: Algorithm::LevenbergMarquardt,
-            relative_cost_tolerance: 1e-15,
-            step_tolerance: 1e-12,
-            prune,
-            ..Options::default()
-        };
         let lcs: Vec<usize> = (0..g.edges.len())
             .filter(|&k| g.edges[k].is_loop_closure())
             .collect();
@@ -1035,8 +1030,8 @@ mod tests {
             threshold: 0.6,
             ..Prune::default()
         };
-        let r_off = optimize(&mut off, &opts(None), &mut Silent).unwrap();
-        let r_on = optimize(&mut on, &opts(Some(rule)), &mut Silent).unwrap();
+        let r_off = optimize(&mut off, &tight(None), &mut Silent).unwrap();
+        let r_on = optimize(&mut on, &tight(Some(rule)), &mut Silent).unwrap();
         assert!(r_on.converged && r_off.converged);
         assert_eq!(r_on.pruned_peak, lcs.len());
         assert!(
@@ -1045,12 +1040,7 @@ mod tests {
             r_on.reanalyses
         );
         assert!(r_on.hessian_nnz < r_off.hessian_nnz, "the weak ones stayed out");
-        let gap = on
-            .poses
-            .iter()
-            .zip(&off.poses)
-            .map(|(a, b)| a.between(b).log().amax())
-            .fold(0.0, f64::max);
+        let gap = largest_gap(&on.poses, &off.poses);
         assert!(gap < 1e-9, "{gap}");
     }
 
@@ -1060,19 +1050,12 @@ mod tests {
     fn an_edge_off_from_the_start_is_left_out_of_the_first_analysis() {
         let (g, _) = synthetic::<SE2, 3>(150, 8);
         let k = g.edges.len() - 1;
-        let opts = |prune: Option<Prune>| Options {
-            algorithm: Algorithm::LevenbergMarquardt,
-            relative_cost_tolerance: 1e-15,
-            step_tolerance: 1e-12,
-            prune,
-            ..Options::default()
-        };
         let mut off = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
         off.weights[k] = 0.0;
         let mut on = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
         on.weights[k] = 0.0;
-        let r_off = optimize(&mut off, &opts(None), &mut Silent).unwrap();
-        let r_on = optimize(&mut on, &opts(Some(Prune::default())), &mut Silent).unwrap();
+        let r_off = optimize(&mut off, &tight(None), &mut Silent).unwrap();
+        let r_on = optimize(&mut on, &tight(Some(Prune::default())), &mut Silent).unwrap();
         assert!(r_on.converged && r_off.converged);
         assert_eq!((r_on.pruned_peak, r_on.reanalyses), (1, 0));
         assert!(
@@ -1081,15 +1064,15 @@ mod tests {
             r_on.hessian_nnz,
             r_off.hessian_nnz
         );
-        let gap = on
-            .poses
-            .iter()
-            .zip(&off.poses)
-            .map(|(a, b)| a.between(b).log().amax())
-            .fold(0.0, f64::max);
+        let gap = largest_gap(&on.poses, &off.poses);
         assert!(gap < 1e-9, "{gap}");
     }
 
+    /// Edges still out of the structure when the solve stops stay out (every step was the full
+    /// system's): the answer is the unpruned one's, from a smaller factor. With
+    /// `end_on_full_structure` they are re-admitted and the iteration ends on the full structure,
+    /// at the same answer; GNC-style callers that defer the check get them back with
+    /// `readmit_all`.
     #[test]
     fn edges_out_at_the_end_stay_out_at_the_same_answer() {
         let (g, _) = synthetic::<SE3, 6>(90, 2);

@@ -18,13 +18,10 @@ pub fn optimize<P: Pose<D>, const D: usize>(
     let t_total = Instant::now();
     // (the problem was checked by `Solver::new` just now: no second check)
     // a rule that prunes at the first linearisation analyses that structure at once
-    let mut solver = match opts
+    let first = opts
         .prune
-        .filter(|r| (r.warm || r.iterations == 1) && !opts.fixed_iterations)
-    {
-        Some(rule) => Solver::new_warm(p, &rule)?,
-        None => Solver::new(p)?,
-    };
+        .filter(|r| Pruning::needed(r, false) == 1 && !opts.fixed_iterations);
+    let mut solver = Solver::build(p, first.as_ref())?;
     solver.iterate(p, opts, observer, t_total)
 }
 
@@ -81,6 +78,32 @@ impl Pruning {
         }
     }
 
+    /// Edges out of the structure from the start under `rule`: the loop closures whose scale is
+    /// already at or below its threshold, as a first update would take them out.
+    fn off_at_start<P: Pose<D>, const D: usize>(rule: &Prune, p: &Problem<'_, P, D>) -> Pruning {
+        let mut pruning = Pruning::new(p.edges.len());
+        for (k, e) in p.edges.iter().enumerate() {
+            if e.is_loop_closure() && p.edge_scale(k) <= rule.threshold {
+                pruning.out[k] = true;
+                pruning.below[k] = 1;
+                pruning.n_out += 1;
+            }
+        }
+        pruning.peak = pruning.n_out;
+        pruning.started = pruning.n_out > 0;
+        pruning
+    }
+
+    /// Consecutive linearisations off before an edge is a candidate: `rule.iterations`, or 1 at
+    /// the first update of a warm rule (its history is the previous solves').
+    fn needed(rule: &Prune, started: bool) -> usize {
+        if rule.warm && !started {
+            1
+        } else {
+            rule.iterations
+        }
+    }
+
     /// Updates the counters at the problem's current state (before a linearisation) and
     /// decides the structure: true when it changed (edges left or re-entered it).
     fn update<P: Pose<D>, const D: usize>(&mut self, rule: &Prune, p: &Problem<'_, P, D>) -> bool {
@@ -89,11 +112,7 @@ impl Pruning {
         }
         let mut changed = false;
         let mut candidates = Vec::new();
-        let need = if rule.warm && !self.started {
-            1
-        } else {
-            rule.iterations
-        };
+        let need = Self::needed(rule, self.started);
         self.started = true;
         for (k, e) in p.edges.iter().enumerate() {
             if !e.is_loop_closure() || self.readmitted[k] {
@@ -136,9 +155,15 @@ impl Pruning {
     /// Re-admits, for good, the edges out of the structure whose scale is above the rule's
     /// threshold at the problem's current state; true when there was one.
     fn readmit_risen<P: Pose<D>, const D: usize>(&mut self, rule: &Prune, p: &Problem<'_, P, D>) -> bool {
+        self.readmit_above(self.level(rule), p)
+    }
+
+    /// Re-admits, for good, the edges out of the structure whose scale is above `level`; true
+    /// when there was one.
+    fn readmit_above<P: Pose<D>, const D: usize>(&mut self, level: f64, p: &Problem<'_, P, D>) -> bool {
         let mut changed = false;
         for k in 0..self.out.len() {
-            if self.out[k] && p.edge_scale(k) > self.level(rule) {
+            if self.out[k] && p.edge_scale(k) > level {
                 self.readmit(k);
                 changed = true;
             }
@@ -162,14 +187,7 @@ impl Pruning {
                 return self.readmit_all();
             }
             self.level = Some(level);
-            let mut changed = false;
-            for k in 0..self.out.len() {
-                if self.out[k] && p.edge_scale(k) > level {
-                    self.readmit(k);
-                    changed = true;
-                }
-            }
-            if changed {
+            if self.readmit_above(level, p) {
                 return true;
             }
         }
@@ -205,41 +223,24 @@ impl Pruning {
 impl Solver {
     /// Checks the problem and analyses its structure.
     pub fn new<P: Pose<D>, const D: usize>(p: &Problem<'_, P, D>) -> Result<Solver> {
-        let t0 = Instant::now();
-        p.check()?;
-        check_connected(p)?;
-        let layout = Layout::new(p);
-        let asm = Assembly::new(p, &layout, None)?;
-        Ok(Solver {
-            layout,
-            asm,
-            setup: t0.elapsed().as_secs_f64(),
-            shape: Self::shape_of(p),
-            pruning: Pruning::new(p.edges.len()),
-        })
+        Self::build(p, None)
     }
 
-    /// [`Solver::new`] for a [`Prune`] rule that prunes at the first linearisation (warm, or
-    /// `iterations` 1): the loop closures whose scale is already at or below the rule's threshold
-    /// are left out of the first analysis — the structure that linearisation would prune to —
-    /// instead of analysing the full structure and re-analysing it without them at once (an online
-    /// update's solve, from switches already off: the same iterations bit for bit, one symbolic
-    /// analysis fewer, and none of the false loop closures' fill in it).
-    fn new_warm<P: Pose<D>, const D: usize>(p: &Problem<'_, P, D>, rule: &Prune) -> Result<Solver> {
+    /// [`Solver::new`], and with `first` (a [`Prune`] rule that prunes at the first
+    /// linearisation: warm, or `iterations` 1) the loop closures whose scale is already at or
+    /// below its threshold are left out of the first analysis — the structure that linearisation
+    /// would prune to — instead of analysing the full structure and re-analysing it without them
+    /// at once (an online update's solve, from switches already off: the same iterations bit for
+    /// bit, one symbolic analysis fewer, and none of the false loop closures' fill in it).
+    fn build<P: Pose<D>, const D: usize>(p: &Problem<'_, P, D>, first: Option<&Prune>) -> Result<Solver> {
         let t0 = Instant::now();
         p.check()?;
         check_connected(p)?;
         let layout = Layout::new(p);
-        let mut pruning = Pruning::new(p.edges.len());
-        for (k, e) in p.edges.iter().enumerate() {
-            if e.is_loop_closure() && p.edge_scale(k) <= rule.threshold {
-                pruning.out[k] = true;
-                pruning.below[k] = 1;
-                pruning.n_out += 1;
-            }
-        }
-        pruning.peak = pruning.n_out;
-        pruning.started = pruning.n_out > 0;
+        let pruning = match first {
+            Some(rule) => Pruning::off_at_start(rule, p),
+            None => Pruning::new(p.edges.len()),
+        };
         let asm = Assembly::new(p, &layout, (pruning.n_out > 0).then_some(&pruning.out[..]))?;
         Ok(Solver {
             layout,
@@ -953,8 +954,6 @@ mod tests {
         }
     }
 
-    /// An observer that rejects loop closure `k` (weight 1e-12) for the first `until` iterations
-    /// and accepts it afterwards: a true loop closure a robust method first distrusts.
     /// LM options converging tightly, with `prune`.
     fn tight(prune: Option<Prune>) -> Options {
         Options {
@@ -974,6 +973,8 @@ mod tests {
             .fold(0.0, f64::max)
     }
 
+    /// An observer that rejects loop closure `k` (weight 1e-12) for the first `until` iterations
+    /// and accepts it afterwards: a true loop closure a robust method first distrusts.
     struct LateAccept {
         k: usize,
         until: usize,

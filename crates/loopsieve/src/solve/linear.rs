@@ -654,7 +654,7 @@ impl SparseSystem {
                 if pattern.is_empty() {
                     continue;
                 }
-                tmp.clear();
+                // (Accum::Replace overwrites it: no zeroing)
                 tmp.resize(pattern.len() * k, 0.0);
                 let t = MatMut::from_column_major_slice_mut(&mut tmp, pattern.len(), k);
                 faer::linalg::matmul::matmul(t, Accum::Replace, bottom, x_top.as_ref(), 1.0, Par::Seq);
@@ -885,7 +885,6 @@ fn block_amd(nb: usize, pairs: &[(usize, usize)]) -> Result<Vec<usize>, FactorEr
 mod tests {
     use super::*;
 
-    /// Dense `H` from the stored values (caller numbering).
     /// The half solve of a sparse right-hand side: `Yᵀ Y = Vᵀ H⁻¹ V` and `Pᵀ L⁻ᵀ (Y f) = H⁻¹ V f`
     /// as the full solve gives them, on a support smaller than the system, twice in a row (the
     /// scratch is left clean).
@@ -959,6 +958,7 @@ mod tests {
         }
     }
 
+    /// Dense `H` from the stored values (caller numbering).
     fn dense(s: &SparseSystem) -> Vec<Vec<f64>> {
         let n = s.dim();
         let mut m = vec![vec![0.0; n]; n];

@@ -123,20 +123,6 @@ impl Linearization {
         Ok(())
     }
 
-    /// Solves `H X = R` in place for the `k` columns of `rhs` (column-major, `dim × k`).
-    pub fn solve_many(&mut self, rhs: &mut [f64], k: usize) -> Result<()> {
-        if !self.factorized {
-            return Err(Error::Singular("solve before a successful factorisation".into()));
-        }
-        if self.layout.dim > 0 {
-            self.asm
-                .system
-                .solve_many_in_place(rhs, k)
-                .map_err(|_| Error::Singular("out of memory in the solve".into()))?;
-        }
-        Ok(())
-    }
-
     /// `Y = L⁻¹ P V` on its support for a `V` (`dim × k`) given by its non-zero rows, with the
     /// last factorisation `L Lᵀ = P H Pᵀ` ([`super::linear::SparseSystem::forward_sparse`]): `Vᵀ H⁻¹ V = Yᵀ Y`
     /// at the cost of the elimination-tree paths from those rows.

@@ -29,6 +29,7 @@ L2_PARAMS = [
     "fixed_iterations",
     "gn_grace_iterations",
     "prune",
+    "reuse_factorization",
 ]
 
 
@@ -281,6 +282,7 @@ def test_result_to_dict(csail, csail_result):
         "fixed_iterations": False,
         "gn_grace_iterations": 10,
         "prune": True,
+        "reuse_factorization": 1e-6,
     }
     assert d["cost"] == csail_result.cost and d["initial_cost"] == csail_result.initial_cost
     assert d["iterations"] == csail_result.iterations and d["converged"] is True
@@ -733,3 +735,22 @@ def test_threads_setting_is_checked_and_read_from_the_environment():
     env = {**__import__("os").environ, "LOOPSIEVE_THREADS": "3"}
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "3"
+
+
+def test_chord_steps_save_factorisations_at_the_same_optimum():
+    """`reuse_factorization` (default 1e-6): the last, confirming Gauss–Newton step reuses the
+    factor — fewer factorisations than linearisations, the optimum of factorising every time to
+    2e-7 m, the same cost to 1e-12; 0 factorises every iteration; negative is refused."""
+    g = ls.read("manhattan")
+    chord = ls.optimize(g, "l2")
+    fresh = ls.optimize(g, "l2", reuse_factorization=0.0)
+    assert chord.params["reuse_factorization"] == 1e-6
+    assert fresh.system["factorizations"] == fresh.iterations
+    assert chord.system["factorizations"] < chord.iterations
+    assert np.abs(chord.graph.poses - fresh.graph.poses).max() < 2e-7
+    assert abs(chord.cost - fresh.cost) <= 1e-12 * fresh.cost
+    # switches (scalar variables) always factorise
+    sc = ls.optimize(ls.read("intel-vertigo"), "sc")
+    assert sc.system["factorizations"] >= sc.iterations
+    with pytest.raises(ValueError, match="reuse_factorization"):
+        ls.optimize(g, "l2", reuse_factorization=-1.0)

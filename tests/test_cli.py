@@ -30,6 +30,7 @@ L2_DEFAULTS = {
     "fixed_iterations": "false",
     "gn_grace_iterations": "10",
     "prune": "true",
+    "reuse_factorization": "1e-6",
 }
 
 

@@ -25,6 +25,7 @@ SOLVER = {
     "fixed_iterations",
     "gn_grace_iterations",
     "prune",
+    "reuse_factorization",
 }
 
 

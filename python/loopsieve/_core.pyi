@@ -30,6 +30,8 @@ class Report:
     system_dim: int
     hessian_nnz: int
     factor_nnz: int
+    #: Numeric factorisations (steps near the optimum may reuse one: ``reuse_factorization``).
+    factorizations: int
     #: Structure analyses after the first (``prune``: loop closures leaving or re-entering it).
     reanalyses: int
     #: Most loop closures out of the factor's structure at once (0 without pruning).

@@ -327,6 +327,7 @@ def result_of(method: str, graph: PoseGraph, core, report) -> Result:
             "system_dim": report.system_dim,
             "hessian_nnz": report.hessian_nnz,
             "factor_nnz": report.factor_nnz,
+            "factorizations": report.factorizations,
             "reanalyses": report.reanalyses,
             "pruned_peak": report.pruned_peak,
             "factor_flops_peak": report.factor_flops_peak,

@@ -304,6 +304,7 @@ pub(crate) fn report_of(py: Python<'_>, out: pipeline::Outcome) -> PyResult<(PyG
         initial_cost: r.initial_cost,
         cost: r.final_cost,
         iterations: r.iterations,
+        factorizations: r.factorizations,
         rejected_steps: r.rejected_steps,
         converged: r.converged,
         termination: r.termination.clone(),
@@ -331,6 +332,8 @@ pub(crate) struct PyReport {
     initial_cost: f64,
     cost: f64,
     iterations: usize,
+    /// Numeric factorisations (steps near the optimum may reuse one).
+    factorizations: usize,
     rejected_steps: usize,
     converged: bool,
     termination: String,

@@ -288,6 +288,8 @@ crate::typed_params! {
         gn_grace_iterations: usize = "10", unit "count", range Range::Any,
         /// loop closures whose scale (weight, DCS scale², switch²) is ≤ 1e-6 at a linearisation leave the factor's structure; their couplings still enter every step (conjugate gradients) and one whose scale rises comes back: the same fixed point, faster with many outliers (docs/methods.md)
         prune: bool = "true", unit "bool", range Range::Any,
+        /// chord method near the optimum: after a Gauss–Newton step that lowered the cost by at most this fraction and was a tenth of the one before or less, the next steps reuse the last factorisation while they keep lowering it by at most this fraction, tenfold less and shorter each time (same optimum and stop tests; no scalar variables, unchanged weights); 0: factorise every iteration
+        reuse_factorization: f64 = "1e-6", unit "fraction", range Range::NonNegative,
     }
 }
 
@@ -303,6 +305,7 @@ impl SolverParams {
             fixed_iterations: self.fixed_iterations,
             gn_grace_iterations: self.gn_grace_iterations,
             prune: self.prune.then(Prune::default),
+            reuse_factorization: self.reuse_factorization,
         }
     }
 }

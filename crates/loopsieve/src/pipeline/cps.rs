@@ -345,6 +345,7 @@ fn ofcc_typed<P: Pose<D>, const D: usize>(
             initial_cost: cost,
             final_cost: cost,
             iterations: 0,
+            factorizations: 0,
             rejected_steps: 0,
             converged: true,
             termination: "no final optimisation (final_optimization = false)".into(),

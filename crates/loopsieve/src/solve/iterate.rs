@@ -348,6 +348,14 @@ fn run<P: Pose<D>, const D: usize>(
     let mut converged = false;
     let mut termination = format!("reached the iteration limit ({})", opts.max_iterations);
     let (mut factor_flops_peak, mut factor_threads) = (0.0f64, 0usize);
+    let mut factorizations = 0usize;
+    // the chord method (Options::reuse_factorization): the weights and structure analyses at the
+    // last Gauss–Newton factorisation, whether the next step may reuse it, and the last accepted
+    // step's decrease and largest component
+    let chord = opts.reuse_factorization > 0.0 && !opts.fixed_iterations && p.scalars.is_empty();
+    let mut factored: Option<(Vec<f64>, usize)> = None;
+    let mut reuse = false;
+    let (mut last_decrease, mut last_step) = (f64::INFINITY, f64::INFINITY);
 
     // "auto" compares costs with the best state's: when an observer changes the weights, that
     // state's cost is re-evaluated under the new ones
@@ -387,11 +395,26 @@ fn run<P: Pose<D>, const D: usize>(
         }
         let floor = damping_floor(asm, layout.dim);
         loop {
-            let t = Instant::now();
-            let fact = asm.system.factorize(lambda, floor);
-            timings.factorize += t.elapsed().as_secs_f64();
-            factor_flops_peak = factor_flops_peak.max(asm.system.flops());
-            factor_threads = factor_threads.max(asm.system.factor_threads());
+            let keep = std::mem::take(&mut reuse)
+                && lambda == 0.0
+                && factored
+                    .as_ref()
+                    .is_some_and(|(w, r)| *r == pruning.reanalyses && *w == p.weights);
+            let fact = if keep {
+                Ok(())
+            } else {
+                let t = Instant::now();
+                let fact = asm.system.factorize(lambda, floor);
+                timings.factorize += t.elapsed().as_secs_f64();
+                factorizations += 1;
+                factor_flops_peak = factor_flops_peak.max(asm.system.flops());
+                factor_threads = factor_threads.max(asm.system.factor_threads());
+                factored = match (&fact, chord && lambda == 0.0) {
+                    (Ok(()), true) => Some((p.weights.clone(), pruning.reanalyses)),
+                    _ => None,
+                };
+                fact
+            };
             match fact {
                 Ok(()) => {}
                 Err(FactorError::NotPositiveDefinite { .. }) if !damped && best.is_some() => {
@@ -495,9 +518,25 @@ fn run<P: Pose<D>, const D: usize>(
                     termination = "stopped by the caller".into();
                     break 'outer;
                 }
-                // "auto": no convergence test on a rising Gauss–Newton step
-                let exploring = best.is_some() && decrease < 0.0;
-                if !(opts.fixed_iterations || exploring) {
+                // the chord method: the next step keeps this factorisation while the decrease is
+                // small and the steps shrink fast (tenfold: the local, fast regime, not a slow
+                // crawl along a flat valley, where a small decrease says little about the step). A reused step that did not shrink
+                // (the old matrix is off along a weakly constrained direction, where the cost
+                // hardly changes) stops nothing: the next step factorises afresh
+                let doubtful = keep && step_norm > 0.5 * last_step;
+                reuse = chord
+                    && !damped
+                    && !doubtful
+                    && decrease >= 0.0
+                    && decrease <= opts.reuse_factorization * prev
+                    && step_norm <= 0.1 * last_step
+                    && (!keep || decrease <= 0.1 * last_decrease);
+                (last_decrease, last_step) = (decrease, step_norm);
+                // "auto": no convergence test on a rising Gauss–Newton step — one that rises by
+                // more than the cost's rounding (a sum of squares, evaluated to ~1e-13 of itself
+                // on these sizes): at the minimum, steps change it by noise of either sign
+                let exploring = best.is_some() && decrease < -ROUNDING * prev;
+                if !(opts.fixed_iterations || exploring || doubtful) {
                     if let Some(why) = convergence(opts, cost, prev, decrease, step_norm) {
                         if final_check(prune, pruning, p) {
                             pruning.rebuild(p, layout, asm)?;
@@ -546,6 +585,7 @@ fn run<P: Pose<D>, const D: usize>(
         initial_cost,
         final_cost,
         iterations,
+        factorizations,
         rejected_steps: rejected,
         converged,
         termination,
@@ -587,10 +627,11 @@ fn check_options(opts: &Options) -> Result<()> {
     if !(finite_nonneg(opts.relative_cost_tolerance)
         && finite_nonneg(opts.step_tolerance)
         && finite_nonneg(opts.initial_lambda)
-        && opts.initial_lambda > 0.0)
+        && opts.initial_lambda > 0.0
+        && finite_nonneg(opts.reuse_factorization))
     {
         return Err(Error::Parameter(
-            "solver tolerances must be finite and ≥ 0, and the initial λ finite and > 0".into(),
+            "solver tolerances and reuse_factorization must be finite and ≥ 0, and the initial λ finite and > 0".into(),
         ));
     }
     Ok(())
@@ -681,6 +722,10 @@ fn newton_step(asm: &mut Assembly, delta: &mut [f64], lambda: f64, floor: f64) -
 
 /// Most conjugate-gradient rounds of a step with edges out of the structure ([`newton_step`]).
 const REFINEMENTS: usize = 30;
+
+/// A rise of the cost below this fraction of it is rounding, not a rise ([`Algorithm::Auto`]'s
+/// convergence test applies).
+const ROUNDING: f64 = 1e-12;
 
 /// The lowest level [`Pruning::tighten`] goes to before it re-admits every edge.
 const LOWEST_LEVEL: f64 = 1e-12;
@@ -860,6 +905,72 @@ mod tests {
         (r.final_cost, p.poses)
     }
 
+    /// The chord method near the optimum: fewer factorisations than linearisations, the same
+    /// optimum as factorising every iteration (and its gradient vanishes), 2D and 3D; off with
+    /// `reuse_factorization` 0, with fixed iterations, and when the weights change every iteration.
+    fn chord_case<P: Pose<D>, const D: usize>() {
+        let (g, _) = synthetic::<P, D>(300, 21);
+        let solve = |reuse: f64, fixed: bool, observer: &mut dyn Observer<P, D>| {
+            let mut p = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
+            let opts = Options {
+                reuse_factorization: reuse,
+                fixed_iterations: fixed,
+                max_iterations: if fixed { 12 } else { 100 },
+                ..Options::default()
+            };
+            let r = optimize(&mut p, &opts, observer).unwrap();
+            assert!(
+                r.converged,
+                "reuse {reuse}, fixed {fixed}: {} ({} factorisations)",
+                r.termination, r.factorizations
+            );
+            (r, p.poses)
+        };
+        let (fresh, x_fresh) = solve(0.0, false, &mut Silent);
+        assert_eq!(fresh.factorizations, fresh.iterations);
+        // a threshold these small graphs reach one step before the last
+        let (chord, x_chord) = solve(1e-3, false, &mut Silent);
+        assert!(
+            chord.factorizations < chord.iterations,
+            "{} factorisations in {} iterations",
+            chord.factorizations,
+            chord.iterations
+        );
+        let gap = largest_gap(&x_chord, &x_fresh);
+        assert!(gap < 1e-7, "{gap}");
+        assert!((chord.final_cost - fresh.final_cost).abs() <= 1e-9 * fresh.final_cost);
+        let p = Problem::new(&g.ids, x_chord, &g.edges, &[]);
+        let layout = Layout::new(&p);
+        let mut asm = Assembly::new(&p, &layout, None).unwrap();
+        asm.assemble(&p);
+        let gmax = asm.gradient.iter().fold(0.0f64, |m, g| m.max(g.abs()));
+        assert!(gmax < 1e-6, "gradient {gmax}");
+        let (fixed, _) = solve(1e-3, true, &mut Silent);
+        assert_eq!(
+            fixed.factorizations, fixed.iterations,
+            "fixed iterations factorise each"
+        );
+        struct Reweight;
+        impl<P: Pose<D>, const D: usize> Observer<P, D> for Reweight {
+            fn before_iteration(&mut self, iteration: usize, p: &mut Problem<'_, P, D>) {
+                let k = p.weights.len() - 1;
+                // a change too small to matter, but a change
+                p.weights[k] = 1.0 + 1e-12 * iteration as f64;
+            }
+        }
+        let (weighted, _) = solve(1e-3, false, &mut Reweight);
+        assert_eq!(
+            weighted.factorizations, weighted.iterations,
+            "new weights, new factorisation"
+        );
+    }
+
+    #[test]
+    fn steps_near_the_optimum_reuse_the_factorisation_and_reach_the_same_optimum() {
+        chord_case::<SE2, 3>();
+        chord_case::<SE3, 6>();
+    }
+
     #[test]
     fn gauss_newton_and_lm_reach_the_same_optimum_2d_and_3d() {
         let (c1, _) = converges::<SE2, 3>(Algorithm::GaussNewton);
@@ -957,7 +1068,7 @@ mod tests {
     /// LM options converging tightly, with `prune`.
     fn tight(prune: Option<Prune>) -> Options {
         Options {
-            algorithm: Algorithm::LevenbergMarquardt,
+            algorithm: Algorithm::GaussNewton,
             relative_cost_tolerance: 1e-15,
             step_tolerance: 1e-12,
             prune,

@@ -9,6 +9,7 @@
 
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt::factor::LltError;
+use faer::sparse::linalg::cholesky::supernodal::SymbolicSupernodalCholesky;
 use faer::sparse::linalg::cholesky::{
     factorize_symbolic_cholesky, CholeskySymbolicParams, SymbolicCholesky, SymbolicCholeskyRaw,
     SymmetricOrdering,
@@ -145,6 +146,8 @@ pub struct SparseSystem {
     /// Scratch of [`SparseSystem::forward_sparse`]: `n × k` (zero outside a solve) and a mark per
     /// supernode.
     sparse_work: Vec<f64>,
+    /// Scratch of the single right-hand-side solve (a supernode's rows below its diagonal block).
+    solve_work: Vec<f64>,
     marked: Vec<bool>,
 }
 
@@ -382,6 +385,7 @@ impl SparseSystem {
             supernode_of,
             parent,
             sparse_work: Vec::new(),
+            solve_work: Vec::new(),
             marked: vec![false; n_supernodes],
         })
     }
@@ -700,9 +704,7 @@ impl SparseSystem {
         let SymbolicCholeskyRaw::Supernodal(sym) = self.symbolic.raw() else {
             return false;
         };
-        let llt = faer::sparse::linalg::cholesky::supernodal::SupernodalLltRef::new(sym, &self.l_values);
-        let m = MatMut::from_column_major_slice_mut(z, n, 1);
-        llt.l_transpose_solve_with_conj(Conj::No, m, Par::Seq, MemStack::new(&mut self.buffer));
+        supernodal_backward(sym, &self.l_values, z, &mut self.solve_work);
         for (c, v) in x.iter_mut().enumerate() {
             *v = z[self.to_perm[c]];
         }
@@ -740,17 +742,110 @@ impl SparseSystem {
                 perm[self.to_perm[c]] = v;
             }
         }
-        let buffer = match &mut self.many_buffer {
-            Some((cols, b)) if k > 1 && *cols == k => b,
-            _ => &mut self.buffer,
-        };
-        let llt = faer::sparse::linalg::cholesky::LltRef::new(&self.symbolic, &self.l_values);
-        let m = MatMut::from_column_major_slice_mut(&mut self.rhs, n, k);
-        llt.solve_in_place_with_conj(Conj::No, m, Par::Seq, MemStack::new(buffer));
+        match self.symbolic.raw() {
+            SymbolicCholeskyRaw::Supernodal(sym) if k == 1 => {
+                supernodal_forward(sym, &self.l_values, &mut self.rhs, &mut self.solve_work);
+                supernodal_backward(sym, &self.l_values, &mut self.rhs, &mut self.solve_work);
+            }
+            _ => {
+                let buffer = match &mut self.many_buffer {
+                    Some((cols, b)) if k > 1 && *cols == k => b,
+                    _ => &mut self.buffer,
+                };
+                let llt = faer::sparse::linalg::cholesky::LltRef::new(&self.symbolic, &self.l_values);
+                let m = MatMut::from_column_major_slice_mut(&mut self.rhs, n, k);
+                llt.solve_in_place_with_conj(Conj::No, m, Par::Seq, MemStack::new(buffer));
+            }
+        }
         for (col, perm) in rhs.chunks_exact_mut(n).zip(self.rhs.chunks_exact(n)) {
             for (c, v) in col.iter_mut().enumerate() {
                 *v = perm[self.to_perm[c]];
             }
+        }
+    }
+}
+
+/// Supernode `s` of a supernodal factor: its first column, its column count, the rows below its
+/// diagonal block, and its values (column-major: the diagonal block's rows, then those rows).
+fn supernode<'a>(
+    sym: &'a SymbolicSupernodalCholesky<u32>,
+    l: &'a [f64],
+    s: usize,
+) -> (usize, usize, &'a [u32], &'a [f64]) {
+    let (begin, end) = (sym.supernode_begin(), sym.supernode_end());
+    let (start, size) = (begin[s] as usize, (end[s] - begin[s]) as usize);
+    let ptr = sym.col_ptr_for_row_idx();
+    let pattern = &sym.row_idx()[ptr[s] as usize..ptr[s + 1] as usize];
+    let vals = sym.col_ptr_for_val();
+    (start, size, pattern, &l[vals[s] as usize..vals[s + 1] as usize])
+}
+
+/// Supernodes of at least this many columns are solved with faer's dense kernels, smaller ones
+/// with plain loops (measured on the bundled graphs).
+const DENSE_SUPERNODE: usize = 16;
+
+/// `x ← L⁻¹ x` (permuted numbering), supernode by supernode in ascending order, column by column:
+/// plain loops over the dense blocks. Pose graphs' supernodes are a few to a few hundred columns,
+/// where faer's general kernels (a triangular solve and a product per supernode) spend more on
+/// dispatch than on arithmetic.
+fn supernodal_forward(sym: &SymbolicSupernodalCholesky<u32>, l: &[f64], x: &mut [f64], tmp: &mut Vec<f64>) {
+    for s in 0..sym.n_supernodes() {
+        let (start, size, pattern, v) = supernode(sym, l, s);
+        let rows = size + pattern.len();
+        if size >= DENSE_SUPERNODE {
+            let node = faer::MatRef::from_column_major_slice(v, rows, size);
+            let (top, bottom) = node.split_at_row(size);
+            let mut xt = MatMut::from_column_major_slice_mut(&mut x[start..start + size], size, 1);
+            faer::linalg::triangular_solve::solve_lower_triangular_in_place(top, xt.as_mut(), Par::Seq);
+            tmp.resize(pattern.len(), 0.0);
+            let t = MatMut::from_column_major_slice_mut(&mut tmp[..], pattern.len(), 1);
+            faer::linalg::matmul::matmul(t, Accum::Replace, bottom, xt.as_ref(), 1.0, Par::Seq);
+            for (&r, &u) in pattern.iter().zip(tmp.iter()) {
+                x[r as usize] -= u;
+            }
+            continue;
+        }
+        for j in 0..size {
+            let col = &v[j * rows..(j + 1) * rows];
+            let xj = x[start + j] / col[j];
+            x[start + j] = xj;
+            for i in j + 1..size {
+                x[start + i] -= col[i] * xj;
+            }
+            for (&r, &a) in pattern.iter().zip(&col[size..]) {
+                x[r as usize] -= a * xj;
+            }
+        }
+    }
+}
+
+/// `x ← L⁻ᵀ x` (permuted numbering), supernode by supernode in descending order (the counterpart
+/// of [`supernodal_forward`]).
+fn supernodal_backward(sym: &SymbolicSupernodalCholesky<u32>, l: &[f64], x: &mut [f64], tmp: &mut Vec<f64>) {
+    for s in (0..sym.n_supernodes()).rev() {
+        let (start, size, pattern, v) = supernode(sym, l, s);
+        let rows = size + pattern.len();
+        if size >= DENSE_SUPERNODE {
+            let node = faer::MatRef::from_column_major_slice(v, rows, size);
+            let (top, bottom) = node.split_at_row(size);
+            tmp.clear();
+            tmp.extend(pattern.iter().map(|&r| x[r as usize]));
+            let t = faer::MatRef::from_column_major_slice(&tmp[..], pattern.len(), 1);
+            let mut xt = MatMut::from_column_major_slice_mut(&mut x[start..start + size], size, 1);
+            faer::linalg::matmul::matmul(xt.as_mut(), Accum::Add, bottom.transpose(), t, -1.0, Par::Seq);
+            faer::linalg::triangular_solve::solve_upper_triangular_in_place(top.transpose(), xt, Par::Seq);
+            continue;
+        }
+        for j in (0..size).rev() {
+            let col = &v[j * rows..(j + 1) * rows];
+            let mut t = x[start + j];
+            for i in j + 1..size {
+                t -= col[i] * x[start + i];
+            }
+            for (&r, &a) in pattern.iter().zip(&col[size..]) {
+                t -= a * x[r as usize];
+            }
+            x[start + j] = t / col[j];
         }
     }
 }
@@ -1122,6 +1217,66 @@ mod tests {
             many.solve_in_place(&mut x);
             assert!(x == x1, "{threads} threads: another solution");
         }
+    }
+
+    /// The single right-hand-side solve (plain loops on small supernodes, dense kernels on large
+    /// ones) agrees with faer's blocked supernodal solve to rounding, on a filled system with
+    /// supernodes of both kinds, and its residual is as small.
+    #[test]
+    fn the_single_column_solve_agrees_with_the_blocked_one() {
+        let nb = 400;
+        let starts: Vec<usize> = (0..=nb).map(|b| 3 * b).collect();
+        let mut pairs: Vec<(usize, usize)> = (0..nb - 1).map(|b| (b, b + 1)).collect();
+        pairs.extend((0..nb / 7).map(|b| (7 * b, (7 * b * 13 + 5) % nb)));
+        let mut s = SparseSystem::from_blocks(&starts, pairs).unwrap();
+        let n = s.dim();
+        for r in 0..n {
+            for c in 0..=r {
+                if let Some(k) = s.slot(r, c) {
+                    s.values[k] = if r == c {
+                        10.0 + (r % 5) as f64
+                    } else {
+                        ((r * 13 + c * 7) % 9) as f64 * 0.1 - 0.4
+                    };
+                }
+            }
+        }
+        s.factorize(0.0, 0.0).unwrap();
+        let SymbolicCholeskyRaw::Supernodal(sym) = s.symbolic.raw() else {
+            panic!("forced supernodal")
+        };
+        let sizes: Vec<u32> = (0..sym.n_supernodes())
+            .map(|j| sym.supernode_end()[j] - sym.supernode_begin()[j])
+            .collect();
+        assert!(sizes.iter().any(|&c| c as usize >= DENSE_SUPERNODE) && sizes.iter().any(|&c| c < 6));
+        let b: Vec<f64> = (0..n).map(|k| ((k * 5) % 11) as f64 - 5.0).collect();
+        let mut one = b.clone();
+        s.solve_in_place(&mut one);
+        let mut two: Vec<f64> = b.iter().chain(&b).copied().collect();
+        s.solve_many_in_place(&mut two, 2).unwrap();
+        let scale = one.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        for k in 0..n {
+            assert!(
+                (one[k] - two[k]).abs() <= 1e-13 * scale,
+                "{k}: {} vs {}",
+                one[k],
+                two[k]
+            );
+        }
+        let residual = |x: &[f64]| {
+            let mut y = vec![0.0; n];
+            s.multiply(x, &mut y, 0.0, 0.0);
+            y.iter()
+                .zip(&b)
+                .map(|(a, c)| (a - c).abs())
+                .fold(0.0f64, f64::max)
+        };
+        assert!(
+            residual(&one) <= 2.0 * residual(&two[..n]) + 1e-14,
+            "{} vs {}",
+            residual(&one),
+            residual(&two[..n])
+        );
     }
 
     #[test]

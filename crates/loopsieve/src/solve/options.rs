@@ -64,6 +64,16 @@ pub struct Options {
     /// re-admitted before the solve may stop ([`Prune`]); `None`: never. Default `None` (the
     /// methods' `prune` parameter turns it on). Ignored with `fixed_iterations`.
     pub prune: Option<Prune>,
+    /// The chord method near the optimum: after an accepted Gauss–Newton step that lowered the
+    /// cost by no more than this fraction and was at most a tenth of the step before it, the next
+    /// step reuses the last factorisation (the gradient is the new state's, the matrix the one
+    /// factorised last), and so on while the steps keep lowering the cost by no more than this
+    /// fraction, tenfold less and tenfold shorter each time. The fixed point is the same zero of
+    /// the gradient and the stop tests are unchanged, except that a reused step that did not shrink
+    /// to half the one before stops nothing (the next one factorises). Only for problems without
+    /// scalar variables, with unchanged weights and structure, never with `fixed_iterations` or
+    /// damping. 0: every iteration factorises. Default 1e-6 (docs/conventions.md, "Solver").
+    pub reuse_factorization: f64,
 }
 
 /// Structure that follows the verdicts: a loop closure whose scale `w_k · f(s_k)²` (IRLS weight,
@@ -128,6 +138,7 @@ impl Default for Options {
             fixed_iterations: false,
             gn_grace_iterations: 10,
             prune: None,
+            reuse_factorization: 1e-6,
         }
     }
 }
@@ -166,6 +177,9 @@ pub struct Report {
     pub final_cost: f64,
     /// Linearisations performed.
     pub iterations: usize,
+    /// Numeric factorisations performed (fewer than `iterations` when steps reused one,
+    /// [`Options::reuse_factorization`]; more when LM retried a damping).
+    pub factorizations: usize,
     /// LM steps rejected (cost went up).
     pub rejected_steps: usize,
     pub converged: bool,

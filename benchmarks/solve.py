@@ -4,7 +4,7 @@ initial guess (the file's vertices, or composed odometry for edges-only files), 
     .venv/bin/python benchmarks/solve.py                  # every dataset, writes RESULTS.md
     .venv/bin/python benchmarks/solve.py manhattan garage # a subset, prints only
 
-Wall time is the median over repeats of the optimiser call alone (GTSAM: optimizer construction
+Wall time is the median over interleaved repeats of the optimiser call alone (GTSAM: optimizer construction
 and optimize(); loopsieve: optimize(), which includes building its problem and the symbolic
 factorisation). Peak memory is measured in a fresh child process per solver as the growth of the
 resident set during the solve (the peak VmHWM, reset just before the solve, minus the resident set
@@ -101,11 +101,22 @@ def peak_memory(name: str, solver: str) -> float:
 def bench(name: str) -> dict:
     g = loopsieve.read(name)
     reps = repeats_for(g)
+    built = {alg: gtsam_peer.build(g) for alg in ("lm", "gn")}
     ours_t, res = [], None
+    times: dict[str, list[float]] = {"lm": [], "gn": []}
+    outs: dict[str, tuple] = {}
+    # interleaved — ours, GTSAM LM, GTSAM GN, again — so that a slow spell of a shared machine
+    # falls on all three alike; GTSAM's slow runs (torus3d LM ~20 s) are not repeated
     for _ in range(reps):
         t0 = time.perf_counter()
         res = loopsieve.optimize(g, max_iterations=MAX_ITERATIONS)
         ours_t.append(time.perf_counter() - t0)
+        for alg, (fg, values) in built.items():
+            if times[alg] and times[alg][0] > 5.0:
+                continue
+            t0 = time.perf_counter()
+            outs[alg] = gtsam_peer.optimize_built(fg, values, alg, MAX_ITERATIONS)
+            times[alg].append(time.perf_counter() - t0)
     row = {
         "dataset": name,
         "dim": g.dim,
@@ -113,6 +124,7 @@ def bench(name: str) -> dict:
         "edges": g.num_edges,
         "ours_s": statistics.median(ours_t),
         "ours_iterations": res.iterations,
+        "ours_factorizations": res.system["factorizations"],
         "ours_cost": res.cost,
         "ours_converged": res.converged,
         "per_iteration_ms": {
@@ -122,22 +134,13 @@ def bench(name: str) -> dict:
         "ours_peak_mb": peak_memory(name, "ours"),
     }
     for alg in ("lm", "gn"):
-        fg, values = gtsam_peer.build(g)
-        times, out = [], None
-        # GTSAM's failing runs are cheap to repeat; slow ones (torus3d LM ~20 s) get fewer repeats
-        for k in range(reps):
-            t0 = time.perf_counter()
-            out = gtsam_peer.optimize_built(fg, values, alg, MAX_ITERATIONS)
-            times.append(time.perf_counter() - t0)
-            if k == 0 and times[0] > 5.0:
-                break
-        result, iterations, note = out
+        result, iterations, note = outs[alg]
         poses = gtsam_peer.poses_of(result, g)
         cost = g.with_poses(poses).cost()
         deviation = float(np.abs(poses[:, : g.dim] - res.graph.positions).max() / res.graph.extent)
         failed = iterations < 0 or deviation > 1e-4
         row[f"gtsam_{alg}"] = {
-            "s": statistics.median(times),
+            "s": statistics.median(times[alg]),
             "iterations": iterations,
             "our_cost_at_result": cost,
             "deviation": deviation,
@@ -166,7 +169,8 @@ def fmt_row(r: dict) -> str:
     mem_s = "—" if mem is None else f"{r['ours_peak_mb']:.0f} / {mem:.0f}"
     return (
         f"| {r['dataset']} | {r['dim']}D | {r['poses']} | {r['edges']} | {1e3 * r['ours_s']:.1f} "
-        f"({r['ours_iterations']} it) | {peer('lm')} | {peer('gn')} | {ratio} | {met} | "
+        f"({r['ours_iterations']} it, {r['ours_factorizations']} fact.) | {peer('lm')} | {peer('gn')} | "
+        f"{ratio} | {met} | "
         f"{r['ours_cost']:.6g} | {pi['linearize']:.2f} / {pi['factorize']:.2f} / {pi['solve']:.2f} | "
         f"{mem_s} |"
     )
@@ -201,7 +205,10 @@ def main(argv: list[str]) -> None:
             f"{platform.python_version()}, gtsam {importlib.metadata.version('gtsam')}, loopsieve "
             f"{loopsieve.__version__}; {time.strftime('%Y-%m-%d')}.\n\n"
             "Same initial guess for both (the file's vertices; composed odometry for csail). "
-            "Wall time: median of 3–7 repeats of the optimiser call. A GTSAM run marked FAIL raised, "
+            "Both stop at a relative cost decrease of 1e-10. Wall time: median of 3–7 repeats of the "
+            "optimiser call, interleaved (ours, GTSAM LM, GTSAM GN, ours, …) so that a slow spell of "
+            "the shared machine falls on all alike; 'fact.': our numeric factorisations (the last, "
+            "confirming step reuses the factor: `reuse_factorization`). A GTSAM run marked FAIL raised, "
             "or ended more than 1e-4 of the trajectory's extent away from our optimum (a different "
             "local minimum, or none). Peak MB: growth of the resident set during the solve, in a "
             "fresh process. loopsieve runs single-threaded; so does pip's GTSAM (built without TBB).\n\n"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import pathlib
 import platform
 from dataclasses import dataclass, field
@@ -99,6 +100,13 @@ def parse_param(method: str, text: str) -> tuple[str, Any]:
         raise _core.ParameterError(f"--param expects name=value, got {text!r}")
     name, value = (s.strip() for s in text.split("=", 1))
     return name, resolve_params(method, {name: value})[name]
+
+
+@functools.cache
+def _verdict_rule(method: str) -> str:
+    """The registry's verdict rule of ``method`` (the registry is fixed: read once per method, not
+    per result — building every method's docs was 4 % of a small graph's solve)."""
+    return _doc_of(method)["verdict"]
 
 
 def _doc_of(method: str) -> dict:
@@ -336,7 +344,7 @@ def result_of(method: str, graph: PoseGraph, core, report) -> Result:
         basis_kind=report.basis_kind,
         basis=np.asarray(report.basis),
         accepted_edges=np.asarray(report.accepted, dtype=bool),
-        verdict_rule=_doc_of(method)["verdict"],
+        verdict_rule=_verdict_rule(method),
         diagnostics=report.diagnostics,
     )
 

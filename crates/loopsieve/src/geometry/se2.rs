@@ -3,25 +3,44 @@
 use super::{wrap_angle, EdgeLinearization, Matrix, Pose, Vector};
 use nalgebra::{Matrix2, Vector2};
 
-/// A planar pose; `theta` is kept in `(-π, π]` by every operation that produces one.
+/// A planar pose; `theta` is kept in `(-π, π]` by every operation that produces one. Made by
+/// [`SE2::new`] only, which also keeps `cos θ` and `sin θ`: an edge's error and Jacobians then
+/// take no trigonometric function (its poses' and measurement's are computed once, when each is
+/// made), which was a tenth of a 2D solve.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SE2 {
     pub x: f64,
     pub y: f64,
     pub theta: f64,
+    cos: f64,
+    sin: f64,
 }
 
 impl SE2 {
     pub fn new(x: f64, y: f64, theta: f64) -> Self {
+        let theta = wrap_angle(theta);
+        let (sin, cos) = theta.sin_cos();
         SE2 {
             x,
             y,
-            theta: wrap_angle(theta),
+            theta,
+            cos,
+            sin,
         }
     }
+    /// `R(θ)` from the kept cosine and sine.
     #[inline]
-    fn rot(theta: f64) -> Matrix2<f64> {
-        let (s, c) = theta.sin_cos();
+    fn r(&self) -> Matrix2<f64> {
+        Matrix2::new(self.cos, -self.sin, self.sin, self.cos)
+    }
+    /// `R(θ_to − θ_from − θ_z)` from the three kept cosines and sines (angle differences).
+    #[inline]
+    fn r_error(from: &Self, to: &Self, z: &Self) -> Matrix2<f64> {
+        let (c1, s1) = (
+            to.cos * from.cos + to.sin * from.sin,
+            to.sin * from.cos - to.cos * from.sin,
+        );
+        let (c, s) = (c1 * z.cos + s1 * z.sin, s1 * z.cos - c1 * z.sin);
         Matrix2::new(c, -s, s, c)
     }
     #[inline]
@@ -58,15 +77,11 @@ impl Pose<3> for SE2 {
     }
 
     fn identity() -> Self {
-        SE2 {
-            x: 0.0,
-            y: 0.0,
-            theta: 0.0,
-        }
+        SE2::new(0.0, 0.0, 0.0)
     }
 
     fn compose(&self, o: &Self) -> Self {
-        let (s, c) = self.theta.sin_cos();
+        let (s, c) = (self.sin, self.cos);
         SE2::new(
             self.x + c * o.x - s * o.y,
             self.y + s * o.x + c * o.y,
@@ -75,7 +90,7 @@ impl Pose<3> for SE2 {
     }
 
     fn inverse(&self) -> Self {
-        let (s, c) = self.theta.sin_cos();
+        let (s, c) = (self.sin, self.cos);
         SE2::new(-c * self.x - s * self.y, s * self.x - c * self.y, -self.theta)
     }
 
@@ -96,7 +111,7 @@ impl Pose<3> for SE2 {
     }
 
     fn retract(&self, d: &Vector<3>) -> Self {
-        let (s, c) = self.theta.sin_cos();
+        let (s, c) = (self.sin, self.cos);
         SE2::new(
             self.x + c * d[0] - s * d[1],
             self.y + s * d[0] + c * d[1],
@@ -105,20 +120,20 @@ impl Pose<3> for SE2 {
     }
 
     fn edge_error(from: &Self, to: &Self, z: &Self) -> Vector<3> {
-        let a = Self::rot(from.theta).transpose() * (to.t() - from.t());
-        let et = Self::rot(z.theta).transpose() * (a - z.t());
+        let a = from.r().transpose() * (to.t() - from.t());
+        let et = z.r().transpose() * (a - z.t());
         Vector::<3>::new(et[0], et[1], wrap_angle(to.theta - from.theta - z.theta))
     }
 
     fn linearize_edge(from: &Self, to: &Self, z: &Self) -> EdgeLinearization<3> {
-        let ri_t = Self::rot(from.theta).transpose();
-        let rz_t = Self::rot(z.theta).transpose();
+        let ri_t = from.r().transpose();
+        let rz_t = z.r().transpose();
         let a = ri_t * (to.t() - from.t());
         let et = rz_t * (a - z.t());
         let e_theta = wrap_angle(to.theta - from.theta - z.theta);
         // d e_t / d θ_i = −R_zᵀ·J·a with J the 90° rotation: J·a = (−a_y, a_x).
         let dth = -(rz_t * Vector2::new(-a[1], a[0]));
-        let re = Self::rot(to.theta - from.theta - z.theta);
+        let re = Self::r_error(from, to, z);
         let mut j_from = Matrix::<3>::zeros();
         let mut j_to = Matrix::<3>::zeros();
         j_from.fixed_view_mut::<2, 2>(0, 0).copy_from(&(-rz_t));
@@ -135,7 +150,7 @@ impl Pose<3> for SE2 {
     }
 
     fn prior_error(x: &Self, z: &Self) -> Vector<3> {
-        let et = Self::rot(z.theta).transpose() * (x.t() - z.t());
+        let et = z.r().transpose() * (x.t() - z.t());
         Vector::<3>::new(et[0], et[1], wrap_angle(x.theta - z.theta))
     }
 
@@ -143,7 +158,7 @@ impl Pose<3> for SE2 {
         // t_E = R_zᵀ (t − t_z): ∂/∂ρ = R_zᵀ R = R(θ − θ_z); θ_E = θ − θ_z: ∂/∂δθ = 1
         let mut j = Matrix::<3>::zeros();
         j.fixed_view_mut::<2, 2>(0, 0)
-            .copy_from(&Self::rot(x.theta - z.theta));
+            .copy_from(&Self::r_error(z, x, &SE2::identity()));
         j[(2, 2)] = 1.0;
         (Self::prior_error(x, z), j)
     }

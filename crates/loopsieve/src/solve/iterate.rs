@@ -569,9 +569,11 @@ fn run<P: Pose<D>, const D: usize>(
         termination = format!("ran the fixed {} iterations", opts.max_iterations);
         converged = true;
     }
-    // "auto" may stop inside the grace window above its best state
+    // "auto" may stop inside the grace window above its best state; lower by rounding only, the
+    // best state is an earlier iterate of the same convergence, not a better point
     if let Some((_, poses, scalars)) = best {
-        if p.cost_at(&poses, &scalars) < p.cost() {
+        let now = p.cost();
+        if p.cost_at(&poses, &scalars) < now - ROUNDING * now.abs() {
             p.poses = poses;
             p.scalars = scalars;
         }

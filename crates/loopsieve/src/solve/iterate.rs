@@ -48,8 +48,6 @@ struct Pruning {
     readmitted: Vec<bool>,
     /// Everything was re-admitted for the final check: no more pruning in this solve.
     done: bool,
-    /// The caller re-admits at the end itself ([`Solver::defer_final_check`]).
-    deferred: bool,
     /// Counters updated at least once (a warm rule counts the first update as full history).
     started: bool,
     /// The scale at or below which an edge counts as off, when a refinement that did not
@@ -69,7 +67,6 @@ impl Pruning {
             n_out: 0,
             readmitted: vec![false; edges],
             done: false,
-            deferred: false,
             started: false,
             level: None,
             reanalyses: 0,
@@ -249,13 +246,6 @@ impl Solver {
             shape: Self::shape_of(p),
             pruning,
         })
-    }
-
-    /// With [`Options::prune`]: the solves do not re-admit the edges out of the structure
-    /// before they stop; the caller does, with [`Solver::readmit_all`], and solves once more
-    /// (GNC: the structure follows the weights across its weighted solves).
-    pub fn defer_final_check(&mut self) {
-        self.pruning.deferred = true;
     }
 
     /// Puts every pruned edge back into the structure (and prunes no more); true when there was
@@ -614,7 +604,7 @@ fn final_check<P: Pose<D>, const D: usize>(
     let Some(rule) = prune.filter(|r| r.final_check) else {
         return false;
     };
-    if pruning.deferred || pruning.n_out == 0 {
+    if pruning.n_out == 0 {
         return false;
     }
     if rule.end_on_full_structure {
@@ -1185,23 +1175,20 @@ mod tests {
     /// Edges still out of the structure when the solve stops stay out (every step was the full
     /// system's): the answer is the unpruned one's, from a smaller factor. With
     /// `end_on_full_structure` they are re-admitted and the iteration ends on the full structure,
-    /// at the same answer; GNC-style callers that defer the check get them back with
-    /// `readmit_all`.
+    /// at the same answer; without [`Prune::final_check`] (an online session's updates) they are
+    /// left out for the caller, who gets them back with `readmit_all`.
     #[test]
     fn edges_out_at_the_end_stay_out_at_the_same_answer() {
         let (g, _) = synthetic::<SE3, 6>(90, 2);
         let lcs: Vec<usize> = (0..g.edges.len())
             .filter(|&k| g.edges[k].is_loop_closure())
             .collect();
-        let run = |prune: Option<Prune>, defer: bool| {
+        let run = |prune: Option<Prune>| {
             let mut p = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
             for &k in lcs.iter().step_by(3) {
                 p.weights[k] = 1e-10;
             }
             let mut solver = Solver::new(&p).unwrap();
-            if defer {
-                solver.defer_final_check();
-            }
             let opts = Options {
                 prune,
                 ..Options::default()
@@ -1217,8 +1204,8 @@ mod tests {
                 .fold(0.0, f64::max)
         };
         let rule = Prune::default();
-        let (off, r_off, _) = run(None, false);
-        let (on, r_on, back) = run(Some(rule), false);
+        let (off, r_off, _) = run(None);
+        let (on, r_on, back) = run(Some(rule));
         assert!(r_on.converged && r_off.converged);
         assert!(r_on.pruned_peak > 0 && back, "still out at the end");
         assert!(r_on.factor_nnz < r_off.factor_nnz);
@@ -1227,12 +1214,15 @@ mod tests {
             end_on_full_structure: true,
             ..rule
         };
-        let (on_full, r_full, back) = run(Some(full), false);
+        let (on_full, r_full, back) = run(Some(full));
         assert!(r_full.pruned_peak > 0 && !back, "re-admitted by the solve itself");
         assert_eq!(r_full.factor_nnz, r_off.factor_nnz);
         assert!(r_full.iterations > r_on.iterations);
         assert!(gap(&on_full, &off) < 1e-9, "{}", gap(&on_full, &off));
-        let (_, r_deferred, back) = run(Some(full), true);
+        let (_, r_deferred, back) = run(Some(Prune {
+            final_check: false,
+            ..full
+        }));
         assert!(
             back && r_deferred.factor_nnz < r_off.factor_nnz,
             "left out for the caller"

@@ -1168,6 +1168,22 @@ mod tests {
         assert_eq!(chain.factor_threads(), 1, "small systems factorise on one thread");
     }
 
+    /// Every slot of the pattern (lower triangle) set: `diagonal(r)` on the diagonal, `off(r, c)`
+    /// below it.
+    fn fill_pattern(
+        s: &mut SparseSystem,
+        diagonal: impl Fn(usize) -> f64,
+        off: impl Fn(usize, usize) -> f64,
+    ) {
+        for r in 0..s.dim() {
+            for c in 0..=r {
+                if let Some(k) = s.slot(r, c) {
+                    s.values[k] = if r == c { diagonal(r) } else { off(r, c) };
+                }
+            }
+        }
+    }
+
     /// A pose-graph-like system filled by long couplings (600 6×6 blocks on a chain, 200 random
     /// pairs): its factor, and the solve with it, are the same bit for bit on 1, 2 and 3 threads.
     #[test]
@@ -1185,18 +1201,11 @@ mod tests {
         pairs.extend((0..200).map(|_| (next() % nb, next() % nb)));
         let build = || SparseSystem::from_blocks(&starts, pairs.clone()).unwrap();
         let fill = |s: &mut SparseSystem| {
-            let n = s.dim();
-            for r in 0..n {
-                for c in 0..=r {
-                    if let Some(k) = s.slot(r, c) {
-                        s.values[k] = if r == c {
-                            100.0 + (r % 7) as f64
-                        } else {
-                            ((r * 31 + c * 17) % 11) as f64 * 0.01 - 0.05
-                        };
-                    }
-                }
-            }
+            fill_pattern(
+                s,
+                |r| 100.0 + (r % 7) as f64,
+                |r, c| ((r * 31 + c * 17) % 11) as f64 * 0.01 - 0.05,
+            )
         };
         let mut one = build();
         fill(&mut one);
@@ -1230,17 +1239,11 @@ mod tests {
         pairs.extend((0..nb / 7).map(|b| (7 * b, (7 * b * 13 + 5) % nb)));
         let mut s = SparseSystem::from_blocks(&starts, pairs).unwrap();
         let n = s.dim();
-        for r in 0..n {
-            for c in 0..=r {
-                if let Some(k) = s.slot(r, c) {
-                    s.values[k] = if r == c {
-                        10.0 + (r % 5) as f64
-                    } else {
-                        ((r * 13 + c * 7) % 9) as f64 * 0.1 - 0.4
-                    };
-                }
-            }
-        }
+        fill_pattern(
+            &mut s,
+            |r| 10.0 + (r % 5) as f64,
+            |r, c| ((r * 13 + c * 7) % 9) as f64 * 0.1 - 0.4,
+        );
         s.factorize(0.0, 0.0).unwrap();
         let SymbolicCholeskyRaw::Supernodal(sym) = s.symbolic.raw() else {
             panic!("forced supernodal")

@@ -385,8 +385,11 @@ fn run<P: Pose<D>, const D: usize>(
         }
         let floor = damping_floor(asm, layout.dim);
         loop {
+            // (not with edges out of the structure: their refinement would have to make up for
+            // the old matrix too, and a refinement that fails re-admits edges)
             let keep = std::mem::take(&mut reuse)
                 && lambda == 0.0
+                && asm.coupling.is_empty()
                 && factored
                     .as_ref()
                     .is_some_and(|(w, r)| *r == pruning.reanalyses && *w == p.weights);
@@ -510,9 +513,10 @@ fn run<P: Pose<D>, const D: usize>(
                 }
                 // the chord method: the next step keeps this factorisation while the decrease is
                 // small and the steps shrink fast (tenfold: the local, fast regime, not a slow
-                // crawl along a flat valley, where a small decrease says little about the step). A reused step that did not shrink
-                // (the old matrix is off along a weakly constrained direction, where the cost
-                // hardly changes) stops nothing: the next step factorises afresh
+                // crawl along a flat valley, where a small decrease says little about the step).
+                // A reused step that did not shrink (the old matrix is off along a weakly
+                // constrained direction, where the cost hardly changes) stops nothing: the next
+                // step factorises afresh
                 let doubtful = keep && step_norm > 0.5 * last_step;
                 reuse = chord
                     && !damped

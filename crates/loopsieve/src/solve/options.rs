@@ -71,8 +71,8 @@ pub struct Options {
     /// fraction, tenfold less and tenfold shorter each time. The fixed point is the same zero of
     /// the gradient and the stop tests are unchanged, except that a reused step that did not shrink
     /// to half the one before stops nothing (the next one factorises). Only for problems without
-    /// scalar variables, with unchanged weights and structure, never with `fixed_iterations` or
-    /// damping. 0: every iteration factorises. Default 1e-6 (docs/conventions.md, "Solver").
+    /// scalar variables, with unchanged weights and structure and no edge out of it ([`Prune`]),
+    /// never with `fixed_iterations` or damping. 0: every iteration factorises. Default 1e-6 (docs/conventions.md, "Solver").
     pub reuse_factorization: f64,
 }
 

@@ -876,6 +876,14 @@ mod tests {
     use crate::geometry::{Matrix, SE2, SE3};
     use crate::graph::{Edge, PoseGraph};
 
+    /// The largest component of the cost's gradient at the problem's state.
+    fn largest_gradient<P: Pose<D>, const D: usize>(p: &Problem<'_, P, D>) -> f64 {
+        let layout = Layout::new(p);
+        let mut asm = Assembly::new(p, &layout, None).unwrap();
+        asm.assemble(p);
+        asm.gradient.iter().fold(0.0f64, |m, g| m.max(g.abs()))
+    }
+
     fn converges<P: Pose<D>, const D: usize>(alg: Algorithm) -> (f64, Vec<P>) {
         let (g, truth) = synthetic::<P, D>(200, 11);
         let mut p = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
@@ -887,10 +895,7 @@ mod tests {
         assert!(r.converged, "{}", r.termination);
         assert!(r.final_cost < r.initial_cost);
         // first-order optimality: the gradient vanishes
-        let layout = Layout::new(&p);
-        let mut asm = Assembly::new(&p, &layout, None).unwrap();
-        asm.assemble(&p);
-        let gmax = asm.gradient.iter().fold(0.0f64, |m, g| m.max(g.abs()));
+        let gmax = largest_gradient(&p);
         assert!(gmax < 1e-6, "gradient {gmax}");
         // close to the truth (noise is small)
         let err = p.poses.iter().zip(&truth).map(|(a, b)| {
@@ -935,11 +940,7 @@ mod tests {
         let gap = largest_gap(&x_chord, &x_fresh);
         assert!(gap < 1e-7, "{gap}");
         assert!((chord.final_cost - fresh.final_cost).abs() <= 1e-9 * fresh.final_cost);
-        let p = Problem::new(&g.ids, x_chord, &g.edges, &[]);
-        let layout = Layout::new(&p);
-        let mut asm = Assembly::new(&p, &layout, None).unwrap();
-        asm.assemble(&p);
-        let gmax = asm.gradient.iter().fold(0.0f64, |m, g| m.max(g.abs()));
+        let gmax = largest_gradient(&Problem::new(&g.ids, x_chord, &g.edges, &[]));
         assert!(gmax < 1e-6, "gradient {gmax}");
         let (fixed, _) = solve(1e-3, true, &mut Silent);
         assert_eq!(

@@ -962,6 +962,33 @@ mod tests {
         );
     }
 
+    /// Options out of range are one error naming them, before any work.
+    #[test]
+    fn negative_or_non_finite_options_are_refused() {
+        let (g, _) = synthetic::<SE2, 3>(20, 2);
+        for opts in [
+            Options {
+                reuse_factorization: -1.0,
+                ..Options::default()
+            },
+            Options {
+                reuse_factorization: f64::NAN,
+                ..Options::default()
+            },
+            Options {
+                step_tolerance: -1e-10,
+                ..Options::default()
+            },
+        ] {
+            let mut p = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
+            match optimize(&mut p, &opts, &mut Silent) {
+                Err(Error::Parameter(m)) => assert!(m.contains("reuse_factorization"), "{m}"),
+                other => panic!("{opts:?}: {other:?}"),
+            }
+            assert_eq!(p.poses, g.poses, "nothing moved");
+        }
+    }
+
     #[test]
     fn steps_near_the_optimum_reuse_the_factorisation_and_reach_the_same_optimum() {
         chord_case::<SE2, 3>();

@@ -7,6 +7,7 @@
 //!
 //! Callers address entries and vectors in their own (unpermuted) numbering.
 
+use super::supernodal::{Failure, RELATIVE_PIVOT};
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt::factor::LltError;
 use faer::sparse::linalg::cholesky::supernodal::SymbolicSupernodalCholesky;
@@ -142,6 +143,11 @@ pub struct SparseSystem {
     /// Per permuted column its supernode, and per supernode its parent in the elimination tree
     /// (`u32::MAX` for a root): the paths a sparse right-hand side's forward solve follows.
     supernode_of: Vec<u32>,
+    /// Scratch of the sequential numeric factorisation ([`super::supernodal`]).
+    numeric_work: super::supernodal::Workspace,
+    /// Whether the numeric factorisation is faer's (large systems, where its threads pay) rather
+    /// than ours.
+    faer_numeric: bool,
     parent: Vec<u32>,
     /// Scratch of [`SparseSystem::forward_sparse`]: `n × k` (zero outside a solve) and a mark per
     /// supernode.
@@ -387,6 +393,8 @@ impl SparseSystem {
             sparse_work: Vec::new(),
             solve_work: Vec::new(),
             marked: vec![false; n_supernodes],
+            numeric_work: Default::default(),
+            faer_numeric: flops >= PARALLEL_FLOPS,
         })
     }
 
@@ -513,6 +521,36 @@ impl SparseSystem {
                 self.values[d] += lambda * self.values[d].max(floor);
             }
         }
+        let out = self.factorize_numeric();
+        if lambda > 0.0 {
+            for (k, &d) in self.diag.iter().enumerate() {
+                self.values[d] = self.saved_diag[k];
+            }
+        }
+        out
+    }
+
+    /// The numeric factorisation of `values` as they are: ours ([`super::supernodal`]) below
+    /// [`PARALLEL_FLOPS`], faer's (on 1 or N threads, bit for bit the same) from there on — a
+    /// choice made from the structure alone, so the thread count never changes a result.
+    fn factorize_numeric(&mut self) -> Result<(), FactorError> {
+        if let (SymbolicCholeskyRaw::Supernodal(sym), false) = (self.symbolic.raw(), self.faer_numeric) {
+            return match super::supernodal::factorize(
+                sym,
+                &self.supernode_of,
+                &self.col_ptr,
+                &self.row_idx,
+                &self.values,
+                &mut self.l_values,
+                &mut self.numeric_work,
+            ) {
+                Ok(()) => Ok(()),
+                Err(Failure::Pivot(index)) => Err(FactorError::NotPositiveDefinite {
+                    column: self.from_perm[index.min(self.n.saturating_sub(1))],
+                }),
+                Err(Failure::OutOfMemory) => Err(FactorError::OutOfMemory),
+            };
+        }
         let a = SparseColMatRef::new(
             SymbolicSparseColMatRef::new_checked(self.n, self.n, &self.col_ptr, None, &self.row_idx),
             &self.values,
@@ -527,7 +565,7 @@ impl SparseSystem {
             stack,
             Default::default(),
         );
-        let out = match res {
+        match res {
             Ok(_) => self.check_pivots(),
             Err(LltError::NonPositivePivot { index }) => {
                 // faer's simplicial factorisation reports the pivot 1-based, the supernodal
@@ -541,20 +579,14 @@ impl SparseSystem {
                     column: self.from_perm[index],
                 })
             }
-        };
-        if lambda > 0.0 {
-            for (k, &d) in self.diag.iter().enumerate() {
-                self.values[d] = self.saved_diag[k];
-            }
         }
-        out
     }
 
-    /// Rejects a factorisation whose pivots collapsed to rounding noise: a pivot `L_jj²`
-    /// below `1e-13 · A_jj` means column `j` is (numerically) a combination of the others,
-    /// which dense kernels may not flag as a non-positive pivot.
+    /// Rejects a factorisation whose pivots collapsed to rounding noise (faer's factorisation;
+    /// ours tests each pivot as it goes): a pivot `L_jj²` at or below [`RELATIVE_PIVOT`]` · |A_jj|`
+    /// means column `j` is (numerically) a combination of the others, which dense kernels may not
+    /// flag as a non-positive pivot.
     fn check_pivots(&self) -> Result<(), FactorError> {
-        const RELATIVE_PIVOT: f64 = 1e-13;
         let SymbolicCholeskyRaw::Supernodal(sym) = self.symbolic.raw() else {
             return Ok(());
         };
@@ -1209,6 +1241,8 @@ mod tests {
         };
         let mut one = build();
         fill(&mut one);
+        // faer's factorisation, the one that uses threads (ours is sequential)
+        one.faer_numeric = true;
         one.set_factor_threads(1).unwrap();
         one.factorize(1e-3, 1e-6).unwrap();
         assert!(one.flops() > 1e7, "filled: {:.3e}", one.flops());
@@ -1218,6 +1252,7 @@ mod tests {
         for threads in [2, 3] {
             let mut many = build();
             fill(&mut many);
+            many.faer_numeric = true;
             many.set_factor_threads(threads).unwrap();
             assert_eq!(many.factor_threads(), threads);
             many.factorize(1e-3, 1e-6).unwrap();
@@ -1296,5 +1331,134 @@ mod tests {
         }
         // damping with a floor makes it definite
         assert!(s.factorize(1e-3, 1.0).is_ok());
+    }
+
+    /// Our numeric factorisation against faer's on the same structure and values: 3×3 blocks
+    /// (2D poses) and 6×6 blocks (3D) on a chain with long couplings, so that the factor has
+    /// narrow supernodes (plain loops), wide ones (faer's dense panel) and updates of both kinds.
+    /// The factors agree to rounding, entry by entry, and so do the solutions.
+    #[test]
+    fn our_factorisation_is_faers_to_rounding() {
+        use super::super::supernodal::{DENSE_PANEL, UPDATE_KINDS};
+        use std::sync::atomic::Ordering::Relaxed;
+        let kinds = || UPDATE_KINDS.iter().map(|k| k.load(Relaxed)).collect::<Vec<_>>();
+        let before = kinds();
+        // (block size, blocks, random couplings, grid width): a chain with random couplings, or a
+        // grid of `width` columns (its separators give updates that land on consecutive rows)
+        let cases = [
+            (3usize, 500usize, 120usize, 0usize),
+            (6, 300, 90, 0),
+            (1, 400, 900, 0),
+            (6, 400, 0, 20),
+        ];
+        for (block, nb, couplings, width) in cases {
+            let starts: Vec<usize> = (0..=nb).map(|b| block * b).collect();
+            let mut seed = 99u64 + block as u64;
+            let mut next = move || {
+                seed = seed
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                (seed >> 33) as usize
+            };
+            let mut pairs: Vec<(usize, usize)> = (0..nb - 1).map(|b| (b, b + 1)).collect();
+            pairs.extend((0..couplings).map(|_| (next() % nb, next() % nb)));
+            if width > 0 {
+                pairs.extend((0..nb - width).map(|b| (b, b + width)));
+            }
+            let fill = |s: &mut SparseSystem| {
+                fill_pattern(
+                    s,
+                    |r| 50.0 + (r % 7) as f64,
+                    |r, c| ((r * 31 + c * 17) % 11) as f64 * 0.05 - 0.25,
+                )
+            };
+            let mut ours = SparseSystem::from_blocks(&starts, pairs.clone()).unwrap();
+            fill(&mut ours);
+            assert!(!ours.faer_numeric);
+            let mut theirs = SparseSystem::from_blocks(&starts, pairs).unwrap();
+            fill(&mut theirs);
+            theirs.faer_numeric = true;
+            ours.factorize(1e-3, 1e-6).unwrap();
+            theirs.factorize(1e-3, 1e-6).unwrap();
+            let SymbolicCholeskyRaw::Supernodal(sym) = ours.symbolic.raw() else {
+                panic!("forced supernodal")
+            };
+            let widths: Vec<usize> = (0..sym.n_supernodes())
+                .map(|j| (sym.supernode_end()[j] - sym.supernode_begin()[j]) as usize)
+                .collect();
+            assert!(
+                widths.iter().any(|&w| w >= DENSE_PANEL) && widths.iter().any(|&w| w < DENSE_PANEL),
+                "block {block}: widths {widths:?}"
+            );
+            let largest = theirs.l_values.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            let mut compared = 0;
+            for s in 0..sym.n_supernodes() {
+                let (_, size, pattern, a) = supernode(sym, &ours.l_values, s);
+                let (_, _, _, b) = supernode(sym, &theirs.l_values, s);
+                let rows = size + pattern.len();
+                for j in 0..size {
+                    for i in j..rows {
+                        let (x, y) = (a[j * rows + i], b[j * rows + i]);
+                        assert!(
+                            (x - y).abs() <= 1e-12 * largest,
+                            "block {block}, node {s}: {x} vs {y}"
+                        );
+                        compared += 1;
+                    }
+                }
+            }
+            assert!(compared > 10_000, "block {block}: {compared} entries");
+            let rhs: Vec<f64> = (0..ours.dim()).map(|k| (k % 13) as f64 - 6.0).collect();
+            let (mut x, mut y) = (rhs.clone(), rhs);
+            ours.solve_in_place(&mut x);
+            theirs.solve_in_place(&mut y);
+            let scale = y.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            for (a, b) in x.iter().zip(&y) {
+                assert!((a - b).abs() <= 1e-11 * scale, "block {block}: {a} vs {b}");
+            }
+        }
+        // every kind of update was taken: plain loops, dense in place, dense scattered
+        let after = kinds();
+        assert!((0..3).all(|k| after[k] > before[k]), "{before:?} -> {after:?}");
+    }
+
+    /// A pivot that collapses to rounding noise fails our factorisation at its column, in a narrow
+    /// supernode (column loops) and in a wide one (faer's dense panel): two equal columns, the
+    /// second with a relative perturbation below the threshold.
+    #[test]
+    fn our_factorisation_rejects_a_pivot_at_rounding_level() {
+        use super::super::supernodal::DENSE_PANEL;
+        for n in [4usize, DENSE_PANEL + 6] {
+            let all: Vec<(usize, usize)> = (0..n).flat_map(|r| (0..r).map(move |c| (r, c))).collect();
+            let mut s = SparseSystem::new(n, all).unwrap();
+            // A = vvᵀ + I on all columns but the last two, which are copies: a singular matrix
+            // up to a relative 1e-15 on the last diagonal
+            let v = |k: usize| if k >= n - 2 { 1.0 } else { 0.1 * (k + 1) as f64 };
+            let val = |r: usize, c: usize| {
+                let eye = if r == c && r < n - 2 { 1.0 } else { 0.0 };
+                let tweak = if r == c && r == n - 1 { 1e-15 } else { 0.0 };
+                v(r) * v(c) + eye + if r >= n - 2 && c >= n - 2 { 1.0 } else { 0.0 } + tweak
+            };
+            for r in 0..n {
+                for c in 0..=r {
+                    let k = s.slot(r, c).unwrap();
+                    s.values[k] = val(r, c);
+                }
+            }
+            let SymbolicCholeskyRaw::Supernodal(sym) = s.symbolic.raw() else {
+                panic!("forced supernodal")
+            };
+            assert_eq!(sym.n_supernodes(), 1, "a dense matrix is one supernode");
+            match s.factorize(0.0, 0.0) {
+                Err(FactorError::NotPositiveDefinite { column }) => {
+                    assert!(column >= n - 2, "n {n}: column {column}")
+                }
+                other => panic!("n {n}: expected failure, got {other:?}"),
+            }
+            // a clear difference between the copies passes
+            let k = s.slot(n - 1, n - 1).unwrap();
+            s.values[k] += 1e-6;
+            assert!(s.factorize(0.0, 0.0).is_ok(), "n {n}");
+        }
     }
 }

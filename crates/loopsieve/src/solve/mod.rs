@@ -12,6 +12,7 @@ pub mod linear;
 mod linearization;
 mod options;
 pub mod problem;
+mod supernodal;
 #[cfg(test)]
 mod testutil;
 

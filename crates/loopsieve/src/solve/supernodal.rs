@@ -1,0 +1,395 @@
+//! Sequential numeric supernodal Cholesky factorisation on faer's symbolic structure.
+//!
+//! Left-looking, supernode by supernode (the scheme of CHOLMOD's supernodal factorisation, Chen,
+//! Davis, Hager & Rajamanickam, "Algorithm 887", ACM TOMS 35(3), 2008): a supernode's panel is
+//! loaded from `A`, every descendant that reaches it subtracts its outer product (descendants are
+//! kept in per-supernode lists and move on to the next supernode their rows reach), then the panel
+//! is factorised densely. The values are written in faer's layout (per supernode column-major:
+//! the diagonal block's rows, then the rows of its pattern), so that faer's and our solves read
+//! them unchanged.
+//!
+//! Why not faer's own numeric factorisation: pose graphs' supernodes are mostly a few columns
+//! (one or two poses) wide, where faer's general dense kernels and per-update dispatch cost more
+//! than the arithmetic (city10000: 96 Mflop in 14 ms). Small blocks here are plain loops over
+//! contiguous columns; wide ones go to faer's dense kernels.
+
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::matmul::{matmul, triangular as tri};
+use faer::sparse::linalg::cholesky::supernodal::SymbolicSupernodalCholesky;
+use faer::{Accum, MatMut, MatRef, Par};
+
+const NONE: u32 = u32::MAX;
+
+/// Test counters of the update kinds taken: small (plain loops), dense in place, dense scattered.
+#[cfg(test)]
+pub(super) static UPDATE_KINDS: [std::sync::atomic::AtomicUsize; 3] =
+    [const { std::sync::atomic::AtomicUsize::new(0) }; 3];
+
+#[inline(always)]
+fn count(_kind: usize) {
+    #[cfg(test)]
+    UPDATE_KINDS[_kind].fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+}
+
+/// A pivot `L_jj²` at or below this fraction of `|A_jj|` fails the factorisation: column `j` is
+/// (numerically) a combination of the others, which the dense kernels need not flag.
+pub const RELATIVE_PIVOT: f64 = 1e-13;
+
+/// Why a factorisation failed.
+#[derive(Debug, PartialEq, Eq)]
+pub enum Failure {
+    /// The pivot of this column (the factor's numbering) was not positive, not finite, or at or
+    /// below [`RELATIVE_PIVOT`] of its diagonal entry.
+    Pivot(usize),
+    /// The dense kernels' scratch could not be allocated.
+    OutOfMemory,
+}
+
+/// Products of at least this many multiply-adds (descendant columns × rows × target columns) go
+/// to faer's matrix product; smaller ones are plain loops.
+pub(super) const DENSE_UPDATE: usize = 4096;
+
+/// Panels at least this many columns wide are factorised with faer's blocked dense Cholesky and
+/// triangular solve; narrower ones column by column.
+pub(super) const DENSE_PANEL: usize = 24;
+
+/// Scratch of [`factorize`], kept between factorisations of one structure.
+#[derive(Default)]
+pub struct Workspace {
+    /// Row → its row in the current supernode's panel.
+    map: Vec<u32>,
+    /// Per supernode the first descendant still to be applied to it, and per descendant the
+    /// next one in the same list.
+    head: Vec<u32>,
+    next: Vec<u32>,
+    /// Per supernode: its first pattern row not yet applied to an ancestor.
+    pos: Vec<u32>,
+    /// The current update's target rows in the panel (and as runs of consecutive rows), and its
+    /// dense product.
+    rel: Vec<u32>,
+    runs: Vec<(u32, u32, u32)>,
+    tmp: Vec<f64>,
+    /// The current panel's diagonal entries of `A` (absolute values), for the pivot test.
+    diag: Vec<f64>,
+    /// faer's dense Cholesky scratch, and the widest panel it serves.
+    dense: Option<(usize, MemBuffer)>,
+}
+
+/// `L` with `L Lᵀ = A`, in faer's supernodal layout in `l`. `A` is given by its lower triangle in
+/// compressed columns in the factor's numbering (the symbolic analysis was made with the
+/// identity ordering), every entry inside the factor's structure; `supernode_of` maps a column to
+/// its supernode.
+pub fn factorize(
+    sym: &SymbolicSupernodalCholesky<u32>,
+    supernode_of: &[u32],
+    a_ptr: &[u32],
+    a_idx: &[u32],
+    a_val: &[f64],
+    l: &mut [f64],
+    w: &mut Workspace,
+) -> Result<(), Failure> {
+    // The loops below are compiled once more with the machine's vector instructions (AVX2 / FMA,
+    // AVX-512 where the CPU has them), chosen at run time: the crate itself targets baseline x86-64.
+    struct Factorize<'a> {
+        sym: &'a SymbolicSupernodalCholesky<u32>,
+        supernode_of: &'a [u32],
+        a: (&'a [u32], &'a [u32], &'a [f64]),
+        l: &'a mut [f64],
+        w: &'a mut Workspace,
+    }
+    impl pulp::WithSimd for Factorize<'_> {
+        type Output = Result<(), Failure>;
+        #[inline(always)]
+        fn with_simd<S: pulp::Simd>(self, _: S) -> Self::Output {
+            let (a_ptr, a_idx, a_val) = self.a;
+            factorize_with(self.sym, self.supernode_of, a_ptr, a_idx, a_val, self.l, self.w)
+        }
+    }
+    pulp::Arch::new().dispatch(Factorize {
+        sym,
+        supernode_of,
+        a: (a_ptr, a_idx, a_val),
+        l,
+        w,
+    })
+}
+
+#[inline(always)]
+fn factorize_with(
+    sym: &SymbolicSupernodalCholesky<u32>,
+    supernode_of: &[u32],
+    a_ptr: &[u32],
+    a_idx: &[u32],
+    a_val: &[f64],
+    l: &mut [f64],
+    w: &mut Workspace,
+) -> Result<(), Failure> {
+    let ns = sym.n_supernodes();
+    let (begin, end) = (sym.supernode_begin(), sym.supernode_end());
+    let (row_ptr, row_idx, val_ptr) = (sym.col_ptr_for_row_idx(), sym.row_idx(), sym.col_ptr_for_val());
+    let n = supernode_of.len();
+    w.map.resize(n, 0);
+    w.head.clear();
+    w.head.resize(ns, NONE);
+    w.next.resize(ns, NONE);
+    w.pos.resize(ns, 0);
+    for s in 0..ns {
+        let (b, e) = (begin[s] as usize, end[s] as usize);
+        let k = e - b;
+        let pattern = &row_idx[row_ptr[s] as usize..row_ptr[s + 1] as usize];
+        let m = k + pattern.len();
+        for i in 0..k {
+            w.map[b + i] = i as u32;
+        }
+        for (t, &r) in pattern.iter().enumerate() {
+            w.map[r as usize] = (k + t) as u32;
+        }
+        let (done, rest) = l.split_at_mut(val_ptr[s] as usize);
+        let panel = &mut rest[..m * k];
+        panel.fill(0.0);
+        w.diag.clear();
+        for j in 0..k {
+            let c = b + j;
+            let col = &mut panel[j * m..(j + 1) * m];
+            for p in a_ptr[c] as usize..a_ptr[c + 1] as usize {
+                col[w.map[a_idx[p] as usize] as usize] = a_val[p];
+            }
+            w.diag.push(col[j].abs());
+        }
+        let mut d = w.head[s];
+        while d != NONE {
+            let du = d as usize;
+            let following = w.next[du];
+            let kd = (end[du] - begin[du]) as usize;
+            let dpattern = &row_idx[row_ptr[du] as usize..row_ptr[du + 1] as usize];
+            let md = kd + dpattern.len();
+            let p = w.pos[du] as usize;
+            let rows = &dpattern[p..];
+            let q = rows.iter().take_while(|&&r| (r as usize) < e).count();
+            let dvals = &done[val_ptr[du] as usize..val_ptr[du + 1] as usize];
+            w.rel.clear();
+            w.rel.extend(rows.iter().map(|&r| w.map[r as usize]));
+            runs_of(&w.rel, &mut w.runs);
+            subtract_update(panel, m, b, rows, q, dvals, md, kd + p, kd, &w.runs, &mut w.tmp);
+            w.pos[du] = (p + q) as u32;
+            if p + q < dpattern.len() {
+                let t = supernode_of[dpattern[p + q] as usize] as usize;
+                w.next[du] = w.head[t];
+                w.head[t] = d;
+            }
+            d = following;
+        }
+        factor_panel(panel, m, k, &w.diag, &mut w.dense).map_err(|f| match f {
+            Failure::Pivot(j) => Failure::Pivot(b + j),
+            other => other,
+        })?;
+        if let Some(&r) = pattern.first() {
+            w.pos[s] = 0;
+            let t = supernode_of[r as usize] as usize;
+            w.next[s] = w.head[t];
+            w.head[t] = s as u32;
+        }
+    }
+    Ok(())
+}
+
+/// `panel[rel[i], rows[j] − b] −= Σ_c L_d[off + i, c] · L_d[off + j, c]` for `i ≥ j`, `j < q`:
+/// the update of a descendant `d` (`kd` columns of height `md` in `dvals`, its rows `rows` from
+/// row `off` of its panel) on the panel (height `m`, first column `b`).
+#[allow(clippy::too_many_arguments)] // one call site, the pieces of two panels
+#[inline(always)]
+fn subtract_update(
+    panel: &mut [f64],
+    m: usize,
+    b: usize,
+    rows: &[u32],
+    q: usize,
+    dvals: &[f64],
+    md: usize,
+    off: usize,
+    kd: usize,
+    runs: &[(u32, u32, u32)],
+    tmp: &mut Vec<f64>,
+) {
+    let r = rows.len();
+    if kd * r * q >= DENSE_UPDATE {
+        // C = L_d[off.., :] · L_d[off..off + q, :]ᵀ: its top q × q block is needed on and below the
+        // diagonal only, the r − q rows below in full
+        let ld = MatRef::from_column_major_slice(dvals, md, kd);
+        let (top, bottom) = (ld.subrows(off, q), ld.subrows(off + q, r - q));
+        let first = rows[0] as usize - b;
+        if runs.len() == 1 && rows[q - 1] as usize - rows[0] as usize == q - 1 {
+            // the rows land on consecutive rows of the panel, and the columns on consecutive
+            // columns (then the first row is the first column): subtracted in place
+            count(1);
+            let width = panel.len() / m;
+            let target =
+                MatMut::from_column_major_slice_mut(panel, m, width).submatrix_mut(first, first, r, q);
+            let (c_top, c_bottom) = target.split_at_row_mut(q);
+            tri::matmul(
+                c_top,
+                tri::BlockStructure::TriangularLower,
+                Accum::Add,
+                top,
+                tri::BlockStructure::Rectangular,
+                top.transpose(),
+                tri::BlockStructure::Rectangular,
+                -1.0,
+                Par::Seq,
+            );
+            matmul(c_bottom, Accum::Add, bottom, top.transpose(), -1.0, Par::Seq);
+            return;
+        }
+        count(2);
+        if tmp.len() < r * q {
+            tmp.resize(r * q, 0.0);
+        }
+        let c = MatMut::from_column_major_slice_mut(&mut tmp[..r * q], r, q);
+        let (c_top, c_bottom) = c.split_at_row_mut(q);
+        tri::matmul(
+            c_top,
+            tri::BlockStructure::TriangularLower,
+            Accum::Replace,
+            top,
+            tri::BlockStructure::Rectangular,
+            top.transpose(),
+            tri::BlockStructure::Rectangular,
+            1.0,
+            Par::Seq,
+        );
+        matmul(c_bottom, Accum::Replace, bottom, top.transpose(), 1.0, Par::Seq);
+        for j in 0..q {
+            let target = &mut panel[(rows[j] as usize - b) * m..(rows[j] as usize - b + 1) * m];
+            scatter_subtract(target, &tmp[j * r..(j + 1) * r], j, runs);
+        }
+        return;
+    }
+    count(0);
+    tmp.clear();
+    tmp.resize(r, 0.0);
+    for j in 0..q {
+        let acc = &mut tmp[j..r];
+        acc.fill(0.0);
+        for c in 0..kd {
+            let col = &dvals[c * md + off..c * md + off + r];
+            let f = col[j];
+            for (a, &x) in acc.iter_mut().zip(&col[j..]) {
+                *a += x * f;
+            }
+        }
+        let target = &mut panel[(rows[j] as usize - b) * m..(rows[j] as usize - b + 1) * m];
+        scatter_subtract(target, &tmp[..r], j, runs);
+    }
+}
+
+/// `target[rel[i]] −= c[i]` for `i ≥ j`, with `rel` given as runs of consecutive rows
+/// `(first i, first rel, length)`: pose blocks are consecutive rows in both panels, so each run is
+/// one contiguous subtraction.
+#[inline(always)]
+fn scatter_subtract(target: &mut [f64], c: &[f64], j: usize, runs: &[(u32, u32, u32)]) {
+    for &(i0, r0, len) in runs {
+        let (i0, r0, len) = (i0 as usize, r0 as usize, len as usize);
+        if i0 + len <= j {
+            continue;
+        }
+        let skip = j.saturating_sub(i0);
+        let (from, to) = (&c[i0 + skip..i0 + len], &mut target[r0 + skip..r0 + len]);
+        for (t, &u) in to.iter_mut().zip(from) {
+            *t -= u;
+        }
+    }
+}
+
+/// The runs of consecutive values in `rel`: `(index of the first, its value, length)`.
+#[inline(always)]
+fn runs_of(rel: &[u32], runs: &mut Vec<(u32, u32, u32)>) {
+    runs.clear();
+    for (i, &x) in rel.iter().enumerate() {
+        match runs.last_mut() {
+            Some((_, r0, len)) if *r0 + *len == x => *len += 1,
+            _ => runs.push((i as u32, x, 1)),
+        }
+    }
+}
+
+/// Dense Cholesky of an `m × k` panel in place (column-major): its top `k × k` block becomes `L₁₁`,
+/// the rows below `A₂₁ L₁₁⁻ᵀ`. `a_diag`: `|A_jj|` of the panel's columns, for the pivot test.
+#[inline(always)]
+fn factor_panel(
+    panel: &mut [f64],
+    m: usize,
+    k: usize,
+    a_diag: &[f64],
+    dense: &mut Option<(usize, MemBuffer)>,
+) -> Result<(), Failure> {
+    if k >= DENSE_PANEL {
+        return factor_panel_dense(panel, m, k, a_diag, dense);
+    }
+    for j in 0..k {
+        let (left, right) = panel.split_at_mut(j * m);
+        let col = &mut right[j..m];
+        for t in 0..j {
+            let prev = &left[t * m + j..(t + 1) * m];
+            let f = prev[0];
+            if f != 0.0 {
+                for (a, &x) in col.iter_mut().zip(prev) {
+                    *a -= x * f;
+                }
+            }
+        }
+        let d = col[0];
+        if !(d > RELATIVE_PIVOT * a_diag[j] && d.is_finite()) {
+            return Err(Failure::Pivot(j));
+        }
+        let d = d.sqrt();
+        col[0] = d;
+        let inv = 1.0 / d;
+        for a in &mut col[1..] {
+            *a *= inv;
+        }
+    }
+    Ok(())
+}
+
+/// [`factor_panel`] with faer's blocked dense Cholesky and triangular solve (wide panels).
+fn factor_panel_dense(
+    panel: &mut [f64],
+    m: usize,
+    k: usize,
+    a_diag: &[f64],
+    dense: &mut Option<(usize, MemBuffer)>,
+) -> Result<(), Failure> {
+    use faer::linalg::cholesky::llt::factor::{cholesky_in_place, cholesky_in_place_scratch, LltError};
+    if dense.as_ref().is_none_or(|(width, _)| *width < k) {
+        let req = cholesky_in_place_scratch::<f64>(k, Par::Seq, Default::default());
+        *dense = Some((k, MemBuffer::try_new(req).map_err(|_| Failure::OutOfMemory)?));
+    }
+    let Some((_, buffer)) = dense.as_mut() else {
+        return Err(Failure::OutOfMemory);
+    };
+    let mut node = MatMut::from_column_major_slice_mut(panel, m, k);
+    let (mut top, bottom) = node.as_mut().split_at_row_mut(k);
+    let res = cholesky_in_place(
+        top.as_mut(),
+        Default::default(),
+        Par::Seq,
+        MemStack::new(buffer),
+        Default::default(),
+    );
+    if let Err(LltError::NonPositivePivot { index }) = res {
+        return Err(Failure::Pivot(index.min(k - 1)));
+    }
+    for j in 0..k {
+        let l = top[(j, j)];
+        if !(l * l > RELATIVE_PIVOT * a_diag[j] && l.is_finite()) {
+            return Err(Failure::Pivot(j));
+        }
+    }
+    // L₂₁ = A₂₁ L₁₁⁻ᵀ, i.e. L₂₁ᵀ = L₁₁⁻¹ A₂₁ᵀ
+    faer::linalg::triangular_solve::solve_lower_triangular_in_place(
+        top.as_ref(),
+        bottom.transpose_mut(),
+        Par::Seq,
+    );
+    Ok(())
+}

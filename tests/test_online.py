@@ -117,6 +117,50 @@ def test_verdicts_flip_both_ways(method):
     assert (batch.accepted == s.result().accepted).all()
 
 
+def _ring(method: str, twist: float, known_inlier: bool = False, n: int = 40) -> ls.Online:
+    """A ring of ``n`` poses (one step forward, a turn of 2π/n each) closed by one loop closure,
+    whose poses arrive with their own guesses turning ``twist`` times as fast: wound twice around
+    (twist 2), least squares from the guesses ends in a local minimum (cost ≈ 987), from dead
+    reckoning at the optimum (0)."""
+    step = 2 * np.pi / n
+    s = ls.Online(2, method)
+    x = np.zeros(3)
+    for i in range(n):
+        s.add_pose(i, x.copy())
+        x = np.array([x[0] + np.cos(x[2]), x[1] + np.sin(x[2]), x[2] + twist * step])
+    info = np.diag([100.0, 100.0, 1000.0])
+    for i in range(n - 1):
+        s.add_odometry(i, i + 1, [1.0, 0.0, step], info)
+    s.add_loop_closure(n - 1, 0, [1.0, 0.0, step], info, known_inlier=known_inlier)
+    return s
+
+
+# dcs and cps escape by themselves when the loop closure is judged (switched off, the odometry
+# alone has one optimum): as a known inlier it is least squares's case
+@pytest.mark.parametrize("method,known_inlier", [("l2", False), ("dcs", True), ("cps", True)])
+def test_result_leaves_a_worse_basin_than_dead_reckoning(method, known_inlier):
+    s = _ring(method, twist=2.0, known_inlier=known_inlier)
+    s.update()
+    stuck = s.graph()
+    assert ls.optimize(stuck, "l2").cost > 900, "the stream's estimate is in the worse basin"
+    r = s.result()
+    assert s.basin_restarts == 1
+    # the batch method from dead reckoning: the same optimum and verdicts
+    batch = ls.optimize(stuck.reinitialized(), method)
+    assert r.cost < 1e-12 and batch.cost < 1e-12
+    assert (r.accepted == batch.accepted).all() and r.accepted[stuck.is_loop_closure].all()
+    assert np.abs(r.poses - batch.poses).max() < 1e-9
+    # the result is the session's state from then on: asked again, nothing is solved or restarted
+    solves = s.solves
+    assert s.result().cost == r.cost and s.solves == solves and s.basin_restarts == 1
+
+
+def test_result_keeps_the_stream_basin_when_it_is_the_best():
+    s = _ring("cps", twist=1.0)  # guesses at the optimum
+    r = s.result()
+    assert r.cost < 1e-12 and s.basin_restarts == 0
+
+
 def test_replay_is_deterministic(csail_bad):
     g, _ = csail_bad
     a, b = ls.replay(g, "cps", every=5), ls.replay(g, "cps", every=5)

@@ -157,6 +157,12 @@ class Online:
     def solves(self) -> int:
         return self._core.solves
 
+    @property
+    def basin_restarts(self) -> int:
+        """Results whose method ran again from a fresh least-squares start, because the accepted
+        graph's least squares from dead reckoning ended lower than from the stream's estimate."""
+        return self._core.basin_restarts
+
     def __repr__(self) -> str:
         return (
             f"<Online {self.method}: {self.num_poses} poses, {self.num_edges} edges, {self.updates} updates>"

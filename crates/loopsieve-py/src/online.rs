@@ -152,6 +152,11 @@ impl PyOnline {
     }
 
     #[getter]
+    fn basin_restarts(&self) -> usize {
+        self.inner.basin_restarts
+    }
+
+    #[getter]
     fn method(&self) -> String {
         self.inner.method().to_string()
     }

@@ -21,8 +21,9 @@
 //!
 //! Each update reports the loop closures judged for the first time and those whose verdict
 //! flipped. [`Online::result`] is the method's outcome on everything added so far (solving first
-//! when anything arrived since the last solve), with the same parameters and fields as a batch
-//! run; [`replay`] feeds a whole graph in the order a robot would and times every update.
+//! when anything arrived since the last solve; run again from dead reckoning's least-squares
+//! optimum when that is a better basin than the stream's estimate), with the same parameters and
+//! fields as a batch run; [`replay`] feeds a whole graph in the order a robot would and times every update.
 //!
 //! ```
 //! use loopsieve::online::Online;
@@ -87,6 +88,9 @@ pub struct Online {
     /// Updates and solves so far.
     pub updates: usize,
     pub solves: usize,
+    /// Results whose method ran again from a fresh least-squares start
+    /// ([`Online::result`]: the stream's estimate was in a worse basin).
+    pub basin_restarts: usize,
 }
 
 fn bad(msg: String) -> Error {
@@ -154,6 +158,7 @@ impl Online {
             last: None,
             updates: 0,
             solves: 0,
+            basin_restarts: 0,
         })
     }
 
@@ -435,14 +440,85 @@ impl Online {
     pub fn result(&mut self) -> Result<Outcome> {
         if self.stale || self.last.is_none() || !self.checked {
             self.solve(&mut |_| true, false)?;
+            self.leave_a_worse_basin()?;
         }
         Ok(self.last.clone().expect("solved above"))
+    }
+
+    /// The stream's estimate can lie in a worse basin than a batch run's: loop closures judged
+    /// before the ones around them arrived bend the map, and the warm solves stay in that basin.
+    /// (city10000 with 30 % mixed outliers, an update every 100 poses: the accepted graph's least
+    /// squares from the estimate end at cost 4953 and ATE 0.17 m, from dead reckoning at 510 and
+    /// 0.0017 m.) So the result's accepted graph is solved twice by least squares, from the result's
+    /// poses and from the spanning-tree initialisation (dead reckoning); when the second ends lower,
+    /// the method runs again from there, as a batch run from that guess (a fresh memo), and its
+    /// outcome is the result.
+    fn leave_a_worse_basin(&mut self) -> Result<()> {
+        let Some(last) = &self.last else {
+            return Ok(());
+        };
+        let (Some((warm, _)), Some((fresh, start))) = (
+            accepted_least_squares(&last.graph, &last.accepted, false),
+            accepted_least_squares(&last.graph, &last.accepted, true),
+        ) else {
+            return Ok(());
+        };
+        if warm - fresh <= BASIN_MARGIN * warm.max(1.0) {
+            return Ok(());
+        }
+        let mut graph = self.graph.clone();
+        match (&mut graph, &start) {
+            (AnyGraph::Planar(g), AnyGraph::Planar(s)) => g.poses.clone_from(&s.poses),
+            (AnyGraph::Spatial(g), AnyGraph::Spatial(s)) => g.poses.clone_from(&s.poses),
+            _ => return Ok(()),
+        }
+        let mut memo = Memo::default();
+        let out = pipeline::run_memo(&graph, &self.method, &self.given, &mut |_| true, &mut memo)?;
+        for (k, role) in self.graph.roles().iter().enumerate() {
+            if *role == Role::LoopClosure {
+                self.verdict[k] = Some(out.accepted[k]);
+            }
+        }
+        self.graph = out.graph.clone();
+        self.memo = memo;
+        self.last = Some(out);
+        self.basin_restarts += 1;
+        Ok(())
     }
 
     /// Per edge: the verdict of the last solve (`None`: not judged yet, or not a loop closure).
     pub fn verdicts(&self) -> &[Option<bool>] {
         &self.verdict
     }
+}
+
+/// A least-squares optimum from a fresh start counts as a better basin when its cost is lower by
+/// more than this fraction of the other (well above the solver's tolerance), and by more than this
+/// much in absolute terms (costs below 1, a χ² unit, are all the optimum's rounding).
+const BASIN_MARGIN: f64 = 1e-4;
+
+/// The least-squares optimum (cost, graph) of `graph`'s accepted edges (odometry, priors and the
+/// accepted loop closures), from its poses or (`fresh`) from the spanning-tree initialisation;
+/// `None` when the accepted edges leave a pose unconnected or the solve fails.
+fn accepted_least_squares(graph: &AnyGraph, accepted: &[bool], fresh: bool) -> Option<(f64, AnyGraph)> {
+    let mut sub = graph.clone();
+    on_graph!(&mut sub, g => {
+        let mut k = 0;
+        g.edges.retain(|_| {
+            k += 1;
+            accepted[k - 1]
+        });
+        if fresh {
+            // held poses stay where they are: a fresh start would move them (the root, vertex 0,
+            // keeps its pose)
+            if g.fixed.iter().any(|&v| v != 0) {
+                return None;
+            }
+            crate::init::spanning_tree(g).ok()?;
+        }
+    });
+    let out = pipeline::run(&sub, "l2", &[], &mut |_| true).ok()?;
+    Some((out.report.final_cost, out.graph))
 }
 
 /// (row width, tangent dimension) of the graph's poses.
@@ -682,6 +758,38 @@ mod tests {
     #[test]
     fn replay_matches_batch_3d() {
         replay_matches_batch::<SE3, 6>();
+    }
+
+    /// A ring whose poses arrive wound twice around (each guess turns twice the odometry's turn),
+    /// closed by one loop closure: least squares from the guesses stops in a local minimum, so the
+    /// update's estimate is there; the result leaves it for dead reckoning's basin (the optimum,
+    /// cost 0), once, and the session stays there.
+    #[test]
+    fn the_result_leaves_a_worse_basin_than_dead_reckoning() {
+        let n = 40;
+        let step = std::f64::consts::TAU / n as f64;
+        let info = [100.0, 0.0, 0.0, 0.0, 100.0, 0.0, 0.0, 0.0, 1000.0];
+        let mut s = Online::new(2, "l2", &[]).unwrap();
+        let mut x = [0.0f64; 3];
+        for i in 0..n {
+            s.add_pose(i as i64, &x).unwrap();
+            x = [x[0] + x[2].cos(), x[1] + x[2].sin(), x[2] + 2.0 * step];
+        }
+        for i in 0..n - 1 {
+            s.add_odometry(i as i64, i as i64 + 1, &[1.0, 0.0, step], &info)
+                .unwrap();
+        }
+        s.add_loop_closure(n as i64 - 1, 0, &[1.0, 0.0, step], &info, false)
+            .unwrap();
+        assert!(s.update().unwrap().solved);
+        let stuck = s.last.as_ref().unwrap().report.final_cost;
+        assert!(stuck > 900.0, "the update's least squares: cost {stuck}");
+        let out = s.result().unwrap();
+        assert_eq!(s.basin_restarts, 1);
+        assert!(out.report.final_cost < 1e-12, "{}", out.report.final_cost);
+        let solves = s.solves;
+        assert_eq!(s.result().unwrap().report.final_cost, out.report.final_cost);
+        assert_eq!((s.solves, s.basin_restarts), (solves, 1));
     }
 
     #[test]

@@ -58,6 +58,25 @@ fn automatic_threads() -> usize {
 /// outliers, CPS stage B's first, full-fill steps) 3.3 → 2.4 s.
 pub const PARALLEL_FLOPS: f64 = 1e10;
 
+/// Estimated operations of one numeric factorisation at or above which faer's numeric
+/// factorisation runs instead of ours: on the heavy fill of graphs with outliers
+/// (1e9–1e10 operations: manhattan with 30 % mixed, garage and sphere2500 with 20 % random) ours
+/// was 0.97–1.12× faer's time, below it 0.57–0.97× (`benchmarks/factorization.py`). Also below
+/// [`PARALLEL_FLOPS`], so that the threads always run faer's.
+pub const OURS_BELOW_FLOPS: f64 = 1e9;
+
+/// Which numeric factorisation a [`SparseSystem`] runs (by default chosen from its structure:
+/// [`Numeric::Ours`] below [`OURS_BELOW_FLOPS`], [`Numeric::Faer`] from there on). Set it with
+/// [`SparseSystem::set_numeric`] to compare the two on one matrix
+/// (`cargo run --release --example factorization`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Numeric {
+    /// Ours, sequential ([`super::supernodal`]).
+    Ours,
+    /// faer's, on [`SparseSystem::factor_threads`] threads.
+    Faer,
+}
+
 /// How the entries of one block pair are stored (see [`SparseSystem::block_slots`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum BlockSlots {
@@ -394,7 +413,7 @@ impl SparseSystem {
             solve_work: Vec::new(),
             marked: vec![false; n_supernodes],
             numeric_work: Default::default(),
-            faer_numeric: flops >= PARALLEL_FLOPS,
+            faer_numeric: flops >= OURS_BELOW_FLOPS,
         })
     }
 
@@ -530,8 +549,23 @@ impl SparseSystem {
         out
     }
 
+    /// The numeric factorisation this system runs.
+    pub fn numeric(&self) -> Numeric {
+        if self.faer_numeric {
+            Numeric::Faer
+        } else {
+            Numeric::Ours
+        }
+    }
+
+    /// Chooses the numeric factorisation (for comparisons; the default is chosen from the
+    /// structure, see [`Numeric`]). Both give the same factor to rounding.
+    pub fn set_numeric(&mut self, numeric: Numeric) {
+        self.faer_numeric = numeric == Numeric::Faer;
+    }
+
     /// The numeric factorisation of `values` as they are: ours ([`super::supernodal`]) below
-    /// [`PARALLEL_FLOPS`], faer's (on 1 or N threads, bit for bit the same) from there on — a
+    /// [`OURS_BELOW_FLOPS`], faer's (on 1 or N threads, bit for bit the same) from there on — a
     /// choice made from the structure alone, so the thread count never changes a result.
     fn factorize_numeric(&mut self) -> Result<(), FactorError> {
         if let (SymbolicCholeskyRaw::Supernodal(sym), false) = (self.symbolic.raw(), self.faer_numeric) {

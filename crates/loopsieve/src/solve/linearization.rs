@@ -56,6 +56,13 @@ impl Linearization {
         Ok(())
     }
 
+    /// The assembled normal equations (after [`Linearization::factorize`]: `H` at the state it
+    /// was called with, and its factor), e.g. to factorise them again with another numeric
+    /// kernel ([`super::linear::SparseSystem::set_numeric`]).
+    pub fn system_mut(&mut self) -> &mut super::linear::SparseSystem {
+        &mut self.asm.system
+    }
+
     /// Moves `p`'s state by the tangent vector `delta` (the system's columns); anchored poses stay.
     pub fn retract<P: Pose<D>, const D: usize>(&self, p: &mut Problem<'_, P, D>, delta: &[f64]) {
         let mut poses = p.poses.clone();

@@ -1250,13 +1250,10 @@ mod tests {
         }
     }
 
-    /// A pose-graph-like system filled by long couplings (600 6×6 blocks on a chain, 200 random
-    /// pairs): its factor, and the solve with it, are the same bit for bit on 1, 2 and 3 threads.
-    #[test]
-    fn threads_give_the_one_thread_factor_bit_for_bit() {
-        let nb = 600;
-        let starts: Vec<usize> = (0..=nb).map(|b| 6 * b).collect();
-        let mut seed = 12345u64;
+    /// Block pairs of a chain of `nb` blocks and `couplings` random pairs (a fixed generator
+    /// seeded with `seed`; a pair may repeat or be a block with itself, which the pattern ignores).
+    fn chain_with_couplings(nb: usize, couplings: usize, seed: u64) -> Vec<(usize, usize)> {
+        let mut seed = seed;
         let mut next = move || {
             seed = seed
                 .wrapping_mul(6364136223846793005)
@@ -1264,7 +1261,17 @@ mod tests {
             (seed >> 33) as usize
         };
         let mut pairs: Vec<(usize, usize)> = (0..nb - 1).map(|b| (b, b + 1)).collect();
-        pairs.extend((0..200).map(|_| (next() % nb, next() % nb)));
+        pairs.extend((0..couplings).map(|_| (next() % nb, next() % nb)));
+        pairs
+    }
+
+    /// A pose-graph-like system filled by long couplings (600 6×6 blocks on a chain, 200 random
+    /// pairs): its factor, and the solve with it, are the same bit for bit on 1, 2 and 3 threads.
+    #[test]
+    fn threads_give_the_one_thread_factor_bit_for_bit() {
+        let nb = 600;
+        let starts: Vec<usize> = (0..=nb).map(|b| 6 * b).collect();
+        let pairs = chain_with_couplings(nb, 200, 12345);
         let build = || SparseSystem::from_blocks(&starts, pairs.clone()).unwrap();
         let fill = |s: &mut SparseSystem| {
             fill_pattern(
@@ -1387,15 +1394,7 @@ mod tests {
         ];
         for (block, nb, couplings, width) in cases {
             let starts: Vec<usize> = (0..=nb).map(|b| block * b).collect();
-            let mut seed = 99u64 + block as u64;
-            let mut next = move || {
-                seed = seed
-                    .wrapping_mul(6364136223846793005)
-                    .wrapping_add(1442695040888963407);
-                (seed >> 33) as usize
-            };
-            let mut pairs: Vec<(usize, usize)> = (0..nb - 1).map(|b| (b, b + 1)).collect();
-            pairs.extend((0..couplings).map(|_| (next() % nb, next() % nb)));
+            let mut pairs = chain_with_couplings(nb, couplings, 99 + block as u64);
             if width > 0 {
                 pairs.extend((0..nb - width).map(|b| (b, b + width)));
             }

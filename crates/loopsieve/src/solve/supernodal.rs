@@ -225,19 +225,7 @@ fn subtract_update(
             let width = panel.len() / m;
             let target =
                 MatMut::from_column_major_slice_mut(panel, m, width).submatrix_mut(first, first, r, q);
-            let (c_top, c_bottom) = target.split_at_row_mut(q);
-            tri::matmul(
-                c_top,
-                tri::BlockStructure::TriangularLower,
-                Accum::Add,
-                top,
-                tri::BlockStructure::Rectangular,
-                top.transpose(),
-                tri::BlockStructure::Rectangular,
-                -1.0,
-                Par::Seq,
-            );
-            matmul(c_bottom, Accum::Add, bottom, top.transpose(), -1.0, Par::Seq);
+            lower_product(target, top, bottom, Accum::Add, -1.0);
             return;
         }
         count(2);
@@ -245,19 +233,7 @@ fn subtract_update(
             tmp.resize(r * q, 0.0);
         }
         let c = MatMut::from_column_major_slice_mut(&mut tmp[..r * q], r, q);
-        let (c_top, c_bottom) = c.split_at_row_mut(q);
-        tri::matmul(
-            c_top,
-            tri::BlockStructure::TriangularLower,
-            Accum::Replace,
-            top,
-            tri::BlockStructure::Rectangular,
-            top.transpose(),
-            tri::BlockStructure::Rectangular,
-            1.0,
-            Par::Seq,
-        );
-        matmul(c_bottom, Accum::Replace, bottom, top.transpose(), 1.0, Par::Seq);
+        lower_product(c, top, bottom, Accum::Replace, 1.0);
         for j in 0..q {
             let target = &mut panel[(rows[j] as usize - b) * m..(rows[j] as usize - b + 1) * m];
             scatter_subtract(target, &tmp[j * r..(j + 1) * r], j, runs);
@@ -280,6 +256,31 @@ fn subtract_update(
         let target = &mut panel[(rows[j] as usize - b) * m..(rows[j] as usize - b + 1) * m];
         scatter_subtract(target, &tmp[..r], j, runs);
     }
+}
+
+/// `C ← α [T; B] Tᵀ` (or `C += …`) for `C` of `q` columns: its top `q × q` block on and below the
+/// diagonal only (faer's triangular product), the rows below in full.
+#[inline(always)]
+fn lower_product(
+    c: MatMut<'_, f64>,
+    top: MatRef<'_, f64>,
+    bottom: MatRef<'_, f64>,
+    accum: Accum,
+    alpha: f64,
+) {
+    let (c_top, c_bottom) = c.split_at_row_mut(top.nrows());
+    tri::matmul(
+        c_top,
+        tri::BlockStructure::TriangularLower,
+        accum,
+        top,
+        tri::BlockStructure::Rectangular,
+        top.transpose(),
+        tri::BlockStructure::Rectangular,
+        alpha,
+        Par::Seq,
+    );
+    matmul(c_bottom, accum, bottom, top.transpose(), alpha, Par::Seq);
 }
 
 /// `target[rel[i]] −= c[i]` for `i ≥ j`, with `rel` given as runs of consecutive rows

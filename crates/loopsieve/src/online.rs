@@ -23,7 +23,8 @@
 //! flipped. [`Online::result`] is the method's outcome on everything added so far (solving first
 //! when anything arrived since the last solve; run again from dead reckoning's least-squares
 //! optimum when that is a better basin than the stream's estimate), with the same parameters and
-//! fields as a batch run; [`replay`] feeds a whole graph in the order a robot would and times every update.
+//! fields as a batch run; [`replay`] feeds a whole graph in the order a robot would and times
+//! every update.
 //!
 //! ```
 //! use loopsieve::online::Online;
@@ -411,23 +412,8 @@ impl Online {
         self.memo.online_update = false;
         self.memo.cps_tests.open_after = None;
         let out = out?;
-        let roles = self.graph.roles();
-        let (mut judged, mut flipped) = (Vec::new(), Vec::new());
-        for (k, role) in roles.iter().enumerate() {
-            if *role != Role::LoopClosure {
-                continue;
-            }
-            let now = out.accepted[k];
-            match self.verdict[k] {
-                None => judged.push(k),
-                Some(before) if before != now => flipped.push(k),
-                Some(_) => {}
-            }
-            self.verdict[k] = Some(now);
-        }
-        self.graph = out.graph.clone();
         let iterations = out.report.iterations;
-        self.last = Some(out);
+        let (judged, flipped) = self.adopt(out);
         self.checked = !update;
         self.unsolved = 0;
         self.stale = false;
@@ -474,16 +460,31 @@ impl Online {
         }
         let mut memo = Memo::default();
         let out = pipeline::run_memo(&graph, &self.method, &self.given, &mut |_| true, &mut memo)?;
-        for (k, role) in self.graph.roles().iter().enumerate() {
-            if *role == Role::LoopClosure {
-                self.verdict[k] = Some(out.accepted[k]);
-            }
-        }
-        self.graph = out.graph.clone();
+        self.adopt(out);
         self.memo = memo;
-        self.last = Some(out);
         self.basin_restarts += 1;
         Ok(())
+    }
+
+    /// Makes `out` the session's state (its poses the estimate, its verdicts the loop closures'),
+    /// and returns the loop closures judged for the first time and those whose verdict flipped.
+    fn adopt(&mut self, out: Outcome) -> (Vec<usize>, Vec<usize>) {
+        let (mut judged, mut flipped) = (Vec::new(), Vec::new());
+        for (k, role) in self.graph.roles().iter().enumerate() {
+            if *role != Role::LoopClosure {
+                continue;
+            }
+            let now = out.accepted[k];
+            match self.verdict[k] {
+                None => judged.push(k),
+                Some(before) if before != now => flipped.push(k),
+                Some(_) => {}
+            }
+            self.verdict[k] = Some(now);
+        }
+        self.graph = out.graph.clone();
+        self.last = Some(out);
+        (judged, flipped)
     }
 
     /// Per edge: the verdict of the last solve (`None`: not judged yet, or not a loop closure).

@@ -64,9 +64,8 @@ pub struct Workspace {
     next: Vec<u32>,
     /// Per supernode: its first pattern row not yet applied to an ancestor.
     pos: Vec<u32>,
-    /// The current update's target rows in the panel (and as runs of consecutive rows), and its
-    /// dense product.
-    rel: Vec<u32>,
+    /// The current update's target rows in the panel, as runs of consecutive rows, and its dense
+    /// product.
     runs: Vec<(u32, u32, u32)>,
     tmp: Vec<f64>,
     /// The current panel's diagonal entries of `A` (absolute values), for the pivot test.
@@ -88,23 +87,8 @@ pub fn factorize(
     l: &mut [f64],
     w: &mut Workspace,
 ) -> Result<(), Failure> {
-    // The loops below are compiled once more with the machine's vector instructions (AVX2 / FMA,
-    // AVX-512 where the CPU has them), chosen at run time: the crate itself targets baseline x86-64.
-    struct Factorize<'a> {
-        sym: &'a SymbolicSupernodalCholesky<u32>,
-        supernode_of: &'a [u32],
-        a: (&'a [u32], &'a [u32], &'a [f64]),
-        l: &'a mut [f64],
-        w: &'a mut Workspace,
-    }
-    impl pulp::WithSimd for Factorize<'_> {
-        type Output = Result<(), Failure>;
-        #[inline(always)]
-        fn with_simd<S: pulp::Simd>(self, _: S) -> Self::Output {
-            let (a_ptr, a_idx, a_val) = self.a;
-            factorize_with(self.sym, self.supernode_of, a_ptr, a_idx, a_val, self.l, self.w)
-        }
-    }
+    // The loops below are compiled once more with the machine's vector instructions (AVX2 / FMA
+    // where the CPU has them), chosen at run time: the crate itself targets baseline x86-64.
     pulp::Arch::new().dispatch(Factorize {
         sym,
         supernode_of,
@@ -114,16 +98,32 @@ pub fn factorize(
     })
 }
 
+/// The arguments of [`factorize`], handed to pulp's dispatch.
+struct Factorize<'a> {
+    sym: &'a SymbolicSupernodalCholesky<u32>,
+    supernode_of: &'a [u32],
+    a: (&'a [u32], &'a [u32], &'a [f64]),
+    l: &'a mut [f64],
+    w: &'a mut Workspace,
+}
+
+impl pulp::WithSimd for Factorize<'_> {
+    type Output = Result<(), Failure>;
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _: S) -> Self::Output {
+        factorize_with(self)
+    }
+}
+
 #[inline(always)]
-fn factorize_with(
-    sym: &SymbolicSupernodalCholesky<u32>,
-    supernode_of: &[u32],
-    a_ptr: &[u32],
-    a_idx: &[u32],
-    a_val: &[f64],
-    l: &mut [f64],
-    w: &mut Workspace,
-) -> Result<(), Failure> {
+fn factorize_with(job: Factorize<'_>) -> Result<(), Failure> {
+    let Factorize {
+        sym,
+        supernode_of,
+        a: (a_ptr, a_idx, a_val),
+        l,
+        w,
+    } = job;
     let ns = sym.n_supernodes();
     let (begin, end) = (sym.supernode_begin(), sym.supernode_end());
     let (row_ptr, row_idx, val_ptr) = (sym.col_ptr_for_row_idx(), sym.row_idx(), sym.col_ptr_for_val());
@@ -167,9 +167,7 @@ fn factorize_with(
             let rows = &dpattern[p..];
             let q = rows.iter().take_while(|&&r| (r as usize) < e).count();
             let dvals = &done[val_ptr[du] as usize..val_ptr[du + 1] as usize];
-            w.rel.clear();
-            w.rel.extend(rows.iter().map(|&r| w.map[r as usize]));
-            runs_of(&w.rel, &mut w.runs);
+            runs_of(rows.iter().map(|&r| w.map[r as usize]), &mut w.runs);
             subtract_update(panel, m, b, rows, q, dvals, md, kd + p, kd, &w.runs, &mut w.tmp);
             w.pos[du] = (p + q) as u32;
             if p + q < dpattern.len() {
@@ -303,9 +301,9 @@ fn scatter_subtract(target: &mut [f64], c: &[f64], j: usize, runs: &[(u32, u32, 
 
 /// The runs of consecutive values in `rel`: `(index of the first, its value, length)`.
 #[inline(always)]
-fn runs_of(rel: &[u32], runs: &mut Vec<(u32, u32, u32)>) {
+fn runs_of(rel: impl Iterator<Item = u32>, runs: &mut Vec<(u32, u32, u32)>) {
     runs.clear();
-    for (i, &x) in rel.iter().enumerate() {
+    for (i, x) in rel.enumerate() {
         match runs.last_mut() {
             Some((_, r0, len)) if *r0 + *len == x => *len += 1,
             _ => runs.push((i as u32, x, 1)),

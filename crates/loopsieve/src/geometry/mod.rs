@@ -51,6 +51,13 @@ pub trait Pose<const D: usize>: Copy + Clone + Debug + PartialEq + Send + Sync +
     fn log(&self) -> Vector<D>;
     /// The solver's update `X ⊞ δ = (R·Exp(φ), t + R·ρ)`.
     fn retract(&self, delta: &Vector<D>) -> Self;
+    /// The inverse of [`Pose::retract`]: `δ` with `self ⊞ δ = other` (rotation angle of
+    /// `self⁻¹ other` in `[0, π]`).
+    fn local(&self, other: &Self) -> Vector<D>;
+    /// `M(δ)` with `X ⊞ (δ + ε) = (X ⊞ δ) ⊞ (M(δ) ε)` to first order in `ε`: it maps a
+    /// perturbation in `X`'s tangent to one in `(X ⊞ δ)`'s (a Jacobian taken at `X ⊞ δ`, times
+    /// `M(δ)`, is the Jacobian with respect to `δ`).
+    fn retract_jacobian(delta: &Vector<D>) -> Matrix<D>;
     /// g2o's between-error of measurement `z` on the edge `from → to`.
     fn edge_error(from: &Self, to: &Self, z: &Self) -> Vector<D>;
     /// Error and analytic Jacobians with respect to `from` and `to`.
@@ -148,6 +155,48 @@ pub(crate) mod testutil {
                 v[k] = self.uniform(-scale, scale);
             }
             P::exp(&v)
+        }
+    }
+
+    /// Asserts [`super::Pose::local`] inverts [`super::Pose::retract`] and that
+    /// [`super::Pose::retract_jacobian`] is the derivative of `X ⊞ (δ + ε)` in `ε`, seen through
+    /// an edge's error: `J_from(X ⊞ δ) M(δ)` equals central differences of
+    /// `ε ↦ e(X ⊞ (δ + ε), to, z)`, on `n` random cases with `|δ|` up to `scale` per component.
+    pub fn assert_retract_jacobian<P: super::Pose<D>, const D: usize>(rng: &mut Rng, scale: f64, n: usize) {
+        for case in 0..n {
+            let x: P = rng.pose_noise(3.0);
+            let to: P = rng.pose_noise(3.0);
+            let z: P = rng.pose_noise(3.0);
+            let mut delta = super::Vector::<D>::zeros();
+            for k in 0..D {
+                delta[k] = rng.uniform(-scale, scale);
+            }
+            let moved = x.retract(&delta);
+            let back = x.local(&moved);
+            assert!(
+                (back - delta).abs().max() < 1e-9,
+                "local {case}: {back} vs {delta}"
+            );
+            let m = P::retract_jacobian(&delta);
+            let lin = P::linearize_edge(&moved, &to, &z);
+            let analytic = lin.j_from * m;
+            let h = 1e-6;
+            for k in 0..D {
+                let (mut dp, mut dm) = (delta, delta);
+                dp[k] += h;
+                dm[k] -= h;
+                let ep = P::edge_error(&x.retract(&dp), &to, &z);
+                let em = P::edge_error(&x.retract(&dm), &to, &z);
+                let col = P::error_difference(&ep, &em) / (2.0 * h);
+                for r in 0..D {
+                    assert!(
+                        (analytic[(r, k)] - col[r]).abs() < 1e-6,
+                        "retract Jacobian {case} ({r}, {k}): {} vs {}",
+                        analytic[(r, k)],
+                        col[r]
+                    );
+                }
+            }
         }
     }
 

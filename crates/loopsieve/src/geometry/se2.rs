@@ -119,6 +119,22 @@ impl Pose<3> for SE2 {
         )
     }
 
+    fn local(&self, other: &Self) -> Vector<3> {
+        let (s, c) = (self.sin, self.cos);
+        let (dx, dy) = (other.x - self.x, other.y - self.y);
+        Vector::<3>::new(
+            c * dx + s * dy,
+            -s * dx + c * dy,
+            wrap_angle(other.theta - self.theta),
+        )
+    }
+
+    fn retract_jacobian(delta: &Vector<3>) -> Matrix<3> {
+        // the translation is added in X's frame, read in (X ⊞ δ)'s: rotated by −δθ
+        let (s, c) = delta[2].sin_cos();
+        Matrix::<3>::new(c, s, 0.0, -s, c, 0.0, 0.0, 0.0, 1.0)
+    }
+
     fn edge_error(from: &Self, to: &Self, z: &Self) -> Vector<3> {
         let a = from.r().transpose() * (to.t() - from.t());
         let et = z.r().transpose() * (a - z.t());
@@ -174,7 +190,7 @@ impl Pose<3> for SE2 {
 
 #[cfg(test)]
 mod tests {
-    use super::super::testutil::{assert_jacobians_match_numeric, Rng};
+    use super::super::testutil::{assert_jacobians_match_numeric, assert_retract_jacobian, Rng};
     use super::*;
     use std::f64::consts::PI;
 
@@ -184,6 +200,13 @@ mod tests {
 
     fn close(a: &SE2, b: &SE2, tol: f64) -> bool {
         (a.x - b.x).abs() < tol && (a.y - b.y).abs() < tol && wrap_angle(a.theta - b.theta).abs() < tol
+    }
+
+    #[test]
+    fn local_inverts_retract_and_its_jacobian_matches_differences() {
+        let mut rng = Rng(0x005e_ed3d);
+        assert_retract_jacobian::<SE2, 3>(&mut rng, 0.8, 50);
+        assert_retract_jacobian::<SE2, 3>(&mut rng, 1e-6, 10);
     }
 
     #[test]

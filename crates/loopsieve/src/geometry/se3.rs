@@ -29,6 +29,21 @@ pub fn so3_exp(phi: &Vector3<f64>) -> UnitQuaternion<f64> {
     UnitQuaternion::new_unchecked(Quaternion::new(half.cos(), k * phi[0], k * phi[1], k * phi[2]))
 }
 
+/// SO(3)'s right Jacobian `J_r(φ)`: `Exp(φ + ε) = Exp(φ) Exp(J_r(φ) ε)` to first order,
+/// `J_r = I − (1 − cos θ)/θ² [φ]× + (θ − sin θ)/θ³ [φ]×²`, with its series near 0.
+pub fn so3_right_jacobian(phi: &Vector3<f64>) -> Matrix3<f64> {
+    let theta = phi.norm();
+    let k = skew(phi);
+    let (a, b) = if theta < 1e-4 {
+        let t2 = theta * theta;
+        (0.5 - t2 / 24.0, 1.0 / 6.0 - t2 / 120.0)
+    } else {
+        let t2 = theta * theta;
+        ((1.0 - theta.cos()) / t2, (theta - theta.sin()) / (t2 * theta))
+    };
+    Matrix3::identity() - k * a + k * k * b
+}
+
 /// `Log(R)` of SO(3), the rotation vector with angle in `[0, π]`; robust near identity and π.
 pub fn so3_log(q: &UnitQuaternion<f64>) -> Vector3<f64> {
     let (w, v) = if q.w < 0.0 {
@@ -196,6 +211,23 @@ impl Pose<6> for SE3 {
         }
     }
 
+    fn local(&self, other: &Self) -> Vector<6> {
+        let rho = self.rot.inverse() * (other.t - self.t);
+        let phi = so3_log(&(self.rot.inverse() * other.rot));
+        Vector::<6>::new(rho[0], rho[1], rho[2], phi[0], phi[1], phi[2])
+    }
+
+    fn retract_jacobian(delta: &Vector<6>) -> Matrix<6> {
+        // ρ is added in X's frame, read in (X ⊞ δ)'s: Exp(φ)ᵀ; φ through SO(3)'s right Jacobian
+        let phi = Vector3::new(delta[3], delta[4], delta[5]);
+        let rt = so3_exp(&phi).inverse().to_rotation_matrix().into_inner();
+        let mut m = Matrix::<6>::zeros();
+        m.fixed_view_mut::<3, 3>(0, 0).copy_from(&rt);
+        m.fixed_view_mut::<3, 3>(3, 3)
+            .copy_from(&so3_right_jacobian(&phi));
+        m
+    }
+
     fn edge_error(from: &Self, to: &Self, z: &Self) -> Vector<6> {
         let e = z.inverse().compose(&from.between(to));
         let q = e.rot.quaternion();
@@ -277,7 +309,7 @@ impl Pose<6> for SE3 {
 
 #[cfg(test)]
 mod tests {
-    use super::super::testutil::{assert_jacobians_match_numeric, Rng};
+    use super::super::testutil::{assert_jacobians_match_numeric, assert_retract_jacobian, Rng};
     use super::*;
     use std::f64::consts::PI;
 
@@ -308,6 +340,13 @@ mod tests {
 
     fn dist(a: &SE3, b: &SE3) -> f64 {
         (a.t - b.t).norm() + a.rot.angle_to(&b.rot)
+    }
+
+    #[test]
+    fn local_inverts_retract_and_its_jacobian_matches_differences() {
+        let mut rng = Rng(0x005e_ed6d);
+        assert_retract_jacobian::<SE3, 6>(&mut rng, 0.8, 50);
+        assert_retract_jacobian::<SE3, 6>(&mut rng, 1e-6, 10);
     }
 
     #[test]

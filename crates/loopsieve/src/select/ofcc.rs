@@ -137,7 +137,7 @@ fn walk<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>, settings: TestSettings)
             }
         }
         estimates.clear();
-        estimates.extend_from_slice(tester.poses());
+        estimates.extend_from_slice(tester.poses()?);
         steps += tester.steps;
         factorizations += tester.factorizations;
         folds += tester.folds;

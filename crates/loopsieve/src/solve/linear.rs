@@ -672,19 +672,11 @@ impl SparseSystem {
         }
     }
 
-    /// `Y = L⁻¹ P V` on its support, for `V` (`n × k`, caller numbering) given by its non-zero
-    /// rows `(column, k values)`: the supernodes on the elimination-tree paths from those rows to
-    /// the roots are visited, nothing else (a marginal covariance `Vᵀ H⁻¹ V = Yᵀ Y` at the cost
-    /// of those paths instead of two passes over the whole factor). Uses the last factorisation.
-    /// `None` when the factorisation is not supernodal (it always is: the analysis forces it).
-    pub fn forward_sparse(&mut self, rows: &[(usize, &[f64])], k: usize) -> Option<HalfSolve> {
-        let n = self.n;
-        let SymbolicCholeskyRaw::Supernodal(sym) = self.symbolic.raw() else {
-            return None;
-        };
-        // the supernodes on the paths, in ascending order (a child before its parent)
+    /// The supernodes on the elimination-tree paths from caller columns `cols` to the roots,
+    /// ascending (a child before its parent).
+    fn paths(&mut self, cols: impl Iterator<Item = usize>) -> Vec<u32> {
         let mut path: Vec<u32> = Vec::new();
-        for &(c, _) in rows {
+        for c in cols {
             let mut s = self.supernode_of[self.to_perm[c]];
             while s != u32::MAX && !self.marked[s as usize] {
                 self.marked[s as usize] = true;
@@ -696,6 +688,23 @@ impl SparseSystem {
         for &s in &path {
             self.marked[s as usize] = false;
         }
+        path
+    }
+
+    /// `Y = L⁻¹ P V` on its support, for `V` (`n × k`, caller numbering) given by its non-zero
+    /// rows `(column, k values)`: the supernodes on the elimination-tree paths from those rows to
+    /// the roots are visited, nothing else (a marginal covariance `Vᵀ H⁻¹ V = Yᵀ Y` at the cost
+    /// of those paths instead of two passes over the whole factor). Uses the last factorisation.
+    /// `None` when the factorisation is not supernodal (it always is: the analysis forces it).
+    pub fn forward_sparse(&mut self, rows: &[(usize, &[f64])], k: usize) -> Option<HalfSolve> {
+        let n = self.n;
+        if !matches!(self.symbolic.raw(), SymbolicCholeskyRaw::Supernodal(_)) {
+            return None;
+        }
+        let path = self.paths(rows.iter().map(|&(c, _)| c));
+        let SymbolicCholeskyRaw::Supernodal(sym) = self.symbolic.raw() else {
+            return None;
+        };
         if self.sparse_work.len() < n * k {
             self.sparse_work.resize(n * k, 0.0);
         }
@@ -773,6 +782,45 @@ impl SparseSystem {
         supernodal_backward(sym, &self.l_values, z, &mut self.solve_work);
         for (c, v) in x.iter_mut().enumerate() {
             *v = z[self.to_perm[c]];
+        }
+        true
+    }
+
+    /// Entries `cols` (caller numbering) of the solution `x` of `Lᵀ P x = z` (`z` permuted, as
+    /// [`SparseSystem::backward`]'s, not modified), written to `out`: only the supernodes on the
+    /// elimination-tree paths from those columns to the roots are solved (an entry of `x` depends
+    /// on `z` and on the entries of its ancestors alone). Each entry is the one
+    /// [`SparseSystem::backward`] computes, bit for bit. False (nothing written) when the
+    /// factorisation is not supernodal.
+    pub fn backward_sparse(&mut self, z: &[f64], cols: &[usize], out: &mut [f64]) -> bool {
+        let n = self.n;
+        debug_assert!(z.len() == n && out.len() == cols.len());
+        if n == 0 {
+            return true;
+        }
+        if !matches!(self.symbolic.raw(), SymbolicCholeskyRaw::Supernodal(_)) {
+            return false;
+        }
+        let path = self.paths(cols.iter().copied());
+        let SymbolicCholeskyRaw::Supernodal(sym) = self.symbolic.raw() else {
+            return false;
+        };
+        if self.sparse_work.len() < n {
+            self.sparse_work.resize(n, 0.0);
+        }
+        let (begin, end) = (sym.supernode_begin(), sym.supernode_end());
+        let work = &mut self.sparse_work[..n];
+        for &s in path.iter().rev() {
+            let range = begin[s as usize] as usize..end[s as usize] as usize;
+            work[range.clone()].copy_from_slice(&z[range]);
+            backward_node(sym, &self.l_values, s as usize, work, &mut self.solve_work);
+        }
+        for (o, &c) in out.iter_mut().zip(cols) {
+            *o = work[self.to_perm[c]];
+        }
+        // leave the scratch zero again
+        for &s in &path {
+            work[begin[s as usize] as usize..end[s as usize] as usize].fill(0.0);
         }
         true
     }
@@ -889,30 +937,42 @@ fn supernodal_forward(sym: &SymbolicSupernodalCholesky<u32>, l: &[f64], x: &mut 
 /// of [`supernodal_forward`]).
 fn supernodal_backward(sym: &SymbolicSupernodalCholesky<u32>, l: &[f64], x: &mut [f64], tmp: &mut Vec<f64>) {
     for s in (0..sym.n_supernodes()).rev() {
-        let (start, size, pattern, v) = supernode(sym, l, s);
-        let rows = size + pattern.len();
-        if size >= DENSE_SUPERNODE {
-            let node = faer::MatRef::from_column_major_slice(v, rows, size);
-            let (top, bottom) = node.split_at_row(size);
-            tmp.clear();
-            tmp.extend(pattern.iter().map(|&r| x[r as usize]));
-            let t = faer::MatRef::from_column_major_slice(&tmp[..], pattern.len(), 1);
-            let mut xt = MatMut::from_column_major_slice_mut(&mut x[start..start + size], size, 1);
-            faer::linalg::matmul::matmul(xt.as_mut(), Accum::Add, bottom.transpose(), t, -1.0, Par::Seq);
-            faer::linalg::triangular_solve::solve_upper_triangular_in_place(top.transpose(), xt, Par::Seq);
-            continue;
+        backward_node(sym, l, s, x, tmp);
+    }
+}
+
+/// Supernode `s`'s part of `x ← L⁻ᵀ x`: its rows of `x` from themselves and the rows below its
+/// diagonal block (its ancestors', already solved).
+fn backward_node(
+    sym: &SymbolicSupernodalCholesky<u32>,
+    l: &[f64],
+    s: usize,
+    x: &mut [f64],
+    tmp: &mut Vec<f64>,
+) {
+    let (start, size, pattern, v) = supernode(sym, l, s);
+    let rows = size + pattern.len();
+    if size >= DENSE_SUPERNODE {
+        let node = faer::MatRef::from_column_major_slice(v, rows, size);
+        let (top, bottom) = node.split_at_row(size);
+        tmp.clear();
+        tmp.extend(pattern.iter().map(|&r| x[r as usize]));
+        let t = faer::MatRef::from_column_major_slice(&tmp[..], pattern.len(), 1);
+        let mut xt = MatMut::from_column_major_slice_mut(&mut x[start..start + size], size, 1);
+        faer::linalg::matmul::matmul(xt.as_mut(), Accum::Add, bottom.transpose(), t, -1.0, Par::Seq);
+        faer::linalg::triangular_solve::solve_upper_triangular_in_place(top.transpose(), xt, Par::Seq);
+        return;
+    }
+    for j in (0..size).rev() {
+        let col = &v[j * rows..(j + 1) * rows];
+        let mut t = x[start + j];
+        for i in j + 1..size {
+            t -= col[i] * x[start + i];
         }
-        for j in (0..size).rev() {
-            let col = &v[j * rows..(j + 1) * rows];
-            let mut t = x[start + j];
-            for i in j + 1..size {
-                t -= col[i] * x[start + i];
-            }
-            for (&r, &a) in pattern.iter().zip(&col[size..]) {
-                t -= a * x[r as usize];
-            }
-            x[start + j] = t / col[j];
+        for (&r, &a) in pattern.iter().zip(&col[size..]) {
+            t -= a * x[r as usize];
         }
+        x[start + j] = t / col[j];
     }
 }
 
@@ -1048,7 +1108,8 @@ mod tests {
 
     /// The half solve of a sparse right-hand side: `Yᵀ Y = Vᵀ H⁻¹ V` and `Pᵀ L⁻ᵀ (Y f) = H⁻¹ V f`
     /// as the full solve gives them, on a support smaller than the system, twice in a row (the
-    /// scratch is left clean).
+    /// scratch is left clean); the backward solve's entries on their paths alone equal the full
+    /// one's.
     #[test]
     fn half_solves_of_sparse_right_hand_sides_match_the_full_solve() {
         // 60 blocks of 3 in a chain, with a few long couplings: a factor of many supernodes
@@ -1106,8 +1167,16 @@ mod tests {
             let f = [0.5, -1.25, 2.0];
             let mut z = vec![0.0; n];
             y.add_to(&f, &mut z);
+            let kept = z.clone();
             let mut x = vec![0.0; n];
             assert!(s.backward(&mut z, &mut x));
+            // the entries of a few columns on their paths alone: the full solve's, bit for bit
+            let cols = [0, 2, 61, 100, 179, 150];
+            let mut at = vec![0.0; cols.len()];
+            assert!(s.backward_sparse(&kept, &cols, &mut at));
+            for (&c, &v) in cols.iter().zip(&at) {
+                assert_eq!(v.to_bits(), x[c].to_bits(), "round {round}: column {c}");
+            }
             for r in 0..n {
                 let want: f64 = (0..k).map(|c| hinv_v[c * n + r] * f[c]).sum();
                 assert!(

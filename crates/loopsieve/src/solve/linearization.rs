@@ -160,6 +160,20 @@ impl Linearization {
         Ok(())
     }
 
+    /// Entries `cols` of [`Linearization::backward`]'s `x` (`z` not modified), solving only the
+    /// elimination-tree paths from those columns ([`super::linear::SparseSystem::backward_sparse`]).
+    pub fn backward_at(&mut self, z: &[f64], cols: &[usize], out: &mut [f64]) -> Result<()> {
+        if !self.factorized {
+            return Err(Error::Singular("solve before a successful factorisation".into()));
+        }
+        if self.layout.dim > 0 && !self.asm.system.backward_sparse(z, cols, out) {
+            return Err(Error::Singular(
+                "internal error: the factorisation is not supernodal".into(),
+            ));
+        }
+        Ok(())
+    }
+
     /// The Gauss–Newton step `−H⁻¹ g` of the last factorisation, applied to `p`; returns the
     /// step's Euclidean norm. [`Linearization::solve`] keeps using that factorisation until the
     /// next [`Linearization::factorize`].

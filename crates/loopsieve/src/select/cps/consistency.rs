@@ -26,7 +26,7 @@ use crate::solve::linear::HalfSolve;
 use crate::solve::{Linearization, Problem};
 use crate::stats::chi2_cdf;
 use crate::{Error, Result};
-use nalgebra::{Cholesky, DMatrix, Dyn};
+use nalgebra::{Cholesky, DMatrix};
 
 /// A system to test loop closures on: its poses (the first anchored), their initial values, its
 /// edges and which edges are always active (odometry).
@@ -185,10 +185,19 @@ pub(crate) struct Tester<'s, P: Pose<D>, const D: usize> {
     settings: TestSettings,
     /// Per edge: in the factor's structure.
     structure: Vec<bool>,
-    /// The loop closures folded into the factorisation since it was computed, and their `C`.
+    /// The loop closures folded into the factorisation since it was computed, their `C` and its
+    /// lower Cholesky factor (grown by one block row per fold).
     folded: Vec<Update<D>>,
     c: DMatrix<f64>,
-    c_factor: Option<Cholesky<f64, Dyn>>,
+    c_factor: DMatrix<f64>,
+    /// The folds' move of the state, in the tangent of the factorisation's state `x₀`
+    /// (`problem.poses` while folds are pending): `δ = Pᵀ L⁻ᵀ z + offset`, `z = Σ_k z_k` over the
+    /// folds (permuted, as [`HalfSolve`]'s rows) and `offset` (caller columns) what snapped the
+    /// poses the front passed to the chain ([`Tester::advance`]); both empty without folds. A
+    /// test reads its poses on their elimination-tree paths alone; the whole state is written
+    /// to `problem.poses` only when needed ([`Tester::sync`]).
+    pending: Vec<f64>,
+    offset: Vec<f64>,
     probe: Option<Probe<D>>,
     /// Most loop closures to fold before re-linearising: none in a system of at most `updates`
     /// loop closures (small clusters are tested exactly as without updates), and no more than
@@ -223,7 +232,9 @@ impl<'s, P: Pose<D>, const D: usize> Tester<'s, P, D> {
             structure: sys.always.clone(),
             folded: Vec::new(),
             c: DMatrix::zeros(0, 0),
-            c_factor: None,
+            c_factor: DMatrix::zeros(0, 0),
+            pending: Vec::new(),
+            offset: Vec::new(),
             probe: None,
             fold_budget,
             front: 0,
@@ -239,16 +250,159 @@ impl<'s, P: Pose<D>, const D: usize> Tester<'s, P, D> {
         for (w, &a) in self.problem.weights.iter_mut().zip(&self.sys.always) {
             *w = if a { 1.0 } else { 0.0 };
         }
+        self.pending.clear();
+        self.offset.clear();
         self.unfold();
         self.front = 0;
         self.ready = false;
     }
 
     fn unfold(&mut self) {
+        debug_assert!(self.pending.is_empty(), "folds not applied to the state");
         self.folded.clear();
         self.c = DMatrix::zeros(0, 0);
-        self.c_factor = None;
+        self.c_factor = DMatrix::zeros(0, 0);
         self.probe = None;
+    }
+
+    /// Applies the folds' pending move to every pose (see [`Tester::pending`]); the poses after
+    /// the front (a chain's dangling ones) at their exact optimum, composed from it.
+    /// On failure (a non-finite move) the folds are dropped and the next test re-optimises from
+    /// the factorisation's state.
+    fn sync(&mut self) -> Result<()> {
+        if self.pending.is_empty() {
+            return Ok(());
+        }
+        match self.state() {
+            Ok(poses) => {
+                self.problem.poses = poses;
+                self.pending.clear();
+                self.offset.clear();
+                Ok(())
+            }
+            Err(e) => {
+                self.pending.clear();
+                self.offset.clear();
+                self.unfold();
+                self.ready = false;
+                Err(e)
+            }
+        }
+    }
+
+    /// The whole current state, with the pending folds (see [`Tester::sync`]).
+    fn state(&mut self) -> Result<Vec<P>> {
+        let mut z = self.pending.clone();
+        let mut delta = vec![0.0; z.len()];
+        self.lin.backward(&mut z, &mut delta)?;
+        for (d, o) in delta.iter_mut().zip(&self.offset) {
+            *d += o;
+        }
+        if !delta.iter().all(|d| d.is_finite()) {
+            return Err(Error::Singular("non-finite update".into()));
+        }
+        let mut poses = self.problem.poses.clone();
+        for (v, x) in poses.iter_mut().enumerate() {
+            if let Some(c) = self.lin.pose_column(v) {
+                *x = x.retract(&Vector::<D>::from_column_slice(&delta[c..c + D]));
+            }
+        }
+        if self.sys.chain {
+            for v in self.front..poses.len() - 1 {
+                poses[v + 1] = poses[v].compose(&self.sys.edges[v].measurement);
+            }
+        }
+        Ok(poses)
+    }
+
+    /// The moves `δ_v` (in `x₀`'s tangent; zero for an anchored pose) of poses `vs` (none after
+    /// a chain's front), solving only their paths.
+    fn moves(&mut self, vs: &[usize]) -> Result<Vec<Vector<D>>> {
+        let mut cols = Vec::with_capacity(vs.len() * D);
+        for &v in vs {
+            if let Some(c) = self.lin.pose_column(v) {
+                cols.extend(c..c + D);
+            }
+        }
+        let mut vals = vec![0.0; cols.len()];
+        self.lin.backward_at(&self.pending, &cols, &mut vals)?;
+        let mut out = Vec::with_capacity(vs.len());
+        let mut at = 0;
+        for &v in vs {
+            let mut d = Vector::<D>::zeros();
+            if let Some(c) = self.lin.pose_column(v) {
+                for r in 0..D {
+                    d[r] = vals[at + r] + self.offset[c + r];
+                }
+                at += D;
+            }
+            if !d.iter().all(|x| x.is_finite()) {
+                return Err(Error::Singular("non-finite update".into()));
+            }
+            out.push(d);
+        }
+        Ok(out)
+    }
+
+    /// Poses `vs` of the current state (with the pending folds) and their moves from `x₀` (in its
+    /// tangent: a Jacobian at such a pose times [`Pose::retract_jacobian`] of its move is one in
+    /// the factorisation's variables). A chain's poses after the front are composed from it.
+    fn current<const K: usize>(&mut self, vs: [usize; K]) -> Result<[(P, Vector<D>); K]> {
+        let x0 = &self.problem.poses;
+        if self.pending.is_empty() {
+            return Ok(vs.map(|v| (x0[v], Vector::<D>::zeros())));
+        }
+        let (chain, front) = (self.sys.chain, self.front);
+        let dangles = |v: usize| chain && v > front;
+        let mut wanted: Vec<usize> = vs.iter().copied().filter(|&v| !dangles(v)).collect();
+        if vs.iter().any(|&v| dangles(v)) {
+            wanted.push(front);
+        }
+        wanted.sort_unstable();
+        wanted.dedup();
+        let moves = self.moves(&wanted)?;
+        let x0 = &self.problem.poses;
+        let get = |v: usize| {
+            let i = wanted.binary_search(&v).expect("wanted pose");
+            (x0[v].retract(&moves[i]), moves[i])
+        };
+        Ok(vs.map(|v| {
+            if dangles(v) {
+                let mut x = get(front).0;
+                for u in front..v {
+                    x = x.compose(&self.sys.edges[u].measurement);
+                }
+                (x, x0[v].local(&x))
+            } else {
+                get(v)
+            }
+        }))
+    }
+
+    /// Moves a chain's front to `to`: the poses it passes stop dangling, and are snapped to
+    /// their chain from the old front (where [`Tester::current`] saw them), as the state they
+    /// continue from.
+    fn advance(&mut self, to: usize) -> Result<()> {
+        let from = self.front;
+        if !self.sys.chain || to <= from || self.pending.is_empty() {
+            self.front = self.front.max(to);
+            return Ok(());
+        }
+        let passed: Vec<usize> = (from..=to).collect();
+        // (the offsets of the poses passed are still zero: their moves are the folds' alone)
+        let moves = self.moves(&passed)?;
+        let mut x = self.problem.poses[from].retract(&moves[0]);
+        for (i, v) in (from + 1..=to).enumerate() {
+            x = x.compose(&self.sys.edges[v - 1].measurement);
+            if let Some(c) = self.lin.pose_column(v) {
+                let want = self.problem.poses[v].local(&x);
+                for r in 0..D {
+                    self.offset[c + r] = want[r] - moves[i + 1][r];
+                }
+            }
+        }
+        self.front = to;
+        Ok(())
     }
 
     /// Adds edge `k` to the system: folded into the factorisation when it was tested just before
@@ -256,8 +410,15 @@ impl<'s, P: Pose<D>, const D: usize> Tester<'s, P, D> {
     pub fn activate(&mut self, k: usize) {
         self.problem.weights[k] = 1.0;
         let e = &self.sys.edges[k];
-        self.front = self.front.max(e.from).max(e.to);
         let probe = self.probe.take();
+        if self.advance(e.from.max(e.to)).is_err() {
+            // a non-finite move: re-optimise from the factorisation's state
+            self.pending.clear();
+            self.offset.clear();
+            self.unfold();
+            self.ready = false;
+            return;
+        }
         if let Some(probe) = probe.filter(|p| {
             self.ready
                 && p.update.edge == Some(k)
@@ -271,80 +432,108 @@ impl<'s, P: Pose<D>, const D: usize> Tester<'s, P, D> {
         self.ready = false;
     }
 
-    /// Folds a tested loop closure in: moves the state by the linearised optimum's change and
-    /// extends `C`. Fails (the caller re-optimises) when `C` is not positive definite.
+    /// Folds a tested loop closure in: adds its move of the linearised optimum to the pending
+    /// one and extends `C` (and its factor). Fails (the caller re-optimises) when `C` is not
+    /// positive definite; nothing is changed then.
     fn fold(&mut self, p: Probe<D>) -> Result<()> {
         let r = self.folded.len() * D;
         let n = self.lin.dim();
         // δ = −Σ J_kᵀ S⁻¹ e with Σ J_kᵀ = H₀⁻¹ J_kᵀ − U C⁻¹ (J_K H₀⁻¹ J_kᵀ), U = H₀⁻¹ J_Kᵀ:
-        // δ = Pᵀ L⁻ᵀ (−y_k s + Σ_j y_j t_j), s = S⁻¹ e, t = C⁻¹ (W s): one backward solve
+        // δ = Pᵀ L⁻ᵀ (−y_k s + Σ_j y_j t_j), s = S⁻¹ e, t = C⁻¹ (W s)
         let s_inv_e = Cholesky::new(0.5 * (p.s + p.s.transpose()))
             .map(|c| c.solve(&p.error))
             .ok_or_else(|| Error::Singular("S is not positive definite".into()))?;
-        let mut z = vec![0.0; n];
-        let minus: Vec<f64> = s_inv_e.iter().map(|v| -v).collect();
-        p.update.y.add_to(&minus, &mut z);
-        if r > 0 {
-            let ws = &p.w * nalgebra::DVector::from_column_slice(s_inv_e.as_slice());
-            let t = match &self.c_factor {
-                Some(f) => f.solve(&ws),
-                None => return Err(Error::Singular("no factor of C".into())),
-            };
-            for (j, upd) in self.folded.iter().enumerate() {
-                upd.y.add_to(&t.as_slice()[j * D..(j + 1) * D], &mut z);
-            }
-        }
-        let mut delta = vec![0.0; n];
-        self.lin.backward(&mut z, &mut delta)?;
-        if !delta.iter().all(|d| d.is_finite()) {
+        let t = if r > 0 {
+            let ws = &p.w * DMatrix::from_column_slice(D, 1, s_inv_e.as_slice());
+            Some(self.c_solve(ws))
+        } else {
+            None
+        };
+        if !s_inv_e
+            .iter()
+            .chain(t.iter().flat_map(|t| t.iter()))
+            .all(|v| v.is_finite())
+        {
             return Err(Error::Singular("non-finite update".into()));
         }
-        // C' = [[C, W], [Wᵀ, J_k H₀⁻¹ J_kᵀ + Ω_k⁻¹]]
+        // C' = [[C, W], [Wᵀ, J_k H₀⁻¹ J_kᵀ + Ω_k⁻¹]], L' = [[L, 0], [Bᵀ, L₂₂]] with B = L⁻¹ W and
+        // L₂₂ L₂₂ᵀ = C_kk − Bᵀ B
+        let mut ckk = DMatrix::<f64>::zeros(D, D);
+        for a in 0..D {
+            for b in 0..D {
+                ckk[(a, b)] = 0.5 * (p.base[(a, b)] + p.cov[(a, b)] + p.base[(b, a)] + p.cov[(b, a)]);
+            }
+        }
+        let b = if r > 0 {
+            self.c_factor
+                .solve_lower_triangular(&p.w)
+                .ok_or_else(|| Error::Singular("C is not positive definite".into()))?
+        } else {
+            DMatrix::zeros(0, D)
+        };
+        let l22 = Cholesky::new(&ckk - b.transpose() * &b)
+            .ok_or_else(|| Error::Singular("C is not positive definite".into()))?
+            .unpack();
+        let z = self.pending_mut(n);
+        let minus: Vec<f64> = s_inv_e.iter().map(|v| -v).collect();
+        p.update.y.add_to(&minus, z);
+        if let Some(t) = t {
+            for (j, upd) in self.folded.iter().enumerate() {
+                upd.y.add_to(&t.as_slice()[j * D..(j + 1) * D], &mut self.pending);
+            }
+        }
         let mut c = DMatrix::<f64>::zeros(r + D, r + D);
         c.view_mut((0, 0), (r, r)).copy_from(&self.c);
         c.view_mut((0, r), (r, D)).copy_from(&p.w);
         c.view_mut((r, 0), (D, r)).copy_from(&p.w.transpose());
-        for a in 0..D {
-            for b in 0..D {
-                c[(r + a, r + b)] = p.base[(a, b)] + p.cov[(a, b)];
-            }
-        }
-        let c = 0.5 * (&c + c.transpose());
-        let factor =
-            Cholesky::new(c.clone()).ok_or_else(|| Error::Singular("C is not positive definite".into()))?;
-        self.lin.retract(&mut self.problem, &delta);
-        if self.sys.chain {
-            // the dangling poses at their exact optimum: the chain composed from the front
-            for v in self.front..self.problem.poses.len() - 1 {
-                self.problem.poses[v + 1] = self.problem.poses[v].compose(&self.sys.edges[v].measurement);
-            }
-        }
+        c.view_mut((r, r), (D, D)).copy_from(&ckk);
+        let mut l = DMatrix::<f64>::zeros(r + D, r + D);
+        l.view_mut((0, 0), (r, r)).copy_from(&self.c_factor);
+        l.view_mut((r, 0), (D, r)).copy_from(&b.transpose());
+        l.view_mut((r, r), (D, D)).copy_from(&l22);
         self.c = c;
-        self.c_factor = Some(factor);
+        self.c_factor = l;
         self.folded.push(p.update);
         self.folds += 1;
         Ok(())
+    }
+
+    /// The pending move's buffer (`n` zeros when there is none yet).
+    fn pending_mut(&mut self, n: usize) -> &mut Vec<f64> {
+        if self.pending.is_empty() {
+            self.pending.resize(n, 0.0);
+            self.offset.resize(n, 0.0);
+        }
+        &mut self.pending
+    }
+
+    /// `C⁻¹ m` with the kept factor of `C`.
+    fn c_solve(&self, m: DMatrix<f64>) -> DMatrix<f64> {
+        let mut m = m;
+        self.c_factor.solve_lower_triangular_mut(&mut m);
+        self.c_factor.tr_solve_lower_triangular_mut(&mut m);
+        m
     }
 
     /// `J_c Σ J_cᵀ` of a probe (with the folded updates' correction), as in its `s`.
     fn corrected_part(&self, p: &Probe<D>) -> Matrix<D> {
         let mut m = p.base;
         if !self.folded.is_empty() {
-            if let Some(f) = &self.c_factor {
-                let t = f.solve(&p.w);
-                let corr = p.w.transpose() * t;
-                for a in 0..D {
-                    for b in 0..D {
-                        m[(a, b)] -= corr[(a, b)];
-                    }
+            let t = self.c_solve(p.w.clone());
+            let corr = p.w.transpose() * t;
+            for a in 0..D {
+                for b in 0..D {
+                    m[(a, b)] -= corr[(a, b)];
                 }
             }
         }
         m
     }
 
-    pub fn poses(&self) -> &[P] {
-        &self.problem.poses
+    /// The current state (the pending folds applied).
+    pub fn poses(&mut self) -> Result<&[P]> {
+        self.sync()?;
+        Ok(&self.problem.poses)
     }
 
     /// Gauss–Newton on the current system: at most `max_iterations` steps, stopping after a step
@@ -354,6 +543,7 @@ impl<'s, P: Pose<D>, const D: usize> Tester<'s, P, D> {
         if self.ready {
             return Ok(());
         }
+        self.sync()?;
         self.unfold();
         let mut stale = false;
         for (s, &w) in self.structure.iter_mut().zip(&self.problem.weights) {
@@ -386,11 +576,13 @@ impl<'s, P: Pose<D>, const D: usize> Tester<'s, P, D> {
     /// the current state (after [`Tester::optimize`]), and its error. `Σ` includes the folded
     /// loop closures.
     pub fn propagated(&mut self, e: &Edge<P, D>) -> Result<(Vector<D>, Matrix<D>)> {
-        let lin = P::linearize_edge(
-            &self.problem.poses[e.from],
-            &self.problem.poses[e.to],
-            &e.measurement,
-        );
+        let [(from, d_from), (to, d_to)] = self.current([e.from, e.to])?;
+        let mut lin = P::linearize_edge(&from, &to, &e.measurement);
+        if !self.pending.is_empty() {
+            // with respect to the factorisation's variables (its state's tangent)
+            lin.j_from *= P::retract_jacobian(&d_from);
+            lin.j_to *= P::retract_jacobian(&d_to);
+        }
         let blocks = [
             (self.lin.pose_column(e.from), lin.j_from),
             (self.lin.pose_column(e.to), lin.j_to),
@@ -596,7 +788,12 @@ pub(crate) mod tests {
     ) {
         let n = t.lin.dim();
         let (_, jsj) = t.propagated(e).unwrap();
-        let lin = P::linearize_edge(&t.poses()[e.from], &t.poses()[e.to], &e.measurement);
+        // the Jacobian in the factorisation's variables: at the current poses, through their
+        // moves from its state
+        let [(from, d_from), (to, d_to)] = t.current([e.from, e.to]).unwrap();
+        let mut lin = P::linearize_edge(&from, &to, &e.measurement);
+        lin.j_from *= P::retract_jacobian(&d_from);
+        lin.j_to *= P::retract_jacobian(&d_to);
         let mut j = DMatrix::<f64>::zeros(D, n);
         for (v, jv) in [(e.from, lin.j_from), (e.to, lin.j_to)] {
             if let Some(c) = t.lin.pose_column(v) {
@@ -736,6 +933,54 @@ pub(crate) mod tests {
         }
         assert!(fast.folds >= 3, "{}: {} folds", P::NAME, fast.folds);
         assert!(fast.factorizations < plain.factorizations, "{}", P::NAME);
+    }
+
+    /// With folds pending, the poses a test reads on their paths ([`Tester::current`]) are the
+    /// ones the whole state gets when it is written out ([`Tester::sync`]): the folds' move
+    /// from the factorisation's state, and the chain from the front after it.
+    fn pending_poses_are_the_written_ones<P: Pose<D>, const D: usize>() {
+        let lcs = [
+            (47, 2),
+            (49, 4),
+            (52, 6),
+            (55, 9),
+            (58, 12),
+            (62, 16),
+            (66, 20),
+            (70, 25),
+        ];
+        let (g, _, ks) = with_a_false_one::<P, D>(80, &lcs, 5, 4);
+        let chain = Chain::new(&g, "test").unwrap();
+        let sys = System::reduced(&g, &chain, &ks).unwrap();
+        let n_odo = sys.edges.len() - ks.len();
+        let settings = TestSettings {
+            updates: 6,
+            ..settings()
+        };
+        let mut t = Tester::new(&sys, settings).unwrap();
+        let mut checked = 0;
+        for k in n_odo..sys.edges.len() {
+            t.test(k, false).unwrap();
+            if t.pending.is_empty() {
+                continue;
+            }
+            let read: Vec<P> = (0..sys.initial.len())
+                .map(|v| t.current([v]).unwrap()[0].0)
+                .collect();
+            let written = t.state().unwrap();
+            for (v, (a, b)) in read.iter().zip(&written).enumerate() {
+                let d = a.local(b);
+                assert!(d.abs().max() < 1e-12, "{}: edge {k}: pose {v}: {d}", P::NAME);
+            }
+            checked += 1;
+        }
+        assert!(checked >= 2, "{}: {checked} states with folds pending", P::NAME);
+    }
+
+    #[test]
+    fn pending_poses_are_the_written_ones_2d_3d() {
+        pending_poses_are_the_written_ones::<SE2, 3>();
+        pending_poses_are_the_written_ones::<SE3, 6>();
     }
 
     #[test]

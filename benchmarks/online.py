@@ -43,9 +43,9 @@ CASES = {  # dataset: update every N poses
     "sphere2500": 5,
     "city10000": 20,
 }
-#: cases left out: batch cps on sphere2500 with 30 % mixed outliers takes minutes per run (the scale
-#: issue), so neither its replay's final result nor the batch re-runs fit the hour
-SKIP = {("sphere2500", "cps")}
+#: cases left out (none since batch cps on sphere2500 with 30 % mixed outliers takes seconds, not
+#: minutes: stage A's low-rank updates)
+SKIP: set[tuple[str, str]] = set()
 
 
 def _rss_mb() -> float:

@@ -155,6 +155,24 @@ def test_result_leaves_a_worse_basin_than_dead_reckoning(method, known_inlier):
     assert s.result().cost == r.cost and s.solves == solves and s.basin_restarts == 1
 
 
+def test_result_is_a_fresh_batch_run_where_the_stream_ended_worse():
+    """sphere2500's first 400 poses with 30 % aliasing outliers (corridors seen twice), CPS, an update
+    every 10 poses: the stream accepts aliased groups early and ends with a higher truncated cost than
+    CPS run from dead reckoning; the result is that run (its verdicts and poses), as good on the labels
+    as the batch run from the file's guess."""
+    g = ls.read("sphere2500").prefix(400)
+    g, labels = ls.inject(g, scheme="aliasing", outliers="30%", seed=1)
+    rep = ls.replay(g, "cps", every=10)
+    assert rep.fresh_wins == 1 and rep.to_dict()["online"]["fresh_wins"] == 1
+    fresh = ls.optimize(g.reinitialized(), "cps")
+    assert (rep.result.accepted == fresh.accepted).all()
+    assert np.abs(rep.result.poses - fresh.poses).max() < 1e-9
+    batch = ls.optimize(g, "cps")
+    lc, out = g.is_loop_closure, labels.is_outlier(g.num_edges)
+    wrong = [(r.accepted & lc & out).sum() + (~r.accepted & lc & ~out).sum() for r in (rep.result, batch)]
+    assert wrong[0] <= wrong[1], wrong
+
+
 def test_result_keeps_the_stream_basin_when_it_is_the_best():
     s = _ring("cps", twist=1.0)  # guesses at the optimum
     r = s.result()

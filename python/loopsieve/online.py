@@ -163,6 +163,12 @@ class Online:
         graph's least squares from dead reckoning ended lower than from the stream's estimate."""
         return self._core.basin_restarts
 
+    @property
+    def fresh_wins(self) -> int:
+        """Results where the method run from dead reckoning (a batch run's start) ended with a lower
+        truncated cost than the stream's answer and replaced it (robust methods; docs/online.md)."""
+        return self._core.fresh_wins
+
     def __repr__(self) -> str:
         return (
             f"<Online {self.method}: {self.num_poses} poses, {self.num_edges} edges, {self.updates} updates>"
@@ -175,7 +181,8 @@ class Replay:
     newest pose's id —, ``poses``, ``edges``, ``loop_closures`` — arrived with the update —,
     ``solved``, ``seconds``, ``iterations``, ``judged``, ``flips``) and every verdict flip
     (``flipped_step``, ``flipped_edge``: update index, edge index in the file), the final
-    :class:`~loopsieve.Result` (edges in the file's order) and the session's solves."""
+    :class:`~loopsieve.Result` (edges in the file's order), the session's solves and how its
+    result was reached (:attr:`Online.basin_restarts`, :attr:`Online.fresh_wins`)."""
 
     result: Result
     steps: dict[str, np.ndarray]
@@ -183,6 +190,8 @@ class Replay:
     solves: int
     every: int = 1
     params: dict[str, Any] = field(default_factory=dict)
+    basin_restarts: int = 0
+    fresh_wins: int = 0
 
     def latency(self) -> dict[str, float]:
         """Per-update latency in milliseconds: p50 / p99 / max / mean over every update, and over
@@ -207,6 +216,8 @@ class Replay:
         d = self.result.to_dict()
         d["online"] = {
             "every": self.every,
+            "basin_restarts": self.basin_restarts,
+            "fresh_wins": self.fresh_wins,
             "latency": self.latency(),
             "flips": [
                 {"update": int(s), "edge": int(e)}
@@ -229,7 +240,7 @@ def replay(
     when its newer pose arrives, an update after every ``every`` poses. ``progress(poses, total)``
     is called after each update (False stops). The file's initial guess is not used beyond the
     first pose (and poses no odometry joins)."""
-    core, report, steps, final_seconds, solves = _core.replay(
+    core, report, steps, final_seconds, solves, restarts, wins = _core.replay(
         graph._core, method, params, int(every), progress
     )
     steps = {k: np.asarray(v) for k, v in steps.items()}
@@ -241,4 +252,6 @@ def replay(
         solves=solves,
         every=int(every),
         params=dict(params),
+        basin_restarts=restarts,
+        fresh_wins=wins,
     )

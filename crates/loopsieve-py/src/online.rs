@@ -157,16 +157,25 @@ impl PyOnline {
     }
 
     #[getter]
+    fn fresh_wins(&self) -> usize {
+        self.inner.fresh_wins
+    }
+
+    #[getter]
     fn method(&self) -> String {
         self.inner.method().to_string()
     }
 }
 
+/// What [`replay`] returns: the final graph and report, the per-update arrays, the final check's
+/// seconds, and the session's solves, basin restarts and fresh-start wins.
+type ReplayOut<'py> = (PyGraph, PyReport, Bound<'py, PyDict>, f64, usize, usize, usize);
+
 /// Replays `graph` into an online session (`loopsieve::online::replay`). `progress(poses, total)`
 /// is called after every update (False stops). Returns `(graph, report, steps, final_seconds,
-/// solves)`; `steps` maps `pose`, `poses`, `edges`, `loop_closures`, `solved`, `seconds`,
-/// `iterations`, `judged`, `flips` to arrays (one entry per update) and `flipped_step`,
-/// `flipped_edge` to the flips (update index, file edge index).
+/// solves, basin_restarts, fresh_wins)`; `steps` maps `pose`, `poses`, `edges`, `loop_closures`,
+/// `solved`, `seconds`, `iterations`, `judged`, `flips` to arrays (one entry per update) and
+/// `flipped_step`, `flipped_edge` to the flips (update index, file edge index).
 #[pyfunction]
 #[pyo3(signature = (graph, method, params, every=1, progress=None))]
 pub fn replay<'py>(
@@ -176,7 +185,7 @@ pub fn replay<'py>(
     params: &Bound<'py, PyDict>,
     every: usize,
     progress: Option<Py<PyAny>>,
-) -> PyResult<(PyGraph, PyReport, Bound<'py, PyDict>, f64, usize)> {
+) -> PyResult<ReplayOut<'py>> {
     let given = given(params)?;
     let total = graph.inner.num_poses();
     let mut raised: Option<PyErr> = None;
@@ -235,7 +244,7 @@ pub fn replay<'py>(
     }
     d.set_item("flipped_step", fs.into_pyarray(py))?;
     d.set_item("flipped_edge", fe.into_pyarray(py))?;
-    let (final_seconds, solves) = (r.final_seconds, r.solves);
+    let (final_seconds, solves, restarts, wins) = (r.final_seconds, r.solves, r.basin_restarts, r.fresh_wins);
     let (g, rep) = report_of(py, r.outcome)?;
-    Ok((g, rep, d, final_seconds, solves))
+    Ok((g, rep, d, final_seconds, solves, restarts, wins))
 }

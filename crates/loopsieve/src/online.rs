@@ -92,6 +92,9 @@ pub struct Online {
     /// Results whose method ran again from a fresh least-squares start
     /// ([`Online::result`]: the stream's estimate was in a worse basin).
     pub basin_restarts: usize,
+    /// Results where the method run from dead reckoning (a batch run's start) ended with a lower
+    /// truncated cost than the stream's answer, and replaced it ([`Online::result`]).
+    pub fresh_wins: usize,
 }
 
 fn bad(msg: String) -> Error {
@@ -160,6 +163,7 @@ impl Online {
             updates: 0,
             solves: 0,
             basin_restarts: 0,
+            fresh_wins: 0,
         })
     }
 
@@ -422,11 +426,15 @@ impl Online {
     }
 
     /// The method's outcome on everything added so far (solving first when anything arrived
-    /// since the last solve): the same fields and parameters as a batch run.
+    /// since the last solve): the same fields and parameters as a batch run. When it solves, it
+    /// also checks the estimate's basin (a least-squares restart of the accepted set) and, for the
+    /// robust methods, runs the method from dead reckoning and keeps the answer with the lower
+    /// truncated cost (one batch run more; docs/online.md).
     pub fn result(&mut self) -> Result<Outcome> {
         if self.stale || self.last.is_none() || !self.checked {
             self.solve(&mut |_| true, false)?;
             self.leave_a_worse_basin()?;
+            self.compare_with_a_fresh_start()?;
         }
         Ok(self.last.clone().expect("solved above"))
     }
@@ -466,6 +474,48 @@ impl Online {
         Ok(())
     }
 
+    /// The stream can also end with other verdicts than a batch run, in a worse state that no
+    /// least-squares restart of its accepted set leaves: false loop closures accepted early bend
+    /// the map, and the true ones that contradict them are then switched off (sphere2500 with 20 %
+    /// aliasing outliers, CPS, an update every 50 poses: 81 % of the verdicts the batch run's, ATE
+    /// 55 m against 0.42 m). So a robust method also runs from dead reckoning (the spanning-tree
+    /// initialisation, a batch run's start when the file holds dead reckoning; skipped when poses
+    /// are held), and the answer with the lower truncated cost
+    /// `F = Σ_known χ² + Σ_loop closures min(χ², c)`, `c = χ²_d(0.95)` on every edge
+    /// ([`pipeline::verify::truncated_cost`], the referee of `cps+`) is the result; the stream's
+    /// unless the fresh one is lower by more than [`BASIN_MARGIN`] of it.
+    fn compare_with_a_fresh_start(&mut self) -> Result<()> {
+        if self.method == "l2" {
+            // one objective, every edge accepted: the least-squares restart above is this
+            return Ok(());
+        }
+        let Some(last) = &self.last else {
+            return Ok(());
+        };
+        let mut graph = self.graph.clone();
+        let fresh_start = on_graph!(&mut graph, g => {
+            !g.fixed.iter().any(|&v| v != 0) && crate::init::spanning_tree(g).is_ok()
+        });
+        if !fresh_start {
+            return Ok(());
+        }
+        let mut memo = Memo::default();
+        let out = pipeline::run_memo(&graph, &self.method, &self.given, &mut |_| true, &mut memo)?;
+        let (Some(now), Some(fresh)) = (
+            truncated_cost(&self.graph, &last.graph),
+            truncated_cost(&self.graph, &out.graph),
+        ) else {
+            return Ok(());
+        };
+        if now - fresh <= BASIN_MARGIN * now.max(1.0) {
+            return Ok(());
+        }
+        self.adopt(out);
+        self.memo = memo;
+        self.fresh_wins += 1;
+        Ok(())
+    }
+
     /// Makes `out` the session's state (its poses the estimate, its verdicts the loop closures'),
     /// and returns the loop closures judged for the first time and those whose verdict flipped.
     fn adopt(&mut self, out: Outcome) -> (Vec<usize>, Vec<usize>) {
@@ -497,6 +547,23 @@ impl Online {
 /// more than this fraction of the other (well above the solver's tolerance), and by more than this
 /// much in absolute terms (costs below 1, a χ² unit, are all the optimum's rounding).
 const BASIN_MARGIN: f64 = 1e-4;
+
+/// The truncated cost (gate `χ²_d(0.95)`) of `graph`'s edges at the poses of `at` (the same
+/// graph's); `None` when the two do not match.
+fn truncated_cost(graph: &AnyGraph, at: &AnyGraph) -> Option<f64> {
+    fn gate(d: usize) -> f64 {
+        crate::stats::chi2_quantile(0.95, d as f64).unwrap_or(f64::INFINITY)
+    }
+    match (graph, at) {
+        (AnyGraph::Planar(g), AnyGraph::Planar(a)) if a.poses.len() == g.poses.len() => {
+            Some(pipeline::verify::truncated_cost(g, &a.poses, gate(3)))
+        }
+        (AnyGraph::Spatial(g), AnyGraph::Spatial(a)) if a.poses.len() == g.poses.len() => {
+            Some(pipeline::verify::truncated_cost(g, &a.poses, gate(6)))
+        }
+        _ => None,
+    }
+}
 
 /// The least-squares optimum (cost, graph) of `graph`'s accepted edges (odometry, priors and the
 /// accepted loop closures), from its poses or (`fresh`) from the spanning-tree initialisation;
@@ -569,6 +636,9 @@ pub struct Replay {
     pub final_seconds: f64,
     /// The session's solves.
     pub solves: usize,
+    /// The session's [`Online::basin_restarts`] and [`Online::fresh_wins`].
+    pub basin_restarts: usize,
+    pub fresh_wins: usize,
 }
 
 /// Edge `k` of `g` is the odometry step into pose `v` (from `v − 1`): the one that creates it.
@@ -652,6 +722,8 @@ pub fn replay(
         outcome,
         final_seconds: t1.elapsed().as_secs_f64(),
         solves: s.solves,
+        basin_restarts: s.basin_restarts,
+        fresh_wins: s.fresh_wins,
     })
 }
 

@@ -874,10 +874,9 @@ pub(crate) mod tests {
         reduced_matches_full::<SE3, 6>();
     }
 
-    /// With `updates`, the accepted loop closures are folded in: the covariance the next test
-    /// uses is exactly `(H₀ + Σ J_kᵀ Ω_k J_k)⁻¹` (dense inverse), and the decisions and Δf agree with
-    /// the plain procedure (re-optimised after every acceptance).
-    fn folded_matches_plain<P: Pose<D>, const D: usize>() {
+    /// The reduced system of an 80-pose chain revisiting its start eight times (one loop closure
+    /// false, [`with_a_false_one`]), the false one's index and the loop closures in replay order.
+    fn eight_revisits<P: Pose<D>, const D: usize>() -> (System<P, D>, usize, Vec<usize>) {
         let lcs = [
             (47, 2),
             (49, 4),
@@ -890,7 +889,14 @@ pub(crate) mod tests {
         ];
         let (g, wrong, ks) = with_a_false_one::<P, D>(80, &lcs, 5, 4);
         let chain = Chain::new(&g, "test").unwrap();
-        let sys = System::reduced(&g, &chain, &ks).unwrap();
+        (System::reduced(&g, &chain, &ks).unwrap(), wrong, ks)
+    }
+
+    /// With `updates`, the accepted loop closures are folded in: the covariance the next test
+    /// uses is exactly `(H₀ + Σ J_kᵀ Ω_k J_k)⁻¹` (dense inverse), and the decisions and Δf agree with
+    /// the plain procedure (re-optimised after every acceptance).
+    fn folded_matches_plain<P: Pose<D>, const D: usize>() {
+        let (sys, wrong, ks) = eight_revisits::<P, D>();
         let n_odo = sys.edges.len() - ks.len();
         let fast_settings = TestSettings {
             updates: 3,
@@ -939,19 +945,7 @@ pub(crate) mod tests {
     /// ones the whole state gets when it is written out ([`Tester::sync`]): the folds' move
     /// from the factorisation's state, and the chain from the front after it.
     fn pending_poses_are_the_written_ones<P: Pose<D>, const D: usize>() {
-        let lcs = [
-            (47, 2),
-            (49, 4),
-            (52, 6),
-            (55, 9),
-            (58, 12),
-            (62, 16),
-            (66, 20),
-            (70, 25),
-        ];
-        let (g, _, ks) = with_a_false_one::<P, D>(80, &lcs, 5, 4);
-        let chain = Chain::new(&g, "test").unwrap();
-        let sys = System::reduced(&g, &chain, &ks).unwrap();
+        let (sys, _, ks) = eight_revisits::<P, D>();
         let n_odo = sys.edges.len() - ks.len();
         let settings = TestSettings {
             updates: 6,

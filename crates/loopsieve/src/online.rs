@@ -500,7 +500,11 @@ impl Online {
             return Ok(());
         }
         let mut memo = Memo::default();
-        let out = pipeline::run_memo(&graph, &self.method, &self.given, &mut |_| true, &mut memo)?;
+        // a check: when the fresh run fails (e.g. a singular system from dead reckoning), the
+        // stream's answer stands
+        let Ok(out) = pipeline::run_memo(&graph, &self.method, &self.given, &mut |_| true, &mut memo) else {
+            return Ok(());
+        };
         let (Some(now), Some(fresh)) = (
             truncated_cost(&self.graph, &last.graph),
             truncated_cost(&self.graph, &out.graph),

@@ -493,10 +493,7 @@ impl Online {
             return Ok(());
         };
         let mut graph = self.graph.clone();
-        let fresh_start = on_graph!(&mut graph, g => {
-            !g.fixed.iter().any(|&v| v != 0) && crate::init::spanning_tree(g).is_ok()
-        });
-        if !fresh_start {
+        if !on_graph!(&mut graph, g => dead_reckoned(g)) {
             return Ok(());
         }
         let mut memo = Memo::default();
@@ -552,6 +549,13 @@ impl Online {
 /// much in absolute terms (costs below 1, a χ² unit, are all the optimum's rounding).
 const BASIN_MARGIN: f64 = 1e-4;
 
+/// Sets `g`'s poses to the spanning-tree initialisation (dead reckoning); false (poses unchanged
+/// or partly set) when poses other than the root are held — a fresh start would move them; the
+/// root, vertex 0, keeps its pose — or the initialisation fails.
+fn dead_reckoned<P: Pose<D>, const D: usize>(g: &mut PoseGraph<P, D>) -> bool {
+    !g.fixed.iter().any(|&v| v != 0) && crate::init::spanning_tree(g).is_ok()
+}
+
 /// The truncated cost (gate `χ²_d(0.95)`) of `graph`'s edges at the poses of `at` (the same
 /// graph's); `None` when the two do not match.
 fn truncated_cost(graph: &AnyGraph, at: &AnyGraph) -> Option<f64> {
@@ -580,13 +584,8 @@ fn accepted_least_squares(graph: &AnyGraph, accepted: &[bool], fresh: bool) -> O
             k += 1;
             accepted[k - 1]
         });
-        if fresh {
-            // held poses stay where they are: a fresh start would move them (the root, vertex 0,
-            // keeps its pose)
-            if g.fixed.iter().any(|&v| v != 0) {
-                return None;
-            }
-            crate::init::spanning_tree(g).ok()?;
+        if fresh && !dead_reckoned(g) {
+            return None;
         }
     });
     let out = pipeline::run(&sub, "l2", &[], &mut |_| true).ok()?;

@@ -185,10 +185,9 @@ pub(crate) struct Tester<'s, P: Pose<D>, const D: usize> {
     settings: TestSettings,
     /// Per edge: in the factor's structure.
     structure: Vec<bool>,
-    /// The loop closures folded into the factorisation since it was computed, their `C` and its
-    /// lower Cholesky factor (grown by one block row per fold).
+    /// The loop closures folded into the factorisation since it was computed, and the lower
+    /// Cholesky factor of their `C` (grown by one block row per fold; `C` itself is not kept).
     folded: Vec<Update<D>>,
-    c: DMatrix<f64>,
     c_factor: DMatrix<f64>,
     /// The folds' move of the state, in the tangent of the factorisation's state `x₀`
     /// (`problem.poses` while folds are pending): `δ = Pᵀ L⁻ᵀ z + offset`, `z = Σ_k z_k` over the
@@ -231,7 +230,6 @@ impl<'s, P: Pose<D>, const D: usize> Tester<'s, P, D> {
             settings,
             structure: sys.always.clone(),
             folded: Vec::new(),
-            c: DMatrix::zeros(0, 0),
             c_factor: DMatrix::zeros(0, 0),
             pending: Vec::new(),
             offset: Vec::new(),
@@ -260,7 +258,6 @@ impl<'s, P: Pose<D>, const D: usize> Tester<'s, P, D> {
     fn unfold(&mut self) {
         debug_assert!(self.pending.is_empty(), "folds not applied to the state");
         self.folded.clear();
-        self.c = DMatrix::zeros(0, 0);
         self.c_factor = DMatrix::zeros(0, 0);
         self.probe = None;
     }
@@ -281,13 +278,18 @@ impl<'s, P: Pose<D>, const D: usize> Tester<'s, P, D> {
                 Ok(())
             }
             Err(e) => {
-                self.pending.clear();
-                self.offset.clear();
-                self.unfold();
-                self.ready = false;
+                self.drop_folds();
                 Err(e)
             }
         }
+    }
+
+    /// Forgets the folds and their move: the next test re-optimises from the factorisation's state.
+    fn drop_folds(&mut self) {
+        self.pending.clear();
+        self.offset.clear();
+        self.unfold();
+        self.ready = false;
     }
 
     /// The whole current state, with the pending folds (see [`Tester::sync`]).
@@ -413,10 +415,7 @@ impl<'s, P: Pose<D>, const D: usize> Tester<'s, P, D> {
         let probe = self.probe.take();
         if self.advance(e.from.max(e.to)).is_err() {
             // a non-finite move: re-optimise from the factorisation's state
-            self.pending.clear();
-            self.offset.clear();
-            self.unfold();
-            self.ready = false;
+            self.drop_folds();
             return;
         }
         if let Some(probe) = probe.filter(|p| {
@@ -482,16 +481,10 @@ impl<'s, P: Pose<D>, const D: usize> Tester<'s, P, D> {
                 upd.y.add_to(&t.as_slice()[j * D..(j + 1) * D], &mut self.pending);
             }
         }
-        let mut c = DMatrix::<f64>::zeros(r + D, r + D);
-        c.view_mut((0, 0), (r, r)).copy_from(&self.c);
-        c.view_mut((0, r), (r, D)).copy_from(&p.w);
-        c.view_mut((r, 0), (D, r)).copy_from(&p.w.transpose());
-        c.view_mut((r, r), (D, D)).copy_from(&ckk);
         let mut l = DMatrix::<f64>::zeros(r + D, r + D);
         l.view_mut((0, 0), (r, r)).copy_from(&self.c_factor);
         l.view_mut((r, 0), (D, r)).copy_from(&b.transpose());
         l.view_mut((r, r), (D, D)).copy_from(&l22);
-        self.c = c;
         self.c_factor = l;
         self.folded.push(p.update);
         self.folds += 1;

@@ -283,9 +283,10 @@ impl SparseSystem {
     /// Builds the pattern from dense blocks: `block_starts` (ascending, first 0, last `n`)
     /// delimits groups of columns (a pose's tangent components, a switch), and
     /// `block_pairs` lists the coupled blocks (either order); every block's diagonal is
-    /// included. The fill-reducing ordering is AMD on the block graph — much cheaper than
-    /// scalar AMD, and it keeps each pose's columns together, which the supernodal
-    /// factorisation turns into dense kernels.
+    /// included. The fill-reducing ordering is on the block graph ([`super::ordering`]: AMD, or a
+    /// nested dissection where that is cheaper) — much cheaper than a scalar ordering, and it
+    /// keeps each pose's columns together, which the supernodal factorisation turns into dense
+    /// kernels.
     pub fn from_blocks(
         block_starts: &[usize],
         block_pairs: Vec<(usize, usize)>,
@@ -300,8 +301,9 @@ impl SparseSystem {
             .collect();
         pairs.sort_unstable_by_key(|&(r, c)| (c, r));
         pairs.dedup();
-        // block AMD, then the permuted block numbering
-        let bperm = block_amd(nb, &pairs)?;
+        // the fill-reducing block order, then the permuted block numbering
+        let sizes: Vec<usize> = (0..nb).map(size).collect();
+        let bperm = super::ordering::fill_reducing(nb, &sizes, &pairs)?;
         let mut binv = vec![0usize; nb];
         for (k, &b) in bperm.iter().enumerate() {
             binv[b] = k;
@@ -919,6 +921,10 @@ fn supernodal_forward(sym: &SymbolicSupernodalCholesky<u32>, l: &[f64], x: &mut 
             }
             continue;
         }
+        // the rows below the diagonal block gathered once, updated column after column in
+        // the order of the one-column loop (so bit for bit its result), scattered once
+        tmp.clear();
+        tmp.extend(pattern.iter().map(|&r| x[r as usize]));
         for j in 0..size {
             let col = &v[j * rows..(j + 1) * rows];
             let xj = x[start + j] / col[j];
@@ -926,9 +932,12 @@ fn supernodal_forward(sym: &SymbolicSupernodalCholesky<u32>, l: &[f64], x: &mut 
             for i in j + 1..size {
                 x[start + i] -= col[i] * xj;
             }
-            for (&r, &a) in pattern.iter().zip(&col[size..]) {
-                x[r as usize] -= a * xj;
+            for (t, &a) in tmp.iter_mut().zip(&col[size..]) {
+                *t -= a * xj;
             }
+        }
+        for (&r, &t) in pattern.iter().zip(tmp.iter()) {
+            x[r as usize] = t;
         }
     }
 }
@@ -963,14 +972,17 @@ fn backward_node(
         faer::linalg::triangular_solve::solve_upper_triangular_in_place(top.transpose(), xt, Par::Seq);
         return;
     }
+    // the solved rows below the diagonal block gathered once (the sums' order is the plain loop's)
+    tmp.clear();
+    tmp.extend(pattern.iter().map(|&r| x[r as usize]));
     for j in (0..size).rev() {
         let col = &v[j * rows..(j + 1) * rows];
         let mut t = x[start + j];
         for i in j + 1..size {
             t -= col[i] * x[start + i];
         }
-        for (&r, &a) in pattern.iter().zip(&col[size..]) {
-            t -= a * x[r as usize];
+        for (&u, &a) in tmp.iter().zip(&col[size..]) {
+            t -= a * u;
         }
         x[start + j] = t / col[j];
     }
@@ -1068,37 +1080,6 @@ fn factor_flops(symbolic: &SymbolicCholesky<u32>) -> f64 {
                 .sum()
         }
     }
-}
-
-/// AMD on the block graph given by its strictly upper pairs sorted by (column, row); returns
-/// the block order (position → block).
-fn block_amd(nb: usize, pairs: &[(usize, usize)]) -> Result<Vec<usize>, FactorError> {
-    let mut col_ptr = vec![0usize; nb + 1];
-    let mut row_idx = Vec::with_capacity(pairs.len());
-    for &(r, c) in pairs {
-        col_ptr[c + 1] += 1;
-        row_idx.push(r);
-    }
-    for c in 0..nb {
-        col_ptr[c + 1] += col_ptr[c];
-    }
-    let block_pattern = SymbolicSparseColMatRef::new_checked(nb, nb, &col_ptr, None, &row_idx);
-    let mut fwd = vec![0usize; nb];
-    let mut inv = vec![0usize; nb];
-    let mut mem = MemBuffer::try_new(faer::sparse::linalg::amd::order_scratch::<usize>(
-        nb,
-        row_idx.len(),
-    ))
-    .map_err(|_| FactorError::OutOfMemory)?;
-    faer::sparse::linalg::amd::order(
-        &mut fwd,
-        &mut inv,
-        block_pattern,
-        Default::default(),
-        MemStack::new(&mut mem),
-    )
-    .map_err(|_| FactorError::OutOfMemory)?;
-    Ok(fwd)
 }
 
 #[cfg(test)]

@@ -11,6 +11,7 @@ mod iterate;
 pub mod linear;
 mod linearization;
 mod options;
+mod ordering;
 pub mod problem;
 mod supernodal;
 #[cfg(test)]

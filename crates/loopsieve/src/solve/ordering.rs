@@ -1,0 +1,445 @@
+//! Fill-reducing orderings of the block graph (one node per pose or scalar block): AMD, a
+//! nested dissection by breadth-first level sets, and the choice between them by the
+//! multiply-adds of the factorisation each one gives.
+//!
+//! AMD is the better ordering of most pose graphs (a trajectory with loop closures: long
+//! chains, few wide separators). On mesh-like graphs — sphere2500's rings of poses, each tied to
+//! the next — a nested dissection, which eliminates each half before the ring between them,
+//! needs fewer (sphere2500: 3.2e8 against AMD's 4.0e8 multiply-adds). Both are computed and the
+//! cheaper kept; the count is the block factor's (a symbolic factorisation on the block graph,
+//! |L| / block² entries), so the choice costs far less than a scalar analysis.
+
+use super::linear::FactorError;
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::sparse::SymbolicSparseColMatRef;
+
+/// Parts of at most this many blocks are ordered by AMD instead of being dissected further.
+const LEAF: usize = 64;
+
+/// Graphs below this many blocks are ordered by AMD alone (a dissection saves nothing there).
+const DISSECT_FROM: usize = 512;
+
+/// A dissection is tried when AMD's factorisation needs at least this many multiply-adds per
+/// block-graph entry (block or coupled pair). Computing it costs about one AMD and some 15
+/// breadth-first passes over the graph (city10000: ~7 ms), which one factorisation repays only
+/// above ~10⁴ per entry at a 20 % saving; below are the trajectory-like graphs where AMD's
+/// order is the better one anyway (every bundled 2D graph, garage: 60–3,000 per entry), above
+/// the meshes (sphere2500: 5·10⁴, torus3d: 10⁵).
+const DISSECT_ABOVE: f64 = 1e4;
+
+/// A dissection is kept when its factorisation needs at most this fraction of AMD's
+/// multiply-adds (below, AMD: the counts ignore the supernodes' padding).
+const KEEP_BELOW: f64 = 0.9;
+
+/// The fill-reducing block order (position → block) for `nb` blocks of `sizes` coupled by
+/// `pairs` (strictly upper `(row, column)`, sorted by `(column, row)`, no duplicates): AMD, or a
+/// nested dissection where that needs fewer multiply-adds ([`KEEP_BELOW`]).
+pub(super) fn fill_reducing(
+    nb: usize,
+    sizes: &[usize],
+    pairs: &[(usize, usize)],
+) -> Result<Vec<usize>, FactorError> {
+    let amd = block_amd(nb, pairs)?;
+    if nb < DISSECT_FROM {
+        return Ok(amd);
+    }
+    let graph = Adjacency::new(nb, pairs);
+    let f_amd = block_flops(&graph, sizes, &amd, f64::INFINITY);
+    if f_amd < DISSECT_ABOVE * (nb + pairs.len()) as f64 {
+        return Ok(amd);
+    }
+    let nd = dissection(&graph)?;
+    let f_nd = block_flops(&graph, sizes, &nd, KEEP_BELOW * f_amd);
+    Ok(if f_nd <= KEEP_BELOW * f_amd { nd } else { amd })
+}
+
+/// AMD on the block graph given by its strictly upper pairs sorted by (column, row); returns
+/// the block order (position → block).
+pub(super) fn block_amd(nb: usize, pairs: &[(usize, usize)]) -> Result<Vec<usize>, FactorError> {
+    let mut col_ptr = vec![0usize; nb + 1];
+    let mut row_idx = Vec::with_capacity(pairs.len());
+    for &(r, c) in pairs {
+        col_ptr[c + 1] += 1;
+        row_idx.push(r);
+    }
+    for c in 0..nb {
+        col_ptr[c + 1] += col_ptr[c];
+    }
+    let block_pattern = SymbolicSparseColMatRef::new_checked(nb, nb, &col_ptr, None, &row_idx);
+    let mut fwd = vec![0usize; nb];
+    let mut inv = vec![0usize; nb];
+    let mut mem = MemBuffer::try_new(faer::sparse::linalg::amd::order_scratch::<usize>(
+        nb,
+        row_idx.len(),
+    ))
+    .map_err(|_| FactorError::OutOfMemory)?;
+    faer::sparse::linalg::amd::order(
+        &mut fwd,
+        &mut inv,
+        block_pattern,
+        Default::default(),
+        MemStack::new(&mut mem),
+    )
+    .map_err(|_| FactorError::OutOfMemory)?;
+    Ok(fwd)
+}
+
+/// The symmetric adjacency of the block graph (no self loops), compressed.
+struct Adjacency {
+    ptr: Vec<usize>,
+    idx: Vec<usize>,
+}
+
+impl Adjacency {
+    fn new(nb: usize, pairs: &[(usize, usize)]) -> Adjacency {
+        let mut ptr = vec![0usize; nb + 1];
+        for &(r, c) in pairs {
+            ptr[r + 1] += 1;
+            ptr[c + 1] += 1;
+        }
+        for v in 0..nb {
+            ptr[v + 1] += ptr[v];
+        }
+        let mut next = ptr.clone();
+        let mut idx = vec![0usize; ptr[nb]];
+        for &(r, c) in pairs {
+            idx[next[r]] = c;
+            next[r] += 1;
+            idx[next[c]] = r;
+            next[c] += 1;
+        }
+        Adjacency { ptr, idx }
+    }
+
+    fn len(&self) -> usize {
+        self.ptr.len() - 1
+    }
+
+    fn neighbours(&self, v: usize) -> &[usize] {
+        &self.idx[self.ptr[v]..self.ptr[v + 1]]
+    }
+}
+
+/// Multiply-adds of the Cholesky factorisation in block order `order` (Σ over scalar columns of
+/// the squared column count, as [`super::linear`]'s estimate, without supernode padding): a
+/// symbolic factorisation on the block graph, each column's structure the union of its own
+/// later neighbours and its elimination-tree children's; ∞ as soon as the count passes `cap`.
+fn block_flops(g: &Adjacency, sizes: &[usize], order: &[usize], cap: f64) -> f64 {
+    let nb = g.len();
+    let mut pos = vec![0usize; nb];
+    for (k, &b) in order.iter().enumerate() {
+        pos[b] = k;
+    }
+    let mut mark = vec![usize::MAX; nb];
+    let mut structure: Vec<Vec<usize>> = vec![Vec::new(); nb];
+    let mut children: Vec<Vec<usize>> = vec![Vec::new(); nb];
+    let mut flops = 0.0;
+    for j in 0..nb {
+        mark[j] = j;
+        let mut rows = Vec::new();
+        for &v in g.neighbours(order[j]) {
+            let p = pos[v];
+            if p > j && mark[p] != j {
+                mark[p] = j;
+                rows.push(p);
+            }
+        }
+        for c in std::mem::take(&mut children[j]) {
+            for &p in &std::mem::take(&mut structure[c]) {
+                if p > j && mark[p] != j {
+                    mark[p] = j;
+                    rows.push(p);
+                }
+            }
+        }
+        let below: usize = rows.iter().map(|&p| sizes[order[p]]).sum();
+        let b = sizes[order[j]];
+        flops += (0..b)
+            .map(|i| {
+                let c = (b - i + below) as f64;
+                c * c
+            })
+            .sum::<f64>();
+        if flops > cap {
+            return f64::INFINITY;
+        }
+        if let Some(&parent) = rows.iter().min() {
+            children[parent].push(j);
+        }
+        structure[j] = rows;
+    }
+    flops
+}
+
+/// Nested dissection by level sets (George's automatic nested dissection): a part is split by
+/// the smallest breadth-first level near its middle, seen from a pseudo-peripheral block, each
+/// side ordered before the separator; parts of at most [`LEAF`] blocks by AMD.
+fn dissection(g: &Adjacency) -> Result<Vec<usize>, FactorError> {
+    let nb = g.len();
+    let mut order = Vec::with_capacity(nb);
+    // part[v]: the part v belongs to while it is being split
+    let mut part = vec![0usize; nb];
+    let mut level = vec![usize::MAX; nb];
+    let mut local = vec![0usize; nb];
+    let mut next_part = 1;
+    let mut stack: Vec<Task> = vec![Task::Split((0..nb).collect())];
+    while let Some(task) = stack.pop() {
+        let nodes = match task {
+            Task::Emit(nodes) => {
+                order.extend(leaf_order(g, &nodes, &mut part, &mut next_part, &mut local)?);
+                continue;
+            }
+            Task::Split(nodes) => nodes,
+        };
+        if nodes.len() <= LEAF {
+            order.extend(leaf_order(g, &nodes, &mut part, &mut next_part, &mut local)?);
+            continue;
+        }
+        let id = relabel(&nodes, &mut part, &mut next_part);
+        // components first: each dissected on its own
+        let first = bfs(g, nodes[0], id, &part, &mut level);
+        if first.len() < nodes.len() {
+            let rest: Vec<usize> = nodes
+                .iter()
+                .copied()
+                .filter(|&v| level[v] == usize::MAX)
+                .collect();
+            for &v in &first {
+                level[v] = usize::MAX;
+            }
+            // the stack runs last-in first-out: the first component is ordered first
+            stack.push(Task::Split(rest));
+            stack.push(Task::Split(first));
+            continue;
+        }
+        // a pseudo-peripheral start: the farthest block, twice
+        let mut reached = first;
+        for _ in 0..2 {
+            let far = *reached.last().unwrap();
+            for &v in &reached {
+                level[v] = usize::MAX;
+            }
+            reached = bfs(g, far, id, &part, &mut level);
+        }
+        let depth = level[*reached.last().unwrap()];
+        let mut counts = vec![0usize; depth + 1];
+        for &v in &reached {
+            counts[level[v]] += 1;
+        }
+        let half = nodes.len() as f64 / 2.0;
+        let mut below = 0usize;
+        let mut best: Option<(usize, usize)> = None;
+        for l in 1..depth {
+            below += counts[l - 1];
+            let b = below as f64;
+            if (0.6 * half..=1.4 * half).contains(&b) && best.is_none_or(|(size, _)| counts[l] < size) {
+                best = Some((counts[l], l));
+            }
+        }
+        let Some((_, cut)) = best else {
+            for &v in &reached {
+                level[v] = usize::MAX;
+            }
+            order.extend(leaf_order(g, &nodes, &mut part, &mut next_part, &mut local)?);
+            continue;
+        };
+        // the separator: level `cut`'s blocks with a neighbour beyond it
+        let (mut a, mut b, mut sep) = (Vec::new(), Vec::new(), Vec::new());
+        for &v in &reached {
+            let l = level[v];
+            if l < cut {
+                a.push(v);
+            } else if l > cut {
+                b.push(v);
+            } else if g
+                .neighbours(v)
+                .iter()
+                .any(|&u| part[u] == id && level[u] == cut + 1)
+            {
+                sep.push(v);
+            } else {
+                a.push(v);
+            }
+        }
+        for &v in &reached {
+            level[v] = usize::MAX;
+        }
+        // ordered: a, then b, then the separator (pushed in reverse)
+        stack.push(Task::Emit(sep));
+        stack.push(Task::Split(b));
+        stack.push(Task::Split(a));
+    }
+    debug_assert_eq!(order.len(), nb);
+    Ok(order)
+}
+
+enum Task {
+    /// Dissect these blocks.
+    Split(Vec<usize>),
+    /// Order these blocks (a separator) as they are, by AMD.
+    Emit(Vec<usize>),
+}
+
+/// Gives `nodes` a fresh part id.
+fn relabel(nodes: &[usize], part: &mut [usize], next_part: &mut usize) -> usize {
+    let id = *next_part;
+    *next_part += 1;
+    for &v in nodes {
+        part[v] = id;
+    }
+    id
+}
+
+/// Breadth-first search from `start` within part `id`; sets `level` of the blocks reached
+/// (which must be `usize::MAX` before) and returns them in the order reached.
+fn bfs(g: &Adjacency, start: usize, id: usize, part: &[usize], level: &mut [usize]) -> Vec<usize> {
+    let mut queue = vec![start];
+    level[start] = 0;
+    let mut head = 0;
+    while head < queue.len() {
+        let v = queue[head];
+        head += 1;
+        for &u in g.neighbours(v) {
+            if part[u] == id && level[u] == usize::MAX {
+                level[u] = level[v] + 1;
+                queue.push(u);
+            }
+        }
+    }
+    queue
+}
+
+/// AMD on the subgraph `nodes` induces; returns them in that order (`local`: scratch of one
+/// entry per block, left as it was found).
+fn leaf_order(
+    g: &Adjacency,
+    nodes: &[usize],
+    part: &mut [usize],
+    next_part: &mut usize,
+    local: &mut [usize],
+) -> Result<Vec<usize>, FactorError> {
+    if nodes.len() <= 2 {
+        return Ok(nodes.to_vec());
+    }
+    let id = relabel(nodes, part, next_part);
+    for (i, &v) in nodes.iter().enumerate() {
+        local[v] = i;
+    }
+    let mut pairs = Vec::new();
+    for (i, &v) in nodes.iter().enumerate() {
+        for &u in g.neighbours(v) {
+            if part[u] == id && i < local[u] {
+                pairs.push((i, local[u]));
+            }
+        }
+    }
+    pairs.sort_unstable_by_key(|&(r, c)| (c, r));
+    Ok(block_amd(nodes.len(), &pairs)?
+        .into_iter()
+        .map(|i| nodes[i])
+        .collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A `w × h` grid graph's strictly upper pairs, sorted by (column, row).
+    fn grid(w: usize, h: usize) -> Vec<(usize, usize)> {
+        let mut pairs = Vec::new();
+        for y in 0..h {
+            for x in 0..w {
+                let v = y * w + x;
+                if x + 1 < w {
+                    pairs.push((v, v + 1));
+                }
+                if y + 1 < h {
+                    pairs.push((v, v + w));
+                }
+            }
+        }
+        pairs.sort_unstable_by_key(|&(r, c)| (c, r));
+        pairs
+    }
+
+    /// Dense reference: eliminate in `order` on an explicit adjacency matrix.
+    fn dense_flops(nb: usize, sizes: &[usize], pairs: &[(usize, usize)], order: &[usize]) -> f64 {
+        let mut adj = vec![vec![false; nb]; nb];
+        for &(a, b) in pairs {
+            adj[a][b] = true;
+            adj[b][a] = true;
+        }
+        let mut done = vec![false; nb];
+        let mut flops = 0.0;
+        for &v in order {
+            done[v] = true;
+            let nbrs: Vec<usize> = (0..nb).filter(|&u| !done[u] && adj[v][u]).collect();
+            let below: usize = nbrs.iter().map(|&u| sizes[u]).sum();
+            for i in 0..sizes[v] {
+                let c = (sizes[v] - i + below) as f64;
+                flops += c * c;
+            }
+            for &a in &nbrs {
+                for &b in &nbrs {
+                    if a != b {
+                        adj[a][b] = true;
+                    }
+                }
+            }
+        }
+        flops
+    }
+
+    #[test]
+    fn block_flops_is_the_elimination_count() {
+        let pairs = grid(7, 5);
+        let nb = 35;
+        let sizes: Vec<usize> = (0..nb).map(|b| 1 + b % 3).collect();
+        let g = Adjacency::new(nb, &pairs);
+        for order in [
+            (0..nb).collect::<Vec<_>>(),
+            (0..nb).rev().collect(),
+            block_amd(nb, &pairs).unwrap(),
+            dissection(&g).unwrap(),
+        ] {
+            let ours = block_flops(&g, &sizes, &order, f64::INFINITY);
+            assert_eq!(ours, dense_flops(nb, &sizes, &pairs, &order));
+        }
+    }
+
+    #[test]
+    fn dissection_is_a_permutation_and_is_kept_on_a_mesh() {
+        // two components, one of them a mesh of 6-dimensional blocks (a 3D pose graph's rings):
+        // every block exactly once, and the dissection kept, for fewer multiply-adds
+        let (w, h) = (100, 100);
+        let mut pairs = grid(w, h);
+        let nb = w * h + 3;
+        pairs.extend([(nb - 3, nb - 2), (nb - 2, nb - 1)]);
+        pairs.sort_unstable_by_key(|&(r, c)| (c, r));
+        let g = Adjacency::new(nb, &pairs);
+        let nd = dissection(&g).unwrap();
+        let mut seen = nd.clone();
+        seen.sort_unstable();
+        assert_eq!(seen, (0..nb).collect::<Vec<_>>());
+        let sizes = vec![6; nb];
+        let amd = block_amd(nb, &pairs).unwrap();
+        let f_amd = block_flops(&g, &sizes, &amd, f64::INFINITY);
+        let f_nd = block_flops(&g, &sizes, &nd, f64::INFINITY);
+        assert!(
+            f_nd <= KEEP_BELOW * f_amd,
+            "dissection {f_nd:.3e} vs AMD {f_amd:.3e}"
+        );
+        assert_eq!(fill_reducing(nb, &sizes, &pairs).unwrap(), nd);
+        // a trajectory: a chain of 2,000 poses with a loop closure every 50 — AMD's order, no
+        // dissection tried
+        let n = 2000;
+        let mut pairs: Vec<(usize, usize)> = (0..n - 1).map(|v| (v, v + 1)).collect();
+        pairs.extend((0..n - 100).step_by(50).map(|v| (v, v + 97)));
+        pairs.sort_unstable_by_key(|&(r, c)| (c, r));
+        let sizes = vec![3; n];
+        let g = Adjacency::new(n, &pairs);
+        let amd = block_amd(n, &pairs).unwrap();
+        assert!(block_flops(&g, &sizes, &amd, f64::INFINITY) < DISSECT_ABOVE * (n + pairs.len()) as f64);
+        assert_eq!(fill_reducing(n, &sizes, &pairs).unwrap(), amd);
+    }
+}

@@ -351,3 +351,20 @@ def test_maxmix_gnc_seeded_random_outliers_on_csail(
     assert a["recall"] >= min_recall, a
     assert a["accepted_outliers_count"] <= max_accepted_outliers, a
     assert r.converged, r.termination
+
+
+def test_a_refinement_stagnated_at_rounding_keeps_the_false_loop_closures_out():
+    """dcs on sphere2500 with 30 % mixed outliers: the first large step after the false loop closures
+    left the structure refines only to ~5e-9 (rounding). Taken as it is, they stay out — the final
+    structure is the clean graph's — and the answer is the unpruned solve's."""
+    clean = ls.read("sphere2500")
+    g, labels = ls.inject(clean, scheme="mixed", outliers=30, seed=1)
+    ours = ls.optimize(g, "dcs")
+    full = ls.optimize(g, "dcs", prune=False)
+    pruned = ours.to_dict()
+    clean_nnz = ls.optimize(clean, "l2").to_dict()["system"]["factor_nnz"]
+    assert pruned["system"]["factor_nnz"] <= 1.05 * clean_nnz  # was 1.8× before
+    assert np.array_equal(np.asarray(ours.accepted), np.asarray(full.accepted))
+    assert not np.asarray(ours.accepted)[labels.outlier_indices].any()
+    gap = np.abs(np.asarray(ours.graph.poses) - np.asarray(full.graph.poses)).max()
+    assert gap < 1e-8 * clean.extent

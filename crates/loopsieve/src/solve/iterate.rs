@@ -657,9 +657,10 @@ fn restore_best<P: Pose<D>, const D: usize>(p: &mut Problem<'_, P, D>, best: &mu
 /// system and `C` the couplings of those edges that the structure has no slot for
 /// ([`Assembly::coupling`]; their other entries are in it). The step of the full system is then
 /// found by conjugate gradients on `A δ = −g` preconditioned by the factorised `A − C`, from
-/// `δ = −(A − C)⁻¹ g`, until an update moves `δ` by less than 1e-12 of its largest component.
-/// `(A − C)⁻¹ A` is close to the identity (those edges' scales are below [`Prune::threshold`]),
-/// so a few rounds do; when [`REFINEMENTS`] do not, the caller re-admits every edge.
+/// `δ = −(A − C)⁻¹ g`, until an update moves `δ` by less than [`REFINED`] of its largest
+/// component. `(A − C)⁻¹ A` is close to the identity (those edges' scales are below
+/// [`Prune::threshold`]), so a few rounds do; when [`REFINEMENTS`] do not and the last round
+/// still moved `δ` by more than [`STAGNATED`], the caller takes the strongest edges back in.
 fn newton_step(asm: &mut Assembly, delta: &mut [f64], lambda: f64, floor: f64) -> bool {
     for (d, g) in delta.iter_mut().zip(&asm.gradient) {
         *d = -g;
@@ -682,6 +683,7 @@ fn newton_step(asm: &mut Assembly, delta: &mut [f64], lambda: f64, floor: f64) -
     asm.system.solve_in_place(&mut z);
     let mut dir = z.clone();
     let mut rz = dot(&r, &z);
+    let mut last_moved = f64::INFINITY;
     for _ in 0..REFINEMENTS {
         full(asm, &dir, &mut q);
         let curvature = dot(&dir, &q);
@@ -701,7 +703,7 @@ fn newton_step(asm: &mut Assembly, delta: &mut [f64], lambda: f64, floor: f64) -
         if !size.is_finite() {
             return false;
         }
-        if moved <= 1e-12 * size {
+        if moved <= REFINED * size {
             return true;
         }
         z.copy_from_slice(&r);
@@ -712,12 +714,25 @@ fn newton_step(asm: &mut Assembly, delta: &mut [f64], lambda: f64, floor: f64) -
         for k in 0..n {
             dir[k] = z[k] + beta * dir[k];
         }
+        last_moved = moved / size;
     }
-    false
+    last_moved <= STAGNATED
 }
 
 /// Most conjugate-gradient rounds of a step with edges out of the structure ([`newton_step`]).
 const REFINEMENTS: usize = 30;
+
+/// A refinement is done when a round moves the step by at most this fraction of its largest
+/// component ([`newton_step`]).
+const REFINED: f64 = 1e-12;
+
+/// A refinement that has not reached [`REFINED`] after [`REFINEMENTS`] rounds is still taken when
+/// its last round moved the step by at most this fraction: it has stagnated at rounding, which
+/// the first, large steps after many edges left the structure do (sphere2500 with 30 % outliers:
+/// 5e-9 after 30 rounds). Before, such a step lowered the pruning level 100-fold for the rest of
+/// the solve, and the edges between the two levels kept their fill: dcs on sphere2500 with 30 %
+/// mixed outliers 2.4 → 1.3 s, same verdicts, poses 1e-12 apart.
+const STAGNATED: f64 = 1e-8;
 
 /// A rise of the cost below this fraction of it is rounding, not a rise ([`Algorithm::Auto`]'s
 /// convergence test applies).

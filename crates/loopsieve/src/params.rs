@@ -348,20 +348,6 @@ pub(crate) fn with_solver_tolerance(
     all
 }
 
-/// `all` (a method's parameters, the solver's among them) with `prune` off by default: for the
-/// methods whose results on `tests/checksums.py`'s cases moved by more than 1e-6 (poses relative
-/// to the extent, or cost) with pruning at the default solver tolerance — by as much as their
-/// own distance from the tightly converged fixed point (docs/methods.md, "Pruning").
-pub(crate) fn with_prune_off(mut all: Vec<ParamDoc>) -> Vec<ParamDoc> {
-    for p in &mut all {
-        if p.name == "prune" {
-            p.default = "false";
-            p.help = "off by default for this method (docs/methods.md, \"Pruning\"): loop closures whose scale is ≤ 1e-6 at a linearisation leave the factor's structure; their couplings still enter every step and one whose scale rises comes back";
-        }
-    }
-    all
-}
-
 /// A parameter value as given by a caller.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Value {

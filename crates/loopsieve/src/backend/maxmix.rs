@@ -4,7 +4,7 @@
 
 use super::irls::Reweighting;
 use super::Params;
-use crate::params::{with_prune_off, with_solver, MethodDoc, Range};
+use crate::params::{with_solver, MethodDoc, Range};
 use crate::Result;
 
 pub(crate) fn doc() -> MethodDoc {
@@ -17,7 +17,7 @@ pub(crate) fn doc() -> MethodDoc {
         reference: "Olson & Agarwal: Inference on networks of mixtures for robust robot mapping, RSS 2012 \
                     (IJRR 2013)",
         verdict: "the inlier component wins at the final poses (weight 1): χ² < (−2 ln w − d ln s)/(1 − s)",
-        params: with_prune_off(with_solver(MaxMixParams::docs())),
+        params: with_solver(MaxMixParams::docs()),
     }
 }
 

@@ -112,7 +112,7 @@ impl Pruning {
         let need = Self::needed(rule, self.started);
         self.started = true;
         for (k, e) in p.edges.iter().enumerate() {
-            if !e.is_loop_closure() || self.readmitted[k] {
+            if !e.is_loop_closure() {
                 continue;
             }
             let small = p.edge_scale(k) <= self.level(rule);
@@ -125,6 +125,7 @@ impl Pruning {
                 continue;
             }
             self.below[k] = if small { self.below[k] + 1 } else { 0 };
+            let need = if self.readmitted[k] { need + 2 } else { need };
             if self.below[k] as usize >= need {
                 candidates.push(k);
             }
@@ -720,7 +721,11 @@ fn newton_step(asm: &mut Assembly, delta: &mut [f64], lambda: f64, floor: f64) -
 }
 
 /// Most conjugate-gradient rounds of a step with edges out of the structure ([`newton_step`]).
-const REFINEMENTS: usize = 30;
+/// A round is one multiply and one pair of triangular solves with the pruned factor, far cheaper
+/// than the factorisation of the structure the edges would fill; 30 were too few where thousands
+/// of loop closures leave a chain-like structure at once (maxmix's null components on
+/// sphere2500: 1.5e-5 after 30 rounds, converged within 100; 5.9 → 0.93 s).
+const REFINEMENTS: usize = 100;
 
 /// A refinement is done when a round moves the step by at most this fraction of its largest
 /// component ([`newton_step`]).

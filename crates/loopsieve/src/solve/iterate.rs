@@ -40,7 +40,7 @@ pub struct Solver {
 
 /// The state of [`Prune`]: per edge, how many consecutive linearisations its scale has been
 /// below the threshold, whether it is out of the structure and whether it was re-admitted
-/// after rising (it then stays in).
+/// after rising (it then needs [`READMITTED_STREAK`] more linearisations off to leave again).
 struct Pruning {
     below: Vec<u32>,
     out: Vec<bool>,
@@ -118,14 +118,18 @@ impl Pruning {
             let small = p.edge_scale(k) <= self.level(rule);
             if self.out[k] {
                 if !small {
-                    // it would pull again: back into the structure, for good
+                    // it would pull again: back into the structure
                     self.readmit(k);
                     changed = true;
                 }
                 continue;
             }
             self.below[k] = if small { self.below[k] + 1 } else { 0 };
-            let need = if self.readmitted[k] { need + 2 } else { need };
+            let need = if self.readmitted[k] {
+                need + READMITTED_STREAK
+            } else {
+                need
+            };
             if self.below[k] as usize >= need {
                 candidates.push(k);
             }
@@ -142,7 +146,7 @@ impl Pruning {
         changed
     }
 
-    /// Puts edge `k`, out of the structure, back into it for good.
+    /// Puts edge `k`, out of the structure, back into it (marked re-admitted).
     fn readmit(&mut self, k: usize) {
         self.out[k] = false;
         self.n_out -= 1;
@@ -150,13 +154,13 @@ impl Pruning {
         self.below[k] = 0;
     }
 
-    /// Re-admits, for good, the edges out of the structure whose scale is above the rule's
+    /// Re-admits the edges out of the structure whose scale is above the rule's
     /// threshold at the problem's current state; true when there was one.
     fn readmit_risen<P: Pose<D>, const D: usize>(&mut self, rule: &Prune, p: &Problem<'_, P, D>) -> bool {
         self.readmit_above(self.level(rule), p)
     }
 
-    /// Re-admits, for good, the edges out of the structure whose scale is above `level`; true
+    /// Re-admits the edges out of the structure whose scale is above `level`; true
     /// when there was one.
     fn readmit_above<P: Pose<D>, const D: usize>(&mut self, level: f64, p: &Problem<'_, P, D>) -> bool {
         let mut changed = false;
@@ -175,7 +179,7 @@ impl Pruning {
     }
 
     /// After a step whose refinement did not converge (the edges out pull too much for
-    /// [`REFINEMENTS`] rounds): lowers the level 100-fold and re-admits, for good, the edges out
+    /// [`REFINEMENTS`] rounds): lowers the level 100-fold and re-admits the edges out
     /// whose scale is above it, until one is; below [`LOWEST_LEVEL`] every edge comes back and
     /// pruning stops for this solve. True when the structure changed.
     fn tighten<P: Pose<D>, const D: usize>(&mut self, rule: &Prune, p: &Problem<'_, P, D>) -> bool {
@@ -719,6 +723,10 @@ fn newton_step(asm: &mut Assembly, delta: &mut [f64], lambda: f64, floor: f64) -
     }
     last_moved <= STAGNATED
 }
+
+/// Extra consecutive linearisations off before a re-admitted edge may leave the structure again
+/// (an edge flipping on and off would otherwise re-analyse it every iteration).
+const READMITTED_STREAK: usize = 2;
 
 /// Most conjugate-gradient rounds of a step with edges out of the structure ([`newton_step`]).
 /// A round is one multiply and one pair of triangular solves with the pruned factor, far cheaper

@@ -5,9 +5,10 @@
 //! AMD is the better ordering of most pose graphs (a trajectory with loop closures: long
 //! chains, few wide separators). On mesh-like graphs — sphere2500's rings of poses, each tied to
 //! the next — a nested dissection, which eliminates each half before the ring between them,
-//! needs fewer (sphere2500: 3.2e8 against AMD's 4.0e8 multiply-adds). Both are computed and the
-//! cheaper kept; the count is the block factor's (a symbolic factorisation on the block graph,
-//! |L| / block² entries), so the choice costs far less than a scalar analysis.
+//! needs fewer (sphere2500: 3.3e8 against AMD's 4.0e8 multiply-adds). The dissection is computed
+//! only where AMD's factorisation is expensive for the graph's size ([`DISSECT_ABOVE`]) and kept
+//! where it is cheaper ([`KEEP_BELOW`]); the counts are the block factor's (a symbolic
+//! factorisation on the block graph, |L| / block² entries), far cheaper than a scalar analysis.
 
 use super::linear::FactorError;
 use faer::dyn_stack::{MemBuffer, MemStack};
@@ -55,7 +56,7 @@ pub(super) fn fill_reducing(
 
 /// AMD on the block graph given by its strictly upper pairs sorted by (column, row); returns
 /// the block order (position → block).
-pub(super) fn block_amd(nb: usize, pairs: &[(usize, usize)]) -> Result<Vec<usize>, FactorError> {
+fn block_amd(nb: usize, pairs: &[(usize, usize)]) -> Result<Vec<usize>, FactorError> {
     let mut col_ptr = vec![0usize; nb + 1];
     let mut row_idx = Vec::with_capacity(pairs.len());
     for &(r, c) in pairs {
@@ -276,7 +277,7 @@ fn dissection(g: &Adjacency) -> Result<Vec<usize>, FactorError> {
 enum Task {
     /// Dissect these blocks.
     Split(Vec<usize>),
-    /// Order these blocks (a separator) as they are, by AMD.
+    /// Order these blocks (a separator) by AMD, without dissecting them.
     Emit(Vec<usize>),
 }
 
@@ -310,7 +311,7 @@ fn bfs(g: &Adjacency, start: usize, id: usize, part: &[usize], level: &mut [usiz
 }
 
 /// AMD on the subgraph `nodes` induces; returns them in that order (`local`: scratch of one
-/// entry per block, left as it was found).
+/// entry per block, its entries at `nodes` overwritten).
 fn leaf_order(
     g: &Adjacency,
     nodes: &[usize],

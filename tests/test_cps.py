@@ -21,7 +21,7 @@ CPS_DEFAULTS = {
     "confidence": "0.95",
     "gn_iterations": "5",
     "gn_tolerance": "0.01",
-    "test_updates": "32",
+    "test_updates": "64",
     "cluster_mean": "true",
     "sigma_pro": "0.1",
     "sigma_against": "0",
@@ -209,7 +209,7 @@ def test_folded_updates_keep_the_verdicts_of_the_plain_tests_with_fewer_factoris
     assert fast.accepted[lc & ~out].all()
     assert df["test_factorizations"] * 3 < dp["test_factorizations"]
     assert df["test_folds"] > 200 and dp["test_folds"] == 0
-    assert df["params"]["test_updates"] == 32 and dp["params"]["test_updates"] == 0
+    assert df["params"]["test_updates"] == 64 and dp["params"]["test_updates"] == 0
     np.testing.assert_allclose(plain.poses, fast.poses, atol=1e-6)
 
 

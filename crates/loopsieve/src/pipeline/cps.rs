@@ -82,7 +82,7 @@ crate::typed_params! {
         /// the tests' Gauss–Newton stops when a step is shorter than this
         gn_tolerance: f64 = "0.01", unit "Euclidean norm of the step (m and rad)", range Range::NonNegative,
         /// in a cluster of more than n loop closures, fold up to n accepted ones into the kept factorisation by low-rank (Woodbury) updates before re-linearising (docs/methods.md); 0 re-optimises after every acceptance, the paper's procedure
-        test_updates: usize = "32", unit "count", range Range::Any,
+        test_updates: usize = "64", unit "count", range Range::Any,
         /// σ_ip, the switch prior's standard deviation for pro-odometry clusters (variance 0.01)
         sigma_pro: f64 = "0.1", unit "switch units (standard deviation)", range Range::Positive,
         /// the switch prior's standard deviation for against-odometry and singleton clusters; 0 means 1 (linear) or 20 (sigmoid)

@@ -26,6 +26,7 @@ use crate::solve::linear::HalfSolve;
 use crate::solve::{Linearization, Problem};
 use crate::stats::chi2_cdf;
 use crate::{Error, Result};
+use faer::{MatMut, MatRef, Par};
 use nalgebra::{Cholesky, DMatrix};
 
 /// A system to test loop closures on: its poses (the first anchored), their initial values, its
@@ -148,8 +149,10 @@ struct Probe<const D: usize> {
     update: Update<D>,
     /// `J_c H₀⁻¹ J_cᵀ` (without the updates' correction).
     base: Matrix<D>,
-    /// `J_K H₀⁻¹ J_cᵀ` over the folded updates (`r·D × D`).
-    w: DMatrix<f64>,
+    /// `B = L_C⁻¹ W` with `W = J_K H₀⁻¹ J_cᵀ` over the folded updates (`r × D`, `r` = D per fold)
+    /// and `L_C` the kept factor of `C`: the correction is `Wᵀ C⁻¹ W = Bᵀ B`, and a fold needs `B`
+    /// itself (its block row of the grown factor) and `C⁻¹ W s = L_C⁻ᵀ (B s)`.
+    b: DMatrix<f64>,
     error: Vector<D>,
     /// `Ω_c⁻¹`, `J_c Σ J_cᵀ + Ω_c⁻¹` with `Σ` the current covariance, and Δf.
     cov: Matrix<D>,
@@ -186,9 +189,12 @@ pub(crate) struct Tester<'s, P: Pose<D>, const D: usize> {
     /// Per edge: in the factor's structure.
     structure: Vec<bool>,
     /// The loop closures folded into the factorisation since it was computed, and the lower
-    /// Cholesky factor of their `C` (grown by one block row per fold; `C` itself is not kept).
+    /// Cholesky factor of their `C` (grown by one block row per fold; `C` itself is not kept): the
+    /// leading `r × r` block (`r` = D per fold) of a column-major `c_cap × c_cap` buffer, kept
+    /// across re-linearisations so that a fold writes one block row instead of copying the factor.
     folded: Vec<Update<D>>,
-    c_factor: DMatrix<f64>,
+    c_factor: Vec<f64>,
+    c_cap: usize,
     /// The folds' move of the state, in the tangent of the factorisation's state `x₀`
     /// (`problem.poses` while folds are pending): `δ = Pᵀ L⁻ᵀ z + offset`, `z = Σ_k z_k` over the
     /// folds (permuted, as [`HalfSolve`]'s rows) and `offset` (caller columns) what snapped the
@@ -230,7 +236,8 @@ impl<'s, P: Pose<D>, const D: usize> Tester<'s, P, D> {
             settings,
             structure: sys.always.clone(),
             folded: Vec::new(),
-            c_factor: DMatrix::zeros(0, 0),
+            c_factor: Vec::new(),
+            c_cap: 0,
             pending: Vec::new(),
             offset: Vec::new(),
             probe: None,
@@ -258,7 +265,6 @@ impl<'s, P: Pose<D>, const D: usize> Tester<'s, P, D> {
     fn unfold(&mut self) {
         debug_assert!(self.pending.is_empty(), "folds not applied to the state");
         self.folded.clear();
-        self.c_factor = DMatrix::zeros(0, 0);
         self.probe = None;
     }
 
@@ -443,14 +449,18 @@ impl<'s, P: Pose<D>, const D: usize> Tester<'s, P, D> {
             .map(|c| c.solve(&p.error))
             .ok_or_else(|| Error::Singular("S is not positive definite".into()))?;
         let t = if r > 0 {
-            let ws = &p.w * DMatrix::from_column_slice(D, 1, s_inv_e.as_slice());
-            Some(self.c_solve(ws))
+            let mut bs = &p.b * DMatrix::from_column_slice(D, 1, s_inv_e.as_slice());
+            let l = self.c_lower();
+            let x = MatMut::from_column_major_slice_mut(bs.as_mut_slice(), r, 1);
+            faer::linalg::triangular_solve::solve_upper_triangular_in_place(l.transpose(), x, Par::Seq);
+            Some(bs)
         } else {
             None
         };
         if !s_inv_e
             .iter()
             .chain(t.iter().flat_map(|t| t.iter()))
+            .chain(p.b.iter())
             .all(|v| v.is_finite())
         {
             return Err(Error::Singular("non-finite update".into()));
@@ -463,14 +473,8 @@ impl<'s, P: Pose<D>, const D: usize> Tester<'s, P, D> {
                 ckk[(a, b)] = 0.5 * (p.base[(a, b)] + p.cov[(a, b)] + p.base[(b, a)] + p.cov[(b, a)]);
             }
         }
-        let b = if r > 0 {
-            self.c_factor
-                .solve_lower_triangular(&p.w)
-                .ok_or_else(|| Error::Singular("C is not positive definite".into()))?
-        } else {
-            DMatrix::zeros(0, D)
-        };
-        let l22 = Cholesky::new(&ckk - b.transpose() * &b)
+        let b = &p.b;
+        let l22 = Cholesky::new(&ckk - b.transpose() * b)
             .ok_or_else(|| Error::Singular("C is not positive definite".into()))?
             .unpack();
         let z = self.pending_mut(n);
@@ -481,11 +485,29 @@ impl<'s, P: Pose<D>, const D: usize> Tester<'s, P, D> {
                 upd.y.add_to(&t.as_slice()[j * D..(j + 1) * D], &mut self.pending);
             }
         }
-        let mut l = DMatrix::<f64>::zeros(r + D, r + D);
-        l.view_mut((0, 0), (r, r)).copy_from(&self.c_factor);
-        l.view_mut((r, 0), (D, r)).copy_from(&b.transpose());
-        l.view_mut((r, r), (D, D)).copy_from(&l22);
-        self.c_factor = l;
+        if r + D > self.c_cap {
+            // room for the whole fold budget at once (reallocated only if a budget was exceeded)
+            let cap = (self.fold_budget * D).max(r + D).max(2 * self.c_cap);
+            let mut grown = vec![0.0; cap * cap];
+            for c in 0..r {
+                grown[c * cap..c * cap + r]
+                    .copy_from_slice(&self.c_factor[c * self.c_cap..c * self.c_cap + r]);
+            }
+            self.c_factor = grown;
+            self.c_cap = cap;
+        }
+        // the new block row [Bᵀ L₂₂] (the block above L₂₂ is never written: zero, and not read)
+        let cap = self.c_cap;
+        for c in 0..r {
+            for q in 0..D {
+                self.c_factor[c * cap + r + q] = b[(c, q)];
+            }
+        }
+        for c in 0..D {
+            for q in 0..D {
+                self.c_factor[(r + c) * cap + r + q] = l22[(q, c)];
+            }
+        }
         self.folded.push(p.update);
         self.folds += 1;
         Ok(())
@@ -500,20 +522,17 @@ impl<'s, P: Pose<D>, const D: usize> Tester<'s, P, D> {
         &mut self.pending
     }
 
-    /// `C⁻¹ m` with the kept factor of `C`.
-    fn c_solve(&self, m: DMatrix<f64>) -> DMatrix<f64> {
-        let mut m = m;
-        self.c_factor.solve_lower_triangular_mut(&mut m);
-        self.c_factor.tr_solve_lower_triangular_mut(&mut m);
-        m
+    /// The kept lower factor `L_C` of `C` (`r × r`, `r` = D per fold; at least one fold).
+    fn c_lower(&self) -> MatRef<'_, f64> {
+        let r = self.folded.len() * D;
+        MatRef::from_column_major_slice_with_stride(&self.c_factor[..], r, r, self.c_cap)
     }
 
-    /// `J_c Σ J_cᵀ` of a probe (with the folded updates' correction), as in its `s`.
+    /// `J_c Σ J_cᵀ` of a probe (with the folded updates' correction `Bᵀ B`), as in its `s`.
     fn corrected_part(&self, p: &Probe<D>) -> Matrix<D> {
         let mut m = p.base;
         if !self.folded.is_empty() {
-            let t = self.c_solve(p.w.clone());
-            let corr = p.w.transpose() * t;
+            let corr = p.b.transpose() * &p.b;
             for a in 0..D {
                 for b in 0..D {
                     m[(a, b)] -= corr[(a, b)];
@@ -610,6 +629,12 @@ impl<'s, P: Pose<D>, const D: usize> Tester<'s, P, D> {
                 }
             }
         }
+        // B = L_C⁻¹ W, once per test (the correction and a fold both use it)
+        if rows > 0 {
+            let l = self.c_lower();
+            let x = MatMut::from_column_major_slice_mut(w.as_mut_slice(), rows, D);
+            faer::linalg::triangular_solve::solve_lower_triangular_in_place(l, x, Par::Seq);
+        }
         let probe = Probe {
             update: Update {
                 edge: None,
@@ -618,7 +643,7 @@ impl<'s, P: Pose<D>, const D: usize> Tester<'s, P, D> {
                 blocks,
             },
             base,
-            w,
+            b: w,
             error: lin.error,
             cov: Matrix::<D>::zeros(),
             s: Matrix::<D>::zeros(),

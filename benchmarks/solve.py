@@ -102,7 +102,7 @@ def bench(name: str) -> dict:
     g = loopsieve.read(name)
     reps = repeats_for(g)
     built = {alg: gtsam_peer.build(g) for alg in ("lm", "gn")}
-    ours_t, res = [], None
+    ours_t, ours1_t, res = [], [], None
     times: dict[str, list[float]] = {"lm": [], "gn": []}
     outs: dict[str, tuple] = {}
     # interleaved — ours, GTSAM LM, GTSAM GN, again — so that a slow spell of a shared machine
@@ -111,6 +111,12 @@ def bench(name: str) -> dict:
         t0 = time.perf_counter()
         res = loopsieve.optimize(g, max_iterations=MAX_ITERATIONS)
         ours_t.append(time.perf_counter() - t0)
+        # the same on one thread (pip's GTSAM is single-threaded)
+        loopsieve.set_threads(1)
+        t0 = time.perf_counter()
+        loopsieve.optimize(g, max_iterations=MAX_ITERATIONS)
+        ours1_t.append(time.perf_counter() - t0)
+        loopsieve.set_threads(0)
         for alg, (fg, values) in built.items():
             if times[alg] and times[alg][0] > 5.0:
                 continue
@@ -123,6 +129,8 @@ def bench(name: str) -> dict:
         "poses": g.num_poses,
         "edges": g.num_edges,
         "ours_s": statistics.median(ours_t),
+        "ours_1_thread_s": statistics.median(ours1_t),
+        "ours_threads": res.system["factor_threads"],
         "ours_iterations": res.iterations,
         "ours_factorizations": res.system["factorizations"],
         "ours_cost": res.cost,
@@ -151,6 +159,7 @@ def bench(name: str) -> dict:
     ok = [row[f"gtsam_{a}"] for a in ("lm", "gn") if not row[f"gtsam_{a}"]["failed"]]
     best = min((r["s"] for r in ok), default=None)
     row["ratio"] = None if best is None else best / row["ours_s"]
+    row["ratio_1_thread"] = None if best is None else best / row["ours_1_thread_s"]
     row["gtsam_best_peak_mb"] = min((r["peak_mb"] for r in ok), default=None)
     return row
 
@@ -163,14 +172,16 @@ def fmt_row(r: dict) -> str:
 
     pi = r["per_iteration_ms"]
     ratio = "—" if r["ratio"] is None else f"{r['ratio']:.1f}×"
+    ratio1 = "—" if r["ratio"] is None else f"{r['ratio_1_thread']:.1f}×"
     target = 5.0 if r["dim"] == 2 else 3.0
     met = "—" if r["ratio"] is None else ("yes" if r["ratio"] >= target else "**no**")
     mem = r["gtsam_best_peak_mb"]
     mem_s = "—" if mem is None else f"{r['ours_peak_mb']:.0f} / {mem:.0f}"
     return (
         f"| {r['dataset']} | {r['dim']}D | {r['poses']} | {r['edges']} | {1e3 * r['ours_s']:.1f} "
-        f"({r['ours_iterations']} it, {r['ours_factorizations']} fact.) | {peer('lm')} | {peer('gn')} | "
-        f"{ratio} | {met} | "
+        f"({r['ours_iterations']} it, {r['ours_factorizations']} fact., {r['ours_threads']} thr.) | "
+        f"{1e3 * r['ours_1_thread_s']:.1f} | {peer('lm')} | {peer('gn')} | "
+        f"{ratio} | {ratio1} | {met} | "
         f"{r['ours_cost']:.6g} | {pi['linearize']:.2f} / {pi['factorize']:.2f} / {pi['solve']:.2f} | "
         f"{mem_s} |"
     )
@@ -178,9 +189,10 @@ def fmt_row(r: dict) -> str:
 
 def table(rows: list[dict]) -> str:
     head = (
-        "| dataset | dim | poses | edges | loopsieve ms | GTSAM LM ms | GTSAM GN ms | speed-up vs faster "
-        "GTSAM | target met (5× 2D, 3× 3D) | our χ² | ms/iteration lin / fact / solve | peak MB ours / "
-        "GTSAM |\n|---|---|---|---|---|---|---|---|---|---|---|---|"
+        "| dataset | dim | poses | edges | loopsieve ms | loopsieve 1 thread ms | GTSAM LM ms | "
+        "GTSAM GN ms | speed-up vs faster GTSAM | on 1 thread | target met (5× 2D, 3× 3D) | our χ² | "
+        "ms/iteration lin / fact / solve | peak MB ours / GTSAM |\n"
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
     )
     return head + "\n" + "\n".join(fmt_row(r) for r in rows)
 
@@ -211,8 +223,11 @@ def main(argv: list[str]) -> None:
             "confirming step reuses the factor: `reuse_factorization`). A GTSAM run marked FAIL raised, "
             "or ended more than 1e-4 of the trajectory's extent away from our optimum (a different "
             "local minimum, or none). Peak MB: growth of the resident set during the solve, in a "
-            "fresh process. loopsieve runs single-threaded; so does pip's GTSAM (built without TBB).\n\n"
-            + text
+            "fresh process. loopsieve at its default threads (every core: 'thr.' is the most any of its "
+            "factorisations used — those of 1e7–1e9 estimated operations run on a split of the "
+            "elimination tree, docs/methods.md 'Threads') and, interleaved with it, on one thread; "
+            "pip's GTSAM is single-threaded (built without TBB). 'target met' is judged at the "
+            "default threads.\n\n" + text
         )
         path = write_section("solve", section)
         (HERE / "solve_results.json").write_text(json.dumps(rows, indent=2) + "\n")

@@ -6,8 +6,9 @@
 Per case: the same call with ``loopsieve.set_threads(1)`` and with ``set_threads(N)`` (N = every
 core), alternating, three times each; the median wall time of the call and of its factorisations,
 the largest factorisation's estimated operations (``system["factor_flops_peak"]``), the threads it
-used (``system["factor_threads"]``: only factorisations of ≥ 1e10 operations use more than one), and
-whether the results are bit for bit the same (poses, cost, verdicts).
+used (``system["factor_threads"]``: factorisations of 1e7–1e9 estimated operations run ours on a split
+of the elimination tree, one part per thread, those of ≥ 1e10 faer's on the threads; in between and
+below, one), and whether the results are bit for bit the same (poses, cost, verdicts).
 """
 
 from __future__ import annotations
@@ -32,6 +33,8 @@ CASES = [
     ("manhattan", None, 0, "l2", {}),
     ("sphere2500", None, 0, "l2", {}),
     ("city10000", None, 0, "l2", {}),
+    ("garage", None, 0, "l2", {}),
+    ("sphere2500", "mixed", 30, "dcs", {}),
     ("city10000", "random", 10, "l2", {"max_iterations": 3}),
     ("city10000", "random", 30, "l2", {"max_iterations": 3}),
     ("city10000", "mixed", 50, "cps", {}),
@@ -95,9 +98,10 @@ def main(quick: bool) -> None:
         f"Command: `.venv/bin/python benchmarks/threads.py`. {n} cores (shared machine), "
         f"{platform.machine()}, Python {platform.python_version()}, loopsieve {loopsieve.__version__}; "
         f"{time.strftime('%Y-%m-%d')}. Each case run {REPEATS}× per setting, alternating, in one process; "
-        "medians. Outliers: `inject(..., seed=1)`. Only factorisations estimated at ≥ 1e10 operations "
-        "(Σ c_j² over the factor's columns) use the threads; 'threads used' is the most any factorisation "
-        "of the run used.",
+        "medians. Outliers: `inject(..., seed=1)`. Factorisations estimated at 1e7–1e9 operations "
+        "(Σ c_j² over the factor's columns) run ours on a split of the elimination tree (one part per "
+        "thread, then the ancestors), those at ≥ 1e10 faer's on the threads, the others one thread; "
+        "'threads used' is the most any factorisation of the run used.",
         "",
         f"| case | largest factorisation (ops) | threads used | time s, 1 → {n} threads | ratio | "
         "factorisations s | bit for bit the same |",

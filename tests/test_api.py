@@ -724,6 +724,27 @@ def test_threads_change_the_time_not_the_result():
         ls.set_threads(before)
 
 
+def test_a_clean_graph_splits_its_factorisation_over_the_threads_with_the_same_result():
+    """sphere2500 and garage (factorisations of 2e7–4e8 estimated operations) run ours on a split
+    of the elimination tree with 2 threads, and give the one-thread poses, cost and iterations bit
+    for bit."""
+    before = ls.threads()
+    try:
+        for name in ("sphere2500", "garage"):
+            g = ls.read(name)
+            runs = []
+            for n in (1, 2):
+                ls.set_threads(n)
+                runs.append(ls.optimize(g, "l2"))
+            one, two = runs
+            assert 1e7 <= one.system["factor_flops_peak"] < 1e9
+            assert (one.system["factor_threads"], two.system["factor_threads"]) == (1, 2), name
+            assert np.array_equal(one.graph.poses, two.graph.poses) and one.cost == two.cost
+            assert one.iterations == two.iterations
+    finally:
+        ls.set_threads(before)
+
+
 def test_threads_setting_is_checked_and_read_from_the_environment():
     import subprocess
     import sys

@@ -65,6 +65,15 @@ pub const PARALLEL_FLOPS: f64 = 1e10;
 /// [`PARALLEL_FLOPS`], so that the threads always run faer's.
 pub const OURS_BELOW_FLOPS: f64 = 1e9;
 
+/// Estimated operations of one numeric factorisation from which ours runs on a split of the
+/// elimination tree ([`super::supernodal::Split`]) when [`threads`] > 1: below, a thread's start
+/// costs more than half the factorisation gains.
+pub const SPLIT_FLOPS: f64 = 1e7;
+
+/// A split is used only when it predicts at most this fraction of the sequential time (the busiest
+/// part plus the ancestors that follow it).
+pub const SPLIT_GAIN: f64 = 0.8;
+
 /// Which numeric factorisation a [`SparseSystem`] runs (by default chosen from its structure:
 /// [`Numeric::Ours`] below [`OURS_BELOW_FLOPS`], [`Numeric::Faer`] from there on). Set it with
 /// [`SparseSystem::set_numeric`] to compare the two on one matrix
@@ -162,8 +171,11 @@ pub struct SparseSystem {
     /// Per permuted column its supernode, and per supernode its parent in the elimination tree
     /// (`u32::MAX` for a root): the paths a sparse right-hand side's forward solve follows.
     supernode_of: Vec<u32>,
-    /// Scratch of the sequential numeric factorisation ([`super::supernodal`]).
+    /// Scratch of our numeric factorisation ([`super::supernodal`]), and of its parts on the
+    /// other threads when it runs on a split of the elimination tree (`split`).
     numeric_work: super::supernodal::Workspace,
+    split: Option<super::supernodal::Split>,
+    split_work: Vec<super::supernodal::Workspace>,
     /// Whether the numeric factorisation is faer's (large systems, where its threads pay) rather
     /// than ours.
     faer_numeric: bool,
@@ -390,6 +402,11 @@ impl SparseSystem {
         let buffer = factor_buffer(&symbolic, threads)?;
         let (supernode_of, parent) = elimination_paths(&symbolic, n);
         let n_supernodes = parent.len();
+        let split = if (SPLIT_FLOPS..OURS_BELOW_FLOPS).contains(&flops) && super::linear::threads() > 1 {
+            split_for(&symbolic, &parent, super::linear::threads()).filter(|s| s.predicted <= SPLIT_GAIN)
+        } else {
+            None
+        };
         Ok(SparseSystem {
             n,
             l_values: vec![0.0; symbolic.len_val()],
@@ -415,6 +432,8 @@ impl SparseSystem {
             solve_work: Vec::new(),
             marked: vec![false; n_supernodes],
             numeric_work: Default::default(),
+            split,
+            split_work: Vec::new(),
             faer_numeric: flops >= OURS_BELOW_FLOPS,
         })
     }
@@ -427,7 +446,10 @@ impl SparseSystem {
 
     /// Threads the numeric factorisations of this system use (1: sequential).
     pub fn factor_threads(&self) -> usize {
-        self.threads
+        match (&self.split, self.faer_numeric) {
+            (Some(split), false) => split.parts(),
+            _ => self.threads,
+        }
     }
 
     /// Makes the numeric factorisations of this system use `threads` threads (≥ 1) whatever its
@@ -436,6 +458,9 @@ impl SparseSystem {
         let threads = threads.max(1);
         self.buffer = factor_buffer(&self.symbolic, threads)?;
         self.threads = threads;
+        self.split = (threads > 1)
+            .then(|| split_for(&self.symbolic, &self.parent, threads))
+            .flatten();
         Ok(())
     }
 
@@ -571,15 +596,29 @@ impl SparseSystem {
     /// choice made from the structure alone, so the thread count never changes a result.
     fn factorize_numeric(&mut self) -> Result<(), FactorError> {
         if let (SymbolicCholeskyRaw::Supernodal(sym), false) = (self.symbolic.raw(), self.faer_numeric) {
-            return match super::supernodal::factorize(
-                sym,
-                &self.supernode_of,
-                &self.col_ptr,
-                &self.row_idx,
-                &self.values,
-                &mut self.l_values,
-                &mut self.numeric_work,
-            ) {
+            let done = match &self.split {
+                Some(split) => super::supernodal::factorize_split(
+                    sym,
+                    &self.supernode_of,
+                    &self.col_ptr,
+                    &self.row_idx,
+                    &self.values,
+                    &mut self.l_values,
+                    &mut self.numeric_work,
+                    &mut self.split_work,
+                    split,
+                ),
+                None => super::supernodal::factorize(
+                    sym,
+                    &self.supernode_of,
+                    &self.col_ptr,
+                    &self.row_idx,
+                    &self.values,
+                    &mut self.l_values,
+                    &mut self.numeric_work,
+                ),
+            };
+            return match done {
                 Ok(()) => Ok(()),
                 Err(Failure::Pivot(index)) => Err(FactorError::NotPositiveDefinite {
                     column: self.from_perm[index.min(self.n.saturating_sub(1))],
@@ -1031,6 +1070,41 @@ fn transpose_pattern(n: usize, col_ptr: &[usize], row_idx: &[usize]) -> (Vec<usi
     (ptr, idx)
 }
 
+/// Per supernode, the estimated operations of its columns (Σ c_j² over them, see
+/// [`SparseSystem::flops`]).
+fn supernode_flops(sn: &SymbolicSupernodalCholesky<u32>) -> Vec<f64> {
+    let (begin, end) = (sn.supernode_begin(), sn.supernode_end());
+    let rows = sn.col_ptr_for_row_idx();
+    (0..sn.n_supernodes())
+        .map(|s| {
+            let cols = (end[s] - begin[s]) as f64;
+            let below = (rows[s + 1] - rows[s]) as f64;
+            // column k (0-based) of the supernode holds cols − k + below entries
+            (0..cols as usize)
+                .map(|k| {
+                    let c = cols - k as f64 + below;
+                    c * c
+                })
+                .sum::<f64>()
+        })
+        .collect()
+}
+
+/// The split of a supernodal structure's elimination tree for `threads` parts (`None` for a
+/// simplicial one).
+fn split_for(
+    symbolic: &SymbolicCholesky<u32>,
+    parent: &[u32],
+    threads: usize,
+) -> Option<super::supernodal::Split> {
+    match symbolic.raw() {
+        SymbolicCholeskyRaw::Supernodal(sn) => {
+            Some(super::supernodal::split(parent, &supernode_flops(sn), threads))
+        }
+        SymbolicCholeskyRaw::Simplicial(_) => None,
+    }
+}
+
 /// Scratch for a numeric factorisation on `threads` threads and a one-column solve.
 fn factor_buffer(symbolic: &SymbolicCholesky<u32>, threads: usize) -> Result<MemBuffer, FactorError> {
     let req = symbolic
@@ -1053,23 +1127,7 @@ fn par(threads: usize) -> Par {
 /// factorisation, up to a constant.
 fn factor_flops(symbolic: &SymbolicCholesky<u32>) -> f64 {
     match symbolic.raw() {
-        SymbolicCholeskyRaw::Supernodal(sn) => {
-            let (begin, end) = (sn.supernode_begin(), sn.supernode_end());
-            let rows = sn.col_ptr_for_row_idx();
-            (0..sn.n_supernodes())
-                .map(|s| {
-                    let cols = (end[s] - begin[s]) as f64;
-                    let below = (rows[s + 1] - rows[s]) as f64;
-                    // column k (0-based) of the supernode holds cols − k + below entries
-                    (0..cols as usize)
-                        .map(|k| {
-                            let c = cols - k as f64 + below;
-                            c * c
-                        })
-                        .sum::<f64>()
-                })
-                .sum()
-        }
+        SymbolicCholeskyRaw::Supernodal(sn) => supernode_flops(sn).iter().sum(),
         SymbolicCholeskyRaw::Simplicial(sm) => {
             let ptr = sm.col_ptr();
             (0..ptr.len().saturating_sub(1))
@@ -1313,6 +1371,107 @@ mod tests {
         let mut pairs: Vec<(usize, usize)> = (0..nb - 1).map(|b| (b, b + 1)).collect();
         pairs.extend((0..couplings).map(|_| (next() % nb, next() % nb)));
         pairs
+    }
+
+    /// Block pairs of a `w × h` grid of blocks (4-neighbours): a mesh, whose elimination tree has
+    /// large subtrees under a dense top (a nested dissection's or AMD's).
+    fn grid(w: usize, h: usize) -> Vec<(usize, usize)> {
+        let mut pairs = Vec::new();
+        for y in 0..h {
+            for x in 0..w {
+                let b = y * w + x;
+                if x + 1 < w {
+                    pairs.push((b, b + 1));
+                }
+                if y + 1 < h {
+                    pairs.push((b, b + w));
+                }
+            }
+        }
+        pairs
+    }
+
+    /// Our factorisation on a split of the elimination tree (2, 3 and 4 parts at the same time,
+    /// then their ancestors) gives the sequential one's factor and solution bit for bit: a 2D
+    /// trajectory with loop closures (3×3 blocks), a chain with random long couplings (6×6) and a
+    /// mesh (6×6). The parts are disjoint, each closed under descendants, and the rest holds only
+    /// their ancestors; a matrix that is not positive definite fails on both.
+    #[test]
+    fn a_split_factorisation_is_the_sequential_one_bit_for_bit() {
+        // (blocks, block size, block pairs)
+        type Case = (usize, usize, Vec<(usize, usize)>);
+        let cases: Vec<Case> = vec![
+            (1500, 3, chain_with_couplings(1500, 120, 7)),
+            (500, 6, chain_with_couplings(500, 60, 99)),
+            (900, 6, grid(30, 30)),
+        ];
+        for (nb, d, pairs) in cases {
+            let starts: Vec<usize> = (0..=nb).map(|b| d * b).collect();
+            let build = || {
+                let mut s = SparseSystem::from_blocks(&starts, pairs.clone()).unwrap();
+                s.set_numeric(Numeric::Ours);
+                fill_pattern(
+                    &mut s,
+                    |r| 50.0 + (r % 5) as f64,
+                    |r, c| ((r * 13 + c * 7) % 9) as f64 * 0.01 - 0.04,
+                );
+                s
+            };
+            let mut one = build();
+            one.set_factor_threads(1).unwrap();
+            assert!(one.split.is_none());
+            one.factorize(1e-4, 1e-6).unwrap();
+            let b: Vec<f64> = (0..one.dim()).map(|k| (k % 11) as f64 - 5.0).collect();
+            let mut x1 = b.clone();
+            one.solve_in_place(&mut x1);
+            for threads in [2, 3, 4] {
+                let mut many = build();
+                many.set_factor_threads(threads).unwrap();
+                let split = many.split.clone().expect("a split");
+                assert_eq!(many.factor_threads(), threads);
+                assert!(
+                    split.predicted < 1.0 && !split.top.is_empty(),
+                    "{nb} blocks: {}",
+                    split.predicted
+                );
+                let ns = many.parent.len();
+                let mut seen = vec![false; ns];
+                for (p, members) in split.parts.iter().enumerate() {
+                    assert!(!members.is_empty());
+                    for &x in members {
+                        assert!(!seen[x as usize], "a supernode in two parts");
+                        seen[x as usize] = true;
+                        // a part's parent is in the part, or in the rest (then its ancestors too)
+                        let mut a = many.parent[x as usize];
+                        while a != u32::MAX && split.part_of[a as usize] == p as u32 {
+                            a = many.parent[a as usize];
+                        }
+                        while a != u32::MAX {
+                            assert_eq!(split.part_of[a as usize], u32::MAX, "an ancestor in another part");
+                            a = many.parent[a as usize];
+                        }
+                    }
+                }
+                assert_eq!(seen.iter().filter(|&&x| !x).count(), split.top.len());
+                many.factorize(1e-4, 1e-6).unwrap();
+                assert!(
+                    many.l_values == one.l_values,
+                    "{nb} blocks, {threads} parts: another factor"
+                );
+                let mut x = b.clone();
+                many.solve_in_place(&mut x);
+                assert!(x == x1, "{nb} blocks, {threads} parts: another solution");
+            }
+            // indefinite: a negative diagonal entry in the last block
+            let mut bad = build();
+            bad.set_factor_threads(2).unwrap();
+            let last = bad.slot(bad.dim() - 1, bad.dim() - 1).unwrap();
+            bad.values[last] = -1.0;
+            let mut bad1 = build();
+            bad1.set_factor_threads(1).unwrap();
+            bad1.values[last] = -1.0;
+            assert!(bad.factorize_numeric().is_err() && bad1.factorize_numeric().is_err());
+        }
     }
 
     /// A pose-graph-like system filled by long couplings (600 6×6 blocks on a chain, 200 random

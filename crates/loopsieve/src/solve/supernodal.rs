@@ -1,4 +1,5 @@
-//! Sequential numeric supernodal Cholesky factorisation on faer's symbolic structure.
+//! Numeric supernodal Cholesky factorisation on faer's symbolic structure: sequential, or on a
+//! split of the elimination tree over threads ([`Split`]), bit for bit the same factor.
 //!
 //! Left-looking, supernode by supernode (the scheme of CHOLMOD's supernodal factorisation, Chen,
 //! Davis, Hager & Rajamanickam, "Algorithm 887", ACM TOMS 35(3), 2008): a supernode's panel is
@@ -120,75 +121,445 @@ fn factorize_with(job: Factorize<'_>) -> Result<(), Failure> {
     let Factorize {
         sym,
         supernode_of,
-        a: (a_ptr, a_idx, a_val),
+        a,
         l,
         w,
     } = job;
     let ns = sym.n_supernodes();
-    let (begin, end) = (sym.supernode_begin(), sym.supernode_end());
-    let (row_ptr, row_idx, val_ptr) = (sym.col_ptr_for_row_idx(), sym.row_idx(), sym.col_ptr_for_val());
-    let n = supernode_of.len();
-    w.map.resize(n, 0);
-    w.head.clear();
-    w.head.resize(ns, NONE);
-    w.next.resize(ns, NONE);
-    w.pos.resize(ns, 0);
+    let val_ptr = sym.col_ptr_for_val();
+    w.prepare(supernode_of.len(), ns);
     for s in 0..ns {
-        let (b, e) = (begin[s] as usize, end[s] as usize);
-        let k = e - b;
-        let pattern = &row_idx[row_ptr[s] as usize..row_ptr[s + 1] as usize];
-        let m = k + pattern.len();
-        for i in 0..k {
-            w.map[b + i] = i as u32;
-        }
-        for (t, &r) in pattern.iter().enumerate() {
-            w.map[r as usize] = (k + t) as u32;
-        }
         let (done, rest) = l.split_at_mut(val_ptr[s] as usize);
-        let panel = &mut rest[..m * k];
-        panel.fill(0.0);
-        w.diag.clear();
-        for j in 0..k {
-            let c = b + j;
-            let col = &mut panel[j * m..(j + 1) * m];
-            for p in a_ptr[c] as usize..a_ptr[c + 1] as usize {
-                col[w.map[a_idx[p] as usize] as usize] = a_val[p];
-            }
-            w.diag.push(col[j].abs());
-        }
+        let panel = &mut rest[..(val_ptr[s + 1] - val_ptr[s]) as usize];
+        let at = load(sym, a, s, panel, w);
         let mut d = w.head[s];
         while d != NONE {
             let du = d as usize;
             let following = w.next[du];
-            let kd = (end[du] - begin[du]) as usize;
-            let dpattern = &row_idx[row_ptr[du] as usize..row_ptr[du + 1] as usize];
-            let md = kd + dpattern.len();
-            let p = w.pos[du] as usize;
-            let rows = &dpattern[p..];
-            let q = rows.iter().take_while(|&&r| (r as usize) < e).count();
             let dvals = &done[val_ptr[du] as usize..val_ptr[du + 1] as usize];
-            runs_of(rows.iter().map(|&r| w.map[r as usize]), &mut w.runs);
-            subtract_update(panel, m, b, rows, q, dvals, md, kd + p, kd, &w.runs, &mut w.tmp);
-            w.pos[du] = (p + q) as u32;
-            if p + q < dpattern.len() {
-                let t = supernode_of[dpattern[p + q] as usize] as usize;
+            if let Some(t) = apply(sym, supernode_of, du, dvals, at, panel, w) {
                 w.next[du] = w.head[t];
                 w.head[t] = d;
             }
             d = following;
         }
-        factor_panel(panel, m, k, &w.diag, &mut w.dense).map_err(|f| match f {
-            Failure::Pivot(j) => Failure::Pivot(b + j),
-            other => other,
-        })?;
-        if let Some(&r) = pattern.first() {
-            w.pos[s] = 0;
-            let t = supernode_of[r as usize] as usize;
+        if let Some(t) = finish(sym, supernode_of, s, at, panel, w)? {
             w.next[s] = w.head[t];
             w.head[t] = s as u32;
         }
     }
     Ok(())
+}
+
+/// A split of the supernodal elimination tree for a factorisation on several threads: disjoint
+/// subtrees, assigned to parts (one per thread) and factorised at the same time, then the rest —
+/// the ancestors of the subtrees' roots — after them, in the calling thread.
+///
+/// **The same factor, bit for bit.** A panel's result depends only on the order in which its
+/// descendants' updates are subtracted. The sequential loop walks a panel's list of descendants
+/// most recent first, a descendant joining the list of `t` while supernode `u` is processed (the
+/// `seq`-th push there): the order is descending `(u, seq)`. A subtree holds every descendant of its
+/// supernodes, so a part's own lists are built exactly as the sequential loop builds them; a
+/// descendant that moves on to a supernode outside its part is recorded with its `(u, seq)`, and
+/// the rest's lists are sorted by it before each panel is processed.
+#[derive(Clone, Debug, Default)]
+pub struct Split {
+    /// Per part its supernodes, ascending.
+    pub(super) parts: Vec<Vec<u32>>,
+    /// The supernodes of no part (every one an ancestor of a part's root), ascending.
+    pub(super) top: Vec<u32>,
+    /// Per supernode its part, [`NONE`] for the rest.
+    pub(super) part_of: Vec<u32>,
+    /// Per supernode its position in its part's list.
+    index: Vec<u32>,
+    /// The predicted time of the split factorisation (the busiest part, then the rest) as a
+    /// fraction of the sequential one's, from `work`.
+    pub predicted: f64,
+}
+
+impl Split {
+    /// The number of parts (threads).
+    pub fn parts(&self) -> usize {
+        self.parts.len()
+    }
+}
+
+/// Most subtrees expanded while [`split`] looks for a balanced split.
+const SPLIT_STEPS: usize = 256;
+
+/// Splits the elimination tree (`parent` per supernode, `NONE` at a root; parents after their
+/// children) for `threads` parts, `work` the estimated cost of each supernode: subtrees are
+/// expanded into their children, largest first, and after each expansion the candidate subtrees are
+/// dealt to the parts largest first (each to the least loaded); the split with the lowest predicted
+/// time (the busiest part plus the expanded ancestors) is kept. Deterministic (ties by index).
+pub fn split(parent: &[u32], work: &[f64], threads: usize) -> Split {
+    let ns = parent.len();
+    let mut sub = work.to_vec();
+    let mut children: Vec<Vec<u32>> = vec![Vec::new(); ns];
+    let mut cand: Vec<u32> = Vec::new();
+    for s in 0..ns {
+        match parent[s] {
+            NONE => cand.push(s as u32),
+            p => {
+                sub[p as usize] += sub[s];
+                children[p as usize].push(s as u32);
+            }
+        }
+    }
+    let total: f64 = work.iter().sum();
+    let by_size = |c: &mut Vec<u32>| {
+        c.sort_by(|&x, &y| sub[y as usize].total_cmp(&sub[x as usize]).then(x.cmp(&y)));
+    };
+    let deal = |c: &[u32]| -> (f64, Vec<Vec<u32>>) {
+        let mut load = vec![0.0f64; threads.max(1)];
+        let mut roots = vec![Vec::new(); load.len()];
+        for &r in c {
+            let i = (0..load.len()).fold(0, |b, i| if load[i] < load[b] { i } else { b });
+            load[i] += sub[r as usize];
+            roots[i].push(r);
+        }
+        (load.iter().copied().fold(0.0, f64::max), roots)
+    };
+    let (mut top_work, mut best) = (0.0, (f64::INFINITY, Vec::new()));
+    for _ in 0..SPLIT_STEPS {
+        by_size(&mut cand);
+        let (busiest, roots) = deal(&cand);
+        if top_work + busiest < best.0 {
+            best = (top_work + busiest, roots);
+        }
+        let Some(&c) = cand.first() else { break };
+        cand.remove(0);
+        top_work += work[c as usize];
+        cand.extend(children[c as usize].iter().copied());
+    }
+    let mut part_of = vec![NONE; ns];
+    let mut parts = Vec::with_capacity(best.1.len());
+    for (i, roots) in best.1.iter().enumerate() {
+        let mut members = Vec::new();
+        let mut stack = roots.clone();
+        while let Some(x) = stack.pop() {
+            part_of[x as usize] = i as u32;
+            members.push(x);
+            stack.extend(children[x as usize].iter().copied());
+        }
+        members.sort_unstable();
+        parts.push(members);
+    }
+    let top = (0..ns as u32).filter(|&x| part_of[x as usize] == NONE).collect();
+    let mut index = vec![0u32; ns];
+    for members in &parts {
+        for (i, &x) in members.iter().enumerate() {
+            index[x as usize] = i as u32;
+        }
+    }
+    Split {
+        parts,
+        top,
+        part_of,
+        index,
+        predicted: if total > 0.0 { best.0 / total } else { 1.0 },
+    }
+}
+
+/// A descendant `d` that moved on to supernode `t` of the rest while `u` was processed, as the
+/// `seq`-th descendant walked there (`u32::MAX`: `u` itself, after its panel).
+#[derive(Clone, Copy)]
+struct Arrival {
+    t: u32,
+    u: u32,
+    seq: u32,
+    d: u32,
+}
+
+/// [`factorize`] on the parts of `split` at the same time (one scoped thread each but the last,
+/// which runs in the calling thread, as the rest does after them), `workers` the parts' scratch:
+/// the same factor bit for bit (see [`Split`]). A failure is the lowest failing column of the
+/// parts, or the rest's.
+#[allow(clippy::too_many_arguments)] // factorize's arguments, the split and its scratch
+pub fn factorize_split(
+    sym: &SymbolicSupernodalCholesky<u32>,
+    supernode_of: &[u32],
+    a_ptr: &[u32],
+    a_idx: &[u32],
+    a_val: &[f64],
+    l: &mut [f64],
+    w: &mut Workspace,
+    workers: &mut Vec<Workspace>,
+    split: &Split,
+) -> Result<(), Failure> {
+    let ns = sym.n_supernodes();
+    let val_ptr = sym.col_ptr_for_val();
+    let a = (a_ptr, a_idx, a_val);
+    // every panel as its own slice, then each part's panels (ascending) handed to its thread
+    let mut slots: Vec<Option<&mut [f64]>> = Vec::with_capacity(ns);
+    let mut rest = l;
+    for x in 0..ns {
+        let (panel, after) = std::mem::take(&mut rest).split_at_mut((val_ptr[x + 1] - val_ptr[x]) as usize);
+        slots.push(Some(panel));
+        rest = after;
+    }
+    let mut owned: Vec<Vec<&mut [f64]>> = split
+        .parts
+        .iter()
+        .map(|members| {
+            members
+                .iter()
+                .map(|&x| slots[x as usize].take().expect("parts are disjoint"))
+                .collect()
+        })
+        .collect();
+    workers.resize_with(split.parts.len(), Workspace::default);
+    let n = supernode_of.len();
+    let run = |p: usize, panels: &mut Vec<&mut [f64]>, pw: &mut Workspace| {
+        pulp::Arch::new().dispatch(|| run_part(sym, supernode_of, a, split, p, panels, pw, n))
+    };
+    let results: Vec<Result<Vec<Arrival>, Failure>> = std::thread::scope(|scope| {
+        let mut jobs = owned.iter_mut().zip(workers.iter_mut()).enumerate();
+        let last = jobs.next_back();
+        let handles: Vec<_> = jobs
+            .map(|(p, (panels, pw))| scope.spawn(move || run(p, panels, pw)))
+            .collect();
+        let mut out: Vec<_> = Vec::with_capacity(split.parts.len());
+        let mine = last.map(|(p, (panels, pw))| run(p, panels, pw));
+        for h in handles {
+            out.push(h.join().unwrap_or(Err(Failure::OutOfMemory)));
+        }
+        out.extend(mine);
+        out
+    });
+    let mut arrivals = Vec::new();
+    let mut failed: Option<Failure> = None;
+    for r in results {
+        match r {
+            Ok(v) => arrivals.extend(v),
+            Err(f) => {
+                failed = Some(match (failed, f) {
+                    (Some(Failure::Pivot(x)), Failure::Pivot(y)) => Failure::Pivot(x.min(y)),
+                    (Some(Failure::OutOfMemory), _) | (_, Failure::OutOfMemory) => Failure::OutOfMemory,
+                    (None, f) => f,
+                })
+            }
+        }
+    }
+    if let Some(f) = failed {
+        return Err(f);
+    }
+    for (members, panels) in split.parts.iter().zip(owned) {
+        for (&x, panel) in members.iter().zip(panels) {
+            slots[x as usize] = Some(panel);
+        }
+    }
+    let mut panels: Vec<&mut [f64]> = slots.into_iter().map(|o| o.expect("every panel")).collect();
+    w.prepare(n, ns);
+    for (members, pw) in split.parts.iter().zip(workers.iter()) {
+        for &x in members {
+            w.pos[x as usize] = pw.pos[x as usize];
+        }
+    }
+    pulp::Arch::new().dispatch(|| run_top(sym, supernode_of, a, split, &mut panels, w, arrivals))
+}
+
+/// A part of [`factorize_split`]: its supernodes in ascending order with its own lists; the
+/// descendants that move on to the rest, returned.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn run_part(
+    sym: &SymbolicSupernodalCholesky<u32>,
+    supernode_of: &[u32],
+    a: (&[u32], &[u32], &[f64]),
+    split: &Split,
+    p: usize,
+    panels: &mut [&mut [f64]],
+    w: &mut Workspace,
+    n: usize,
+) -> Result<Vec<Arrival>, Failure> {
+    w.prepare(n, sym.n_supernodes());
+    let members = &split.parts[p];
+    let mut out = Vec::new();
+    let push = |w: &mut Workspace, out: &mut Vec<Arrival>, t: usize, u: usize, seq: u32, d: u32| {
+        if split.part_of[t] == p as u32 {
+            w.next[d as usize] = w.head[t];
+            w.head[t] = d;
+        } else {
+            out.push(Arrival {
+                t: t as u32,
+                u: u as u32,
+                seq,
+                d,
+            });
+        }
+    };
+    for (i, &x) in members.iter().enumerate() {
+        let s = x as usize;
+        let (done, after) = panels.split_at_mut(i);
+        let panel = &mut *after[0];
+        let at = load(sym, a, s, panel, w);
+        let (mut d, mut seq) = (w.head[s], 0u32);
+        while d != NONE {
+            let du = d as usize;
+            let following = w.next[du];
+            let dvals = &*done[split.index[du] as usize];
+            if let Some(t) = apply(sym, supernode_of, du, dvals, at, panel, w) {
+                push(w, &mut out, t, s, seq, d);
+            }
+            seq += 1;
+            d = following;
+        }
+        if let Some(t) = finish(sym, supernode_of, s, at, panel, w)? {
+            push(w, &mut out, t, s, u32::MAX, x);
+        }
+    }
+    Ok(out)
+}
+
+/// The rest of [`factorize_split`], after the parts: each panel's descendants in the sequential
+/// loop's order (descending `(u, seq)`).
+#[inline(always)]
+fn run_top(
+    sym: &SymbolicSupernodalCholesky<u32>,
+    supernode_of: &[u32],
+    a: (&[u32], &[u32], &[f64]),
+    split: &Split,
+    panels: &mut [&mut [f64]],
+    w: &mut Workspace,
+    arrivals: Vec<Arrival>,
+) -> Result<(), Failure> {
+    let mut lists: Vec<Vec<(u32, u32, u32)>> = vec![Vec::new(); sym.n_supernodes()];
+    for r in arrivals {
+        lists[r.t as usize].push((r.u, r.seq, r.d));
+    }
+    for &x in &split.top {
+        let s = x as usize;
+        let (done, after) = panels.split_at_mut(s);
+        let panel = &mut *after[0];
+        let at = load(sym, a, s, panel, w);
+        let mut list = std::mem::take(&mut lists[s]);
+        list.sort_unstable_by_key(|y| std::cmp::Reverse((y.0, y.1)));
+        for (seq, &(_, _, d)) in list.iter().enumerate() {
+            let du = d as usize;
+            if let Some(t) = apply(sym, supernode_of, du, &*done[du], at, panel, w) {
+                lists[t].push((x, seq as u32, d));
+            }
+        }
+        if let Some(t) = finish(sym, supernode_of, s, at, panel, w)? {
+            lists[t].push((x, u32::MAX, x));
+        }
+    }
+    Ok(())
+}
+
+/// Where a panel sits: its first column, the end of its columns, its width and its height.
+#[derive(Clone, Copy)]
+struct At {
+    b: usize,
+    e: usize,
+    k: usize,
+    m: usize,
+}
+
+impl Workspace {
+    /// Sizes the scratch for `n` columns and `ns` supernodes; every list empty.
+    fn prepare(&mut self, n: usize, ns: usize) {
+        self.map.resize(n, 0);
+        self.head.clear();
+        self.head.resize(ns, NONE);
+        self.next.resize(ns, NONE);
+        self.pos.resize(ns, 0);
+    }
+}
+
+/// Loads supernode `s`'s panel from `A` (zeros elsewhere), its rows into `w.map` and its
+/// diagonal into `w.diag`.
+#[inline(always)]
+fn load(
+    sym: &SymbolicSupernodalCholesky<u32>,
+    (a_ptr, a_idx, a_val): (&[u32], &[u32], &[f64]),
+    s: usize,
+    panel: &mut [f64],
+    w: &mut Workspace,
+) -> At {
+    let (b, e) = (sym.supernode_begin()[s] as usize, sym.supernode_end()[s] as usize);
+    let (row_ptr, row_idx) = (sym.col_ptr_for_row_idx(), sym.row_idx());
+    let k = e - b;
+    let pattern = &row_idx[row_ptr[s] as usize..row_ptr[s + 1] as usize];
+    let m = k + pattern.len();
+    for i in 0..k {
+        w.map[b + i] = i as u32;
+    }
+    for (t, &r) in pattern.iter().enumerate() {
+        w.map[r as usize] = (k + t) as u32;
+    }
+    panel.fill(0.0);
+    w.diag.clear();
+    for j in 0..k {
+        let c = b + j;
+        let col = &mut panel[j * m..(j + 1) * m];
+        for p in a_ptr[c] as usize..a_ptr[c + 1] as usize {
+            col[w.map[a_idx[p] as usize] as usize] = a_val[p];
+        }
+        w.diag.push(col[j].abs());
+    }
+    At { b, e, k, m }
+}
+
+/// Subtracts descendant `du`'s update (its factored panel `dvals`) from the loaded panel `at`,
+/// moves its position past the panel's rows and returns the supernode its next row belongs to.
+#[inline(always)]
+fn apply(
+    sym: &SymbolicSupernodalCholesky<u32>,
+    supernode_of: &[u32],
+    du: usize,
+    dvals: &[f64],
+    at: At,
+    panel: &mut [f64],
+    w: &mut Workspace,
+) -> Option<usize> {
+    let (row_ptr, row_idx) = (sym.col_ptr_for_row_idx(), sym.row_idx());
+    let kd = (sym.supernode_end()[du] - sym.supernode_begin()[du]) as usize;
+    let dpattern = &row_idx[row_ptr[du] as usize..row_ptr[du + 1] as usize];
+    let md = kd + dpattern.len();
+    let p = w.pos[du] as usize;
+    let rows = &dpattern[p..];
+    let q = rows.iter().take_while(|&&r| (r as usize) < at.e).count();
+    runs_of(rows.iter().map(|&r| w.map[r as usize]), &mut w.runs);
+    subtract_update(
+        panel,
+        at.m,
+        at.b,
+        rows,
+        q,
+        dvals,
+        md,
+        kd + p,
+        kd,
+        &w.runs,
+        &mut w.tmp,
+    );
+    w.pos[du] = (p + q) as u32;
+    (p + q < dpattern.len()).then(|| supernode_of[dpattern[p + q] as usize] as usize)
+}
+
+/// Factorises the updated panel of `s` and returns the supernode its first row below the
+/// diagonal block belongs to (where its own updates start).
+#[inline(always)]
+fn finish(
+    sym: &SymbolicSupernodalCholesky<u32>,
+    supernode_of: &[u32],
+    s: usize,
+    at: At,
+    panel: &mut [f64],
+    w: &mut Workspace,
+) -> Result<Option<usize>, Failure> {
+    factor_panel(panel, at.m, at.k, &w.diag, &mut w.dense).map_err(|f| match f {
+        Failure::Pivot(j) => Failure::Pivot(at.b + j),
+        other => other,
+    })?;
+    let row_ptr = sym.col_ptr_for_row_idx();
+    let first = sym.row_idx()[row_ptr[s] as usize..row_ptr[s + 1] as usize].first();
+    Ok(first.map(|&r| {
+        w.pos[s] = 0;
+        supernode_of[r as usize] as usize
+    }))
 }
 
 /// `panel[rel[i], rows[j] − b] −= Σ_c L_d[off + i, c] · L_d[off + j, c]` for `i ≥ j`, `j < q`:

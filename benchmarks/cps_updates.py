@@ -6,7 +6,7 @@ plain procedure (issue 13, item 2).
     .venv/bin/python benchmarks/cps_updates.py --quick    # the 2D graphs only
 
 ``cps`` with ``test_updates=0, cluster_mean=false`` (re-optimise after every accepted loop closure, the
-paper's procedure; all-pairs cluster factors as pairs) and at its defaults (``test_updates=32``:
+paper's procedure; all-pairs cluster factors as pairs) and at its defaults (``test_updates=64``, 32 before 2026-12-16:
 accepted loop closures of big clusters folded into the kept factorisation; ``cluster_mean=true``: the
 all-pairs factors through one auxiliary mean per cluster; docs/cps.md) on the same injected graphs, in
 the same process, one after the other. Reports, per graph, the time of stage A's cluster tests and of
@@ -94,7 +94,7 @@ def main(quick: bool) -> None:
         "Command: `.venv/bin/python benchmarks/cps_updates.py` (one run each, the two variants one after the "
         "other in the same process, on a shared 2-core machine). `cps` with `test_updates=0, "
         "cluster_mean=false` (the paper's procedure: Gauss–Newton after every accepted loop closure, "
-        "all-pairs cluster factors as pairs) against its defaults `test_updates=32` "
+        "all-pairs cluster factors as pairs) against its defaults `test_updates=64` "
         "and `cluster_mean=true` (docs/cps.md, 'Big clusters'); outliers injected with seed 1; "
         "ATE against the dataset's default truth. Both variants keep only the active edges in the "
         "tests' factor structure (bit-identical: with test_updates=0 and cluster_mean=false every "

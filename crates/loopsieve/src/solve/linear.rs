@@ -596,28 +596,16 @@ impl SparseSystem {
     /// choice made from the structure alone, so the thread count never changes a result.
     fn factorize_numeric(&mut self) -> Result<(), FactorError> {
         if let (SymbolicCholeskyRaw::Supernodal(sym), false) = (self.symbolic.raw(), self.faer_numeric) {
-            let done = match &self.split {
-                Some(split) => super::supernodal::factorize_split(
-                    sym,
-                    &self.supernode_of,
-                    &self.col_ptr,
-                    &self.row_idx,
-                    &self.values,
-                    &mut self.l_values,
-                    &mut self.numeric_work,
-                    &mut self.split_work,
-                    split,
-                ),
-                None => super::supernodal::factorize(
-                    sym,
-                    &self.supernode_of,
-                    &self.col_ptr,
-                    &self.row_idx,
-                    &self.values,
-                    &mut self.l_values,
-                    &mut self.numeric_work,
-                ),
-            };
+            let done = super::supernodal::factorize(
+                sym,
+                &self.supernode_of,
+                &self.col_ptr,
+                &self.row_idx,
+                &self.values,
+                &mut self.l_values,
+                &mut self.numeric_work,
+                self.split.as_ref().map(|s| (s, &mut self.split_work)),
+            );
             return match done {
                 Ok(()) => Ok(()),
                 Err(Failure::Pivot(index)) => Err(FactorError::NotPositiveDefinite {
@@ -1373,24 +1361,6 @@ mod tests {
         pairs
     }
 
-    /// Block pairs of a `w × h` grid of blocks (4-neighbours): a mesh, whose elimination tree has
-    /// large subtrees under a dense top (a nested dissection's or AMD's).
-    fn grid(w: usize, h: usize) -> Vec<(usize, usize)> {
-        let mut pairs = Vec::new();
-        for y in 0..h {
-            for x in 0..w {
-                let b = y * w + x;
-                if x + 1 < w {
-                    pairs.push((b, b + 1));
-                }
-                if y + 1 < h {
-                    pairs.push((b, b + w));
-                }
-            }
-        }
-        pairs
-    }
-
     /// Our factorisation on a split of the elimination tree (2, 3 and 4 parts at the same time,
     /// then their ancestors) gives the sequential one's factor and solution bit for bit: a 2D
     /// trajectory with loop closures (3×3 blocks), a chain with random long couplings (6×6) and a
@@ -1403,7 +1373,7 @@ mod tests {
         let cases: Vec<Case> = vec![
             (1500, 3, chain_with_couplings(1500, 120, 7)),
             (500, 6, chain_with_couplings(500, 60, 99)),
-            (900, 6, grid(30, 30)),
+            (900, 6, crate::solve::testutil::grid_pairs(30, 30)),
         ];
         for (nb, d, pairs) in cases {
             let starts: Vec<usize> = (0..=nb).map(|b| d * b).collect();

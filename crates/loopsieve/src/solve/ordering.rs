@@ -345,23 +345,7 @@ fn leaf_order(
 mod tests {
     use super::*;
 
-    /// A `w × h` grid graph's strictly upper pairs, sorted by (column, row).
-    fn grid(w: usize, h: usize) -> Vec<(usize, usize)> {
-        let mut pairs = Vec::new();
-        for y in 0..h {
-            for x in 0..w {
-                let v = y * w + x;
-                if x + 1 < w {
-                    pairs.push((v, v + 1));
-                }
-                if y + 1 < h {
-                    pairs.push((v, v + w));
-                }
-            }
-        }
-        pairs.sort_unstable_by_key(|&(r, c)| (c, r));
-        pairs
-    }
+    use crate::solve::testutil::grid_pairs as grid;
 
     /// Dense reference: eliminate in `order` on an explicit adjacency matrix.
     fn dense_flops(nb: usize, sizes: &[usize], pairs: &[(usize, usize)], order: &[usize]) -> f64 {

@@ -79,6 +79,10 @@ pub struct Workspace {
 /// compressed columns in the factor's numbering (the symbolic analysis was made with the
 /// identity ordering), every entry inside the factor's structure; `supernode_of` maps a column to
 /// its supernode.
+///
+/// With `split` (a [`Split`] and the scratch of its parts) the parts run at the same time on
+/// threads, then their ancestors: the same factor bit for bit.
+#[allow(clippy::too_many_arguments)] // the pieces of A, the factor and the scratch
 pub fn factorize(
     sym: &SymbolicSupernodalCholesky<u32>,
     supernode_of: &[u32],
@@ -87,7 +91,11 @@ pub fn factorize(
     a_val: &[f64],
     l: &mut [f64],
     w: &mut Workspace,
+    split: Option<(&Split, &mut Vec<Workspace>)>,
 ) -> Result<(), Failure> {
+    if let Some((split, workers)) = split {
+        return factorize_split(sym, supernode_of, (a_ptr, a_idx, a_val), l, w, workers, split);
+    }
     // The loops below are compiled once more with the machine's vector instructions (AVX2 / FMA
     // where the CPU has them), chosen at run time: the crate itself targets baseline x86-64.
     pulp::Arch::new().dispatch(Factorize {
@@ -275,13 +283,10 @@ struct Arrival {
 /// which runs in the calling thread, as the rest does after them), `workers` the parts' scratch:
 /// the same factor bit for bit (see [`Split`]). A failure is the lowest failing column of the
 /// parts, or the rest's.
-#[allow(clippy::too_many_arguments)] // factorize's arguments, the split and its scratch
-pub fn factorize_split(
+fn factorize_split(
     sym: &SymbolicSupernodalCholesky<u32>,
     supernode_of: &[u32],
-    a_ptr: &[u32],
-    a_idx: &[u32],
-    a_val: &[f64],
+    a: (&[u32], &[u32], &[f64]),
     l: &mut [f64],
     w: &mut Workspace,
     workers: &mut Vec<Workspace>,
@@ -289,7 +294,6 @@ pub fn factorize_split(
 ) -> Result<(), Failure> {
     let ns = sym.n_supernodes();
     let val_ptr = sym.col_ptr_for_val();
-    let a = (a_ptr, a_idx, a_val);
     // every panel as its own slice, then each part's panels (ascending) handed to its thread
     let mut slots: Vec<Option<&mut [f64]>> = Vec::with_capacity(ns);
     let mut rest = l;

@@ -4,6 +4,25 @@ use crate::geometry::testutil::Rng;
 use crate::geometry::{Matrix, Pose, Vector};
 use crate::graph::{Edge, PoseGraph};
 
+/// A `w × h` grid graph's strictly upper pairs (4-neighbours), sorted by (column, row): a mesh,
+/// whose elimination tree has large subtrees under a dense top.
+pub fn grid_pairs(w: usize, h: usize) -> Vec<(usize, usize)> {
+    let mut pairs = Vec::new();
+    for y in 0..h {
+        for x in 0..w {
+            let v = y * w + x;
+            if x + 1 < w {
+                pairs.push((v, v + 1));
+            }
+            if y + 1 < h {
+                pairs.push((v, v + w));
+            }
+        }
+    }
+    pairs.sort_unstable_by_key(|&(r, c)| (c, r));
+    pairs
+}
+
 /// A noisy square-ish trajectory with loop closures, and the true poses.
 pub fn synthetic<P: Pose<D>, const D: usize>(n: usize, seed: u64) -> (PoseGraph<P, D>, Vec<P>) {
     let mut rng = Rng(seed);

@@ -7,12 +7,12 @@ plain procedure (issue 13, item 2).
 
 ``cps`` with ``test_updates=0, cluster_mean=false`` (re-optimise after every accepted loop closure, the
 paper's procedure; all-pairs cluster factors as pairs) and at its defaults (``test_updates=64``, 32
-before 2026-12-16: accepted loop closures of big clusters folded into the kept factorisation; ``cluster_mean=true``: the
-all-pairs factors through one auxiliary mean per cluster; docs/cps.md) on the same injected graphs, in
-the same process, one after the other. Reports, per graph, the time of stage A's cluster tests and of
-stage B for both, the test factorisations, how many loop closures get another stage-A class, how many
-get another final verdict, and both ATEs (against the dataset's default truth). Writes the
-``cps-updates`` section of RESULTS.md.
+before 2026-12-16: accepted loop closures of big clusters folded into the kept factorisation;
+``cluster_mean=true``: the all-pairs factors through one auxiliary mean per cluster; docs/cps.md) on
+the same injected graphs, in the same process, one after the other. Reports, per graph, the time of
+stage A's cluster tests and of stage B for both, the test factorisations, how many loop closures get
+another stage-A class, how many get another final verdict, and both ATEs (against the dataset's
+default truth). Writes the ``cps-updates`` section of RESULTS.md.
 """
 
 from __future__ import annotations

@@ -195,6 +195,28 @@ impl Pruning {
         }
     }
 
+    /// Whether [`Pruning::tighten`] would put back at most [`CHEAP_SHARE`] of the edges out of the
+    /// structure (and at least one): then a refinement that does not converge in
+    /// [`CHEAP_TIGHTENING_ROUNDS`] is better ended by it than continued.
+    fn tightening_is_cheap<P: Pose<D>, const D: usize>(&self, rule: &Prune, p: &Problem<'_, P, D>) -> bool {
+        if self.n_out == 0 || self.done {
+            return false;
+        }
+        let mut level = self.level(rule);
+        loop {
+            level *= 1e-2;
+            if level < LOWEST_LEVEL {
+                return false;
+            }
+            let back = (0..self.out.len())
+                .filter(|&k| self.out[k] && p.edge_scale(k) > level)
+                .count();
+            if back > 0 {
+                return back as f64 <= CHEAP_SHARE * self.n_out as f64;
+            }
+        }
+    }
+
     /// Re-admits every edge out of the structure (no more pruning in this solve); true when there
     /// was one.
     fn readmit_all(&mut self) -> bool {
@@ -452,7 +474,12 @@ fn run<P: Pose<D>, const D: usize>(
                 }
             }
             let t = Instant::now();
-            let refined = newton_step(asm, &mut delta, lambda, floor);
+            // a refinement that would end in a cheap tightening (few edges back in) stops early
+            let rounds = match &prune {
+                Some(rule) if pruning.tightening_is_cheap(rule, p) => CHEAP_TIGHTENING_ROUNDS,
+                _ => REFINEMENTS,
+            };
+            let refined = newton_step(asm, &mut delta, lambda, floor, rounds);
             timings.solve += t.elapsed().as_secs_f64();
             let tightened = !refined
                 && match &prune {
@@ -666,7 +693,7 @@ fn restore_best<P: Pose<D>, const D: usize>(p: &mut Problem<'_, P, D>, best: &mu
 /// component. `(A − C)⁻¹ A` is close to the identity (those edges' scales are below
 /// [`Prune::threshold`]), so a few rounds do; when [`REFINEMENTS`] do not and the last round
 /// still moved `δ` by more than [`STAGNATED`], the caller takes the strongest edges back in.
-fn newton_step(asm: &mut Assembly, delta: &mut [f64], lambda: f64, floor: f64) -> bool {
+fn newton_step(asm: &mut Assembly, delta: &mut [f64], lambda: f64, floor: f64, rounds: usize) -> bool {
     for (d, g) in delta.iter_mut().zip(&asm.gradient) {
         *d = -g;
     }
@@ -689,7 +716,7 @@ fn newton_step(asm: &mut Assembly, delta: &mut [f64], lambda: f64, floor: f64) -
     let mut dir = z.clone();
     let mut rz = dot(&r, &z);
     let mut last_moved = f64::INFINITY;
-    for _ in 0..REFINEMENTS {
+    for _ in 0..rounds {
         full(asm, &dir, &mut q);
         let curvature = dot(&dir, &q);
         if !(curvature > 0.0 && rz.is_finite()) {
@@ -734,6 +761,21 @@ const READMITTED_STREAK: usize = 2;
 /// of loop closures leave a chain-like structure at once (maxmix's null components on
 /// sphere2500: 1.5e-5 after 30 rounds, converged within 100; 5.9 → 0.93 s).
 const REFINEMENTS: usize = 100;
+
+/// Rounds of a refinement whose failure would only put a few edges back ([`CHEAP_SHARE`] of those
+/// out, [`Pruning::tightening_is_cheap`]): the tightening then costs little fill, and the rounds
+/// after these converge slowly. On a 100,000-pose synthetic grid with 30 % random outliers (dcs,
+/// 23,773 loop closures out, a tightening would put 13–15 % back; 26 ms a round against 40 ms a
+/// factorisation) the refinements took 50–100 rounds: 224 s with [`REFINEMENTS`] rounds, 73 s with
+/// 30 and the tightenings (largest factorisation 8.8e7 → 1.3e8 operations), the same iterations.
+/// Where a tightening would put back every edge out (maxmix's null components on sphere2500: 100 %)
+/// the rounds go on to [`REFINEMENTS`]; a step that stagnated at rounding within 30 rounds is taken
+/// either way (dcs on sphere2500, 19 %: unchanged).
+const CHEAP_TIGHTENING_ROUNDS: usize = 30;
+
+/// The share of the edges out of the structure up to which putting them back is cheap
+/// ([`CHEAP_TIGHTENING_ROUNDS`]).
+const CHEAP_SHARE: f64 = 0.25;
 
 /// A refinement is done when a round moves the step by at most this fraction of its largest
 /// component ([`newton_step`]).
@@ -1106,8 +1148,8 @@ mod tests {
             full.system.factorize(lambda, floor).unwrap();
             pruned.system.factorize(lambda, floor).unwrap();
             let (mut a, mut b) = (vec![0.0; layout.dim], vec![0.0; layout.dim]);
-            assert!(newton_step(&mut full, &mut a, lambda, floor));
-            assert!(newton_step(&mut pruned, &mut b, lambda, floor));
+            assert!(newton_step(&mut full, &mut a, lambda, floor, REFINEMENTS));
+            assert!(newton_step(&mut pruned, &mut b, lambda, floor, REFINEMENTS));
             let gap = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
             assert!(
                 gap <= 1e-11 * max_norm(&a),
@@ -1146,6 +1188,36 @@ mod tests {
         fn before_iteration(&mut self, iteration: usize, p: &mut Problem<'_, P, D>) {
             p.weights[self.k] = if iteration < self.until { 1e-12 } else { 1.0 };
         }
+    }
+
+    /// A tightening is cheap when it would put back at most a quarter of the edges out (those whose
+    /// scale is above the next level, 1e-8 under the default rule), never when none is out.
+    #[test]
+    fn a_tightening_is_cheap_when_it_puts_few_edges_back() {
+        let (g, _) = synthetic::<SE2, 3>(60, 4);
+        let mut p = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
+        let lcs: Vec<usize> = (0..g.edges.len())
+            .filter(|&k| g.edges[k].is_loop_closure())
+            .collect();
+        assert!(lcs.len() >= 12);
+        let rule = Prune::default();
+        let mut pruning = Pruning::new(g.edges.len());
+        assert!(!pruning.tightening_is_cheap(&rule, &p), "nothing out");
+        for &k in &lcs[..12] {
+            p.weights[k] = 1e-10;
+            pruning.out[k] = true;
+        }
+        pruning.n_out = 12;
+        // every edge out far below the next level: the tightening goes on down until one is back
+        assert!(!pruning.tightening_is_cheap(&rule, &p));
+        p.weights[lcs[0]] = 1e-7;
+        assert!(pruning.tightening_is_cheap(&rule, &p), "1 of 12 back");
+        for &k in &lcs[1..3] {
+            p.weights[k] = 1e-7;
+        }
+        assert!(pruning.tightening_is_cheap(&rule, &p), "3 of 12 back");
+        p.weights[lcs[3]] = 1e-7;
+        assert!(!pruning.tightening_is_cheap(&rule, &p), "4 of 12 back");
     }
 
     /// A loop closure pruned early comes back when its weight does, and the solve ends where

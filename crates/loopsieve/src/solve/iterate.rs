@@ -183,14 +183,34 @@ impl Pruning {
     /// whose scale is above it, until one is; below [`LOWEST_LEVEL`] every edge comes back and
     /// pruning stops for this solve. True when the structure changed.
     fn tighten<P: Pose<D>, const D: usize>(&mut self, rule: &Prune, p: &Problem<'_, P, D>) -> bool {
-        loop {
-            let level = self.level(rule) * 1e-2;
-            if level < LOWEST_LEVEL {
-                return self.readmit_all();
+        match self.tightened_level(rule, p) {
+            Some((level, _)) => {
+                self.level = Some(level);
+                self.readmit_above(level, p)
             }
-            self.level = Some(level);
-            if self.readmit_above(level, p) {
-                return true;
+            None => self.readmit_all(),
+        }
+    }
+
+    /// The level [`Pruning::tighten`] goes to — the first 100-fold lowering at which an edge out
+    /// of the structure is above it — and how many edges out are; `None` when that would be below
+    /// [`LOWEST_LEVEL`] (every edge comes back).
+    fn tightened_level<P: Pose<D>, const D: usize>(
+        &self,
+        rule: &Prune,
+        p: &Problem<'_, P, D>,
+    ) -> Option<(f64, usize)> {
+        let mut level = self.level(rule);
+        loop {
+            level *= 1e-2;
+            if level < LOWEST_LEVEL {
+                return None;
+            }
+            let back = (0..self.out.len())
+                .filter(|&k| self.out[k] && p.edge_scale(k) > level)
+                .count();
+            if back > 0 {
+                return Some((level, back));
             }
         }
     }
@@ -202,19 +222,8 @@ impl Pruning {
         if self.n_out == 0 || self.done {
             return false;
         }
-        let mut level = self.level(rule);
-        loop {
-            level *= 1e-2;
-            if level < LOWEST_LEVEL {
-                return false;
-            }
-            let back = (0..self.out.len())
-                .filter(|&k| self.out[k] && p.edge_scale(k) > level)
-                .count();
-            if back > 0 {
-                return back as f64 <= CHEAP_SHARE * self.n_out as f64;
-            }
-        }
+        self.tightened_level(rule, p)
+            .is_some_and(|(_, back)| back as f64 <= CHEAP_SHARE * self.n_out as f64)
     }
 
     /// Re-admits every edge out of the structure (no more pruning in this solve); true when there

@@ -402,8 +402,9 @@ impl SparseSystem {
         let buffer = factor_buffer(&symbolic, threads)?;
         let (supernode_of, parent) = elimination_paths(&symbolic, n);
         let n_supernodes = parent.len();
-        let split = if (SPLIT_FLOPS..OURS_BELOW_FLOPS).contains(&flops) && super::linear::threads() > 1 {
-            split_for(&symbolic, &parent, super::linear::threads()).filter(|s| s.predicted <= SPLIT_GAIN)
+        let cores = self::threads();
+        let split = if (SPLIT_FLOPS..OURS_BELOW_FLOPS).contains(&flops) && cores > 1 {
+            split_for(&symbolic, &parent, cores).filter(|s| s.predicted <= SPLIT_GAIN)
         } else {
             None
         };

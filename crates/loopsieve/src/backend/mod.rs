@@ -299,7 +299,7 @@ mod tests {
     fn pruning_keeps_the_fixed_point<P: Pose<D>, const D: usize>() {
         let (g, bad) = square::<P, D>(20.0, 7);
         let bad = bad.unwrap();
-        let rule = Some(crate::solve::Prune::default());
+        let rule = Some(crate::solve::Prune::on_any_size());
         for method in ["l2"].into_iter().chain(ROBUST).chain(MIXTURE_GNC) {
             let off = run_pruned(&g, method, None);
             let on = run_pruned(&g, method, rule);
@@ -345,7 +345,7 @@ mod tests {
         }
         let eager = crate::solve::Prune {
             iterations: 1,
-            ..crate::solve::Prune::default()
+            ..crate::solve::Prune::on_any_size()
         };
         let true_lcs: Vec<usize> = lcs(&g).into_iter().filter(|&k| k != bad).collect();
         for method in ["dcs", "maxmix", "geman-mcclure", "welsch"] {

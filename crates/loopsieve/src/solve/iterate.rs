@@ -36,6 +36,9 @@ pub struct Solver {
     shape: (usize, usize, Vec<bool>, usize),
     /// Which loop closures are out of the structure ([`Prune`]); kept across solves.
     pruning: Pruning,
+    /// The estimated operations of a factorisation of the full structure (every loop closure in;
+    /// `None`: built with some out, [`Prune::warm`]), against [`Prune::min_flops`].
+    full_flops: Option<f64>,
 }
 
 /// The state of [`Prune`]: per edge, how many consecutive linearisations its scale has been
@@ -274,13 +277,25 @@ impl Solver {
             Some(rule) => Pruning::off_at_start(rule, p),
             None => Pruning::new(p.edges.len()),
         };
-        let asm = Assembly::new(p, &layout, (pruning.n_out > 0).then_some(&pruning.out[..]))?;
+        let mut pruning = pruning;
+        let mut asm = Assembly::new(p, &layout, (pruning.n_out > 0).then_some(&pruning.out[..]))?;
+        // a batch solve whose structure without the edges off is cheap to factorise analyses the
+        // full one (for `Prune::min_flops`; it is pruned again only if that is costly). An online
+        // update's (warm) keeps the edges off: its latency is one analysis
+        if let Some(rule) = first.filter(|r| !r.warm && pruning.n_out > 0) {
+            if asm.system.flops() < rule.min_flops {
+                pruning = Pruning::new(p.edges.len());
+                asm = Assembly::new(p, &layout, None)?;
+            }
+        }
+        let full_flops = (pruning.n_out == 0).then(|| asm.system.flops());
         Ok(Solver {
             layout,
             asm,
             setup: t0.elapsed().as_secs_f64(),
             shape: Self::shape_of(p),
             pruning,
+            full_flops,
         })
     }
 
@@ -347,7 +362,10 @@ fn run<P: Pose<D>, const D: usize>(
     check_options(opts)?;
     let setup = std::mem::take(&mut solver.setup);
     let (layout, asm, pruning) = (&solver.layout, &mut solver.asm, &mut solver.pruning);
-    let prune = opts.prune.filter(|_| !opts.fixed_iterations);
+    // pruning pays only where the full structure's factorisation is costly
+    let full_flops = solver.full_flops;
+    let prune =
+        (opts.prune).filter(|r| !opts.fixed_iterations && full_flops.is_none_or(|f| f >= r.min_flops));
     let (reanalyses0, seconds0) = (pruning.reanalyses, pruning.seconds);
     let mut timings = Timings {
         setup,
@@ -1209,7 +1227,7 @@ mod tests {
             .filter(|&k| g.edges[k].is_loop_closure())
             .collect();
         assert!(lcs.len() >= 12);
-        let rule = Prune::default();
+        let rule = Prune::on_any_size();
         let mut pruning = Pruning::new(g.edges.len());
         assert!(!pruning.tightening_is_cheap(&rule, &p), "nothing out");
         for &k in &lcs[..12] {
@@ -1241,7 +1259,7 @@ mod tests {
         let mut on = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
         let rule = Prune {
             iterations: 1,
-            ..Prune::default()
+            ..Prune::on_any_size()
         };
         let r_on = optimize(&mut on, &tight(Some(rule)), &mut LateAccept { k, until: 3 }).unwrap();
         assert!(r_on.converged && r_off.converged);
@@ -1273,7 +1291,7 @@ mod tests {
         weigh(&mut on);
         let rule = Prune {
             threshold: 0.6,
-            ..Prune::default()
+            ..Prune::on_any_size()
         };
         let r_off = optimize(&mut off, &tight(None), &mut Silent).unwrap();
         let r_on = optimize(&mut on, &tight(Some(rule)), &mut Silent).unwrap();
@@ -1289,6 +1307,40 @@ mod tests {
         assert!(gap < 1e-9, "{gap}");
     }
 
+    /// A structure whose full factorisation is estimated below [`Prune::min_flops`] is not pruned:
+    /// the default rule on this small graph runs the unpruned solve bit for bit, the rule without
+    /// the gate prunes the loop closures at 1e-9, and a gate just at the full structure's estimate
+    /// lets it prune.
+    #[test]
+    fn a_structure_cheap_to_factorise_is_not_pruned() {
+        let (g, _) = synthetic::<SE2, 3>(150, 8);
+        let lcs: Vec<usize> = (0..g.edges.len())
+            .filter(|&k| g.edges[k].is_loop_closure())
+            .collect();
+        let solve = |prune: Option<Prune>| {
+            let mut p = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
+            for (i, &k) in lcs.iter().enumerate() {
+                p.weights[k] = if i % 2 == 0 { 1.0 } else { 1e-9 };
+            }
+            let r = optimize(&mut p, &tight(prune), &mut Silent).unwrap();
+            (p.poses, r)
+        };
+        let (poses_off, off) = solve(None);
+        let (poses_gated, gated) = solve(Some(Prune::default()));
+        assert!(off.factor_flops_peak < Prune::default().min_flops);
+        assert_eq!((gated.reanalyses, gated.pruned_peak), (0, 0));
+        assert_eq!(poses_gated, poses_off);
+        assert_eq!(gated.iterations, off.iterations);
+        let (poses_any, any) = solve(Some(Prune::on_any_size()));
+        assert_eq!(any.pruned_peak, lcs.len() / 2);
+        assert!(largest_gap(&poses_any, &poses_off) < 1e-9);
+        let at = Prune {
+            min_flops: off.factor_flops_peak,
+            ..Prune::default()
+        };
+        assert_eq!(solve(Some(at)).1.pruned_peak, lcs.len() / 2);
+    }
+
     /// A loop closure already off when the solve starts is never in the analysed structure: no
     /// re-analysis, a smaller factor, the unpruned answer.
     #[test]
@@ -1300,7 +1352,7 @@ mod tests {
         let mut on = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
         on.weights[k] = 0.0;
         let r_off = optimize(&mut off, &tight(None), &mut Silent).unwrap();
-        let r_on = optimize(&mut on, &tight(Some(Prune::default())), &mut Silent).unwrap();
+        let r_on = optimize(&mut on, &tight(Some(Prune::on_any_size())), &mut Silent).unwrap();
         assert!(r_on.converged && r_off.converged);
         assert_eq!((r_on.pruned_peak, r_on.reanalyses), (1, 0));
         assert!(
@@ -1344,7 +1396,7 @@ mod tests {
                 .map(|(a, b)| a.between(b).log().amax())
                 .fold(0.0, f64::max)
         };
-        let rule = Prune::default();
+        let rule = Prune::on_any_size();
         let (off, r_off, _) = run(None);
         let (on, r_on, back) = run(Some(rule));
         assert!(r_on.converged && r_off.converged);

@@ -112,6 +112,28 @@ pub struct Prune {
     /// its refinement stagnated) — and off by default; on, it reproduces the solver before that
     /// was known (tests compare the two). Default false.
     pub end_on_full_structure: bool,
+    /// Prune only a structure whose factorisation, with every loop closure in, is estimated at
+    /// this many operations or more (Σ_j c_j² over the factor's column counts,
+    /// `SparseSystem::flops`): below, a factorisation of the full structure costs less than the
+    /// re-analyses and refinement rounds pruning takes. Measured on 2 cores, prune on ÷ off:
+    /// intel (1.7e6, dcs 10 % random) 2.3×, csail (1.4e6) 1.6×, smallgrid3d (7e6) 1.5×, ringcity
+    /// (2.4e7) 1.05×, m3500 10 % mixed (8.5e7) 1.03×, manhattan 10 % random (1.3e8) 0.92×, 30 %
+    /// mixed (3e8) 0.29×. A batch solve whose first analysis leaves loop closures already off
+    /// out analyses the full structure instead when that one is below this (its estimate decides);
+    /// a [`Prune::warm`] start (an online update) keeps them out: the gate does not apply there.
+    /// Default 3e7.
+    pub min_flops: f64,
+}
+
+impl Prune {
+    /// The default rule on a structure of any size ([`Prune::min_flops`] 0): the tests' small graphs.
+    #[cfg(test)]
+    pub(crate) fn on_any_size() -> Prune {
+        Prune {
+            min_flops: 0.0,
+            ..Prune::default()
+        }
+    }
 }
 
 impl Default for Prune {
@@ -123,6 +145,7 @@ impl Default for Prune {
             warm: false,
             final_check: true,
             end_on_full_structure: false,
+            min_flops: 3e7,
         }
     }
 }

@@ -745,6 +745,34 @@ def test_a_clean_graph_splits_its_factorisation_over_the_threads_with_the_same_r
         ls.set_threads(before)
 
 
+def test_cps_plus_second_opinions_on_threads_give_the_sequential_answer():
+    """With 2 threads cps+'s second opinions run beside cps; the answer is the one-thread answer bit
+    for bit, where sc is needed (csail: cps's and dcs's verified answers differ) and where it is
+    not (intel: they agree, sc is stopped and dropped)."""
+
+    def without_times(r):
+        d = r.to_dict()
+        for k in ("timings_s", "stage_timings_s", "host"):
+            d.pop(k, None)
+        return d, list(r.to_dict()["stage_timings_s"])
+
+    before = ls.threads()
+    try:
+        for name, sc in (("csail", True), ("intel", False)):
+            g, _ = ls.inject(ls.read(name), scheme="random", outliers=10, seed=1)
+            runs = []
+            for n in (1, 2):
+                ls.set_threads(n)
+                runs.append(without_times(ls.optimize(g, "cps+")))
+            (one, stages), (two, stages2) = runs
+            assert one == two, name
+            assert stages == stages2 and ("second opinion (sc)" in stages) == sc, (name, stages)
+            names = [a["name"] for a in one["verification"]["answers"]]
+            assert names == (["cps", "dcs", "sc"] if sc else ["cps", "dcs"]), name
+    finally:
+        ls.set_threads(before)
+
+
 def test_threads_setting_is_checked_and_read_from_the_environment():
     import subprocess
     import sys

@@ -20,13 +20,16 @@
 use super::cps::{cps_typed, CpsParams, Typed};
 use super::verify::{pick, unverified, verify, Answer, Comparison, Verified, VerifySettings};
 use super::{Diagnostics, Memo, Outcome};
-use crate::backend::{Backend, Basis, Named};
+use crate::backend::{Backend, Basis, Named, Solved};
 use crate::geometry::Pose;
 use crate::graph::{AnyGraph, PoseGraph};
 use crate::params::{with_solver, MethodDoc, Params, Range, SolverParams, Value};
-use crate::solve::IterationInfo;
+use crate::solve::linear::threads;
+use crate::solve::{IterationInfo, Options};
 use crate::stats::chi2_quantile;
 use crate::{on_graph, Result};
+use std::sync::atomic::{AtomicBool, Ordering::Relaxed};
+use std::thread::ScopedJoinHandle;
 use std::time::Instant;
 
 /// Which second opinions `cps+` asks.
@@ -106,7 +109,28 @@ fn stage_name(method: &str, verification: bool) -> &'static str {
     }
 }
 
-/// The typed run: `cps`, the second opinions, verification, the comparison.
+/// A second opinion's solve from the graph's poses and its seconds; `go` is its progress callback
+/// (false stops it).
+fn second_opinion<P: Pose<D>, const D: usize>(
+    g: &PoseGraph<P, D>,
+    (method, param, value): (&'static str, &'static str, f64),
+    solver: &SolverParams,
+    opts: &Options,
+    go: &mut dyn FnMut(&IterationInfo) -> bool,
+) -> Result<(Solved<P, D>, f64)> {
+    let t = Instant::now();
+    let mut given: Vec<(String, Value)> = vec![(param.into(), Value::Float(value))];
+    given.extend(solver.values().into_iter().map(|(n, v)| (n.to_string(), v)));
+    let mp = super::params(method, &given)?;
+    let other = Named::of(&mp)?.solve(g, opts, go)?;
+    Ok((other, t.elapsed().as_secs_f64()))
+}
+
+/// The typed run: `cps`, the second opinions, verification, the comparison. With
+/// [`threads`] ≥ 2 the second opinions run on threads of their own while `cps` runs (each solve
+/// is the sequential one, so the answers are the same bit for bit); an opinion that turns out
+/// not to be needed (`dcs+sc` when cps's and dcs's verified answers agree) is stopped and
+/// dropped.
 fn cps_plus_typed<P: Pose<D>, const D: usize>(
     g: &PoseGraph<P, D>,
     p: &Params,
@@ -115,13 +139,47 @@ fn cps_plus_typed<P: Pose<D>, const D: usize>(
 ) -> Result<(Typed<P, D>, bool)> {
     let own = CpsPlusParams::from_params(p)?;
     let solver = SolverParams::from_params(p)?;
-    let mut cps = cps_typed(g, p, progress, memo)?;
     let opinions = own.second_opinion.methods(own.second_phi, own.second_sigma);
     if !own.verify && opinions.is_empty() {
-        return Ok((cps, false));
+        return Ok((cps_typed(g, p, progress, memo)?, false));
     }
     let mut opts = solver.options();
     memo.adjust(&mut opts);
+    let stop = AtomicBool::new(false);
+    std::thread::scope(|s| {
+        let running: Vec<_> = if threads() >= 2 {
+            let (solver, opts, stop) = (&solver, &opts, &stop);
+            (opinions.iter())
+                .map(|&o| {
+                    Some(s.spawn(move || second_opinion(g, o, solver, opts, &mut |_| !stop.load(Relaxed))))
+                })
+                .collect()
+        } else {
+            Vec::new()
+        };
+        let outcome = cps_plus_answers(g, p, progress, memo, (&own, &solver, &opts), &opinions, running);
+        // the opinions not waited for are not needed: stopped at their next iteration
+        stop.store(true, Relaxed);
+        outcome
+    })
+}
+
+/// A second opinion solving on its own thread.
+type Running<'scope, P, const D: usize> = Option<ScopedJoinHandle<'scope, Result<(Solved<P, D>, f64)>>>;
+
+/// [`cps_plus_typed`] after the threads are started: `running` holds, per opinion, the thread
+/// solving it (empty: each is solved here when needed).
+fn cps_plus_answers<P: Pose<D>, const D: usize>(
+    g: &PoseGraph<P, D>,
+    p: &Params,
+    progress: &mut dyn FnMut(&IterationInfo) -> bool,
+    memo: &mut Memo,
+    (own, solver, opts): (&CpsPlusParams, &SolverParams, &Options),
+    opinions: &[(&'static str, &'static str, f64)],
+    mut running: Vec<Running<'_, P, D>>,
+) -> Result<(Typed<P, D>, bool)> {
+    let mut cps = cps_typed(g, p, progress, memo)?;
+    let after_cps = Instant::now();
     let gate = chi2_quantile(own.verify_confidence, D as f64).unwrap_or(f64::NAN);
     let settings = VerifySettings {
         threshold: gate,
@@ -132,7 +190,7 @@ fn cps_plus_typed<P: Pose<D>, const D: usize>(
     let solved = CpsParams::from_params(p)?.final_optimization;
     let check = |poses: Vec<P>, accepted: Vec<bool>, solved: bool, known: Option<&Verified<P>>| {
         if own.verify {
-            verify(g, poses, &accepted, &settings, &opts, solved, known)
+            verify(g, poses, &accepted, &settings, opts, solved, known)
         } else {
             Ok(unverified(g, poses, accepted, gate))
         }
@@ -148,18 +206,20 @@ fn cps_plus_typed<P: Pose<D>, const D: usize>(
     let mut names = vec!["cps"];
     let mut weights = vec![cps.weights.clone()];
     stages.push(("verification (cps)", t.elapsed().as_secs_f64()));
-    for (method, param, value) in opinions {
+    for (i, &opinion) in opinions.iter().enumerate() {
+        let method = opinion.0;
         // dcs+sc: two independent answers that agree need no third
         let agree = answers.len() == 2 && answers[0].accepted == answers[1].accepted;
         if method == "sc" && own.second_opinion == Opinions::DcsSc && agree {
             continue;
         }
-        let t = Instant::now();
-        let mut given: Vec<(String, Value)> = vec![(param.into(), Value::Float(value))];
-        given.extend(solver.values().into_iter().map(|(n, v)| (n.to_string(), v)));
-        let mp = super::params(method, &given)?;
-        let other = Named::of(&mp)?.solve(g, &opts, &mut |_| true)?;
-        stages.push((stage_name(method, false), t.elapsed().as_secs_f64()));
+        let (other, seconds) = match running.get_mut(i).and_then(Option::take) {
+            Some(thread) => thread
+                .join()
+                .unwrap_or_else(|panic| std::panic::resume_unwind(panic))?,
+            None => second_opinion(g, opinion, solver, opts, &mut |_| true)?,
+        };
+        stages.push((stage_name(method, false), seconds));
         let t = Instant::now();
         // the same first gate as cps's fixed point: the same fixed point
         let mut v = check(other.graph.poses, other.accepted, false, Some(&answers[0]))?;
@@ -195,8 +255,9 @@ fn cps_plus_typed<P: Pose<D>, const D: usize>(
     } else {
         cps.report.termination = format!("cps+, {} chosen: {}", names[chosen], cps.report.termination);
     }
-    let extra: f64 = stages.iter().map(|(_, s)| s).sum();
-    cps.report.timings.total += extra;
+    // the wall time after cps (the stages' own seconds overlap cps's when their threads ran
+    // beside it)
+    cps.report.timings.total += after_cps.elapsed().as_secs_f64();
     cps.diagnostics.stage_seconds.extend(stages);
     cps.diagnostics.verification = Some(Comparison {
         threshold: gate,

@@ -24,6 +24,7 @@ OWN = {
     "verify_confidence": "0.95",
     "admit": "10",
     "verify_rounds": "20",
+    "verify_iterations": "10",
     "second_opinion": "dcs+sc",
     "second_phi": "1.0",
     "second_sigma": "1.0",

@@ -49,8 +49,8 @@ def _main(
         None,
         "--threads",
         min=0,
-        help="threads of the factorisations of ≥ 1e7 estimated operations (0: automatic, "
-        "LOOPSIEVE_THREADS or every core); "
+        help="threads of the factorisations of ≥ 1e7 estimated operations and of cps+'s second "
+        "opinions (0: automatic, LOOPSIEVE_THREADS or every core); "
         "the results are the same for any number",
     ),
 ) -> None:

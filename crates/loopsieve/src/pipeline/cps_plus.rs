@@ -18,18 +18,18 @@
 //! diagnostics).
 
 use super::cps::{cps_typed, CpsParams, Typed};
-use super::verify::{pick, unverified, verify, Answer, Comparison, Verified, VerifySettings};
+use super::verify::{pick, polish, unverified, verify, Answer, Comparison, Verified, VerifySettings};
 use super::{Diagnostics, Memo, Outcome};
 use crate::backend::{Backend, Basis, Named, Solved};
 use crate::geometry::Pose;
 use crate::graph::{AnyGraph, PoseGraph};
 use crate::params::{with_solver, MethodDoc, Params, Range, SolverParams, Value};
-use crate::solve::linear::threads;
+use crate::solve::linear::{threads, with_threads};
 use crate::solve::{IterationInfo, Options};
 use crate::stats::chi2_quantile;
 use crate::{on_graph, Result};
 use std::sync::atomic::{AtomicBool, Ordering::Relaxed};
-use std::thread::ScopedJoinHandle;
+use std::sync::mpsc::{channel, Sender};
 use std::time::Instant;
 
 /// Which second opinions `cps+` asks.
@@ -71,6 +71,8 @@ crate::typed_params! {
         admit: f64 = "10", unit "factor of the gate", range Range::NonNegative,
         /// most least-squares solves of one answer's verification
         verify_rounds: usize = "20", unit "count", range Range::Interval { low: 1.0, low_open: false, high: f64::INFINITY, high_open: true },
+        /// most iterations of a verification solve before its set is gated again; a set that repeats after such a solve is solved to the solver's tolerance and gated once more (0: every solve to the tolerance)
+        verify_iterations: usize = "10", unit "count", range Range::NonNegative,
         /// also solve with these methods from the graph's poses (dcs with Φ = second_phi, sc with σ = second_sigma; dcs+sc: sc only when cps's and dcs's verified answers accept different loop closures; all: both always); the answer with the lowest truncated cost wins
         second_opinion: Opinions = "dcs+sc", unit "none | dcs | sc | dcs+sc | all", range Range::Any,
         /// Φ of the second opinion's dcs
@@ -79,6 +81,11 @@ crate::typed_params! {
         second_sigma: f64 = "1.0", unit "switch units (standard deviation)", range Range::Positive,
     }
 }
+
+/// Relative margin of truncated cost within which an answer whose verification stopped short of
+/// its set's optimum (`verify_iterations`) is made exact before the comparison is decided: its
+/// exact cost is lower than the one it reports.
+const POLISH_MARGIN: f64 = 0.05;
 
 /// The registry entry of `cps+`.
 pub(super) fn method_doc() -> MethodDoc {
@@ -126,11 +133,12 @@ fn second_opinion<P: Pose<D>, const D: usize>(
     Ok((other, t.elapsed().as_secs_f64()))
 }
 
-/// The typed run: `cps`, the second opinions, verification, the comparison. With
-/// [`threads`] ≥ 2 the second opinions run on threads of their own while `cps` runs (each solve
-/// is the sequential one, so the answers are the same bit for bit); an opinion that turns out
-/// not to be needed (`dcs+sc` when cps's and dcs's verified answers agree) is stopped and
-/// dropped.
+/// The typed run: `cps`, the second opinions, verification, the comparison. With [`threads`]
+/// `T` ≥ 2 the second opinions run on `min(T − 1, opinions)` helper threads while `cps` runs (one
+/// helper solves them one after the other; with more, one each), every solve's factorisations on
+/// `T ÷ (helpers + 1)` threads so that they share the cores. Each solve is the sequential one, so
+/// the answer is the same bit for bit; an opinion that turns out not to be needed (`dcs+sc` when
+/// cps's and dcs's verified answers agree) is stopped and dropped.
 fn cps_plus_typed<P: Pose<D>, const D: usize>(
     g: &PoseGraph<P, D>,
     p: &Params,
@@ -145,30 +153,64 @@ fn cps_plus_typed<P: Pose<D>, const D: usize>(
     }
     let mut opts = solver.options();
     memo.adjust(&mut opts);
+    let total = threads();
+    let helpers = if total >= 2 {
+        (total - 1).min(opinions.len())
+    } else {
+        0
+    };
+    let each = (total / (helpers + 1)).max(1);
     let stop = AtomicBool::new(false);
     std::thread::scope(|s| {
-        let running: Vec<_> = if threads() >= 2 {
-            let (solver, opts, stop) = (&solver, &opts, &stop);
-            (opinions.iter())
-                .map(|&o| {
-                    Some(s.spawn(move || second_opinion(g, o, solver, opts, &mut |_| !stop.load(Relaxed))))
+        let mut running = Vec::new();
+        let mut workers = Vec::new();
+        let mut senders: Vec<Vec<(usize, Sender<Opinion<P, D>>)>> =
+            (0..helpers).map(|_| Vec::new()).collect();
+        for i in 0..opinions.len().min(if helpers > 0 { opinions.len() } else { 0 }) {
+            let (tx, rx) = channel();
+            senders[i % helpers].push((i, tx));
+            running.push(Some((rx, i % helpers)));
+        }
+        for mine in senders {
+            let (solver, opts, stop, opinions) = (&solver, &opts, &stop, &opinions);
+            workers.push(s.spawn(move || {
+                with_threads(each, || {
+                    for (i, tx) in mine {
+                        if stop.load(Relaxed) {
+                            return;
+                        }
+                        let solved =
+                            second_opinion(g, opinions[i], solver, opts, &mut |_| !stop.load(Relaxed));
+                        // (the receiver is gone when the run ended before it: nothing to do)
+                        let _ = tx.send(solved);
+                    }
                 })
-                .collect()
-        } else {
-            Vec::new()
+            }));
+        }
+        let mut wait = |i: usize| -> Option<Opinion<P, D>> {
+            let (rx, worker) = running.get_mut(i)?.take()?;
+            Some(rx.recv().unwrap_or_else(|_| {
+                // the helper ended without sending: it panicked; its panic goes on here
+                match workers.remove(worker).join() {
+                    Err(panic) => std::panic::resume_unwind(panic),
+                    Ok(()) => unreachable!("a helper sends every opinion it was given before it ends"),
+                }
+            }))
         };
-        let outcome = cps_plus_answers(g, p, progress, memo, (&own, &solver, &opts), &opinions, running);
+        let outcome = with_threads(each, || {
+            cps_plus_answers(g, p, progress, memo, (&own, &solver, &opts), &opinions, &mut wait)
+        });
         // the opinions not waited for are not needed: stopped at their next iteration
         stop.store(true, Relaxed);
         outcome
     })
 }
 
-/// A second opinion solving on its own thread.
-type Running<'scope, P, const D: usize> = Option<ScopedJoinHandle<'scope, Result<(Solved<P, D>, f64)>>>;
+/// A second opinion's solve and its seconds.
+type Opinion<P, const D: usize> = Result<(Solved<P, D>, f64)>;
 
-/// [`cps_plus_typed`] after the threads are started: `running` holds, per opinion, the thread
-/// solving it (empty: each is solved here when needed).
+/// [`cps_plus_typed`] after the helpers are started: `wait(i)` is opinion `i` from its helper
+/// (`None`: no helper has it; it is solved here when needed).
 fn cps_plus_answers<P: Pose<D>, const D: usize>(
     g: &PoseGraph<P, D>,
     p: &Params,
@@ -176,7 +218,7 @@ fn cps_plus_answers<P: Pose<D>, const D: usize>(
     memo: &mut Memo,
     (own, solver, opts): (&CpsPlusParams, &SolverParams, &Options),
     opinions: &[(&'static str, &'static str, f64)],
-    mut running: Vec<Running<'_, P, D>>,
+    wait: &mut dyn FnMut(usize) -> Option<Opinion<P, D>>,
 ) -> Result<(Typed<P, D>, bool)> {
     let mut cps = cps_typed(g, p, progress, memo)?;
     let after_cps = Instant::now();
@@ -185,6 +227,7 @@ fn cps_plus_answers<P: Pose<D>, const D: usize>(
         threshold: gate,
         admit: own.admit,
         max_rounds: own.verify_rounds,
+        inner_iterations: own.verify_iterations,
     };
     // cps's poses are the least-squares optimum of its accepted set unless its final solve is off
     let solved = CpsParams::from_params(p)?.final_optimization;
@@ -203,6 +246,7 @@ fn cps_plus_answers<P: Pose<D>, const D: usize>(
         solved,
         None,
     )?];
+    let mut given = vec![cps.accepted.clone()];
     let mut names = vec!["cps"];
     let mut weights = vec![cps.weights.clone()];
     stages.push(("verification (cps)", t.elapsed().as_secs_f64()));
@@ -213,15 +257,14 @@ fn cps_plus_answers<P: Pose<D>, const D: usize>(
         if method == "sc" && own.second_opinion == Opinions::DcsSc && agree {
             continue;
         }
-        let (other, seconds) = match running.get_mut(i).and_then(Option::take) {
-            Some(thread) => thread
-                .join()
-                .unwrap_or_else(|panic| std::panic::resume_unwind(panic))?,
+        let (other, seconds) = match wait(i) {
+            Some(solved) => solved?,
             None => second_opinion(g, opinion, solver, opts, &mut |_| true)?,
         };
         stages.push((stage_name(method, false), seconds));
         let t = Instant::now();
         // the same first gate as cps's fixed point: the same fixed point
+        given.push(other.accepted.clone());
         let mut v = check(other.graph.poses, other.accepted, false, Some(&answers[0]))?;
         if !own.verify {
             v.report = Some(other.report);
@@ -231,7 +274,32 @@ fn cps_plus_answers<P: Pose<D>, const D: usize>(
         weights.push(other.weights);
         stages.push((stage_name(method, true), t.elapsed().as_secs_f64()));
     }
-    let chosen = pick(&answers);
+    // the answer with the lowest truncated cost, made exact (its solves may have stopped at
+    // `verify_iterations`, its cost an upper bound), and any other not yet exact within
+    // POLISH_MARGIN of it: their exact costs decide
+    let t = Instant::now();
+    let mut polished = 0;
+    let chosen = loop {
+        let c = pick(&answers);
+        let bar = answers[c].cost * (1.0 + POLISH_MARGIN);
+        let near: Vec<usize> = if answers[c].exact {
+            (0..answers.len())
+                .filter(|&i| !answers[i].exact && answers[i].cost <= bar)
+                .collect()
+        } else {
+            vec![c]
+        };
+        if near.is_empty() {
+            break c;
+        }
+        for i in near {
+            answers[i] = polish(g, answers[i].clone(), &given[i], &settings, opts)?;
+            polished += 1;
+        }
+    };
+    if polished > 0 {
+        stages.push(("verification (polish)", t.elapsed().as_secs_f64()));
+    }
     let report: Vec<Answer> = (answers.iter().zip(&names))
         .map(|(a, name)| a.answer(name, g))
         .collect();

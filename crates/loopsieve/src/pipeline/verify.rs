@@ -33,8 +33,12 @@ pub struct VerifySettings {
     pub threshold: f64,
     /// Rejected loop closures with `eᵀΩe < admit · c` are tried back (0: no admission).
     pub admit: f64,
-    /// Most alternations (solves) in all.
+    /// Most alternations (solves) in all ([`polish`] has as many again).
     pub max_rounds: usize,
+    /// Most iterations of an alternation's solve (0: the solver's limit). A fixed point reached
+    /// after a solve stopped there is not yet exact (its poses are not its set's optimum):
+    /// [`polish`] makes it so.
+    pub inner_iterations: usize,
 }
 
 /// A verified answer.
@@ -52,6 +56,9 @@ pub struct Verified<P> {
     pub demoted: usize,
     /// The alternation stopped at a fixed point (false: `max_rounds` ran out).
     pub converged: bool,
+    /// The poses are the least-squares optimum of `accepted` (false: the last solve stopped at
+    /// [`VerifySettings::inner_iterations`]; `cost` is then an upper bound of the optimum's).
+    pub exact: bool,
     /// The solver's report of the last solve (`None` when no solve ran).
     pub report: Option<Report>,
 }
@@ -118,6 +125,7 @@ pub fn unverified<P: Pose<D>, const D: usize>(
         admitted: 0,
         demoted: 0,
         converged: true,
+        exact: true,
         report: None,
     }
 }
@@ -164,12 +172,21 @@ struct Run<'a, P: Pose<D>, const D: usize> {
 }
 
 impl<P: Pose<D>, const D: usize> Run<'_, P, D> {
-    fn solve(&mut self, poses: Vec<P>, keep: &[bool]) -> Result<Vec<P>> {
+    /// Least squares on `keep` from `poses`, at most [`VerifySettings::inner_iterations`]
+    /// iterations when `capped`; the poses and whether they are the optimum (the solve converged,
+    /// or ran to the solver's own limit).
+    fn solve(&mut self, poses: Vec<P>, keep: &[bool], capped: bool) -> Result<(Vec<P>, bool)> {
         let edges = self.g.edges_where(keep);
         let mut problem = Problem::new(&self.g.ids, poses, &edges, &self.g.fixed);
-        self.report = Some(optimize(&mut problem, self.opts, &mut Silent)?);
+        let mut opts = *self.opts;
+        if capped && self.s.inner_iterations > 0 {
+            opts.max_iterations = opts.max_iterations.min(self.s.inner_iterations);
+        }
+        let report = optimize(&mut problem, &opts, &mut Silent)?;
+        let exact = report.converged || opts.max_iterations == self.opts.max_iterations;
+        self.report = Some(report);
         self.solves += 1;
-        Ok(problem.poses)
+        Ok((problem.poses, exact))
     }
 
     fn state(&self, poses: Vec<P>, keep: Vec<bool>) -> State<P> {
@@ -185,19 +202,33 @@ impl<P: Pose<D>, const D: usize> Run<'_, P, D> {
 
     /// The alternation from `keep` solved at `poses`; `solved`: `poses` are already the
     /// least-squares optimum of `keep` (no first solve).
-    fn fixed_point(&mut self, poses: Vec<P>, keep: Vec<bool>, solved: bool) -> Result<(State<P>, bool)> {
-        let poses = if solved { poses } else { self.solve(poses, &keep)? };
+    /// The alternation's end: the state, whether it is a fixed point (the set repeated) and
+    /// whether its poses are its set's optimum. `capped`: solves of at most
+    /// [`VerifySettings::inner_iterations`].
+    fn fixed_point(
+        &mut self,
+        poses: Vec<P>,
+        keep: Vec<bool>,
+        solved: bool,
+        capped: bool,
+    ) -> Result<(State<P>, bool, bool)> {
+        let (poses, mut exact) = if solved {
+            (poses, true)
+        } else {
+            self.solve(poses, &keep, capped)?
+        };
         let mut st = self.state(poses, keep);
         loop {
             let next = gate(self.g, &st.chi2, self.s.threshold);
             if next == st.keep {
-                return Ok((st, true));
+                return Ok((st, true, exact));
             }
             if self.solves >= self.s.max_rounds {
-                return Ok((st, false));
+                return Ok((st, false, exact));
             }
-            let poses = self.solve(st.poses, &next)?;
+            let (poses, e) = self.solve(st.poses, &next, capped)?;
             st = self.state(poses, next);
+            exact = e;
         }
     }
 }
@@ -237,7 +268,7 @@ pub fn verify<P: Pose<D>, const D: usize>(
         });
     }
     let already = solved && keep == accepted;
-    let (mut best, mut converged) = run.fixed_point(poses, keep, already)?;
+    let (mut best, mut converged, mut exact) = run.fixed_point(poses, keep, already, true)?;
     while s.admit > 0.0 && converged && run.solves < s.max_rounds {
         let candidates: Vec<bool> = (g.edges.iter().enumerate())
             .map(|(k, e)| best.keep[k] || (e.is_loop_closure() && best.chi2[k] < s.admit * s.threshold))
@@ -245,10 +276,11 @@ pub fn verify<P: Pose<D>, const D: usize>(
         if candidates == best.keep {
             break;
         }
-        let (next, c) = run.fixed_point(best.poses.clone(), candidates, false)?;
+        let (next, c, e) = run.fixed_point(best.poses.clone(), candidates, false, true)?;
         if next.cost < best.cost && next.keep != best.keep {
             best = next;
             converged = c;
+            exact = e;
         } else {
             break;
         }
@@ -262,6 +294,44 @@ pub fn verify<P: Pose<D>, const D: usize>(
         admitted,
         demoted,
         converged,
+        exact,
+        report: run.report,
+    })
+}
+
+/// A verified answer made exact: when its last solve stopped at
+/// [`VerifySettings::inner_iterations`], the alternation goes on from it with solves to the
+/// solver's tolerance (at most `max_rounds` more) to a fixed point whose poses are its set's
+/// optimum; its truncated cost only drops. `accepted`: the answer given to [`verify`] (for the
+/// admitted / demoted counts).
+pub fn polish<P: Pose<D>, const D: usize>(
+    g: &PoseGraph<P, D>,
+    v: Verified<P>,
+    accepted: &[bool],
+    s: &VerifySettings,
+    opts: &Options,
+) -> Result<Verified<P>> {
+    if v.exact {
+        return Ok(v);
+    }
+    let mut run = Run {
+        g,
+        s,
+        opts,
+        solves: 0,
+        report: None,
+    };
+    let (st, converged, _) = run.fixed_point(v.poses, v.accepted, false, false)?;
+    let (admitted, demoted) = changes(g, &st.keep, accepted);
+    Ok(Verified {
+        poses: st.poses,
+        accepted: st.keep,
+        cost: st.cost,
+        solves: v.solves + run.solves,
+        admitted,
+        demoted,
+        converged,
+        exact: true,
         report: run.report,
     })
 }
@@ -304,6 +374,7 @@ mod tests {
             threshold: crate::stats::chi2_quantile(0.99, D as f64).unwrap(),
             admit,
             max_rounds: 20,
+            inner_iterations: 0,
         }
     }
 
@@ -376,6 +447,54 @@ mod tests {
         let on = verify(&g, p.poses.clone(), &keep, &s, &opts, false, None).unwrap();
         assert!(on.accepted[k] && on.admitted == 1 && on.cost < off.cost);
         assert_eq!(pick(&[off, on]), 1);
+    }
+
+    /// Solves capped at one iteration reach a fixed point that is not exact (the poses short of
+    /// the set's optimum, the cost above it); polished, it is the uncapped verification's answer:
+    /// the same set, the same poses within 1e-9, the cost no higher than before polishing.
+    fn capped_then_polished<P: Pose<D>, const D: usize>() {
+        let (g, bad) = square::<P, D>(20.0, 7);
+        let bad = bad.unwrap();
+        let opts = SolverParams::default().options();
+        let all = vec![true; g.edges.len()];
+        let mut p = Problem::new(&g.ids, g.poses.clone(), &g.edges, &g.fixed);
+        optimize(&mut p, &opts, &mut Silent).unwrap();
+        let exact = verify(
+            &g,
+            p.poses.clone(),
+            &all,
+            &settings::<D>(10.0),
+            &opts,
+            false,
+            None,
+        )
+        .unwrap();
+        assert!(exact.exact);
+        let capped_settings = VerifySettings {
+            inner_iterations: 1,
+            ..settings::<D>(10.0)
+        };
+        let capped = verify(&g, p.poses.clone(), &all, &capped_settings, &opts, false, None).unwrap();
+        assert!(!capped.exact && !capped.accepted[bad], "{}", P::NAME);
+        let before = capped.cost;
+        let done = polish(&g, capped, &all, &capped_settings, &opts).unwrap();
+        assert!(done.exact && done.converged);
+        assert_eq!(done.accepted, exact.accepted, "{}", P::NAME);
+        assert_eq!((done.admitted, done.demoted), (exact.admitted, exact.demoted));
+        assert!(done.cost <= before && (done.cost - exact.cost).abs() <= 1e-9 * exact.cost);
+        let gap = (done.poses.iter().zip(&exact.poses))
+            .map(|(a, b)| a.between(b).log().norm())
+            .fold(0.0, f64::max);
+        assert!(gap < 1e-9, "{}: {gap}", P::NAME);
+        // an exact answer is returned as it is
+        let again = polish(&g, done.clone(), &all, &capped_settings, &opts).unwrap();
+        assert_eq!((again.poses, again.solves), (done.poses, done.solves));
+    }
+
+    #[test]
+    fn a_capped_fixed_point_polished_is_the_exact_one() {
+        capped_then_polished::<SE2, 3>();
+        capped_then_polished::<SE3, 6>();
     }
 
     /// A graph with no loop closure is its own least-squares optimum, every edge accepted.

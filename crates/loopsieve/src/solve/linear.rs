@@ -30,8 +30,33 @@ pub fn set_threads(n: usize) {
     THREADS.store(if n == 0 { automatic_threads() } else { n }, Ordering::Relaxed);
 }
 
-/// The number of threads the numeric factorisations may use ([`set_threads`]).
+thread_local! {
+    /// This thread's own thread count ([`with_threads`]; 0: the process-wide one).
+    static LOCAL_THREADS: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
+}
+
+/// Runs `f` with [`threads`] = `n` (≥ 1) for the systems this thread builds meanwhile: several
+/// solves running side by side share the cores instead of each taking all of them (`cps+`'s
+/// second opinions). Results do not depend on it.
+pub fn with_threads<R>(n: usize, f: impl FnOnce() -> R) -> R {
+    /// Restores the previous count also when `f` unwinds.
+    struct Restore(usize);
+    impl Drop for Restore {
+        fn drop(&mut self) {
+            LOCAL_THREADS.with(|c| c.set(self.0));
+        }
+    }
+    let _restore = Restore(LOCAL_THREADS.with(|c| c.replace(n.max(1))));
+    f()
+}
+
+/// The number of threads the numeric factorisations may use ([`set_threads`], or this thread's
+/// own count inside [`with_threads`]).
 pub fn threads() -> usize {
+    let local = LOCAL_THREADS.with(|c| c.get());
+    if local > 0 {
+        return local;
+    }
     match THREADS.load(Ordering::Relaxed) {
         0 => {
             let n = automatic_threads();

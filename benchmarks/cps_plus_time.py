@@ -1,5 +1,5 @@
 """Benchmark: `cps+`'s time against `cps`'s on the same graph (issue 12: ≤ 1.5×), with the second
-opinions on the calling thread (1 thread) and on threads of their own beside cps (N threads).
+opinions on the calling thread (1 thread) and on helper threads beside cps (N threads).
 
     .venv/bin/python benchmarks/cps_plus_time.py            # writes RESULTS.md's cps-plus-time section
     .venv/bin/python benchmarks/cps_plus_time.py --quick    # csail and intel only, prints only
@@ -103,7 +103,8 @@ def main(quick: bool) -> None:
         f"{platform.machine()}, Python {platform.python_version()}, loopsieve {loopsieve.__version__}; "
         f"{time.strftime('%Y-%m-%d')}. Outliers `inject(..., seed=1)`; per configuration `cps` ({n} "
         f"threads), `cps+` with 1 thread (second opinions after cps, on the calling thread) and with {n} "
-        "(second opinions on threads of their own, beside cps; an sc opinion not needed is stopped), "
+        "(second opinions on min(threads − 1, 2) helper threads beside cps, every solve's factorisations "
+        "on threads ÷ (helpers + 1); an sc opinion not needed is stopped), "
         f"alternating in one process, the fastest of {REPEATS}. 'sc': the sc opinion was needed (cps's "
         "and dcs's verified answers differ).",
         "",

@@ -378,16 +378,25 @@ mod tests {
         }
     }
 
+    /// The square with a false loop closure (its edge index), the solver's default options, every
+    /// edge accepted, and the least-squares poses of all of them (bent by the false one).
+    fn bent_square<P: Pose<D>, const D: usize>() -> (PoseGraph<P, D>, usize, Options, Vec<bool>, Vec<P>) {
+        let (g, bad) = square::<P, D>(20.0, 7);
+        let opts = SolverParams::default().options();
+        let all = vec![true; g.edges.len()];
+        let poses = {
+            let mut p = Problem::new(&g.ids, g.poses.clone(), &g.edges, &g.fixed);
+            optimize(&mut p, &opts, &mut Silent).unwrap();
+            p.poses
+        };
+        (g, bad.unwrap(), opts, all, poses)
+    }
+
     /// From "everything accepted" (the least-squares solution bent by a false loop closure), the
     /// fixed point rejects the false one and keeps every true one, at the clean optimum.
     fn demotes_the_false_one<P: Pose<D>, const D: usize>() {
-        let (g, bad) = square::<P, D>(20.0, 7);
-        let bad = bad.unwrap();
-        let opts = SolverParams::default().options();
-        let all = vec![true; g.edges.len()];
-        let mut p = Problem::new(&g.ids, g.poses.clone(), &g.edges, &g.fixed);
-        optimize(&mut p, &opts, &mut Silent).unwrap();
-        let v = verify(&g, p.poses, &all, &settings::<D>(10.0), &opts, false, None).unwrap();
+        let (g, bad, opts, all, poses) = bent_square::<P, D>();
+        let v = verify(&g, poses, &all, &settings::<D>(10.0), &opts, false, None).unwrap();
         assert!(v.converged);
         assert!(!v.accepted[bad], "{}", P::NAME);
         assert_eq!(v.accepted.iter().filter(|a| !**a).count(), 1, "{}", P::NAME);
@@ -453,28 +462,14 @@ mod tests {
     /// the set's optimum, the cost above it); polished, it is the uncapped verification's answer:
     /// the same set, the same poses within 1e-9, the cost no higher than before polishing.
     fn capped_then_polished<P: Pose<D>, const D: usize>() {
-        let (g, bad) = square::<P, D>(20.0, 7);
-        let bad = bad.unwrap();
-        let opts = SolverParams::default().options();
-        let all = vec![true; g.edges.len()];
-        let mut p = Problem::new(&g.ids, g.poses.clone(), &g.edges, &g.fixed);
-        optimize(&mut p, &opts, &mut Silent).unwrap();
-        let exact = verify(
-            &g,
-            p.poses.clone(),
-            &all,
-            &settings::<D>(10.0),
-            &opts,
-            false,
-            None,
-        )
-        .unwrap();
+        let (g, bad, opts, all, poses) = bent_square::<P, D>();
+        let exact = verify(&g, poses.clone(), &all, &settings::<D>(10.0), &opts, false, None).unwrap();
         assert!(exact.exact);
         let capped_settings = VerifySettings {
             inner_iterations: 1,
             ..settings::<D>(10.0)
         };
-        let capped = verify(&g, p.poses.clone(), &all, &capped_settings, &opts, false, None).unwrap();
+        let capped = verify(&g, poses.clone(), &all, &capped_settings, &opts, false, None).unwrap();
         assert!(!capped.exact && !capped.accepted[bad], "{}", P::NAME);
         let before = capped.cost;
         let done = polish(&g, capped, &all, &capped_settings, &opts).unwrap();

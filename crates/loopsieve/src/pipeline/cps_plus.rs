@@ -166,7 +166,8 @@ fn cps_plus_typed<P: Pose<D>, const D: usize>(
         let mut workers = Vec::new();
         let mut senders: Vec<Vec<(usize, Sender<Opinion<P, D>>)>> =
             (0..helpers).map(|_| Vec::new()).collect();
-        for i in 0..opinions.len().min(if helpers > 0 { opinions.len() } else { 0 }) {
+        // opinion i goes to helper i mod helpers (none without helpers: each is solved when needed)
+        for i in (0..opinions.len()).filter(|_| helpers > 0) {
             let (tx, rx) = channel();
             senders[i % helpers].push((i, tx));
             running.push(Some((rx, i % helpers)));

@@ -171,7 +171,41 @@ struct Run<'a, P: Pose<D>, const D: usize> {
     report: Option<Report>,
 }
 
-impl<P: Pose<D>, const D: usize> Run<'_, P, D> {
+impl<'a, P: Pose<D>, const D: usize> Run<'a, P, D> {
+    fn new(g: &'a PoseGraph<P, D>, s: &'a VerifySettings, opts: &'a Options) -> Self {
+        Run {
+            g,
+            s,
+            opts,
+            solves: 0,
+            report: None,
+        }
+    }
+
+    /// The verified answer of the alternation's end `st`, after `earlier` solves of a run before
+    /// this one; `given`: the answer the verification started from (admitted / demoted counts).
+    fn verified(
+        self,
+        st: State<P>,
+        given: &[bool],
+        converged: bool,
+        exact: bool,
+        earlier: usize,
+    ) -> Verified<P> {
+        let (admitted, demoted) = changes(self.g, &st.keep, given);
+        Verified {
+            poses: st.poses,
+            accepted: st.keep,
+            cost: st.cost,
+            solves: earlier + self.solves,
+            admitted,
+            demoted,
+            converged,
+            exact,
+            report: self.report,
+        }
+    }
+
     /// Least squares on `keep` from `poses`, at most [`VerifySettings::inner_iterations`]
     /// iterations when `capped`; the poses and whether they are the optimum (the solve converged,
     /// or ran to the solver's own limit).
@@ -247,13 +281,7 @@ pub fn verify<P: Pose<D>, const D: usize>(
     solved: bool,
     known: Option<&Verified<P>>,
 ) -> Result<Verified<P>> {
-    let mut run = Run {
-        g,
-        s,
-        opts,
-        solves: 0,
-        report: None,
-    };
+    let mut run = Run::new(g, s, opts);
     // the first gate at the answer's own poses (they need not be a least-squares optimum: a
     // reweighting method's are not), then the alternation
     let chi2 = chi2_at(g, &poses);
@@ -285,18 +313,7 @@ pub fn verify<P: Pose<D>, const D: usize>(
             break;
         }
     }
-    let (admitted, demoted) = changes(g, &best.keep, accepted);
-    Ok(Verified {
-        poses: best.poses,
-        accepted: best.keep,
-        cost: best.cost,
-        solves: run.solves,
-        admitted,
-        demoted,
-        converged,
-        exact,
-        report: run.report,
-    })
+    Ok(run.verified(best, accepted, converged, exact, 0))
 }
 
 /// A verified answer made exact: when its last solve stopped at
@@ -314,26 +331,9 @@ pub fn polish<P: Pose<D>, const D: usize>(
     if v.exact {
         return Ok(v);
     }
-    let mut run = Run {
-        g,
-        s,
-        opts,
-        solves: 0,
-        report: None,
-    };
+    let mut run = Run::new(g, s, opts);
     let (st, converged, _) = run.fixed_point(v.poses, v.accepted, false, false)?;
-    let (admitted, demoted) = changes(g, &st.keep, accepted);
-    Ok(Verified {
-        poses: st.poses,
-        accepted: st.keep,
-        cost: st.cost,
-        solves: v.solves + run.solves,
-        admitted,
-        demoted,
-        converged,
-        exact: true,
-        report: run.report,
-    })
+    Ok(run.verified(st, accepted, converged, true, v.solves))
 }
 
 /// Loop closures accepted in `now` and not in `before`, and the reverse.

@@ -273,11 +273,10 @@ impl Solver {
         p.check()?;
         check_connected(p)?;
         let layout = Layout::new(p);
-        let pruning = match first {
+        let mut pruning = match first {
             Some(rule) => Pruning::off_at_start(rule, p),
             None => Pruning::new(p.edges.len()),
         };
-        let mut pruning = pruning;
         let mut asm = Assembly::new(p, &layout, (pruning.n_out > 0).then_some(&pruning.out[..]))?;
         // a batch solve whose structure without the edges off is cheap to factorise analyses the
         // full one (for `Prune::min_flops`; it is pruned again only if that is costly). An online
@@ -1153,9 +1152,7 @@ mod tests {
     fn the_step_with_edges_out_of_the_structure_is_the_full_one() {
         let (g, _) = synthetic::<SE2, 3>(120, 4);
         let mut p = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
-        let lcs: Vec<usize> = (0..g.edges.len())
-            .filter(|&k| g.edges[k].is_loop_closure())
-            .collect();
+        let lcs = g.loop_closures();
         let mut out = vec![false; g.edges.len()];
         for &k in lcs.iter().step_by(2) {
             p.weights[k] = 1e-9;
@@ -1223,9 +1220,7 @@ mod tests {
     fn a_tightening_is_cheap_when_it_puts_few_edges_back() {
         let (g, _) = synthetic::<SE2, 3>(60, 4);
         let mut p = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
-        let lcs: Vec<usize> = (0..g.edges.len())
-            .filter(|&k| g.edges[k].is_loop_closure())
-            .collect();
+        let lcs = g.loop_closures();
         assert!(lcs.len() >= 12);
         let rule = Prune::on_any_size();
         let mut pruning = Pruning::new(g.edges.len());
@@ -1277,9 +1272,7 @@ mod tests {
     #[test]
     fn edges_too_strong_for_the_refinement_come_back_and_only_they() {
         let (g, _) = synthetic::<SE2, 3>(150, 8);
-        let lcs: Vec<usize> = (0..g.edges.len())
-            .filter(|&k| g.edges[k].is_loop_closure())
-            .collect();
+        let lcs = g.loop_closures();
         let weigh = |p: &mut Problem<'_, SE2, 3>| {
             for (i, &k) in lcs.iter().enumerate() {
                 p.weights[k] = if i % 2 == 0 { 0.5 } else { 1e-9 };
@@ -1314,9 +1307,7 @@ mod tests {
     #[test]
     fn a_structure_cheap_to_factorise_is_not_pruned() {
         let (g, _) = synthetic::<SE2, 3>(150, 8);
-        let lcs: Vec<usize> = (0..g.edges.len())
-            .filter(|&k| g.edges[k].is_loop_closure())
-            .collect();
+        let lcs = g.loop_closures();
         let solve = |prune: Option<Prune>| {
             let mut p = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
             for (i, &k) in lcs.iter().enumerate() {
@@ -1373,9 +1364,7 @@ mod tests {
     #[test]
     fn edges_out_at_the_end_stay_out_at_the_same_answer() {
         let (g, _) = synthetic::<SE3, 6>(90, 2);
-        let lcs: Vec<usize> = (0..g.edges.len())
-            .filter(|&k| g.edges[k].is_loop_closure())
-            .collect();
+        let lcs = g.loop_closures();
         let run = |prune: Option<Prune>| {
             let mut p = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
             for &k in lcs.iter().step_by(3) {

@@ -34,6 +34,8 @@ class Report:
     factorizations: int
     #: Structure analyses after the first (``prune``: loop closures leaving or re-entering it).
     reanalyses: int
+    #: Conjugate-gradient rounds of the steps taken with loop closures out of the structure.
+    refinement_rounds: int
     #: Most loop closures out of the factor's structure at once (0 without pruning).
     pruned_peak: int
     factor_flops_peak: float

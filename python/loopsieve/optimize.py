@@ -340,6 +340,7 @@ def result_of(method: str, graph: PoseGraph, core, report) -> Result:
             "factor_nnz": report.factor_nnz,
             "factorizations": report.factorizations,
             "reanalyses": report.reanalyses,
+            "refinement_rounds": report.refinement_rounds,
             "pruned_peak": report.pruned_peak,
             "factor_flops_peak": report.factor_flops_peak,
             "factor_threads": report.factor_threads,

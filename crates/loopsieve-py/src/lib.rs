@@ -312,6 +312,7 @@ pub(crate) fn report_of(py: Python<'_>, out: pipeline::Outcome) -> PyResult<(PyG
         hessian_nnz: r.hessian_nnz,
         factor_nnz: r.factor_nnz,
         reanalyses: r.reanalyses,
+        refinement_rounds: r.refinement_rounds,
         pruned_peak: r.pruned_peak,
         factor_flops_peak: r.factor_flops_peak,
         factor_threads: r.factor_threads,
@@ -342,6 +343,8 @@ pub(crate) struct PyReport {
     factor_nnz: usize,
     /// Structure analyses after the first (pruned loop closures leaving or re-entering it).
     reanalyses: usize,
+    /// Conjugate-gradient rounds of the steps taken with loop closures out of the structure.
+    refinement_rounds: usize,
     /// Most loop closures out of the factor's structure at once (0 without pruning).
     pruned_peak: usize,
     /// The largest estimated operation count of one numeric factorisation, and the most threads

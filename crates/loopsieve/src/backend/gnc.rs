@@ -141,6 +141,7 @@ fn accumulate(total: &mut Report, r: &Report) {
     t.evaluate += s.evaluate;
     t.reanalyze += s.reanalyze;
     total.reanalyses += r.reanalyses;
+    total.refinement_rounds += r.refinement_rounds;
     total.factorizations += r.factorizations;
     total.pruned_peak = total.pruned_peak.max(r.pruned_peak);
     total.factor_flops_peak = total.factor_flops_peak.max(r.factor_flops_peak);

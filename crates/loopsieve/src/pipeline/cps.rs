@@ -354,6 +354,7 @@ fn ofcc_typed<P: Pose<D>, const D: usize>(
             hessian_nnz: 0,
             factor_nnz: 0,
             reanalyses: 0,
+            refinement_rounds: 0,
             pruned_peak: 0,
             factor_flops_peak: 0.0,
             factor_threads: 0,

@@ -16,12 +16,18 @@ pub(super) struct Assembly {
     edge_cols: Vec<[Option<usize>; 3]>,
     scalar_slots: Vec<[u32; 3]>,
     /// Per edge: left out of the structure (pruned; see `iterate::Pruning`). Such an edge still
-    /// adds its cost, its gradient and its diagonal blocks (those entries exist anyway); only its
-    /// couplings between two variables the structure does not couple are kept aside, in
-    /// `coupling`, and applied by the linear solve's refinement ([`Assembly::apply_coupling`]).
+    /// adds its cost and its gradient; its Hessian blocks are kept aside, in `coupling`, and
+    /// applied by the linear solve's refinement ([`Assembly::apply_coupling`]): all of them
+    /// (`lift`), or only its couplings between two variables the structure does not couple.
     out: Vec<bool>,
-    /// `(row, column, value)` of H (caller numbering, row ≠ column, each pair once) that the
-    /// structure has no slot for: the couplings of the edges out of it.
+    /// Whether the edges out leave the factorised matrix entirely, their diagonal blocks too (so
+    /// that it is the system of the graph without them): only when the edges in still tie every
+    /// pose to an anchored one or a prior — otherwise that matrix would be singular, and the
+    /// diagonal blocks stay in it.
+    pub(super) lift: bool,
+    /// `(row, column, value)` of H (caller numbering, each off-diagonal pair once) that the
+    /// factorised matrix leaves out: the couplings of the edges out of the structure, and with
+    /// `lift` their diagonal blocks.
     pub(super) coupling: Vec<(u32, u32, f64)>,
 }
 
@@ -142,18 +148,21 @@ impl Assembly {
             edge_blocks,
             edge_cols,
             scalar_slots,
+            lift: out.contains(&true) && p.ungrounded_vertex(Some(&out)).is_none(),
             out,
             coupling: Vec::new(),
         })
     }
 
     /// `y += C x` for the couplings `C` the structure leaves out (symmetric: each stored pair
-    /// acts both ways).
+    /// off the diagonal acts both ways).
     pub(super) fn apply_coupling(&self, x: &[f64], y: &mut [f64]) {
         for &(r, c, v) in &self.coupling {
             let (r, c) = (r as usize, c as usize);
             y[r] += v * x[c];
-            y[c] += v * x[r];
+            if r != c {
+                y[c] += v * x[r];
+            }
         }
     }
 
@@ -189,7 +198,12 @@ impl Assembly {
         self.system.clear();
         self.gradient.iter_mut().for_each(|g| *g = 0.0);
         let scalar_base = self.system.dim() - p.scalars.len();
-        let (col_ptr, values) = self.system.values_mut();
+        let (col_ptr, values, lifted_diag) = if self.lift {
+            self.system.values_and_lifted_mut()
+        } else {
+            let (col_ptr, values) = self.system.values_mut();
+            (col_ptr, values, &mut [][..])
+        };
         let grad = &mut self.gradient;
         let coupling = &mut self.coupling;
         coupling.clear();
@@ -202,8 +216,21 @@ impl Assembly {
             cost += t.cost;
             let [ff, ft, tt, fs, ts, ss] = &self.edge_blocks[k];
             let [f, to, s] = self.edge_cols[k];
-            let out = self.out[k];
-            if let Some(b) = ff {
+            // an edge out of the structure (no slot coupling its poses) is left out of the
+            // factorised matrix entirely, its pose blocks too: all of it goes to `C`
+            let lifted = self.lift && self.out[k] && ft.is_none();
+            if lifted {
+                for (h, col) in [(&t.h_ff, f), (&t.h_tt, to)] {
+                    if let Some(col) = col {
+                        for a in 0..D {
+                            lifted_diag[col + a] += h[(a, a)];
+                            for c in a..D {
+                                coupling.push(((col + a) as u32, (col + c) as u32, h[(a, c)]));
+                            }
+                        }
+                    }
+                }
+            } else if let Some(b) = ff {
                 for a in 0..D {
                     for c in a..D {
                         values[b.index(col_ptr, a, c)] += t.h_ff[(a, c)];
@@ -216,14 +243,14 @@ impl Assembly {
                         values[b.index(col_ptr, a, c)] += t.h_ft[(a, c)];
                     }
                 }
-            } else if let (true, Some(f), Some(to)) = (out, f, to) {
+            } else if let (true, Some(f), Some(to)) = (self.out[k], f, to) {
                 for a in 0..D {
                     for c in 0..D {
                         coupling.push(((f + a) as u32, (to + c) as u32, t.h_ft[(a, c)]));
                     }
                 }
             }
-            if let Some(b) = tt {
+            if let (Some(b), false) = (tt, lifted) {
                 for a in 0..D {
                     for c in a..D {
                         values[b.index(col_ptr, a, c)] += t.h_tt[(a, c)];
@@ -235,7 +262,7 @@ impl Assembly {
                     for a in 0..D {
                         values[b.index(col_ptr, a, 0)] += hfs[a];
                     }
-                } else if let (true, Some(f), Some(s)) = (out, f, s) {
+                } else if let (true, Some(f), Some(s)) = (self.out[k], f, s) {
                     for a in 0..D {
                         coupling.push(((f + a) as u32, s as u32, hfs[a]));
                     }
@@ -244,7 +271,7 @@ impl Assembly {
                     for a in 0..D {
                         values[b.index(col_ptr, a, 0)] += hts[a];
                     }
-                } else if let (true, Some(to), Some(s)) = (out, to, s) {
+                } else if let (true, Some(to), Some(s)) = (self.out[k], to, s) {
                     for a in 0..D {
                         coupling.push(((to + a) as u32, s as u32, hts[a]));
                     }

@@ -392,6 +392,7 @@ fn run<P: Pose<D>, const D: usize>(
     let mut termination = format!("reached the iteration limit ({})", opts.max_iterations);
     let (mut factor_flops_peak, mut factor_threads) = (0.0f64, 0usize);
     let mut factorizations = 0usize;
+    let mut refinement_rounds = 0usize;
     // the chord method (Options::reuse_factorization): the weights and structure analyses at the
     // last Gauss–Newton factorisation, whether the next step may reuse it, and the last accepted
     // step's decrease and largest component
@@ -505,7 +506,9 @@ fn run<P: Pose<D>, const D: usize>(
                 Some(rule) if pruning.tightening_is_cheap(rule, p) => CHEAP_TIGHTENING_ROUNDS,
                 _ => REFINEMENTS,
             };
-            let refined = newton_step(asm, &mut delta, lambda, floor, rounds);
+            let mut used = 0;
+            let refined = newton_step(asm, &mut delta, lambda, floor, rounds, &mut used);
+            refinement_rounds += used;
             timings.solve += t.elapsed().as_secs_f64();
             let tightened = !refined
                 && match &prune {
@@ -648,6 +651,7 @@ fn run<P: Pose<D>, const D: usize>(
         hessian_nnz: asm.system.nnz(),
         factor_nnz: asm.system.factor_nnz(),
         reanalyses: pruning.reanalyses - reanalyses0,
+        refinement_rounds,
         pruned_peak: pruning.peak,
         factor_flops_peak,
         factor_threads,
@@ -712,14 +716,26 @@ fn restore_best<P: Pose<D>, const D: usize>(p: &mut Problem<'_, P, D>, best: &mu
 /// `delta = −(H + λD)⁻¹ g` with the last factorisation; false when the refinement below failed.
 ///
 /// With edges out of the structure the factorised matrix is `A − C`, `A = H + λD` the full
-/// system and `C` the couplings of those edges that the structure has no slot for
-/// ([`Assembly::coupling`]; their other entries are in it). The step of the full system is then
-/// found by conjugate gradients on `A δ = −g` preconditioned by the factorised `A − C`, from
-/// `δ = −(A − C)⁻¹ g`, until an update moves `δ` by less than [`REFINED`] of its largest
-/// component. `(A − C)⁻¹ A` is close to the identity (those edges' scales are below
-/// [`Prune::threshold`]), so a few rounds do; when [`REFINEMENTS`] do not and the last round
-/// still moved `δ` by more than [`STAGNATED`], the caller takes the strongest edges back in.
-fn newton_step(asm: &mut Assembly, delta: &mut [f64], lambda: f64, floor: f64, rounds: usize) -> bool {
+/// system and `C` what the edges out of the structure contribute to it: their whole pose blocks
+/// (the blocks on the diagonal too, so that `A − C` is the system of the graph without them
+/// and, for the reweighting methods, `C` is positive semi-definite: the eigenvalues of
+/// `(A − C)⁻¹ A` are ≥ 1) and their couplings to switch variables ([`Assembly::coupling`];
+/// Marquardt's `D` is the full system's, [`SparseSystem::lifted_diagonal_mut`]). The step of the
+/// full system is then found by conjugate gradients on `A δ = −g` preconditioned by the
+/// factorised `A − C`, from `δ = −(A − C)⁻¹ g`, until an update moves `δ` by less than
+/// [`REFINED`] of its largest component. `(A − C)⁻¹ A` is close to the identity (those edges'
+/// scales are below [`Prune::threshold`]), so a few rounds do; when `rounds` do not, the caller
+/// takes the strongest edges back in.
+///
+/// [`SparseSystem::lifted_diagonal_mut`]: super::linear::SparseSystem::lifted_diagonal_mut
+fn newton_step(
+    asm: &mut Assembly,
+    delta: &mut [f64],
+    lambda: f64,
+    floor: f64,
+    rounds: usize,
+    used: &mut usize,
+) -> bool {
     for (d, g) in delta.iter_mut().zip(&asm.gradient) {
         *d = -g;
     }
@@ -741,8 +757,8 @@ fn newton_step(asm: &mut Assembly, delta: &mut [f64], lambda: f64, floor: f64, r
     asm.system.solve_in_place(&mut z);
     let mut dir = z.clone();
     let mut rz = dot(&r, &z);
-    let mut last_moved = f64::INFINITY;
     for _ in 0..rounds {
+        *used += 1;
         full(asm, &dir, &mut q);
         let curvature = dot(&dir, &q);
         if !(curvature > 0.0 && rz.is_finite()) {
@@ -772,9 +788,8 @@ fn newton_step(asm: &mut Assembly, delta: &mut [f64], lambda: f64, floor: f64, r
         for k in 0..n {
             dir[k] = z[k] + beta * dir[k];
         }
-        last_moved = moved / size;
     }
-    last_moved <= STAGNATED
+    false
 }
 
 /// Extra consecutive linearisations off before a re-admitted edge may leave the structure again
@@ -804,16 +819,15 @@ const CHEAP_TIGHTENING_ROUNDS: usize = 30;
 const CHEAP_SHARE: f64 = 0.25;
 
 /// A refinement is done when a round moves the step by at most this fraction of its largest
-/// component ([`newton_step`]).
-const REFINED: f64 = 1e-12;
-
-/// A refinement that has not reached [`REFINED`] after [`REFINEMENTS`] rounds is still taken when
-/// its last round moved the step by at most this fraction: it has stagnated at rounding, which
-/// the first, large steps after many edges left the structure do (sphere2500 with 30 % outliers:
-/// 5e-9 after 30 rounds). Before, such a step lowered the pruning level 100-fold for the rest of
-/// the solve, and the edges between the two levels kept their fill: dcs on sphere2500 with 30 %
-/// mixed outliers 2.4 → 1.3 s, same verdicts, poses 1e-12 apart.
-const STAGNATED: f64 = 1e-8;
+/// component ([`newton_step`]): the step is then the full system's to about this relative
+/// accuracy — an inexact Newton step whose error is far below what the next Gauss–Newton step
+/// corrects, so the iterations and the fixed point are the unpruned solve's. It was 1e-12, with
+/// steps that stagnated at rounding above it taken at 1e-8 (the first, large steps after many
+/// edges left the structure: sphere2500 with 30 % outliers, 5e-9 after 30 rounds); 1e-8 for
+/// every step took 10–40 % fewer rounds with the same iterations (dcs: garage 20 % random
+/// 481 → 344 rounds, a 10,000-pose grid with 30 % 463 → 366, m3500 10 % mixed 35 → 25; poses
+/// within 2e-10 m of the unpruned solve's).
+const REFINED: f64 = 1e-8;
 
 /// A rise of the cost below this fraction of it is rounding, not a rise ([`Algorithm::Auto`]'s
 /// convergence test applies).
@@ -882,42 +896,14 @@ fn convergence(opts: &Options, cost: f64, prev: f64, decrease: f64, step_norm: f
 
 /// Checks that every free pose is connected to an anchored one (else H is singular).
 pub(super) fn check_connected<P: Pose<D>, const D: usize>(p: &Problem<'_, P, D>) -> Result<()> {
-    let n = p.poses.len();
-    let mut parent: Vec<usize> = (0..n).collect();
-    fn find(parent: &mut [usize], mut x: usize) -> usize {
-        while parent[x] != x {
-            parent[x] = parent[parent[x]];
-            x = parent[x];
-        }
-        x
+    match p.ungrounded_vertex(None) {
+        Some(k) => Err(Error::Singular(format!(
+            "vertex {} is not connected to an anchored vertex (or one with a prior) by any chain of \
+             edges: its pose is unconstrained",
+            p.ids[k]
+        ))),
+        None => Ok(()),
     }
-    for e in p.edges {
-        let (a, b) = (find(&mut parent, e.from), find(&mut parent, e.to));
-        if a != b {
-            parent[a.max(b)] = a.min(b);
-        }
-    }
-    let mut anchored_root = vec![false; n];
-    // a prior ties its vertex to the world frame like an anchor
-    let mut grounded = p.anchored.clone();
-    for e in p.edges.iter().filter(|e| e.is_prior()) {
-        grounded[e.from] = true;
-    }
-    for k in (0..n).filter(|&k| grounded[k]) {
-        let r = find(&mut parent, k);
-        anchored_root[r] = true;
-    }
-    for k in 0..n {
-        let r = find(&mut parent, k);
-        if !anchored_root[r] {
-            return Err(Error::Singular(format!(
-                "vertex {} is not connected to an anchored vertex (or one with a prior) by any chain of \
-                 edges: its pose is unconstrained",
-                p.ids[k]
-            )));
-        }
-    }
-    Ok(())
 }
 
 pub(super) fn apply_step<P: Pose<D>, const D: usize>(
@@ -1147,15 +1133,23 @@ mod tests {
     }
 
     /// With loop closures out of the structure, the step (conjugate gradients preconditioned by the
-    /// smaller factor) is the full system's, damped or not, to rounding; the factor is smaller.
+    /// factor of the graph without them) is the full system's, damped or not, to the refinement's
+    /// accuracy ([`REFINED`]; at 1e-9 to rounding); Marquardt's scaling counts the diagonal blocks
+    /// of the edges out; the factor is smaller.
     #[test]
     fn the_step_with_edges_out_of_the_structure_is_the_full_one() {
+        for (scale, accuracy) in [(1e-9, 1e-11), (1e-3, 10.0 * REFINED)] {
+            step_with_edges_out_is_the_full_one(scale, accuracy);
+        }
+    }
+
+    fn step_with_edges_out_is_the_full_one(scale: f64, accuracy: f64) {
         let (g, _) = synthetic::<SE2, 3>(120, 4);
         let mut p = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
         let lcs = g.loop_closures();
         let mut out = vec![false; g.edges.len()];
         for &k in lcs.iter().step_by(2) {
-            p.weights[k] = 1e-9;
+            p.weights[k] = scale;
             out[k] = true;
         }
         let layout = Layout::new(&p);
@@ -1169,15 +1163,29 @@ mod tests {
             assert!(!pruned.coupling.is_empty());
             let floor = damping_floor(&full, layout.dim);
             assert_eq!(floor, damping_floor(&pruned, layout.dim), "the same diagonal");
+            for k in 0..layout.dim {
+                let (d_full, d_pruned) = (full.system.diagonal(k), pruned.system.diagonal(k));
+                assert!(
+                    (d_full - d_pruned).abs() <= 1e-14 * d_full,
+                    "{k}: {d_full} {d_pruned}"
+                );
+            }
             full.system.factorize(lambda, floor).unwrap();
             pruned.system.factorize(lambda, floor).unwrap();
             let (mut a, mut b) = (vec![0.0; layout.dim], vec![0.0; layout.dim]);
-            assert!(newton_step(&mut full, &mut a, lambda, floor, REFINEMENTS));
-            assert!(newton_step(&mut pruned, &mut b, lambda, floor, REFINEMENTS));
+            assert!(newton_step(&mut full, &mut a, lambda, floor, REFINEMENTS, &mut 0));
+            assert!(newton_step(
+                &mut pruned,
+                &mut b,
+                lambda,
+                floor,
+                REFINEMENTS,
+                &mut 0
+            ));
             let gap = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
             assert!(
-                gap <= 1e-11 * max_norm(&a),
-                "λ {lambda}: {gap} of {}",
+                gap <= accuracy * max_norm(&a),
+                "scale {scale}, λ {lambda}: {gap} of {}",
                 max_norm(&a)
             );
         }
@@ -1267,15 +1275,24 @@ mod tests {
     }
 
     /// Edges out of the structure that pull too much for the refinement (here: a threshold far too
-    /// high, half the loop closures out at scale 0.5) come back, and only those: the ones at 1e-9
-    /// stay out, and the solve ends at the unpruned answer.
+    /// high, half the loop closures out at scales 0.5 to 5e-4 with 10⁴ times the odometry's
+    /// information — 66 of them, pulling in more distinct directions than the refinement has
+    /// rounds) come back, and only those: the ones at 1e-9 stay out, and the solve ends at the
+    /// unpruned answer.
     #[test]
     fn edges_too_strong_for_the_refinement_come_back_and_only_they() {
-        let (g, _) = synthetic::<SE2, 3>(150, 8);
+        let (mut g, _) = synthetic::<SE2, 3>(400, 8);
         let lcs = g.loop_closures();
+        for &k in lcs.iter().step_by(2) {
+            g.edges[k].information *= 1e4;
+        }
         let weigh = |p: &mut Problem<'_, SE2, 3>| {
             for (i, &k) in lcs.iter().enumerate() {
-                p.weights[k] = if i % 2 == 0 { 0.5 } else { 1e-9 };
+                p.weights[k] = if i % 2 == 0 {
+                    0.5 * 10f64.powi(-((i / 2) as i32 % 4))
+                } else {
+                    1e-9
+                };
             }
         };
         let mut off = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
@@ -1298,6 +1315,49 @@ mod tests {
         assert!(r_on.hessian_nnz < r_off.hessian_nnz, "the weak ones stayed out");
         let gap = largest_gap(&on.poses, &off.poses);
         assert!(gap < 1e-9, "{gap}");
+    }
+
+    /// Loop closures out of the structure leave the factorised matrix entirely only while the
+    /// edges in still tie every pose to the gauge: here a second session is joined to the first by
+    /// loop closures alone (its first odometry edge removed), so with all of them out their
+    /// diagonal blocks stay in (the matrix without them would be singular), with one bridge in
+    /// they leave; either way the pruned solve ends at the unpruned answer.
+    #[test]
+    fn edges_out_leave_the_matrix_only_while_the_rest_holds_every_pose() {
+        let (mut g, _) = synthetic::<SE2, 3>(60, 5);
+        g.edges.remove(29); // odometry 29 → 30: poses 30.. hang on loop closures only
+        let lcs = g.loop_closures();
+        let bridge = *lcs
+            .iter()
+            .find(|&&k| g.edges[k].from >= 30 && g.edges[k].to < 30)
+            .unwrap();
+        for keep in [None, Some(bridge)] {
+            let weigh = |p: &mut Problem<'_, SE2, 3>| {
+                for &k in &lcs {
+                    p.weights[k] = if Some(k) == keep { 1.0 } else { 1e-9 };
+                }
+            };
+            let mut off = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
+            weigh(&mut off);
+            let mut on = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
+            weigh(&mut on);
+            let mut out = vec![false; g.edges.len()];
+            for &k in lcs.iter().filter(|&&k| Some(k) != keep) {
+                out[k] = true;
+            }
+            let asm = Assembly::new(&on, &Layout::new(&on), Some(&out)).unwrap();
+            assert_eq!(asm.lift, keep.is_some(), "bridge kept: {keep:?}");
+            let r_off = optimize(&mut off, &tight(None), &mut Silent).unwrap();
+            let r_on = optimize(&mut on, &tight(Some(Prune::on_any_size())), &mut Silent).unwrap();
+            assert!(
+                r_on.converged && r_off.converged,
+                "{keep:?}: {}",
+                r_on.termination
+            );
+            assert!(r_on.pruned_peak > 0);
+            let gap = largest_gap(&on.poses, &off.poses);
+            assert!(gap < 1e-6, "bridge kept {keep:?}: {gap}");
+        }
     }
 
     /// A structure whose full factorisation is estimated below [`Prune::min_flops`] is not pruned:

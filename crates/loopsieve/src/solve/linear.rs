@@ -171,6 +171,10 @@ pub struct SparseSystem {
     diag: Vec<usize>,
     /// The undamped diagonal while a damped matrix is factorised.
     saved_diag: Vec<f64>,
+    /// Per caller column, diagonal entries of the whole matrix that are not in `values` (empty:
+    /// none): those of edges taken out of the factorised matrix entirely, which Marquardt's
+    /// scaling `D` still counts ([`SparseSystem::lifted_diagonal_mut`]).
+    lifted_diag: Vec<f64>,
     /// Caller column → permuted column, and back.
     to_perm: Vec<usize>,
     from_perm: Vec<usize>,
@@ -441,6 +445,7 @@ impl SparseSystem {
             row_idx,
             values: vec![0.0; nnz],
             saved_diag: vec![0.0; n],
+            lifted_diag: Vec::new(),
             diag,
             to_perm,
             from_perm,
@@ -551,6 +556,12 @@ impl SparseSystem {
         (&self.col_ptr, &mut self.values)
     }
 
+    /// [`SparseSystem::values_mut`] and [`SparseSystem::lifted_diagonal_mut`] together.
+    pub fn values_and_lifted_mut(&mut self) -> (&[u32], &mut [f64], &mut [f64]) {
+        self.lifted_diagonal_mut();
+        (&self.col_ptr, &mut self.values, &mut self.lifted_diag)
+    }
+
     /// Zeroes every off-diagonal entry in the rows and columns of the caller columns `cols`, so
     /// that those variables decouple (their step is then `−g_k / H_kk`; callers zero `g_k` to hold
     /// a variable fixed, e.g. a switch at its bound).
@@ -575,11 +586,26 @@ impl SparseSystem {
 
     pub fn clear(&mut self) {
         self.values.iter_mut().for_each(|v| *v = 0.0);
+        self.lifted_diag.iter_mut().for_each(|v| *v = 0.0);
     }
 
-    /// Diagonal entry of caller column `k`.
+    /// Diagonal entry of caller column `k` of the whole matrix (the lifted entries included,
+    /// [`SparseSystem::lifted_diagonal_mut`]).
     pub fn diagonal(&self, k: usize) -> f64 {
-        self.values[self.diag[k]]
+        self.values[self.diag[k]] + self.lifted_diag.get(k).copied().unwrap_or(0.0)
+    }
+
+    /// Per caller column, the diagonal entries of the whole matrix `H` that the caller keeps out
+    /// of the stored values (sized `dim` on first use, zeros): the factorised matrix is then
+    /// `H` without them, and only Marquardt's scaling `D = diag(max(H_kk, floor))` of
+    /// [`SparseSystem::factorize`] and [`SparseSystem::multiply`] counts them, so that the
+    /// damped matrix is the whole one's minus what was left out. [`SparseSystem::clear`] zeroes
+    /// them.
+    pub fn lifted_diagonal_mut(&mut self) -> &mut [f64] {
+        if self.lifted_diag.is_empty() {
+            self.lifted_diag = vec![0.0; self.n];
+        }
+        &mut self.lifted_diag
     }
 
     /// Factorises `H + λ·D` with `D = diag(max(H_kk, floor))` (Marquardt's scaling; λ = 0
@@ -590,7 +616,8 @@ impl SparseSystem {
         if lambda > 0.0 {
             for (k, &d) in self.diag.iter().enumerate() {
                 self.saved_diag[k] = self.values[d];
-                self.values[d] += lambda * self.values[d].max(floor);
+                let whole = self.values[d] + self.lifted_diag.get(k).copied().unwrap_or(0.0);
+                self.values[d] += lambda * whole.max(floor);
             }
         }
         let out = self.factorize_numeric();
@@ -721,7 +748,7 @@ impl SparseSystem {
         for (k, v) in y.iter_mut().enumerate() {
             let mut w = yp[self.to_perm[k]];
             if lambda > 0.0 {
-                w += lambda * self.values[self.diag[k]].max(floor) * x[k];
+                w += lambda * self.diagonal(k).max(floor) * x[k];
             }
             *v = w;
         }

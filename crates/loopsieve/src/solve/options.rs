@@ -215,6 +215,9 @@ pub struct Report {
     pub factor_nnz: usize,
     /// Structure analyses after the first ([`Prune`]).
     pub reanalyses: usize,
+    /// Conjugate-gradient rounds of the steps taken with edges out of the structure (each one
+    /// multiply and one pair of triangular solves with the pruned factor; 0 without pruning).
+    pub refinement_rounds: usize,
     /// Most loop closures out of the structure at once ([`Prune`]); 0 without pruning.
     pub pruned_peak: usize,
     /// The largest estimated operation count of a numeric factorisation in this solve

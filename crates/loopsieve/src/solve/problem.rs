@@ -200,6 +200,42 @@ impl<'a, P: Pose<D>, const D: usize> Problem<'a, P, D> {
     }
 
     /// Validates indices and values; called by the solver before it starts.
+    /// The first vertex (index) that no chain of edges — those not marked in `skip` (`None`:
+    /// all) — ties to an anchored vertex or to one with a prior (which ties it to the world
+    /// frame like an anchor): its pose is unconstrained by them. `None` when there is none.
+    pub(crate) fn ungrounded_vertex(&self, skip: Option<&[bool]>) -> Option<usize> {
+        let n = self.poses.len();
+        let mut parent: Vec<usize> = (0..n).collect();
+        fn find(parent: &mut [usize], mut x: usize) -> usize {
+            while parent[x] != x {
+                parent[x] = parent[parent[x]];
+                x = parent[x];
+            }
+            x
+        }
+        for (k, e) in self.edges.iter().enumerate() {
+            if skip.is_some_and(|s| s[k]) {
+                continue;
+            }
+            let (a, b) = (find(&mut parent, e.from), find(&mut parent, e.to));
+            if a != b {
+                parent[a.max(b)] = a.min(b);
+            }
+        }
+        let mut grounded = self.anchored.clone();
+        for (k, e) in self.edges.iter().enumerate() {
+            if e.is_prior() && !skip.is_some_and(|s| s[k]) {
+                grounded[e.from] = true;
+            }
+        }
+        let mut grounded_root = vec![false; n];
+        for k in (0..n).filter(|&k| grounded[k]) {
+            let r = find(&mut parent, k);
+            grounded_root[r] = true;
+        }
+        (0..n).find(|&k| !grounded_root[find(&mut parent, k)])
+    }
+
     pub fn check(&self) -> crate::Result<()> {
         use crate::Error;
         if self.anchored.len() != self.poses.len() || self.ids.len() != self.poses.len() {

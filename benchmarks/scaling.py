@@ -27,7 +27,7 @@ sys.path.insert(0, str(HERE))
 from results_file import write_section  # noqa: E402
 
 TIMEOUT = float(os.environ.get("SCALING_TIMEOUT", "240"))  # s per run
-METHODS = ["l2 clean", "l2", "dcs", "gnc", "cps"]
+METHODS = ["l2 clean", "l2", "dcs", "gnc", "cps", "cps+"]
 SIZES = [10_000, 30_000, 100_000]
 RATES = [10, 30, 50]
 
@@ -106,7 +106,7 @@ def main(quick: bool) -> None:
             by_rate[(p, m)] = r = by_size[(30_000, m)] if p == 30 else run(30_000, 2, p, m)
             print(f"2D 30000 poses, {p} % outliers, {m}: {_cell(r)} {r}", flush=True)
     spatial = {}
-    for m in ("l2 clean", "l2", "dcs", "cps"):
+    for m in ("l2 clean", "l2", "dcs", "cps", "cps+"):
         spatial[m] = r = run(30_000, 3, 30, m)
         print(f"3D 30000 poses, 30 % outliers, {m}: {_cell(r)} {r}", flush=True)
     if quick:

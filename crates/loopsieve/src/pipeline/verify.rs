@@ -234,11 +234,10 @@ impl<'a, P: Pose<D>, const D: usize> Run<'a, P, D> {
         }
     }
 
-    /// The alternation from `keep` solved at `poses`; `solved`: `poses` are already the
-    /// least-squares optimum of `keep` (no first solve).
-    /// The alternation's end: the state, whether it is a fixed point (the set repeated) and
-    /// whether its poses are its set's optimum. `capped`: solves of at most
-    /// [`VerifySettings::inner_iterations`].
+    /// The alternation from `keep` solved at `poses`, to its end: the state, whether it is a
+    /// fixed point (the set repeated) and whether its poses are its set's optimum. `solved`:
+    /// `poses` are already the least-squares optimum of `keep` (no first solve); `capped`: solves
+    /// of at most [`VerifySettings::inner_iterations`].
     fn fixed_point(
         &mut self,
         poses: Vec<P>,

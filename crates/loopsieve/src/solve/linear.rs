@@ -614,9 +614,9 @@ impl SparseSystem {
         // damping goes onto the diagonal in place and comes off again afterwards (restored
         // from a saved copy, so the undamped values come back bit for bit)
         if lambda > 0.0 {
-            for (k, &d) in self.diag.iter().enumerate() {
+            for k in 0..self.n {
+                let (d, whole) = (self.diag[k], self.diagonal(k));
                 self.saved_diag[k] = self.values[d];
-                let whole = self.values[d] + self.lifted_diag.get(k).copied().unwrap_or(0.0);
                 self.values[d] += lambda * whole.max(floor);
             }
         }

@@ -199,7 +199,6 @@ impl<'a, P: Pose<D>, const D: usize> Problem<'a, P, D> {
         self.cost_at(&self.poses, &self.scalars)
     }
 
-    /// Validates indices and values; called by the solver before it starts.
     /// The first vertex (index) that no chain of edges — those not marked in `skip` (`None`:
     /// all) — ties to an anchored vertex or to one with a prior (which ties it to the world
     /// frame like an anchor): its pose is unconstrained by them. `None` when there is none.
@@ -236,6 +235,7 @@ impl<'a, P: Pose<D>, const D: usize> Problem<'a, P, D> {
         (0..n).find(|&k| !grounded_root[find(&mut parent, k)])
     }
 
+    /// Validates indices and values; called by the solver before it starts.
     pub fn check(&self) -> crate::Result<()> {
         use crate::Error;
         if self.anchored.len() != self.poses.len() || self.ids.len() != self.poses.len() {

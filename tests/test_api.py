@@ -768,7 +768,8 @@ def test_cps_plus_second_opinions_on_threads_give_the_sequential_answer():
             assert one == two, name
             assert stages == stages2 and ("second opinion (sc)" in stages) == sc, (name, stages)
             names = [a["name"] for a in one["verification"]["answers"]]
-            assert names == (["cps", "dcs", "sc"] if sc else ["cps", "dcs"]), name
+            # (PCM's opinion with sc: both graphs have at most `pcm_opinion` loop closures)
+            assert names == (["cps", "dcs", "sc", "pcm"] if sc else ["cps", "dcs"]), name
     finally:
         ls.set_threads(before)
 

@@ -28,6 +28,7 @@ OWN = {
     "second_opinion": "dcs+sc",
     "second_phi": "1.0",
     "second_sigma": "1.0",
+    "pcm_opinion": "1000",
 }
 
 
@@ -72,7 +73,7 @@ def test_verdicts_are_the_fixed_point_of_the_gate(intel_random):
     gate = _core.chi2_quantile(0.95, 3)
     assert v["threshold"] == pytest.approx(gate)
     names = [a["name"] for a in v["answers"]]
-    assert names[:2] == ["cps", "dcs"] and names[2:] in ([], ["sc"]) and v["chosen"] in names
+    assert names[:2] == ["cps", "dcs"] and names[2:] in ([], ["sc", "pcm"]) and v["chosen"] in names
     assert all(a["converged"] for a in v["answers"])
     chosen = next(a for a in v["answers"] if a["name"] == v["chosen"])
     # the lowest, ties within 1e-9 going to the earlier answer
@@ -137,7 +138,7 @@ def test_sc_is_asked_when_cps_and_dcs_disagree():
     easy, _ = ls.inject(ls.read("intel"), scheme="mixed", outliers="10%", seed=1)
     lazy = ls.optimize(easy, "cps+").to_dict()["verification"]["answers"]
     every = ls.optimize(easy, "cps+", second_opinion="all").to_dict()["verification"]["answers"]
-    assert [a["name"] for a in every] == ["cps", "dcs", "sc"]
+    assert [a["name"] for a in every] == ["cps", "dcs", "sc", "pcm"]
     if lazy[0]["accepted"] == lazy[1]["accepted"] and len(lazy) == 2:
         assert every[0] == lazy[0] and every[1] == lazy[1]
 
@@ -153,6 +154,27 @@ def test_second_opinion_wins_when_cps_locks_a_false_answer_in():
     alone = ls.optimize(g, "cps+", second_opinion="none")
     assert [a["name"] for a in alone.to_dict()["verification"]["answers"]] == ["cps"]
     assert alone.to_dict()["verification"]["answers"][0]["truncated_cost"] == pytest.approx(costs["cps"])
+
+
+def test_pcm_opinion_wins_on_real_outliers():
+    """Bicocca at place-recognition threshold 0.5 (real outliers, GPS truth): cps's, dcs's and sc's
+    verified answers keep a mutually consistent false set (3.2 m); PCM's largest pairwise-consistent
+    set, verified, has the lowest truncated cost and is 1.1 m off. Asked only on graphs with at most
+    ``pcm_opinion`` loop closures, and with dcs+sc only when cps and dcs disagree."""
+    g = ls.read("bicocca-0.5")
+    truth = ls.truth("bicocca-0.5")
+    r = ls.optimize(g, "cps+")
+    v = r.to_dict()["verification"]
+    cost = {a["name"]: a["truncated_cost"] for a in v["answers"]}
+    assert list(cost) == ["cps", "dcs", "sc", "pcm"] and v["chosen"] == "pcm"
+    assert cost["pcm"] == min(cost.values())
+    assert ls.evaluate(r, truth)["trajectory"]["ate"] < 1.3
+    without = ls.optimize(g, "cps+", pcm_opinion=0)
+    assert [a["name"] for a in without.to_dict()["verification"]["answers"]] == ["cps", "dcs", "sc"]
+    assert ls.evaluate(without, truth)["trajectory"]["ate"] > 3.0
+    # above the size limit PCM is not asked
+    small = ls.optimize(g, "cps+", pcm_opinion=g.num_loop_closures - 1)
+    assert "pcm" not in [a["name"] for a in small.to_dict()["verification"]["answers"]]
 
 
 @pytest.mark.parametrize("dim", [2, 3])

@@ -29,7 +29,7 @@ __all__ = [
 
 #: Which method when: (your loop closures, method, why — measured). ``loopsieve methods`` prints it and
 #: the README's "Which method?" table holds the same rows; the numbers are benchmarks/RESULTS.md's
-#: ("Robustness" and "Bicocca").
+#: ("Robustness", "Bicocca" and "Bicocca at every place-recognition threshold").
 WHICH_METHOD: list[tuple[str, str, str]] = [
     (
         "any, when you do not know what the outliers are like",
@@ -40,8 +40,9 @@ WHICH_METHOD: list[tuple[str, str, str]] = [
     ),
     (
         "real place-recognition loop closures",
-        "cps",
-        "bicocca against GPS: cps 1.04 m, cps+ 1.05, pcm 1.06, gnc 1.17, dcs 2.0, sc 3.2",
+        "cps+",
+        "bicocca at five place-recognition thresholds against GPS: within 5 % of the best on 5 of 5 (cps 4, "
+        "pcm 5, gnc 3, ofcc 3, sc 2, dcs 0); at threshold 0.5 cps+ 1.14 m, cps 3.19, sc 3.23, dcs 3.45",
     ),
     (
         "a fast robust solve, random outliers up to 30 %",

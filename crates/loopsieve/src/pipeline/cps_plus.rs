@@ -4,7 +4,9 @@
 //! 1. `cps` as it is (stage A, stage B, least squares on the accepted graph), every `cps` parameter
 //!    with its meaning and default.
 //! 2. *Second opinions* (`second_opinion`): `dcs` with Φ = `second_phi` and `sc` with σ =
-//!    `second_sigma`, from the graph's poses.
+//!    `second_sigma`, from the graph's poses; on graphs with at most `pcm_opinion` loop closures
+//!    also PCM's largest pairwise-consistent set, solved by least squares (its tests are quadratic
+//!    in the loop closures).
 //! 3. *Verification* (`verify`, [`super::verify`]): each answer moved to its fixed point of truncated
 //!    least squares with gate `χ²_d(verify_confidence)`: loop closures violated at the solution are
 //!    demoted, rejected ones that fit are re-admitted (CPS's tests reject whole clusters, a true
@@ -25,7 +27,7 @@ use crate::geometry::Pose;
 use crate::graph::{AnyGraph, PoseGraph};
 use crate::params::{with_solver, MethodDoc, Params, Range, SolverParams, Value};
 use crate::solve::linear::{threads, with_threads};
-use crate::solve::{IterationInfo, Options};
+use crate::solve::{optimize, Callback, IterationInfo, Options, Problem};
 use crate::stats::chi2_quantile;
 use crate::{on_graph, Result};
 use std::sync::atomic::{AtomicBool, Ordering::Relaxed};
@@ -47,18 +49,29 @@ pub enum Opinions {
 crate::choice_param!(Opinions { None => "none", Dcs => "dcs", Sc => "sc", DcsSc => "dcs+sc", All => "all" });
 
 impl Opinions {
-    /// The methods asked, with their one parameter.
-    fn methods(self, phi: f64, sigma: f64) -> Vec<(&'static str, &'static str, f64)> {
+    /// The methods asked, with their one parameter; `pcm`: PCM's set too (after the others, with
+    /// any choice but `none`; with `dcs+sc` only when sc is asked too).
+    fn methods(self, phi: f64, sigma: f64, pcm: bool) -> Vec<(&'static str, &'static str, f64)> {
         let dcs = ("dcs", "phi", phi);
         let sc = ("sc", "sigma", sigma);
-        match self {
-            Opinions::None => vec![],
+        let mut v = match self {
+            Opinions::None => return vec![],
             Opinions::Dcs => vec![dcs],
             Opinions::Sc => vec![sc],
             Opinions::DcsSc | Opinions::All => vec![dcs, sc],
+        };
+        if pcm {
+            v.push(("pcm", "time_budget", PCM_OPINION_BUDGET));
         }
+        v
     }
 }
+
+/// The maximum-clique budget of PCM's opinion (seconds of PCM's deterministic work units,
+/// `time_budget`): the largest clique found within it is kept. On the five Bicocca graphs the
+/// first 0.01 s (5·10⁶ units) found the very set PCM's default 1 s does, which spends the rest
+/// proving it maximum (bicocca: 0.02 s against 0.89 s).
+const PCM_OPINION_BUDGET: f64 = 0.01;
 
 crate::typed_params! {
     /// `cps+`'s own parameters (after `cps`'s; the solver's follow them).
@@ -79,6 +92,8 @@ crate::typed_params! {
         second_phi: f64 = "1.0", unit "χ² (dimensionless)", range Range::Positive,
         /// σ of the second opinion's sc (linear switches)
         second_sigma: f64 = "1.0", unit "switch units (standard deviation)", range Range::Positive,
+        /// with any second_opinion but none (with dcs+sc: when sc is asked), also ask PCM (its largest pairwise-consistent set of loop closures at confidence 0.99, solved by least squares) on graphs with at most this many loop closures: its pairwise tests are quadratic in them (0: never)
+        pcm_opinion: usize = "1000", unit "count (loop closures)", range Range::NonNegative,
     }
 }
 
@@ -111,6 +126,8 @@ fn stage_name(method: &str, verification: bool) -> &'static str {
         ("dcs", true) => "verification (dcs)",
         ("sc", false) => "second opinion (sc)",
         ("sc", true) => "verification (sc)",
+        ("pcm", false) => "second opinion (pcm)",
+        ("pcm", true) => "verification (pcm)",
         (_, false) => "second opinion",
         (_, true) => "verification",
     }
@@ -126,11 +143,43 @@ fn second_opinion<P: Pose<D>, const D: usize>(
     go: &mut dyn FnMut(&IterationInfo) -> bool,
 ) -> Result<(Solved<P, D>, f64)> {
     let t = Instant::now();
+    if method == "pcm" {
+        return Ok((pcm_opinion(g, value, opts, go)?, t.elapsed().as_secs_f64()));
+    }
     let mut given: Vec<(String, Value)> = vec![(param.into(), Value::Float(value))];
     given.extend(solver.values().into_iter().map(|(n, v)| (n.to_string(), v)));
     let mp = super::params(method, &given)?;
     let other = Named::of(&mp)?.solve(g, opts, go)?;
     Ok((other, t.elapsed().as_secs_f64()))
+}
+
+/// PCM's opinion: its largest pairwise-consistent set (default confidence, clique budget
+/// `budget` s) and the least-squares optimum of the odometry with it, from the graph's poses; the
+/// loop closures out of the set carry weight 0 (outside the solve's structure).
+fn pcm_opinion<P: Pose<D>, const D: usize>(
+    g: &PoseGraph<P, D>,
+    budget: f64,
+    opts: &Options,
+    go: &mut dyn FnMut(&IterationInfo) -> bool,
+) -> Result<Solved<P, D>> {
+    let params = crate::select::pcm::PcmParams {
+        time_budget: budget,
+        ..Default::default()
+    };
+    let keep = crate::select::pcm::select(g, &params)?.keep;
+    let edges = g.edges_where(&keep);
+    let mut problem = Problem::new(&g.ids, g.poses.clone(), &edges, &g.fixed);
+    let report = optimize(&mut problem, opts, &mut Callback(go))?;
+    let weights: Vec<f64> = keep.iter().map(|&k| if k { 1.0 } else { 0.0 }).collect();
+    let mut graph = g.clone();
+    graph.poses = problem.poses;
+    Ok(Solved {
+        graph,
+        report,
+        basis: weights.clone(),
+        weights,
+        accepted: keep,
+    })
 }
 
 /// The typed run: `cps`, the second opinions, verification, the comparison. With [`threads`]
@@ -147,7 +196,8 @@ fn cps_plus_typed<P: Pose<D>, const D: usize>(
 ) -> Result<(Typed<P, D>, bool)> {
     let own = CpsPlusParams::from_params(p)?;
     let solver = SolverParams::from_params(p)?;
-    let opinions = own.second_opinion.methods(own.second_phi, own.second_sigma);
+    let pcm = own.pcm_opinion > 0 && g.loop_closures().len() <= own.pcm_opinion;
+    let opinions = own.second_opinion.methods(own.second_phi, own.second_sigma, pcm);
     if !own.verify && opinions.is_empty() {
         return Ok((cps_typed(g, p, progress, memo)?, false));
     }
@@ -253,9 +303,10 @@ fn cps_plus_answers<P: Pose<D>, const D: usize>(
     stages.push(("verification (cps)", t.elapsed().as_secs_f64()));
     for (i, &opinion) in opinions.iter().enumerate() {
         let method = opinion.0;
-        // dcs+sc: two independent answers that agree need no third
-        let agree = answers.len() == 2 && answers[0].accepted == answers[1].accepted;
-        if method == "sc" && own.second_opinion == Opinions::DcsSc && agree {
+        // dcs+sc: two independent answers (cps's and dcs's, the first two) that agree need no
+        // third (nor PCM's)
+        let agree = answers.len() >= 2 && answers[0].accepted == answers[1].accepted;
+        if method != "dcs" && own.second_opinion == Opinions::DcsSc && agree {
             continue;
         }
         let (other, seconds) = match wait(i) {
@@ -409,8 +460,24 @@ mod tests {
                 .iter()
                 .map(|a| a.name)
                 .collect();
-            assert_eq!(names, ["cps", "dcs", "sc"]);
+            assert_eq!(names, ["cps", "dcs", "sc", "pcm"]);
             assert!(t.stage_seconds.iter().any(|(n, _)| *n == "second opinion (dcs)"));
+            assert!(t.stage_seconds.iter().any(|(n, _)| *n == "verification (pcm)"));
+            // PCM's opinion only on graphs with at most pcm_opinion loop closures
+            let n = match &any {
+                AnyGraph::Planar(g) => g.loop_closures().len(),
+                AnyGraph::Spatial(g) => g.loop_closures().len(),
+            };
+            let capped = [
+                ("second_opinion".to_string(), Value::Str("all".into())),
+                ("pcm_opinion".to_string(), Value::Int(n as i64 - 1)),
+            ];
+            let Some(Diagnostics::Cps(t)) = run(&any, "cps+", &capped, &mut |_| true).unwrap().diagnostics
+            else {
+                panic!("cps+ reports cps's diagnostics")
+            };
+            let names: Vec<&str> = t.verification.unwrap().answers.iter().map(|a| a.name).collect();
+            assert_eq!(names, ["cps", "dcs", "sc"]);
         }
     }
 }

@@ -108,8 +108,8 @@ pub struct Prune {
     pub final_check: bool,
     /// Also re-admit every edge out before the solve may stop, and iterate on the full structure
     /// until the convergence test holds there (one or more factorisations with every edge's fill).
-    /// Not needed for the answer — every step is already the full system's to 1e-12 (1e-8 where
-    /// its refinement stagnated) — and off by default; on, it reproduces the solver before that
+    /// Not needed for the answer — every step is already the full system's to 1e-8 of its
+    /// length — and off by default; on, it reproduces the solver before that
     /// was known (tests compare the two). Default false.
     pub end_on_full_structure: bool,
     /// Prune only a structure whose factorisation, with every loop closure in, is estimated at

@@ -33,6 +33,33 @@ impl BitGraph {
         self.adj[u * self.words + v / 64] |= 1 << (v % 64);
         self.adj[v * self.words + u / 64] |= 1 << (u % 64);
     }
+    /// The adjacency rows, each `⌈n / 64⌉` words (bit `v` of row `u`: the edge `u`–`v`), to be
+    /// filled apart (e.g. one set of rows per thread) and then made symmetric by
+    /// [`BitGraph::mirror_upper`].
+    pub(super) fn rows_mut(&mut self) -> impl Iterator<Item = &mut [u64]> {
+        // (a graph without vertices has no rows; chunks_mut refuses a zero size)
+        self.adj.chunks_mut(self.words.max(1))
+    }
+    /// Adds the edge `v`–`u` for every bit `v > u` of row `u`: rows filled above the diagonal
+    /// only become the symmetric graph [`BitGraph::add_edge`] would have built.
+    pub(super) fn mirror_upper(&mut self) {
+        for u in 0..self.n {
+            let mut above: Vec<usize> = Vec::new();
+            for (w, &word) in self.row(u).iter().enumerate() {
+                let mut x = word;
+                while x != 0 {
+                    let v = w * 64 + x.trailing_zeros() as usize;
+                    x &= x - 1;
+                    if v > u {
+                        above.push(v);
+                    }
+                }
+            }
+            for v in above {
+                self.adj[v * self.words + u / 64] |= 1 << (u % 64);
+            }
+        }
+    }
     pub fn has_edge(&self, u: usize, v: usize) -> bool {
         u < self.n && v < self.n && self.adj[u * self.words + v / 64] >> (v % 64) & 1 == 1
     }

@@ -5,7 +5,6 @@ use crate::geometry::{Matrix, Pose, Vector};
 use crate::graph::PoseGraph;
 use crate::odometry::{adjoint, covariance_of, Chain};
 use crate::Result;
-use nalgebra::Cholesky;
 
 /// One loop closure as PCM sees it.
 pub(super) struct Lc<P, const D: usize> {
@@ -75,19 +74,33 @@ impl<P: Pose<D>, const D: usize> Chain<P, D> {
     }
 }
 
-/// `eᵀ Σ⁻¹ e` (+∞ when Σ is not positive definite).
+/// `eᵀ Σ⁻¹ e` (+∞ when Σ is not positive definite): `‖L⁻¹ e‖²` with `L Lᵀ` the Cholesky
+/// factorisation of `(Σ + Σᵀ) / 2` (the pairwise tests run it m²/2 times; nalgebra's
+/// factorisation and full solve took a third of their time).
 pub(super) fn mahalanobis2<const D: usize>(e: &Vector<D>, cov: &Matrix<D>) -> f64 {
-    let sym = 0.5 * (cov + cov.transpose());
-    match Cholesky::new(sym) {
-        Some(c) => {
-            let x = c.solve(e);
-            let v = e.dot(&x);
-            if v.is_nan() {
-                f64::INFINITY
-            } else {
-                v
-            }
+    // row by row (Cholesky–Banachiewicz), each row's forward substitution with it
+    let mut l = [[0.0f64; D]; D];
+    let mut y = [0.0f64; D];
+    let mut v = 0.0;
+    for i in 0..D {
+        let (earlier, rest) = l.split_at_mut(i);
+        let row = &mut rest[0];
+        for (j, lj) in earlier.iter().enumerate() {
+            let s: f64 = row[..j].iter().zip(&lj[..j]).map(|(a, b)| a * b).sum();
+            row[j] = (0.5 * (cov[(i, j)] + cov[(j, i)]) - s) / lj[j];
         }
-        None => f64::INFINITY,
+        let d = cov[(i, i)] - row[..i].iter().map(|x| x * x).sum::<f64>();
+        if d.is_nan() || d <= 0.0 {
+            return f64::INFINITY;
+        }
+        row[i] = d.sqrt();
+        let r = e[i] - row[..i].iter().zip(&y[..i]).map(|(a, b)| a * b).sum::<f64>();
+        y[i] = r / row[i];
+        v += y[i] * y[i];
+    }
+    if v.is_nan() {
+        f64::INFINITY
+    } else {
+        v
     }
 }

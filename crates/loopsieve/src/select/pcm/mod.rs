@@ -34,6 +34,7 @@ pub use clique::{max_clique, BitGraph, Clique};
 use crate::geometry::Pose;
 use crate::graph::PoseGraph;
 use crate::odometry::Chain;
+use crate::solve::linear::threads;
 use crate::stats::chi2_quantile;
 use crate::{Error, Result};
 use consistency::mahalanobis2;
@@ -116,6 +117,58 @@ impl<P: Pose<D>, const D: usize> super::Selector<P, D> for Pcm {
     }
 }
 
+/// Pairwise tests from which they are shared among the threads ([`threads`]): below, starting
+/// threads costs more than the tests (≈ 0.2 µs each in 2D).
+const PARALLEL_PAIRS: usize = 50_000;
+
+/// The consistency graph over the candidates `cand` (indices into `lcs`): an edge where the pair
+/// passes the test at `threshold`. Rows go round-robin to `workers` threads (row `u` holds the
+/// `len − u − 1` tests with the later candidates: round-robin balances the triangle), each test is
+/// the same arithmetic whichever thread runs it, and a bit is set the same way in any order: the
+/// graph is the same for every `workers`.
+fn consistency_graph<P: Pose<D>, const D: usize>(
+    chain: &Chain<P, D>,
+    lcs: &[consistency::Lc<P, D>],
+    cand: &[usize],
+    threshold: f64,
+    workers: usize,
+) -> BitGraph {
+    let n = cand.len();
+    let mut cg = BitGraph::new(n);
+    let fill = |u: usize, row: &mut [u64]| {
+        let i = cand[u];
+        for (v, &j) in cand.iter().enumerate().skip(u + 1) {
+            let (e, cov) = chain.pair_error(&lcs[i], &lcs[j]);
+            if mahalanobis2(&e, &cov) <= threshold {
+                row[v / 64] |= 1 << (v % 64);
+            }
+        }
+    };
+    let workers = workers.clamp(1, n.max(1));
+    if workers == 1 {
+        for (u, row) in cg.rows_mut().enumerate().take(n) {
+            fill(u, row);
+        }
+    } else {
+        let mut shares: Vec<Vec<(usize, &mut [u64])>> = (0..workers).map(|_| Vec::new()).collect();
+        for (u, row) in cg.rows_mut().enumerate().take(n) {
+            shares[u % workers].push((u, row));
+        }
+        let fill = &fill;
+        std::thread::scope(|s| {
+            for share in shares {
+                s.spawn(move || {
+                    for (u, row) in share {
+                        fill(u, row);
+                    }
+                });
+            }
+        });
+    }
+    cg.mirror_upper();
+    cg
+}
+
 /// Runs PCM on the loop closures of `graph` (see the module docs). Needs the odometry chain
 /// `0 → 1 → … → N−1`; the poses of `graph` are not used (only the measurements).
 pub fn select<P: Pose<D>, const D: usize>(
@@ -164,15 +217,9 @@ pub fn select<P: Pose<D>, const D: usize>(
     timings.odometry = start.elapsed().as_secs_f64();
 
     let t = Instant::now();
-    let mut cg = BitGraph::new(cand.len());
-    for (u, &i) in cand.iter().enumerate() {
-        for (v, &j) in cand.iter().enumerate().skip(u + 1) {
-            let (e, cov) = chain.pair_error(&lcs[i], &lcs[j]);
-            if mahalanobis2(&e, &cov) <= threshold {
-                cg.add_edge(u, v);
-            }
-        }
-    }
+    let pairs = cand.len() * cand.len().saturating_sub(1) / 2;
+    let workers = if pairs >= PARALLEL_PAIRS { threads() } else { 1 };
+    let cg = consistency_graph(&chain, &lcs, &cand, threshold, workers);
     timings.pairwise = t.elapsed().as_secs_f64();
 
     let t = Instant::now();
@@ -455,6 +502,87 @@ pub(crate) mod tests {
     fn larger_consistent_set_wins_2d_3d() {
         larger_consistent_set_wins::<SE2, 3>();
         larger_consistent_set_wins::<SE3, 6>();
+    }
+
+    /// The consistency graph filled by rows on several threads is the one the pairwise tests
+    /// give one pair at a time (2D and 3D; a mix of consistent and inconsistent pairs; sizes that
+    /// are and are not multiples of 64 and of the thread count).
+    fn threads_build_the_same_consistency_graph<P: Pose<D>, const D: usize>() {
+        for (n_lc, seed) in [(67usize, 3u64), (130, 5)] {
+            let lcs: Vec<(usize, usize)> = (0..n_lc).map(|k| (k, 150 + k)).collect();
+            let mut g = chain_graph::<P, D>(300, &lcs, seed, 0.05);
+            let mut off = Vector::<D>::zeros();
+            off[0] = 3.0;
+            for k in (0..n_lc).step_by(5) {
+                let e = &mut g.edges[299 + k];
+                e.measurement = e.measurement.compose(&P::exp(&off));
+            }
+            let chain = Chain::new(&g, "PCM").unwrap();
+            let ks = g.loop_closures();
+            let lcs: Vec<_> = ks.iter().map(|&k| chain.loop_closure(&g, k).unwrap()).collect();
+            let threshold = chi2_quantile(0.99, D as f64).unwrap();
+            let cand: Vec<usize> = (0..lcs.len()).filter(|k| k % 7 != 3).collect();
+            let mut plain = BitGraph::new(cand.len());
+            for (u, &i) in cand.iter().enumerate() {
+                for (v, &j) in cand.iter().enumerate().skip(u + 1) {
+                    let (e, cov) = chain.pair_error(&lcs[i], &lcs[j]);
+                    if mahalanobis2(&e, &cov) <= threshold {
+                        plain.add_edge(u, v);
+                    }
+                }
+            }
+            let edges = plain.num_edges();
+            let pairs = cand.len() * (cand.len() - 1) / 2;
+            assert!(edges > 0 && edges < pairs, "{}: {edges} of {pairs}", P::NAME);
+            for workers in [1, 2, 3, 8] {
+                assert_eq!(
+                    consistency_graph(&chain, &lcs, &cand, threshold, workers),
+                    plain,
+                    "{} with {workers} threads",
+                    P::NAME
+                );
+            }
+        }
+        let chain = Chain::new(&chain_graph::<P, D>(5, &[], 1, 0.0), "PCM").unwrap();
+        assert!(consistency_graph(&chain, &[], &[], 1.0, 2).is_empty());
+    }
+
+    /// `mahalanobis2` is `eᵀ Σ⁻¹ e` of the symmetrised Σ, and +∞ where Σ is not positive definite.
+    fn mahalanobis_matches_the_inverse<const D: usize>() {
+        let mut rng = Rng(7);
+        for case in 0..200 {
+            let a = Matrix::<D>::from_fn(|_, _| rng.uniform(-1.0, 1.0));
+            let e = Vector::<D>::from_fn(|_, _| rng.uniform(-10.0, 10.0));
+            let spd = a * a.transpose() + Matrix::<D>::identity() * 1e-3;
+            // an asymmetric rounding on top (the pair covariances are symmetric to rounding only)
+            let mut cov = spd;
+            cov[(D - 1, 0)] += 1e-9;
+            let sym = 0.5 * (cov + cov.transpose());
+            let want = e.dot(&(sym.try_inverse().unwrap() * e));
+            let got = mahalanobis2(&e, &cov);
+            assert!((got - want).abs() <= 1e-8 * want, "case {case}: {got} vs {want}");
+            let mut bad = spd;
+            bad[(case % D, case % D)] = -1.0 - bad[(case % D, case % D)];
+            let bad = 0.5 * (bad + bad.transpose());
+            if bad.cholesky().is_none() {
+                assert_eq!(mahalanobis2(&e, &bad), f64::INFINITY);
+            }
+        }
+        let mut nan = Matrix::<D>::identity();
+        nan[(0, 0)] = f64::NAN;
+        assert_eq!(mahalanobis2(&Vector::<D>::zeros(), &nan), f64::INFINITY);
+    }
+
+    #[test]
+    fn mahalanobis_matches_the_inverse_2d_3d() {
+        mahalanobis_matches_the_inverse::<3>();
+        mahalanobis_matches_the_inverse::<6>();
+    }
+
+    #[test]
+    fn threads_build_the_same_consistency_graph_2d_3d() {
+        threads_build_the_same_consistency_graph::<SE2, 3>();
+        threads_build_the_same_consistency_graph::<SE3, 6>();
     }
 
     #[test]

@@ -36,7 +36,7 @@ WHICH_METHOD: list[tuple[str, str, str]] = [
         "cps+",
         "best or within 5 % / 1 mm of the best in 60 of 65 configurations of the robustness sweep (five "
         "generators, 10–50 %), never catastrophic, precision 0.9999, recall 1.0; 1.5× cps's time "
-        "(median, 2 cores; 2.1× on one thread)",
+        "(median, 2 cores; 2.2× on one thread)",
     ),
     (
         "real place-recognition loop closures",

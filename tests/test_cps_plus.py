@@ -99,12 +99,17 @@ def test_verdicts_are_the_fixed_point_of_the_gate(intel_random):
 
 # Seeded cases where cps rejects true loop closures or accepts false ones, from our
 # injector and the Vertigo-, riSAM- and aliasing-style generators; cps+ finds all and only the true ones.
+# 3D (smallgrid3d): cps accepts 1 / 1 / 3 false loop closures and rejects 29 / 22 / 62 true ones (ATE
+# 0.16 / 0.10 / 1.62 m), cps+ none (ATE ~2e-7 m).
 CASES = [
     ("intel", "random", 20, 1),
     ("intel", "risam", 30, 1),
     ("intel", "aliasing", 30, 1),
     ("intel", "vertigo", 30, 2),
     ("m3500", "risam", 30, 1),
+    ("smallgrid3d", "random", 30, 2),
+    ("smallgrid3d", "mixed", 30, 2),
+    ("smallgrid3d", "vertigo", 50, 2),
 ]
 
 

@@ -252,10 +252,8 @@ pub(super) fn cps_typed<P: Pose<D>, const D: usize>(
     let t3 = Instant::now();
     if final_optimization {
         // least squares on odometry + the accepted loop closures at full weight, from stage B's poses
-        let edges = g.edges_where(&accepted);
-        let mut problem = Problem::new(&g.ids, poses.clone(), &edges, &g.fixed);
-        let fin = optimize(&mut problem, &final_opts, &mut Silent)?;
-        poses = problem.poses;
+        let fin;
+        (poses, fin) = super::least_squares_on(g, &accepted, poses, &final_opts, &mut Silent)?;
         for (k, w) in weights.iter_mut().enumerate() {
             *w = if accepted[k] { 1.0 } else { 0.0 };
         }

@@ -27,7 +27,7 @@ use crate::geometry::Pose;
 use crate::graph::{AnyGraph, PoseGraph};
 use crate::params::{with_solver, MethodDoc, Params, Range, SolverParams, Value};
 use crate::solve::linear::{threads, with_threads};
-use crate::solve::{optimize, Callback, IterationInfo, Options, Problem};
+use crate::solve::{Callback, IterationInfo, Options};
 use crate::stats::chi2_quantile;
 use crate::{on_graph, Result};
 use std::sync::atomic::{AtomicBool, Ordering::Relaxed};
@@ -167,12 +167,10 @@ fn pcm_opinion<P: Pose<D>, const D: usize>(
         ..Default::default()
     };
     let keep = crate::select::pcm::select(g, &params)?.keep;
-    let edges = g.edges_where(&keep);
-    let mut problem = Problem::new(&g.ids, g.poses.clone(), &edges, &g.fixed);
-    let report = optimize(&mut problem, opts, &mut Callback(go))?;
+    let (poses, report) = super::least_squares_on(g, &keep, g.poses.clone(), opts, &mut Callback(go))?;
     let weights: Vec<f64> = keep.iter().map(|&k| if k { 1.0 } else { 0.0 }).collect();
     let mut graph = g.clone();
-    graph.poses = problem.poses;
+    graph.poses = poses;
     Ok(Solved {
         graph,
         report,

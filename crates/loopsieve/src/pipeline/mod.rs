@@ -33,7 +33,7 @@ use crate::geometry::Pose;
 use crate::graph::{AnyGraph, PoseGraph};
 use crate::on_graph;
 use crate::select::cps::TestCache;
-use crate::solve::{IterationInfo, Options, Problem};
+use crate::solve::{optimize, IterationInfo, Observer, Options, Problem, Report};
 use crate::Result;
 
 /// `given` checked against the registry entry of `method`, the documented defaults filled in.
@@ -155,6 +155,22 @@ pub fn least_squares(
         ("prune".to_string(), Value::Bool(opts.prune.is_some())),
     ];
     run(graph, "l2", &params, progress)
+}
+
+/// Least squares on the edges of `g` marked in `keep` (odometry and a set of loop closures) from
+/// `poses`: the optimised poses and the solve's report. The edges not kept are outside the
+/// solve's structure (they add no fill).
+pub(crate) fn least_squares_on<P: Pose<D>, const D: usize>(
+    g: &PoseGraph<P, D>,
+    keep: &[bool],
+    poses: Vec<P>,
+    opts: &Options,
+    observer: &mut dyn Observer<P, D>,
+) -> Result<(Vec<P>, Report)> {
+    let edges = g.edges_where(keep);
+    let mut problem = Problem::new(&g.ids, poses, &edges, &g.fixed);
+    let report = optimize(&mut problem, opts, observer)?;
+    Ok((problem.poses, report))
 }
 
 /// χ² cost of the graph at its current poses (every edge weight 1).

@@ -23,7 +23,7 @@
 
 use crate::geometry::Pose;
 use crate::graph::PoseGraph;
-use crate::solve::{optimize, Options, Problem, Report, Silent};
+use crate::solve::{Options, Problem, Report, Silent};
 use crate::Result;
 
 /// The stage's settings.
@@ -210,17 +210,15 @@ impl<'a, P: Pose<D>, const D: usize> Run<'a, P, D> {
     /// iterations when `capped`; the poses and whether they are the optimum (the solve converged,
     /// or ran to the solver's own limit).
     fn solve(&mut self, poses: Vec<P>, keep: &[bool], capped: bool) -> Result<(Vec<P>, bool)> {
-        let edges = self.g.edges_where(keep);
-        let mut problem = Problem::new(&self.g.ids, poses, &edges, &self.g.fixed);
         let mut opts = *self.opts;
         if capped && self.s.inner_iterations > 0 {
             opts.max_iterations = opts.max_iterations.min(self.s.inner_iterations);
         }
-        let report = optimize(&mut problem, &opts, &mut Silent)?;
+        let (poses, report) = super::least_squares_on(self.g, keep, poses, &opts, &mut Silent)?;
         let exact = report.converged || opts.max_iterations == self.opts.max_iterations;
         self.report = Some(report);
         self.solves += 1;
-        Ok((problem.poses, exact))
+        Ok((poses, exact))
     }
 
     fn state(&self, poses: Vec<P>, keep: Vec<bool>) -> State<P> {
@@ -367,6 +365,7 @@ mod tests {
     use crate::backend::testutil::square;
     use crate::geometry::{Vector, SE2, SE3};
     use crate::params::SolverParams;
+    use crate::solve::optimize;
 
     fn settings<const D: usize>(admit: f64) -> VerifySettings {
         VerifySettings {

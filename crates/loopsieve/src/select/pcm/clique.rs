@@ -43,19 +43,11 @@ impl BitGraph {
     /// Adds the edge `v`–`u` for every bit `v > u` of row `u`: rows filled above the diagonal
     /// only become the symmetric graph [`BitGraph::add_edge`] would have built.
     pub(super) fn mirror_upper(&mut self) {
+        let mut above = Vec::new();
         for u in 0..self.n {
-            let mut above: Vec<usize> = Vec::new();
-            for (w, &word) in self.row(u).iter().enumerate() {
-                let mut x = word;
-                while x != 0 {
-                    let v = w * 64 + x.trailing_zeros() as usize;
-                    x &= x - 1;
-                    if v > u {
-                        above.push(v);
-                    }
-                }
-            }
-            for v in above {
+            above.clear();
+            above.extend(bits(self.row(u)).filter(|&v| v > u));
+            for &v in &above {
                 self.adj[v * self.words + u / 64] |= 1 << (u % 64);
             }
         }

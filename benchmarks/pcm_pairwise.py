@@ -17,14 +17,13 @@ import json
 import os
 import pathlib
 import platform
-import subprocess
 import sys
 import time
 
 HERE = pathlib.Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
-from results_file import write_section  # noqa: E402
+from results_file import run_child, write_section  # noqa: E402
 
 CASES = [("city10000", 5000, 10), ("sphere2500", 5000, 50), ("manhattan", 0, 30)]
 
@@ -61,12 +60,7 @@ def child(name: str, total: int, percent: int) -> None:
 
 
 def run(case: tuple, threads: int, baseline: str | None) -> dict:
-    env = dict(os.environ, LOOPSIEVE_THREADS=str(threads))
-    if baseline:
-        env["PYTHONPATH"] = baseline + os.pathsep + env.get("PYTHONPATH", "")
-    cmd = [sys.executable, __file__, "--child", *map(str, case)]
-    out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True, cwd=HERE)
-    return json.loads(out.stdout.strip().splitlines()[-1])
+    return run_child(__file__, list(case), baseline=baseline, env={"LOOPSIEVE_THREADS": str(threads)})
 
 
 def main(baseline: str, repeat: int) -> None:

@@ -21,7 +21,6 @@ import json
 import os
 import pathlib
 import platform
-import subprocess
 import sys
 import tempfile
 import time
@@ -31,7 +30,7 @@ import numpy as np
 HERE = pathlib.Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
-from results_file import write_section  # noqa: E402
+from results_file import run_child, write_section  # noqa: E402
 
 CASES = [
     ("m3500", "mixed", 10, "dcs"),
@@ -72,13 +71,8 @@ def child(ds: str, scheme: str, pct: int, method: str, prune: bool, out: str) ->
 
 
 def run(case: tuple, prune: bool, baseline: str | None, tmp: str) -> dict:
-    env = dict(os.environ)
-    if baseline:
-        env["PYTHONPATH"] = baseline + os.pathsep + env.get("PYTHONPATH", "")
     out = os.path.join(tmp, f"poses_{len(os.listdir(tmp))}.npy")
-    cmd = [sys.executable, __file__, "--child", *map(str, case), "1" if prune else "0", out]
-    res = subprocess.run(cmd, capture_output=True, text=True, env=env, check=True)
-    row = json.loads(res.stdout.strip().splitlines()[-1])
+    row = run_child(__file__, [*case, "1" if prune else "0", out], baseline=baseline)
     row["poses"] = np.load(out)
     return row
 

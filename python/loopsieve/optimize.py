@@ -291,6 +291,8 @@ class Result:
             out["clusters"] = self.clusters()
         if "verification" in d:
             out["verification"] = d["verification"]
+        if "calibration" in d:
+            out["calibration"] = d["calibration"]
         return out
 
     def write_json(self, path: PathLike, *, overwrite: bool = False) -> pathlib.Path:

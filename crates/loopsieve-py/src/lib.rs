@@ -435,6 +435,12 @@ fn diagnostics_dict<'py>(py: Python<'py>, g: &pipeline::TestDiagnostics) -> PyRe
         e.set_item("answers", answers)?;
         d.set_item("verification", e)?;
     }
+    if let Some(c) = &g.calibration {
+        let e = PyDict::new(py);
+        e.set_item("variance_factors", c.variance_factors.clone())?;
+        e.set_item("scale", c.scale)?;
+        d.set_item("calibration", e)?;
+    }
     Ok(d)
 }
 

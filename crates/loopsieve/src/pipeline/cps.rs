@@ -68,6 +68,18 @@ pub struct TestDiagnostics {
     pub cluster_factors: usize,
     /// `cps+`: the answers verified and compared (`cps`, `ofcc`: `None`).
     pub verification: Option<super::verify::Comparison>,
+    /// `cps+`: the information's variance factor at its answers and the scale it applied
+    /// (`calibrate_below`; `cps`, `ofcc`: `None`).
+    pub calibration: Option<Calibration>,
+}
+
+/// `cps+`'s information calibration: the variance factor at each run's answer (the first on the
+/// graph as given, each next one on the graph with its information scaled) and the scale of the
+/// information of the run whose answer is the result (1: not calibrated).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Calibration {
+    pub variance_factors: Vec<f64>,
+    pub scale: f64,
 }
 
 crate::typed_params! {
@@ -301,6 +313,7 @@ pub(super) fn cps_typed<P: Pose<D>, const D: usize>(
             test_folds: a.folds,
             cluster_factors: b.cluster_factors,
             verification: None,
+            calibration: None,
         },
     })
 }
@@ -397,6 +410,7 @@ fn ofcc_typed<P: Pose<D>, const D: usize>(
             test_folds: w.folds,
             cluster_factors: 0,
             verification: None,
+            calibration: None,
         },
     })
 }

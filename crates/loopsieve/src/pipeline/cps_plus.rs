@@ -19,7 +19,7 @@
 //! With `verify = false` and `second_opinion = none`, `cps+` is `cps` (same poses, verdicts and
 //! diagnostics).
 
-use super::cps::{cps_typed, CpsParams, Typed};
+use super::cps::{cps_typed, Calibration, CpsParams, Typed};
 use super::verify::{pick, polish, unverified, verify, Answer, Comparison, Verified, VerifySettings};
 use super::{Diagnostics, Memo, Outcome};
 use crate::backend::{Backend, Basis, Named, Solved};
@@ -94,7 +94,145 @@ crate::typed_params! {
         second_sigma: f64 = "1.0", unit "switch units (standard deviation)", range Range::Positive,
         /// with any second_opinion but none (with dcs+sc: when sc is asked), also ask PCM (its largest pairwise-consistent set of loop closures at confidence 0.99, solved by least squares) on graphs with at most this many loop closures: its pairwise tests are quadratic in them (0: never)
         pcm_opinion: usize = "1000", unit "count (loop closures)", range Range::NonNegative,
+        /// information calibration: when the variance factor (Σ eᵀΩe ÷ redundancy over an answer's accepted edges; 1: calibrated; the lowest over the answers compared) is below this — the information states variances over 1/calibrate_below times the residuals' — every edge's information is scaled to bring it to calibrate_to and cps+ runs again (0: never)
+        calibrate_below: f64 = "5e-3", unit "variance factor (dimensionless; 1: calibrated)", range Range::NonNegative,
+        /// the variance factor the calibration scales the information to; re-runs go on while an answer's factor is below ¾ of it and its accepted set is new
+        calibrate_to: f64 = "1e-2", unit "variance factor (dimensionless; 1: calibrated)", range Range::Positive,
+        /// most calibrated re-runs
+        calibrate_runs: usize = "5", unit "count", range Range::NonNegative,
     }
+}
+
+/// Least redundancy (in edges) from which the variance factor is estimated.
+const CALIBRATION_MIN: usize = 10;
+
+/// Below this variance factor the residuals are at the solver's precision (noise-free data):
+/// there is no noise level to calibrate against, and the information is left as it is.
+const CALIBRATION_FLOOR: f64 = 1e-12;
+
+/// The largest scale the calibration applies to the information.
+const CALIBRATION_MAX_SCALE: f64 = 1e6;
+
+/// The variance factor of the information at an answer: `Σ eᵀΩe` over its accepted edges ÷ its
+/// redundancy `d·(accepted edges − poses + 1)` (the a-posteriori variance factor of a least-squares
+/// adjustment: ≈ 1 at the optimum of calibrated information whatever the graph's leverage; the
+/// bundled garage at its optimum: 4.5 × 10⁻⁵, manhattan 0.024, csail 0.11). False loop closures
+/// in the answer bend the map and raise it. `None` with a redundancy below
+/// [`CALIBRATION_MIN`] edges' worth.
+pub(crate) fn variance_factor<P: Pose<D>, const D: usize>(
+    g: &PoseGraph<P, D>,
+    poses: &[P],
+    accepted: &[bool],
+) -> Option<f64> {
+    let mut sum = 0.0;
+    let mut edges = 0usize;
+    for (e, _) in g.edges.iter().zip(accepted).filter(|(_, &a)| a) {
+        let r = if e.is_prior() {
+            P::prior_error(&poses[e.from], &e.measurement)
+        } else {
+            P::edge_error(&poses[e.from], &poses[e.to], &e.measurement)
+        };
+        sum += r.dot(&(e.information * r));
+        edges += 1;
+    }
+    let redundancy = (edges + 1)
+        .checked_sub(poses.len())
+        .filter(|&r| r >= CALIBRATION_MIN)?;
+    Some(sum / (D * redundancy) as f64)
+}
+
+/// The lowest variance factor over a run's answers (its diagnostics), or its result's.
+fn lowest_factor<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>, run: &Typed<P, D>) -> Option<f64> {
+    match &run.diagnostics.calibration {
+        Some(c) => c.variance_factors.first().copied(),
+        None => variance_factor(g, &run.graph.poses, &run.accepted),
+    }
+}
+
+/// `g` with every edge's information multiplied by `scale`.
+fn scaled<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>, scale: f64) -> PoseGraph<P, D> {
+    let mut s = g.clone();
+    for e in &mut s.edges {
+        e.information *= scale;
+    }
+    s
+}
+
+/// [`cps_plus_typed`] with the information calibration (`calibrate_below`): a first run on `g`;
+/// when its answer's variance factor is below `calibrate_below`, runs on `g` with its information
+/// scaled by `calibrate_to` ÷ the factor (the scales multiply run after run) until an answer's
+/// factor reaches ¾ of `calibrate_to`, its accepted set repeats the previous run's, or
+/// `calibrate_runs` runs are done; the last run's answer is the result, on `g` (its own
+/// information). Only tightening: an answer that keeps false loop closures bends the map and
+/// raises its factor, so a factor far below 1 cannot come from them, while one above 1 may.
+/// An online update skips it (the session's result calibrates, as a batch run does).
+fn cps_plus_calibrated<P: Pose<D>, const D: usize>(
+    g: &PoseGraph<P, D>,
+    p: &Params,
+    progress: &mut dyn FnMut(&IterationInfo) -> bool,
+    memo: &mut Memo,
+) -> Result<(Typed<P, D>, bool)> {
+    let own = CpsPlusParams::from_params(p)?;
+    let t = Instant::now();
+    let (mut run, mut extended) = cps_plus_typed(g, p, progress, memo)?;
+    if own.calibrate_below == 0.0 || memo.online_update {
+        return Ok((run, extended));
+    }
+    let Some(mut factor) = lowest_factor(g, &run) else {
+        return Ok((run, extended));
+    };
+    let mut factors = vec![factor];
+    let mut scale = 1.0;
+    let first = (run.report.initial_cost, t.elapsed().as_secs_f64());
+    // linearisations, factorisations and rejected steps of the runs before the last
+    let mut earlier = (0, 0, 0);
+    let mut runs = 0;
+    while factor < own.calibrate_below || (scale != 1.0 && factor < 0.75 * own.calibrate_to) {
+        if runs == own.calibrate_runs || factor < CALIBRATION_FLOOR || scale >= CALIBRATION_MAX_SCALE {
+            break;
+        }
+        runs += 1;
+        scale = (scale * own.calibrate_to / factor).min(CALIBRATION_MAX_SCALE);
+        let gs = scaled(g, scale);
+        let (next, ext) = cps_plus_typed(&gs, p, progress, &mut Memo::default())?;
+        earlier.0 += run.report.iterations;
+        earlier.1 += run.report.factorizations;
+        earlier.2 += run.report.rejected_steps;
+        let repeats = next.accepted == run.accepted;
+        (run, extended) = (next, ext);
+        match lowest_factor(&gs, &run) {
+            Some(f) => factor = f,
+            None => break,
+        }
+        factors.push(factor);
+        if repeats {
+            break;
+        }
+    }
+    if runs > 0 {
+        // the result on the graph as given: its costs in its own units
+        let poses = std::mem::take(&mut run.graph.poses);
+        run.graph = g.clone();
+        run.graph.poses = poses;
+        run.report.initial_cost = first.0;
+        run.report.final_cost /= scale;
+        run.report.iterations += earlier.0;
+        run.report.factorizations += earlier.1;
+        run.report.rejected_steps += earlier.2;
+        run.report.timings.total = t.elapsed().as_secs_f64();
+        run.report.termination = format!(
+            "calibrated (information × {scale:.3e}), {}",
+            run.report.termination
+        );
+        run.diagnostics
+            .stage_seconds
+            .insert(0, ("uncalibrated run", first.1));
+    }
+    run.diagnostics.calibration = Some(Calibration {
+        variance_factors: factors,
+        scale,
+    });
+    Ok((run, extended))
 }
 
 /// Relative margin of truncated cost within which an answer whose verification stopped short of
@@ -353,6 +491,10 @@ fn cps_plus_answers<P: Pose<D>, const D: usize>(
     let report: Vec<Answer> = (answers.iter().zip(&names))
         .map(|(a, name)| a.answer(name, g))
         .collect();
+    // the least contaminated estimate of the information's variance factor (see cps_plus_calibrated)
+    let factor = (answers.iter())
+        .filter_map(|a| variance_factor(g, &a.poses, &a.accepted))
+        .min_by(f64::total_cmp);
     let mut win = answers.swap_remove(chosen);
     let weights = if own.verify {
         win.accepted.iter().map(|&a| if a { 1.0 } else { 0.0 }).collect()
@@ -382,6 +524,10 @@ fn cps_plus_answers<P: Pose<D>, const D: usize>(
         answers: report,
         chosen,
     });
+    cps.diagnostics.calibration = factor.map(|f| Calibration {
+        variance_factors: vec![f],
+        scale: 1.0,
+    });
     Ok((cps, true))
 }
 
@@ -393,7 +539,7 @@ pub(super) fn run(
     memo: &mut Memo,
 ) -> Result<Outcome> {
     let (graph, (t, extended)) = on_graph!(graph, g => {
-        let (t, extended) = cps_plus_typed(g, &params, progress, memo)?;
+        let (t, extended) = cps_plus_calibrated(g, &params, progress, memo)?;
         let (graph, parts) = t.split();
         (graph, (parts, extended))
     });
@@ -403,7 +549,7 @@ pub(super) fn run(
 
 #[cfg(test)]
 mod tests {
-    use crate::backend::testutil::square;
+    use crate::backend::testutil::{chi2_at, square};
     use crate::backend::Basis;
     use crate::geometry::{SE2, SE3};
     use crate::graph::AnyGraph;
@@ -414,7 +560,128 @@ mod tests {
         vec![
             ("verify".into(), Value::Bool(false)),
             ("second_opinion".into(), Value::Str("none".into())),
+            ("calibrate_below".into(), Value::Float(0.0)),
         ]
+    }
+
+    fn calibration(o: &crate::pipeline::Outcome) -> Option<super::Calibration> {
+        let Some(Diagnostics::Cps(t)) = &o.diagnostics else {
+            panic!("cps+ reports cps's diagnostics")
+        };
+        t.calibration.clone()
+    }
+
+    /// The variance factor follows the information's scale exactly and is ≈ the ratio of the
+    /// noise's variance to the information's (the square's noise: σ = 0.01 per coordinate).
+    #[test]
+    fn variance_factor_measures_the_information_scale() {
+        let (g, _) = square::<SE2, 3>(0.0, 5);
+        let AnyGraph::Planar(optimum) = run(&AnyGraph::Planar(g.clone()), "l2", &[], &mut |_| true)
+            .unwrap()
+            .graph
+        else {
+            unreachable!()
+        };
+        let truth = optimum.poses;
+        let accepted = vec![true; g.edges.len()];
+        let f = super::variance_factor(&g, &truth, &accepted).unwrap();
+        let f10 = super::variance_factor(&super::scaled(&g, 10.0), &truth, &accepted).unwrap();
+        assert!((f10 / f - 10.0).abs() < 1e-12, "{f} {f10}");
+        // information 100 (σ = 0.1) over noise of about σ = 0.01: a factor of about 0.01
+        assert!(f > 1e-3 && f < 0.1, "{f}");
+        // too few accepted loop closures: no estimate
+        let few: Vec<bool> = (0..g.edges.len()).map(|k| k < 85).collect();
+        assert_eq!(super::variance_factor(&g, &truth, &few), None);
+    }
+
+    /// Three laps around a 10 m square (noise uniform in ±0.01), every pose of laps 2 and 3 closed
+    /// to the laps before, information 1 (10⁴ times the noise's) and one loop closure `wrong`
+    /// metres off (the last edge).
+    fn loose<P: crate::geometry::Pose<D>, const D: usize>(wrong: f64) -> crate::graph::PoseGraph<P, D> {
+        use crate::geometry::{testutil::Rng, Matrix, Vector};
+        use crate::graph::{Edge, PoseGraph};
+        let mut rng = Rng(7);
+        let n = 120;
+        let mut truth = vec![P::identity()];
+        for k in 1..n {
+            let mut step = Vector::<D>::zeros();
+            step[0] = 1.0;
+            if k % 10 == 0 {
+                step[D - 1] = std::f64::consts::FRAC_PI_2;
+            }
+            truth.push(truth[k - 1].compose(&P::exp(&step)));
+        }
+        let mut g = PoseGraph::<P, D>::new();
+        g.ids = (0..n as i64).collect();
+        let info = Matrix::<D>::identity();
+        let mut edge = |g: &mut PoseGraph<P, D>, a: usize, b: usize, off: &Vector<D>| {
+            let z = truth[a].between(&truth[b]).compose(&rng.pose_noise::<P, D>(0.01));
+            g.edges.push(Edge::new(a, b, z.compose(&P::exp(off)), info));
+        };
+        let zero = Vector::<D>::zeros();
+        for k in 1..n {
+            edge(&mut g, k - 1, k, &zero);
+        }
+        for k in 40..n {
+            for back in (40..=k).step_by(40) {
+                edge(&mut g, k, k - back, &zero);
+            }
+        }
+        let mut off = Vector::<D>::zeros();
+        off[0] = wrong;
+        off[1] = -0.3 * wrong;
+        edge(&mut g, 67, 14, &off);
+        g.poses = truth;
+        crate::init::spanning_tree(&mut g).unwrap();
+        g
+    }
+
+    /// Information 10⁴ times looser than the noise: a loop closure 1 m off fits within the gate
+    /// and is accepted; the calibration scales the information (until the variance factor reaches
+    /// calibrate_to) and rejects it, every true one kept, the result on the graph as given.
+    #[test]
+    fn calibration_rejects_what_loose_information_hides() {
+        for any in [
+            AnyGraph::Planar(loose::<SE2, 3>(1.0)),
+            AnyGraph::Spatial(loose::<SE3, 6>(1.0)),
+        ] {
+            let bad = match &any {
+                AnyGraph::Planar(g) => g.edges.len() - 1,
+                AnyGraph::Spatial(g) => g.edges.len() - 1,
+            };
+            let no = [("calibrate_below".to_string(), Value::Float(0.0))];
+            let loose = run(&any, "cps+", &no, &mut |_| true).unwrap();
+            assert!(
+                loose.accepted[bad],
+                "the false loop closure fits the loose information"
+            );
+            // reported, not applied
+            assert_eq!(calibration(&loose).map(|c| c.scale), Some(1.0));
+            let cal = run(&any, "cps+", &[], &mut |_| true).unwrap();
+            let c = calibration(&cal).unwrap();
+            assert!(
+                !cal.accepted[bad] && cal.accepted[..bad].iter().all(|a| *a),
+                "{c:?} {:?}",
+                cal.accepted
+            );
+            let c = calibration(&cal).unwrap();
+            assert!(c.variance_factors[0] < 1e-3 && c.scale > 10.0, "{c:?}");
+            assert!(c.variance_factors[1..].iter().all(|f| *f > c.variance_factors[0]));
+            // the result is on the graph as given, its cost in the graph's own units
+            let cost = match (&cal.graph, &any) {
+                (AnyGraph::Planar(r), AnyGraph::Planar(g)) => {
+                    assert_eq!(r.edges, g.edges);
+                    (0..bad).map(|k| chi2_at(r, &r.poses, k)).sum::<f64>()
+                }
+                (AnyGraph::Spatial(r), AnyGraph::Spatial(g)) => {
+                    assert_eq!(r.edges, g.edges);
+                    (0..bad).map(|k| chi2_at(r, &r.poses, k)).sum::<f64>()
+                }
+                _ => unreachable!(),
+            };
+            let reported = cal.report.final_cost;
+            assert!((reported - cost).abs() <= 1e-9 * cost, "{reported} {cost}");
+        }
     }
 
     /// With its extensions off `cps+` is `cps`; with them on the false loop closure is rejected,

@@ -29,6 +29,9 @@ OWN = {
     "second_phi": "1.0",
     "second_sigma": "1.0",
     "pcm_opinion": "1000",
+    "calibrate_below": "5e-3",
+    "calibrate_to": "1e-2",
+    "calibrate_runs": "5",
 }
 
 
@@ -58,10 +61,11 @@ def test_registry_has_cps_parameters_and_its_own():
 def test_extensions_off_is_cps(intel_random):
     g, _ = intel_random
     a = ls.optimize(g, "cps")
-    b = ls.optimize(g, "cps+", verify=False, second_opinion="none")
+    b = ls.optimize(g, "cps+", verify=False, second_opinion="none", calibrate_below=0.0)
     assert np.array_equal(a.poses, b.poses)
     assert np.array_equal(a.accepted, b.accepted) and np.array_equal(a.weights, b.weights)
     assert b.basis_kind == "switch" and "verification" not in b.to_dict()
+    assert "calibration" not in b.to_dict()
     assert a.to_dict()["verdicts"] == b.to_dict()["verdicts"]
 
 

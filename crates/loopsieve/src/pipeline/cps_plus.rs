@@ -16,8 +16,12 @@
 //!    accepted false group in (the map bends to fit it, and every loop closure that contradicts it is
 //!    switched off); the comparison sees the whole objective, where the bend costs what it costs.
 //!
-//! With `verify = false` and `second_opinion = none`, `cps+` is `cps` (same poses, verdicts and
-//! diagnostics).
+//! 5. *Information calibration* (`calibrate_below`, [`cps_plus_calibrated`]): when the variance
+//!    factor at the answers is far below 1 (information far looser than the residuals), the
+//!    information is scaled up and steps 1–4 run again.
+//!
+//! With `verify = false`, `second_opinion = none` and `calibrate_below = 0`, `cps+` is `cps` (same
+//! poses, verdicts and diagnostics).
 
 use super::cps::{cps_typed, Calibration, CpsParams, Typed};
 use super::verify::{pick, polish, unverified, verify, Answer, Comparison, Verified, VerifySettings};

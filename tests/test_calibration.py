@@ -96,3 +96,17 @@ def test_cli_reports_the_calibration(garage500, tmp_path):
     )
     assert off.returncode == 0, off.stderr
     assert json.loads(off.stdout)["calibration"]["scale"] == 1.0
+
+
+def test_online_result_is_the_calibrated_batch_answer(garage500):
+    """An online session judges loop closures on the information as given (its updates do not
+    calibrate); its result compares the stream's answer with a fresh run by the truncated cost on
+    the information as the fresh run's calibration scaled it, so the session ends where batch
+    cps+ does (on the file's information the bent answer with false loop closures has the lower F)."""
+    g, labels, _ = garage500
+    batch = ls.optimize(g, "cps+")
+    session = ls.replay(g, "cps+", every=20)
+    assert session.fresh_wins >= 1
+    assert np.array_equal(session.result.accepted, batch.accepted)
+    assert np.abs(session.result.poses - batch.poses).max() < 1e-6
+    assert _counts(session.result, labels) == (0, 0)

@@ -502,9 +502,17 @@ impl Online {
         let Ok(out) = pipeline::run_memo(&graph, &self.method, &self.given, &mut |_| true, &mut memo) else {
             return Ok(());
         };
+        // the referee sees the information as cps+'s calibration found it (scaled up when it was
+        // far looser than the residuals: there a bent answer with false loop closures has the
+        // lower F at the file's information, the reason for the calibration)
+        let scale = calibration_scale(&out).max(calibration_scale(last));
+        let mut referee = self.graph.clone();
+        if scale != 1.0 {
+            on_graph!(&mut referee, g => g.edges.iter_mut().for_each(|e| e.information *= scale));
+        }
         let (Some(now), Some(fresh)) = (
-            truncated_cost(&self.graph, &last.graph),
-            truncated_cost(&self.graph, &out.graph),
+            truncated_cost(&referee, &last.graph),
+            truncated_cost(&referee, &out.graph),
         ) else {
             return Ok(());
         };
@@ -558,6 +566,15 @@ fn dead_reckoned<P: Pose<D>, const D: usize>(g: &mut PoseGraph<P, D>) -> bool {
 
 /// The truncated cost (gate `χ²_d(0.95)`) of `graph`'s edges at the poses of `at` (the same
 /// graph's); `None` when the two do not match.
+/// The scale `cps+`'s information calibration applied to an outcome's information (1: none, or
+/// another method).
+fn calibration_scale(out: &Outcome) -> f64 {
+    match &out.diagnostics {
+        Some(pipeline::Diagnostics::Cps(t)) => t.calibration.as_ref().map_or(1.0, |c| c.scale),
+        _ => 1.0,
+    }
+}
+
 fn truncated_cost(graph: &AnyGraph, at: &AnyGraph) -> Option<f64> {
     fn gate(d: usize) -> f64 {
         crate::stats::chi2_quantile(0.95, d as f64).unwrap_or(f64::INFINITY)

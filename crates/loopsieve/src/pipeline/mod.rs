@@ -22,7 +22,7 @@ mod registry;
 pub mod verify;
 
 pub use crate::params::{solver_params, MethodDoc, ParamDoc, Params, Value};
-pub use cps::{LcDiagnostics, TestDiagnostics};
+pub use cps::{Calibration, LcDiagnostics, TestDiagnostics};
 pub use cps_plus::CpsPlusParams;
 pub use method::{run_method, CpsParams, Method, OfccParams};
 pub use outcome::{Diagnostics, Outcome};

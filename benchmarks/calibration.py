@@ -6,8 +6,9 @@ peers that do not calibrate.
 
 garage (its information ≈ 22,000× looser than its residuals: variance factor 4.5e-5 at its
 optimum) with the robustness preset's 20 % random / mixed / aliasing outliers, seeds 1–2; controls
-on which nothing may change (sphere2500 20 % random, manhattan 30 % random); and the limit: csail
-with 30 % random outliers and its information divided by 1000. Each method once per case, in this
+on which nothing may change (sphere2500 20 % random, manhattan 30 % random); the same graphs with
+their information divided by 10 (a user's covariances 10× too loose); and the limit: csail with 30 %
+random outliers and its information divided by 1000. Each method once per case, in this
 process; ATE (the paper's) against ``loopsieve.truth`` of the clean file. Writes the
 ``calibration`` section of RESULTS.md.
 """
@@ -35,6 +36,10 @@ CASES = [
     ("garage", "aliasing", 20, 2, 1.0),
     ("sphere2500", "random", 20, 1, 1.0),
     ("manhattan", "random", 30, 1, 1.0),
+    ("manhattan", "random", 30, 1, 0.1),
+    ("manhattan", "mixed", 30, 1, 0.1),
+    ("m3500", "vertigo", 30, 1, 0.1),
+    ("sphere2500", "random", 20, 1, 0.1),
     ("csail", "random", 30, 1, 1e-3),
 ]
 METHODS = [("cps+", {}), ("cps+", {"calibrate_below": 0.0}), ("cps", {}), ("dcs", {}), ("sc", {})]

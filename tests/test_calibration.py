@@ -53,14 +53,14 @@ def test_loose_information_is_calibrated(garage500):
     factors = cal["variance_factors"]
     assert factors[0] < 5e-3 and len(factors) >= 2 and cal["scale"] > 10.0
     # the last run's factor reached ¾ of calibrate_to
-    assert factors[-1] >= 0.75 * 1e-2
+    assert factors[-1] >= 0.75 * 2e-2
     # the result is on the graph as given: its cost in the file's units
     chi2 = on.graph.edge_chi2()
     assert on.cost == pytest.approx(chi2[np.asarray(on.accepted)].sum(), rel=1e-9)
     assert np.array_equal(on.graph.information, g.information)
     # and the parameters with their defaults in the result
     params = on.to_dict()["params"]
-    assert params["calibrate_below"] == 5e-3 and params["calibrate_to"] == 1e-2
+    assert params["calibrate_below"] == 5e-3 and params["calibrate_to"] == 2e-2
 
 
 def test_calibrated_graphs_are_left_as_they_are():

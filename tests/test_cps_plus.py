@@ -30,7 +30,7 @@ OWN = {
     "second_sigma": "1.0",
     "pcm_opinion": "1000",
     "calibrate_below": "5e-3",
-    "calibrate_to": "1e-2",
+    "calibrate_to": "2e-2",
     "calibrate_runs": "5",
 }
 

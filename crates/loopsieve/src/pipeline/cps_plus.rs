@@ -101,7 +101,7 @@ crate::typed_params! {
         /// information calibration: when the variance factor (Σ eᵀΩe ÷ redundancy over an answer's accepted edges; 1: calibrated; the lowest over the answers compared) is below this — the information states variances over 1/calibrate_below times the residuals' — every edge's information is scaled to bring it to calibrate_to and cps+ runs again (0: never)
         calibrate_below: f64 = "5e-3", unit "variance factor (dimensionless; 1: calibrated)", range Range::NonNegative,
         /// the variance factor the calibration scales the information to; re-runs go on while an answer's factor is below ¾ of it and its accepted set is new
-        calibrate_to: f64 = "1e-2", unit "variance factor (dimensionless; 1: calibrated)", range Range::Positive,
+        calibrate_to: f64 = "2e-2", unit "variance factor (dimensionless; 1: calibrated)", range Range::Positive,
         /// most calibrated re-runs
         calibrate_runs: usize = "5", unit "count", range Range::NonNegative,
     }

@@ -320,6 +320,13 @@ impl<P: Pose<D>, const D: usize> PoseGraph<P, D> {
         self.edges.iter().filter(|e| e.is_prior()).count()
     }
 
+    /// Multiplies every edge's information by `factor` (its covariance by 1 / `factor`).
+    pub fn scale_information(&mut self, factor: f64) {
+        for e in &mut self.edges {
+            e.information *= factor;
+        }
+    }
+
     /// Indices of the loop closures (edges with [`Role::LoopClosure`]), in edge order.
     pub fn loop_closures(&self) -> Vec<usize> {
         (0..self.edges.len())

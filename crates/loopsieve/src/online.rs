@@ -508,7 +508,7 @@ impl Online {
         let scale = calibration_scale(&out).max(calibration_scale(last));
         let mut referee = self.graph.clone();
         if scale != 1.0 {
-            on_graph!(&mut referee, g => g.edges.iter_mut().for_each(|e| e.information *= scale));
+            on_graph!(&mut referee, g => g.scale_information(scale));
         }
         let (Some(now), Some(fresh)) = (
             truncated_cost(&referee, &last.graph),
@@ -564,8 +564,6 @@ fn dead_reckoned<P: Pose<D>, const D: usize>(g: &mut PoseGraph<P, D>) -> bool {
     !g.fixed.iter().any(|&v| v != 0) && crate::init::spanning_tree(g).is_ok()
 }
 
-/// The truncated cost (gate `χ²_d(0.95)`) of `graph`'s edges at the poses of `at` (the same
-/// graph's); `None` when the two do not match.
 /// The scale `cps+`'s information calibration applied to an outcome's information (1: none, or
 /// another method).
 fn calibration_scale(out: &Outcome) -> f64 {
@@ -575,6 +573,8 @@ fn calibration_scale(out: &Outcome) -> f64 {
     }
 }
 
+/// The truncated cost (gate `χ²_d(0.95)`) of `graph`'s edges at the poses of `at` (the same
+/// graph's); `None` when the two do not match.
 fn truncated_cost(graph: &AnyGraph, at: &AnyGraph) -> Option<f64> {
     fn gate(d: usize) -> f64 {
         crate::stats::chi2_quantile(0.95, d as f64).unwrap_or(f64::INFINITY)

@@ -128,17 +128,10 @@ pub(crate) fn variance_factor<P: Pose<D>, const D: usize>(
     poses: &[P],
     accepted: &[bool],
 ) -> Option<f64> {
-    let mut sum = 0.0;
-    let mut edges = 0usize;
-    for (e, _) in g.edges.iter().zip(accepted).filter(|(_, &a)| a) {
-        let r = if e.is_prior() {
-            P::prior_error(&poses[e.from], &e.measurement)
-        } else {
-            P::edge_error(&poses[e.from], &poses[e.to], &e.measurement)
-        };
-        sum += r.dot(&(e.information * r));
-        edges += 1;
-    }
+    let chi2 = super::verify::chi2_at(g, poses);
+    let (sum, edges) = (chi2.iter().zip(accepted))
+        .filter(|(_, &a)| a)
+        .fold((0.0, 0usize), |(s, n), (x, _)| (s + x, n + 1));
     let redundancy = (edges + 1)
         .checked_sub(poses.len())
         .filter(|&r| r >= CALIBRATION_MIN)?;
@@ -151,15 +144,6 @@ fn lowest_factor<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>, run: &Typed<P,
         Some(c) => c.variance_factors.first().copied(),
         None => variance_factor(g, &run.graph.poses, &run.accepted),
     }
-}
-
-/// `g` with every edge's information multiplied by `scale`.
-fn scaled<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>, scale: f64) -> PoseGraph<P, D> {
-    let mut s = g.clone();
-    for e in &mut s.edges {
-        e.information *= scale;
-    }
-    s
 }
 
 /// [`cps_plus_typed`] with the information calibration (`calibrate_below`): a first run on `g`;
@@ -197,7 +181,8 @@ fn cps_plus_calibrated<P: Pose<D>, const D: usize>(
         }
         runs += 1;
         scale = (scale * own.calibrate_to / factor).min(CALIBRATION_MAX_SCALE);
-        let gs = scaled(g, scale);
+        let mut gs = g.clone();
+        gs.scale_information(scale);
         let (next, ext) = cps_plus_typed(&gs, p, progress, &mut Memo::default())?;
         earlier.0 += run.report.iterations;
         earlier.1 += run.report.factorizations;
@@ -589,7 +574,9 @@ mod tests {
         let truth = optimum.poses;
         let accepted = vec![true; g.edges.len()];
         let f = super::variance_factor(&g, &truth, &accepted).unwrap();
-        let f10 = super::variance_factor(&super::scaled(&g, 10.0), &truth, &accepted).unwrap();
+        let mut g10 = g.clone();
+        g10.scale_information(10.0);
+        let f10 = super::variance_factor(&g10, &truth, &accepted).unwrap();
         assert!((f10 / f - 10.0).abs() < 1e-12, "{f} {f10}");
         // information 100 (σ = 0.1) over noise of about σ = 0.01: a factor of about 0.01
         assert!(f > 1e-3 && f < 0.1, "{f}");

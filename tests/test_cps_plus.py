@@ -28,6 +28,9 @@ OWN = {
     "second_opinion": "dcs+sc",
     "second_phi": "1.0",
     "second_sigma": "1.0",
+    "descent": "0",
+    "descent_margin": "2",
+    "descent_confidence": "0.999",
     "pcm_opinion": "1000",
     "calibrate_below": "5e-3",
     "calibrate_to": "2e-2",
@@ -254,3 +257,48 @@ def test_online_replay_ends_at_the_batch_answer(intel_random):
     batch = ls.optimize(g, "cps+")
     assert np.array_equal(rep.result.accepted, batch.accepted)
     assert np.abs(rep.result.poses - batch.poses).max() < 1e-6
+
+
+def test_descent_leaves_out_false_loop_closures_the_fixed_point_kept():
+    """intel with 50 % riSAM-style outliers, seed 2: the compared answers' fixed points keep 3 false
+    loop closures the map bent to fit (ATE 0.107 m); the descent on F leaves out two of them (their
+    removal gains exceed the gate by the margin), the truncated cost drops, every true loop closure
+    stays, and the ATE against the clean optimum falls tenfold. (Off by default: on the clean
+    smallgrid3d it leaves out a true loop closure, tested below.)"""
+    g, labels = ls.inject(ls.read("intel"), scheme="risam", outliers="50%", seed=2)
+    truth = ls.truth("intel")
+    out = _outliers(labels, g)
+    off = ls.optimize(g, "cps+")
+    on = ls.optimize(g, "cps+", descent=4)
+    ate = {k: ls.evaluate(r, truth)["trajectory"]["ate"] for k, r in (("off", off), ("on", on))}
+    acc_off, acc_on = np.asarray(off.accepted), np.asarray(on.accepted)
+    assert (acc_off & out).sum() == 3 and (acc_on & out).sum() == 1
+    lc = np.asarray(g.is_loop_closure)
+    assert not (~acc_on & ~out & lc).any()
+    d = on.to_dict()["verification"]
+    assert "descent" not in off.to_dict()["verification"]
+    desc = d["descent"]
+    assert len(desc["removed"]) == 2 and all(out[k] for k in desc["removed"])
+    chosen = next(a for a in d["answers"] if a["name"] == d["chosen"])
+    assert chosen["truncated_cost"] < desc["truncated_cost_before"] - 2 * 2
+    assert ate["on"] < ate["off"] / 10, ate
+    # F reported is F at the returned poses
+    chi2 = g.with_poses(on.poses).edge_chi2()
+    c = d["threshold"]
+    f = chi2[~lc].sum() + np.minimum(chi2[lc], c).sum()
+    assert f == pytest.approx(chosen["truncated_cost"], rel=1e-9)
+
+
+def test_descent_on_a_clean_graph_follows_f_not_the_labels():
+    """Why the descent is off by default: smallgrid3d's loop closure 233 is true, but the rest of the
+    graph predicts it at χ² 91 (its removal gain 17 > the gate 12.6 + 2), so F is lower without it
+    and the descent leaves it out of the clean graph (ATE 0.022 m against the least-squares optimum
+    with it); without the descent nothing is removed."""
+    g = ls.read("smallgrid3d")
+    truth = ls.truth("smallgrid3d")
+    off = ls.optimize(g, "cps+")
+    on = ls.optimize(g, "cps+", descent=4)
+    assert np.asarray(off.accepted).all()
+    assert on.to_dict()["verification"]["descent"]["removed"] == [233]
+    assert ls.evaluate(off, truth)["trajectory"]["ate"] < 1e-5
+    assert ls.evaluate(on, truth)["trajectory"]["ate"] > 0.01

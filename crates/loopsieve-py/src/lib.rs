@@ -433,6 +433,14 @@ fn diagnostics_dict<'py>(py: Python<'py>, g: &pipeline::TestDiagnostics) -> PyRe
             answers.append(r)?;
         }
         e.set_item("answers", answers)?;
+        if let Some(ds) = &v.descent {
+            let r = PyDict::new(py);
+            r.set_item("truncated_cost_before", ds.cost_before)?;
+            r.set_item("removed", ds.removed.clone())?;
+            r.set_item("tried", ds.tried)?;
+            r.set_item("solves", ds.solves)?;
+            e.set_item("descent", r)?;
+        }
         d.set_item("verification", e)?;
     }
     if let Some(c) = &g.calibration {

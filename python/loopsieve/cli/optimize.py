@@ -204,3 +204,10 @@ def _print_tests(r) -> None:
         console.print(
             f"verification (gate χ² {v['threshold']:.3f}): {answers}; chosen: {v['chosen']}", highlight=False
         )
+        ds = v.get("descent")
+        if ds and ds["removed"]:
+            console.print(
+                f"descent: {len(ds['removed'])} loop closure(s) left out of {ds['tried']} tried, truncated "
+                f"cost {ds['truncated_cost_before']:.6g} → chosen's above ({ds['solves']} solves)",
+                highlight=False,
+            )

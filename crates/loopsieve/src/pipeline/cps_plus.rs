@@ -16,15 +16,22 @@
 //!    accepted false group in (the map bends to fit it, and every loop closure that contradicts it is
 //!    switched off); the comparison sees the whole objective, where the bend costs what it costs.
 //!
-//! 5. *Information calibration* (`calibrate_below`, [`cps_plus_calibrated`]): when the variance
+//! 5. *Descent* (`descent`, [`super::verify::descend`]): the chosen answer's accepted loop
+//!    closures whose removal would lower `F` (predicted from their removal gain) are left out one
+//!    at a time while `F` drops: a false loop closure the map bent to fit passes every gate at its
+//!    own solution.
+//!
+//! 6. *Information calibration* (`calibrate_below`, [`cps_plus_calibrated`]): when the variance
 //!    factor at the answers is far below 1 (information far looser than the residuals), the
-//!    information is scaled up and steps 1–4 run again.
+//!    information is scaled up and steps 1–5 run again.
 //!
 //! With `verify = false`, `second_opinion = none` and `calibrate_below = 0`, `cps+` is `cps` (same
 //! poses, verdicts and diagnostics).
 
 use super::cps::{cps_typed, Calibration, CpsParams, Typed};
-use super::verify::{pick, polish, unverified, verify, Answer, Comparison, Verified, VerifySettings};
+use super::verify::{
+    descend, pick, polish, unverified, verify, Answer, Comparison, DescentSettings, Verified, VerifySettings,
+};
 use super::{Diagnostics, Memo, Outcome};
 use crate::backend::{Backend, Basis, Named, Solved};
 use crate::geometry::Pose;
@@ -96,6 +103,12 @@ crate::typed_params! {
         second_phi: f64 = "1.0", unit "χ² (dimensionless)", range Range::Positive,
         /// σ of the second opinion's sc (linear switches)
         second_sigma: f64 = "1.0", unit "switch units (standard deviation)", range Range::Positive,
+        /// descent on the truncated cost F after the comparison (with verify): the chosen answer's accepted loop closures whose removal gain δ = eᵀ(Ω⁻¹ − J H⁻¹ Jᵀ)⁻¹e (the least-squares cost's drop without it) exceeds the gate by descent_margin are tried, at most this many per round, largest δ first: each left out and its fixed point solved; the lowest F is taken when it is lower by descent_margin, and the descent goes on from there (0: off, the default: on the bundled smallgrid3d it leaves out a true loop closure F prefers out, docs/methods.md; 4 is a good choice)
+        descent: usize = "0", unit "count (loop closures per round)", range Range::NonNegative,
+        /// how much lower F must be for the descent to take a step (and δ above the gate for a loop closure to be tried)
+        descent_margin: f64 = "2", unit "χ² (dimensionless)", range Range::NonNegative,
+        /// a loop closure is tried only when its δ is also at least σ̂₀²·χ²_d(descent_confidence), σ̂₀² the variance factor (the lowest over the compared answers; 1 when not estimable): a true loop closure's δ is distributed as σ̂₀²·χ²_d, so on calibrated information the descent only tries a 1-in-1000 residual
+        descent_confidence: f64 = "0.999", unit "probability in (0, 1)", range Range::open(0.0, 1.0),
         /// with any second_opinion but none (with dcs+sc: when sc is asked), also ask PCM (its largest pairwise-consistent set of loop closures at confidence 0.99, solved by least squares) on graphs with at most this many loop closures: its pairwise tests are quadratic in them (0: never)
         pcm_opinion: usize = "1000", unit "count (loop closures)", range Range::NonNegative,
         /// information calibration: when the variance factor (Σ eᵀΩe ÷ redundancy over an answer's accepted edges; 1: calibrated; the lowest over the answers compared) is below this — the information states variances over 1/calibrate_below times the residuals' — every edge's information is scaled to bring it to calibrate_to and cps+ runs again (0: never)
@@ -477,13 +490,36 @@ fn cps_plus_answers<P: Pose<D>, const D: usize>(
     if polished > 0 {
         stages.push(("verification (polish)", t.elapsed().as_secs_f64()));
     }
-    let report: Vec<Answer> = (answers.iter().zip(&names))
-        .map(|(a, name)| a.answer(name, g))
-        .collect();
     // the least contaminated estimate of the information's variance factor (see cps_plus_calibrated)
     let factor = (answers.iter())
         .filter_map(|a| variance_factor(g, &a.poses, &a.accepted))
         .min_by(f64::total_cmp);
+    let mut descent = None;
+    if own.verify && own.descent > 0 {
+        let t = Instant::now();
+        let least =
+            factor.unwrap_or(1.0) * chi2_quantile(own.descent_confidence, D as f64).unwrap_or(f64::NAN);
+        let (v, d) = descend(
+            g,
+            &answers[chosen],
+            &given[chosen],
+            &settings,
+            opts,
+            &DescentSettings {
+                tries: own.descent,
+                margin: own.descent_margin,
+                least_gain: least,
+            },
+        )?;
+        if !d.removed.is_empty() {
+            answers[chosen] = v;
+        }
+        descent = Some(d);
+        stages.push(("descent", t.elapsed().as_secs_f64()));
+    }
+    let report: Vec<Answer> = (answers.iter().zip(&names))
+        .map(|(a, name)| a.answer(name, g))
+        .collect();
     let mut win = answers.swap_remove(chosen);
     let weights = if own.verify {
         win.accepted.iter().map(|&a| if a { 1.0 } else { 0.0 }).collect()
@@ -512,6 +548,7 @@ fn cps_plus_answers<P: Pose<D>, const D: usize>(
         threshold: gate,
         answers: report,
         chosen,
+        descent,
     });
     cps.diagnostics.calibration = factor.map(|f| Calibration {
         variance_factors: vec![f],

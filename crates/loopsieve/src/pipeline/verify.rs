@@ -21,10 +21,11 @@
 //! uses the information as given: with information far from calibrated (errors far below or above
 //! their stated σ) the gate means something else, see docs/methods.md.
 
-use crate::geometry::Pose;
+use crate::geometry::{Matrix, Pose};
 use crate::graph::PoseGraph;
-use crate::solve::{Options, Problem, Report, Silent};
+use crate::solve::{Linearization, Options, Problem, Report, Silent};
 use crate::Result;
+use nalgebra::Cholesky;
 
 /// The stage's settings.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -88,6 +89,8 @@ pub struct Comparison {
     pub answers: Vec<Answer>,
     /// Index into `answers`.
     pub chosen: usize,
+    /// The descent from the chosen answer, when it ran (its report in `answers` is after it).
+    pub descent: Option<Descent>,
 }
 
 impl<P> Verified<P> {
@@ -344,6 +347,134 @@ fn changes<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>, now: &[bool], before
     (admitted, demoted)
 }
 
+/// What the descent ([`descend`]) did to an answer.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Descent {
+    /// The truncated cost `F` before it.
+    pub cost_before: f64,
+    /// Loop closures left out, in the order taken (edge indices).
+    pub removed: Vec<usize>,
+    /// Loop closures tried (each one least-squares solve and its fixed point).
+    pub tried: usize,
+    /// Least-squares solves run.
+    pub solves: usize,
+}
+
+/// Which loop closures [`descend`] tries.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DescentSettings {
+    /// Most loop closures tried per round.
+    pub tries: usize,
+    /// How much lower `F` must be for a step (and the removal gain above the gate).
+    pub margin: f64,
+    /// Least removal gain of a loop closure tried.
+    pub least_gain: f64,
+}
+
+/// Per accepted loop closure of `keep` (edge index), its *removal gain* at `poses`, the
+/// least-squares optimum of `keep`: `δ_k = e_kᵀ (Ω_k⁻¹ − J_k H⁻¹ J_kᵀ)⁻¹ e_k`, with `H = JᵀΩJ` of
+/// `keep` at `poses`, `e_k` its error and `J_k` its Jacobian there — what the least-squares cost
+/// drops by when `k` is left out (exactly for linear edges, to first order here). `δ_k ≥ e_kᵀΩ_ke_k`:
+/// a loop closure the map has bent to fit has a small χ² and a large `δ`. Leaving `k` out changes
+/// `F` by about `c − δ_k` (it then costs the gate `c`). One factorisation, and per loop closure one
+/// sparse solve along the elimination-tree paths from its two poses. A loop closure without which
+/// the rest is not determined (`Ω_k⁻¹ − J_k H⁻¹ J_kᵀ` not positive definite) gets none.
+pub(crate) fn removal_gains<P: Pose<D>, const D: usize>(
+    g: &PoseGraph<P, D>,
+    poses: &[P],
+    keep: &[bool],
+) -> Result<Vec<(usize, f64)>> {
+    let index: Vec<usize> = (0..g.edges.len()).filter(|&k| keep[k]).collect();
+    let edges = g.edges_where(keep);
+    let p = Problem::new(&g.ids, poses.to_vec(), &edges, &g.fixed);
+    let mut lin = Linearization::new(&p)?;
+    lin.factorize(&p)?;
+    let mut gains = Vec::new();
+    let mut rows: Vec<(usize, [f64; D])> = Vec::with_capacity(2 * D);
+    let mut buf = vec![0.0; D * D];
+    for (e, &k) in edges.iter().zip(&index).filter(|(e, _)| e.is_loop_closure()) {
+        let l = P::linearize_edge(&poses[e.from], &poses[e.to], &e.measurement);
+        // the rows of J_kᵀ: its poses' columns (none for an anchored pose)
+        rows.clear();
+        for (col, j) in [
+            (lin.pose_column(e.from), l.j_from),
+            (lin.pose_column(e.to), l.j_to),
+        ] {
+            for r in (0..D).filter(|_| col.is_some()) {
+                rows.push((col.unwrap_or(0) + r, std::array::from_fn(|c| j[(c, r)])));
+            }
+        }
+        let refs: Vec<(usize, &[f64])> = rows.iter().map(|(c, v)| (*c, &v[..])).collect();
+        let y = lin.forward_sparse(&refs, D)?;
+        y.cross(&y, &mut buf);
+        let jhj = Matrix::<D>::from_row_slice(&buf);
+        let Some(cov) = Cholesky::new(e.information).map(|c| c.inverse()) else {
+            continue;
+        };
+        let s = cov - jhj;
+        let gain = Cholesky::new(0.5 * (s + s.transpose())).map(|c| l.error.dot(&c.solve(&l.error)));
+        if let Some(d) = gain.filter(|d| d.is_finite()) {
+            gains.push((k, d));
+        }
+    }
+    Ok(gains)
+}
+
+/// Descent on `F` from a verified answer `v` that is exact (its poses its set's optimum): the
+/// accepted loop closures whose removal gain ([`removal_gains`]) exceeds the gate by `t.margin`
+/// — leaving them out is predicted to lower `F` by more than that — and is at least
+/// `t.least_gain` are tried, at most `t.tries`, largest gain first: each left out, least squares from `v`'s poses, then the
+/// alternation to its fixed point ([`verify`] and [`polish`]). The lowest `F` among them is taken
+/// when it is below `v`'s by more than `t.margin`, and the descent goes on from there (at most
+/// [`VerifySettings::max_rounds`] rounds). This finds what a fixed point of the alternation cannot
+/// see: a false loop closure the map has bent to fit passes the gate at its own solution. `given`:
+/// the method's answer before verification (for the admitted / demoted counts).
+pub fn descend<P: Pose<D>, const D: usize>(
+    g: &PoseGraph<P, D>,
+    v: &Verified<P>,
+    given: &[bool],
+    s: &VerifySettings,
+    opts: &Options,
+    t: &DescentSettings,
+) -> Result<(Verified<P>, Descent)> {
+    let mut cur = v.clone();
+    let mut d = Descent {
+        cost_before: v.cost,
+        removed: Vec::new(),
+        tried: 0,
+        solves: 0,
+    };
+    for _ in 0..s.max_rounds {
+        let mut gains = removal_gains(g, &cur.poses, &cur.accepted)?;
+        gains.retain(|&(_, gain)| gain > s.threshold + t.margin && gain >= t.least_gain);
+        gains.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+        gains.truncate(t.tries);
+        let mut best: Option<(Verified<P>, usize)> = None;
+        for &(k, _) in &gains {
+            let mut keep = cur.accepted.clone();
+            keep[k] = false;
+            let mut run = Run::new(g, s, opts);
+            let (poses, _) = run.solve(cur.poses.clone(), &keep, false)?;
+            let next = verify(g, poses, &keep, s, opts, true, None)?;
+            let next = polish(g, next, &keep, s, opts)?;
+            d.tried += 1;
+            d.solves += run.solves + next.solves;
+            let bar = best.as_ref().map_or(cur.cost - t.margin, |(b, _)| b.cost);
+            if next.cost < bar {
+                best = Some((next, k));
+            }
+        }
+        let Some((next, k)) = best else { break };
+        d.removed.push(k);
+        cur = next;
+    }
+    let (admitted, demoted) = changes(g, &cur.accepted, given);
+    cur.admitted = admitted;
+    cur.demoted = demoted;
+    cur.solves = v.solves + d.solves;
+    Ok((cur, d))
+}
+
 /// Relative difference of truncated costs below which two answers tie (the solver's tolerance: the
 /// same accepted set solved from two starts ends this close).
 pub const TIE: f64 = 1e-9;
@@ -488,6 +619,101 @@ mod tests {
     fn a_capped_fixed_point_polished_is_the_exact_one() {
         capped_then_polished::<SE2, 3>();
         capped_then_polished::<SE3, 6>();
+    }
+
+    /// The removal gain of every loop closure of the square at its least-squares optimum is the
+    /// drop of the least-squares cost when it is left out and the rest solved again (to first
+    /// order: within 1 % on these nearly linear edges), and at least its own χ².
+    fn gains_are_the_cost_drop<P: Pose<D>, const D: usize>() {
+        let (mut g, bad) = square::<P, D>(0.0, 5);
+        assert!(bad.is_none());
+        let opts = SolverParams::default().options();
+        let all = vec![true; g.edges.len()];
+        let mut p = Problem::new(&g.ids, g.poses.clone(), &g.edges, &g.fixed);
+        optimize(&mut p, &opts, &mut Silent).unwrap();
+        g.poses = p.poses.clone();
+        let full = p.cost();
+        let chi2 = chi2_at(&g, &g.poses);
+        let gains = removal_gains(&g, &g.poses, &all).unwrap();
+        assert_eq!(gains.len(), g.loop_closures().len(), "{}", P::NAME);
+        for &(k, gain) in &gains {
+            let mut keep = all.clone();
+            keep[k] = false;
+            let edges = g.edges_where(&keep);
+            let mut q = Problem::new(&g.ids, g.poses.clone(), &edges, &g.fixed);
+            optimize(&mut q, &opts, &mut Silent).unwrap();
+            let drop = full - q.cost();
+            assert!(
+                (gain - drop).abs() <= 0.01 * drop,
+                "{} edge {k}: δ {gain} drop {drop}",
+                P::NAME
+            );
+            assert!(
+                gain >= chi2[k] * (1.0 - 1e-9),
+                "{} edge {k}: δ {gain} χ² {}",
+                P::NAME,
+                chi2[k]
+            );
+        }
+    }
+
+    #[test]
+    fn removal_gains_are_the_cost_drop_of_leaving_each_out() {
+        gains_are_the_cost_drop::<SE2, 3>();
+        gains_are_the_cost_drop::<SE3, 6>();
+    }
+
+    fn tries() -> DescentSettings {
+        DescentSettings {
+            tries: 4,
+            margin: 2.0,
+            least_gain: 0.0,
+        }
+    }
+
+    /// A false loop closure stiff enough for the map to bend to it passes the gate at its own
+    /// solution (χ² < 0.1), and the alternation's fixed point keeps it (in 2D it rejects 7 true
+    /// loop closures the bend violates: the m3500 case of issue 12). Its removal gain is the
+    /// largest; the descent leaves it out and ends at the clean optimum, every true loop closure
+    /// accepted, `F` 371 → 11 (2D), 1111 → 17 (3D).
+    fn descent_undoes_a_bend<P: Pose<D>, const D: usize>() {
+        let (mut g, bad) = square::<P, D>(20.0, 7);
+        let bad = bad.unwrap();
+        g.edges[bad].information *= 1e4;
+        let s = settings::<D>(10.0);
+        let opts = SolverParams::default().options();
+        let all = vec![true; g.edges.len()];
+        let mut p = Problem::new(&g.ids, g.poses.clone(), &g.edges, &g.fixed);
+        optimize(&mut p, &opts, &mut Silent).unwrap();
+        let v = verify(&g, p.poses.clone(), &all, &s, &opts, true, None).unwrap();
+        assert!(v.accepted[bad] && chi2_at(&g, &v.poses)[bad] < 0.1, "{}", P::NAME);
+        let gains = removal_gains(&g, &v.poses, &v.accepted).unwrap();
+        let top = gains.iter().max_by(|a, b| a.1.total_cmp(&b.1)).unwrap();
+        assert_eq!(top.0, bad, "{}", P::NAME);
+        let (d, report) = descend(&g, &v, &all, &s, &opts, &tries()).unwrap();
+        assert_eq!(report.removed, vec![bad], "{}", P::NAME);
+        assert!(d.cost < v.cost - 2.0 && d.exact && d.converged);
+        for k in g.loop_closures() {
+            assert_eq!(d.accepted[k], k != bad, "{} edge {k}", P::NAME);
+        }
+        assert_eq!((d.admitted, d.demoted), (0, 1));
+        let mut clean = g.clone();
+        clean.edges.remove(bad);
+        let mut q = Problem::new(&clean.ids, g.poses.clone(), &clean.edges, &clean.fixed);
+        optimize(&mut q, &opts, &mut Silent).unwrap();
+        let gap = (d.poses.iter().zip(&q.poses))
+            .map(|(a, b)| a.between(b).log().norm())
+            .fold(0.0, f64::max);
+        assert!(gap < 1e-6, "{}: {gap}", P::NAME);
+        // from the clean answer there is nothing to descend
+        let (again, none) = descend(&g, &d, &d.accepted, &s, &opts, &tries()).unwrap();
+        assert!(none.removed.is_empty() && again.accepted == d.accepted);
+    }
+
+    #[test]
+    fn descent_leaves_out_a_false_loop_closure_the_map_bent_to_fit() {
+        descent_undoes_a_bend::<SE2, 3>();
+        descent_undoes_a_bend::<SE3, 6>();
     }
 
     /// A graph with no loop closure is its own least-squares optimum, every edge accepted.

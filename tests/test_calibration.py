@@ -110,3 +110,56 @@ def test_online_result_is_the_calibrated_batch_answer(garage500):
     assert np.array_equal(session.result.accepted, batch.accepted)
     assert np.abs(session.result.poses - batch.poses).max() < 1e-6
     assert _counts(session.result, labels) == (0, 0)
+
+
+@pytest.mark.parametrize(("method", "within"), [("dcs", 1e-3), ("sc", 0.1), ("geman-mcclure", 0.1)])
+def test_back_end_methods_calibrate_too(garage500, method, within):
+    """dcs, sc and geman-mcclure on the same graph: at the information as given they accept false loop
+    closures and end 20–190 m from the clean optimum; calibrated (scale ≈ 865), none is accepted and
+    the map is the clean one within 0.24 mm (dcs), 7 cm (sc), 8 cm (geman-mcclure: a few true loop
+    closures rejected). The result is on the graph as given."""
+    g, labels, clean = garage500
+    off = ls.optimize(g, method, calibrate_below=0.0)
+    on = ls.optimize(g, method)
+    assert _counts(off, labels)[0] >= 1
+    assert np.abs(off.poses[:, :3] - clean.poses[:, :3]).max() > 10.0
+    assert off.calibration is None and "calibration" not in off.to_dict()
+    assert _counts(on, labels)[0] == 0
+    assert np.abs(on.poses[:, :3] - clean.poses[:, :3]).max() < within
+    assert on.calibration["scale"] > 100.0 and on.calibration["variance_factors"][0] < 5e-3
+    assert np.array_equal(on.graph.information, g.information)
+    assert on.to_dict()["calibration"] == on.calibration
+    assert on.to_dict()["params"]["calibrate_below"] == 5e-3
+
+
+def test_a_contaminated_answer_does_not_trigger(garage500):
+    """The calibration's limit: pcm's and gnc's answers keep 25–27 false loop closures, which bend the
+    map and raise their variance factor to 0.5–1.1 — far above the trigger — so they are not
+    calibrated (cps+ takes the lowest factor over several answers instead)."""
+    g, _, _ = garage500
+    for method in ("pcm", "gnc"):
+        r = ls.optimize(g, method)
+        assert r.calibration["scale"] == 1.0 and r.calibration["variance_factors"][0] > 0.1, method
+
+
+def test_methods_without_calibration_have_no_parameter():
+    """l2, tukey, maxmix, cps and ofcc do not calibrate (docs/methods.md): the parameter is unknown
+    there."""
+    names = {m["name"]: {p["name"] for p in m["params"]} for m in ls.methods()}
+    for m in ("l2", "tukey", "maxmix", "cps", "ofcc"):
+        assert "calibrate_below" not in names[m], m
+    for m in (
+        "dcs",
+        "sc",
+        "gnc",
+        "huber",
+        "cauchy",
+        "geman-mcclure",
+        "welsch",
+        "pcm",
+        "pcm+gnc",
+        "cps+",
+    ):
+        assert {"calibrate_below", "calibrate_to", "calibrate_runs"} <= names[m], m
+    with pytest.raises(ls.ParameterError):
+        ls.optimize(ls.read("csail"), "l2", calibrate_below=0.0)

@@ -330,7 +330,8 @@ def test_optimize_dcs_with_param(run, tmp_path):
     assert "dcs" in r.stdout
     d = json.loads((tmp_path / "R.json").read_text())
     assert d["method"] == "dcs" and d["params"]["phi"] == 5.0
-    assert set(d["params"]) == set(L2_DEFAULTS) | {"phi"}
+    assert set(d["params"]) == set(L2_DEFAULTS) | {"phi", "calibrate_below", "calibrate_to", "calibrate_runs"}
+    assert d["calibration"]["scale"] == 1.0  # csail's information is calibrated enough: reported, not applied
     assert d["params"]["solver"] == "auto" and d["params"]["max_iterations"] == 100  # defaults printed
     assert d["verdict_basis"] == "scale" and "0.5" in d["verdict_rule"]
     assert len(d["verdicts"]) == 128
@@ -385,7 +386,9 @@ def test_methods_lists_robust_methods_with_defaults(run, monkeypatch):
     assert "Agarwal" in squash(out) and "Sünderhauf" in squash(out)
     ms = {m["name"]: m for m in json.loads(ok(run("methods", "--json", "-")).stdout)}
     assert {"huber", "cauchy", "geman-mcclure", "tukey", "welsch", "dcs", "sc"} <= set(ms)
-    assert {p["name"]: p["default"] for p in ms["dcs"]["params"]} == {**L2_DEFAULTS, "phi": "1.0"}
+    calibration = {"calibrate_below": "5e-3", "calibrate_to": "2e-2", "calibrate_runs": "5"}
+    dcs = {p["name"]: p["default"] for p in ms["dcs"]["params"]}
+    assert dcs == {**L2_DEFAULTS, "phi": "1.0", **calibration}
 
 
 def test_optimize_gnc_gm_and_maxmix(run, tmp_path):

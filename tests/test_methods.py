@@ -16,6 +16,8 @@ import loopsieve as ls
 
 KERNELS = {"huber": 1.345, "cauchy": 2.3849, "geman-mcclure": 1.0, "tukey": 4.6851, "welsch": 2.9846}
 ROBUST = [*KERNELS, "dcs", "sc"]
+#: the information calibration's parameters (docs/methods.md): dcs, sc, gnc, the kernels, pcm, pcm+gnc
+CALIBRATION = {"calibrate_below": "5e-3", "calibrate_to": "2e-2", "calibrate_runs": "5"}
 SOLVER = {
     "solver",
     "max_iterations",
@@ -82,7 +84,9 @@ def test_registry_lists_every_method_with_documented_defaults():
         params = {p["name"]: p for p in ms[name]["params"]}
         assert float(params["scale"]["default"]) == scale
         assert "χ" in params["scale"]["unit"]
-        assert set(params) == SOLVER | {"scale"}
+        calibration = set() if name == "tukey" else set(CALIBRATION)  # (docs/methods.md: why not tukey)
+        assert set(params) == SOLVER | {"scale"} | calibration
+        assert {k: params[k]["default"] for k in calibration} == {k: CALIBRATION[k] for k in calibration}
     assert {p["name"]: p["default"] for p in ms["dcs"]["params"]}["phi"] == "1.0"
     sc = {p["name"]: p["default"] for p in ms["sc"]["params"]}
     assert sc["sigma"] == "1.0" and sc["switch"] == "linear"
@@ -97,7 +101,7 @@ def test_params_are_typed_and_checked():
     g, _ = square_graph(2)
     r = ls.optimize(g, method="dcs", phi=5)
     assert r.params["phi"] == 5.0 and isinstance(r.params["phi"], float)
-    assert set(r.params) == SOLVER | {"phi"}
+    assert set(r.params) == SOLVER | {"phi"} | set(CALIBRATION)
     with pytest.raises(ls.ParameterError, match="phi"):
         ls.optimize(g, method="dcs", sigma=1.0)
     for bad in (0.0, -1.0, float("nan"), float("inf")):
@@ -150,16 +154,20 @@ def test_verdict_fields_per_method():
 
 
 def test_dcs_scale_is_the_formula_at_the_final_poses():
+    """The scale is DCS's formula at the final poses. (The square is noise-free — variance factors
+    1e-13 to 1e-10 at dcs's answers, below the calibration's floor: nothing to calibrate against.)"""
     g, bad = square_graph(2)
     for phi in (1.0, 5.0):
         r = ls.optimize(g, method="dcs", phi=phi)
+        scale = r.calibration["scale"]
+        assert scale == 1.0 and r.calibration["variance_factors"][0] < 1e-8
         lc = np.flatnonzero(g.is_loop_closure)
         for k in lc:
             single = ls.PoseGraph.from_arrays(
                 r.poses, g.edge_from[k : k + 1], g.edge_to[k : k + 1], g.measurements[k : k + 1],
                 g.information[k : k + 1], ids=g.ids,
             )  # fmt: skip
-            chi2 = single.cost()
+            chi2 = single.cost() * scale
             assert r.basis[k] == pytest.approx(min(1.0, 2 * phi / (phi + chi2)), rel=1e-9, abs=1e-12)
         assert r.basis[bad] < 0.01
 
@@ -267,7 +275,7 @@ GNC_DEFAULTS = {
 
 def test_registry_maxmix_gnc_parameters_and_defaults():
     ms = {m["name"]: m for m in ls.methods()}
-    for name, own in (("maxmix", MAXMIX_DEFAULTS), ("gnc", GNC_DEFAULTS)):
+    for name, own in (("maxmix", MAXMIX_DEFAULTS), ("gnc", {**GNC_DEFAULTS, **CALIBRATION})):
         params = {p["name"]: p for p in ms[name]["params"]}
         assert set(params) == SOLVER | set(own)
         assert {k: params[k]["default"] for k in own} == own
@@ -311,7 +319,8 @@ def test_maxmix_gnc_json_carries_parameters_and_verdicts():
     for method, params in (("maxmix", {"null_weight": 0.01}), ("gnc", {"loss": "gm", "confidence": 0.95})):
         r = ls.optimize(g, method=method, **params)
         d = json.loads(json.dumps(r.to_dict()))
-        assert set(d["params"]) == SOLVER | set(expected[method]) - {"relative_cost_tolerance"}
+        calibration = set(CALIBRATION) if method == "gnc" else set()
+        assert set(d["params"]) == SOLVER | set(expected[method]) | calibration
         assert {k: d["params"][k] for k in expected[method]} == expected[method]
         assert d["verdict_basis"] == "weight" and d["verdict_rule"]
         assert [e["index"] for e in d["verdicts"] if not e["accepted"]] == [bad]

@@ -47,6 +47,7 @@ class Report:
     basis: F64
     accepted: npt.NDArray[np.bool_]
     diagnostics: Optional[dict[str, Any]]
+    calibration: Optional[dict[str, Any]]
 
 class Graph:
     """A 2D or 3D pose graph held by the engine (loopsieve.PoseGraph wraps it)."""

@@ -153,6 +153,9 @@ class Result:
     #: ``threshold``, ``stage_seconds``; cps+ also ``verification`` (the gate, each answer's truncated
     #: cost, admitted / demoted counts and solves, the one chosen); None for other methods.
     diagnostics: Optional[dict] = None
+    #: dcs, sc, gnc, the M-estimators (and pcm+ those): the information calibration
+    #: (``variance_factors``, ``scale``; docs/methods.md); cps+ reports its own in ``diagnostics``.
+    calibration: Optional[dict] = None
 
     @property
     def poses(self) -> np.ndarray:
@@ -278,7 +281,7 @@ class Result:
     def _diagnostics_dict(self) -> dict:
         d = self.diagnostics
         if d is None:
-            return {}
+            return {"calibration": self.calibration} if self.calibration is not None else {}
         out = {
             "test_threshold_chi2": float(d["threshold"]),
             "stage_timings_s": dict(d["stage_seconds"]),
@@ -353,6 +356,7 @@ def result_of(method: str, graph: PoseGraph, core, report) -> Result:
         accepted_edges=np.asarray(report.accepted, dtype=bool),
         verdict_rule=_verdict_rule(method),
         diagnostics=report.diagnostics,
+        calibration=report.calibration,
     )
 
 

@@ -300,6 +300,10 @@ pub(crate) fn report_of(py: Python<'_>, out: pipeline::Outcome) -> PyResult<(PyG
         Some(diag) => Some(diagnostics_dict(py, diag)?.unbind()),
         None => None,
     };
+    let calibration = match &out.calibration {
+        Some(c) => Some(calibration_dict(py, c)?.unbind()),
+        None => None,
+    };
     let report = PyReport {
         initial_cost: r.initial_cost,
         cost: r.final_cost,
@@ -323,6 +327,7 @@ pub(crate) fn report_of(py: Python<'_>, out: pipeline::Outcome) -> PyResult<(PyG
         basis: out.basis.into_pyarray(py).unbind(),
         accepted: out.accepted.into_pyarray(py).unbind(),
         diagnostics,
+        calibration,
     };
     Ok((PyGraph { inner: out.graph }, report))
 }
@@ -361,6 +366,8 @@ pub(crate) struct PyReport {
     accepted: Py<numpy::PyArray1<bool>>,
     /// cps / ofcc: per-loop-closure tests, clusters, threshold, stage times.
     diagnostics: Option<Py<PyDict>>,
+    /// A back-end method's information calibration: `variance_factors`, `scale`.
+    calibration: Option<Py<PyDict>>,
 }
 
 /// CPS's and OFCC's diagnostics as a dict of numpy arrays and lists (edge and vertex indices are
@@ -444,12 +451,17 @@ fn diagnostics_dict<'py>(py: Python<'py>, g: &pipeline::TestDiagnostics) -> PyRe
         d.set_item("verification", e)?;
     }
     if let Some(c) = &g.calibration {
-        let e = PyDict::new(py);
-        e.set_item("variance_factors", c.variance_factors.clone())?;
-        e.set_item("scale", c.scale)?;
-        d.set_item("calibration", e)?;
+        d.set_item("calibration", calibration_dict(py, c)?)?;
     }
     Ok(d)
+}
+
+/// An information calibration as `{variance_factors, scale}`.
+fn calibration_dict<'py>(py: Python<'py>, c: &pipeline::Calibration) -> PyResult<Bound<'py, PyDict>> {
+    let e = PyDict::new(py);
+    e.set_item("variance_factors", c.variance_factors.clone())?;
+    e.set_item("scale", c.scale)?;
+    Ok(e)
 }
 
 /// A Python parameter value (bool before int: a Python bool is an int).

@@ -58,7 +58,9 @@ pub mod methods {
     pub use crate::backend::mestimator::{Kernel, MEstimatorParams};
     pub use crate::backend::switchable::SwitchableParams;
     pub use crate::params::SolverParams;
-    pub use crate::pipeline::{run_method, CpsParams, Method, OfccParams};
+    pub use crate::pipeline::{
+        run_method, run_method_calibrated, CalibrationParams, CpsParams, CpsPlusParams, Method, OfccParams,
+    };
     pub use crate::select::pcm::PcmParams;
     pub use crate::solve::{Algorithm, SwitchFunction};
 }

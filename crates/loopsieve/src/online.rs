@@ -502,7 +502,7 @@ impl Online {
         let Ok(out) = pipeline::run_memo(&graph, &self.method, &self.given, &mut |_| true, &mut memo) else {
             return Ok(());
         };
-        // the referee sees the information as cps+'s calibration found it (scaled up when it was
+        // the referee sees the information as the calibration found it (scaled up when it was
         // far looser than the residuals: there a bent answer with false loop closures has the
         // lower F at the file's information, the reason for the calibration)
         let scale = calibration_scale(&out).max(calibration_scale(last));
@@ -564,13 +564,15 @@ fn dead_reckoned<P: Pose<D>, const D: usize>(g: &mut PoseGraph<P, D>) -> bool {
     !g.fixed.iter().any(|&v| v != 0) && crate::init::spanning_tree(g).is_ok()
 }
 
-/// The scale `cps+`'s information calibration applied to an outcome's information (1: none, or
-/// another method).
+/// The scale the information calibration applied to an outcome's information (`cps+`'s in its
+/// diagnostics, a back-end method's in the outcome; 1: none).
 fn calibration_scale(out: &Outcome) -> f64 {
+    let own = out.calibration.as_ref().map(|c| c.scale);
     match &out.diagnostics {
-        Some(pipeline::Diagnostics::Cps(t)) => t.calibration.as_ref().map_or(1.0, |c| c.scale),
-        _ => 1.0,
+        Some(pipeline::Diagnostics::Cps(t)) => t.calibration.as_ref().map(|c| c.scale),
+        _ => own,
     }
+    .unwrap_or(1.0)
 }
 
 /// The truncated cost (gate `χ²_d(0.95)`) of `graph`'s edges at the poses of `at` (the same

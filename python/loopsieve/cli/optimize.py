@@ -157,6 +157,14 @@ def optimize_cmd(
     )
     if r.diagnostics is not None:
         _print_tests(r)
+    cal = d.get("calibration")
+    if cal and cal["scale"] != 1.0:
+        factors = ", ".join(f"{f:.3g}" for f in cal["variance_factors"])
+        console.print(
+            f"information calibrated: variance factors {factors}; information × {cal['scale']:.4g} "
+            "(calibrate_below=0: off)",
+            highlight=False,
+        )
     if evaluation is not None:
         _print_evaluation(evaluation)
     for what, p in (

@@ -73,9 +73,10 @@ pub struct TestDiagnostics {
     pub calibration: Option<Calibration>,
 }
 
-/// `cps+`'s information calibration: the variance factor at each run's answer (the first on the
-/// graph as given, each next one on the graph with its information scaled) and the scale of the
-/// information of the run whose answer is the result (1: not calibrated).
+/// An information calibration (`cps+`'s, a back-end method's: [`super::calibrate`]): the variance
+/// factor at each run's answer (the first on the graph as given, each next one on the graph with
+/// its information scaled) and the scale of the information of the run whose answer is the result
+/// (1: not calibrated).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Calibration {
     pub variance_factors: Vec<f64>,
@@ -462,6 +463,7 @@ impl Parts {
             basis: self.basis,
             accepted: self.accepted,
             diagnostics: Some(wrap(self.diagnostics)),
+            calibration: None,
         }
     }
 }

@@ -21,13 +21,14 @@
 //!    at a time while `F` drops: a false loop closure the map bent to fit passes every gate at its
 //!    own solution.
 //!
-//! 6. *Information calibration* (`calibrate_below`, [`cps_plus_calibrated`]): when the variance
+//! 6. *Information calibration* (`calibrate_below`, [`run`]): when the variance
 //!    factor at the answers is far below 1 (information far looser than the residuals), the
 //!    information is scaled up and steps 1–5 run again.
 //!
 //! With `verify = false`, `second_opinion = none` and `calibrate_below = 0`, `cps+` is `cps` (same
 //! poses, verdicts and diagnostics).
 
+use super::calibrate::{variance_factor, CalibrationParams};
 use super::cps::{cps_typed, Calibration, CpsParams, Typed};
 use super::verify::{
     descend, pick, polish, unverified, verify, Answer, Comparison, DescentSettings, Verified, VerifySettings,
@@ -111,130 +112,19 @@ crate::typed_params! {
         descent_confidence: f64 = "0.999", unit "probability in (0, 1)", range Range::open(0.0, 1.0),
         /// with any second_opinion but none (with dcs+sc: when sc is asked), also ask PCM (its largest pairwise-consistent set of loop closures at confidence 0.99, solved by least squares) on graphs with at most this many loop closures: its pairwise tests are quadratic in them (0: never)
         pcm_opinion: usize = "1000", unit "count (loop closures)", range Range::NonNegative,
-        /// information calibration: when the variance factor (Σ eᵀΩe ÷ redundancy over an answer's accepted edges; 1: calibrated; the lowest over the answers compared) is below this — the information states variances over 1/calibrate_below times the residuals' — every edge's information is scaled to bring it to calibrate_to and cps+ runs again (0: never)
-        calibrate_below: f64 = "5e-3", unit "variance factor (dimensionless; 1: calibrated)", range Range::NonNegative,
-        /// the variance factor the calibration scales the information to; re-runs go on while an answer's factor is below ¾ of it and its accepted set is new
-        calibrate_to: f64 = "2e-2", unit "variance factor (dimensionless; 1: calibrated)", range Range::Positive,
-        /// most calibrated re-runs
-        calibrate_runs: usize = "5", unit "count", range Range::NonNegative,
     }
 }
 
-/// Least redundancy (in edges) from which the variance factor is estimated.
-const CALIBRATION_MIN: usize = 10;
-
-/// Below this variance factor the residuals are at the solver's precision (noise-free data):
-/// there is no noise level to calibrate against, and the information is left as it is.
-const CALIBRATION_FLOOR: f64 = 1e-12;
-
-/// The largest scale the calibration applies to the information.
-const CALIBRATION_MAX_SCALE: f64 = 1e6;
-
-/// The variance factor of the information at an answer: `Σ eᵀΩe` over its accepted edges ÷ its
-/// redundancy `d·(accepted edges − poses + 1)` (the a-posteriori variance factor of a least-squares
-/// adjustment: ≈ 1 at the optimum of calibrated information whatever the graph's leverage; the
-/// bundled garage at its optimum: 4.5 × 10⁻⁵, manhattan 0.024, csail 0.11). False loop closures
-/// in the answer bend the map and raise it. `None` with a redundancy below
-/// [`CALIBRATION_MIN`] edges' worth.
-pub(crate) fn variance_factor<P: Pose<D>, const D: usize>(
-    g: &PoseGraph<P, D>,
-    poses: &[P],
-    accepted: &[bool],
-) -> Option<f64> {
-    let chi2 = super::verify::chi2_at(g, poses);
-    let (sum, edges) = (chi2.iter().zip(accepted))
-        .filter(|(_, &a)| a)
-        .fold((0.0, 0usize), |(s, n), (x, _)| (s + x, n + 1));
-    let redundancy = (edges + 1)
-        .checked_sub(poses.len())
-        .filter(|&r| r >= CALIBRATION_MIN)?;
-    Some(sum / (D * redundancy) as f64)
-}
-
-/// The lowest variance factor over a run's answers (its diagnostics), or its result's.
-fn lowest_factor<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>, run: &Typed<P, D>) -> Option<f64> {
-    match &run.diagnostics.calibration {
-        Some(c) => c.variance_factors.first().copied(),
-        None => variance_factor(g, &run.graph.poses, &run.accepted),
+/// The lowest variance factor over the answers of a `cps+` outcome (its diagnostics), or its
+/// result's.
+fn lowest_factor(o: &Outcome) -> Option<f64> {
+    match &o.diagnostics {
+        Some(Diagnostics::Cps(t)) if t.calibration.is_some() => t
+            .calibration
+            .as_ref()
+            .and_then(|c| c.variance_factors.first().copied()),
+        _ => super::calibrate::factor_of(o),
     }
-}
-
-/// [`cps_plus_typed`] with the information calibration (`calibrate_below`): a first run on `g`;
-/// when its answer's variance factor is below `calibrate_below`, runs on `g` with its information
-/// scaled by `calibrate_to` ÷ the factor (the scales multiply run after run) until an answer's
-/// factor reaches ¾ of `calibrate_to`, its accepted set repeats the previous run's, or
-/// `calibrate_runs` runs are done; the last run's answer is the result, on `g` (its own
-/// information). Only tightening: an answer that keeps false loop closures bends the map and
-/// raises its factor, so a factor far below 1 cannot come from them, while one above 1 may.
-/// An online update skips it (the session's result calibrates, as a batch run does).
-fn cps_plus_calibrated<P: Pose<D>, const D: usize>(
-    g: &PoseGraph<P, D>,
-    p: &Params,
-    progress: &mut dyn FnMut(&IterationInfo) -> bool,
-    memo: &mut Memo,
-) -> Result<(Typed<P, D>, bool)> {
-    let own = CpsPlusParams::from_params(p)?;
-    let t = Instant::now();
-    let (mut run, mut extended) = cps_plus_typed(g, p, progress, memo)?;
-    if own.calibrate_below == 0.0 || memo.online_update {
-        return Ok((run, extended));
-    }
-    let Some(mut factor) = lowest_factor(g, &run) else {
-        return Ok((run, extended));
-    };
-    let mut factors = vec![factor];
-    let mut scale = 1.0;
-    let first = (run.report.initial_cost, t.elapsed().as_secs_f64());
-    // linearisations, factorisations and rejected steps of the runs before the last
-    let mut earlier = (0, 0, 0);
-    let mut runs = 0;
-    while factor < own.calibrate_below || (scale != 1.0 && factor < 0.75 * own.calibrate_to) {
-        if runs == own.calibrate_runs || factor < CALIBRATION_FLOOR || scale >= CALIBRATION_MAX_SCALE {
-            break;
-        }
-        runs += 1;
-        scale = (scale * own.calibrate_to / factor).min(CALIBRATION_MAX_SCALE);
-        let mut gs = g.clone();
-        gs.scale_information(scale);
-        let (next, ext) = cps_plus_typed(&gs, p, progress, &mut Memo::default())?;
-        earlier.0 += run.report.iterations;
-        earlier.1 += run.report.factorizations;
-        earlier.2 += run.report.rejected_steps;
-        let repeats = next.accepted == run.accepted;
-        (run, extended) = (next, ext);
-        match lowest_factor(&gs, &run) {
-            Some(f) => factor = f,
-            None => break,
-        }
-        factors.push(factor);
-        if repeats {
-            break;
-        }
-    }
-    if runs > 0 {
-        // the result on the graph as given: its costs in its own units
-        let poses = std::mem::take(&mut run.graph.poses);
-        run.graph = g.clone();
-        run.graph.poses = poses;
-        run.report.initial_cost = first.0;
-        run.report.final_cost /= scale;
-        run.report.iterations += earlier.0;
-        run.report.factorizations += earlier.1;
-        run.report.rejected_steps += earlier.2;
-        run.report.timings.total = t.elapsed().as_secs_f64();
-        run.report.termination = format!(
-            "calibrated (information × {scale:.3e}), {}",
-            run.report.termination
-        );
-        run.diagnostics
-            .stage_seconds
-            .insert(0, ("uncalibrated run", first.1));
-    }
-    run.diagnostics.calibration = Some(Calibration {
-        variance_factors: factors,
-        scale,
-    });
-    Ok((run, extended))
 }
 
 /// Relative margin of truncated cost within which an answer whose verification stopped short of
@@ -246,6 +136,7 @@ const POLISH_MARGIN: f64 = 0.05;
 pub(super) fn method_doc() -> MethodDoc {
     let mut params = CpsParams::docs();
     params.extend(CpsPlusParams::docs());
+    params.extend(CalibrationParams::docs());
     MethodDoc {
         name: "cps+",
         summary: "cps, then each answer (cps's, and dcs's and sc's as second opinions) verified at its own \
@@ -490,7 +381,7 @@ fn cps_plus_answers<P: Pose<D>, const D: usize>(
     if polished > 0 {
         stages.push(("verification (polish)", t.elapsed().as_secs_f64()));
     }
-    // the least contaminated estimate of the information's variance factor (see cps_plus_calibrated)
+    // the least contaminated estimate of the information's variance factor (see [`run`])
     let factor = (answers.iter())
         .filter_map(|a| variance_factor(g, &a.poses, &a.accepted))
         .min_by(f64::total_cmp);
@@ -558,19 +449,47 @@ fn cps_plus_answers<P: Pose<D>, const D: usize>(
 }
 
 /// Runs `cps+` with resolved parameters.
+/// Runs `cps+` with resolved parameters, with the information calibration (step 6,
+/// [`super::calibrate::run`] with the lowest variance factor over the answers compared: an answer
+/// that keeps false loop closures bends the map and raises its factor; the calibrated re-runs
+/// start afresh, without `memo`). An online update skips it (the session's result calibrates, as
+/// a batch run does).
 pub(super) fn run(
     graph: &AnyGraph,
     params: Params,
     progress: &mut dyn FnMut(&IterationInfo) -> bool,
     memo: &mut Memo,
 ) -> Result<Outcome> {
-    let (graph, (t, extended)) = on_graph!(graph, g => {
-        let (t, extended) = cps_plus_calibrated(g, &params, progress, memo)?;
-        let (graph, parts) = t.split();
-        (graph, (parts, extended))
-    });
-    let basis = if extended { Basis::Weight } else { Basis::Switch };
-    Ok(t.outcome(graph, params, basis, Diagnostics::Cps))
+    let online = memo.online_update;
+    let mut seconds = Vec::new();
+    let mut memo = Some(memo);
+    let mut once = |graph: &AnyGraph| -> Result<Outcome> {
+        let t = Instant::now();
+        let mut fresh = Memo::default();
+        let m = memo.take().unwrap_or(&mut fresh);
+        let (graph, (run, extended)) = on_graph!(graph, g => {
+            let (run, extended) = cps_plus_typed(g, &params, progress, m)?;
+            let (graph, parts) = run.split();
+            (graph, (parts, extended))
+        });
+        seconds.push(t.elapsed().as_secs_f64());
+        let basis = if extended { Basis::Weight } else { Basis::Switch };
+        Ok(run.outcome(graph, params.clone(), basis, Diagnostics::Cps))
+    };
+    if online {
+        return once(graph);
+    }
+    let mut out = super::calibrate::run(graph, &params, &mut once, lowest_factor)?;
+    // cps+ reports its calibration in its diagnostics, the first run's time as a stage
+    if let Some(Diagnostics::Cps(t)) = &mut out.diagnostics {
+        if let Some(c) = out.calibration.take() {
+            if c.scale != 1.0 {
+                t.stage_seconds.insert(0, ("uncalibrated run", seconds[0]));
+            }
+            t.calibration = Some(c);
+        }
+    }
+    Ok(out)
 }
 
 #[cfg(test)]
@@ -709,6 +628,45 @@ mod tests {
             };
             let reported = cal.report.final_cost;
             assert!((reported - cost).abs() <= 1e-9 * cost, "{reported} {cost}");
+        }
+    }
+
+    /// The back-end methods' calibration ([`crate::pipeline::calibrate`]) on the same graphs: off,
+    /// the false loop closure fits the loose information and `dcs`, `sc`, `gnc`, `pcm` and `pcm+gnc`
+    /// accept it; on, each calibrates (scale > 10), `dcs` and `sc` reject it, every true one kept, the result on the graph as given, the factors
+    /// and the scale in `Outcome::calibration`. An online update does not calibrate.
+    #[test]
+    fn every_calibrated_back_end_rejects_what_loose_information_hides() {
+        for any in [
+            AnyGraph::Planar(loose::<SE2, 3>(1.0)),
+            AnyGraph::Spatial(loose::<SE3, 6>(1.0)),
+        ] {
+            let bad = any.num_edges() - 1;
+            for method in ["dcs", "sc", "gnc", "pcm", "pcm+gnc"] {
+                let no = [("calibrate_below".to_string(), Value::Float(0.0))];
+                let loose = run(&any, method, &no, &mut |_| true).unwrap();
+                assert!(loose.accepted[bad] && loose.calibration.is_none(), "{method}");
+                let cal = run(&any, method, &[], &mut |_| true).unwrap();
+                let c = cal.calibration.clone().unwrap();
+                assert!(c.variance_factors[0] < 1e-3 && c.scale > 10.0, "{method} {c:?}");
+                assert!(cal.accepted[..bad].iter().all(|a| *a), "{method} {c:?}");
+                // (gnc, pcm and pcm+gnc keep it, calibrated or not: gnc's graduation starts from
+                // the least-squares solution the false loop closure bent and ends in that basin;
+                // PCM's pairwise test against 50 odometry steps still passes it)
+                let keeps = !["dcs", "sc"].contains(&method);
+                assert_eq!(cal.accepted[bad], keeps, "{method} {c:?}");
+                match (&cal.graph, &any) {
+                    (AnyGraph::Planar(r), AnyGraph::Planar(g)) => assert_eq!(r.edges, g.edges),
+                    (AnyGraph::Spatial(r), AnyGraph::Spatial(g)) => assert_eq!(r.edges, g.edges),
+                    _ => unreachable!(),
+                }
+                let mut memo = crate::pipeline::Memo {
+                    online_update: true,
+                    ..Default::default()
+                };
+                let update = crate::pipeline::run_memo(&any, method, &[], &mut |_| true, &mut memo).unwrap();
+                assert!(update.calibration.is_none(), "{method}");
+            }
         }
     }
 

@@ -13,6 +13,7 @@ use crate::select::pcm::PcmParams;
 use crate::solve::IterationInfo;
 use crate::Result;
 
+pub use super::calibrate::CalibrationParams;
 pub use super::cps::{CpsParams, OfccParams};
 pub use super::cps_plus::CpsPlusParams;
 
@@ -91,16 +92,39 @@ impl Method {
 }
 
 /// Runs `method` with the solver settings `solver` on `graph` from its current poses; the same
-/// as [`super::run`] with the method's name and these values.
+/// as [`super::run`] with the method's name and these values (a method with the information
+/// calibration at its defaults: [`run_method_calibrated`] sets them).
 pub fn run_method(
     graph: &AnyGraph,
     method: &Method,
     solver: &SolverParams,
     progress: &mut dyn FnMut(&IterationInfo) -> bool,
 ) -> Result<Outcome> {
-    let given: Vec<(String, Value)> = method
-        .values()
-        .into_iter()
+    run_with(graph, method, solver, Vec::new(), progress)
+}
+
+/// [`run_method`] with the information calibration's parameters `calibration` (for the methods
+/// that have them: `cps+`, `dcs`, `sc`, `gnc`, `pcm+gnc` and the M-estimators; an error for the
+/// others).
+pub fn run_method_calibrated(
+    graph: &AnyGraph,
+    method: &Method,
+    solver: &SolverParams,
+    calibration: &CalibrationParams,
+    progress: &mut dyn FnMut(&IterationInfo) -> bool,
+) -> Result<Outcome> {
+    run_with(graph, method, solver, calibration.values(), progress)
+}
+
+fn run_with(
+    graph: &AnyGraph,
+    method: &Method,
+    solver: &SolverParams,
+    more: Vec<(&'static str, Value)>,
+    progress: &mut dyn FnMut(&IterationInfo) -> bool,
+) -> Result<Outcome> {
+    let given: Vec<(String, Value)> = (method.values().into_iter())
+        .chain(more)
         .chain(solver.values())
         .map(|(n, v)| (n.to_string(), v))
         .collect();
@@ -156,6 +180,12 @@ mod tests {
             let own_default = |n: &str| n == "relative_cost_tolerance" || n == "prune";
             want.retain(|(n, _)| !own_default(n));
             got.retain(|(n, _)| !own_default(n));
+            // the calibration's parameters, where a method has them, at their defaults
+            let calibration = CalibrationParams::default().values();
+            if want.iter().any(|(n, _)| *n == "calibrate_below") {
+                got.extend(calibration.iter().cloned());
+                got.sort_by(|a, b| a.0.cmp(b.0));
+            }
             assert_eq!(want, got, "{}", m.name());
             let a = super::super::run(&any, m.name(), &[], &mut |_| true).unwrap();
             let mut solver = SolverParams::default();

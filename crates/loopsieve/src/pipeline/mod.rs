@@ -13,6 +13,7 @@
 //! | `cps+` | `cps`, and `dcs`, `sc` as second opinions | — | each answer verified ([`verify`]), the lowest truncated cost kept |
 //! | `ofcc` | the OFCC walk | — | `final_optimization` |
 
+mod calibrate;
 mod cps;
 mod cps_plus;
 mod method;
@@ -22,9 +23,10 @@ mod registry;
 pub mod verify;
 
 pub use crate::params::{solver_params, MethodDoc, ParamDoc, Params, Value};
+pub use calibrate::CalibrationParams;
 pub use cps::{Calibration, LcDiagnostics, TestDiagnostics};
 pub use cps_plus::CpsPlusParams;
-pub use method::{run_method, CpsParams, Method, OfccParams};
+pub use method::{run_method, run_method_calibrated, CpsParams, Method, OfccParams};
 pub use outcome::{Diagnostics, Outcome};
 pub use registry::{describe, registry, Pipeline};
 
@@ -105,6 +107,10 @@ pub fn run_memo(
     let params = Params::resolve(&doc, params)?;
     match pipeline {
         Pipeline::Backend => {}
+        Pipeline::Pcm { backend } if !memo.online_update => {
+            let mut once = |g: &AnyGraph| pcm::run(g, backend, params.clone(), progress);
+            return calibrate::run(graph, &params, &mut once, calibrate::factor_of);
+        }
         Pipeline::Pcm { backend } => return pcm::run(graph, backend, params, progress),
         Pipeline::Cps => return cps::run_cps(graph, params, progress, memo),
         Pipeline::CpsPlus => return cps_plus::run(graph, params, progress, memo),
@@ -113,20 +119,29 @@ pub fn run_memo(
     let backend = Named::of(&params)?;
     let mut opts = params.solver_options()?;
     memo.adjust(&mut opts);
-    let (graph, (report, weights, basis, accepted)) = on_graph!(graph, g => {
-        let s = backend.solve(g, &opts, progress)?;
-        (AnyGraph::from(s.graph), (s.report, s.weights, s.basis, s.accepted))
-    });
-    Ok(Outcome {
-        graph,
-        report,
-        params,
-        weights,
-        basis_kind: backend.basis(),
-        basis,
-        accepted,
-        diagnostics: None,
-    })
+    let mut once = |graph: &AnyGraph| -> Result<Outcome> {
+        let (graph, (report, weights, basis, accepted)) = on_graph!(graph, g => {
+            let s = backend.solve(g, &opts, progress)?;
+            (AnyGraph::from(s.graph), (s.report, s.weights, s.basis, s.accepted))
+        });
+        Ok(Outcome {
+            graph,
+            report,
+            params: params.clone(),
+            weights,
+            basis_kind: backend.basis(),
+            basis,
+            accepted,
+            diagnostics: None,
+            calibration: None,
+        })
+    };
+    // a method with the calibration's parameters calibrates (an online update does not: the
+    // session's result does, as a batch run)
+    if params.values.iter().any(|(n, _)| *n == "calibrate_below") && !memo.online_update {
+        return calibrate::run(graph, &params, &mut once, calibrate::factor_of);
+    }
+    once(graph)
 }
 
 /// Plain least squares (`l2`) from the graph's current poses.
@@ -279,7 +294,8 @@ mod tests {
         )
         .unwrap();
         assert_eq!(out.params.values[0], ("phi", Value::Float(5.0)));
-        assert_eq!(out.params.values.len(), 1 + solver_params().len());
+        let calibration = CalibrationParams::docs().len();
+        assert_eq!(out.params.values.len(), 1 + calibration + solver_params().len());
         assert_eq!(out.basis_kind, Basis::Scale);
         assert!(!out.accepted[bad.unwrap()]);
         assert!(out.report.final_cost < out.report.initial_cost);

@@ -46,6 +46,9 @@ pub struct Outcome {
     pub accepted: Vec<bool>,
     /// The selector's report (methods without a selector: `None`).
     pub diagnostics: Option<Diagnostics>,
+    /// A back-end method's information calibration ([`super::calibrate`]), when it has one
+    /// (`cps+` reports its own in its diagnostics).
+    pub calibration: Option<super::cps::Calibration>,
 }
 
 impl Outcome {
@@ -125,6 +128,7 @@ impl Outcome {
             basis: per_edge(&self.basis),
             accepted,
             diagnostics,
+            calibration: self.calibration.clone(),
         }
     }
 }

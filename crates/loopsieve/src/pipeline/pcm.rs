@@ -1,7 +1,7 @@
 //! The PCM pipelines: `pcm` (PCM's selection, then `l2` on odometry + the kept loop closures) and
 //! `pcm+X` (the selection, then back-end X).
 
-use super::{Diagnostics, Outcome};
+use super::{CalibrationParams, Diagnostics, Outcome};
 use crate::geometry::Pose;
 use crate::graph::{AnyGraph, PoseGraph};
 use crate::on_graph;
@@ -99,12 +99,21 @@ pub(super) fn run(
             .unwrap_or(n)
             .to_string()
     };
-    let rest: Vec<(String, Value)> = params
+    // (the calibration is the pipeline's, around the selection: the inner method does not repeat it)
+    let calibration: Vec<&str> = CalibrationParams::docs().iter().map(|p| p.name).collect();
+    let mut rest: Vec<(String, Value)> = params
         .values
         .iter()
-        .filter(|(n, _)| !own.contains(n))
+        .filter(|(n, _)| !own.contains(n) && !calibration.contains(n))
         .map(|(n, v)| (original(n), v.clone()))
         .collect();
+    if super::describe(inner)?
+        .params
+        .iter()
+        .any(|p| p.name == "calibrate_below")
+    {
+        rest.push(("calibrate_below".into(), Value::Float(0.0)));
+    }
     let (selection, sub): (PcmSelection, AnyGraph) = on_graph!(graph, g => {
         let s = Pcm(pcm.clone()).select(g)?;
         let sub = AnyGraph::from(without_rejected(g, s.keep()));

@@ -22,6 +22,16 @@ pub enum Pipeline {
     Ofcc,
 }
 
+/// The back-end methods with the information calibration ([`super::calibrate`]; the PCM
+/// pipelines have it too, PCM's χ² tests assume calibrated information): those whose parameters
+/// are in units of calibrated χ² or σ. Not `l2` (scaling the information does not move its
+/// optimum), not `tukey` (garage with 20 % aliasing outliers: exact without, 0.88 m with 686 true
+/// loop closures rejected calibrated — its hard cut-off rejects garage's true loop closures of
+/// larger residual), not `maxmix` (garage with 20 % random outliers, information × 447: ATE 102 →
+/// 153 m, 760 true loop closures rejected), not `cps` (the paper's procedure; `cps+` calibrates
+/// its own way).
+const CALIBRATED: &[&str] = &["huber", "cauchy", "geman-mcclure", "welsch", "gnc", "dcs", "sc"];
+
 /// Every method with its pipeline, in listing order. A new back-end is one line here; a
 /// pipeline built on the back-ends registered so far (pcm+X) follows from them.
 fn entries() -> Vec<(MethodDoc, Pipeline)> {
@@ -31,7 +41,14 @@ fn entries() -> Vec<(MethodDoc, Pipeline)> {
     docs.push(backend::gnc::doc());
     docs.push(backend::dcs::doc());
     docs.push(backend::switchable::doc());
-    let pcm = super::pcm::method_docs(&docs);
+    let mut pcm = super::pcm::method_docs(&docs);
+    let calibrated = (docs.iter_mut().filter(|d| CALIBRATED.contains(&d.name))).chain(pcm.iter_mut());
+    for d in calibrated {
+        // before the solver's parameters
+        let at = d.params.len() - crate::params::solver_params().len();
+        d.params
+            .splice(at..at, super::calibrate::CalibrationParams::docs());
+    }
     let mut out: Vec<(MethodDoc, Pipeline)> = docs.into_iter().map(|d| (d, Pipeline::Backend)).collect();
     for d in pcm {
         let backend = d.name.strip_prefix("pcm+").unwrap_or("l2");

@@ -12,6 +12,9 @@
 //! | `cps` | CPS stage A (clusters, tests) | penalty-scaled switchable constraints | `final_optimization` |
 //! | `cps+` | `cps`, and `dcs`, `sc` as second opinions | — | each answer verified ([`verify`]), the lowest truncated cost kept |
 //! | `ofcc` | the OFCC walk | — | `final_optimization` |
+//!
+//! Around the back-ends with χ²- or σ-scaled parameters and the PCM pipelines (not `l2`, `tukey`,
+//! `maxmix`), and inside `cps+`: the information calibration ([`calibrate`]).
 
 mod calibrate;
 mod cps;

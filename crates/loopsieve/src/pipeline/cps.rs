@@ -73,7 +73,7 @@ pub struct TestDiagnostics {
     pub calibration: Option<Calibration>,
 }
 
-/// An information calibration (`cps+`'s, a back-end method's: [`super::calibrate`]): the variance
+/// An information calibration (`cps+`'s, a back-end method's: `pipeline/calibrate.rs`): the variance
 /// factor at each run's answer (the first on the graph as given, each next one on the graph with
 /// its information scaled) and the scale of the information of the run whose answer is the result
 /// (1: not calibrated).

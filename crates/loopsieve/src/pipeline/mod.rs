@@ -14,7 +14,7 @@
 //! | `ofcc` | the OFCC walk | — | `final_optimization` |
 //!
 //! Around the back-ends with χ²- or σ-scaled parameters and the PCM pipelines (not `l2`, `tukey`,
-//! `maxmix`), and inside `cps+`: the information calibration ([`calibrate`]).
+//! `maxmix`), and inside `cps+`: the information calibration (`calibrate.rs`).
 
 mod calibrate;
 mod cps;

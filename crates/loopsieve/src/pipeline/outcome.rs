@@ -46,7 +46,7 @@ pub struct Outcome {
     pub accepted: Vec<bool>,
     /// The selector's report (methods without a selector: `None`).
     pub diagnostics: Option<Diagnostics>,
-    /// A back-end method's information calibration ([`super::calibrate`]), when it has one
+    /// A back-end method's information calibration (`pipeline/calibrate.rs`), when it has one
     /// (`cps+` reports its own in its diagnostics).
     pub calibration: Option<super::cps::Calibration>,
 }

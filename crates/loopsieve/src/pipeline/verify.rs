@@ -421,7 +421,7 @@ pub(crate) fn removal_gains<P: Pose<D>, const D: usize>(
 }
 
 /// Descent on `F` from a verified answer `v` that is exact (its poses its set's optimum): the
-/// accepted loop closures whose removal gain ([`removal_gains`]) exceeds the gate by `t.margin`
+/// accepted loop closures whose removal gain (`removal_gains`) exceeds the gate by `t.margin`
 /// — leaving them out is predicted to lower `F` by more than that — and is at least
 /// `t.least_gain` are tried, at most `t.tries`, largest gain first: each left out, least squares from `v`'s poses, then the
 /// alternation to its fixed point ([`verify`] and [`polish`]). The lowest `F` among them is taken

@@ -57,10 +57,7 @@ def main() -> None:
     for name, scheme, pct, seed, info in CASES:
         g, labels = ls.inject(ls.read(name), scheme=scheme, outliers=pct, seed=seed)
         if info != 1.0:
-            g = ls.PoseGraph.from_arrays(
-                g.poses, g.edge_from, g.edge_to, g.measurements, g.information * info,
-                ids=g.ids, fixed=g.fixed, roles=g.role_codes,
-            )  # fmt: skip
+            g = g.with_information(g.information * info)
         truth = ls.truth(name)
         out, inl = np.asarray(labels.outlier_indices), np.asarray(labels.inlier_indices)
         cells, scale = {}, None

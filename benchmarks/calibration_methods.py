@@ -45,10 +45,7 @@ def main() -> None:
     for name, scheme, pct, info, methods in CASES:
         g, labels = ls.inject(ls.read(name), scheme=scheme, outliers=pct, seed=1)
         if info != 1.0:
-            g = ls.PoseGraph.from_arrays(
-                g.poses, g.edge_from, g.edge_to, g.measurements, g.information * info,
-                ids=g.ids, fixed=g.fixed, roles=g.role_codes,
-            )  # fmt: skip
+            g = g.with_information(g.information * info)
         truth = ls.truth(name)
         out, inl = np.asarray(labels.outlier_indices), np.asarray(labels.inlier_indices)
         case = f"{name}, {pct} % {scheme}" + (f", information × {info:g}" if info != 1.0 else "")

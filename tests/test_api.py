@@ -441,6 +441,15 @@ def test_prefix_and_with_edges(intel):
         intel.with_edges(lc[:-1])
 
 
+def test_with_information(intel):
+    loose = intel.with_information(intel.information * 0.1)
+    assert np.array_equal(loose.information, intel.information * 0.1)
+    assert np.array_equal(loose.poses, intel.poses) and np.array_equal(loose.role_codes, intel.role_codes)
+    assert loose.cost() == pytest.approx(0.1 * intel.cost(), rel=1e-12)
+    with pytest.raises(ls.LoopsieveError):
+        intel.with_information(intel.information[:-1])
+
+
 # ---------------------------------------------------------------------------------------------- from_arrays
 def test_from_arrays_2d_square_with_loop_closure():
     poses, f, t, z, info = square_arrays()

@@ -17,17 +17,7 @@ import loopsieve as ls
 def garage500():
     """The first 500 poses of the bundled garage (145 loop closures) with 20 % random outliers
     (seed 1), and the least-squares optimum of the clean subgraph."""
-    g = ls.read("garage")
-    n = 500
-    keep = (g.edge_from < n) & (g.edge_to < n)
-    sub = ls.PoseGraph.from_arrays(
-        g.poses[:n],
-        g.edge_from[keep],
-        g.edge_to[keep],
-        g.measurements[keep],
-        g.information[keep],
-        ids=g.ids[:n],
-    )
+    sub = ls.read("garage").prefix(500)
     clean = ls.optimize(sub, "l2")
     injected, labels = ls.inject(sub, scheme="random", outliers=20, seed=1)
     return injected, labels, clean

@@ -207,6 +207,21 @@ class PoseGraph:
             roles=self.role_codes[keep],
         )
 
+    def with_information(self, information: np.ndarray) -> PoseGraph:
+        """A copy with other information matrices (same layout as :attr:`information`, one D×D
+        matrix per edge), poses, ids, fixed vertices and roles kept — e.g. ``g.with_information(
+        g.information * 0.1)``: covariances ten times looser."""
+        return PoseGraph.from_arrays(
+            self.poses,
+            self.edge_from,
+            self.edge_to,
+            self.measurements,
+            information,
+            ids=self.ids,
+            fixed=self.fixed,
+            roles=self.role_codes,
+        )
+
     def prefix(self, n: int) -> PoseGraph:
         """The first ``n`` poses (ascending id order) and the edges among them, roles kept: the graph
         a robot has built when pose ``n − 1`` arrives."""

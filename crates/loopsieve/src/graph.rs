@@ -249,6 +249,10 @@ impl AnyGraph {
     pub fn origins(&self) -> Vec<Origin> {
         on_graph!(self, g => g.edges.iter().map(|e| e.origin).collect())
     }
+    /// [`PoseGraph::scale_information`].
+    pub fn scale_information(&mut self, factor: f64) {
+        on_graph!(self, g => g.scale_information(factor))
+    }
 }
 
 impl<P: Pose<D>, const D: usize> PoseGraph<P, D> {

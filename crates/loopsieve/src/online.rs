@@ -508,7 +508,7 @@ impl Online {
         let scale = calibration_scale(&out).max(calibration_scale(last));
         let mut referee = self.graph.clone();
         if scale != 1.0 {
-            on_graph!(&mut referee, g => g.scale_information(scale));
+            referee.scale_information(scale);
         }
         let (Some(now), Some(fresh)) = (
             truncated_cost(&referee, &last.graph),

@@ -9,7 +9,7 @@ use super::cps::Calibration;
 use super::Outcome;
 use crate::geometry::Pose;
 use crate::graph::{AnyGraph, PoseGraph};
-use crate::params::{Params, Range};
+use crate::params::{MethodDoc, Params, Range};
 use crate::{on_graph, Result};
 use std::time::Instant;
 
@@ -23,6 +23,11 @@ crate::typed_params! {
         /// most calibrated re-runs
         calibrate_runs: usize = "5", unit "count", range Range::NonNegative,
     }
+}
+
+/// Whether the method documented by `doc` calibrates (has the calibration's parameters).
+pub(super) fn applies(doc: &MethodDoc) -> bool {
+    doc.params.iter().any(|p| p.name == "calibrate_below")
 }
 
 /// Least redundancy (in edges) from which the variance factor is estimated.
@@ -64,15 +69,8 @@ pub(super) fn factor_of(o: &Outcome) -> Option<f64> {
     on_graph!(&o.graph, g => variance_factor(g, &g.poses, &o.accepted))
 }
 
-/// `graph` with every edge's information multiplied by `scale`.
-fn scaled(graph: &AnyGraph, scale: f64) -> AnyGraph {
-    let mut g = graph.clone();
-    on_graph!(&mut g, h => h.scale_information(scale));
-    g
-}
-
 /// A method's run `once` with the calibration of `params` ([`CalibrationParams`]): a first run on
-/// `graph`; when its answer's variance factor (`factor`: [`factor_of`] for a back-end, the lowest
+/// `graph`; when its answer's variance factor (`factor_of`: [`factor_of`] for a back-end, the lowest
 /// over the answers compared for `cps+`) is below `calibrate_below`, runs on `graph`
 /// with its information scaled by `calibrate_to` ÷ the factor (the scales multiply run after run,
 /// each from the graph's poses) until an answer's factor reaches ¾ of `calibrate_to`, its accepted
@@ -83,7 +81,7 @@ pub(super) fn run(
     graph: &AnyGraph,
     params: &Params,
     once: &mut dyn FnMut(&AnyGraph) -> Result<Outcome>,
-    factor: fn(&Outcome) -> Option<f64>,
+    factor_of: fn(&Outcome) -> Option<f64>,
 ) -> Result<Outcome> {
     let own = CalibrationParams::from_params(params)?;
     let t = Instant::now();
@@ -91,7 +89,6 @@ pub(super) fn run(
     if own.calibrate_below == 0.0 {
         return Ok(out);
     }
-    let factor_of = factor;
     let Some(mut factor) = factor_of(&out) else {
         return Ok(out);
     };
@@ -106,7 +103,9 @@ pub(super) fn run(
         }
         runs += 1;
         scale = (scale * own.calibrate_to / factor).min(CALIBRATION_MAX_SCALE);
-        let next = once(&scaled(graph, scale))?;
+        let mut scaled = graph.clone();
+        scaled.scale_information(scale);
+        let next = once(&scaled)?;
         earlier.0 += out.report.iterations;
         earlier.1 += out.report.factorizations;
         earlier.2 += out.report.rejected_steps;

@@ -141,7 +141,7 @@ pub fn run_memo(
     };
     // a method with the calibration's parameters calibrates (an online update does not: the
     // session's result does, as a batch run)
-    if params.values.iter().any(|(n, _)| *n == "calibrate_below") && !memo.online_update {
+    if calibrate::applies(&doc) && !memo.online_update {
         return calibrate::run(graph, &params, &mut once, calibrate::factor_of);
     }
     once(graph)

@@ -107,11 +107,7 @@ pub(super) fn run(
         .filter(|(n, _)| !own.contains(n) && !calibration.contains(n))
         .map(|(n, v)| (original(n), v.clone()))
         .collect();
-    if super::describe(inner)?
-        .params
-        .iter()
-        .any(|p| p.name == "calibrate_below")
-    {
+    if super::calibrate::applies(&super::describe(inner)?) {
         rest.push(("calibrate_below".into(), Value::Float(0.0)));
     }
     let (selection, sub): (PcmSelection, AnyGraph) = on_graph!(graph, g => {

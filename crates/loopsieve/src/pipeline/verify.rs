@@ -390,22 +390,10 @@ pub(crate) fn removal_gains<P: Pose<D>, const D: usize>(
     let mut lin = Linearization::new(&p)?;
     lin.factorize(&p)?;
     let mut gains = Vec::new();
-    let mut rows: Vec<(usize, [f64; D])> = Vec::with_capacity(2 * D);
     let mut buf = vec![0.0; D * D];
     for (e, &k) in edges.iter().zip(&index).filter(|(e, _)| e.is_loop_closure()) {
         let l = P::linearize_edge(&poses[e.from], &poses[e.to], &e.measurement);
-        // the rows of J_kᵀ: its poses' columns (none for an anchored pose)
-        rows.clear();
-        for (col, j) in [
-            (lin.pose_column(e.from), l.j_from),
-            (lin.pose_column(e.to), l.j_to),
-        ] {
-            for r in (0..D).filter(|_| col.is_some()) {
-                rows.push((col.unwrap_or(0) + r, std::array::from_fn(|c| j[(c, r)])));
-            }
-        }
-        let refs: Vec<(usize, &[f64])> = rows.iter().map(|(c, v)| (*c, &v[..])).collect();
-        let y = lin.forward_sparse(&refs, D)?;
+        let y = lin.forward_edge((e.from, &l.j_from), (e.to, &l.j_to))?;
         y.cross(&y, &mut buf);
         let jhj = Matrix::<D>::from_row_slice(&buf);
         let Some(cov) = Cholesky::new(e.information).map(|c| c.inverse()) else {

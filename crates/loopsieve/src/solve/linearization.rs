@@ -5,7 +5,7 @@ use super::assembly::Assembly;
 use super::iterate::{apply_step, check_connected};
 use super::linear::{FactorError, HalfSolve};
 use super::problem::{Layout, Problem};
-use crate::geometry::Pose;
+use crate::geometry::{Matrix, Pose};
 use crate::{Error, Result};
 
 /// A reusable linearisation of one problem's structure, for callers that run their own small
@@ -144,6 +144,26 @@ impl Linearization {
             .system
             .forward_sparse(rows, k)
             .ok_or_else(|| Error::Singular("internal error: the factorisation is not supernodal".into()))
+    }
+
+    /// [`Linearization::forward_sparse`] of `V = Jᵀ` for an edge between poses `from` and `to` with
+    /// Jacobian blocks `j_from`, `j_to` (D×D, with respect to this factorisation's variables): its
+    /// rows at the two poses' columns (none for an anchored pose), so that `J H⁻¹ Jᵀ = Yᵀ Y` — the
+    /// edge's relative pose's marginal covariance at the cost of the elimination-tree paths from
+    /// its two poses.
+    pub fn forward_edge<const D: usize>(
+        &mut self,
+        (from, j_from): (usize, &Matrix<D>),
+        (to, j_to): (usize, &Matrix<D>),
+    ) -> Result<HalfSolve> {
+        let mut rows: Vec<(usize, [f64; D])> = Vec::with_capacity(2 * D);
+        for (pose, j) in [(from, j_from), (to, j_to)] {
+            if let Some(col) = self.pose_column(pose) {
+                rows.extend((0..D).map(|r| (col + r, std::array::from_fn(|c| j[(c, r)]))));
+            }
+        }
+        let refs: Vec<(usize, &[f64])> = rows.iter().map(|(c, v)| (*c, &v[..])).collect();
+        self.forward_sparse(&refs, D)
     }
 
     /// `x = P⁻¹ L⁻ᵀ z` for a permuted `z` (a combination of [`HalfSolve`] rows: with `z = Y f`,

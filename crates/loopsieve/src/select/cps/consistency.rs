@@ -595,25 +595,12 @@ impl<'s, P: Pose<D>, const D: usize> Tester<'s, P, D> {
             lin.j_from *= P::retract_jacobian(&d_from);
             lin.j_to *= P::retract_jacobian(&d_to);
         }
+        #[cfg(test)]
         let blocks = [
             (self.lin.pose_column(e.from), lin.j_from),
             (self.lin.pose_column(e.to), lin.j_to),
         ];
-        // the rows of J_iᵀ: pose a's and b's columns
-        let mut rows: Vec<(usize, [f64; D])> = Vec::with_capacity(2 * D);
-        for (col, j) in &blocks {
-            if let Some(col) = col {
-                for r in 0..D {
-                    let mut v = [0.0; D];
-                    for (c, x) in v.iter_mut().enumerate() {
-                        *x = j[(c, r)];
-                    }
-                    rows.push((col + r, v));
-                }
-            }
-        }
-        let refs: Vec<(usize, &[f64])> = rows.iter().map(|(c, v)| (*c, &v[..])).collect();
-        let y = self.lin.forward_sparse(&refs, D)?;
+        let y = (self.lin).forward_edge((e.from, &lin.j_from), (e.to, &lin.j_to))?;
         // J H₀⁻¹ Jᵀ = yᵀ y, and J_K H₀⁻¹ Jᵀ = y_Kᵀ y over the folded updates
         let mut buf = vec![0.0; D * D];
         y.cross(&y, &mut buf);

@@ -23,6 +23,7 @@ OWN = {
     "verify": "true",
     "verify_confidence": "0.95",
     "admit": "10",
+    "admit_confidence": "0.999999999999",
     "verify_rounds": "20",
     "verify_iterations": "10",
     "second_opinion": "dcs+sc",
@@ -211,6 +212,8 @@ def test_bad_parameters():
     bad = (
         ("verify_confidence", 1.5),
         ("admit", -1.0),
+        ("admit_confidence", 0.0),
+        ("admit_confidence", 1.5),
         ("verify_rounds", 0),
         ("second_phi", 0.0),
         ("second_opinion", "gnc"),
@@ -260,11 +263,12 @@ def test_online_replay_ends_at_the_batch_answer(intel_random):
 
 
 def test_descent_leaves_out_false_loop_closures_the_fixed_point_kept():
-    """intel with 50 % riSAM-style outliers, seed 2: the compared answers' fixed points keep 3 false
-    loop closures the map bent to fit (ATE 0.107 m); the descent on F leaves out two of them (their
-    removal gains exceed the gate by the margin), the truncated cost drops, every true loop closure
-    stays, and the ATE against the clean optimum falls tenfold. (Off by default: on the clean
-    smallgrid3d it leaves out a true loop closure, tested below.)"""
+    """intel with 50 % riSAM-style outliers, seed 2: the compared answers' fixed points keep 2 false
+    loop closures the map bent to fit (ATE 0.065 m; 3 and 0.107 m without the admission's bound); the
+    descent on F leaves out one of them (its removal gain exceeds the gate by the margin), the
+    truncated cost drops, every true loop closure stays, and the ATE against the clean optimum falls
+    eightfold. (Off by default: on the clean smallgrid3d it leaves out a true loop closure, tested
+    below.)"""
     g, labels = ls.inject(ls.read("intel"), scheme="risam", outliers="50%", seed=2)
     truth = ls.truth("intel")
     out = _outliers(labels, g)
@@ -272,16 +276,16 @@ def test_descent_leaves_out_false_loop_closures_the_fixed_point_kept():
     on = ls.optimize(g, "cps+", descent=4)
     ate = {k: ls.evaluate(r, truth)["trajectory"]["ate"] for k, r in (("off", off), ("on", on))}
     acc_off, acc_on = np.asarray(off.accepted), np.asarray(on.accepted)
-    assert (acc_off & out).sum() == 3 and (acc_on & out).sum() == 1
+    assert (acc_off & out).sum() == 2 and (acc_on & out).sum() == 1
     lc = np.asarray(g.is_loop_closure)
     assert not (~acc_on & ~out & lc).any()
     d = on.to_dict()["verification"]
     assert "descent" not in off.to_dict()["verification"]
     desc = d["descent"]
-    assert len(desc["removed"]) == 2 and all(out[k] for k in desc["removed"])
+    assert len(desc["removed"]) == 1 and all(out[k] for k in desc["removed"])
     chosen = next(a for a in d["answers"] if a["name"] == d["chosen"])
-    assert chosen["truncated_cost"] < desc["truncated_cost_before"] - 2 * 2
-    assert ate["on"] < ate["off"] / 10, ate
+    assert chosen["truncated_cost"] < desc["truncated_cost_before"] - 2  # one step, by the margin
+    assert ate["on"] < ate["off"] / 8, ate
     # F reported is F at the returned poses
     chi2 = g.with_poses(on.poses).edge_chi2()
     c = d["threshold"]
@@ -302,3 +306,37 @@ def test_descent_on_a_clean_graph_follows_f_not_the_labels():
     assert on.to_dict()["verification"]["descent"]["removed"] == [233]
     assert ls.evaluate(off, truth)["trajectory"]["ate"] < 1e-5
     assert ls.evaluate(on, truth)["trajectory"]["ate"] > 0.01
+
+
+@pytest.mark.parametrize("dataset", ["manhattan", "m3500"])
+def test_admission_bars_a_false_loop_closure_that_fits_by_bending(dataset):
+    """manhattan / m3500 with 50 % random outliers, seed 2: at the verified dcs answer (every false
+    loop closure rejected) false loop closure 7360 is violated at χ² 25, but the map, whose information
+    is ~40× looser than its residuals (variance factor σ̂₀² ≈ 0.024), predicts it at χ² 7.1 — under
+    the gate 7.8, so admitting it lowers F and bends the map (ATE 0.13 m). Its predicted χ² is ~290
+    σ̂₀², where σ̂₀²·χ²_3(1 − 10⁻¹²) = 1.4 bars it: 0 false loop closures, the clean optimum."""
+    g, labels = ls.inject(ls.read(dataset), scheme="random", outliers="50%", seed=2)
+    truth = ls.truth(dataset)
+    out = _outliers(labels, g)
+    lc = np.asarray(g.is_loop_closure)
+    bound = ls.optimize(g, "cps+")
+    loose = ls.optimize(g, "cps+", admit_confidence=1.0)
+    a, b = np.asarray(bound.accepted), np.asarray(loose.accepted)
+    assert not (a & out).any() and not (~a & ~out & lc).any()
+    assert list(np.nonzero(b & out)[0]) == [7360]
+    assert ls.evaluate(bound, truth)["trajectory"]["ate"] < 1e-6
+    assert ls.evaluate(loose, truth)["trajectory"]["ate"] > 0.1
+
+
+def test_admission_bound_keeps_the_true_loop_closures_it_rescues():
+    """intel with 30 % random outliers, seed 1: cps rejects six true loop closures with their cluster;
+    the admission brings them back (without it: six true ones rejected, ATE 0.063 m). Their predicted
+    χ² at the fixed point are 9–34 σ̂₀² (σ̂₀² ≈ 0.26; intel's residuals are heavier-tailed than
+    manhattan's), inside the bound of χ²_3(1 − 10⁻¹²) = 59 σ̂₀²: every one is kept."""
+    g, labels = ls.inject(ls.read("intel"), scheme="random", outliers="30%", seed=1)
+    out = _outliers(labels, g)
+    lc = np.asarray(g.is_loop_closure)
+    on = np.asarray(ls.optimize(g, "cps+").accepted)
+    none = np.asarray(ls.optimize(g, "cps+", admit=0.0).accepted)
+    assert not (on & out).any() and not (~on & ~out & lc).any()
+    assert (~none & ~out & lc).sum() == 6

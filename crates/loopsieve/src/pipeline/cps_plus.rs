@@ -11,7 +11,8 @@
 //!    least squares with gate `χ²_d(verify_confidence)`: loop closures violated at the solution are
 //!    demoted, rejected ones that fit are re-admitted (CPS's tests reject whole clusters, a true
 //!    minority included, and test against the odometry alone), and rejected ones violated by less
-//!    than `admit` times the gate are tried back together.
+//!    than `admit` times the gate, and predicted by the map within σ̂₀²·χ²_d(`admit_confidence`),
+//!    are tried back together.
 //! 4. The answer with the lowest truncated cost wins (ties: the first, cps's). CPS's pro-odometry penalty scaling can lock an
 //!    accepted false group in (the map bends to fit it, and every loop closure that contradicts it is
 //!    switched off); the comparison sees the whole objective, where the bend costs what it costs.
@@ -94,6 +95,8 @@ crate::typed_params! {
         verify_confidence: f64 = "0.95", unit "probability in (0, 1)", range Range::open(0.0, 1.0),
         /// rejected loop closures with eᵀΩe < admit × gate at a fixed point are tried back together, kept when the truncated cost drops (0: no admission)
         admit: f64 = "10", unit "factor of the gate", range Range::NonNegative,
+        /// a candidate of the admission is tried only when its predicted χ² (eᵀ(Ω⁻¹ + J H⁻¹ Jᵀ)⁻¹e: the least-squares cost's rise when it is added, its χ² against the map's prediction with that prediction's covariance) is at most σ̂₀²·χ²_d(admit_confidence), σ̂₀² the fixed point's variance factor: with information far looser than the residuals a random false loop closure fits under the gate by bending the map, at hundreds of σ̂₀², true ones rescued at up to 40 (1: no bound)
+        admit_confidence: f64 = "0.999999999999", unit "probability in (0, 1]", range Range::Interval { low: 0.0, low_open: true, high: 1.0, high_open: false },
         /// most least-squares solves of one answer's verification
         verify_rounds: usize = "20", unit "count", range Range::Interval { low: 1.0, low_open: false, high: f64::INFINITY, high_open: true },
         /// most iterations of a verification solve before its set is gated again; a set that repeats after such a solve is solved to the solver's tolerance and gated once more (0: every solve to the tolerance)
@@ -306,6 +309,11 @@ fn cps_plus_answers<P: Pose<D>, const D: usize>(
     let settings = VerifySettings {
         threshold: gate,
         admit: own.admit,
+        admit_bound: if own.admit_confidence < 1.0 {
+            chi2_quantile(own.admit_confidence, D as f64).unwrap_or(f64::INFINITY)
+        } else {
+            f64::INFINITY
+        },
         max_rounds: own.verify_rounds,
         inner_iterations: own.verify_iterations,
     };

@@ -34,6 +34,10 @@ pub struct VerifySettings {
     pub threshold: f64,
     /// Rejected loop closures with `eᵀΩe < admit · c` are tried back (0: no admission).
     pub admit: f64,
+    /// A candidate of the admission is tried only when its predicted χ² ([`predicted_chi2`]: what
+    /// the least-squares cost rises by when it is added) is at most this times the fixed point's
+    /// variance factor σ̂₀² (`f64::INFINITY`: no bound).
+    pub admit_bound: f64,
     /// Most alternations (solves) in all ([`polish`] has as many again).
     pub max_rounds: usize,
     /// Most iterations of an alternation's solve (0: the solver's limit). A fixed point reached
@@ -267,6 +271,33 @@ impl<'a, P: Pose<D>, const D: usize> Run<'a, P, D> {
     }
 }
 
+/// Takes out of `candidates` (a fixed point's set `best.keep` and the loop closures to admit) each
+/// one whose predicted χ² at `best` exceeds `bound` × the variance factor of `best`: a random false
+/// loop closure can fit under the gate `c` by bending the map when the information is far looser
+/// than the residuals (manhattan, σ̂₀² ≈ 0.024: a false one predicted at χ² 7.1 < c = 7.8 is 290 σ̂₀²
+/// away, the accepted true ones' removal gains at most 15), while a true one rescued is a residual of
+/// the map's own scale (intel, σ̂₀² ≈ 0.28: the rescued ones at most 34 σ̂₀²; smallgrid3d's loop
+/// closure 233, 40). No bound without a variance factor.
+fn bar_unlikely<P: Pose<D>, const D: usize>(
+    g: &PoseGraph<P, D>,
+    best: &State<P>,
+    candidates: &mut [bool],
+    bound: f64,
+) -> Result<()> {
+    let Some(factor) = super::calibrate::variance_factor(g, &best.poses, &best.keep) else {
+        return Ok(());
+    };
+    let tried: Vec<bool> = (candidates.iter().zip(&best.keep))
+        .map(|(&c, &k)| c && !k)
+        .collect();
+    for (k, x) in predicted_chi2(g, &best.poses, &best.keep, &tried)? {
+        if x > bound * factor {
+            candidates[k] = false;
+        }
+    }
+    Ok(())
+}
+
 /// Verifies an answer (`poses`, `accepted`) of `g`: the TLS fixed point from it with admission (see
 /// the module docs). `opts` drive every least-squares solve. `solved`: `poses` are the least-squares
 /// optimum of `accepted` (when the first gate keeps exactly `accepted`, no first solve). `known`: a
@@ -298,9 +329,12 @@ pub fn verify<P: Pose<D>, const D: usize>(
     let already = solved && keep == accepted;
     let (mut best, mut converged, mut exact) = run.fixed_point(poses, keep, already, true)?;
     while s.admit > 0.0 && converged && run.solves < s.max_rounds {
-        let candidates: Vec<bool> = (g.edges.iter().enumerate())
+        let mut candidates: Vec<bool> = (g.edges.iter().enumerate())
             .map(|(k, e)| best.keep[k] || (e.is_loop_closure() && best.chi2[k] < s.admit * s.threshold))
             .collect();
+        if candidates != best.keep && s.admit_bound.is_finite() {
+            bar_unlikely(g, &best, &mut candidates, s.admit_bound)?;
+        }
         if candidates == best.keep {
             break;
         }
@@ -384,14 +418,45 @@ pub(crate) fn removal_gains<P: Pose<D>, const D: usize>(
     poses: &[P],
     keep: &[bool],
 ) -> Result<Vec<(usize, f64)>> {
-    let index: Vec<usize> = (0..g.edges.len()).filter(|&k| keep[k]).collect();
+    let lcs: Vec<bool> = (g.edges.iter().zip(keep))
+        .map(|(e, &k)| k && e.is_loop_closure())
+        .collect();
+    marginal_chi2(g, poses, keep, &lcs, -1.0)
+}
+
+/// Per loop closure `k` not in `keep` with `which[k]`, its *predicted χ²* at `poses`, the
+/// least-squares optimum of `keep`: `e_kᵀ (Ω_k⁻¹ + J_k H⁻¹ J_kᵀ)⁻¹ e_k` (`H` of `keep`) — its χ²
+/// against the map's prediction of its relative pose with that prediction's marginal covariance,
+/// and what the least-squares cost rises by when `k` is added (exactly for linear edges): the
+/// removal gain ([`removal_gains`]) it would have in `keep` with it. `F` drops by about
+/// `c − predicted` when `k` is admitted. One factorisation, one sparse solve per loop closure.
+pub(crate) fn predicted_chi2<P: Pose<D>, const D: usize>(
+    g: &PoseGraph<P, D>,
+    poses: &[P],
+    keep: &[bool],
+    which: &[bool],
+) -> Result<Vec<(usize, f64)>> {
+    let outside: Vec<bool> = (which.iter().zip(keep)).map(|(&w, &k)| w && !k).collect();
+    marginal_chi2(g, poses, keep, &outside, 1.0)
+}
+
+/// `e_kᵀ (Ω_k⁻¹ + sign · J_k H⁻¹ J_kᵀ)⁻¹ e_k` for the edges `k` with `which[k]`, `H = JᵀΩJ` of `keep`
+/// at `poses` (one factorisation; per edge one sparse solve along the elimination-tree paths from
+/// its two poses); none for an edge whose matrix is not positive definite.
+fn marginal_chi2<P: Pose<D>, const D: usize>(
+    g: &PoseGraph<P, D>,
+    poses: &[P],
+    keep: &[bool],
+    which: &[bool],
+    sign: f64,
+) -> Result<Vec<(usize, f64)>> {
     let edges = g.edges_where(keep);
     let p = Problem::new(&g.ids, poses.to_vec(), &edges, &g.fixed);
     let mut lin = Linearization::new(&p)?;
     lin.factorize(&p)?;
-    let mut gains = Vec::new();
+    let mut out = Vec::new();
     let mut buf = vec![0.0; D * D];
-    for (e, &k) in edges.iter().zip(&index).filter(|(e, _)| e.is_loop_closure()) {
+    for (k, e) in g.edges.iter().enumerate().filter(|&(k, _)| which[k]) {
         let l = P::linearize_edge(&poses[e.from], &poses[e.to], &e.measurement);
         let y = lin.forward_edge((e.from, &l.j_from), (e.to, &l.j_to))?;
         y.cross(&y, &mut buf);
@@ -399,13 +464,13 @@ pub(crate) fn removal_gains<P: Pose<D>, const D: usize>(
         let Some(cov) = Cholesky::new(e.information).map(|c| c.inverse()) else {
             continue;
         };
-        let s = cov - jhj;
-        let gain = Cholesky::new(0.5 * (s + s.transpose())).map(|c| l.error.dot(&c.solve(&l.error)));
-        if let Some(d) = gain.filter(|d| d.is_finite()) {
-            gains.push((k, d));
+        let s = cov + sign * jhj;
+        let x = Cholesky::new(0.5 * (s + s.transpose())).map(|c| l.error.dot(&c.solve(&l.error)));
+        if let Some(x) = x.filter(|x| x.is_finite()) {
+            out.push((k, x));
         }
     }
-    Ok(gains)
+    Ok(out)
 }
 
 /// Descent on `F` from a verified answer `v` that is exact (its poses its set's optimum): the
@@ -490,6 +555,7 @@ mod tests {
         VerifySettings {
             threshold: crate::stats::chi2_quantile(0.99, D as f64).unwrap(),
             admit,
+            admit_bound: f64::INFINITY,
             max_rounds: 20,
             inner_iterations: 0,
         }
@@ -642,9 +708,24 @@ mod tests {
                 P::NAME,
                 chi2[k]
             );
+            // the other way round: k's predicted χ² at the optimum without it is the rise of
+            // the cost when it is added (to first order: 2 % on SE(3)'s smallest, 0.004), and at
+            // most its χ² there
+            let mut which = vec![false; g.edges.len()];
+            which[k] = true;
+            let pred = predicted_chi2(&g, &q.poses, &keep, &which).unwrap();
+            let without = chi2_at(&g, &q.poses)[k];
+            assert!(pred.len() == 1 && pred[0].0 == k, "{}", P::NAME);
+            assert!(
+                (pred[0].1 - drop).abs() <= 0.01 * drop + 1e-4 && pred[0].1 <= without * (1.0 + 1e-9),
+                "{} edge {k}: predicted {} rise {drop} χ² {without}",
+                P::NAME,
+                pred[0].1
+            );
         }
     }
 
+    /// Also: the predicted χ² of a loop closure left out is the cost's rise when it comes back.
     #[test]
     fn removal_gains_are_the_cost_drop_of_leaving_each_out() {
         gains_are_the_cost_drop::<SE2, 3>();

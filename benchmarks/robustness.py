@@ -1,6 +1,6 @@
 """Benchmark: every robust method against every outlier generator and the real Bicocca files (issue 12).
 
-    .venv/bin/loopsieve bench --preset robustness --db robustness.sqlite --jobs 2   # the sweep (~40 min)
+    .venv/bin/loopsieve bench --preset robustness --db robustness.sqlite --jobs 2   # the sweep (~31 min)
     .venv/bin/python benchmarks/robustness.py peers                                  # GTSAM, csail + intel
     .venv/bin/python benchmarks/robustness.py robustness.sqlite                      # table + figure
 
@@ -93,6 +93,18 @@ def bounded(ate: float, best: float) -> bool:
     return ate <= 2 * best or ate - best <= 0.05
 
 
+def wall(rows) -> float:
+    """Seconds from the first run's start to the last one's end (the store's finish times)."""
+    from datetime import datetime
+
+    ends = [
+        (datetime.fromisoformat(r["finished_at"]).timestamp(), r["seconds"])
+        for r in rows
+        if r.get("finished_at")
+    ]
+    return max(e for e, _ in ends) - min(e - s for e, s in ends) if ends else float("nan")
+
+
 def main(db: str) -> None:
     rows = read_rows(db)
     if PEERS_FILE.exists():
@@ -171,8 +183,7 @@ def main(db: str) -> None:
         "least-squares truth, which none reaches). "
         "GTSAM's GNC and DCS (`robustness.py peers`) on csail and intel only "
         "(GNC takes 10–15 min per manhattan run); on intel, from the file's poses, both end 14.3 m off in "
-        "every run (as in 'Robust methods'). The 2D and Bicocca part's wall time on 2 workers: 39 min; "
-        "cps and cps+ re-run after the stage-A updates and cluster means, and the 3D study, on 1 worker.\n\n"
+        f"every run (as in 'Robust methods'). Wall time of the sweep: {wall(rows) / 60:.0f} min.\n\n"
         + "\n".join(summary)
         + "\n\n"
         + (f"cps+ catastrophic in: {', '.join(' '.join(map(str, c)) for c in cat)}.\n\n" if cat else "")

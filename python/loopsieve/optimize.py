@@ -34,9 +34,9 @@ WHICH_METHOD: list[tuple[str, str, str]] = [
     (
         "any, when you do not know what the outliers are like",
         "cps+",
-        "best or within 5 % / 1 mm of the best in 60 of 65 configurations of the robustness sweep (five "
-        "generators, 10–50 %), never catastrophic, precision 0.9999, recall 1.0; 1.5× cps's time "
-        "(median, 2 cores; 2.2× on one thread)",
+        "best or within 5 % / 1 mm of the best in 71 of 71 configurations of the robustness sweep (five "
+        "generators, 10–50 %, 2D and 3D, Bicocca), never catastrophic, precision 0.9999, recall 1.0; "
+        "1.5× cps's time (median, 2 cores; 2.2–2.5× on one core)",
     ),
     (
         "real place-recognition loop closures",
@@ -53,7 +53,7 @@ WHICH_METHOD: list[tuple[str, str, str]] = [
     (
         "no cps chain (odometry not 0 → 1 → … → N−1), or half the loop closures false",
         "sc",
-        "within 2× / 5 cm of the best in 47 of 65 configurations; besides cps+ (which asks it), the only "
+        "within 2× / 5 cm of the best in 47 of 71 configurations; besides cps+ (which asks it), the only "
         "method within 1 cm at 50 % aliasing on manhattan and m3500",
     ),
     (

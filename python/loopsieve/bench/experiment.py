@@ -366,7 +366,7 @@ PRESETS: dict[str, dict] = {
     },
     "robustness": {
         # issue 12: every outlier generator, 2D graphs of 1k–3.5k poses, the real Bicocca files, sphere2500
-        # and garage at 20 % (one seed); sized to run in about an hour on 2 cores
+        # and garage at 20 % (one seed); 31 min on 2 cores (2026-12-17)
         "name": "robustness",
         "datasets": ["csail", "intel", "manhattan", "m3500"],
         "schemes": ["random", "mixed", "vertigo", "risam", "aliasing"],

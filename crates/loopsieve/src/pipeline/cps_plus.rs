@@ -309,11 +309,8 @@ fn cps_plus_answers<P: Pose<D>, const D: usize>(
     let settings = VerifySettings {
         threshold: gate,
         admit: own.admit,
-        admit_bound: if own.admit_confidence < 1.0 {
-            chi2_quantile(own.admit_confidence, D as f64).unwrap_or(f64::INFINITY)
-        } else {
-            f64::INFINITY
-        },
+        // admit_confidence = 1: no quantile, no bound
+        admit_bound: chi2_quantile(own.admit_confidence, D as f64).unwrap_or(f64::INFINITY),
         max_rounds: own.verify_rounds,
         inner_iterations: own.verify_iterations,
     };

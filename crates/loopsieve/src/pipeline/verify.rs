@@ -14,8 +14,9 @@
 //! closures with `eᵀΩe < admit · c` — violated, but by less than the map would bend to fit a random
 //! false one — are accepted together and the alternation runs again from there; the result is kept when
 //! `F` dropped (a loop closure rejected by a test against odometry alone can fit the whole map: its χ²
-//! gate saw only the odometry's covariance), else the previous fixed point stays. Rounds are bounded
-//! (`max_rounds` alternations in all).
+//! gate saw only the odometry's covariance), else the previous fixed point stays. With
+//! `admit_bound`, a candidate the map predicts at more than that many variance factors
+//! (`predicted_chi2`) is not tried. Rounds are bounded (`max_rounds` alternations in all).
 //!
 //! Two answers to one graph are compared by `F` at their fixed points: the lower wins ([`pick`]). `F`
 //! uses the information as given: with information far from calibrated (errors far below or above
@@ -34,7 +35,7 @@ pub struct VerifySettings {
     pub threshold: f64,
     /// Rejected loop closures with `eᵀΩe < admit · c` are tried back (0: no admission).
     pub admit: f64,
-    /// A candidate of the admission is tried only when its predicted χ² ([`predicted_chi2`]: what
+    /// A candidate of the admission is tried only when its predicted χ² (`predicted_chi2`: what
     /// the least-squares cost rises by when it is added) is at most this times the fixed point's
     /// variance factor σ̂₀² (`f64::INFINITY`: no bound).
     pub admit_bound: f64,
@@ -287,10 +288,7 @@ fn bar_unlikely<P: Pose<D>, const D: usize>(
     let Some(factor) = super::calibrate::variance_factor(g, &best.poses, &best.keep) else {
         return Ok(());
     };
-    let tried: Vec<bool> = (candidates.iter().zip(&best.keep))
-        .map(|(&c, &k)| c && !k)
-        .collect();
-    for (k, x) in predicted_chi2(g, &best.poses, &best.keep, &tried)? {
+    for (k, x) in predicted_chi2(g, &best.poses, &best.keep, candidates)? {
         if x > bound * factor {
             candidates[k] = false;
         }

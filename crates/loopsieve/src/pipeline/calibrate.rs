@@ -54,13 +54,15 @@ pub(crate) fn variance_factor<P: Pose<D>, const D: usize>(
     poses: &[P],
     accepted: &[bool],
 ) -> Option<f64> {
-    let chi2 = super::verify::chi2_at(g, poses);
+    factor_of_chi2::<D>(&super::verify::chi2_at(g, poses), accepted, poses.len())
+}
+
+/// [`variance_factor`] from the edges' χ² at the answer (`poses`: how many).
+pub(crate) fn factor_of_chi2<const D: usize>(chi2: &[f64], accepted: &[bool], poses: usize) -> Option<f64> {
     let (sum, edges) = (chi2.iter().zip(accepted))
         .filter(|(_, &a)| a)
         .fold((0.0, 0usize), |(s, n), (x, _)| (s + x, n + 1));
-    let redundancy = (edges + 1)
-        .checked_sub(poses.len())
-        .filter(|&r| r >= CALIBRATION_MIN)?;
+    let redundancy = (edges + 1).checked_sub(poses).filter(|&r| r >= CALIBRATION_MIN)?;
     Some(sum / (D * redundancy) as f64)
 }
 

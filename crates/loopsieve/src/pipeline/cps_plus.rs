@@ -453,7 +453,6 @@ fn cps_plus_answers<P: Pose<D>, const D: usize>(
     Ok((cps, true))
 }
 
-/// Runs `cps+` with resolved parameters.
 /// Runs `cps+` with resolved parameters, with the information calibration (step 6,
 /// [`super::calibrate::run`] with the lowest variance factor over the answers compared: an answer
 /// that keeps false loop closures bends the map and raises its factor; the calibrated re-runs

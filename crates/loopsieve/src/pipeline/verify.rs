@@ -285,7 +285,8 @@ fn bar_unlikely<P: Pose<D>, const D: usize>(
     candidates: &mut [bool],
     bound: f64,
 ) -> Result<()> {
-    let Some(factor) = super::calibrate::variance_factor(g, &best.poses, &best.keep) else {
+    // (the state's χ² are at its poses)
+    let Some(factor) = super::calibrate::factor_of_chi2::<D>(&best.chi2, &best.keep, best.poses.len()) else {
         return Ok(());
     };
     for (k, x) in predicted_chi2(g, &best.poses, &best.keep, candidates)? {

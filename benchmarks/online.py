@@ -110,6 +110,7 @@ def case_ours(dataset: str, method: str, every: int, batch_samples: int) -> dict
         "precision_recall": _precision_recall(rep.result.accepted, labels),
         "rss_mb": {str(q): v for q, v in sorted(rss.items())},
         "peak_mb": peak,
+        "update_iterations": rep.update_iterations,
         "step_seconds": rep.steps["seconds"].tolist(),
         "step_poses": rep.steps["poses"].tolist(),
     }
@@ -216,6 +217,13 @@ def main() -> None:
     ap.add_argument("--batch-samples", type=int, default=4)
     ap.add_argument("--from-json", action="store_true", help="rewrite RESULTS.md from online_results.json")
     ap.add_argument("--case", nargs="+")
+    ap.add_argument(
+        "--stored",
+        default="",
+        help="DATASET:WHAT,… rows taken from online_results.json instead of re-run (e.g. "
+        "city10000:isam2-dcs, "
+        "which does not finish in 20 min)",
+    )
     a = ap.parse_args()
     if a.from_json:
         write(json.loads((HERE / "online_results.json").read_text()))
@@ -229,11 +237,19 @@ def main() -> None:
         print(json.dumps(r))
         return
     rows = []
+    stored = {tuple(x.split(":")) for x in a.stored.split(",") if x}
+    before = json.loads((HERE / "online_results.json").read_text()) if stored else []
     for d in a.datasets.split(","):
         every = CASES.get(d, 1)
         for what in ("l2", "isam2", "dcs", "cps", "isam2-dcs"):
             if (d, what) in SKIP:
                 continue
+            if (d, what) in stored:
+                label = {"isam2": "ISAM2 Gaussian", "isam2-dcs": "ISAM2 DCS Φ=1"}.get(what, what)
+                old = [r for r in before if r["dataset"] == d and r["method"] in (what, label)]
+                if old:
+                    rows.append(old[0] | {"stored": True})
+                    continue
             print(f"{d} {what} (every {every}) …", file=sys.stderr, flush=True)
             r = _child([d, what, str(every), "--batch-samples", str(a.batch_samples)])
             r.setdefault("dataset", d)
@@ -242,6 +258,23 @@ def main() -> None:
             print(json.dumps({k: v for k, v in r.items() if not k.startswith("step_")}), file=sys.stderr)
             (HERE / "online_results.json").write_text(json.dumps(rows) + "\n")  # what is done so far
             write(rows)
+
+
+def _ratios(rows: list[dict]) -> list[str]:
+    """Per dataset: our p99 against ISAM2's on the same stream, and the batch re-run against ours."""
+    out = []
+    for d in dict.fromkeys(r["dataset"] for r in rows):
+        p99 = {r["method"]: r["latency"]["p99_ms"] for r in rows if r["dataset"] == d and "latency" in r}
+        parts = []
+        for ours, peer in (("l2", "ISAM2 Gaussian"), ("dcs", "ISAM2 DCS Φ=1"), ("cps", "ISAM2 DCS Φ=1")):
+            if ours in p99 and peer in p99:
+                parts.append(f"{ours} ÷ {peer} {p99[ours] / p99[peer]:.2f}")
+        for r in rows:
+            if r["dataset"] == d and r["method"] == "cps" and r.get("batch_rerun_ms"):
+                parts.append(f"batch cps re-run ÷ cps {np.median(r['batch_rerun_ms']) / p99['cps']:.1f}×")
+        if parts:
+            out.append(f"- {d}, p99: " + "; ".join(parts) + ".")
+    return out
 
 
 def write(rows: list[dict]) -> None:
@@ -263,7 +296,16 @@ def write(rows: list[dict]) -> None:
         "protocol). Batch re-run: our batch method from scratch on the "
         "graph so far, at evenly spaced updates (median of the samples). Memory: growth of the resident "
         "set at "
-        "25 / 50 / 75 / 100 % of the poses.",
+        "25 / 50 / 75 / 100 % of the poses. Our sessions at their default budget of one Gauss–Newton step "
+        "per update (`update_iterations=1`; ISAM2 too takes one step per update; an update that has not "
+        "converged leaves the rest to the next, docs/online.md)."
+        + (
+            " Rows taken from the previous run's `online_results.json` (`--stored`): "
+            + ", ".join(f"{r['dataset']} {r['method']}" for r in rows if r.get("stored"))
+            + "."
+            if any(r.get("stored") for r in rows)
+            else ""
+        ),
         "",
         "| dataset | every | method | updates | p50 ms | p99 ms | max ms | total s | final-check ms | flips "
         "| agreement with batch | ATE m (batch) | precision / recall | batch re-run median ms (× our p99) "
@@ -290,7 +332,7 @@ def write(rows: list[dict]) -> None:
             f"| {r.get('flips', '—')} "
             f"| {agree} | {_f(r['ate'])}{batch_ate} | {prs} | {rer} | {rss_s} |"
         )
-    lines += ["", "![latency per update against the poses so far](online.png)"]
+    lines += ["", *_ratios(rows), "", "![latency per update against the poses so far](online.png)"]
     write_section("online", "\n".join(lines))
     try:
         import matplotlib

@@ -117,13 +117,15 @@ def test_verdicts_flip_both_ways(method):
     assert (batch.accepted == s.result().accepted).all()
 
 
-def _ring(method: str, twist: float, known_inlier: bool = False, n: int = 40) -> ls.Online:
+def _ring(
+    method: str, twist: float, known_inlier: bool = False, n: int = 40, update_iterations: int = 1
+) -> ls.Online:
     """A ring of ``n`` poses (one step forward, a turn of 2π/n each) closed by one loop closure,
     whose poses arrive with their own guesses turning ``twist`` times as fast: wound twice around
     (twist 2), least squares from the guesses ends in a local minimum (cost ≈ 987), from dead
     reckoning at the optimum (0)."""
     step = 2 * np.pi / n
-    s = ls.Online(2, method)
+    s = ls.Online(2, method, update_iterations=update_iterations)
     x = np.zeros(3)
     for i in range(n):
         s.add_pose(i, x.copy())
@@ -157,12 +159,13 @@ def test_result_leaves_a_worse_basin_than_dead_reckoning(method, known_inlier):
 
 def test_result_is_a_fresh_batch_run_where_the_stream_ended_worse():
     """sphere2500's first 400 poses with 30 % aliasing outliers (corridors seen twice), CPS, an update
-    every 10 poses: the stream accepts aliased groups early and ends with a higher truncated cost than
-    CPS run from dead reckoning; the result is that run (its verdicts and poses), as good on the labels
-    as the batch run from the file's guess."""
+    every 10 poses, each update solved to convergence: the stream accepts aliased groups early and ends
+    with a higher truncated cost than CPS run from dead reckoning; the result is that run (its verdicts
+    and poses), as good on the labels as the batch run from the file's guess. (With one step per
+    update, the default, the stream itself ends at the batch run's verdicts.)"""
     g = ls.read("sphere2500").prefix(400)
     g, labels = ls.inject(g, scheme="aliasing", outliers="30%", seed=1)
-    rep = ls.replay(g, "cps", every=10)
+    rep = ls.replay(g, "cps", every=10, update_iterations=0)
     assert rep.fresh_wins == 1 and rep.to_dict()["online"]["fresh_wins"] == 1
     fresh = ls.optimize(g.reinitialized(), "cps")
     assert (rep.result.accepted == fresh.accepted).all()
@@ -171,6 +174,36 @@ def test_result_is_a_fresh_batch_run_where_the_stream_ended_worse():
     lc, out = g.is_loop_closure, labels.is_outlier(g.num_edges)
     wrong = [(r.accepted & lc & out).sum() + (~r.accepted & lc & ~out).sum() for r in (rep.result, batch)]
     assert wrong[0] <= wrong[1], wrong
+    stepped = ls.replay(g, "cps", every=10)
+    assert stepped.fresh_wins == 0 and (stepped.result.accepted == batch.accepted).all()
+
+
+def test_an_update_takes_one_step_and_the_next_goes_on():
+    """One Gauss–Newton step per update (the default, ISAM2's): a ring whose guesses turn 1.3 times
+    too fast needs several steps; each update takes one (two when the first raises the cost: an
+    update stops on a step that leaves the cost below where it started) and says it has not
+    converged, the next goes on without anything new, and the session ends where one solved to
+    convergence does."""
+    stepped, at_once = _ring("l2", twist=1.3), _ring("l2", twist=1.3, update_iterations=0)
+    assert stepped.update_iterations == 1 and at_once.update_iterations == 0
+    u = at_once.update()
+    assert u.converged and u.iterations > 2
+    updates = []
+    while not (updates and updates[-1].converged):
+        updates.append(stepped.update())
+        assert len(updates) < 20
+    assert all(u.solved and 1 <= u.iterations <= 2 for u in updates) and len(updates) > 2
+    assert not stepped.update().solved
+    assert np.abs(stepped.graph().poses - at_once.graph().poses).max() < 1e-4
+    assert np.abs(stepped.result().poses - at_once.result().poses).max() < 1e-9
+
+
+@pytest.mark.parametrize("bad", [-1, 1.5, True, "1"])
+def test_update_iterations_must_be_a_count(bad):
+    with pytest.raises(ls.ParameterError, match="update_iterations"):
+        ls.Online(2, "l2", update_iterations=bad)
+    with pytest.raises(ls.ParameterError, match="update_iterations"):
+        ls.replay(ls.read("csail").prefix(20), "l2", update_iterations=bad)
 
 
 def test_result_keeps_the_stream_basin_when_it_is_the_best():
@@ -280,7 +313,7 @@ def test_cli_replay_json_and_latency_plot(tmp_path):
     assert out.returncode == 0, out.stderr
     assert "latency per update: p50" in out.stdout and "precision" in out.stdout
     d = json.loads((tmp_path / "r.json").read_text())
-    assert d["method"] == "cps" and d["online"]["every"] == 4
+    assert d["method"] == "cps" and d["online"]["every"] == 4 and d["online"]["update_iterations"] == 1
     assert set(d["online"]["latency"]) >= {"p50_ms", "p99_ms", "max_ms", "updates"}
     assert len(d["online"]["steps"]["seconds"]) == -(-1045 // 4)
     assert d["evaluation"]["acceptance"]["precision"] >= 0.99
@@ -297,6 +330,7 @@ def test_cli_replay_json_and_latency_plot(tmp_path):
     "args, message",
     [
         (["replay", "csail", "--batch-every", "0"], "at least 1"),
+        (["replay", "csail", "--update-iterations", "-1"], "0 (to convergence) or more"),
         (["replay", "csail", "-m", "nope"], "unknown method"),
         (["replay", "nowhere.g2o"], "nowhere.g2o"),
         (["plot", "nowhere.json", "--latency", "-o", "x.png"], "not found"),

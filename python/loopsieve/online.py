@@ -48,6 +48,9 @@ class Update:
     judged: np.ndarray
     #: Loop closures judged before whose verdict changed.
     flipped: np.ndarray
+    #: The estimate is the method's fixed point; False: the solve stopped at the session's
+    #: ``update_iterations`` and the next update goes on from it.
+    converged: bool = True
 
 
 def _row(x: Any) -> list[float]:
@@ -58,6 +61,14 @@ def _info(x: Any) -> np.ndarray:
     return np.ascontiguousarray(np.asarray(x, dtype=float))
 
 
+def _update_iterations(n: Any) -> int:
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
+        raise _core.ParameterError(
+            f"update_iterations must be a whole number ≥ 0 (0: to convergence), got {n!r}"
+        )
+    return int(n)
+
+
 class Online:
     """An online session of ``method`` (any registered method, ``params`` as for
     :func:`loopsieve.optimize`) on a ``dim``-dimensional graph (2 or 3).
@@ -65,10 +76,16 @@ class Online:
     Poses arrive in increasing id order (any ids). Poses are rows ``x y θ`` (2D, radians) or
     ``x y z qx qy qz qw`` (3D); measurements are the pose of ``to`` in the frame of ``from``;
     information matrices are D×D (D = 3 or 6) in loopsieve's tangent order (translation first).
+
+    ``update_iterations``: the most solver iterations of one :meth:`update` (0: to convergence;
+    default 1, one Gauss–Newton step per update as ISAM2 takes) for the methods whose solve is one
+    loop of iterations (the back-ends but ``gnc``, CPS's stage B); an update that stops short
+    (``Update.converged`` False) leaves the rest to the next one, and :meth:`result` converges.
     """
 
-    def __init__(self, dim: int, method: str = "l2", **params: Any) -> None:
-        self._core = _core.Online(int(dim), method, params)
+    def __init__(self, dim: int, method: str = "l2", *, update_iterations: int = 1, **params: Any) -> None:
+        self.update_iterations = _update_iterations(update_iterations)
+        self._core = _core.Online(int(dim), method, params, self.update_iterations)
         self.dim = int(dim)
         self.method = method
         self.params = dict(params)
@@ -113,13 +130,14 @@ class Online:
 
     def update(self) -> Update:
         """Brings the estimate and the verdicts up to date (docs/online.md: what it costs)."""
-        solved, seconds, iterations, judged, flipped = self._core.update()
+        solved, seconds, iterations, judged, flipped, converged = self._core.update()
         return Update(
             solved,
             seconds,
             iterations,
             np.asarray(judged, dtype=np.int64),
             np.asarray(flipped, dtype=np.int64),
+            converged,
         )
 
     def result(self) -> Result:
@@ -189,6 +207,7 @@ class Replay:
     final_seconds: float
     solves: int
     every: int = 1
+    update_iterations: int = 1
     params: dict[str, Any] = field(default_factory=dict)
     basin_restarts: int = 0
     fresh_wins: int = 0
@@ -216,6 +235,7 @@ class Replay:
         d = self.result.to_dict()
         d["online"] = {
             "every": self.every,
+            "update_iterations": self.update_iterations,
             "basin_restarts": self.basin_restarts,
             "fresh_wins": self.fresh_wins,
             "latency": self.latency(),
@@ -233,15 +253,16 @@ def replay(
     *,
     every: int = 1,
     progress: Optional[Callable[[int, int], Optional[bool]]] = None,
+    update_iterations: int = 1,
     **params: Any,
 ) -> Replay:
     """Feeds ``graph`` to an :class:`Online` session of ``method`` in the order a robot would: poses
     in id order (the first at the file's pose, the others dead-reckoned from the estimate), each edge
     when its newer pose arrives, an update after every ``every`` poses. ``progress(poses, total)``
-    is called after each update (False stops). The file's initial guess is not used beyond the
-    first pose (and poses no odometry joins)."""
+    is called after each update (False stops); ``update_iterations`` as for :class:`Online`. The
+    file's initial guess is not used beyond the first pose (and poses no odometry joins)."""
     core, report, steps, final_seconds, solves, restarts, wins = _core.replay(
-        graph._core, method, params, int(every), progress
+        graph._core, method, params, int(every), progress, _update_iterations(update_iterations)
     )
     steps = {k: np.asarray(v) for k, v in steps.items()}
     r = result_of(method, graph, core, report)
@@ -251,6 +272,7 @@ def replay(
         final_seconds=final_seconds,
         solves=solves,
         every=int(every),
+        update_iterations=int(update_iterations),
         params=dict(params),
         basin_restarts=restarts,
         fresh_wins=wins,

@@ -22,7 +22,7 @@ fn flat2(a: &PyReadonlyArray2<'_, f64>) -> Vec<f64> {
 }
 
 /// What `Online.update` returns: solved, seconds, iterations, judged and flipped edge indices.
-type UpdateTuple = (bool, f64, usize, Vec<usize>, Vec<usize>);
+type UpdateTuple = (bool, f64, usize, Vec<usize>, Vec<usize>, bool);
 
 #[pyclass(module = "loopsieve._core", name = "Online")]
 pub struct PyOnline {
@@ -32,8 +32,10 @@ pub struct PyOnline {
 #[pymethods]
 impl PyOnline {
     #[new]
-    fn new(dim: usize, method: &str, params: &Bound<'_, PyDict>) -> PyResult<Self> {
-        let inner = Online::new(dim, method, &given(params)?).map_err(to_py)?;
+    #[pyo3(signature = (dim, method, params, update_iterations=Online::UPDATE_ITERATIONS))]
+    fn new(dim: usize, method: &str, params: &Bound<'_, PyDict>, update_iterations: usize) -> PyResult<Self> {
+        let mut inner = Online::new(dim, method, &given(params)?).map_err(to_py)?;
+        inner.set_update_iterations(update_iterations);
         Ok(PyOnline { inner })
     }
 
@@ -96,11 +98,18 @@ impl PyOnline {
             .map_err(to_py)
     }
 
-    /// `(solved, seconds, iterations, judged edge indices, flipped edge indices)`.
+    /// `(solved, seconds, iterations, judged edge indices, flipped edge indices, converged)`.
     fn update(&mut self, py: Python<'_>) -> PyResult<UpdateTuple> {
         let inner = &mut self.inner;
         let u = py.detach(|| inner.update()).map_err(to_py)?;
-        Ok((u.solved, u.seconds, u.iterations, u.judged, u.flipped))
+        Ok((
+            u.solved,
+            u.seconds,
+            u.iterations,
+            u.judged,
+            u.flipped,
+            u.converged,
+        ))
     }
 
     /// `(graph, report)` of everything so far, as `Graph.optimize` gives.
@@ -177,7 +186,7 @@ type ReplayOut<'py> = (PyGraph, PyReport, Bound<'py, PyDict>, f64, usize, usize,
 /// `solved`, `seconds`, `iterations`, `judged`, `flips` to arrays (one entry per update) and
 /// `flipped_step`, `flipped_edge` to the flips (update index, file edge index).
 #[pyfunction]
-#[pyo3(signature = (graph, method, params, every=1, progress=None))]
+#[pyo3(signature = (graph, method, params, every=1, progress=None, update_iterations=Online::UPDATE_ITERATIONS))]
 pub fn replay<'py>(
     py: Python<'py>,
     graph: &PyGraph,
@@ -185,6 +194,7 @@ pub fn replay<'py>(
     params: &Bound<'py, PyDict>,
     every: usize,
     progress: Option<Py<PyAny>>,
+    update_iterations: usize,
 ) -> PyResult<ReplayOut<'py>> {
     let given = given(params)?;
     let total = graph.inner.num_poses();
@@ -207,7 +217,7 @@ pub fn replay<'py>(
                 }
             })
         };
-        online::replay(g, method, &given, every, &mut cb)
+        online::replay(g, method, &given, every, update_iterations, &mut cb)
     });
     if let Some(e) = raised {
         return Err(e);

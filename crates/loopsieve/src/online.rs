@@ -17,7 +17,9 @@
 //!   is `window` poses past it); until then its loop closures enter stage B as untested
 //!   singletons do, so a growing cluster is tested once instead of at every loop closure.
 //!   Cost: the changed clusters' tests plus the warm solve — one linearisation, factorisation
-//!   and solve of the graph per iteration.
+//!   and solve of the graph per iteration, and by default one iteration per update, as ISAM2
+//!   takes one Gauss–Newton step per update ([`Online::set_update_iterations`]): an update that
+//!   stops short of convergence leaves the rest to the next one.
 //!
 //! Each update reports the loop closures judged for the first time and those whose verdict
 //! flipped. [`Online::result`] is the method's outcome on everything added so far (solving first
@@ -66,6 +68,9 @@ pub struct Update {
     pub judged: Vec<usize>,
     /// Loop closures judged before whose verdict changed.
     pub flipped: Vec<usize>,
+    /// The estimate is the method's fixed point (to an update's tolerance); false: the solve
+    /// stopped at [`Online::set_update_iterations`] and the next update goes on from it.
+    pub converged: bool,
 }
 
 /// An online session of one method (see the module documentation).
@@ -154,7 +159,10 @@ impl Online {
             given: params.to_vec(),
             graph,
             index: HashMap::new(),
-            memo: Memo::default(),
+            memo: Memo {
+                update_iterations: Self::UPDATE_ITERATIONS,
+                ..Memo::default()
+            },
             verdict: Vec::new(),
             unsolved: 0,
             stale: false,
@@ -165,6 +173,22 @@ impl Online {
             basin_restarts: 0,
             fresh_wins: 0,
         })
+    }
+
+    /// The default of [`Online::set_update_iterations`]: one Gauss–Newton step per update, as
+    /// ISAM2 takes.
+    pub const UPDATE_ITERATIONS: usize = 1;
+
+    /// The iteration budget of an update (0: to convergence; default
+    /// [`Online::UPDATE_ITERATIONS`]) for the methods whose solve is one loop of iterations: the
+    /// back-ends but `gnc` (whose iterations are solves), and CPS's stage B. The solve stops on
+    /// the first step after this many that leaves the cost below where the update started (a
+    /// Gauss–Newton step that overshoots is followed by one more); an update that stops short of
+    /// convergence says so ([`Update::converged`]) and the next update goes on from it, whether
+    /// or not anything arrived; [`Online::result`] always converges. The other methods (`gnc`,
+    /// `pcm`, `cps+`, `ofcc`) solve to convergence at every update.
+    pub fn set_update_iterations(&mut self, iterations: usize) {
+        self.memo.update_iterations = iterations;
     }
 
     /// The method's name.
@@ -391,6 +415,7 @@ impl Online {
                 iterations: 0,
                 judged: Vec::new(),
                 flipped: Vec::new(),
+                converged: true,
             });
         }
         let (iterations, judged, flipped) = self.solve(progress, true)?;
@@ -400,6 +425,7 @@ impl Online {
             iterations,
             judged,
             flipped,
+            converged: self.unsolved == 0,
         })
     }
 
@@ -411,15 +437,18 @@ impl Online {
         update: bool,
     ) -> Result<(usize, Vec<usize>, Vec<usize>)> {
         self.memo.online_update = update;
+        self.memo.capped = false;
         self.memo.cps_tests.open_after = update.then(|| self.graph.num_poses().saturating_sub(1));
         let out = pipeline::run_memo(&self.graph, &self.method, &self.given, progress, &mut self.memo);
         self.memo.online_update = false;
         self.memo.cps_tests.open_after = None;
         let out = out?;
         let iterations = out.report.iterations;
+        // stopped at the update's iterations: the next update goes on
+        let pending = self.memo.capped && !out.report.converged;
         let (judged, flipped) = self.adopt(out);
         self.checked = !update;
-        self.unsolved = 0;
+        self.unsolved = usize::from(pending);
         self.stale = false;
         self.solves += 1;
         Ok((iterations, judged, flipped))
@@ -689,7 +718,8 @@ fn arrivals<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>) -> Vec<Vec<usize>> 
 /// Feeds `graph` to an online session of `method` in the order a robot would (poses in id order,
 /// each edge when its newer pose arrives; the first pose at the file's pose, every other one
 /// dead-reckoned from the estimate, or placed relative to the previous one as in the file when
-/// no odometry joins them), with an update after every `every` poses (and after the last), then
+/// no odometry joins them), with an update after every `every` poses (and after the last) on a
+/// budget of `update_iterations` solver iterations ([`Online::set_update_iterations`]), then
 /// takes the session's [`Online::result`]. `on_step` sees every update; false stops the replay
 /// (an error).
 pub fn replay(
@@ -697,12 +727,14 @@ pub fn replay(
     method: &str,
     params: &[(String, Value)],
     every: usize,
+    update_iterations: usize,
     on_step: &mut dyn FnMut(&ReplayStep) -> bool,
 ) -> Result<Replay> {
     if every == 0 {
         return Err(bad("replay: updates every 0 poses; give at least 1".into()));
     }
     let mut s = Online::new(graph.dimension(), method, params)?;
+    s.set_update_iterations(update_iterations);
     let at = on_graph!(graph, g => arrivals(g));
     let n = graph.num_poses();
     let mut file_edge: Vec<usize> = Vec::with_capacity(graph.num_edges());
@@ -828,11 +860,16 @@ mod tests {
         let g = AnyGraph::from(g);
         for method in ["l2", "dcs", "cps"] {
             let batch = pipeline::run(&g, method, &[], &mut |_| true).unwrap();
-            for every in [1, 7] {
-                let r = replay(&g, method, &[], every, &mut |_| true).unwrap();
-                assert_eq!(r.outcome.accepted, batch.accepted, "{method} every {every}");
+            for (every, iterations) in [(1, 1), (7, 1), (1, 0), (7, 0)] {
+                let r = replay(&g, method, &[], every, iterations, &mut |_| true).unwrap();
+                let what = format!("{method} every {every}, {iterations} iterations per update");
+                assert_eq!(r.outcome.accepted, batch.accepted, "{what}");
                 let gap = max_position_gap(&r.outcome.graph, &batch.graph);
-                assert!(gap < 1e-6, "{method} every {every}: poses {gap} m from batch");
+                assert!(gap < 1e-6, "{what}: poses {gap} m from batch");
+                if iterations > 0 && method != "cps" {
+                    // (CPS counts stage B's and the final least squares' iterations)
+                    assert!(r.steps.iter().all(|s| s.iterations <= iterations), "{what}");
+                }
                 assert_eq!(r.steps.len(), g.num_poses().div_ceil(every));
                 assert_eq!(r.outcome.graph.num_edges(), g.num_edges());
             }
@@ -865,6 +902,7 @@ mod tests {
         let step = std::f64::consts::TAU / n as f64;
         let info = [100.0, 0.0, 0.0, 0.0, 100.0, 0.0, 0.0, 0.0, 1000.0];
         let mut s = Online::new(2, "l2", &[]).unwrap();
+        s.set_update_iterations(0);
         let mut x = [0.0f64; 3];
         for i in 0..n {
             s.add_pose(i as i64, &x).unwrap();
@@ -885,6 +923,60 @@ mod tests {
         let solves = s.solves;
         assert_eq!(s.result().unwrap().report.final_cost, out.report.final_cost);
         assert_eq!((s.solves, s.basin_restarts), (solves, 1));
+    }
+
+    /// One Gauss–Newton step per update (the default): a loop closure that bends a dead-reckoned
+    /// ring takes several steps; each update takes one, says it has not converged, and the next
+    /// update goes on without anything new until it has — at the estimate of a session that
+    /// solves to convergence at once, for least squares and DCS (Φ large enough to keep the loop
+    /// closure's pull: a reweighting solve).
+    #[test]
+    fn an_update_takes_one_step_and_the_next_goes_on() {
+        let n = 30;
+        let turn = std::f64::consts::TAU / n as f64;
+        let info = [100.0, 0.0, 0.0, 0.0, 100.0, 0.0, 0.0, 0.0, 1000.0];
+        for (method, params) in [
+            ("l2", vec![]),
+            ("dcs", vec![("phi".to_string(), Value::Float(1e5))]),
+        ] {
+            let session = |iterations: usize| {
+                let mut s = Online::new(2, method, &params).unwrap();
+                s.set_update_iterations(iterations);
+                s.add_pose(0, &[0.0, 0.0, 0.0]).unwrap();
+                // odometry that turns 10 % too little: the loop closure closes a 36° gap
+                for i in 0..n - 1 {
+                    s.add_odometry(i as i64, i as i64 + 1, &[1.0, 0.0, 0.9 * turn], &info)
+                        .unwrap();
+                }
+                s.add_loop_closure(n as i64 - 1, 0, &[1.0, 0.0, turn], &info, false)
+                    .unwrap();
+                s
+            };
+            let mut full = session(0);
+            let u = full.update().unwrap();
+            assert!(
+                u.converged && u.iterations > 2,
+                "{method}: {} iterations",
+                u.iterations
+            );
+            let mut s = session(1);
+            let mut steps = 0;
+            loop {
+                let u = s.update().unwrap();
+                assert!(u.solved && u.iterations == 1, "{method}: update {steps}");
+                steps += 1;
+                if u.converged {
+                    break;
+                }
+                assert!(steps < 20, "{method}: no convergence in {steps} updates");
+            }
+            assert!(steps > 2, "{method}: converged after {steps} updates");
+            assert!(!s.update().unwrap().solved, "{method}: nothing left to solve");
+            let gap = max_position_gap(s.graph(), full.graph());
+            assert!(gap < 1e-4, "{method}: {gap} m from the converged session");
+            let gap = max_position_gap(&s.result().unwrap().graph, &full.result().unwrap().graph);
+            assert!(gap < 1e-9, "{method}: results {gap} m apart");
+        }
     }
 
     #[test]
@@ -995,8 +1087,8 @@ mod tests {
     fn replays_are_deterministic() {
         let (g, _) = square::<SE3, 6>(3.0, 11);
         let g = AnyGraph::from(g);
-        let a = replay(&g, "cps", &[], 3, &mut |_| true).unwrap();
-        let b = replay(&g, "cps", &[], 3, &mut |_| true).unwrap();
+        let a = replay(&g, "cps", &[], 3, Online::UPDATE_ITERATIONS, &mut |_| true).unwrap();
+        let b = replay(&g, "cps", &[], 3, Online::UPDATE_ITERATIONS, &mut |_| true).unwrap();
         assert_eq!(a.outcome.graph, b.outcome.graph);
         assert_eq!(a.outcome.accepted, b.outcome.accepted);
         let strip = |r: &Replay| {

@@ -304,6 +304,7 @@ impl SolverParams {
             initial_lambda: self.initial_lambda,
             fixed_iterations: self.fixed_iterations,
             gn_grace_iterations: self.gn_grace_iterations,
+            stop_after: 0,
             prune: self.prune.then(Prune::default),
             reuse_factorization: self.reuse_factorization,
         }

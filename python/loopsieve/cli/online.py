@@ -42,6 +42,11 @@ def replay_cmd(
     method: str = typer.Option("l2", "--method", "-m", help=METHOD_HELP),
     param: list[str] = typer.Option([], "--param", "-p", help="method parameter name=value (repeatable)"),
     every: int = typer.Option(1, "--batch-every", "--every", help="update after every N poses (default 1)"),
+    update_iterations: int = typer.Option(
+        1,
+        "--update-iterations",
+        help="solver iterations per update (default 1: one Gauss–Newton step, as ISAM2; 0: to convergence)",
+    ),
     output: Optional[pathlib.Path] = typer.Option(
         None, "-o", "--output", help="write the final optimised graph here (g2o; TORO for .graph)"
     ),
@@ -70,6 +75,8 @@ def replay_cmd(
     _json_to_stdout(json_path)
     if every < 1:
         _fail(f"--batch-every must be at least 1, got {every}")
+    if update_iterations < 0:
+        _fail(f"--update-iterations must be 0 (to convergence) or more, got {update_iterations}")
     if truth_arg is not None and labels_path is None:
         _fail("--truth needs --labels (or use `loopsieve evaluate`)")
     g = _read(source, skip_unknown, repair_information)
@@ -93,7 +100,14 @@ def replay_cmd(
                 bar.update(task, completed=poses)
                 return True
 
-            rep = replay(g, method, every=every, progress=progress if show else None, **params)
+            rep = replay(
+                g,
+                method,
+                every=every,
+                progress=progress if show else None,
+                update_iterations=update_iterations,
+                **params,
+            )
     except _core.LoopsieveError as e:
         _fail(str(e))
     r = rep.result

@@ -211,7 +211,7 @@ pub(super) fn cps_typed<P: Pose<D>, const D: usize>(
         star: c.cluster_mean,
     };
     let mut opts = solver.options();
-    memo.adjust(&mut opts);
+    memo.adjust(&mut opts, true);
     let final_opts = opts;
     let final_optimization = c.final_optimization;
     let iterations = c.iterations;

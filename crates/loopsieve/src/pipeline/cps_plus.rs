@@ -234,7 +234,7 @@ fn cps_plus_typed<P: Pose<D>, const D: usize>(
         return Ok((cps_typed(g, p, progress, memo)?, false));
     }
     let mut opts = solver.options();
-    memo.adjust(&mut opts);
+    memo.adjust(&mut opts, false);
     let total = threads();
     let helpers = if total >= 2 {
         (total - 1).min(opinions.len())

@@ -73,6 +73,14 @@ pub struct Memo {
     /// decrease of [`Memo::UPDATE_TOLERANCE`] (or the method's own tolerance when looser); the
     /// session's result runs with the method's settings.
     pub online_update: bool,
+    /// An online update's iteration budget (0: to convergence) where a solve is one loop of
+    /// iterations (the back-ends but gnc, whose iterations are solves; CPS's stage B), as ISAM2
+    /// takes one Gauss–Newton step per update: the solve stops on the first step after this many
+    /// that leaves the cost below where it started ([`Options::stop_after`]), and the rest is left
+    /// to the next update ([`crate::online::Online::set_update_iterations`]).
+    pub update_iterations: usize,
+    /// Set by [`Memo::adjust`] when it gave a solve [`Memo::update_iterations`]' budget.
+    pub(crate) capped: bool,
 }
 
 impl Memo {
@@ -84,12 +92,17 @@ impl Memo {
     /// the full structure).
     pub const UPDATE_PRUNE_THRESHOLD: f64 = 1e-4;
 
-    /// The solver options of a run with this memo.
-    pub(crate) fn adjust(&self, opts: &mut Options) {
+    /// The solver options of a run with this memo; `cap`: the run is one loop of iterations,
+    /// which an online update may stop after [`Memo::update_iterations`].
+    pub(crate) fn adjust(&mut self, opts: &mut Options, cap: bool) {
         if !self.online_update || opts.fixed_iterations {
             return;
         }
         opts.relative_cost_tolerance = opts.relative_cost_tolerance.max(Self::UPDATE_TOLERANCE);
+        if cap && self.update_iterations > 0 {
+            opts.stop_after = self.update_iterations;
+            self.capped = true;
+        }
         if let Some(rule) = opts.prune.as_mut() {
             rule.warm = true;
             rule.final_check = false;
@@ -116,12 +129,18 @@ pub fn run_memo(
         }
         Pipeline::Pcm { backend } => return pcm::run(graph, backend, params, progress),
         Pipeline::Cps => return cps::run_cps(graph, params, progress, memo),
-        Pipeline::CpsPlus => return cps_plus::run(graph, params, progress, memo),
+        Pipeline::CpsPlus => {
+            // several solves compared: an update runs each to convergence
+            let cap = std::mem::take(&mut memo.update_iterations);
+            let out = cps_plus::run(graph, params, progress, memo);
+            memo.update_iterations = cap;
+            return out;
+        }
         Pipeline::Ofcc => return cps::run_ofcc(graph, params, progress),
     }
     let backend = Named::of(&params)?;
     let mut opts = params.solver_options()?;
-    memo.adjust(&mut opts);
+    memo.adjust(&mut opts, !matches!(backend, Named::Gnc(_)));
     let mut once = |graph: &AnyGraph| -> Result<Outcome> {
         let (graph, (report, weights, basis, accepted)) = on_graph!(graph, g => {
             let s = backend.solve(g, &opts, progress)?;

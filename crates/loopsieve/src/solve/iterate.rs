@@ -602,6 +602,10 @@ fn run<P: Pose<D>, const D: usize>(
                         break 'outer;
                     }
                 }
+                if opts.stop_after > 0 && iterations >= opts.stop_after && cost < initial_cost {
+                    termination = format!("stopped after {iterations} iterations (an update's budget)");
+                    break 'outer;
+                }
                 break;
             }
             rejected += 1;

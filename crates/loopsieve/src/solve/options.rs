@@ -57,6 +57,10 @@ pub struct Options {
     /// Run exactly `max_iterations` iterations, ignoring the tolerances (e.g. the CPS
     /// paper's 30 Gauss–Newton iterations). Default false.
     pub fixed_iterations: bool,
+    /// Stop, not converged, after the first accepted step that leaves the cost below the
+    /// initial one once this many iterations have run (0: never): an online update's budget,
+    /// the rest left to the next update. Default 0.
+    pub stop_after: usize,
     /// With [`Algorithm::Auto`]: consecutive Gauss–Newton steps without a new lowest cost
     /// after which Levenberg–Marquardt takes over (from the best state). Default 10.
     pub gn_grace_iterations: usize,
@@ -159,6 +163,7 @@ impl Default for Options {
             step_tolerance: 1e-10,
             initial_lambda: 1e-5,
             fixed_iterations: false,
+            stop_after: 0,
             gn_grace_iterations: 10,
             prune: None,
             reuse_factorization: 1e-6,

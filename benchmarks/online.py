@@ -258,6 +258,8 @@ def main() -> None:
             print(json.dumps({k: v for k, v in r.items() if not k.startswith("step_")}), file=sys.stderr)
             (HERE / "online_results.json").write_text(json.dumps(rows) + "\n")  # what is done so far
             write(rows)
+    (HERE / "online_results.json").write_text(json.dumps(rows) + "\n")
+    write(rows)
 
 
 def _ratios(rows: list[dict]) -> list[str]:
@@ -271,7 +273,8 @@ def _ratios(rows: list[dict]) -> list[str]:
                 parts.append(f"{ours} ÷ {peer} {p99[ours] / p99[peer]:.2f}")
         for r in rows:
             if r["dataset"] == d and r["method"] == "cps" and r.get("batch_rerun_ms"):
-                parts.append(f"batch cps re-run ÷ cps {np.median(r['batch_rerun_ms']) / p99['cps']:.1f}×")
+                last = r["batch_rerun_ms"][-1]
+                parts.append(f"batch cps re-run at the last solving update ÷ cps {last / p99['cps']:.1f}×")
         if parts:
             out.append(f"- {d}, p99: " + "; ".join(parts) + ".")
     return out
@@ -294,7 +297,9 @@ def write(rows: list[dict]) -> None:
         "closures whose final verdict equals the batch method's on the whole graph. ATE: the paper's ATE "
         "against `loopsieve.truth(dataset)` (the least-squares optimum of the cleaned dataset, the paper's "
         "protocol). Batch re-run: our batch method from scratch on the "
-        "graph so far, at evenly spaced updates (median of the samples). Memory: growth of the resident "
+        "graph so far, at evenly spaced updates that solved (the median of the samples, and the last, at "
+        "the stream's last solving update: re-running it at every loop closure costs about that at the "
+        "end of the stream, where its p99 lies). Memory: growth of the resident "
         "set at "
         "25 / 50 / 75 / 100 % of the poses. Our sessions at their default budget of one Gauss–Newton step "
         "per update (`update_iterations=1`; ISAM2 too takes one step per update; an update that has not "
@@ -308,8 +313,8 @@ def write(rows: list[dict]) -> None:
         ),
         "",
         "| dataset | every | method | updates | p50 ms | p99 ms | max ms | total s | final-check ms | flips "
-        "| agreement with batch | ATE m (batch) | precision / recall | batch re-run median ms (× our p99) "
-        "| RSS MB at 25/50/75/100 % |",
+        "| agreement with batch | ATE m (batch) | precision / recall "
+        "| batch re-run ms: median / last (× our p99) | RSS MB at 25/50/75/100 % |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
@@ -320,7 +325,12 @@ def write(rows: list[dict]) -> None:
         pr = r.get("precision_recall")
         prs = "—" if not pr or not np.isfinite(pr[0]) else f"{pr[0]:.4f} / {pr[1]:.4f}"
         rerun = r.get("batch_rerun_ms")
-        rer = "—" if not rerun else f"{np.median(rerun):.0f} ({np.median(rerun) / lat['p99_ms']:.1f}×)"
+        rer = (
+            "—"
+            if not rerun
+            else f"{np.median(rerun):.0f} / {rerun[-1]:.0f} ({np.median(rerun) / lat['p99_ms']:.1f}× / "
+            f"{rerun[-1] / lat['p99_ms']:.1f}×)"
+        )
         rss = r.get("rss_mb")
         rss_s = " / ".join(f"{v:.0f}" for v in rss.values()) if rss else f"peak {r.get('peak_mb', 0):.0f}"
         batch_ate = f" ({_f(r['batch_ate'])})" if "batch_ate" in r else ""

@@ -314,7 +314,11 @@ def test_cli_replay_json_and_latency_plot(tmp_path):
     assert "latency per update: p50" in out.stdout and "precision" in out.stdout
     d = json.loads((tmp_path / "r.json").read_text())
     assert d["method"] == "cps" and d["online"]["every"] == 4 and d["online"]["update_iterations"] == 1
-    assert set(d["online"]["latency"]) >= {"p50_ms", "p99_ms", "max_ms", "updates"}
+    assert set(d["online"]["latency"]) >= {"p50_ms", "p99_ms", "max_ms", "updates", "unconverged"}
+    steps = d["online"]["steps"]
+    assert all(c or s for c, s in zip(steps["converged"], steps["solved"]))  # only a solve stops short
+    assert d["online"]["latency"]["unconverged"] == steps["converged"].count(False)
+    assert "stopped at the budget of 1 iteration (each" in out.stdout
     assert len(d["online"]["steps"]["seconds"]) == -(-1045 // 4)
     assert d["evaluation"]["acceptance"]["precision"] >= 0.99
     assert ls.read(tmp_path / "opt.g2o").num_edges == ls.read(bad).num_edges

@@ -197,7 +197,7 @@ class Online:
 class Replay:
     """What :func:`replay` measured: one entry per update in :attr:`steps` (arrays ``pose`` — the
     newest pose's id —, ``poses``, ``edges``, ``loop_closures`` — arrived with the update —,
-    ``solved``, ``seconds``, ``iterations``, ``judged``, ``flips``) and every verdict flip
+    ``solved``, ``converged``, ``seconds``, ``iterations``, ``judged``, ``flips``) and every verdict flip
     (``flipped_step``, ``flipped_edge``: update index, edge index in the file), the final
     :class:`~loopsieve.Result` (edges in the file's order), the session's solves and how its
     result was reached (:attr:`Online.basin_restarts`, :attr:`Online.fresh_wins`)."""
@@ -214,10 +214,16 @@ class Replay:
 
     def latency(self) -> dict[str, float]:
         """Per-update latency in milliseconds: p50 / p99 / max / mean over every update, and over
-        the updates that solved (``solved_*``), the total, and the counts."""
+        the updates that solved (``solved_*``), the total, and the counts (``unconverged``: updates
+        that stopped at the session's ``update_iterations``, each continued by the next)."""
         ms = self.steps["seconds"] * 1e3
         solved = ms[self.steps["solved"]]
-        out = {"updates": len(ms), "solves": len(solved), "total_s": float(ms.sum() / 1e3)}
+        out = {
+            "updates": len(ms),
+            "solves": len(solved),
+            "unconverged": int(np.count_nonzero(~self.steps["converged"])),
+            "total_s": float(ms.sum() / 1e3),
+        }
         for prefix, v in (("", ms), ("solved_", solved)):
             if len(v):
                 out |= {

@@ -241,6 +241,14 @@ pub fn replay<'py>(
             .collect::<Vec<bool>>()
             .into_pyarray(py),
     )?;
+    d.set_item(
+        "converged",
+        r.steps
+            .iter()
+            .map(|s| s.converged)
+            .collect::<Vec<bool>>()
+            .into_pyarray(py),
+    )?;
     d.set_item("seconds", col(&|s| s.seconds).into_pyarray(py))?;
     d.set_item("iterations", icol(&|s| s.iterations as i64).into_pyarray(py))?;
     d.set_item("judged", icol(&|s| s.judged as i64).into_pyarray(py))?;

@@ -671,6 +671,8 @@ pub struct ReplayStep {
     /// Wall time of adding this update's poses and edges and of the update (seconds).
     pub seconds: f64,
     pub iterations: usize,
+    /// [`Update::converged`].
+    pub converged: bool,
     pub judged: usize,
     /// Loop closures (the file's edge indices) whose verdict flipped in this update.
     pub flipped: Vec<usize>,
@@ -759,6 +761,7 @@ pub fn replay(
             solved: u.solved,
             seconds: t0.elapsed().as_secs_f64(),
             iterations: u.iterations,
+            converged: u.converged,
             judged: u.judged.len(),
             flipped: u.flipped.iter().map(|&k| file_edge[k]).collect(),
         };

@@ -138,7 +138,13 @@ def replay_cmd(
             f"latency per update: p50 {lat['p50_ms']:.2f} ms, p99 {lat['p99_ms']:.2f} ms, "
             f"max {lat['max_ms']:.1f} ms; "
             f"updates that solved: p50 {lat['solved_p50_ms']:.2f} ms, p99 {lat['solved_p99_ms']:.2f} ms; "
-            f"total {lat['total_s']:.2f} s (+ final {lat['final_s'] * 1e3:.1f} ms)",
+            f"total {lat['total_s']:.2f} s (+ final {lat['final_s'] * 1e3:.1f} ms)"
+            + (
+                f"; {lat['unconverged']} updates stopped at the budget of {update_iterations} "
+                f"iteration{'s' if update_iterations > 1 else ''} (each continued by the next)"
+                if update_iterations
+                else ""
+            ),
             highlight=False,
         )
     flips = rep.steps["flipped_edge"]

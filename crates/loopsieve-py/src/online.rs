@@ -233,22 +233,9 @@ pub fn replay<'py>(
         "loop_closures",
         icol(&|s| s.loop_closures as i64).into_pyarray(py),
     )?;
-    d.set_item(
-        "solved",
-        r.steps
-            .iter()
-            .map(|s| s.solved)
-            .collect::<Vec<bool>>()
-            .into_pyarray(py),
-    )?;
-    d.set_item(
-        "converged",
-        r.steps
-            .iter()
-            .map(|s| s.converged)
-            .collect::<Vec<bool>>()
-            .into_pyarray(py),
-    )?;
+    let bcol = |f: &dyn Fn(&ReplayStep) -> bool| r.steps.iter().map(f).collect::<Vec<bool>>();
+    d.set_item("solved", bcol(&|s| s.solved).into_pyarray(py))?;
+    d.set_item("converged", bcol(&|s| s.converged).into_pyarray(py))?;
     d.set_item("seconds", col(&|s| s.seconds).into_pyarray(py))?;
     d.set_item("iterations", icol(&|s| s.iterations as i64).into_pyarray(py))?;
     d.set_item("judged", icol(&|s| s.judged as i64).into_pyarray(py))?;

@@ -181,7 +181,8 @@ impl Online {
 
     /// The iteration budget of an update (0: to convergence; default
     /// [`Online::UPDATE_ITERATIONS`]) for the methods whose solve is one loop of iterations: the
-    /// back-ends but `gnc` (whose iterations are solves), and CPS's stage B. The solve stops on
+    /// back-ends but `gnc` (whose iterations are solves), and CPS's stage B and final least
+    /// squares. The solve stops on
     /// the first step after this many that leaves the cost below where the update started (a
     /// Gauss–Newton step that overshoots is followed by one more); an update that stops short of
     /// convergence says so ([`Update::converged`]) and the next update goes on from it, whether

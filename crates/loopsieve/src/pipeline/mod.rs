@@ -74,7 +74,8 @@ pub struct Memo {
     /// session's result runs with the method's settings.
     pub online_update: bool,
     /// An online update's iteration budget (0: to convergence) where a solve is one loop of
-    /// iterations (the back-ends but gnc, whose iterations are solves; CPS's stage B), as ISAM2
+    /// iterations (the back-ends but gnc, whose iterations are solves; CPS's stage B and final
+    /// least squares), as ISAM2
     /// takes one Gauss–Newton step per update: the solve stops on the first step after this many
     /// that leaves the cost below where it started ([`Options::stop_after`]), and the rest is left
     /// to the next update ([`crate::online::Online::set_update_iterations`]).

@@ -12,6 +12,7 @@
 
 use super::linear::FactorError;
 use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::sparse::linalg::amd::FlopCount;
 use faer::sparse::SymbolicSparseColMatRef;
 
 /// Parts of at most this many blocks are ordered by AMD instead of being dissected further.
@@ -40,13 +41,20 @@ pub(super) fn fill_reducing(
     sizes: &[usize],
     pairs: &[(usize, usize)],
 ) -> Result<Vec<usize>, FactorError> {
-    let amd = block_amd(nb, pairs)?;
+    let (amd, counts) = block_amd_counted(nb, pairs)?;
     if nb < DISSECT_FROM {
+        return Ok(amd);
+    }
+    // AMD's own counts bound the block count from above (`amd_bound`): below the threshold, the
+    // block elimination that would confirm it is skipped (the same choice, a trajectory's analysis
+    // ~5 % cheaper)
+    let limit = DISSECT_ABOVE * (nb + pairs.len()) as f64;
+    if amd_bound(nb, sizes, &counts) < limit {
         return Ok(amd);
     }
     let graph = Adjacency::new(nb, pairs);
     let f_amd = block_flops(&graph, sizes, &amd, f64::INFINITY);
-    if f_amd < DISSECT_ABOVE * (nb + pairs.len()) as f64 {
+    if f_amd < limit {
         return Ok(amd);
     }
     let nd = dissection(&graph)?;
@@ -54,9 +62,25 @@ pub(super) fn fill_reducing(
     Ok(if f_nd <= KEEP_BELOW * f_amd { nd } else { amd })
 }
 
+/// An upper bound of [`block_flops`] of AMD's order from AMD's counts on the unit-block graph:
+/// with `r_j` the blocks below block column `j`, AMD counts `Σ r_j` (`n_div`) and
+/// `(Σ r_j² + Σ r_j) / 2` (`n_mult_subs_ldl`), each a slight upper bound (SuiteSparse AMD's
+/// documentation of its statistics), so `Σ (1 + r_j)² ≤ nb + n_div + 2 n_mult_subs_ldl`;
+/// a column of `b ≤ s` scalar columns with `below ≤ s r_j` rows counts `Σ_i (b − i + below)² ≤
+/// s³ (1 + r_j)²`, `s` the largest block.
+fn amd_bound(nb: usize, sizes: &[usize], counts: &FlopCount) -> f64 {
+    let s = sizes.iter().copied().max().unwrap_or(1) as f64;
+    s.powi(3) * (nb as f64 + counts.n_div + 2.0 * counts.n_mult_subs_ldl)
+}
+
 /// AMD on the block graph given by its strictly upper pairs sorted by (column, row); returns
 /// the block order (position → block).
 fn block_amd(nb: usize, pairs: &[(usize, usize)]) -> Result<Vec<usize>, FactorError> {
+    Ok(block_amd_counted(nb, pairs)?.0)
+}
+
+/// [`block_amd`] and AMD's operation counts of its order.
+fn block_amd_counted(nb: usize, pairs: &[(usize, usize)]) -> Result<(Vec<usize>, FlopCount), FactorError> {
     let mut col_ptr = vec![0usize; nb + 1];
     let mut row_idx = Vec::with_capacity(pairs.len());
     for &(r, c) in pairs {
@@ -74,7 +98,7 @@ fn block_amd(nb: usize, pairs: &[(usize, usize)]) -> Result<Vec<usize>, FactorEr
         row_idx.len(),
     ))
     .map_err(|_| FactorError::OutOfMemory)?;
-    faer::sparse::linalg::amd::order(
+    let counts = faer::sparse::linalg::amd::order(
         &mut fwd,
         &mut inv,
         block_pattern,
@@ -82,7 +106,7 @@ fn block_amd(nb: usize, pairs: &[(usize, usize)]) -> Result<Vec<usize>, FactorEr
         MemStack::new(&mut mem),
     )
     .map_err(|_| FactorError::OutOfMemory)?;
-    Ok(fwd)
+    Ok((fwd, counts))
 }
 
 /// The symmetric adjacency of the block graph (no self loops), compressed.
@@ -373,6 +397,57 @@ mod tests {
             }
         }
         flops
+    }
+
+    /// AMD's counts bound the block elimination's count of AMD's order from above (the skip in
+    /// `fill_reducing` makes the choice it would make), on grids, random graphs and chains with
+    /// loop closures, with blocks of 1, 3 and 6 columns.
+    #[test]
+    fn amd_bound_is_above_the_block_count() {
+        let mut seed = 7u64;
+        let mut next = move |m: usize| {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 33) as usize % m
+        };
+        let mut cases: Vec<(usize, Vec<(usize, usize)>)> = vec![(35, grid(7, 5)), (600, grid(30, 20))];
+        for (nb, extra) in [(200, 40), (800, 300), (1500, 20)] {
+            let mut pairs: Vec<(usize, usize)> = (1..nb).map(|b| (b - 1, b)).collect();
+            for _ in 0..extra {
+                let (a, b) = (next(nb), next(nb));
+                if a != b {
+                    pairs.push((a.min(b), a.max(b)));
+                }
+            }
+            cases.push((nb, pairs));
+        }
+        for (nb, mut pairs) in cases {
+            pairs.sort_unstable_by_key(|&(r, c)| (c, r));
+            pairs.dedup();
+            let g = Adjacency::new(nb, &pairs);
+            let (order, counts) = block_amd_counted(nb, &pairs).unwrap();
+            for sizes in [
+                vec![3; nb],
+                vec![6; nb],
+                (0..nb).map(|b| [1, 3, 6][b % 3]).collect(),
+            ] {
+                let exact = block_flops(&g, &sizes, &order, f64::INFINITY);
+                let bound = amd_bound(nb, &sizes, &counts);
+                assert!(exact <= bound, "{nb} blocks: {exact} > {bound}");
+            }
+            // with unit blocks, AMD's count itself: a slight upper bound (SuiteSparse AMD's
+            // documentation: mass elimination combined with the approximate degrees)
+            let ones = vec![1; nb];
+            let (exact, bound) = (
+                block_flops(&g, &ones, &order, f64::INFINITY),
+                amd_bound(nb, &ones, &counts),
+            );
+            assert!(
+                exact <= bound && bound <= 1.1 * exact,
+                "{nb} blocks: {exact} vs {bound}"
+            );
+        }
     }
 
     #[test]

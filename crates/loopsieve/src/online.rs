@@ -5,9 +5,10 @@
 //! current estimate of the previous one), loop closures and priors whenever they are found, and
 //! [`Online::update`] brings the estimate and the verdicts up to date:
 //!
-//! - **Odometry only since the last solve**: nothing to solve. A pose that hangs off the graph by
-//!   one odometry edge sits at the optimum when dead-reckoned (its edge's error is zero and it
-//!   changes nothing else), so the estimate is already the method's answer. Cost O(new poses).
+//! - **Odometry only since the last solve** (which converged): nothing to solve. A pose that
+//!   hangs off the graph by one odometry edge sits at the optimum when dead-reckoned (its edge's
+//!   error is zero and it changes nothing else), so the estimate is already the method's answer.
+//!   Cost O(new poses).
 //! - **Loop closures (or priors, known inliers) since the last solve**: the method runs on the
 //!   whole graph **from the current estimate** (a warm start: a few iterations where a batch run
 //!   from dead reckoning takes tens), with what it kept from the previous runs ([`Memo`]): CPS

@@ -67,8 +67,9 @@ pub struct Memo {
     /// CPS stage B's switch variables per edge after the last run: the next online update starts
     /// from them (a warm start); a result, like a batch run, starts them at the prior mean.
     pub cps_switches: std::collections::HashMap<usize, f64>,
-    /// The run is an online session's update from the previous estimate: pruning starts warm and
-    /// skips its final check at a threshold of [`Memo::UPDATE_PRUNE_THRESHOLD`] ([`crate::solve::Prune`]),
+    /// The run is an online session's update from the previous estimate: pruning starts warm,
+    /// does not refine its steps and skips its final check at a threshold of
+    /// [`Memo::UPDATE_PRUNE_THRESHOLD`] ([`crate::solve::Prune`]),
     /// and the solve stops at a relative cost
     /// decrease of [`Memo::UPDATE_TOLERANCE`] (or the method's own tolerance when looser); the
     /// session's result runs with the method's settings.
@@ -107,6 +108,7 @@ impl Memo {
         if let Some(rule) = opts.prune.as_mut() {
             rule.warm = true;
             rule.final_check = false;
+            rule.refine = false;
             rule.threshold = rule.threshold.max(Self::UPDATE_PRUNE_THRESHOLD);
         }
     }

@@ -503,6 +503,7 @@ fn run<P: Pose<D>, const D: usize>(
             let t = Instant::now();
             // a refinement that would end in a cheap tightening (few edges back in) stops early
             let rounds = match &prune {
+                Some(rule) if !rule.refine => 0,
                 Some(rule) if pruning.tightening_is_cheap(rule, p) => CHEAP_TIGHTENING_ROUNDS,
                 _ => REFINEMENTS,
             };
@@ -729,7 +730,8 @@ fn restore_best<P: Pose<D>, const D: usize>(p: &mut Problem<'_, P, D>, best: &mu
 /// factorised `A − C`, from `δ = −(A − C)⁻¹ g`, until an update moves `δ` by less than
 /// [`REFINED`] of its largest component. `(A − C)⁻¹ A` is close to the identity (those edges'
 /// scales are below [`Prune::threshold`]), so a few rounds do; when `rounds` do not, the caller
-/// takes the strongest edges back in.
+/// takes the strongest edges back in. With `rounds` 0 (no [`Prune::refine`]) the step is
+/// `−(A − C)⁻¹ g`.
 ///
 /// [`SparseSystem::lifted_diagonal_mut`]: super::linear::SparseSystem::lifted_diagonal_mut
 fn newton_step(
@@ -744,7 +746,7 @@ fn newton_step(
         *d = -g;
     }
     asm.system.solve_in_place(delta);
-    if asm.coupling.is_empty() {
+    if asm.coupling.is_empty() || rounds == 0 {
         return true;
     }
     let n = delta.len();
@@ -1276,6 +1278,36 @@ mod tests {
         assert_eq!(r_off.reanalyses, 0);
         let gap = largest_gap(&on.poses, &off.poses);
         assert!(gap < 1e-9, "{gap}");
+    }
+
+    /// Without refinement (an online update's rule) the steps are the pruned structure's: no
+    /// conjugate-gradient round, no tightening, and the solve ends within the pull of the edges
+    /// out (here 1e-9 of their information: 1e-8 m) of the refined one.
+    #[test]
+    fn unrefined_steps_are_the_pruned_structures() {
+        let (g, _) = synthetic::<SE2, 3>(300, 8);
+        let lcs = g.loop_closures();
+        let weigh = |p: &mut Problem<'_, SE2, 3>| {
+            for &k in lcs.iter().step_by(3) {
+                p.weights[k] = 1e-9;
+            }
+        };
+        let solve = |refine: bool| {
+            let mut p = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
+            weigh(&mut p);
+            let rule = Prune {
+                refine,
+                ..Prune::on_any_size()
+            };
+            let r = optimize(&mut p, &tight(Some(rule)), &mut Silent).unwrap();
+            (p.poses, r)
+        };
+        let ((refined, r1), (plain, r0)) = (solve(true), solve(false));
+        assert!(r1.converged && r0.converged);
+        assert!(r1.refinement_rounds > 0 && r0.refinement_rounds == 0);
+        assert!(r0.pruned_peak > 0 && r0.factor_nnz == r1.factor_nnz);
+        let gap = largest_gap(&refined, &plain);
+        assert!(gap > 0.0 && gap < 1e-8, "{gap}");
     }
 
     /// Edges out of the structure that pull too much for the refinement (here: a threshold far too

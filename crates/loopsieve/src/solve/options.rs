@@ -110,6 +110,12 @@ pub struct Prune {
     /// that nothing is lost; the steps themselves are the full system's). False only for an
     /// online session's updates, whose last result re-checks. Default true.
     pub final_check: bool,
+    /// Refine each step against the edges out of the structure (conjugate gradients with the
+    /// pruned factor as preconditioner): the full system's step. False only for an online
+    /// session's updates, whose edges out pull with at most [`Prune::threshold`] (10⁻⁴ there) of
+    /// their information, so that the step is the pruned structure's, one triangular solve pair
+    /// instead of tens; the session's result refines. Default true.
+    pub refine: bool,
     /// Also re-admit every edge out before the solve may stop, and iterate on the full structure
     /// until the convergence test holds there (one or more factorisations with every edge's fill).
     /// Not needed for the answer — every step is already the full system's to 1e-8 of its
@@ -148,6 +154,7 @@ impl Default for Prune {
             growth: 0.1,
             warm: false,
             final_check: true,
+            refine: true,
             end_on_full_structure: false,
             min_flops: 3e7,
         }

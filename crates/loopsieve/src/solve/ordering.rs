@@ -404,13 +404,8 @@ mod tests {
     /// loop closures, with blocks of 1, 3 and 6 columns.
     #[test]
     fn amd_bound_is_above_the_block_count() {
-        let mut seed = 7u64;
-        let mut next = move |m: usize| {
-            seed = seed
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (seed >> 33) as usize % m
-        };
+        let mut rng = crate::geometry::testutil::Rng(7);
+        let mut next = move |m: usize| (rng.next_u64() % m as u64) as usize;
         let mut cases: Vec<(usize, Vec<(usize, usize)>)> = vec![(35, grid(7, 5)), (600, grid(30, 20))];
         for (nb, extra) in [(200, 40), (800, 300), (1500, 20)] {
             let mut pairs: Vec<(usize, usize)> = (1..nb).map(|b| (b - 1, b)).collect();

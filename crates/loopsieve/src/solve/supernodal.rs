@@ -228,9 +228,17 @@ pub fn split(parent: &[u32], work: &[f64], threads: usize) -> Split {
         }
         (load.iter().copied().fold(0.0, f64::max), roots)
     };
+    // the candidates stay in that order: each expansion's children go in at their places (the
+    // order of a full sort, which the comparison's index tie-break makes unique)
+    let before = |x: u32, y: u32| {
+        sub[y as usize]
+            .total_cmp(&sub[x as usize])
+            .then(x.cmp(&y))
+            .is_gt()
+    };
     let (mut top_work, mut best) = (0.0, (f64::INFINITY, Vec::new()));
+    by_size(&mut cand);
     for _ in 0..SPLIT_STEPS {
-        by_size(&mut cand);
         let (busiest, roots) = deal(&cand);
         if top_work + busiest < best.0 {
             best = (top_work + busiest, roots);
@@ -238,7 +246,10 @@ pub fn split(parent: &[u32], work: &[f64], threads: usize) -> Split {
         let Some(&c) = cand.first() else { break };
         cand.remove(0);
         top_work += work[c as usize];
-        cand.extend(children[c as usize].iter().copied());
+        for &x in &children[c as usize] {
+            let at = cand.partition_point(|&y| before(x, y));
+            cand.insert(at, x);
+        }
     }
     let mut part_of = vec![NONE; ns];
     let mut parts = Vec::with_capacity(best.1.len());
@@ -766,4 +777,62 @@ fn factor_panel_dense(
         Par::Seq,
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{split, NONE, SPLIT_STEPS};
+
+    /// The split's candidates kept in order as they are expanded give the split of sorting them
+    /// afresh before every deal (the plain computation), on random forests and 1–3 parts.
+    #[test]
+    fn the_split_is_the_one_of_sorting_every_step() {
+        let mut rng = crate::geometry::testutil::Rng(11);
+        let mut next = move |m: u64| rng.next_u64() % m;
+        for n in [1usize, 7, 60, 400, 3000] {
+            // parents after their children; a few roots
+            let parent: Vec<u32> = (0..n)
+                .map(|s| {
+                    if s + 1 == n || next(20) == 0 {
+                        NONE
+                    } else {
+                        (s as u64 + 1 + next((n - s - 1) as u64)) as u32
+                    }
+                })
+                .collect();
+            let work: Vec<f64> = (0..n).map(|_| (1 + next(50)) as f64).collect();
+            let mut sub = work.clone();
+            let mut children: Vec<Vec<u32>> = vec![Vec::new(); n];
+            for s in 0..n {
+                if parent[s] != NONE {
+                    sub[parent[s] as usize] += sub[s];
+                    children[parent[s] as usize].push(s as u32);
+                }
+            }
+            for threads in 1..=3 {
+                // the plain computation: every step sorts the candidates, deals them, expands the first
+                let mut cand: Vec<u32> = (0..n as u32).filter(|&s| parent[s as usize] == NONE).collect();
+                let (mut top, mut best) = (0.0f64, f64::INFINITY);
+                for _ in 0..SPLIT_STEPS {
+                    cand.sort_by(|&x, &y| sub[y as usize].total_cmp(&sub[x as usize]).then(x.cmp(&y)));
+                    let mut load = vec![0.0f64; threads];
+                    for &r in &cand {
+                        let i = (0..threads).fold(0, |b, i| if load[i] < load[b] { i } else { b });
+                        load[i] += sub[r as usize];
+                    }
+                    best = best.min(top + load.iter().copied().fold(0.0, f64::max));
+                    if cand.is_empty() {
+                        break;
+                    }
+                    let c = cand.remove(0);
+                    top += work[c as usize];
+                    cand.extend(&children[c as usize]);
+                }
+                let s = split(&parent, &work, threads);
+                let total: f64 = work.iter().sum();
+                assert_eq!(s.predicted, best / total, "{n} supernodes, {threads} parts");
+                assert_eq!(s.parts.len(), threads);
+            }
+        }
+    }
 }

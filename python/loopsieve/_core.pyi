@@ -172,6 +172,8 @@ def set_threads(n: int) -> None:
 def threads() -> int:
     """Threads of the large numeric factorisations; see ``loopsieve.threads``."""
 
+UPDATE_ITERATIONS: int
+
 class Online:
     """An online session (loopsieve.Online wraps it; docs/online.md)."""
 

@@ -35,6 +35,9 @@ from .optimize import Result, result_of
 
 __all__ = ["Online", "Replay", "Update", "replay"]
 
+#: The default iteration budget of an update: one Gauss–Newton step, as ISAM2 takes (the core's).
+UPDATE_ITERATIONS: int = _core.UPDATE_ITERATIONS
+
 
 @dataclass(frozen=True)
 class Update:
@@ -77,13 +80,17 @@ class Online:
     ``x y z qx qy qz qw`` (3D); measurements are the pose of ``to`` in the frame of ``from``;
     information matrices are D×D (D = 3 or 6) in loopsieve's tangent order (translation first).
 
-    ``update_iterations``: the most solver iterations of one :meth:`update` (0: to convergence;
-    default 1, one Gauss–Newton step per update as ISAM2 takes) for the methods whose solve is one
-    loop of iterations (the back-ends but ``gnc``, CPS's stage B); an update that stops short
-    (``Update.converged`` False) leaves the rest to the next one, and :meth:`result` converges.
+    ``update_iterations``: the iteration budget of one :meth:`update` (0: to convergence; default
+    :data:`UPDATE_ITERATIONS`, 1: one Gauss–Newton step per update as ISAM2 takes) for the methods
+    whose solve is one loop of iterations (the back-ends but ``gnc``, CPS's stage B and final least
+    squares): the solve stops on the first step after the budget that leaves the cost below where
+    the update started. An update that stops short (``Update.converged`` False) leaves the rest to
+    the next one, and :meth:`result` converges.
     """
 
-    def __init__(self, dim: int, method: str = "l2", *, update_iterations: int = 1, **params: Any) -> None:
+    def __init__(
+        self, dim: int, method: str = "l2", *, update_iterations: int = UPDATE_ITERATIONS, **params: Any
+    ) -> None:
         self.update_iterations = _update_iterations(update_iterations)
         self._core = _core.Online(int(dim), method, params, self.update_iterations)
         self.dim = int(dim)
@@ -207,7 +214,7 @@ class Replay:
     final_seconds: float
     solves: int
     every: int = 1
-    update_iterations: int = 1
+    update_iterations: int = UPDATE_ITERATIONS
     params: dict[str, Any] = field(default_factory=dict)
     basin_restarts: int = 0
     fresh_wins: int = 0
@@ -259,7 +266,7 @@ def replay(
     *,
     every: int = 1,
     progress: Optional[Callable[[int, int], Optional[bool]]] = None,
-    update_iterations: int = 1,
+    update_iterations: int = UPDATE_ITERATIONS,
     **params: Any,
 ) -> Replay:
     """Feeds ``graph`` to an :class:`Online` session of ``method`` in the order a robot would: poses
@@ -267,8 +274,9 @@ def replay(
     when its newer pose arrives, an update after every ``every`` poses. ``progress(poses, total)``
     is called after each update (False stops); ``update_iterations`` as for :class:`Online`. The
     file's initial guess is not used beyond the first pose (and poses no odometry joins)."""
+    budget = _update_iterations(update_iterations)
     core, report, steps, final_seconds, solves, restarts, wins = _core.replay(
-        graph._core, method, params, int(every), progress, _update_iterations(update_iterations)
+        graph._core, method, params, int(every), progress, budget
     )
     steps = {k: np.asarray(v) for k, v in steps.items()}
     r = result_of(method, graph, core, report)
@@ -278,7 +286,7 @@ def replay(
         final_seconds=final_seconds,
         solves=solves,
         every=int(every),
-        update_iterations=int(update_iterations),
+        update_iterations=budget,
         params=dict(params),
         basin_restarts=restarts,
         fresh_wins=wins,

@@ -762,5 +762,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(quaternions_from_matrices, m)?)?;
     errors::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add("UPDATE_ITERATIONS", loopsieve::online::Online::UPDATE_ITERATIONS)?;
     Ok(())
 }

@@ -87,6 +87,8 @@ pub struct Online {
     /// Edges added since the last solve that need one (anything but the odometry edge that
     /// created its pose).
     unsolved: usize,
+    /// The last update's solve stopped at the iteration budget: the next update goes on.
+    pending: bool,
     /// Anything added since the last solve.
     stale: bool,
     /// The last solve was a result's (with pruning's final check), not an update's.
@@ -166,6 +168,7 @@ impl Online {
             },
             verdict: Vec::new(),
             unsolved: 0,
+            pending: false,
             stale: false,
             checked: false,
             last: None,
@@ -183,12 +186,11 @@ impl Online {
     /// The iteration budget of an update (0: to convergence; default
     /// [`Online::UPDATE_ITERATIONS`]) for the methods whose solve is one loop of iterations: the
     /// back-ends but `gnc` (whose iterations are solves), and CPS's stage B and final least
-    /// squares. The solve stops on
-    /// the first step after this many that leaves the cost below where the update started (a
-    /// Gauss–Newton step that overshoots is followed by one more); an update that stops short of
-    /// convergence says so ([`Update::converged`]) and the next update goes on from it, whether
-    /// or not anything arrived; [`Online::result`] always converges. The other methods (`gnc`,
-    /// `pcm`, `cps+`, `ofcc`) solve to convergence at every update.
+    /// squares. The solve stops on the first step after this many that leaves the cost below
+    /// where the update started (a Gauss–Newton step that overshoots is followed by one more); an
+    /// update that stops short of convergence says so ([`Update::converged`]) and the next update
+    /// goes on from it, whether or not anything arrived; [`Online::result`] always converges. The
+    /// other methods (`gnc`, `pcm`, `cps+`, `ofcc`) solve to convergence at every update.
     pub fn set_update_iterations(&mut self, iterations: usize) {
         self.memo.update_iterations = iterations;
     }
@@ -410,7 +412,7 @@ impl Online {
     pub fn update_with(&mut self, progress: &mut dyn FnMut(&IterationInfo) -> bool) -> Result<Update> {
         let t0 = Instant::now();
         self.updates += 1;
-        if self.unsolved == 0 {
+        if self.unsolved == 0 && !self.pending {
             return Ok(Update {
                 solved: false,
                 seconds: t0.elapsed().as_secs_f64(),
@@ -427,7 +429,7 @@ impl Online {
             iterations,
             judged,
             flipped,
-            converged: self.unsolved == 0,
+            converged: !self.pending,
         })
     }
 
@@ -446,11 +448,11 @@ impl Online {
         self.memo.cps_tests.open_after = None;
         let out = out?;
         let iterations = out.report.iterations;
-        // stopped at the update's iterations: the next update goes on
-        let pending = self.memo.capped && !out.report.converged;
+        // stopped at the update's budget: the next update goes on
+        self.pending = self.memo.capped && !out.report.converged;
         let (judged, flipped) = self.adopt(out);
         self.checked = !update;
-        self.unsolved = usize::from(pending);
+        self.unsolved = 0;
         self.stale = false;
         self.solves += 1;
         Ok((iterations, judged, flipped))

@@ -14,7 +14,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from .. import _core
 from .._files import together
 from ..graph import format_for
-from ..online import replay
+from ..online import UPDATE_ITERATIONS, replay
 from ..optimize import parse_param
 from ._common import (
     METHOD_HELP,
@@ -43,9 +43,9 @@ def replay_cmd(
     param: list[str] = typer.Option([], "--param", "-p", help="method parameter name=value (repeatable)"),
     every: int = typer.Option(1, "--batch-every", "--every", help="update after every N poses (default 1)"),
     update_iterations: int = typer.Option(
-        1,
+        UPDATE_ITERATIONS,
         "--update-iterations",
-        help="solver iterations per update (default 1: one Gauss–Newton step, as ISAM2; 0: to convergence)",
+        help="iteration budget per update (default 1: one Gauss–Newton step, as ISAM2; 0: to convergence)",
     ),
     output: Optional[pathlib.Path] = typer.Option(
         None, "-o", "--output", help="write the final optimised graph here (g2o; TORO for .graph)"

@@ -215,9 +215,8 @@ pub fn split(parent: &[u32], work: &[f64], threads: usize) -> Split {
         }
     }
     let total: f64 = work.iter().sum();
-    let by_size = |c: &mut Vec<u32>| {
-        c.sort_by(|&x, &y| sub[y as usize].total_cmp(&sub[x as usize]).then(x.cmp(&y)));
-    };
+    // candidates largest subtree first, ties by index: a total order
+    let order = |x: u32, y: u32| sub[y as usize].total_cmp(&sub[x as usize]).then(x.cmp(&y));
     let deal = |c: &[u32]| -> (f64, Vec<Vec<u32>>) {
         let mut load = vec![0.0f64; threads.max(1)];
         let mut roots = vec![Vec::new(); load.len()];
@@ -229,15 +228,9 @@ pub fn split(parent: &[u32], work: &[f64], threads: usize) -> Split {
         (load.iter().copied().fold(0.0, f64::max), roots)
     };
     // the candidates stay in that order: each expansion's children go in at their places (the
-    // order of a full sort, which the comparison's index tie-break makes unique)
-    let before = |x: u32, y: u32| {
-        sub[y as usize]
-            .total_cmp(&sub[x as usize])
-            .then(x.cmp(&y))
-            .is_gt()
-    };
+    // order of a full sort, which the total order makes unique)
     let (mut top_work, mut best) = (0.0, (f64::INFINITY, Vec::new()));
-    by_size(&mut cand);
+    cand.sort_by(|&x, &y| order(x, y));
     for _ in 0..SPLIT_STEPS {
         let (busiest, roots) = deal(&cand);
         if top_work + busiest < best.0 {
@@ -247,7 +240,7 @@ pub fn split(parent: &[u32], work: &[f64], threads: usize) -> Split {
         cand.remove(0);
         top_work += work[c as usize];
         for &x in &children[c as usize] {
-            let at = cand.partition_point(|&y| before(x, y));
+            let at = cand.partition_point(|&y| order(y, x).is_lt());
             cand.insert(at, x);
         }
     }

@@ -66,6 +66,16 @@ def test_type_stubs_cover_the_engine():
 
     stub = ast.parse((pathlib.Path(_core.__file__).parent / "_core.pyi").read_text())
     top = {n.name for n in stub.body if isinstance(n, (ast.FunctionDef, ast.ClassDef))}
+    # module constants, declared with their type (`UPDATE_ITERATIONS: int`)
+    constants = {
+        n.target.id: n.annotation.id
+        for n in stub.body
+        if isinstance(n, ast.AnnAssign)
+        and isinstance(n.target, ast.Name)
+        and isinstance(n.annotation, ast.Name)
+    }
+    assert all(type(getattr(_core, k)).__name__ == t for k, t in constants.items()), constants
+    top |= set(constants)
     graph = next(n for n in stub.body if isinstance(n, ast.ClassDef) and n.name == "Graph")
     methods = {n.name for n in graph.body if isinstance(n, ast.FunctionDef)}
     assert {n for n in dir(_core) if not n.startswith("_")} <= top

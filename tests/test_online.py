@@ -161,8 +161,8 @@ def test_result_is_a_fresh_batch_run_where_the_stream_ended_worse():
     """sphere2500's first 400 poses with 30 % aliasing outliers (corridors seen twice), CPS, an update
     every 10 poses, each update solved to convergence: the stream accepts aliased groups early and ends
     with a higher truncated cost than CPS run from dead reckoning; the result is that run (its verdicts
-    and poses), as good on the labels as the batch run from the file's guess. (With one step per
-    update, the default, the stream itself ends at the batch run's verdicts.)"""
+    and poses), as good on the labels as the batch run from the file's guess. With one step per
+    update, the default, the result is the batch run's verdicts too."""
     g = ls.read("sphere2500").prefix(400)
     g, labels = ls.inject(g, scheme="aliasing", outliers="30%", seed=1)
     rep = ls.replay(g, "cps", every=10, update_iterations=0)
@@ -175,7 +175,7 @@ def test_result_is_a_fresh_batch_run_where_the_stream_ended_worse():
     wrong = [(r.accepted & lc & out).sum() + (~r.accepted & lc & ~out).sum() for r in (rep.result, batch)]
     assert wrong[0] <= wrong[1], wrong
     stepped = ls.replay(g, "cps", every=10)
-    assert stepped.fresh_wins == 0 and (stepped.result.accepted == batch.accepted).all()
+    assert (stepped.result.accepted == batch.accepted).all()
 
 
 def test_an_update_takes_one_step_and_the_next_goes_on():

@@ -986,6 +986,52 @@ mod tests {
         }
     }
 
+    /// CPS's stage B and its final least squares each continue from their own last solution:
+    /// with nothing new an update takes one step of each, and the session converges within a
+    /// few updates, after which odometry-only updates do not solve. (Each started from the
+    /// other's optimum — stage B's is not least squares' — they never did: on manhattan with
+    /// 30 % mixed outliers 3450 of 3456 solving updates stopped unconverged, and every update
+    /// solved.) 2D and 3D.
+    #[test]
+    fn cps_updates_converge_when_nothing_arrives() {
+        fn check<P: Pose<D>, const D: usize>()
+        where
+            AnyGraph: From<PoseGraph<P, D>>,
+        {
+            let (g, _) = square::<P, D>(3.0, 5);
+            let mut s = Online::new(P::SPACE_DIM, "cps", &[]).unwrap();
+            let mut file_edge = Vec::new();
+            for (v, arriving) in arrivals(&g).iter().enumerate() {
+                feed_pose(&mut s, &g, v, arriving, &mut file_edge).unwrap();
+                s.update().unwrap();
+            }
+            let mut updates = 1;
+            while !s.update().unwrap().converged {
+                updates += 1;
+                assert!(updates <= 5, "{D}: not converged after {updates} updates");
+            }
+            let n = g.poses.len() as i64;
+            let step = P::exp(&crate::geometry::Vector::<D>::from_fn(|r, _| {
+                if r == 0 {
+                    1.0
+                } else {
+                    0.0
+                }
+            }));
+            let info: Vec<f64> = Matrix::<D>::identity().scale(100.0).as_slice().to_vec();
+            s.add_odometry(n - 1, n, &step.to_row(), &info).unwrap();
+            assert!(!s.update().unwrap().solved, "{D}: an odometry-only update solved");
+            let batch = pipeline::run(&AnyGraph::from(g.clone()), "cps", &[], &mut |_| true).unwrap();
+            let ours = s.result().unwrap();
+            // the session's edges in arrival order, file_edge: their indices in the file
+            for (i, &k) in file_edge.iter().enumerate() {
+                assert_eq!(ours.accepted[i], batch.accepted[k], "{D}: edge {k}");
+            }
+        }
+        check::<SE2, 3>();
+        check::<SE3, 6>();
+    }
+
     #[test]
     fn odometry_only_updates_do_not_solve_and_sit_at_the_optimum() {
         let (g, _) = square::<SE2, 3>(0.0, 3);

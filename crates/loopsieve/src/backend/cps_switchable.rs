@@ -43,9 +43,10 @@ pub struct StageB<P> {
     pub cluster_factors: usize,
 }
 
-/// Runs stage B on `graph` (from its current poses) with stage A's verdicts on the loop closures.
-/// `warm`: per edge, a switch variable to start from instead of the prior mean (an online
-/// session's previous solve; loop closures without one start at the mean).
+/// Runs stage B on `graph` (from its current poses, or from `start`) with stage A's verdicts on
+/// the loop closures. `warm`: per edge, a switch variable to start from instead of the prior mean
+/// (an online session's previous solve; loop closures without one start at the mean); `start`:
+/// the poses to start from (an online session's previous stage B, continued).
 pub fn run<P: Pose<D>, const D: usize>(
     graph: &PoseGraph<P, D>,
     stage_a: &StageA,
@@ -53,6 +54,7 @@ pub fn run<P: Pose<D>, const D: usize>(
     opts: &Options,
     progress: &mut dyn FnMut(&IterationInfo) -> bool,
     warm: &std::collections::HashMap<usize, f64>,
+    start: Option<Vec<P>>,
 ) -> Result<StageB<P>> {
     // stage A's rejections get no factor: they leave the structure too (their fill would cost
     // every factorisation)
@@ -69,7 +71,8 @@ pub fn run<P: Pose<D>, const D: usize>(
     for (i, k) in (0..graph.edges.len()).filter(|&k| keep[k]).enumerate() {
         local[k] = Some(i);
     }
-    let mut problem = Problem::new(&graph.ids, graph.poses.clone(), &edges, &graph.fixed);
+    let poses = start.unwrap_or_else(|| graph.poses.clone());
+    let mut problem = Problem::new(&graph.ids, poses, &edges, &graph.fixed);
     problem.switch_function = pen.function;
     let mut var_of_edge: Vec<Option<usize>> = vec![None; graph.edges.len()];
     for lc in &stage_a.lcs {

@@ -157,6 +157,20 @@ pub(super) fn method_docs() -> [MethodDoc; 2] {
     ]
 }
 
+/// Stage B's poses of an online session's last update (`rows`), continued to the poses added
+/// since: each is placed where it sits relative to the last of them in the current estimate (the
+/// new poses hang off the graph by odometry). `None` when there are none or they do not fit.
+fn continued<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>, rows: &[Vec<f64>]) -> Option<Vec<P>> {
+    let n = rows.len();
+    if n == 0 || n > g.poses.len() {
+        return None;
+    }
+    let mut out: Vec<P> = rows.iter().map(|r| P::from_row(r)).collect::<Option<_>>()?;
+    let shift = out[n - 1].compose(&g.poses[n - 1].inverse());
+    out.extend(g.poses[n..].iter().map(|x| shift.compose(x)));
+    Some(out)
+}
+
 /// The tests' settings for errors of dimension `dof` (`confidence` in (0, 1), checked by the
 /// parameters' range).
 fn test_settings(
@@ -233,10 +247,15 @@ pub(super) fn cps_typed<P: Pose<D>, const D: usize>(
     } else {
         &none
     };
-    let b = switchable::run(g, &a, &pen, &opts, progress, warm)?;
+    let start = match memo.online_update {
+        true => continued(g, &memo.cps_poses),
+        false => None,
+    };
+    let b = switchable::run(g, &a, &pen, &opts, progress, warm, start)?;
     memo.cps_switches = (b.variable.iter().enumerate())
         .filter_map(|(k, v)| v.map(|s| (k, s)))
         .collect();
+    memo.cps_poses = b.poses.iter().map(|x| x.to_row()).collect();
     let stage_b_seconds = t2.elapsed().as_secs_f64();
 
     let n = g.edges.len();
@@ -264,7 +283,16 @@ pub(super) fn cps_typed<P: Pose<D>, const D: usize>(
     let mut poses = b.poses;
     let t3 = Instant::now();
     if final_optimization {
-        // least squares on odometry + the accepted loop closures at full weight, from stage B's poses
+        // least squares on odometry + the accepted loop closures at full weight, from stage B's
+        // poses (an online update: from the previous least squares' instead when they fit the
+        // accepted loop closures better — a solve that converges on its own track)
+        if memo.online_update && g.poses.len() == poses.len() {
+            let edges = g.edges_where(&accepted);
+            let cost = |x: &[P]| Problem::new(&g.ids, x.to_vec(), &edges, &g.fixed).cost();
+            if cost(&g.poses) < cost(&poses) {
+                poses.clone_from(&g.poses);
+            }
+        }
         let fin;
         (poses, fin) = super::least_squares_on(g, &accepted, poses, &final_opts, &mut Silent)?;
         for (k, w) in weights.iter_mut().enumerate() {
@@ -273,7 +301,7 @@ pub(super) fn cps_typed<P: Pose<D>, const D: usize>(
         report.iterations += fin.iterations;
         report.rejected_steps += fin.rejected_steps;
         report.final_cost = fin.final_cost;
-        report.converged = fin.converged;
+        report.converged &= fin.converged;
         report.termination = format!("final least squares: {}", fin.termination);
         let t = &fin.timings;
         report.timings.linearize += t.linearize;

@@ -231,10 +231,23 @@ pub fn split(parent: &[u32], work: &[f64], threads: usize) -> Split {
     // order of a full sort, which the total order makes unique)
     let (mut top_work, mut best) = (0.0, (f64::INFINITY, Vec::new()));
     cand.sort_by(|&x, &y| order(x, y));
+    let parts = threads.max(1) as f64;
     for _ in 0..SPLIT_STEPS {
-        let (busiest, roots) = deal(&cand);
-        if top_work + busiest < best.0 {
-            best = (top_work + busiest, roots);
+        // a part holds at least the largest candidate's subtree and the mean of the rest: a
+        // deal that cannot beat the best is skipped, and once that bound's mean alone (which
+        // only grows as the top does) reaches the best, no later step can (the same split)
+        // (with a margin for the sums' rounding)
+        let bound = |x: f64| (top_work + x) * (1.0 - 1e-9);
+        let mean = (total - top_work) / parts;
+        if bound(mean) >= best.0 {
+            break;
+        }
+        let largest = cand.first().map_or(0.0, |&c| sub[c as usize]);
+        if bound(largest.max(mean)) < best.0 {
+            let (busiest, roots) = deal(&cand);
+            if top_work + busiest < best.0 {
+                best = (top_work + busiest, roots);
+            }
         }
         let Some(&c) = cand.first() else { break };
         cand.remove(0);

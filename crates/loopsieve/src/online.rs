@@ -441,6 +441,7 @@ impl Online {
         update: bool,
     ) -> Result<(usize, Vec<usize>, Vec<usize>)> {
         self.memo.online_update = update;
+        self.memo.continuing = update && self.unsolved == 0;
         self.memo.capped = false;
         self.memo.cps_tests.open_after = update.then(|| self.graph.num_poses().saturating_sub(1));
         let out = pipeline::run_memo(&self.graph, &self.method, &self.given, progress, &mut self.memo);
@@ -986,12 +987,12 @@ mod tests {
         }
     }
 
-    /// CPS's stage B and its final least squares each continue from their own last solution:
-    /// with nothing new an update takes one step of each, and the session converges within a
-    /// few updates, after which odometry-only updates do not solve. (Each started from the
-    /// other's optimum — stage B's is not least squares' — they never did: on manhattan with
-    /// 30 % mixed outliers 3450 of 3456 solving updates stopped unconverged, and every update
-    /// solved.) 2D and 3D.
+    /// An update that only continues the last (nothing judged arrived) continues CPS's stage B
+    /// and its final least squares each from its own last solution: with nothing new the
+    /// session converges within a few updates, after which odometry-only updates do not solve.
+    /// (Each started from the other's optimum — stage B's is not least squares' — they never
+    /// did: on manhattan with 30 % mixed outliers 3450 of 3456 solving updates stopped
+    /// unconverged, and every update solved.) 2D and 3D.
     #[test]
     fn cps_updates_converge_when_nothing_arrives() {
         fn check<P: Pose<D>, const D: usize>()

@@ -43,10 +43,11 @@ pub struct StageB<P> {
     pub cluster_factors: usize,
 }
 
-/// Runs stage B on `graph` (from its current poses, or from `start`) with stage A's verdicts on
-/// the loop closures. `warm`: per edge, a switch variable to start from instead of the prior mean
-/// (an online session's previous solve; loop closures without one start at the mean); `start`:
-/// the poses to start from (an online session's previous stage B, continued).
+/// Runs stage B on `graph` (from its current poses, or from `start` where stage B's cost is lower
+/// there) with stage A's verdicts on the loop closures. `warm`: per edge, a switch variable to
+/// start from instead of the prior mean (an online session's previous solve; loop closures
+/// without one start at the mean); `start`: other poses to start from (an online session's
+/// previous stage B, continued).
 pub fn run<P: Pose<D>, const D: usize>(
     graph: &PoseGraph<P, D>,
     stage_a: &StageA,
@@ -71,8 +72,7 @@ pub fn run<P: Pose<D>, const D: usize>(
     for (i, k) in (0..graph.edges.len()).filter(|&k| keep[k]).enumerate() {
         local[k] = Some(i);
     }
-    let poses = start.unwrap_or_else(|| graph.poses.clone());
-    let mut problem = Problem::new(&graph.ids, poses, &edges, &graph.fixed);
+    let mut problem = Problem::new(&graph.ids, graph.poses.clone(), &edges, &graph.fixed);
     problem.switch_function = pen.function;
     let mut var_of_edge: Vec<Option<usize>> = vec![None; graph.edges.len()];
     for lc in &stage_a.lcs {
@@ -132,6 +132,11 @@ pub fn run<P: Pose<D>, const D: usize>(
                     n_factors += 1;
                 }
             }
+        }
+    }
+    if let Some(alt) = start {
+        if problem.cost_at(&alt, &problem.scalars) < problem.cost() {
+            problem.poses = alt;
         }
     }
     let report = optimize(&mut problem, opts, &mut Callback(progress))?;

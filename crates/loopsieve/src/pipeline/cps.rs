@@ -247,7 +247,8 @@ pub(super) fn cps_typed<P: Pose<D>, const D: usize>(
     } else {
         &none
     };
-    let start = match memo.online_update {
+    // an update that only continues the last: stage B on its own track where that is lower
+    let start = match memo.online_update && memo.continuing {
         true => continued(g, &memo.cps_poses),
         false => None,
     };
@@ -284,9 +285,9 @@ pub(super) fn cps_typed<P: Pose<D>, const D: usize>(
     let t3 = Instant::now();
     if final_optimization {
         // least squares on odometry + the accepted loop closures at full weight, from stage B's
-        // poses (an online update: from the previous least squares' instead when they fit the
-        // accepted loop closures better — a solve that converges on its own track)
-        if memo.online_update && g.poses.len() == poses.len() {
+        // poses (an update that only continues the last: from the previous least squares'
+        // instead when they fit the accepted loop closures better — its own track)
+        if memo.online_update && memo.continuing && g.poses.len() == poses.len() {
             let edges = g.edges_where(&accepted);
             let cost = |x: &[P]| Problem::new(&g.ids, x.to_vec(), &edges, &g.fixed).cost();
             if cost(&g.poses) < cost(&poses) {

@@ -67,11 +67,15 @@ pub struct Memo {
     /// CPS stage B's switch variables per edge after the last run: the next online update starts
     /// from them (a warm start); a result, like a batch run, starts them at the prior mean.
     pub cps_switches: std::collections::HashMap<usize, f64>,
-    /// CPS stage B's poses after the last run (rows, as [`crate::geometry::Pose::to_row`]): the
-    /// next online update's stage B continues from them, not from the final least squares'
-    /// poses — each solve on its own track (stage B's optimum is not the least-squares one:
-    /// started from the other's optimum, neither ever converged in an update's one step).
+    /// CPS stage B's poses after the last run (rows, as [`crate::geometry::Pose::to_row`]): an
+    /// online update that only continues ([`Memo::continuing`]) starts stage B from them where
+    /// its cost is lower there than at the final least squares' poses — each solve on its own
+    /// track (stage B's optimum is not the least-squares one: started from the other's optimum,
+    /// neither ever converged in an update's one step).
     pub cps_poses: Vec<Vec<f64>>,
+    /// The online update only continues the last one (nothing judged arrived since: it stopped
+    /// at its budget).
+    pub continuing: bool,
     /// The run is an online session's update from the previous estimate: pruning starts warm,
     /// does not refine its steps and skips its final check at a threshold of
     /// [`Memo::UPDATE_PRUNE_THRESHOLD`] ([`crate::solve::Prune`]),

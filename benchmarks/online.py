@@ -218,6 +218,13 @@ def main() -> None:
     ap.add_argument("--from-json", action="store_true", help="rewrite RESULTS.md from online_results.json")
     ap.add_argument("--case", nargs="+")
     ap.add_argument(
+        "--pairs",
+        type=int,
+        default=1,
+        help="run least squares and Gaussian ISAM2 N times each, alternating, per dataset (the row: "
+        "the run of median p99; the ratio: the median of the N paired ratios)",
+    )
+    ap.add_argument(
         "--stored",
         default="",
         help="DATASET:WHAT,… rows taken from online_results.json instead of re-run (e.g. "
@@ -241,8 +248,16 @@ def main() -> None:
     before = json.loads((HERE / "online_results.json").read_text()) if stored else []
     for d in a.datasets.split(","):
         every = CASES.get(d, 1)
+        if a.pairs > 1:
+            runs = {"l2": [], "isam2": []}
+            for _ in range(a.pairs):
+                for what in runs:
+                    print(f"{d} {what} (every {every}, paired) …", file=sys.stderr, flush=True)
+                    runs[what].append(_child([d, what, str(every), "--batch-samples", "0"]))
+            rows.extend(_paired(d, runs))
+            (HERE / "online_results.json").write_text(json.dumps(rows) + "\n")
         for what in ("l2", "isam2", "dcs", "cps", "isam2-dcs"):
-            if (d, what) in SKIP:
+            if (d, what) in SKIP or (a.pairs > 1 and what in ("l2", "isam2")):
                 continue
             if (d, what) in stored:
                 label = {"isam2": "ISAM2 Gaussian", "isam2-dcs": "ISAM2 DCS Φ=1"}.get(what, what)
@@ -262,6 +277,26 @@ def main() -> None:
     write(rows)
 
 
+def _args() -> str:
+    """The command line's arguments as given (for the section's command), without `--from-json`
+    (which rewrites the section: give it the run's other arguments to keep its command)."""
+    return "".join(" " + x for x in sys.argv[1:] if x != "--from-json")
+
+
+def _paired(dataset: str, runs: dict[str, list[dict]]) -> list[dict]:
+    """The rows of N alternating runs of least squares and ISAM2: each the run of median p99, with
+    every run's p99 and the paired ratios (ours ÷ ISAM2 of the same round)."""
+    ratios = [o["latency"]["p99_ms"] / i["latency"]["p99_ms"] for o, i in zip(runs["l2"], runs["isam2"])]
+    out = []
+    for what, rs in runs.items():
+        p99 = [r["latency"]["p99_ms"] for r in rs]
+        r = dict(rs[int(np.argsort(p99)[len(p99) // 2])])
+        r.setdefault("dataset", dataset)
+        r.setdefault("method", what)
+        out.append(r | {"p99_runs_ms": p99, "paired_ratios": ratios})
+    return out
+
+
 def _ratios(rows: list[dict]) -> list[str]:
     """Per dataset: our p99 against ISAM2's on the same stream, and the batch re-run against ours."""
     out = []
@@ -269,7 +304,14 @@ def _ratios(rows: list[dict]) -> list[str]:
         p99 = {r["method"]: r["latency"]["p99_ms"] for r in rows if r["dataset"] == d and "latency" in r}
         parts = []
         for ours, peer in (("l2", "ISAM2 Gaussian"), ("dcs", "ISAM2 DCS Φ=1"), ("cps", "ISAM2 DCS Φ=1")):
-            if ours in p99 and peer in p99:
+            paired = [r for r in rows if r["dataset"] == d and r["method"] == ours and r.get("paired_ratios")]
+            if ours == "l2" and paired:
+                q = paired[0]["paired_ratios"]
+                parts.append(
+                    f"l2 ÷ {peer} {np.median(q):.2f} (median of {len(q)} alternating pairs of runs, "
+                    f"{min(q):.2f}–{max(q):.2f})"
+                )
+            elif ours in p99 and peer in p99:
                 parts.append(f"{ours} ÷ {peer} {p99[ours] / p99[peer]:.2f}")
         for r in rows:
             if r["dataset"] == d and r["method"] == "cps" and r.get("batch_rerun_ms"):
@@ -286,7 +328,8 @@ def write(rows: list[dict]) -> None:
     lines = [
         "## Online replay (issue: online robust PGO)",
         "",
-        f"Command: `.venv/bin/python benchmarks/online.py`. Machine: 2 cores (shared), {platform.machine()}, "
+        f"Command: `.venv/bin/python benchmarks/online.py{_args()}`. "
+        f"Machine: 2 cores (shared), {platform.machine()}, "
         f"Python {platform.python_version()}, loopsieve {ls.__version__}; {time.strftime('%Y-%m-%d')}.",
         "",
         "The stream: poses in id order, each edge when its newer pose arrives, one update per `every` poses "
@@ -309,6 +352,14 @@ def write(rows: list[dict]) -> None:
             + ", ".join(f"{r['dataset']} {r['method']}" for r in rows if r.get("stored"))
             + "."
             if any(r.get("stored") for r in rows)
+            else ""
+        )
+        + (
+            " Least squares and Gaussian ISAM2 ran in alternating pairs (`--pairs`, each pair one after "
+            "the other on the same stream): their rows are the run of median p99, the ratios below the "
+            "median of the pairs' ratios (on this shared machine one run's p99 moves by 20–40 % from one "
+            "hour to the next; a pair's ratio by far less)."
+            if any(r.get("paired_ratios") for r in rows)
             else ""
         ),
         "",

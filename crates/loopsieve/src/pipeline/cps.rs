@@ -287,7 +287,7 @@ pub(super) fn cps_typed<P: Pose<D>, const D: usize>(
         // least squares on odometry + the accepted loop closures at full weight, from stage B's
         // poses (an update that only continues the last: from the previous least squares'
         // instead when they fit the accepted loop closures better — its own track)
-        if memo.online_update && memo.continuing && g.poses.len() == poses.len() {
+        if memo.online_update && memo.continuing {
             let edges = g.edges_where(&accepted);
             let cost = |x: &[P]| Problem::new(&g.ids, x.to_vec(), &edges, &g.fixed).cost();
             if cost(&g.poses) < cost(&poses) {

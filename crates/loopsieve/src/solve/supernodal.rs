@@ -234,9 +234,9 @@ pub fn split(parent: &[u32], work: &[f64], threads: usize) -> Split {
     let parts = threads.max(1) as f64;
     for _ in 0..SPLIT_STEPS {
         // a part holds at least the largest candidate's subtree and the mean of the rest: a
-        // deal that cannot beat the best is skipped, and once that bound's mean alone (which
-        // only grows as the top does) reaches the best, no later step can (the same split)
-        // (with a margin for the sums' rounding)
+        // deal that cannot beat the best is skipped, and once the top plus that mean (which
+        // only grows as the top does) reaches the best, no later step can — the same split
+        // (the bound with a margin for the sums' rounding)
         let bound = |x: f64| (top_work + x) * (1.0 - 1e-9);
         let mean = (total - top_work) / parts;
         if bound(mean) >= best.0 {

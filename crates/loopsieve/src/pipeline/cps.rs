@@ -256,7 +256,10 @@ pub(super) fn cps_typed<P: Pose<D>, const D: usize>(
     memo.cps_switches = (b.variable.iter().enumerate())
         .filter_map(|(k, v)| v.map(|s| (k, s)))
         .collect();
-    memo.cps_poses = b.poses.iter().map(|x| x.to_row()).collect();
+    if memo.online_update {
+        // (only a continuing update reads them, and only an update's precede it)
+        memo.cps_poses = b.poses.iter().map(|x| x.to_row()).collect();
+    }
     let stage_b_seconds = t2.elapsed().as_secs_f64();
 
     let n = g.edges.len();
@@ -287,15 +290,9 @@ pub(super) fn cps_typed<P: Pose<D>, const D: usize>(
         // least squares on odometry + the accepted loop closures at full weight, from stage B's
         // poses (an update that only continues the last: from the previous least squares'
         // instead when they fit the accepted loop closures better — its own track)
-        if memo.online_update && memo.continuing {
-            let edges = g.edges_where(&accepted);
-            let cost = |x: &[P]| Problem::new(&g.ids, x.to_vec(), &edges, &g.fixed).cost();
-            if cost(&g.poses) < cost(&poses) {
-                poses.clone_from(&g.poses);
-            }
-        }
+        let own = (memo.online_update && memo.continuing).then_some(&g.poses[..]);
         let fin;
-        (poses, fin) = super::least_squares_on(g, &accepted, poses, &final_opts, &mut Silent)?;
+        (poses, fin) = super::least_squares_from(g, &accepted, poses, own, &final_opts, &mut Silent)?;
         for (k, w) in weights.iter_mut().enumerate() {
             *w = if accepted[k] { 1.0 } else { 0.0 };
         }

@@ -67,7 +67,7 @@ pub struct Memo {
     /// CPS stage B's switch variables per edge after the last run: the next online update starts
     /// from them (a warm start); a result, like a batch run, starts them at the prior mean.
     pub cps_switches: std::collections::HashMap<usize, f64>,
-    /// CPS stage B's poses after the last run (rows, as [`crate::geometry::Pose::to_row`]): an
+    /// CPS stage B's poses after the last online update (rows, as [`crate::geometry::Pose::to_row`]): an
     /// online update that only continues ([`Memo::continuing`]) starts stage B from them where
     /// its cost is lower there than at the final least squares' poses — each solve on its own
     /// track (stage B's optimum is not the least-squares one: started from the other's optimum,
@@ -216,8 +216,26 @@ pub(crate) fn least_squares_on<P: Pose<D>, const D: usize>(
     opts: &Options,
     observer: &mut dyn Observer<P, D>,
 ) -> Result<(Vec<P>, Report)> {
+    least_squares_from(g, keep, poses, None, opts, observer)
+}
+
+/// [`least_squares_on`] from `alt` instead of `poses` where the cost is lower there (an online
+/// update continuing its own track).
+pub(crate) fn least_squares_from<P: Pose<D>, const D: usize>(
+    g: &PoseGraph<P, D>,
+    keep: &[bool],
+    poses: Vec<P>,
+    alt: Option<&[P]>,
+    opts: &Options,
+    observer: &mut dyn Observer<P, D>,
+) -> Result<(Vec<P>, Report)> {
     let edges = g.edges_where(keep);
     let mut problem = Problem::new(&g.ids, poses, &edges, &g.fixed);
+    if let Some(alt) = alt {
+        if problem.cost_at(alt, &problem.scalars) < problem.cost() {
+            problem.poses = alt.to_vec();
+        }
+    }
     let report = optimize(&mut problem, opts, observer)?;
     Ok((problem.poses, report))
 }

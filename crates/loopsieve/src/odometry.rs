@@ -34,6 +34,7 @@ pub(crate) fn covariance_of<const D: usize>(
 
 /// The odometry chain with prefix poses, prefix covariances and adjoints, and the loop closures'
 /// covariances.
+#[derive(Clone)]
 pub(crate) struct Chain<P, const D: usize> {
     /// X_k = Z_0 ⋯ Z_{k−1}.
     pub(crate) x: Vec<P>,
@@ -45,17 +46,40 @@ pub(crate) struct Chain<P, const D: usize> {
     pub(crate) m_inv: Matrix<D>,
     /// M, the error's derivative with respect to `to` at zero error.
     pub(crate) m: Matrix<D>,
+    /// The odometry edge of each step `k → k + 1` with its measurement and information, which
+    /// [`Chain::extend`] checks before it keeps the prefix.
+    steps: Vec<(usize, P, Matrix<D>)>,
 }
 
 impl<P: Pose<D>, const D: usize> Chain<P, D> {
     /// The chain of `graph`'s odometry edges; `who` names the caller in errors.
     pub(crate) fn new(graph: &PoseGraph<P, D>, who: &str) -> Result<Self> {
+        Self::extend(graph, who, None)
+    }
+
+    /// [`Chain::new`], continuing `previous` (the chain of a graph this one grew from by appending:
+    /// an online session's last update) where its steps are still `graph`'s — the same edge, the
+    /// same measurement and information, bit for bit — so that only the poses added since are
+    /// composed: the same chain, bit for bit, as [`Chain::new`] (each prefix entry depends only on
+    /// the steps before it).
+    pub(crate) fn extend(graph: &PoseGraph<P, D>, who: &str, previous: Option<Chain<P, D>>) -> Result<Self> {
         let n = graph.poses.len();
         let mut step: Vec<Option<usize>> = vec![None; n.saturating_sub(1)];
         for (k, e) in graph.edges.iter().enumerate() {
             if e.to == e.from + 1 && e.is_odometry() && step[e.from].is_none() {
                 step[e.from] = Some(k);
             }
+        }
+        let same = |c: &Chain<P, D>| {
+            c.x.len() <= n
+                && c.steps.iter().enumerate().all(|(k, &(ek, z, info))| {
+                    step[k] == Some(ek)
+                        && graph.edges[ek].measurement == z
+                        && graph.edges[ek].information == info
+                })
+        };
+        if let Some(chain) = previous.filter(same) {
+            return chain.grow(graph, who, &step);
         }
         let m = P::linearize_edge(&P::identity(), &P::identity(), &P::identity()).j_to;
         let m_inv = m
@@ -69,7 +93,30 @@ impl<P: Pose<D>, const D: usize> Chain<P, D> {
         s.push(Matrix::<D>::zeros());
         ad.push(Matrix::<D>::identity());
         ad_inv.push(Matrix::<D>::identity());
-        for k in 0..n.saturating_sub(1) {
+        let chain = Chain {
+            x,
+            s,
+            ad,
+            ad_inv,
+            m_inv,
+            m,
+            steps: Vec::with_capacity(n),
+        };
+        chain.grow(graph, who, &step)
+    }
+
+    /// Composes the steps from the chain's last pose to `graph`'s last (`step`: the odometry edge
+    /// of each step).
+    fn grow(mut self, graph: &PoseGraph<P, D>, who: &str, step: &[Option<usize>]) -> Result<Self> {
+        let n = graph.poses.len();
+        let (x, s, ad, ad_inv, m_inv) = (
+            &mut self.x,
+            &mut self.s,
+            &mut self.ad,
+            &mut self.ad_inv,
+            self.m_inv,
+        );
+        for k in x.len() - 1..n.saturating_sub(1) {
             let Some(ek) = step[k] else {
                 return Err(Error::Graph(format!(
                     "{who} needs the odometry chain 0 → 1 → … → N−1 (an edge from every vertex id to the next): \
@@ -93,15 +140,9 @@ impl<P: Pose<D>, const D: usize> Chain<P, D> {
             ad_inv.push(adjoint(&next.inverse(), &m_inv));
             ad.push(a);
             x.push(next);
+            self.steps.push((ek, e.measurement, e.information));
         }
-        Ok(Chain {
-            x,
-            s,
-            ad,
-            ad_inv,
-            m_inv,
-            m,
-        })
+        Ok(self)
     }
 
     /// Cov(g_q − g_p) = |S_q − S_p|.
@@ -122,5 +163,67 @@ impl<P: Pose<D>, const D: usize> Chain<P, D> {
         let t = self.m * self.ad_inv[q];
         let cov = t * self.segment(p, q) * t.transpose();
         (z, 0.5 * (cov + cov.transpose()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::{Vector, SE2, SE3};
+    use crate::solve::testutil::synthetic;
+
+    fn same<P: Pose<D>, const D: usize>(a: &Chain<P, D>, b: &Chain<P, D>) -> bool {
+        let rows = |c: &Chain<P, D>| c.x.iter().map(|x| x.to_row()).collect::<Vec<_>>();
+        rows(a) == rows(b) && a.s == b.s && a.ad == b.ad && a.ad_inv == b.ad_inv && a.steps == b.steps
+    }
+
+    /// The graph of the first `n` poses of `g` (its edges among them, in order).
+    fn prefix<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>, n: usize) -> PoseGraph<P, D> {
+        let mut p = g.clone();
+        p.poses.truncate(n);
+        p.ids.truncate(n);
+        p.edges.retain(|e| e.from < n && e.to < n);
+        p
+    }
+
+    fn extended_is_fresh<P: Pose<D>, const D: usize>() {
+        let (g, _) = synthetic::<P, D>(60, 7);
+        let fresh = Chain::new(&g, "test").unwrap();
+        for n in [1, 2, 25, 60] {
+            let grown = Chain::extend(&g, "test", Some(Chain::new(&prefix(&g, n), "test").unwrap())).unwrap();
+            assert!(same(&grown, &fresh), "{} from {n} poses", P::NAME);
+        }
+        // a step that changed since: composed afresh, not continued
+        let mut changed = g.clone();
+        let mut off = Vector::<D>::zeros();
+        off[0] = 0.5;
+        changed.edges[10].measurement = changed.edges[10].measurement.compose(&P::exp(&off));
+        let grown = Chain::extend(
+            &changed,
+            "test",
+            Some(Chain::new(&prefix(&g, 30), "test").unwrap()),
+        )
+        .unwrap();
+        assert!(same(&grown, &Chain::new(&changed, "test").unwrap()));
+        assert!(!same(&grown, &fresh));
+        changed.edges[10] = g.edges[10].clone();
+        changed.edges[10].information *= 2.0;
+        let grown = Chain::extend(
+            &changed,
+            "test",
+            Some(Chain::new(&prefix(&g, 30), "test").unwrap()),
+        )
+        .unwrap();
+        assert!(same(&grown, &Chain::new(&changed, "test").unwrap()));
+        // a longer chain than the graph (not a prefix): afresh
+        let short = prefix(&g, 20);
+        let grown = Chain::extend(&short, "test", Some(fresh.clone())).unwrap();
+        assert!(same(&grown, &Chain::new(&short, "test").unwrap()));
+    }
+
+    #[test]
+    fn an_extended_chain_is_the_fresh_one_bit_for_bit_2d_3d() {
+        extended_is_fresh::<SE2, 3>();
+        extended_is_fresh::<SE3, 6>();
     }
 }

@@ -15,7 +15,7 @@ mod ordering;
 pub mod problem;
 mod supernodal;
 #[cfg(test)]
-mod testutil;
+pub(crate) mod testutil;
 
 pub use iterate::{optimize, Solver};
 pub use linearization::Linearization;

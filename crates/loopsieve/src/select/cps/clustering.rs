@@ -27,31 +27,108 @@ impl Cluster {
 
 /// Clusters the loop closures `pairs[i] = (from, to)` (vertex indices) with index window `window`
 /// (T). Every loop closure is in exactly one cluster; clusters are numbered in creation order.
+///
+/// The first admitting cluster is found through an index instead of a scan of every cluster: a
+/// cluster can admit `a` only if `a_low` or `a_high` is within T of it, i.e. in bucket
+/// `⌊a / T⌋ − 1 … ⌊a / T⌋ + 1` of the clusters' `a_low` and `a_high` values, and of the candidates
+/// there the lowest-numbered admitting one is the first in creation order — the scan's choice, at
+/// O(candidates) per loop closure instead of O(clusters) (manhattan with 30 % outliers: 2,800
+/// loop closures in 1,900 clusters, which every online update of CPS clusters afresh).
 pub fn cluster(pairs: &[(usize, usize)], window: usize) -> Vec<Cluster> {
     let mut order: Vec<usize> = (0..pairs.len()).collect();
     order.sort_by_key(|&i| (pairs[i], i));
     let mut clusters: Vec<Cluster> = Vec::new();
-    for i in order {
-        let (f, t) = pairs[i];
-        let (a, b) = (f.max(t), f.min(t));
-        match clusters.iter_mut().find(|c| c.admits(a, b, window)) {
-            Some(c) => {
-                c.members.push(i);
-                c.a_low = c.a_low.min(a);
-                c.a_high = c.a_high.max(a);
-                c.b_low = c.b_low.min(b);
-                c.b_high = c.b_high.max(b);
-            }
-            None => clusters.push(Cluster {
+    if window == 0 {
+        // nothing is within a window of 0: every loop closure is a cluster of its own
+        for i in order {
+            let (f, t) = pairs[i];
+            let (a, b) = (f.max(t), f.min(t));
+            clusters.push(Cluster {
                 members: vec![i],
                 a_low: a,
                 a_high: a,
                 b_low: b,
                 b_high: b,
-            }),
+            });
+        }
+        return clusters;
+    }
+    let top = pairs.iter().map(|&(f, t)| f.max(t)).max().unwrap_or(0);
+    let mut index = BoundIndex::new(top / window + 1);
+    let mut candidates: Vec<u32> = Vec::new();
+    for i in order {
+        let (f, t) = pairs[i];
+        let (a, b) = (f.max(t), f.min(t));
+        let bucket = a / window;
+        candidates.clear();
+        for k in bucket.saturating_sub(1)..=(bucket + 1).min(index.buckets() - 1) {
+            candidates.extend_from_slice(&index.low[k]);
+            candidates.extend_from_slice(&index.high[k]);
+        }
+        let first = (candidates.iter().map(|&c| c as usize))
+            .filter(|&c| clusters[c].admits(a, b, window))
+            .min();
+        match first {
+            Some(c) => {
+                let cl = &mut clusters[c];
+                let (low, high) = (cl.a_low, cl.a_high);
+                cl.members.push(i);
+                cl.a_low = low.min(a);
+                cl.a_high = high.max(a);
+                cl.b_low = cl.b_low.min(b);
+                cl.b_high = cl.b_high.max(b);
+                index.moved(c, (low, high), (cl.a_low, cl.a_high), window);
+            }
+            None => {
+                index.low[bucket].push(clusters.len() as u32);
+                index.high[bucket].push(clusters.len() as u32);
+                clusters.push(Cluster {
+                    members: vec![i],
+                    a_low: a,
+                    a_high: a,
+                    b_low: b,
+                    b_high: b,
+                });
+            }
         }
     }
     clusters
+}
+
+/// The clusters by the bucket (`value / T`) of their `a_low` and of their `a_high`.
+struct BoundIndex {
+    low: Vec<Vec<u32>>,
+    high: Vec<Vec<u32>>,
+}
+
+impl BoundIndex {
+    fn new(buckets: usize) -> BoundIndex {
+        BoundIndex {
+            low: vec![Vec::new(); buckets],
+            high: vec![Vec::new(); buckets],
+        }
+    }
+
+    fn buckets(&self) -> usize {
+        self.low.len()
+    }
+
+    /// Cluster `c`'s `a` bounds went from `before` to `after`.
+    fn moved(&mut self, c: usize, before: (usize, usize), after: (usize, usize), window: usize) {
+        let shift = |lists: &mut [Vec<u32>], from: usize, to: usize| {
+            if from / window != to / window {
+                let list = &mut lists[from / window];
+                let at = list
+                    .iter()
+                    .position(|&x| x as usize == c)
+                    .expect("indexed cluster");
+                list.swap_remove(at);
+                lists[to / window].push(c as u32);
+            }
+        };
+        shift(&mut self.low, before.0, after.0);
+        shift(&mut self.high, before.1, after.1);
+    }
 }
 
 #[cfg(test)]
@@ -96,6 +173,69 @@ mod tests {
         let c = cluster(&pairs, 11);
         assert_eq!(c.len(), 1);
         assert_eq!((c[0].a_low, c[0].a_high, c[0].b_low, c[0].b_high), (20, 31, 0, 1));
+    }
+
+    /// The scan over every cluster in creation order: the definition the index must reproduce.
+    fn scanned(pairs: &[(usize, usize)], window: usize) -> Vec<Cluster> {
+        let mut order: Vec<usize> = (0..pairs.len()).collect();
+        order.sort_by_key(|&i| (pairs[i], i));
+        let mut clusters: Vec<Cluster> = Vec::new();
+        for i in order {
+            let (f, t) = pairs[i];
+            let (a, b) = (f.max(t), f.min(t));
+            match clusters.iter_mut().find(|c| c.admits(a, b, window)) {
+                Some(c) => {
+                    c.members.push(i);
+                    c.a_low = c.a_low.min(a);
+                    c.a_high = c.a_high.max(a);
+                    c.b_low = c.b_low.min(b);
+                    c.b_high = c.b_high.max(b);
+                }
+                None => clusters.push(Cluster {
+                    members: vec![i],
+                    a_low: a,
+                    a_high: a,
+                    b_low: b,
+                    b_high: b,
+                }),
+            }
+        }
+        clusters
+    }
+
+    #[test]
+    fn the_index_finds_what_the_scan_finds() {
+        // seeded pairs: revisits (runs of neighbouring pairs, which widen clusters across
+        // buckets), scattered singletons and duplicates, at windows from 0 to larger than the graph
+        let mut state = 0x9e3779b97f4a7c15u64;
+        let mut next = |m: usize| {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state % m as u64) as usize
+        };
+        for round in 0..40 {
+            let n = 50 + next(3000);
+            let mut pairs = Vec::new();
+            for _ in 0..next(400) {
+                let (a, b) = (next(n), next(n));
+                let run = 1 + next(30);
+                for k in 0..run {
+                    let (f, t) = ((a + k).min(n - 1), (b + k / 2).min(n - 1));
+                    pairs.push(if round % 2 == 0 { (f, t) } else { (t, f) });
+                }
+                if next(5) == 0 {
+                    pairs.push(*pairs.last().unwrap());
+                }
+            }
+            for window in [0, 1, 3, 10, 50, 4000] {
+                assert_eq!(
+                    cluster(&pairs, window),
+                    scanned(&pairs, window),
+                    "round {round}, window {window}"
+                );
+            }
+        }
     }
 
     #[test]

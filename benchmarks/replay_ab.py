@@ -40,7 +40,7 @@ def child(dataset: str, method: str, every: int) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--baseline", required=True)
+    ap.add_argument("--baseline")
     ap.add_argument("--pairs", type=int, default=3)
     ap.add_argument("--case", nargs=3, action="append", metavar=("DATASET", "METHOD", "EVERY"))
     ap.add_argument("--child", nargs=3)
@@ -50,6 +50,8 @@ def main() -> None:
         ds, method, every = a.child
         print(json.dumps(child(ds, method, int(every))))
         return
+    if not a.baseline:
+        ap.error("--baseline DIR is required (an earlier build: pip install --no-deps --target DIR WHEEL)")
     import loopsieve as ls
 
     cases = a.case or [["manhattan", "cps", "1"]]
@@ -79,9 +81,9 @@ def main() -> None:
     lines = [
         "## Online replay: this build against an earlier one (issue: online robust PGO)",
         "",
-        f"Command: `.venv/bin/python benchmarks/replay_ab.py --baseline DIR --pairs {a.pairs}`"
+        f"Command: `.venv/bin/python benchmarks/replay_ab.py --baseline DIR --pairs {a.pairs}"
         + "".join(f" --case {' '.join(c)}" for c in (a.case or []))
-        + f" (DIR: {a.note or 'the earlier build'}). Machine: 2 cores (shared), {platform.machine()}, "
+        + f"` (DIR: {a.note or 'the earlier build'}). Machine: 2 cores (shared), {platform.machine()}, "
         f"Python {platform.python_version()}, loopsieve {ls.__version__}; {time.strftime('%Y-%m-%d')}. "
         "The stream of 'Online replay' (30 % mixed outliers, seed 1); per pair the earlier build, then "
         "this one, each in a fresh process; ratios: now ÷ before, the median of the pairs (range).",

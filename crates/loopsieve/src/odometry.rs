@@ -198,22 +198,15 @@ mod tests {
         let mut off = Vector::<D>::zeros();
         off[0] = 0.5;
         changed.edges[10].measurement = changed.edges[10].measurement.compose(&P::exp(&off));
-        let grown = Chain::extend(
-            &changed,
-            "test",
-            Some(Chain::new(&prefix(&g, 30), "test").unwrap()),
-        )
-        .unwrap();
+        let from_old_prefix = |h: &PoseGraph<P, D>| {
+            Chain::extend(h, "test", Some(Chain::new(&prefix(&g, 30), "test").unwrap()))
+        };
+        let grown = from_old_prefix(&changed).unwrap();
         assert!(same(&grown, &Chain::new(&changed, "test").unwrap()));
         assert!(!same(&grown, &fresh));
         changed.edges[10] = g.edges[10].clone();
         changed.edges[10].information *= 2.0;
-        let grown = Chain::extend(
-            &changed,
-            "test",
-            Some(Chain::new(&prefix(&g, 30), "test").unwrap()),
-        )
-        .unwrap();
+        let grown = from_old_prefix(&changed).unwrap();
         assert!(same(&grown, &Chain::new(&changed, "test").unwrap()));
         // a longer chain than the graph (not a prefix): afresh
         let short = prefix(&g, 20);

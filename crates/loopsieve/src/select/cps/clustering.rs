@@ -19,6 +19,26 @@ pub struct Cluster {
 }
 
 impl Cluster {
+    /// A cluster of loop closure `i` alone, `a` and `b` its larger and smaller endpoint.
+    fn start(i: usize, a: usize, b: usize) -> Cluster {
+        Cluster {
+            members: vec![i],
+            a_low: a,
+            a_high: a,
+            b_low: b,
+            b_high: b,
+        }
+    }
+
+    /// Adds loop closure `i` and widens the bounds.
+    fn join(&mut self, i: usize, a: usize, b: usize) {
+        self.members.push(i);
+        self.a_low = self.a_low.min(a);
+        self.a_high = self.a_high.max(a);
+        self.b_low = self.b_low.min(b);
+        self.b_high = self.b_high.max(b);
+    }
+
     fn admits(&self, a: usize, b: usize, window: usize) -> bool {
         let near = |x: usize, y: usize| x.abs_diff(y) < window;
         (near(a, self.a_high) || near(a, self.a_low)) && (near(b, self.b_high) || near(b, self.b_low))
@@ -32,34 +52,21 @@ impl Cluster {
 /// cluster can admit `a` only if `a_low` or `a_high` is within T of it, i.e. in bucket
 /// `⌊a / T⌋ − 1 … ⌊a / T⌋ + 1` of the clusters' `a_low` and `a_high` values, and of the candidates
 /// there the lowest-numbered admitting one is the first in creation order — the scan's choice, at
-/// O(candidates) per loop closure instead of O(clusters) (manhattan with 30 % outliers: 2,800
-/// loop closures in 1,900 clusters, which every online update of CPS clusters afresh).
+/// O(candidates) per loop closure instead of O(clusters) (every online update of CPS clusters all
+/// the loop closures so far afresh: manhattan with 30 % outliers, 2,792 of them).
 pub fn cluster(pairs: &[(usize, usize)], window: usize) -> Vec<Cluster> {
     let mut order: Vec<usize> = (0..pairs.len()).collect();
     order.sort_by_key(|&i| (pairs[i], i));
     let mut clusters: Vec<Cluster> = Vec::new();
-    if window == 0 {
-        // nothing is within a window of 0: every loop closure is a cluster of its own
-        for i in order {
-            let (f, t) = pairs[i];
-            let (a, b) = (f.max(t), f.min(t));
-            clusters.push(Cluster {
-                members: vec![i],
-                a_low: a,
-                a_high: a,
-                b_low: b,
-                b_high: b,
-            });
-        }
-        return clusters;
-    }
+    // buckets `width` wide (a window of 0 admits nothing: any width finds no candidate to admit)
+    let width = window.max(1);
     let top = pairs.iter().map(|&(f, t)| f.max(t)).max().unwrap_or(0);
-    let mut index = BoundIndex::new(top / window + 1);
+    let mut index = BoundIndex::new(top / width + 1);
     let mut candidates: Vec<u32> = Vec::new();
     for i in order {
         let (f, t) = pairs[i];
         let (a, b) = (f.max(t), f.min(t));
-        let bucket = a / window;
+        let bucket = a / width;
         candidates.clear();
         for k in bucket.saturating_sub(1)..=(bucket + 1).min(index.buckets() - 1) {
             candidates.extend_from_slice(&index.low[k]);
@@ -70,32 +77,21 @@ pub fn cluster(pairs: &[(usize, usize)], window: usize) -> Vec<Cluster> {
             .min();
         match first {
             Some(c) => {
-                let cl = &mut clusters[c];
-                let (low, high) = (cl.a_low, cl.a_high);
-                cl.members.push(i);
-                cl.a_low = low.min(a);
-                cl.a_high = high.max(a);
-                cl.b_low = cl.b_low.min(b);
-                cl.b_high = cl.b_high.max(b);
-                index.moved(c, (low, high), (cl.a_low, cl.a_high), window);
+                let before = (clusters[c].a_low, clusters[c].a_high);
+                clusters[c].join(i, a, b);
+                index.moved(c, before, (clusters[c].a_low, clusters[c].a_high), width);
             }
             None => {
                 index.low[bucket].push(clusters.len() as u32);
                 index.high[bucket].push(clusters.len() as u32);
-                clusters.push(Cluster {
-                    members: vec![i],
-                    a_low: a,
-                    a_high: a,
-                    b_low: b,
-                    b_high: b,
-                });
+                clusters.push(Cluster::start(i, a, b));
             }
         }
     }
     clusters
 }
 
-/// The clusters by the bucket (`value / T`) of their `a_low` and of their `a_high`.
+/// The clusters by the bucket (`value / width`) of their `a_low` and of their `a_high`.
 struct BoundIndex {
     low: Vec<Vec<u32>>,
     high: Vec<Vec<u32>>,
@@ -114,16 +110,16 @@ impl BoundIndex {
     }
 
     /// Cluster `c`'s `a` bounds went from `before` to `after`.
-    fn moved(&mut self, c: usize, before: (usize, usize), after: (usize, usize), window: usize) {
+    fn moved(&mut self, c: usize, before: (usize, usize), after: (usize, usize), width: usize) {
         let shift = |lists: &mut [Vec<u32>], from: usize, to: usize| {
-            if from / window != to / window {
-                let list = &mut lists[from / window];
+            if from / width != to / width {
+                let list = &mut lists[from / width];
                 let at = list
                     .iter()
                     .position(|&x| x as usize == c)
                     .expect("indexed cluster");
                 list.swap_remove(at);
-                lists[to / window].push(c as u32);
+                lists[to / width].push(c as u32);
             }
         };
         shift(&mut self.low, before.0, after.0);
@@ -184,20 +180,8 @@ mod tests {
             let (f, t) = pairs[i];
             let (a, b) = (f.max(t), f.min(t));
             match clusters.iter_mut().find(|c| c.admits(a, b, window)) {
-                Some(c) => {
-                    c.members.push(i);
-                    c.a_low = c.a_low.min(a);
-                    c.a_high = c.a_high.max(a);
-                    c.b_low = c.b_low.min(b);
-                    c.b_high = c.b_high.max(b);
-                }
-                None => clusters.push(Cluster {
-                    members: vec![i],
-                    a_low: a,
-                    a_high: a,
-                    b_low: b,
-                    b_high: b,
-                }),
+                Some(c) => c.join(i, a, b),
+                None => clusters.push(Cluster::start(i, a, b)),
             }
         }
         clusters

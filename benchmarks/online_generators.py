@@ -37,6 +37,8 @@ PERCENT = 30
 
 
 def child(dataset: str, every: int, scheme: str, method: str) -> dict:
+    from online import _ate, _precision_recall
+
     import loopsieve as ls
 
     g, labels = ls.inject(ls.read(dataset), scheme=scheme, outliers=f"{PERCENT}%", seed=SEED)
@@ -47,13 +49,6 @@ def child(dataset: str, every: int, scheme: str, method: str) -> dict:
     batch = ls.optimize(g, method)
     batch_s = time.perf_counter() - t1
     lc = g.is_loop_closure
-    truth = ls.truth(dataset).poses
-    n = g.num_edges
-
-    def pr(accepted: np.ndarray) -> tuple[float, float]:
-        a = ls.acceptance(accepted, labels.is_outlier(n), mask=labels.loop_closure_mask(n))
-        return (a["precision"], a["recall"])
-
     return {
         "dataset": dataset,
         "every": every,
@@ -64,10 +59,10 @@ def child(dataset: str, every: int, scheme: str, method: str) -> dict:
         "batch_s": batch_s,
         "flips": len(rep.steps["flipped_edge"]),
         "agreement": float(np.mean(rep.result.accepted[lc] == batch.accepted[lc])),
-        "ate": float(ls.ate(rep.result.poses, truth)),
-        "batch_ate": float(ls.ate(batch.poses, truth)),
-        "pr": pr(rep.result.accepted),
-        "batch_pr": pr(batch.accepted),
+        "ate": _ate(rep.result.poses, dataset),
+        "batch_ate": _ate(batch.poses, dataset),
+        "pr": _precision_recall(rep.result.accepted, labels),
+        "batch_pr": _precision_recall(batch.accepted, labels),
     }
 
 

@@ -1,5 +1,6 @@
 """Online replay latency of this build against an earlier one, in alternating pairs (one fresh process
-per run), on the stream of `benchmarks/online.py` (the dataset with 30 % mixed outliers, seed 1).
+per run), on the stream of `benchmarks/online.py` (its `_graph`: the dataset with 30 % mixed outliers,
+seed 1; the clean one for l2).
 
     .venv/bin/python benchmarks/replay_ab.py --baseline DIR [--pairs 3] [--case manhattan cps 1 ...]
 
@@ -28,10 +29,11 @@ from results_file import run_child, write_section  # noqa: E402
 
 def child(dataset: str, method: str, every: int) -> dict:
     import numpy as np
+    from online import _graph
 
     import loopsieve as ls
 
-    g, _ = ls.inject(ls.read(dataset), scheme="mixed", outliers="30%", seed=1)
+    g, _ = _graph(dataset, method)
     rep = ls.replay(g, method, every=every)
     r = rep.result
     digest = hashlib.sha256(r.poses.tobytes() + np.asarray(r.accepted).tobytes()).hexdigest()

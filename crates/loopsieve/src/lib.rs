@@ -42,6 +42,7 @@ pub mod geometry;
 pub mod graph;
 pub mod init;
 pub mod io;
+mod kept;
 pub mod odometry;
 pub mod online;
 pub mod params;

@@ -55,7 +55,7 @@ pub fn run<P: Pose<D>, const D: usize>(
     opts: &Options,
     progress: &mut dyn FnMut(&IterationInfo) -> bool,
     warm: &std::collections::HashMap<usize, f64>,
-    start: Option<Vec<P>>,
+    start: Option<&[P]>,
 ) -> Result<StageB<P>> {
     // stage A's rejections get no factor: they leave the structure too (their fill would cost
     // every factorisation)
@@ -135,9 +135,7 @@ pub fn run<P: Pose<D>, const D: usize>(
         }
     }
     if let Some(alt) = start {
-        if problem.cost_at(&alt, &problem.scalars) < problem.cost() {
-            problem.poses = alt;
-        }
+        problem.start_at_lower(alt);
     }
     let report = optimize(&mut problem, opts, &mut Callback(progress))?;
     let variable: Vec<Option<f64>> = var_of_edge

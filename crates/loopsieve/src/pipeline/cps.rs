@@ -157,18 +157,17 @@ pub(super) fn method_docs() -> [MethodDoc; 2] {
     ]
 }
 
-/// Stage B's poses of an online session's last update (`rows`), continued to the poses added
+/// Stage B's poses of an online session's last update (`last`), continued to the poses added
 /// since: each is placed where it sits relative to the last of them in the current estimate (the
 /// new poses hang off the graph by odometry). `None` when there are none or they do not fit.
-fn continued<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>, rows: &[Vec<f64>]) -> Option<Vec<P>> {
-    let n = rows.len();
+fn continued<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>, mut last: Vec<P>) -> Option<Vec<P>> {
+    let n = last.len();
     if n == 0 || n > g.poses.len() {
         return None;
     }
-    let mut out: Vec<P> = rows.iter().map(|r| P::from_row(r)).collect::<Option<_>>()?;
-    let shift = out[n - 1].compose(&g.poses[n - 1].inverse());
-    out.extend(g.poses[n..].iter().map(|x| shift.compose(x)));
-    Some(out)
+    let shift = last[n - 1].compose(&g.poses[n - 1].inverse());
+    last.extend(g.poses[n..].iter().map(|x| shift.compose(x)));
+    Some(last)
 }
 
 /// The tests' settings for errors of dimension `dof` (`confidence` in (0, 1), checked by the
@@ -247,18 +246,22 @@ pub(super) fn cps_typed<P: Pose<D>, const D: usize>(
     } else {
         &none
     };
-    // an update that only continues the last: stage B on its own track where that is lower
-    let start = match memo.online_update && memo.continuing {
-        true => continued(g, &memo.cps_poses),
+    // an update that only continues the last: stage B and the final least squares each on its
+    // own track where that is lower
+    let continuing = memo.online_update && memo.continuing;
+    let start = match continuing {
+        true => (memo.cps_poses.take())
+            .and_then(|k| k.take::<Vec<P>>())
+            .and_then(|last| continued(g, last)),
         false => None,
     };
-    let b = switchable::run(g, &a, &pen, &opts, progress, warm, start)?;
+    let b = switchable::run(g, &a, &pen, &opts, progress, warm, start.as_deref())?;
     memo.cps_switches = (b.variable.iter().enumerate())
         .filter_map(|(k, v)| v.map(|s| (k, s)))
         .collect();
     if memo.online_update {
         // (only a continuing update reads them, and only an update's precede it)
-        memo.cps_poses = b.poses.iter().map(|x| x.to_row()).collect();
+        memo.cps_poses = Some(crate::kept::Kept::new(b.poses.clone()));
     }
     let stage_b_seconds = t2.elapsed().as_secs_f64();
 
@@ -290,7 +293,7 @@ pub(super) fn cps_typed<P: Pose<D>, const D: usize>(
         // least squares on odometry + the accepted loop closures at full weight, from stage B's
         // poses (an update that only continues the last: from the previous least squares'
         // instead when they fit the accepted loop closures better — its own track)
-        let own = (memo.online_update && memo.continuing).then_some(&g.poses[..]);
+        let own = continuing.then_some(&g.poses[..]);
         let fin;
         (poses, fin) = super::least_squares_from(g, &accepted, poses, own, &final_opts, &mut Silent)?;
         for (k, w) in weights.iter_mut().enumerate() {

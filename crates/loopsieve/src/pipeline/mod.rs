@@ -67,12 +67,12 @@ pub struct Memo {
     /// CPS stage B's switch variables per edge after the last run: the next online update starts
     /// from them (a warm start); a result, like a batch run, starts them at the prior mean.
     pub cps_switches: std::collections::HashMap<usize, f64>,
-    /// CPS stage B's poses after the last online update (rows, as [`crate::geometry::Pose::to_row`]): an
+    /// CPS stage B's poses after the last online update (a `Vec` of the session's pose type): an
     /// online update that only continues ([`Memo::continuing`]) starts stage B from them where
     /// its cost is lower there than at the final least squares' poses — each solve on its own
     /// track (stage B's optimum is not the least-squares one: started from the other's optimum,
     /// neither ever converged in an update's one step).
-    pub cps_poses: Vec<Vec<f64>>,
+    pub(crate) cps_poses: Option<crate::kept::Kept>,
     /// The online update only continues the last one (nothing judged arrived since: it stopped
     /// at its budget).
     pub continuing: bool,
@@ -232,9 +232,7 @@ pub(crate) fn least_squares_from<P: Pose<D>, const D: usize>(
     let edges = g.edges_where(keep);
     let mut problem = Problem::new(&g.ids, poses, &edges, &g.fixed);
     if let Some(alt) = alt {
-        if problem.cost_at(alt, &problem.scalars) < problem.cost() {
-            problem.poses = alt.to_vec();
-        }
+        problem.start_at_lower(alt);
     }
     let report = optimize(&mut problem, opts, observer)?;
     Ok((problem.poses, report))

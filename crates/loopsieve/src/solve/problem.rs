@@ -199,6 +199,16 @@ impl<'a, P: Pose<D>, const D: usize> Problem<'a, P, D> {
         self.cost_at(&self.poses, &self.scalars)
     }
 
+    /// Moves the poses to `alt` when the cost is lower there (an online update continuing a solve
+    /// on its own track); true when it did.
+    pub fn start_at_lower(&mut self, alt: &[P]) -> bool {
+        let lower = self.cost_at(alt, &self.scalars) < self.cost();
+        if lower {
+            self.poses = alt.to_vec();
+        }
+        lower
+    }
+
     /// The first vertex (index) that no chain of edges — those not marked in `skip` (`None`:
     /// all) — ties to an anchored vertex or to one with a prior (which ties it to the world
     /// frame like an anchor): its pose is unconstrained by them. `None` when there is none.

@@ -44,15 +44,13 @@ impl StageASelector {
     ) -> Result<StageA> {
         let t0 = Instant::now();
         // the last run's chain, extended (an online update: the graph grew by appending)
-        let previous = (cache.chain.take())
-            .and_then(|c| c.0.downcast::<Chain<P, D>>().ok())
-            .map(|c| std::sync::Arc::try_unwrap(c).unwrap_or_else(|shared| (*shared).clone()));
+        let previous = cache.chain.take().and_then(|c| c.take::<Chain<P, D>>());
         let chain = Chain::extend(g, "CPS", previous)?;
         let lcs = g.loop_closures();
         let chain_seconds = t0.elapsed().as_secs_f64();
         let mut a = stage_a::run(g, &chain, &lcs, self.window, self.settings, cache)?;
         a.chain_seconds = chain_seconds;
-        cache.chain = Some(stage_a::ChainCache(std::sync::Arc::new(chain)));
+        cache.chain = Some(crate::kept::Kept::new(chain));
         Ok(a)
     }
 }

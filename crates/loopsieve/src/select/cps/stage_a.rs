@@ -123,17 +123,7 @@ pub struct TestCache {
     pub open: usize,
     /// The odometry chain of the last run ([`crate::odometry::Chain`], type-erased), which the
     /// next run extends by the poses added since instead of composing it afresh.
-    pub(crate) chain: Option<ChainCache>,
-}
-
-/// A [`crate::odometry::Chain`] of any pose type, kept between runs.
-#[derive(Clone)]
-pub(crate) struct ChainCache(pub(crate) std::sync::Arc<dyn std::any::Any + Send + Sync>);
-
-impl std::fmt::Debug for ChainCache {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str("ChainCache")
-    }
+    pub(crate) chain: Option<crate::kept::Kept>,
 }
 
 #[derive(Clone, Debug)]

@@ -214,18 +214,21 @@ def test_folded_updates_keep_the_verdicts_of_the_plain_tests_with_fewer_factoris
 
 
 def test_ofcc_folded_updates_keep_the_walks_verdicts_with_fewer_factorisations():
-    """OFCC's walk with accepted loop closures folded in (test_updates=32) against its default, the
-    authors' re-optimisation after every acceptance, on a graph where the walk is right: the same
-    verdicts, a fraction of the factorisations, the folds and the parameter reported."""
+    """OFCC's walk at its default (accepted loop closures folded in, test_updates=64, borderline tests
+    taken again on the re-optimised system) against the authors' re-optimisation after every
+    acceptance (test_updates=0), on a graph where the walk is right: the same verdicts, a fraction of
+    the factorisations, the folds and the parameters reported."""
     g, labels = ls.inject(ls.read("sphere2500").prefix(300), scheme="mixed", outliers=20, seed=1)
-    plain = ls.optimize(g, method="ofcc")
-    fast = ls.optimize(g, method="ofcc", test_updates=32)
+    plain = ls.optimize(g, method="ofcc", test_updates=0)
+    fast = ls.optimize(g, method="ofcc")
     dp, df = plain.to_dict(), fast.to_dict()
-    assert dp["params"]["test_updates"] == 0 and df["params"]["test_updates"] == 32
+    assert dp["params"]["test_updates"] == 0 and df["params"]["test_updates"] == 64
+    assert df["params"]["recheck"] == 2.0
     assert np.array_equal(plain.accepted, fast.accepted)
     lc, out = g.is_loop_closure, labels.is_outlier(g.num_edges)
     assert fast.accepted[lc & ~out].all()
     assert dp["test_folds"] == 0 and df["test_folds"] > 100
+    assert dp["test_rechecks"] == 0
     assert df["test_factorizations"] * 3 < dp["test_factorizations"]
     np.testing.assert_allclose(plain.poses, fast.poses, atol=1e-6)
 

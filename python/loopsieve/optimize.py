@@ -288,6 +288,7 @@ class Result:
             "test_gauss_newton_steps": int(d["test_steps"]),
             "test_factorizations": int(d["test_factorizations"]),
             "test_folds": int(d["test_folds"]),
+            "test_rechecks": int(d["test_rechecks"]),
         }
         if d["clusters"]:
             out["cluster_factors"] = int(d["cluster_factors"])

@@ -422,6 +422,7 @@ fn diagnostics_dict<'py>(py: Python<'py>, g: &pipeline::TestDiagnostics) -> PyRe
     d.set_item("test_steps", g.test_steps)?;
     d.set_item("test_factorizations", g.test_factorizations)?;
     d.set_item("test_folds", g.test_folds)?;
+    d.set_item("test_rechecks", g.test_rechecks)?;
     d.set_item("cluster_factors", g.cluster_factors)?;
     if let Some(v) = &g.verification {
         let e = PyDict::new(py);

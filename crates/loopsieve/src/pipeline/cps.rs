@@ -59,11 +59,13 @@ pub struct TestDiagnostics {
     pub threshold: f64,
     /// Wall time of each stage, in order.
     pub stage_seconds: Vec<(&'static str, f64)>,
-    /// Gauss–Newton steps and factorisations of the tests, and the accepted loop closures folded
-    /// in by low-rank updates instead of a re-optimisation (`test_updates`).
+    /// Gauss–Newton steps and factorisations of the tests, the accepted loop closures folded
+    /// in by low-rank updates instead of a re-optimisation (`test_updates`), and OFCC's
+    /// borderline tests taken again on the re-optimised system (`recheck`; 0 for CPS).
     pub test_steps: usize,
     pub test_factorizations: usize,
     pub test_folds: usize,
+    pub test_rechecks: usize,
     /// Cluster factors of stage B.
     pub cluster_factors: usize,
     /// `cps+`: the answers verified and compared (`cps`, `ofcc`: `None`).
@@ -128,8 +130,10 @@ crate::typed_params! {
         gn_tolerance: f64 = "0.01", unit "Euclidean norm of the step (m and rad)", range Range::NonNegative,
         /// optimise odometry + the accepted loop closures from the graph's poses after the walk (the authors' baseline stopped after the walk)
         final_optimization: bool = "true", unit "bool", range Range::Any,
-        /// fold up to n accepted loop closures into the kept factorisation by low-rank (Woodbury) updates before re-linearising and re-optimising (as cps's test_updates, docs/methods.md); 0 re-optimises after every acceptance, the authors' procedure
-        test_updates: usize = "0", unit "count", range Range::Any,
+        /// fold up to n accepted loop closures into the kept factorisation by low-rank (Woodbury) updates before re-linearising and re-optimising (as cps's test_updates; docs/cps.md, 'OFCC'); 0 re-optimises after every acceptance, the authors' procedure (10–20× slower on manhattan)
+        test_updates: usize = "64", unit "count", range Range::Any,
+        /// with test_updates: a test whose |Δf| lies between threshold / (1 + recheck) and threshold · (1 + recheck) is taken again on the re-linearised, re-optimised system, where the authors' procedure would take it; 0 decides every test on the folded updates
+        recheck: f64 = "2", unit "relative margin around the χ² threshold", range Range::NonNegative,
     }
 }
 
@@ -177,6 +181,7 @@ fn test_settings(
     gn_iterations: usize,
     gn_tolerance: f64,
     updates: usize,
+    recheck: f64,
     dof: usize,
 ) -> consistency::TestSettings {
     consistency::TestSettings {
@@ -184,6 +189,7 @@ fn test_settings(
         max_iterations: gn_iterations,
         tolerance: gn_tolerance,
         updates,
+        recheck,
     }
 }
 
@@ -204,7 +210,14 @@ pub(super) fn cps_typed<P: Pose<D>, const D: usize>(
     memo: &mut Memo,
 ) -> Result<Typed<P, D>> {
     let (c, solver) = (CpsParams::from_params(p)?, SolverParams::from_params(p)?);
-    let settings = test_settings(c.confidence, c.gn_iterations, c.gn_tolerance, c.test_updates, D);
+    let settings = test_settings(
+        c.confidence,
+        c.gn_iterations,
+        c.gn_tolerance,
+        c.test_updates,
+        0.0,
+        D,
+    );
     let window = c.window;
     let function = c.switch;
     let sigma_against = match c.sigma_against {
@@ -341,6 +354,7 @@ pub(super) fn cps_typed<P: Pose<D>, const D: usize>(
             test_steps: a.steps,
             test_factorizations: a.factorizations,
             test_folds: a.folds,
+            test_rechecks: 0,
             cluster_factors: b.cluster_factors,
             verification: None,
             calibration: None,
@@ -355,7 +369,14 @@ fn ofcc_typed<P: Pose<D>, const D: usize>(
     progress: &mut dyn FnMut(&IterationInfo) -> bool,
 ) -> Result<Typed<P, D>> {
     let (o, opts) = (OfccParams::from_params(p)?, p.solver_options()?);
-    let settings = test_settings(o.confidence, o.gn_iterations, o.gn_tolerance, o.test_updates, D);
+    let settings = test_settings(
+        o.confidence,
+        o.gn_iterations,
+        o.gn_tolerance,
+        o.test_updates,
+        o.recheck,
+        D,
+    );
     let final_optimization = o.final_optimization;
     let w = Ofcc { settings }.select(g)?;
     let walk_seconds = w.seconds;
@@ -438,6 +459,7 @@ fn ofcc_typed<P: Pose<D>, const D: usize>(
             test_steps: w.steps,
             test_factorizations: w.factorizations,
             test_folds: w.folds,
+            test_rechecks: w.rechecks,
             cluster_factors: 0,
             verification: None,
             calibration: None,
@@ -745,7 +767,8 @@ mod tests {
     #[test]
     fn ofcc_with_folded_updates_keeps_the_verdicts() {
         let (g, _) = case::<SE2, 3>();
-        let plain = ofcc_typed(&g, &crate::pipeline::params("ofcc", &[]).unwrap(), &mut |_| true).unwrap();
+        let plain_p = crate::pipeline::params("ofcc", &[("test_updates".into(), Value::Int(0))]).unwrap();
+        let plain = ofcc_typed(&g, &plain_p, &mut |_| true).unwrap();
         let p = crate::pipeline::params("ofcc", &[("test_updates".into(), Value::Int(2))]).unwrap();
         let fast = ofcc_typed(&g, &p, &mut |_| true).unwrap();
         assert_eq!(fast.accepted, plain.accepted);

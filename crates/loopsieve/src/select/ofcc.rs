@@ -6,9 +6,10 @@
 //! the end, `final_optimization`, unlike the authors' baseline.)
 //!
 //! The system holds the poses up to the newest one walked so far (plus up to [`CHUNK`] dangling
-//! ones, which change nothing) and only the odometry and the accepted loop closures: rejected
-//! candidates never enter its structure, so false loop closures add no fill. It is rebuilt after
-//! every acceptance (warm-started from the current optimum) and when the walk passes its last pose;
+//! ones, which change nothing; with folded updates as many as it holds, so the horizon doubles)
+//! and only the odometry and the accepted loop closures: rejected candidates never enter its
+//! structure, so false loop closures add no fill. It is re-analysed when an acceptance adds an
+//! edge (warm-started from the current optimum) and rebuilt when the walk passes its last pose;
 //! a rejected candidate costs only the `d` solves of its test.
 
 use super::cps::consistency::{replay_order, Decision, System, TestSettings, Tester};
@@ -20,6 +21,9 @@ use crate::Result;
 use std::time::Instant;
 
 /// Dangling poses added beyond the newest walked one, so the system is not rebuilt for every pose.
+/// A walk that folds accepted loop closures in ([`TestSettings::updates`]) adds at least as many
+/// as it holds (the horizon doubles): the fold budget then spans chunk boundaries instead of
+/// being cut by a new system every [`CHUNK`] poses.
 pub const CHUNK: usize = 64;
 
 /// Poses `0..horizon` at `estimates`, their odometry (and known inliers) and the accepted loop
@@ -75,6 +79,8 @@ pub struct OfccWalk<P> {
     pub factorizations: usize,
     /// Accepted loop closures folded in by low-rank updates ([`TestSettings::updates`]).
     pub folds: usize,
+    /// Borderline tests taken again on the re-optimised system ([`TestSettings::recheck`]).
+    pub rechecks: usize,
     pub seconds: f64,
 }
 
@@ -101,13 +107,18 @@ fn walk<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>, settings: TestSettings)
     let mut horizon = 0;
     let mut estimates: Vec<P> = Vec::with_capacity(n);
     let mut decided = vec![None; g.edges.len()];
-    let (mut steps, mut factorizations, mut folds) = (0, 0, 0);
+    let (mut steps, mut factorizations, mut folds, mut rechecks) = (0, 0, 0, 0);
     let mut next = 0;
     while next < order.len() {
         let e = &g.edges[order[next]];
         let need = e.from.max(e.to) + 1;
         if need > horizon {
-            let h = need.max(horizon + CHUNK).min(n);
+            let chunk = if settings.updates > 0 {
+                CHUNK.max(horizon)
+            } else {
+                CHUNK
+            };
+            let h = need.max(horizon + chunk).min(n);
             for v in horizon..h {
                 let x = match v {
                     0 => chain.x[0],
@@ -141,6 +152,7 @@ fn walk<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>, settings: TestSettings)
         steps += tester.steps;
         factorizations += tester.factorizations;
         folds += tester.folds;
+        rechecks += tester.rechecks;
     }
     let keep = super::keep_mask(g, |k| decided[k].is_some_and(|d: Decision| d.passed));
     Ok(OfccWalk {
@@ -151,6 +163,43 @@ fn walk<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>, settings: TestSettings)
         steps,
         factorizations,
         folds,
+        rechecks,
         seconds: t0.elapsed().as_secs_f64(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::cps::consistency::tests::chain_graph;
+    use super::*;
+    use crate::geometry::SE2;
+
+    fn settings(updates: usize) -> TestSettings {
+        TestSettings {
+            threshold: 7.815,
+            max_iterations: 30,
+            tolerance: 0.01,
+            updates,
+            recheck: 0.0,
+        }
+    }
+
+    /// 500 poses with a revisit every 3 (about 21 loop closures per 64 poses): with a fold
+    /// budget of 32, a system of 64 poses would hold too few loop closures to fold any (each
+    /// acceptance re-optimised, as without updates). The folded walk's horizon doubles, so it folds
+    /// most acceptances, and takes the plain walk's decisions with a fraction of its
+    /// factorisations.
+    #[test]
+    fn a_folded_walk_folds_across_what_were_chunk_boundaries() {
+        let lcs: Vec<(usize, usize)> = (50..500).step_by(3).map(|b| (b - 45, b)).collect();
+        let g = chain_graph::<SE2, 3>(500, &lcs, 7);
+        assert!(lcs.len() * CHUNK / 500 <= 32);
+        let plain = walk(&g, settings(0)).unwrap();
+        let folded = walk(&g, settings(32)).unwrap();
+        assert_eq!(plain.folds, 0);
+        assert!(folded.folds * 2 > lcs.len(), "{} of {}", folded.folds, lcs.len());
+        assert!(folded.factorizations * 3 < plain.factorizations);
+        assert_eq!(plain.keep, folded.keep);
+        assert!(plain.keep.iter().all(|&k| k), "every loop closure here is true");
+    }
 }

@@ -127,6 +127,10 @@ pub struct TestSettings {
     /// is re-linearised and re-optimised (0: re-optimise after every acceptance, the paper's
     /// procedure). See [`Tester`].
     pub updates: usize,
+    /// A test on folded updates whose |Δf| lies within this factor of the threshold (from
+    /// `threshold / (1 + recheck)` to `threshold · (1 + recheck)`) is taken again on the
+    /// re-linearised, re-optimised system, as without updates (0: never; see [`Tester::test`]).
+    pub recheck: f64,
 }
 
 /// Memory the low-rank updates may hold (bytes); fewer updates are folded on huge systems.
@@ -185,6 +189,9 @@ pub(crate) struct Tester<'s, P: Pose<D>, const D: usize> {
     /// The factorisation (with the folded updates) matches the current state, which is the
     /// optimisation's result.
     ready: bool,
+    /// The last re-optimisation ended on a step shorter than the tolerance (not at the most
+    /// steps): only then does a borderline test on folds have a converged system to be taken on.
+    converged: bool,
     settings: TestSettings,
     /// Per edge: in the factor's structure.
     structure: Vec<bool>,
@@ -210,10 +217,12 @@ pub(crate) struct Tester<'s, P: Pose<D>, const D: usize> {
     fold_budget: usize,
     /// Newest pose an active loop closure touches (a [`System::chain`]: the poses after it dangle).
     front: usize,
-    /// Gauss–Newton steps, factorisations and folded loop closures so far (diagnostics).
+    /// Gauss–Newton steps, factorisations, folded loop closures and borderline tests taken
+    /// again ([`TestSettings::recheck`]) so far (diagnostics).
     pub steps: usize,
     pub factorizations: usize,
     pub folds: usize,
+    pub rechecks: usize,
 }
 
 impl<'s, P: Pose<D>, const D: usize> Tester<'s, P, D> {
@@ -233,6 +242,7 @@ impl<'s, P: Pose<D>, const D: usize> Tester<'s, P, D> {
             problem,
             lin,
             ready: false,
+            converged: false,
             settings,
             structure: sys.always.clone(),
             folded: Vec::new(),
@@ -246,6 +256,7 @@ impl<'s, P: Pose<D>, const D: usize> Tester<'s, P, D> {
             steps: 0,
             factorizations: 0,
             folds: 0,
+            rechecks: 0,
         })
     }
 
@@ -567,6 +578,7 @@ impl<'s, P: Pose<D>, const D: usize> Tester<'s, P, D> {
             self.lin.restructure(&self.problem, &out)?;
         }
         let mut it = 0;
+        self.converged = false;
         loop {
             self.lin.factorize(&self.problem)?;
             self.factorizations += 1;
@@ -577,6 +589,7 @@ impl<'s, P: Pose<D>, const D: usize> Tester<'s, P, D> {
             self.steps += 1;
             it += 1;
             if norm < self.settings.tolerance {
+                self.converged = true;
                 break;
             }
         }
@@ -663,6 +676,19 @@ impl<'s, P: Pose<D>, const D: usize> Tester<'s, P, D> {
         Ok(ofc)
     }
 
+    /// [`Tester::decide`], a system Gauss–Newton cannot solve failing the test (see
+    /// [`Tester::test`]).
+    fn decide_or_fail(&mut self, e: &Edge<P, D>) -> Result<Decision> {
+        match self.decide(e) {
+            Err(Error::Singular(_)) => Ok(Decision {
+                ofc: f64::INFINITY,
+                score: 1.0,
+                passed: false,
+            }),
+            d => d,
+        }
+    }
+
     /// Tests `e` without adding it.
     pub fn decide(&mut self, e: &Edge<P, D>) -> Result<Decision> {
         let ofc = self.predicted_change(e)?;
@@ -677,17 +703,29 @@ impl<'s, P: Pose<D>, const D: usize> Tester<'s, P, D> {
     /// A system that Gauss–Newton cannot solve (numerically singular: e.g. a loop closure whose
     /// information is 10⁴× the composed odometry's pulled the poses too far) passes nothing: the
     /// loop closure fails its test (Δf = ∞) instead of the run failing.
+    ///
+    /// With folded updates the test sees the linearised optimum at the factorisation's state; a
+    /// borderline one ([`TestSettings::recheck`]) is decided on the re-optimised system instead,
+    /// where the procedure without updates would decide it — when the last re-optimisation
+    /// converged (on a system Gauss–Newton does not settle within its steps, that decision depends
+    /// on where the steps stop, and a recheck would cost them all again).
     pub fn test(&mut self, k: usize, force: bool) -> Result<Decision> {
         let sys = self.sys;
         self.probe = None;
-        let mut d = match self.decide(&sys.edges[k]) {
-            Err(Error::Singular(_)) => Decision {
-                ofc: f64::INFINITY,
-                score: 1.0,
-                passed: false,
-            },
-            d => d?,
-        };
+        let mut d = self.decide_or_fail(&sys.edges[k])?;
+        let m = self.settings.recheck;
+        let (t, ofc) = (self.settings.threshold, d.ofc.abs());
+        let near = ofc > t / (1.0 + m) && ofc < t * (1.0 + m);
+        if m > 0.0 && near && !self.folded.is_empty() && self.converged {
+            // (a move that is not finite drops the folds: the state is the factorisation's)
+            if self.sync().is_ok() {
+                self.unfold();
+            }
+            self.ready = false;
+            self.probe = None;
+            self.rechecks += 1;
+            d = self.decide_or_fail(&sys.edges[k])?;
+        }
         if let Some(p) = &mut self.probe {
             p.update.edge = Some(k);
         }
@@ -763,6 +801,7 @@ pub(crate) mod tests {
             max_iterations: 5,
             tolerance: 0.01,
             updates: 0,
+            recheck: 0.0,
         }
     }
 
@@ -946,6 +985,47 @@ pub(crate) mod tests {
         assert!(fast.factorizations < plain.factorizations, "{}", P::NAME);
     }
 
+    /// The largest relative gap of Δf between the plain procedure and folded updates with
+    /// `recheck`, over a walk of `eight_revisits`, and the folded tester's rechecks.
+    fn folded_gap<P: Pose<D>, const D: usize>(recheck: f64) -> (f64, usize, usize) {
+        let (sys, _, ks) = eight_revisits::<P, D>();
+        let n_odo = sys.edges.len() - ks.len();
+        let fast_settings = TestSettings {
+            updates: 3,
+            recheck,
+            ..settings()
+        };
+        let mut plain = Tester::new(&sys, settings()).unwrap();
+        let mut fast = Tester::new(&sys, fast_settings).unwrap();
+        let mut gap = 0.0f64;
+        for k in n_odo..sys.edges.len() {
+            let (a, b) = (plain.test(k, false).unwrap(), fast.test(k, false).unwrap());
+            assert_eq!(a.passed, b.passed, "{}: edge {k}", P::NAME);
+            gap = gap.max((a.ofc - b.ofc).abs() / a.ofc.abs().max(1.0));
+        }
+        (gap, fast.rechecks, fast.folds)
+    }
+
+    /// A test on folded updates near the threshold is taken on the re-optimised system: with a
+    /// band wide enough for every test here, each test with folds pending is taken again, and Δf
+    /// is the plain procedure's to a hundredth of the folded gap (the states then differ only by
+    /// the Gauss–Newton tolerance).
+    fn borderline_tests_are_taken_on_the_reoptimised_system<P: Pose<D>, const D: usize>() {
+        let (gap0, rechecks0, folds0) = folded_gap::<P, D>(0.0);
+        let (gap, rechecks, folds) = folded_gap::<P, D>(1e12);
+        assert!(rechecks0 == 0 && folds0 >= 3, "{}: {rechecks0} {folds0}", P::NAME);
+        assert!(
+            rechecks >= 1 && folds >= 1,
+            "{}: {rechecks} rechecks, {folds} folds",
+            P::NAME
+        );
+        assert!(
+            gap0 > 0.0 && gap < 0.01 * gap0,
+            "{}: {gap} against {gap0}",
+            P::NAME
+        );
+    }
+
     /// With folds pending, the poses a test reads on their paths ([`Tester::current`]) are the
     /// ones the whole state gets when it is written out ([`Tester::sync`]): the folds' move
     /// from the factorisation's state, and the chain from the front after it.
@@ -986,6 +1066,8 @@ pub(crate) mod tests {
     fn folded_updates_match_the_dense_covariance_and_the_plain_tests_2d_3d() {
         folded_matches_plain::<SE2, 3>();
         folded_matches_plain::<SE3, 6>();
+        borderline_tests_are_taken_on_the_reoptimised_system::<SE2, 3>();
+        borderline_tests_are_taken_on_the_reoptimised_system::<SE3, 6>();
     }
 
     /// A system of at most `updates` loop closures is tested exactly as without updates.

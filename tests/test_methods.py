@@ -377,3 +377,18 @@ def test_a_refinement_stagnated_at_rounding_keeps_the_false_loop_closures_out():
     assert not np.asarray(ours.accepted)[labels.outlier_indices].any()
     gap = np.abs(np.asarray(ours.graph.poses) - np.asarray(full.graph.poses)).max()
     assert gap < 1e-8 * clean.extent
+
+
+def test_a_stiff_switch_prior_prunes_the_false_loop_closures_it_holds_near_zero():
+    """sc with σ = 0.1 holds a false loop closure's switch near 1/(1 + σ²χ²), not at 0 (scales 1e-6 …
+    1e-3, above the rule's 1e-6): the structure's threshold follows σ, so they leave it, and the
+    answer is the unpruned solve's (docs/methods.md, Pruning)."""
+    g, labels = ls.inject(ls.read("manhattan").prefix(1200), scheme="random", outliers=50, seed=1)
+    ours = ls.optimize(g, "sc", sigma=0.1)
+    full = ls.optimize(g, "sc", sigma=0.1, prune=False)
+    sys_ours, sys_full = ours.to_dict()["system"], full.to_dict()["system"]
+    assert sys_ours["pruned_peak"] > 0.3 * len(labels.outlier_indices)
+    assert sys_ours["factor_nnz"] < 0.6 * sys_full["factor_nnz"]
+    assert np.array_equal(np.asarray(ours.accepted), np.asarray(full.accepted))
+    gap = np.abs(np.asarray(ours.graph.poses) - np.asarray(full.graph.poses)).max()
+    assert gap < 1e-8, gap

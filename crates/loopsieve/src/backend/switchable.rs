@@ -8,8 +8,29 @@ use super::{Backend, Basis, Params, Solved};
 use crate::geometry::Pose;
 use crate::graph::{Origin, PoseGraph};
 use crate::params::{with_solver, MethodDoc, Range};
-use crate::solve::{optimize, IterationInfo, Observer, Options, Problem, SwitchFunction};
+use crate::solve::{optimize, IterationInfo, Observer, Options, Problem, Prune, SwitchFunction};
 use crate::Result;
+
+/// The χ² beyond which a false loop closure, its linear switch at its equilibrium under the prior,
+/// counts as off for pruning. A switch prior of σ holds the switch of a loop closure with error χ²
+/// at `s = 1/(1 + σ²χ²)`, not at 0, so with a stiff prior its scale `s²` stays far above the rule's
+/// threshold (σ = 0.1 on manhattan with 50 % random outliers: scales 3e-6 … 0.97, median 2e-4, none
+/// ≤ 1e-6, and their fill stayed in all 100 factorisations). The scale at this χ², `(1 + σ²·3000)⁻²`,
+/// is the structure's threshold when above the rule's: 1e-3 at σ = 0.1 (a switch of 0.03, far below
+/// the verdict's 0.5), 1e-7 at σ = 1 (the rule's 1e-6 then). An edge that far off pulls with at most
+/// that share of its information, which the refinement of each step makes up (the step is the full
+/// system's, [`Prune`]): that manhattan run 32 s → 7.4 s for the same 100 iterations, the cost equal
+/// to 13 digits, poses within 4e-9 m, the same verdicts.
+const OFF_CHI2: f64 = 3000.0;
+
+/// The pruning threshold for switches of prior σ up to `sigma` ([`OFF_CHI2`]; sigmoid switches: 0,
+/// the rule's threshold alone).
+fn off_scale(function: SwitchFunction, sigma: f64) -> f64 {
+    match function {
+        SwitchFunction::Linear => (1.0 + sigma * sigma * OFF_CHI2).powi(-2),
+        SwitchFunction::Sigmoid => 0.0,
+    }
+}
 
 pub(crate) fn doc() -> MethodDoc {
     MethodDoc {
@@ -100,6 +121,7 @@ impl Backend for Switchable {
         let lcs = g.loop_closures();
         let mut problem = Problem::new(&g.ids, g.poses.clone(), &g.edges, &g.fixed);
         problem.switch_function = self.function;
+        let mut sigma_max = 0.0f64;
         for &k in &lcs {
             let sigma = match g.edges[k].origin {
                 Origin::Switchable {
@@ -108,12 +130,20 @@ impl Backend for Switchable {
                 } if self.file_priors => 1.0 / information.sqrt(),
                 _ => self.sigma,
             };
+            sigma_max = sigma_max.max(sigma);
             problem.add_switch(k, sigma);
         }
         let mut observer = Stretched {
             stretch: Stretch::new(),
             progress,
             damped: false,
+        };
+        let opts = &Options {
+            prune: opts.prune.map(|r| Prune {
+                threshold: r.threshold.max(off_scale(self.function, sigma_max)),
+                ..r
+            }),
+            ..*opts
         };
         let mut report = optimize(&mut problem, opts, &mut observer)?;
         report.final_cost = problem.cost();
@@ -206,6 +236,18 @@ mod tests {
                 filed.basis[k]
             );
         }
+    }
+
+    /// The structure's threshold is the scale of a switch at its equilibrium for χ² = 3000: 1e-3
+    /// at σ = 0.1, below the rule's 1e-6 at σ = 1 (the rule's then), none for sigmoid switches.
+    #[test]
+    fn the_off_scale_follows_the_switch_prior() {
+        let at = |sigma: f64| off_scale(SwitchFunction::Linear, sigma);
+        assert!((at(0.1) - 1.0 / (31.0f64 * 31.0)).abs() < 1e-15, "{}", at(0.1));
+        assert!(at(1.0) < Prune::default().threshold && at(1.0) > 1e-7);
+        let s = 1.0 / (1.0 + 0.3f64.powi(2) * OFF_CHI2);
+        assert!((at(0.3) - s * s).abs() < 1e-18);
+        assert_eq!(off_scale(SwitchFunction::Sigmoid, 0.1), 0.0);
     }
 
     #[test]

@@ -6,7 +6,7 @@ use super::stretch::Stretch;
 use super::{Backend, Basis, Solved};
 use crate::geometry::Pose;
 use crate::graph::PoseGraph;
-use crate::solve::{optimize, IterationInfo, Observer, Options, Problem, Prune};
+use crate::solve::{optimize, IterationInfo, Observer, Options, Problem};
 use crate::Result;
 
 /// A method that reweights loop closures by their χ².
@@ -36,7 +36,7 @@ pub(crate) trait Reweighting {
     fn rho(&self, chi2: f64, dof: usize) -> f64;
     /// The scale of a loop closure this method has switched off, when that is not ~0
     /// (max-mixtures' null component: its information scale); pruning counts a loop closure as
-    /// off at or below the larger of this and [`Prune::threshold`].
+    /// off at or below the larger of this and [`crate::solve::Prune::threshold`].
     fn off_scale(&self) -> f64 {
         0.0
     }
@@ -137,13 +137,7 @@ pub(crate) fn solve<R: Reweighting, P: Pose<D>, const D: usize>(
     // weights of the initial state, so that the reported initial cost is the method's
     observer.apply(&mut problem);
     let initial_offset = observer.offsets(&problem);
-    let opts = Options {
-        prune: opts.prune.map(|r| Prune {
-            threshold: r.threshold.max(rule.off_scale()),
-            ..r
-        }),
-        ..*opts
-    };
+    let opts = opts.with_off_scale(rule.off_scale());
     let mut report = optimize(&mut problem, &opts, &mut observer)?;
     // weights, verdicts and cost at the final poses
     observer.apply(&mut problem);

@@ -8,7 +8,7 @@ use super::{Backend, Basis, Params, Solved};
 use crate::geometry::Pose;
 use crate::graph::{Origin, PoseGraph};
 use crate::params::{with_solver, MethodDoc, Range};
-use crate::solve::{optimize, IterationInfo, Observer, Options, Problem, Prune, SwitchFunction};
+use crate::solve::{optimize, IterationInfo, Observer, Options, Problem, SwitchFunction};
 use crate::Result;
 
 /// The χ² beyond which a false loop closure, its linear switch at its equilibrium under the prior,
@@ -19,8 +19,8 @@ use crate::Result;
 /// is the structure's threshold when above the rule's: 1e-3 at σ = 0.1 (a switch of 0.03, far below
 /// the verdict's 0.5), 1e-7 at σ = 1 (the rule's 1e-6 then). An edge that far off pulls with at most
 /// that share of its information, which the refinement of each step makes up (the step is the full
-/// system's, [`Prune`]): that manhattan run 32 s → 7.4 s for the same 100 iterations, the cost equal
-/// to 13 digits, poses within 4e-9 m, the same verdicts.
+/// system's, [`crate::solve::Prune`]): that manhattan run 32 s → 7.4 s for the same 100
+/// iterations, the cost equal to 13 digits, poses within 4e-9 m, the same verdicts.
 const OFF_CHI2: f64 = 3000.0;
 
 /// The pruning threshold for switches of prior σ up to `sigma` ([`OFF_CHI2`]; sigmoid switches: 0,
@@ -138,13 +138,7 @@ impl Backend for Switchable {
             progress,
             damped: false,
         };
-        let opts = &Options {
-            prune: opts.prune.map(|r| Prune {
-                threshold: r.threshold.max(off_scale(self.function, sigma_max)),
-                ..r
-            }),
-            ..*opts
-        };
+        let opts = &opts.with_off_scale(off_scale(self.function, sigma_max));
         let mut report = optimize(&mut problem, opts, &mut observer)?;
         report.final_cost = problem.cost();
         let function = self.function;
@@ -244,7 +238,7 @@ mod tests {
     fn the_off_scale_follows_the_switch_prior() {
         let at = |sigma: f64| off_scale(SwitchFunction::Linear, sigma);
         assert!((at(0.1) - 1.0 / (31.0f64 * 31.0)).abs() < 1e-15, "{}", at(0.1));
-        assert!(at(1.0) < Prune::default().threshold && at(1.0) > 1e-7);
+        assert!(at(1.0) < crate::solve::Prune::default().threshold && at(1.0) > 1e-7);
         let s = 1.0 / (1.0 + 0.3f64.powi(2) * OFF_CHI2);
         assert!((at(0.3) - s * s).abs() < 1e-18);
         assert_eq!(off_scale(SwitchFunction::Sigmoid, 0.1), 0.0);

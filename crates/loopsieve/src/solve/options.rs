@@ -161,6 +161,21 @@ impl Default for Prune {
     }
 }
 
+impl Options {
+    /// These options with pruning's threshold raised to at least `scale`: for a method whose
+    /// switched-off loop closures keep that scale (max-mixtures' null component, a stiff switch
+    /// prior's equilibrium).
+    pub fn with_off_scale(&self, scale: f64) -> Options {
+        Options {
+            prune: self.prune.map(|r| Prune {
+                threshold: r.threshold.max(scale),
+                ..r
+            }),
+            ..*self
+        }
+    }
+}
+
 impl Default for Options {
     fn default() -> Self {
         Options {

@@ -49,10 +49,8 @@ def run(g, updates=None):
 
 
 def precision_recall(r, lc, out) -> tuple[float, float]:
-    acc = np.asarray(r.accepted)[lc]
-    true = ~out[lc]
-    tp = int((acc & true).sum())
-    return tp / max(int(acc.sum()), 1), tp / max(int(true.sum()), 1)
+    a = loopsieve.acceptance(np.asarray(r.accepted), out, mask=lc)
+    return a["precision"], a["recall"]
 
 
 def main(quick: bool) -> None:

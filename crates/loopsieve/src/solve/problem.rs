@@ -200,13 +200,11 @@ impl<'a, P: Pose<D>, const D: usize> Problem<'a, P, D> {
     }
 
     /// Moves the poses to `alt` when the cost is lower there (an online update continuing a solve
-    /// on its own track); true when it did.
-    pub fn start_at_lower(&mut self, alt: &[P]) -> bool {
-        let lower = self.cost_at(alt, &self.scalars) < self.cost();
-        if lower {
+    /// on its own track).
+    pub fn start_at_lower(&mut self, alt: &[P]) {
+        if self.cost_at(alt, &self.scalars) < self.cost() {
             self.poses = alt.to_vec();
         }
-        lower
     }
 
     /// The first vertex (index) that no chain of edges — those not marked in `skip` (`None`:

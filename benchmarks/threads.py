@@ -7,7 +7,7 @@ Per case: the same call with ``loopsieve.set_threads(1)`` and with ``set_threads
 core), alternating, three times each; the median wall time of the call and of its factorisations,
 the largest factorisation's estimated operations (``system["factor_flops_peak"]``), the threads it
 used (``system["factor_threads"]``: factorisations of 1e7–1e9 estimated operations run ours on a split
-of the elimination tree, one part per thread, those of ≥ 1e10 faer's on the threads; in between and
+of the elimination tree, one part per thread, those of ≥ 3e9 faer's on the threads; in between and
 below, one), and whether the results are bit for bit the same (poses, cost, verdicts).
 """
 
@@ -35,6 +35,9 @@ CASES = [
     ("city10000", None, 0, "l2", {}),
     ("garage", None, 0, "l2", {}),
     ("sphere2500", "mixed", 30, "dcs", {}),
+    ("sphere2500", "random", 20, "l2", {"max_iterations": 3}),
+    ("garage", "random", 20, "l2", {"max_iterations": 3}),
+    ("sphere2500", "random", 30, "huber", {"max_iterations": 10}),
     ("city10000", "random", 10, "l2", {"max_iterations": 3}),
     ("city10000", "random", 30, "l2", {"max_iterations": 3}),
     ("city10000", "mixed", 50, "cps", {}),
@@ -77,7 +80,7 @@ def main(quick: bool) -> None:
                 "case": f"{ds}"
                 + (f", {pct:g} % {scheme}" if pct else "")
                 + f", {method}"
-                + (" (3 iterations)" if "max_iterations" in extra else ""),
+                + (f" ({extra['max_iterations']} iterations)" if "max_iterations" in extra else ""),
                 "flops": b.system["factor_flops_peak"],
                 "threads": b.system["factor_threads"],
                 "t1": statistics.median(times[1]),
@@ -100,7 +103,8 @@ def main(quick: bool) -> None:
         f"{time.strftime('%Y-%m-%d')}. Each case run {REPEATS}× per setting, alternating, in one process; "
         "medians. Outliers: `inject(..., seed=1)`. Factorisations estimated at 1e7–1e9 operations "
         "(Σ c_j² over the factor's columns) run ours on a split of the elimination tree (one part per "
-        "thread, then the ancestors), those at ≥ 1e10 faer's on the threads, the others one thread; "
+        "thread, then the ancestors), those at ≥ 3e9 faer's on the threads (before 2026-12-17: ≥ 1e10), the "
+        "others one thread; "
         "'threads used' is the most any factorisation of the run used.",
         "",
         f"| case | largest factorisation (ops) | threads used | time s, 1 → {n} threads | ratio | "

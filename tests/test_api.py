@@ -707,10 +707,15 @@ def test_from_arrays_refuses_ids_beyond_2_pow_53_and_dedups_fixed():
         ls.PoseGraph.from_arrays(poses, big[f], big[t], z, info, ids=big)
 
 
-def test_threads_change_the_time_not_the_result():
-    """A factorisation above the parallel threshold (city10000 with 10 % random outliers: ≈ 1.2e10
-    operations) runs on the threads asked for, and gives the one-thread result bit for bit."""
-    g, _ = ls.inject(ls.read("city10000"), scheme="random", outliers=10, seed=1)
+@pytest.mark.parametrize(
+    "dataset, outliers, flops",
+    [("city10000", 10, (1e10, 2e10)), ("sphere2500", 20, (3e9, 1e10))],
+)
+def test_threads_change_the_time_not_the_result(dataset, outliers, flops):
+    """A factorisation above the parallel threshold (3e9 estimated operations: city10000 with 10 %
+    random outliers ≈ 1.2e10, sphere2500 with 20 % ≈ 8e9, one thread before the threshold moved
+    down from 1e10) runs on the threads asked for, and gives the one-thread result bit for bit."""
+    g, _ = ls.inject(ls.read(dataset), scheme="random", outliers=outliers, seed=1)
     before = ls.threads()
     try:
         runs = []
@@ -721,7 +726,7 @@ def test_threads_change_the_time_not_the_result():
     finally:
         ls.set_threads(before)
     one, two = runs
-    assert one.system["factor_flops_peak"] >= 1e10
+    assert flops[0] <= one.system["factor_flops_peak"] < flops[1]
     assert (one.system["factor_threads"], two.system["factor_threads"]) == (1, 2)
     assert np.array_equal(one.graph.poses, two.graph.poses) and one.cost == two.cost
     assert two.to_dict()["host"]["threads"] == 2

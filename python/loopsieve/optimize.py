@@ -74,8 +74,8 @@ def set_threads(n: int) -> None:
     """Lets the numeric factorisations use ``n`` threads (``0``: automatic — the environment
     variable ``LOOPSIEVE_THREADS`` if set, else every core), for every solve started afterwards in
     this process. Factorisations of 1e7–1e9 estimated operations use them on a split of the
-    elimination tree, those of at least 1e10 (factors filled by many long loop closures) in faer's
-    parallel kernels; smaller ones one thread, which is faster there. ``cps+`` solves its second
+    elimination tree, those of at least 3e9 (factors filled by many long loop closures) in faer's
+    parallel kernels; the others one thread, which is as fast there. ``cps+`` solves its second
     opinions on threads of their own beside ``cps`` when ``n ≥ 2``. Results do not depend on it: bit
     for bit the one-thread results (docs/methods.md, "Threads")."""
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:

@@ -79,7 +79,7 @@ fn automatic_threads() -> usize {
 /// Estimated operations of one numeric factorisation ([`SparseSystem::flops`]) at or above which
 /// it runs on [`threads`] threads. Below, faer's fork/join per supernode costs about what the
 /// threads gain. Measured on 2 cores, medians of 15 alternating factorisations of one matrix,
-/// 1 → 2 threads (2026-12-17, `examples/factorization.rs` with a two-thread round): 1.0e9
+/// 1 → 2 threads (2026-12-17, `examples/factorization.rs FILE 15 2`): 1.0e9
 /// (manhattan, 30 % mixed outliers) 75 → 63 ms, 1.5e9 (30 % random) 104 → 108 ms, 8.0e9
 /// (sphere2500, 20 % random) 337 → 265 ms, 9.1e9 (garage, 20 % random) 556 → 377 ms; earlier,
 /// 1.3e11 (city10000 with 50 % mixed outliers, CPS stage B's first, full-fill steps) 3.3 → 2.4 s.

@@ -5,11 +5,14 @@ issue 13, item 2).
     .venv/bin/python benchmarks/ofcc_updates.py            # the paper sweep's graphs and rates, seed 1,
                                                            # sphere2500 and garage (~10 min)
     .venv/bin/python benchmarks/ofcc_updates.py --quick    # manhattan only
+    .venv/bin/python benchmarks/ofcc_updates.py --generators  # the robustness preset's 2D grid: every
+                                                           # outlier generator, seeds 1-2 (~12 min)
 
 ``ofcc`` with ``test_updates=0`` and at its default on the same injected graph, in the same process, one
 after the other. Reports both times, the test factorisations, how many verdicts differ, both ATEs
 (against the dataset's default truth) and both precision / recall (against the injection's labels).
-Writes the ``ofcc-updates`` section of RESULTS.md.
+Writes the ``ofcc-updates`` section of RESULTS.md (``--generators``: the ``ofcc-generators`` section,
+one row per dataset and generator, two worker processes of one thread each).
 """
 
 from __future__ import annotations
@@ -53,31 +56,113 @@ def precision_recall(r, lc, out) -> tuple[float, float]:
     return a["precision"], a["recall"]
 
 
+#: The robustness preset's 2D grid (python/loopsieve/bench/experiment.py, 'robustness').
+GENERATOR_DATASETS = ("csail", "intel", "manhattan", "m3500")
+GENERATORS = ("random", "mixed", "vertigo", "risam", "aliasing")
+
+
+def generator_cases():
+    return [
+        (ds, scheme, pct, seed)
+        for ds in GENERATOR_DATASETS
+        for scheme in GENERATORS
+        for pct in (10, 30, 50)
+        for seed in (1, 2)
+    ]
+
+
+def measure(case) -> dict:
+    ds, scheme, pct, seed = case
+    loopsieve.set_threads(1)
+    g, labels = loopsieve.inject(loopsieve.read(ds), scheme=scheme, outliers=pct, seed=seed)
+    truth = loopsieve.truth(ds).poses
+    lc, out = g.is_loop_closure, labels.is_outlier(g.num_edges)
+    plain, dp, sp = run(g, 0)
+    fast, df, sf = run(g)
+    return {
+        "ds": ds,
+        "scheme": scheme,
+        "folded": df["params"]["test_updates"],
+        "recheck": df["params"]["recheck"],
+        "graph": f"{ds}, {pct} % {scheme}, seed {seed}",
+        "lcs": int(lc.sum()),
+        "t_plain": sp,
+        "t_fast": sf,
+        "f_plain": dp["test_factorizations"],
+        "f_fast": df["test_factorizations"],
+        "rechecks": df["test_rechecks"],
+        "diff": int((np.asarray(plain.accepted) != np.asarray(fast.accepted)).sum()),
+        "ate_plain": metrics.ate(plain.poses, truth),
+        "ate_fast": metrics.ate(fast.poses, truth),
+        "pr_plain": precision_recall(plain, lc, out),
+        "pr_fast": precision_recall(fast, lc, out),
+    }
+
+
+def mean(rows, key: str, i: int) -> float:
+    return float(np.mean([r[key][i] for r in rows]))
+
+
+def generators() -> None:
+    from multiprocessing import get_context
+
+    with get_context("spawn").Pool(2) as pool:
+        rows = []
+        for row in pool.imap(measure, generator_cases()):
+            print({k: row[k] for k in ("graph", "t_plain", "t_fast", "diff")}, flush=True)
+            rows.append(row)
+    lines = [
+        "## OFCC's folded walk on every outlier generator (issue 13, item 2)",
+        "",
+        "Command: `.venv/bin/python benchmarks/ofcc_updates.py --generators` (the robustness preset's 2D "
+        "grid: csail, intel, manhattan, m3500 × random, mixed, vertigo, risam, aliasing × 10 / 30 / 50 % × "
+        f"seeds 1–2; {time.strftime('%Y-%m-%d')}; two worker processes of one thread each on a shared "
+        f"2-core machine). Per graph `ofcc` with `test_updates=0` ('plain', the authors' walk) and at "
+        f"its default (`test_updates={rows[0]['folded']}`, `recheck={rows[0]['recheck']:g}`: 'folded'), one "
+        "after the other in one process; ATE against the dataset's default truth; precision / recall "
+        "against the injection's labels, summed over the row's graphs.",
+        "",
+        "| dataset | generator | graphs | loop closures | verdicts that differ (graphs with any) | "
+        "worst ATE plain → folded (m) | precision plain / folded | recall plain / folded | "
+        "time s, median plain → folded | slowest folded s |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for ds in GENERATOR_DATASETS:
+        for scheme in GENERATORS:
+            rs = [r for r in rows if r["ds"] == ds and r["scheme"] == scheme]
+            worst = max(rs, key=lambda r: (r["ate_fast"] + 1e-3) / (r["ate_plain"] + 1e-3))
+            lines.append(
+                f"| {ds} | {scheme} | {len(rs)} | {sum(r['lcs'] for r in rs)} | "
+                f"{sum(r['diff'] for r in rs)} ({sum(r['diff'] > 0 for r in rs)}) | "
+                f"{worst['ate_plain']:.4g} → {worst['ate_fast']:.4g} ({worst['graph']}) | "
+                f"{mean(rs, 'pr_plain', 0):.4f} / {mean(rs, 'pr_fast', 0):.4f} | "
+                f"{mean(rs, 'pr_plain', 1):.4f} / {mean(rs, 'pr_fast', 1):.4f} | "
+                f"{np.median([r['t_plain'] for r in rs]):.2f} → {np.median([r['t_fast'] for r in rs]):.2f} | "
+                f"{max(r['t_fast'] for r in rs):.2f} |"
+            )
+    differ = [r for r in rows if r["diff"]]
+    most = max(differ, key=lambda r: r["diff"]) if differ else None
+    better = sum(r["ate_fast"] < r["ate_plain"] - 1e-3 for r in rows)
+    worse = sum(r["ate_fast"] > r["ate_plain"] + 1e-3 for r in rows)
+    lines += [
+        "",
+        f"{len(rows)} graphs, {sum(r['lcs'] for r in rows)} loop closures: {sum(r['diff'] for r in rows)} "
+        f"verdicts differ, in {len(differ)} graphs (most in one: "
+        + (f"{most['diff']}, {most['graph']}" if most else "0")
+        + f"); folded ATE more than 1 mm below plain in {better}, above in {worse}. Time: plain "
+        f"{sum(r['t_plain'] for r in rows):.0f} s, folded {sum(r['t_fast'] for r in rows):.0f} s in all.",
+    ]
+    print("\n".join(lines))
+    write_section("ofcc-generators", "\n".join(lines))
+
+
 def main(quick: bool) -> None:
     rows = []
-    for ds, scheme, pct, seed in cases(quick):
-        g, labels = loopsieve.inject(loopsieve.read(ds), scheme=scheme, outliers=pct, seed=seed)
-        truth = loopsieve.truth(ds).poses
-        lc, out = g.is_loop_closure, labels.is_outlier(g.num_edges)
-        plain, dp, sp = run(g, 0)
-        fast, df, sf = run(g)
-        folded, recheck = df["params"]["test_updates"], df["params"]["recheck"]
-        row = {
-            "graph": f"{ds}, {pct} % {scheme}, seed {seed}",
-            "lcs": int(lc.sum()),
-            "t_plain": sp,
-            "t_fast": sf,
-            "f_plain": dp["test_factorizations"],
-            "f_fast": df["test_factorizations"],
-            "rechecks": df["test_rechecks"],
-            "diff": int((np.asarray(plain.accepted) != np.asarray(fast.accepted)).sum()),
-            "ate_plain": metrics.ate(plain.poses, truth),
-            "ate_fast": metrics.ate(fast.poses, truth),
-            "pr_plain": precision_recall(plain, lc, out),
-            "pr_fast": precision_recall(fast, lc, out),
-        }
+    for case in cases(quick):
+        row = measure(case)
         print(row, flush=True)
         rows.append(row)
+    folded, recheck = rows[0]["folded"], rows[0]["recheck"]
     lines = [
         "## OFCC: low-rank updates in the walk (issue 13, item 2)",
         "",
@@ -126,4 +211,7 @@ def main(quick: bool) -> None:
 
 
 if __name__ == "__main__":
-    main("--quick" in sys.argv)
+    if "--generators" in sys.argv:
+        generators()
+    else:
+        main("--quick" in sys.argv)

@@ -73,7 +73,6 @@ def generator_cases():
 
 def measure(case) -> dict:
     ds, scheme, pct, seed = case
-    loopsieve.set_threads(1)
     g, labels = loopsieve.inject(loopsieve.read(ds), scheme=scheme, outliers=pct, seed=seed)
     truth = loopsieve.truth(ds).poses
     lc, out = g.is_loop_closure, labels.is_outlier(g.num_edges)
@@ -106,7 +105,7 @@ def mean(rows, key: str, i: int) -> float:
 def generators() -> None:
     from multiprocessing import get_context
 
-    with get_context("spawn").Pool(2) as pool:
+    with get_context("spawn").Pool(2, initializer=loopsieve.set_threads, initargs=(1,)) as pool:
         rows = []
         for row in pool.imap(measure, generator_cases()):
             print({k: row[k] for k in ("graph", "t_plain", "t_fast", "diff")}, flush=True)

@@ -22,7 +22,9 @@ fn median(v: &mut [f64]) -> f64 {
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut args = std::env::args().skip(1);
-    let path = args.next().ok_or("usage: factorization FILE [ROUNDS]")?;
+    let path = args
+        .next()
+        .ok_or("usage: factorization FILE [ROUNDS [THREADS]]")?;
     let rounds: usize = args.next().map_or(Ok(30), |r| r.parse())?;
     let threads: usize = args.next().map_or(Ok(1), |r| r.parse())?;
     let graph = loopsieve::read(&path)?;

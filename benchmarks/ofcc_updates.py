@@ -29,6 +29,7 @@ from results_file import write_section  # noqa: E402
 
 import loopsieve  # noqa: E402
 from loopsieve import metrics  # noqa: E402
+from loopsieve.bench.experiment import PRESETS, parse_seeds  # noqa: E402
 
 
 def cases(quick: bool):
@@ -48,7 +49,8 @@ def run(g, updates=None):
     params = {} if updates is None else {"test_updates": updates}
     t0 = time.perf_counter()
     r = loopsieve.optimize(g, method="ofcc", **params)
-    return r, r.to_dict(), time.perf_counter() - t0
+    seconds = time.perf_counter() - t0
+    return r, r.to_dict(), seconds
 
 
 def precision_recall(r, lc, out) -> tuple[float, float]:
@@ -57,17 +59,18 @@ def precision_recall(r, lc, out) -> tuple[float, float]:
 
 
 #: The robustness preset's 2D grid (python/loopsieve/bench/experiment.py, 'robustness').
-GENERATOR_DATASETS = ("csail", "intel", "manhattan", "m3500")
-GENERATORS = ("random", "mixed", "vertigo", "risam", "aliasing")
+ROBUSTNESS = PRESETS["robustness"]
+GENERATOR_DATASETS = tuple(ROBUSTNESS["datasets"])
+GENERATORS = tuple(ROBUSTNESS["schemes"])
 
 
 def generator_cases():
     return [
-        (ds, scheme, pct, seed)
+        (ds, scheme, int(pct), seed)
         for ds in GENERATOR_DATASETS
         for scheme in GENERATORS
-        for pct in (10, 30, 50)
-        for seed in (1, 2)
+        for pct in ROBUSTNESS["percents"]
+        for seed in parse_seeds(ROBUSTNESS["seeds"])
     ]
 
 

@@ -106,8 +106,8 @@ def main(quick: bool) -> None:
         "(second opinions on min(threads − 1, 2) helper threads beside cps, every solve's factorisations "
         "on threads ÷ (helpers + 1); an sc opinion not needed is stopped), "
         f"alternating in one process, the fastest of {REPEATS}. 'sc': the sc opinion was needed (cps's "
-        "and dcs's verified answers differ) — and with it PCM's on graphs with at most `pcm_opinion` "
-        "(1000) loop closures: csail and intel here.",
+        "and dcs's verified answers differ in more than `agree_within`, 2, verdicts) — and with it PCM's on "
+        "graphs with at most `pcm_opinion` (1000) loop closures: intel here.",
         "",
         summary + ".",
         "",

@@ -761,8 +761,9 @@ def test_a_clean_graph_splits_its_factorisation_over_the_threads_with_the_same_r
 
 def test_cps_plus_second_opinions_on_threads_give_the_sequential_answer():
     """With 2 threads cps+'s second opinions run beside cps; the answer is the one-thread answer bit
-    for bit, where sc is needed (csail: cps's and dcs's verified answers differ) and where it is
-    not (intel: they agree, sc is stopped and dropped)."""
+    for bit, where sc is needed (intel, 30 % riSAM-style: cps's and dcs's verified answers differ in
+    101 loop closures) and where it is not (intel, 10 % random: they agree; csail: they differ in 2,
+    within ``agree_within``; sc is stopped and dropped)."""
 
     def without_times(r):
         d = r.to_dict()
@@ -772,8 +773,12 @@ def test_cps_plus_second_opinions_on_threads_give_the_sequential_answer():
 
     before = ls.threads()
     try:
-        for name, sc in (("csail", True), ("intel", False)):
-            g, _ = ls.inject(ls.read(name), scheme="random", outliers=10, seed=1)
+        for name, scheme, pct, sc in (
+            ("intel", "risam", 30, True),
+            ("intel", "random", 10, False),
+            ("csail", "random", 10, False),
+        ):
+            g, _ = ls.inject(ls.read(name), scheme=scheme, outliers=pct, seed=1)
             runs = []
             for n in (1, 2):
                 ls.set_threads(n)

@@ -33,6 +33,7 @@ OWN = {
     "descent_margin": "2",
     "descent_confidence": "0.999",
     "pcm_opinion": "1000",
+    "agree_within": "2",
     "calibrate_below": "5e-3",
     "calibrate_to": "2e-2",
     "calibrate_runs": "5",
@@ -156,6 +157,25 @@ def test_sc_is_asked_when_cps_and_dcs_disagree():
         assert every[0] == lazy[0] and every[1] == lazy[1]
 
 
+def test_answers_that_differ_within_agree_within_need_no_third_opinion():
+    """csail: cps's and dcs's verified answers differ in 2 loop closures (dcs leaves out 2 that fit
+    cps's solution, at a truncated cost 7.3 higher). Within ``agree_within`` (2) they agree: neither
+    sc nor PCM is asked, and the answer is the one all four give (cps's); with 0 both are asked."""
+    g, _ = ls.inject(ls.read("csail"), scheme="random", outliers=10, seed=1)
+    lazy = ls.optimize(g, "cps+")
+    strict = ls.optimize(g, "cps+", agree_within=0)
+    v, w = lazy.to_dict()["verification"], strict.to_dict()["verification"]
+    assert [a["name"] for a in v["answers"]] == ["cps", "dcs"]
+    assert [a["name"] for a in w["answers"]] == ["cps", "dcs", "sc", "pcm"]
+    assert v["answers"][1]["differs"] == 2 and v["answers"][0]["differs"] == 0
+    assert v["answers"] == w["answers"][:2] and v["chosen"] == w["chosen"] == "cps"
+    assert np.array_equal(lazy.graph.poses, strict.graph.poses)
+    assert np.array_equal(lazy.accepted, strict.accepted)
+    # one fewer allowed: sc and PCM are asked again
+    tight = ls.optimize(g, "cps+", agree_within=1).to_dict()["verification"]
+    assert [a["name"] for a in tight["answers"]] == ["cps", "dcs", "sc", "pcm"]
+
+
 def test_second_opinion_wins_when_cps_locks_a_false_answer_in():
     """intel with perceptual aliasing: cps's own answer, verified, stays worse than dcs's."""
     g, _ = ls.inject(ls.read("intel"), scheme="aliasing", outliers="30%", seed=1)
@@ -231,7 +251,9 @@ def test_cli(run, intel_random, tmp_path):
     args = ("--json", "r.json", "--clusters", "c.txt", "-o", "o.g2o")
     out = ok(run("optimize", "in.g2o", "-m", "cps+", *args))
     assert "verification (gate χ² 7.815)" in out.output and "chosen:" in out.output
+    assert "verdicts from cps's" in out.output
     d = json.loads((tmp_path / "r.json").read_text())
+    assert d["verification"]["answers"][0]["differs"] == 0
     assert d["method"] == "cps+" and d["params"]["admit"] == 10.0 and d["verification"]["chosen"]
     assert (tmp_path / "c.txt").is_file() and (tmp_path / "o.g2o").is_file()
     bad = failed(run("optimize", "in.g2o", "-m", "cps+", "--param", "verify_confidence=2", "-o", "x.g2o"))

@@ -151,7 +151,8 @@ class Result:
     #: cps and ofcc: per-loop-closure tests (arrays ``lc_edge``, ``lc_cluster``, ``lc_class``,
     #: ``lc_test``, ``lc_ofc``, ``lc_score``, ``lc_passed``, ``lc_switch``), ``clusters``,
     #: ``threshold``, ``stage_seconds``; cps+ also ``verification`` (the gate, each answer's truncated
-    #: cost, admitted / demoted counts and solves, the one chosen); None for other methods.
+    #: cost, accepted / admitted / demoted counts, solves and ``differs``, its verdicts that differ
+    #: from the first answer's, cps's; the one chosen); None for other methods.
     diagnostics: Optional[dict] = None
     #: dcs, sc, gnc, the M-estimators (and pcm+ those): the information calibration
     #: (``variance_factors``, ``scale``; docs/methods.md); cps+ reports its own in ``diagnostics``.

@@ -434,6 +434,7 @@ fn diagnostics_dict<'py>(py: Python<'py>, g: &pipeline::TestDiagnostics) -> PyRe
             r.set_item("name", a.name)?;
             r.set_item("truncated_cost", a.cost)?;
             r.set_item("accepted", a.accepted)?;
+            r.set_item("differs", a.differs)?;
             r.set_item("admitted", a.admitted)?;
             r.set_item("demoted", a.demoted)?;
             r.set_item("solves", a.solves)?;

@@ -206,8 +206,10 @@ def _print_tests(r) -> None:
     if v:
         answers = "; ".join(
             f"{a['name']}: truncated cost {a['truncated_cost']:.6g}, {a['accepted']} accepted "
-            f"(+{a['admitted']} / −{a['demoted']} in {a['solves']} solves)"
-            for a in v["answers"]
+            f"(+{a['admitted']} / −{a['demoted']} in {a['solves']} solves"
+            + (f", {a['differs']} verdicts from {v['answers'][0]['name']}'s" if i else "")
+            + ")"
+            for i, a in enumerate(v["answers"])
         )
         console.print(
             f"verification (gate χ² {v['threshold']:.3f}): {answers}; chosen: {v['chosen']}", highlight=False

@@ -53,7 +53,8 @@ pub enum Opinions {
     None,
     Dcs,
     Sc,
-    /// dcs, and sc when cps's and dcs's verified answers accept different loop closures.
+    /// dcs, and sc when cps's and dcs's verified answers differ in more than `agree_within` loop
+    /// closures.
     DcsSc,
     /// dcs and sc always.
     All,
@@ -101,7 +102,7 @@ crate::typed_params! {
         verify_rounds: usize = "20", unit "count", range Range::Interval { low: 1.0, low_open: false, high: f64::INFINITY, high_open: true },
         /// most iterations of a verification solve before its set is gated again; a set that repeats after such a solve is solved to the solver's tolerance and gated once more (0: every solve to the tolerance)
         verify_iterations: usize = "10", unit "count", range Range::NonNegative,
-        /// also solve with these methods from the graph's poses (dcs with Φ = second_phi, sc with σ = second_sigma; dcs+sc: sc only when cps's and dcs's verified answers accept different loop closures; all: both always); the answer with the lowest truncated cost wins
+        /// also solve with these methods from the graph's poses (dcs with Φ = second_phi, sc with σ = second_sigma; dcs+sc: sc only when cps's and dcs's verified answers differ in more than agree_within loop closures; all: both always); the answer with the lowest truncated cost wins
         second_opinion: Opinions = "dcs+sc", unit "none | dcs | sc | dcs+sc | all", range Range::Any,
         /// Φ of the second opinion's dcs
         second_phi: f64 = "1.0", unit "χ² (dimensionless)", range Range::Positive,
@@ -115,6 +116,8 @@ crate::typed_params! {
         descent_confidence: f64 = "0.999", unit "probability in (0, 1)", range Range::open(0.0, 1.0),
         /// with any second_opinion but none (with dcs+sc: when sc is asked), also ask PCM (its largest pairwise-consistent set of loop closures at confidence 0.99, solved by least squares) on graphs with at most this many loop closures: its pairwise tests are quadratic in them (0: never)
         pcm_opinion: usize = "1000", unit "count (loop closures)", range Range::NonNegative,
+        /// with dcs+sc: cps's and dcs's verified answers agree, and need neither sc's opinion nor PCM's, when they differ in at most this many loop closures' verdicts (the lower truncated cost decides between the two); on csail they differ in 2 in each of the robustness grid's 30 configurations, and no third opinion won on that grid where they differed in fewer than 7 (docs/methods.md)
+        agree_within: usize = "2", unit "count (loop closures)", range Range::NonNegative,
     }
 }
 
@@ -219,7 +222,7 @@ fn pcm_opinion<P: Pose<D>, const D: usize>(
 /// helper solves them one after the other; with more, one each), every solve's factorisations on
 /// `T ÷ (helpers + 1)` threads so that they share the cores. Each solve is the sequential one, so
 /// the answer is the same bit for bit; an opinion that turns out not to be needed (`dcs+sc` when
-/// cps's and dcs's verified answers agree) is stopped and dropped.
+/// cps's and dcs's verified answers agree within `agree_within`) is stopped and dropped.
 fn cps_plus_typed<P: Pose<D>, const D: usize>(
     g: &PoseGraph<P, D>,
     p: &Params,
@@ -335,11 +338,15 @@ fn cps_plus_answers<P: Pose<D>, const D: usize>(
     let mut names = vec!["cps"];
     let mut weights = vec![cps.weights.clone()];
     stages.push(("verification (cps)", t.elapsed().as_secs_f64()));
+    let first = answers[0].accepted.clone();
     for (i, &opinion) in opinions.iter().enumerate() {
         let method = opinion.0;
-        // dcs+sc: two independent answers (cps's and dcs's, the first two) that agree need no
-        // third (nor PCM's)
-        let agree = answers.len() >= 2 && answers[0].accepted == answers[1].accepted;
+        // dcs+sc: two independent answers (cps's and dcs's, the first two) that agree (within
+        // agree_within verdicts) need no third (nor PCM's)
+        let agree = answers.len() >= 2 && {
+            let (a, b) = (&answers[0].accepted, &answers[1].accepted);
+            a.iter().zip(b).filter(|(x, y)| x != y).count() <= own.agree_within
+        };
         if method != "dcs" && own.second_opinion == Opinions::DcsSc && agree {
             continue;
         }
@@ -414,7 +421,7 @@ fn cps_plus_answers<P: Pose<D>, const D: usize>(
         stages.push(("descent", t.elapsed().as_secs_f64()));
     }
     let report: Vec<Answer> = (answers.iter().zip(&names))
-        .map(|(a, name)| a.answer(name, g))
+        .map(|(a, name)| a.answer(name, g, &first))
         .collect();
     let mut win = answers.swap_remove(chosen);
     let weights = if own.verify {

@@ -78,6 +78,9 @@ pub struct Answer {
     pub cost: f64,
     /// Loop closures accepted.
     pub accepted: usize,
+    /// Loop closures whose verdict differs from the first answer's (cps's, verified, before any
+    /// descent); 0 for the first.
+    pub differs: usize,
     /// Verification: loop closures admitted / demoted against the answer given, solves, and
     /// whether the alternation reached a fixed point (not verified: 0, 0, 0, true).
     pub admitted: usize,
@@ -99,16 +102,22 @@ pub struct Comparison {
 }
 
 impl<P> Verified<P> {
-    /// This answer's report on `g` under `name`.
-    pub fn answer<const D: usize>(&self, name: &'static str, g: &PoseGraph<P, D>) -> Answer
+    /// This answer's report on `g` under `name`; `first` is the first answer's verdicts.
+    pub fn answer<const D: usize>(&self, name: &'static str, g: &PoseGraph<P, D>, first: &[bool]) -> Answer
     where
         P: Pose<D>,
     {
-        let lcs = g.edges.iter().zip(&self.accepted);
+        let lcs = || {
+            g.edges
+                .iter()
+                .zip(self.accepted.iter().zip(first))
+                .filter(|(e, _)| e.is_loop_closure())
+        };
         Answer {
             name,
             cost: self.cost,
-            accepted: lcs.filter(|(e, &a)| e.is_loop_closure() && a).count(),
+            accepted: lcs().filter(|(_, (&a, _))| a).count(),
+            differs: lcs().filter(|(_, (a, b))| a != b).count(),
             admitted: self.admitted,
             demoted: self.demoted,
             solves: self.solves,

@@ -32,7 +32,8 @@
 use super::calibrate::{variance_factor, CalibrationParams};
 use super::cps::{cps_typed, Calibration, CpsParams, Typed};
 use super::verify::{
-    descend, pick, polish, unverified, verify, Answer, Comparison, DescentSettings, Verified, VerifySettings,
+    descend, differing, pick, polish, unverified, verify, Answer, Comparison, DescentSettings, Verified,
+    VerifySettings,
 };
 use super::{Diagnostics, Memo, Outcome};
 use crate::backend::{Backend, Basis, Named, Solved};
@@ -343,10 +344,8 @@ fn cps_plus_answers<P: Pose<D>, const D: usize>(
         let method = opinion.0;
         // dcs+sc: two independent answers (cps's and dcs's, the first two) that agree (within
         // agree_within verdicts) need no third (nor PCM's)
-        let agree = answers.len() >= 2 && {
-            let (a, b) = (&answers[0].accepted, &answers[1].accepted);
-            a.iter().zip(b).filter(|(x, y)| x != y).count() <= own.agree_within
-        };
+        let agree = answers.len() >= 2
+            && differing(g, &answers[0].accepted, &answers[1].accepted) <= own.agree_within;
         if method != "dcs" && own.second_opinion == Opinions::DcsSc && agree {
             continue;
         }

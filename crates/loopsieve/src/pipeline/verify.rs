@@ -79,7 +79,7 @@ pub struct Answer {
     /// Loop closures accepted.
     pub accepted: usize,
     /// Loop closures whose verdict differs from the first answer's (cps's, verified, before any
-    /// descent); 0 for the first.
+    /// descent: the first's own is 0 unless the descent changed it).
     pub differs: usize,
     /// Verification: loop closures admitted / demoted against the answer given, solves, and
     /// whether the alternation reached a fixed point (not verified: 0, 0, 0, true).
@@ -107,23 +107,24 @@ impl<P> Verified<P> {
     where
         P: Pose<D>,
     {
-        let lcs = || {
-            g.edges
-                .iter()
-                .zip(self.accepted.iter().zip(first))
-                .filter(|(e, _)| e.is_loop_closure())
-        };
+        let lcs = g.edges.iter().zip(&self.accepted);
         Answer {
             name,
             cost: self.cost,
-            accepted: lcs().filter(|(_, (&a, _))| a).count(),
-            differs: lcs().filter(|(_, (a, b))| a != b).count(),
+            accepted: lcs.filter(|(e, &a)| e.is_loop_closure() && a).count(),
+            differs: differing(g, &self.accepted, first),
             admitted: self.admitted,
             demoted: self.demoted,
             solves: self.solves,
             converged: self.converged,
         }
     }
+}
+
+/// Loop closures of `g` accepted in one of `a`, `b` (verdicts per edge) and not in the other.
+pub fn differing<P, const D: usize>(g: &PoseGraph<P, D>, a: &[bool], b: &[bool]) -> usize {
+    let lcs = g.edges.iter().zip(a.iter().zip(b));
+    lcs.filter(|(e, (x, y))| e.is_loop_closure() && x != y).count()
 }
 
 /// An answer taken as it is (no verification): its poses, verdicts and truncated cost.

@@ -310,7 +310,8 @@ fn bar_unlikely<P: Pose<D>, const D: usize>(
 /// Verifies an answer (`poses`, `accepted`) of `g`: the TLS fixed point from it with admission (see
 /// the module docs). `opts` drive every least-squares solve. `solved`: `poses` are the least-squares
 /// optimum of `accepted` (when the first gate keeps exactly `accepted`, no first solve). `known`: a
-/// fixed point found before; when the first gate keeps exactly its set, the alternation would
+/// fixed point found before; when the first gate keeps exactly its set, or an admission's
+/// candidates are exactly its set (and it has the lower truncated cost), the alternation would
 /// solve the same least-squares problem again and arrive there: it is returned (no solve).
 pub fn verify<P: Pose<D>, const D: usize>(
     g: &PoseGraph<P, D>,
@@ -346,6 +347,16 @@ pub fn verify<P: Pose<D>, const D: usize>(
         }
         if candidates == best.keep {
             break;
+        }
+        // the admission would solve a fixed point's set found before: it ends there
+        if let Some(k) = known.filter(|k| k.accepted == candidates && k.cost < best.cost) {
+            let (admitted, demoted) = changes(g, &k.accepted, accepted);
+            return Ok(Verified {
+                solves: run.solves,
+                admitted,
+                demoted,
+                ..k.clone()
+            });
         }
         let (next, c, e) = run.fixed_point(best.poses.clone(), candidates, false, true)?;
         if next.cost < best.cost && next.keep != best.keep {
@@ -614,11 +625,10 @@ mod tests {
         demotes_the_false_one::<SE3, 6>();
     }
 
-    /// A true loop closure rejected by the answer and violated at its poses by more than the gate
-    /// (the map was solved without it) but less than `admit` times the gate is admitted; with
-    /// admission off it stays out.
-    #[test]
-    fn admission_rescues_a_true_loop_closure_violated_at_the_answer() {
+    /// The clean square with a true loop closure `k` stiffened and rejected: the graph, `k`, the
+    /// answer's verdicts (all but `k`), its poses (the least-squares optimum without `k`, which
+    /// violates `k` by more than the gate and less than 10 times it) and the solver's options.
+    fn rejected_true_one() -> (PoseGraph<SE2, 3>, usize, Vec<bool>, Vec<SE2>, Options) {
         let (mut g, bad) = square::<SE2, 3>(20.0, 11);
         g.edges.remove(bad.unwrap());
         let opts = SolverParams::default().options();
@@ -628,26 +638,47 @@ mod tests {
         g.edges[k].information *= 600.0;
         let mut keep = vec![true; g.edges.len()];
         keep[k] = false;
-        let edges = g.edges_where(&keep);
-        let mut p = Problem::new(&g.ids, g.poses.clone(), &edges, &g.fixed);
-        optimize(&mut p, &opts, &mut Silent).unwrap();
+        let poses = {
+            let edges = g.edges_where(&keep);
+            let mut p = Problem::new(&g.ids, g.poses.clone(), &edges, &g.fixed);
+            optimize(&mut p, &opts, &mut Silent).unwrap();
+            p.poses
+        };
+        (g, k, keep, poses, opts)
+    }
+
+    /// A true loop closure rejected by the answer and violated at its poses by more than the gate
+    /// (the map was solved without it) but less than `admit` times the gate is admitted; with
+    /// admission off it stays out.
+    #[test]
+    fn admission_rescues_a_true_loop_closure_violated_at_the_answer() {
+        let (g, k, keep, poses, opts) = rejected_true_one();
         let s = settings::<3>(10.0);
-        let x = chi2_at(&g, &p.poses)[k];
+        let x = chi2_at(&g, &poses)[k];
         assert!(x > s.threshold && x < s.admit * s.threshold, "χ² {x}");
-        let off = verify(
-            &g,
-            p.poses.clone(),
-            &keep,
-            &settings::<3>(0.0),
-            &opts,
-            false,
-            None,
-        )
-        .unwrap();
+        let off = verify(&g, poses.clone(), &keep, &settings::<3>(0.0), &opts, false, None).unwrap();
         assert!(!off.accepted[k]);
-        let on = verify(&g, p.poses.clone(), &keep, &s, &opts, false, None).unwrap();
+        let on = verify(&g, poses.clone(), &keep, &s, &opts, false, None).unwrap();
         assert!(on.accepted[k] && on.admitted == 1 && on.cost < off.cost);
         assert_eq!(pick(&[off, on]), 1);
+    }
+
+    /// An admission whose candidates are the set of a fixed point found before (`known`, another
+    /// answer's) ends there without solving it again: the known answer bit for bit, its counts
+    /// against this answer, one solve fewer.
+    #[test]
+    fn an_admission_into_a_known_fixed_point_ends_there() {
+        let (g, k, keep, poses, opts) = rejected_true_one();
+        let s = settings::<3>(10.0);
+        let on = verify(&g, poses.clone(), &keep, &s, &opts, false, None).unwrap();
+        assert!(on.accepted[k] && on.solves == 2);
+        let again = verify(&g, poses, &keep, &s, &opts, false, Some(&on)).unwrap();
+        assert_eq!(
+            (&again.accepted, again.cost.to_bits()),
+            (&on.accepted, on.cost.to_bits())
+        );
+        assert_eq!(again.poses, on.poses);
+        assert_eq!((again.admitted, again.demoted, again.solves), (1, 0, 1));
     }
 
     /// Solves capped at one iteration reach a fixed point that is not exact (the poses short of

@@ -323,18 +323,22 @@ pub fn verify<P: Pose<D>, const D: usize>(
     known: Option<&Verified<P>>,
 ) -> Result<Verified<P>> {
     let mut run = Run::new(g, s, opts);
+    // the known fixed point, its counts against this answer, after `solves` of this run
+    let known_after = |k: &Verified<P>, solves: usize| {
+        let (admitted, demoted) = changes(g, &k.accepted, accepted);
+        Verified {
+            solves,
+            admitted,
+            demoted,
+            ..k.clone()
+        }
+    };
     // the first gate at the answer's own poses (they need not be a least-squares optimum: a
     // reweighting method's are not), then the alternation
     let chi2 = chi2_at(g, &poses);
     let keep = gate(g, &chi2, s.threshold);
     if let Some(k) = known.filter(|k| k.accepted == keep) {
-        let (admitted, demoted) = changes(g, &k.accepted, accepted);
-        return Ok(Verified {
-            solves: 0,
-            admitted,
-            demoted,
-            ..k.clone()
-        });
+        return Ok(known_after(k, 0));
     }
     let already = solved && keep == accepted;
     let (mut best, mut converged, mut exact) = run.fixed_point(poses, keep, already, true)?;
@@ -350,13 +354,7 @@ pub fn verify<P: Pose<D>, const D: usize>(
         }
         // the admission would solve a fixed point's set found before: it ends there
         if let Some(k) = known.filter(|k| k.accepted == candidates && k.cost < best.cost) {
-            let (admitted, demoted) = changes(g, &k.accepted, accepted);
-            return Ok(Verified {
-                solves: run.solves,
-                admitted,
-                demoted,
-                ..k.clone()
-            });
+            return Ok(known_after(k, run.solves));
         }
         let (next, c, e) = run.fixed_point(best.poses.clone(), candidates, false, true)?;
         if next.cost < best.cost && next.keep != best.keep {

@@ -122,9 +122,9 @@ impl<P> Verified<P> {
 }
 
 /// Loop closures of `g` accepted in one of `a`, `b` (verdicts per edge) and not in the other.
-pub fn differing<P, const D: usize>(g: &PoseGraph<P, D>, a: &[bool], b: &[bool]) -> usize {
-    let lcs = g.edges.iter().zip(a.iter().zip(b));
-    lcs.filter(|(e, (x, y))| e.is_loop_closure() && x != y).count()
+pub fn differing<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>, a: &[bool], b: &[bool]) -> usize {
+    let (only_a, only_b) = changes(g, a, b);
+    only_a + only_b
 }
 
 /// An answer taken as it is (no verification): its poses, verdicts and truncated cost.

@@ -154,6 +154,34 @@ impl Assembly {
         })
     }
 
+    /// See [`super::Linearization::structure_checksum`].
+    pub(super) fn checksum(&self) -> u64 {
+        let mut h = super::linear::Fnv::default();
+        self.system.hash_structure(&mut h);
+        for blocks in &self.edge_blocks {
+            for b in blocks {
+                match *b {
+                    None => h.add(u64::MAX),
+                    Some(BlockSlots::Diagonal { start }) => h.add(start as u64),
+                    Some(BlockSlots::OffDiagonal {
+                        col_start,
+                        col_end,
+                        offset,
+                        transposed,
+                    }) => {
+                        for v in [col_start, col_end, offset, transposed as u32] {
+                            h.add(v as u64);
+                        }
+                    }
+                }
+            }
+        }
+        for s in self.scalar_slots.iter().flatten() {
+            h.add(*s as u64);
+        }
+        h.0
+    }
+
     /// `y += C x` for the couplings `C` the structure leaves out (symmetric: each stored pair
     /// off the diagonal acts both ways).
     pub(super) fn apply_coupling(&self, x: &[f64], y: &mut [f64]) {

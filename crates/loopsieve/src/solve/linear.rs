@@ -185,7 +185,8 @@ pub struct SparseSystem {
     /// block's rows)`, ascending.
     block_starts: Vec<usize>,
     block_of: Vec<u32>,
-    col_rows: Vec<Vec<(usize, usize)>>,
+    rows_ptr: Vec<u32>,
+    col_rows: Vec<(u32, u32)>,
     /// Permuted right-hand sides (one column, or as many as the last multi-column solve).
     rhs: Vec<f64>,
     symbolic: SymbolicCholesky<u32>,
@@ -315,7 +316,44 @@ impl HalfSolve {
     }
 }
 
+/// FNV-1a over 64-bit words: a structure's fingerprint ([`SparseSystem::hash_structure`]).
+pub(crate) struct Fnv(pub u64);
+
+impl Default for Fnv {
+    fn default() -> Self {
+        Fnv(0xcbf2_9ce4_8422_2325)
+    }
+}
+
+impl Fnv {
+    pub fn add(&mut self, v: u64) {
+        for b in v.to_le_bytes() {
+            self.0 = (self.0 ^ b as u64).wrapping_mul(0x0100_0000_01b3);
+        }
+    }
+}
+
 impl SparseSystem {
+    /// Feeds the ordering, the stored pattern, the block structure, the factor's size and its
+    /// supernodal tree to `h`.
+    pub(crate) fn hash_structure(&self, h: &mut Fnv) {
+        let words = self.to_perm.iter().map(|&v| v as u64);
+        let words = words.chain(self.col_ptr.iter().chain(&self.row_idx).map(|&v| v as u64));
+        let words = words.chain(self.block_starts.iter().map(|&v| v as u64));
+        let words = words.chain((0..self.block_starts.len() - 1).flat_map(|bc| {
+            let r = self.rows_of(bc);
+            std::iter::once(u64::MAX).chain(r.iter().flat_map(|&(b, o)| [b as u64, o as u64]))
+        }));
+        let words = words.chain(self.supernode_of.iter().chain(&self.parent).map(|&v| v as u64));
+        for w in words.chain([
+            self.l_values.len() as u64,
+            self.flops.to_bits(),
+            self.threads as u64,
+        ]) {
+            h.add(w);
+        }
+    }
+
     /// Builds the pattern from scalar entries `(row, col)` (either triangle, duplicates
     /// allowed; the diagonal is always included).
     pub fn new(n: usize, entries: Vec<(usize, usize)>) -> Result<SparseSystem, FactorError> {
@@ -337,12 +375,14 @@ impl SparseSystem {
         let nb = block_starts.len() - 1;
         let n = block_starts[nb];
         let size = |b: usize| block_starts[b + 1] - block_starts[b];
-        let mut pairs: Vec<(usize, usize)> = block_pairs
+        // the coupled pairs (row < column) sorted by (column, row), without duplicates: two
+        // stable counting sorts, linear in the pairs
+        let pairs: Vec<(usize, usize)> = block_pairs
             .into_iter()
             .filter(|(a, b)| a != b)
             .map(|(a, b)| (a.min(b), a.max(b)))
             .collect();
-        pairs.sort_unstable_by_key(|&(r, c)| (c, r));
+        let mut pairs = sort_pairs(nb, &pairs);
         pairs.dedup();
         // the fill-reducing block order, then the permuted block numbering
         let sizes: Vec<usize> = (0..nb).map(size).collect();
@@ -365,53 +405,60 @@ impl SparseSystem {
             }
         }
         let psize = |pb: usize| pstarts[pb + 1] - pstarts[pb];
-        // lower pattern in permuted blocks: (row block > column block)
-        let mut lower: Vec<(usize, usize)> = pairs
+        // lower pattern in permuted blocks (row block > column block), by (column, row): per
+        // block column its row blocks and where each one's rows start below the diagonal block
+        let lower: Vec<(usize, usize)> = pairs
             .iter()
             .map(|&(a, b)| {
                 let (pa, pb) = (binv[a], binv[b]);
                 (pa.max(pb), pa.min(pb))
             })
             .collect();
-        lower.sort_unstable_by_key(|&(r, c)| (c, r));
-        let mut col_rows: Vec<Vec<(usize, usize)>> = vec![Vec::new(); nb];
-        for &(br, bc) in &lower {
-            col_rows[bc].push((br, 0));
+        let lower = sort_pairs(nb, &lower);
+        let mut rows_ptr = vec![0u32; nb + 1];
+        for &(_, bc) in &lower {
+            rows_ptr[bc + 1] += 1;
         }
-        for rows in col_rows.iter_mut() {
-            let mut offset = 0;
-            for entry in rows.iter_mut() {
-                entry.1 = offset;
-                offset += psize(entry.0);
-            }
+        for b in 0..nb {
+            rows_ptr[b + 1] += rows_ptr[b];
+        }
+        let mut col_rows: Vec<(u32, u32)> = Vec::with_capacity(lower.len());
+        // scalar entries below each block column's diagonal block
+        let mut below = vec![0usize; nb];
+        for &(br, bc) in &lower {
+            col_rows.push((br as u32, below[bc] as u32));
+            below[bc] += psize(br);
         }
         let mut block_of = vec![0u32; n];
         for pb in 0..nb {
             block_of[pstarts[pb]..pstarts[pb + 1]].fill(pb as u32);
         }
-        let mut col_ptr = Vec::with_capacity(n + 1);
-        col_ptr.push(0usize);
-        let mut row_idx = Vec::new();
-        for (bc, rows) in col_rows.iter().enumerate() {
-            for c in pstarts[bc]..pstarts[bc + 1] {
-                // the diagonal block's rows from c down, then the coupled blocks below
-                row_idx.extend(c..pstarts[bc + 1]);
-                for &(br, _) in rows {
-                    row_idx.extend(pstarts[br]..pstarts[br + 1]);
-                }
-                col_ptr.push(row_idx.len());
-            }
-        }
-        let nnz = row_idx.len();
+        let nnz: usize = (0..nb)
+            .map(|b| {
+                let s = psize(b);
+                s * (s + 1) / 2 + s * below[b]
+            })
+            .sum();
         if nnz >= u32::MAX as usize {
             return Err(FactorError::OutOfMemory);
         }
-        let diag = (0..n).map(|c| col_ptr[to_perm[c]]).collect();
+        let mut col_ptr = Vec::with_capacity(n + 1);
+        col_ptr.push(0u32);
+        let mut row_idx: Vec<u32> = Vec::with_capacity(nnz);
+        for bc in 0..nb {
+            let rows = &col_rows[rows_ptr[bc] as usize..rows_ptr[bc + 1] as usize];
+            for c in pstarts[bc]..pstarts[bc + 1] {
+                // the diagonal block's rows from c down, then the coupled blocks below
+                row_idx.extend(c as u32..pstarts[bc + 1] as u32);
+                for &(br, _) in rows {
+                    row_idx.extend(pstarts[br as usize] as u32..pstarts[br as usize + 1] as u32);
+                }
+                col_ptr.push(row_idx.len() as u32);
+            }
+        }
+        let diag = (0..n).map(|c| col_ptr[to_perm[c]] as usize).collect();
         // faer's symbolic analysis with the identity ordering reads the upper triangle
         let (up_ptr, up_idx) = transpose_pattern(n, &col_ptr, &row_idx);
-        let narrow = |v: Vec<usize>| -> Vec<u32> { v.into_iter().map(|x| x as u32).collect() };
-        let (up_ptr, up_idx) = (narrow(up_ptr), narrow(up_idx));
-        let (col_ptr, row_idx) = (narrow(col_ptr), narrow(row_idx));
         let pattern = SymbolicSparseColMatRef::new_checked(n, n, &up_ptr, None, &up_idx);
         // Measured on the bundled graphs: faer's automatic choice picks the simplicial
         // factorisation for most 2D and some 3D graphs, which is 1.4–4× slower here than the
@@ -453,6 +500,7 @@ impl SparseSystem {
             from_perm,
             block_starts: pstarts,
             block_of,
+            rows_ptr,
             col_rows,
             rhs: vec![0.0; n],
             buffer,
@@ -523,9 +571,15 @@ impl SparseSystem {
         if br == bc {
             return Some(base + (r - c));
         }
-        let rows = &self.col_rows[bc];
-        let k = rows.binary_search_by_key(&br, |&(b, _)| b).ok()?;
-        Some(base + (self.block_starts[bc + 1] - c) + rows[k].1 + (r - self.block_starts[br]))
+        let rows = self.rows_of(bc);
+        let k = rows.binary_search_by_key(&(br as u32), |&(b, _)| b).ok()?;
+        Some(base + (self.block_starts[bc + 1] - c) + rows[k].1 as usize + (r - self.block_starts[br]))
+    }
+
+    /// The off-diagonal row blocks of permuted block column `bc` and the offsets of their first
+    /// rows after the diagonal block's, ascending.
+    fn rows_of(&self, bc: usize) -> &[(u32, u32)] {
+        &self.col_rows[self.rows_ptr[bc] as usize..self.rows_ptr[bc + 1] as usize]
     }
 
     /// Slot addressing of the block pair whose first caller columns are `row` and `col`
@@ -537,12 +591,12 @@ impl SparseSystem {
             return Some(BlockSlots::Diagonal { start: pr as u32 });
         }
         let (lo_b, hi_b, transposed) = if br > bc { (bc, br, false) } else { (br, bc, true) };
-        let rows = &self.col_rows[lo_b];
-        let k = rows.binary_search_by_key(&hi_b, |&(b, _)| b).ok()?;
+        let rows = self.rows_of(lo_b);
+        let k = rows.binary_search_by_key(&(hi_b as u32), |&(b, _)| b).ok()?;
         Some(BlockSlots::OffDiagonal {
             col_start: self.block_starts[lo_b] as u32,
             col_end: self.block_starts[lo_b + 1] as u32,
-            offset: rows[k].1 as u32,
+            offset: rows[k].1,
             transposed,
         })
     }
@@ -1094,23 +1148,45 @@ fn elimination_paths(symbolic: &SymbolicCholesky<u32>, n: usize) -> (Vec<u32>, V
 }
 
 /// The pattern of the transpose (compressed columns in, compressed columns out; sorted rows).
-fn transpose_pattern(n: usize, col_ptr: &[usize], row_idx: &[usize]) -> (Vec<usize>, Vec<usize>) {
-    let mut ptr = vec![0usize; n + 1];
+fn transpose_pattern(n: usize, col_ptr: &[u32], row_idx: &[u32]) -> (Vec<u32>, Vec<u32>) {
+    let mut ptr = vec![0u32; n + 1];
     for &r in row_idx {
-        ptr[r + 1] += 1;
+        ptr[r as usize + 1] += 1;
     }
     for k in 0..n {
         ptr[k + 1] += ptr[k];
     }
     let mut next = ptr.clone();
-    let mut idx = vec![0usize; row_idx.len()];
+    let mut idx = vec![0u32; row_idx.len()];
     for c in 0..n {
-        for &r in &row_idx[col_ptr[c]..col_ptr[c + 1]] {
-            idx[next[r]] = c;
-            next[r] += 1;
+        for &r in &row_idx[col_ptr[c] as usize..col_ptr[c + 1] as usize] {
+            idx[next[r as usize] as usize] = c as u32;
+            next[r as usize] += 1;
         }
     }
     (ptr, idx)
+}
+
+/// `pairs` `(row, column)` of blocks below `nb` sorted by (column, row), duplicates kept: two
+/// stable counting sorts (by row, then by column).
+fn sort_pairs(nb: usize, pairs: &[(usize, usize)]) -> Vec<(usize, usize)> {
+    let by = |src: &[(usize, usize)], key: fn(&(usize, usize)) -> usize| {
+        let mut start = vec![0usize; nb + 1];
+        for p in src {
+            start[key(p) + 1] += 1;
+        }
+        for k in 0..nb {
+            start[k + 1] += start[k];
+        }
+        let mut out = vec![(0usize, 0usize); src.len()];
+        for p in src {
+            let k = key(p);
+            out[start[k]] = *p;
+            start[k] += 1;
+        }
+        out
+    };
+    by(&by(pairs, |p| p.0), |p| p.1)
 }
 
 /// Per supernode, the estimated operations of its columns (Σ c_j² over them, see

@@ -63,6 +63,13 @@ impl Linearization {
         &mut self.asm.system
     }
 
+    /// A hash of the analysed structure: the ordering, the stored pattern, the factor's size and
+    /// supernodes, and every edge's and scalar factor's slots (`examples/analysis.rs`: a change
+    /// meant to leave the analysis as it is must not move it).
+    pub fn structure_checksum(&self) -> u64 {
+        self.asm.checksum()
+    }
+
     /// Moves `p`'s state by the tangent vector `delta` (the system's columns); anchored poses stay.
     pub fn retract<P: Pose<D>, const D: usize>(&self, p: &mut Problem<'_, P, D>, delta: &[f64]) {
         let mut poses = p.poses.clone();

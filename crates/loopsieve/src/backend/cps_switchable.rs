@@ -8,8 +8,9 @@
 use crate::geometry::Pose;
 use crate::graph::PoseGraph;
 use crate::select::cps::{Class, StageA};
+use crate::solve::linear::SparseSystem;
 use crate::solve::{
-    optimize, Callback, IterationInfo, Options, Problem, Report, ScalarFactor, SwitchFunction,
+    optimize_keeping, Callback, IterationInfo, Options, Problem, Report, ScalarFactor, SwitchFunction,
 };
 use crate::Result;
 
@@ -41,6 +42,10 @@ pub struct StageB<P> {
     pub weights: Vec<f64>,
     /// Pairs of switches tied by cluster factors (with the cluster mean, the pairs it represents).
     pub cluster_factors: usize,
+    /// The analysed structure the solve ended on: the accepted loop closures' blocks are in it
+    /// (their switches are far from off), so CPS's final least squares needs no analysis of its
+    /// own ([`crate::solve::optimize_keeping`]).
+    pub structure: Option<SparseSystem>,
 }
 
 /// Runs stage B on `graph` (from its current poses, or from `start` where stage B's cost is lower
@@ -137,7 +142,8 @@ pub fn run<P: Pose<D>, const D: usize>(
     if let Some(alt) = start {
         problem.start_at_lower(alt);
     }
-    let report = optimize(&mut problem, opts, &mut Callback(progress))?;
+    let mut structure = None;
+    let report = optimize_keeping(&mut problem, opts, &mut Callback(progress), &mut structure)?;
     let variable: Vec<Option<f64>> = var_of_edge
         .iter()
         .map(|v| v.map(|s| problem.scalars[s]))
@@ -157,5 +163,6 @@ pub fn run<P: Pose<D>, const D: usize>(
         variable,
         weights,
         cluster_factors: n_factors,
+        structure,
     })
 }

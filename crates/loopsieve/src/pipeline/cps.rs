@@ -268,7 +268,9 @@ pub(super) fn cps_typed<P: Pose<D>, const D: usize>(
             .and_then(|last| continued(g, last)),
         false => None,
     };
-    let b = switchable::run(g, &a, &pen, &opts, progress, warm, start.as_deref())?;
+    let mut b = switchable::run(g, &a, &pen, &opts, progress, warm, start.as_deref())?;
+    // stage B's structure serves the final least squares (no analysis of its own)
+    let mut structure = b.structure.take();
     memo.cps_switches = (b.variable.iter().enumerate())
         .filter_map(|(k, v)| v.map(|s| (k, s)))
         .collect();
@@ -308,7 +310,8 @@ pub(super) fn cps_typed<P: Pose<D>, const D: usize>(
         // instead when they fit the accepted loop closures better — its own track)
         let own = continuing.then_some(&g.poses[..]);
         let fin;
-        (poses, fin) = super::least_squares_from(g, &accepted, poses, own, &final_opts, &mut Silent)?;
+        (poses, fin) =
+            super::least_squares_from(g, &accepted, poses, own, &final_opts, &mut Silent, &mut structure)?;
         for (k, w) in weights.iter_mut().enumerate() {
             *w = if accepted[k] { 1.0 } else { 0.0 };
         }

@@ -38,7 +38,8 @@ use crate::geometry::Pose;
 use crate::graph::{AnyGraph, PoseGraph};
 use crate::on_graph;
 use crate::select::cps::TestCache;
-use crate::solve::{optimize, IterationInfo, Observer, Options, Problem, Report};
+use crate::solve::linear::SparseSystem;
+use crate::solve::{optimize_keeping, IterationInfo, Observer, Options, Problem, Report};
 use crate::Result;
 
 /// `given` checked against the registry entry of `method`, the documented defaults filled in.
@@ -216,11 +217,12 @@ pub(crate) fn least_squares_on<P: Pose<D>, const D: usize>(
     opts: &Options,
     observer: &mut dyn Observer<P, D>,
 ) -> Result<(Vec<P>, Report)> {
-    least_squares_from(g, keep, poses, None, opts, observer)
+    least_squares_from(g, keep, poses, None, opts, observer, &mut None)
 }
 
 /// [`least_squares_on`] from `alt` instead of `poses` where the cost is lower there (an online
-/// update continuing its own track).
+/// update continuing its own track), on the structure in `kept` where it serves
+/// ([`crate::solve::optimize_keeping`]).
 pub(crate) fn least_squares_from<P: Pose<D>, const D: usize>(
     g: &PoseGraph<P, D>,
     keep: &[bool],
@@ -228,13 +230,14 @@ pub(crate) fn least_squares_from<P: Pose<D>, const D: usize>(
     alt: Option<&[P]>,
     opts: &Options,
     observer: &mut dyn Observer<P, D>,
+    kept: &mut Option<SparseSystem>,
 ) -> Result<(Vec<P>, Report)> {
     let edges = g.edges_where(keep);
     let mut problem = Problem::new(&g.ids, poses, &edges, &g.fixed);
     if let Some(alt) = alt {
         problem.start_at_lower(alt);
     }
-    let report = optimize(&mut problem, opts, observer)?;
+    let report = optimize_keeping(&mut problem, opts, observer, kept)?;
     Ok((problem.poses, report))
 }
 

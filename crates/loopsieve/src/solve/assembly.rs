@@ -51,6 +51,46 @@ fn edge_blocks(sys: &SparseSystem, cols: [Option<usize>; 3]) -> [Option<BlockSlo
     ]
 }
 
+/// Per edge, the first columns of its `[from, to, switch]` (`None`: anchored, a prior's `to`, no
+/// switch).
+fn edge_columns<P: Pose<D>, const D: usize>(
+    p: &Problem<'_, P, D>,
+    layout: &Layout,
+) -> Vec<[Option<usize>; 3]> {
+    p.edges
+        .iter()
+        .zip(&p.edge_switch)
+        .map(|(e, s)| {
+            [
+                layout.pose_offset[e.from],
+                // a prior has one vertex: its terms all go to the "from" block
+                if e.is_prior() {
+                    None
+                } else {
+                    layout.pose_offset[e.to]
+                },
+                s.map(|s| layout.scalar_offset[s]),
+            ]
+        })
+        .collect()
+}
+
+/// Per scalar factor, the slots of its `(a, a)`, `(a, b)` and `(b, b)` entries.
+fn scalar_slots<P: Pose<D>, const D: usize>(
+    p: &Problem<'_, P, D>,
+    layout: &Layout,
+    system: &SparseSystem,
+) -> Vec<[u32; 3]> {
+    let slot = |r: usize, c: usize| system.slot(r, c).map_or(NONE, |k| k as u32);
+    p.scalar_factors
+        .iter()
+        .map(|f| {
+            let [a, b] = scalar_vars(f).map(|v| layout.scalar_offset[v]);
+            [slot(a, a), slot(a.min(b), a.max(b)), slot(b, b)]
+        })
+        .collect()
+}
+
 fn scalar_vars(f: &ScalarFactor) -> [usize; 2] {
     match *f {
         ScalarFactor::Prior { var, .. } => [var, var],
@@ -70,23 +110,7 @@ impl Assembly {
             Some(o) => o.to_vec(),
             None => vec![false; p.edges.len()],
         };
-        let edge_cols: Vec<[Option<usize>; 3]> = p
-            .edges
-            .iter()
-            .zip(&p.edge_switch)
-            .map(|(e, s)| {
-                [
-                    layout.pose_offset[e.from],
-                    // a prior has one vertex: its terms all go to the "from" block
-                    if e.is_prior() {
-                        None
-                    } else {
-                        layout.pose_offset[e.to]
-                    },
-                    s.map(|s| layout.scalar_offset[s]),
-                ]
-            })
-            .collect();
+        let edge_cols = edge_columns(p, layout);
         // blocks: one per free pose (D columns), one per scalar
         let mut block_starts: Vec<usize> = layout.pose_offset.iter().flatten().copied().collect();
         block_starts.extend(&layout.scalar_offset);
@@ -125,23 +149,8 @@ impl Assembly {
         }
         let system = SparseSystem::from_blocks(&block_starts, pairs)
             .map_err(|_| Error::Singular("out of memory".into()))?;
-        let slot = |rc: Option<(usize, usize)>| match rc {
-            Some((r, c)) => system.slot(r, c).map_or(NONE, |k| k as u32),
-            None => NONE,
-        };
         let edge_blocks = edge_cols.iter().map(|cols| edge_blocks(&system, *cols)).collect();
-        let scalar_slots = p
-            .scalar_factors
-            .iter()
-            .map(|f| {
-                let [a, b] = scalar_vars(f).map(|v| layout.scalar_offset[v]);
-                [
-                    slot(Some((a, a))),
-                    slot(Some((a.min(b), a.max(b)))),
-                    slot(Some((b, b))),
-                ]
-            })
-            .collect();
+        let scalar_slots = scalar_slots(p, layout, &system);
         Ok(Assembly {
             gradient: vec![0.0; layout.dim],
             system,
@@ -152,6 +161,56 @@ impl Assembly {
             out,
             coupling: Vec::new(),
         })
+    }
+
+    /// The structure of all of `p`'s edges on `system`, a structure analysed for another problem
+    /// (no new analysis), when it holds every block `p` writes to and `p`'s columns are its first
+    /// ones in whole blocks (its others then stay as placeholders: [`SparseSystem::restrict`]);
+    /// otherwise `None`. (CPS's final least squares on stage B's structure: its poses are
+    /// the first columns of both, stage B's switches after them; its loop closures, the accepted
+    /// ones, are in stage B's structure.)
+    pub(super) fn on_system<P: Pose<D>, const D: usize>(
+        p: &Problem<'_, P, D>,
+        layout: &Layout,
+        mut system: SparseSystem,
+    ) -> Option<Assembly> {
+        let pose_columns = layout.pose_offset.iter().flatten();
+        if !p.scalars.is_empty()
+            || layout.dim > system.dim()
+            || !pose_columns.clone().all(|&c| system.is_block(c, D))
+        {
+            return None;
+        }
+        let edge_cols = edge_columns(p, layout);
+        let edge_blocks: Vec<[Option<BlockSlots>; 6]> =
+            edge_cols.iter().map(|cols| edge_blocks(&system, *cols)).collect();
+        let held = edge_cols
+            .iter()
+            .zip(&edge_blocks)
+            .all(|([f, t, _], [ff, ft, tt, ..])| {
+                f.is_none_or(|_| ff.is_some())
+                    && t.is_none_or(|_| tt.is_some())
+                    && (f.is_none() || t.is_none() || ft.is_some())
+            });
+        if !held {
+            return None;
+        }
+        system.restrict(layout.dim);
+        Some(Assembly {
+            gradient: vec![0.0; layout.dim],
+            system,
+            edge_blocks,
+            edge_cols,
+            scalar_slots: Vec::new(),
+            lift: false,
+            out: vec![false; p.edges.len()],
+            coupling: Vec::new(),
+        })
+    }
+
+    /// The analysed structure, for [`Assembly::on_system`] of another problem.
+    pub(super) fn into_system(self) -> SparseSystem {
+        self.system
     }
 
     /// See [`super::Linearization::structure_checksum`].

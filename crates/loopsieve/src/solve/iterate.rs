@@ -2,7 +2,7 @@
 //! reusable [`Solver`], their iteration loop, and the state update a step makes.
 
 use super::assembly::Assembly;
-use super::linear::FactorError;
+use super::linear::{FactorError, SparseSystem};
 use super::options::{Algorithm, IterationInfo, Observer, Options, Prune, Report, Timings};
 use super::problem::{Layout, Problem};
 use crate::geometry::{Pose, Vector};
@@ -15,14 +15,32 @@ pub fn optimize<P: Pose<D>, const D: usize>(
     opts: &Options,
     observer: &mut dyn Observer<P, D>,
 ) -> Result<Report> {
+    optimize_keeping(p, opts, observer, &mut None)
+}
+
+/// [`optimize`] on the analysed structure in `kept` when it serves `p` — it holds every block
+/// `p` writes to, `p`'s variables are its first columns in whole blocks and `p` has no scalars
+/// (its other columns stay as decoupled placeholders, [`SparseSystem::restrict`]) — instead of
+/// analysing `p`'s own; `kept` is left holding the structure the solve ended on. The steps are
+/// those of `p`'s matrix (the factorisation of a sub-pattern, other rounding), with the
+/// structure's fill (CPS's final least squares on stage B's structure: one analysis fewer per
+/// online update).
+pub fn optimize_keeping<P: Pose<D>, const D: usize>(
+    p: &mut Problem<'_, P, D>,
+    opts: &Options,
+    observer: &mut dyn Observer<P, D>,
+    kept: &mut Option<SparseSystem>,
+) -> Result<Report> {
     let t_total = Instant::now();
     // (the problem was checked by `Solver::new` just now: no second check)
     // a rule that prunes at the first linearisation analyses that structure at once
     let first = opts
         .prune
         .filter(|r| Pruning::needed(r, false) == 1 && !opts.fixed_iterations);
-    let mut solver = Solver::build(p, first.as_ref())?;
-    solver.iterate(p, opts, observer, t_total)
+    let mut solver = Solver::build(p, first.as_ref(), kept.take())?;
+    let report = solver.iterate(p, opts, observer, t_total);
+    *kept = Some(solver.asm.into_system());
+    report
 }
 
 /// The sparsity pattern, ordering and symbolic factorisation of one problem's structure, kept
@@ -259,7 +277,7 @@ impl Pruning {
 impl Solver {
     /// Checks the problem and analyses its structure.
     pub fn new<P: Pose<D>, const D: usize>(p: &Problem<'_, P, D>) -> Result<Solver> {
-        Self::build(p, None)
+        Self::build(p, None, None)
     }
 
     /// [`Solver::new`], and with `first` (a [`Prune`] rule that prunes at the first
@@ -268,7 +286,13 @@ impl Solver {
     /// would prune to — instead of analysing the full structure and re-analysing it without them
     /// at once (an online update's solve, from switches already off: the same iterations bit for
     /// bit, one symbolic analysis fewer, and none of the false loop closures' fill in it).
-    fn build<P: Pose<D>, const D: usize>(p: &Problem<'_, P, D>, first: Option<&Prune>) -> Result<Solver> {
+    /// `reuse`: a structure analysed for another problem, taken when it serves this one and
+    /// nothing is pruned at the start ([`optimize_keeping`]).
+    fn build<P: Pose<D>, const D: usize>(
+        p: &Problem<'_, P, D>,
+        first: Option<&Prune>,
+        reuse: Option<SparseSystem>,
+    ) -> Result<Solver> {
         let t0 = Instant::now();
         p.check()?;
         check_connected(p)?;
@@ -277,7 +301,13 @@ impl Solver {
             Some(rule) => Pruning::off_at_start(rule, p),
             None => Pruning::new(p.edges.len()),
         };
-        let mut asm = Assembly::new(p, &layout, (pruning.n_out > 0).then_some(&pruning.out[..]))?;
+        let reused = reuse
+            .filter(|_| pruning.n_out == 0)
+            .and_then(|sys| Assembly::on_system(p, &layout, sys));
+        let mut asm = match reused {
+            Some(asm) => asm,
+            None => Assembly::new(p, &layout, (pruning.n_out > 0).then_some(&pruning.out[..]))?,
+        };
         // a batch solve whose structure without the edges off is cheap to factorise analyses the
         // full one (for `Prune::min_flops`; it is pruned again only if that is costly). An online
         // update's (warm) keeps the edges off: its latency is one analysis
@@ -1118,6 +1148,62 @@ mod tests {
         let mut other = Problem::new(&g.ids, g.poses.clone(), fewer, &[]);
         let err = solver.optimize(&mut other, &opts, &mut Silent).unwrap_err();
         assert!(err.to_string().contains("another structure"), "{err}");
+    }
+
+    /// A least-squares solve on a structure analysed for a bigger problem (switches on the loop
+    /// closures, as CPS's stage B) ends where a solve on its own does; a structure that lacks one
+    /// of its blocks is not taken.
+    fn kept_structure_case<P: Pose<D>, const D: usize>() {
+        let (g, _) = synthetic::<P, D>(120, 7);
+        let opts = Options::default();
+        let lcs: Vec<usize> = (0..g.edges.len())
+            .filter(|&k| g.edges[k].is_loop_closure())
+            .collect();
+        let mut switched = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
+        for &k in &lcs {
+            switched.add_switch(k, 1.0);
+        }
+        let mut kept = None;
+        optimize_keeping(&mut switched, &opts, &mut Silent, &mut kept).unwrap();
+        // every other loop closure, from dead reckoning: on the kept structure and on its own
+        let keep: Vec<bool> = (0..g.edges.len())
+            .map(|k| !g.edges[k].is_loop_closure() || lcs.binary_search(&k).unwrap() % 2 == 0)
+            .collect();
+        let edges = g.edges_where(&keep);
+        let mut on_kept = Problem::new(&g.ids, g.poses.clone(), &edges, &[]);
+        let mut own = Problem::new(&g.ids, g.poses.clone(), &edges, &[]);
+        let columns = Layout::new(&own).dim;
+        let a = optimize_keeping(&mut on_kept, &opts, &mut Silent, &mut kept).unwrap();
+        let sys = kept.take().unwrap();
+        assert_eq!(sys.dim(), columns);
+        assert_eq!(
+            sys.placeholders(),
+            lcs.len(),
+            "the switches' columns are placeholders"
+        );
+        let b = optimize(&mut own, &opts, &mut Silent).unwrap();
+        assert!(a.converged && b.converged);
+        assert!((a.final_cost - b.final_cost).abs() <= 1e-9 * b.final_cost);
+        for (x, y) in on_kept.poses.iter().zip(&own.poses) {
+            assert!(x.local(y).norm() < 1e-8, "{}", x.local(y).norm());
+        }
+        // a structure without the loop closures: not taken (a new analysis), the same optimum
+        let odometry: Vec<bool> = g.edges.iter().map(|e| !e.is_loop_closure()).collect();
+        let chain = g.edges_where(&odometry);
+        let mut small = Problem::new(&g.ids, g.poses.clone(), &chain, &[]);
+        let mut kept = None;
+        optimize_keeping(&mut small, &opts, &mut Silent, &mut kept).unwrap();
+        let mut again = Problem::new(&g.ids, g.poses.clone(), &edges, &[]);
+        let c = optimize_keeping(&mut again, &opts, &mut Silent, &mut kept).unwrap();
+        assert_eq!(kept.unwrap().placeholders(), 0);
+        assert_eq!(again.poses, own.poses);
+        assert_eq!((c.iterations, c.final_cost), (b.iterations, b.final_cost));
+    }
+
+    #[test]
+    fn a_kept_structure_serves_a_smaller_problem_2d_and_3d() {
+        kept_structure_case::<SE2, 3>();
+        kept_structure_case::<SE3, 6>();
     }
 
     #[test]

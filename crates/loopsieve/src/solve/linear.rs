@@ -164,6 +164,9 @@ pub enum FactorError {
 
 pub struct SparseSystem {
     n: usize,
+    /// The caller's columns, `0..caller` of the `n` (all of them, unless [`SparseSystem::restrict`]
+    /// left the rest as placeholders: decoupled, diagonal 1, right-hand side 0).
+    caller: usize,
     /// Lower triangle of the permuted matrix, compressed columns.
     col_ptr: Vec<u32>,
     row_idx: Vec<u32>,
@@ -488,6 +491,7 @@ impl SparseSystem {
         };
         Ok(SparseSystem {
             n,
+            caller: n,
             l_values: vec![0.0; symbolic.len_val()],
             symbolic,
             col_ptr,
@@ -545,8 +549,37 @@ impl SparseSystem {
         Ok(())
     }
 
+    /// Number of the caller's columns (see [`SparseSystem::restrict`]).
     pub fn dim(&self) -> usize {
-        self.n
+        self.caller
+    }
+
+    /// Keeps this structure for a problem with the first `caller` of its columns (`≤` the
+    /// system's): the others stay in the pattern as placeholders — every entry of their rows
+    /// and columns left at the zero [`SparseSystem::clear`] writes, their diagonal 1 in each
+    /// factorisation, their right-hand side 0 in each solve — so that the factorisation and the
+    /// solves are those of the caller's matrix (its fill a subset of the pattern's). The
+    /// structure of a bigger problem then serves a smaller one without a new analysis (CPS's
+    /// final least squares on stage B's: `pipeline::cps`).
+    pub fn restrict(&mut self, caller: usize) {
+        debug_assert!(caller <= self.n);
+        self.caller = caller.min(self.n);
+    }
+
+    /// Columns of the structure beyond the caller's (placeholders, [`SparseSystem::restrict`]).
+    pub fn placeholders(&self) -> usize {
+        self.n - self.caller
+    }
+
+    /// Whether caller columns `col..col + size` are one block of the structure, in order.
+    pub fn is_block(&self, col: usize, size: usize) -> bool {
+        let Some(&first) = self.to_perm.get(col) else {
+            return false;
+        };
+        let b = self.block_of[first] as usize;
+        self.block_starts[b] == first
+            && self.block_starts[b + 1] - first == size
+            && (0..size).all(|j| self.to_perm.get(col + j) == Some(&(first + j)))
     }
 
     /// Number of stored entries of `H` (lower triangle plus the upper part of diagonal blocks).
@@ -667,6 +700,9 @@ impl SparseSystem {
     /// Factorises `H + λ·D` with `D = diag(max(H_kk, floor))` (Marquardt's scaling; λ = 0
     /// is plain Gauss–Newton). Call [`SparseSystem::solve_in_place`] next.
     pub fn factorize(&mut self, lambda: f64, floor: f64) -> Result<(), FactorError> {
+        for c in self.caller..self.n {
+            self.values[self.diag[c]] = 1.0;
+        }
         // damping goes onto the diagonal in place and comes off again afterwards (restored
         // from a saved copy, so the undamped values come back bit for bit)
         if lambda > 0.0 {
@@ -910,7 +946,7 @@ impl SparseSystem {
     /// [`SparseSystem::forward_sparse`]).
     pub fn backward(&mut self, z: &mut [f64], x: &mut [f64]) -> bool {
         let n = self.n;
-        debug_assert!(z.len() == n && x.len() == n);
+        debug_assert!(z.len() == n && x.len() == self.caller);
         if n == 0 {
             return true;
         }
@@ -983,13 +1019,16 @@ impl SparseSystem {
     /// The solve of `k` columns: permuted into `self.rhs`, solved with the scratch for `k` columns
     /// (`buffer` for one, `many_buffer` otherwise, prepared by the caller), permuted back.
     fn solve_columns(&mut self, rhs: &mut [f64], k: usize) {
-        let n = self.n;
-        debug_assert_eq!(rhs.len(), n * k);
-        if n == 0 {
+        let (n, m) = (self.n, self.caller);
+        debug_assert_eq!(rhs.len(), m * k);
+        if m == 0 {
             return;
         }
         self.rhs.resize(n * k, 0.0);
-        for (col, perm) in rhs.chunks_exact(n).zip(self.rhs.chunks_exact_mut(n)) {
+        for (col, perm) in rhs.chunks_exact(m).zip(self.rhs.chunks_exact_mut(n)) {
+            if m < n {
+                perm.fill(0.0);
+            }
             for (c, &v) in col.iter().enumerate() {
                 perm[self.to_perm[c]] = v;
             }
@@ -1009,7 +1048,7 @@ impl SparseSystem {
                 llt.solve_in_place_with_conj(Conj::No, m, Par::Seq, MemStack::new(buffer));
             }
         }
-        for (col, perm) in rhs.chunks_exact_mut(n).zip(self.rhs.chunks_exact(n)) {
+        for (col, perm) in rhs.chunks_exact_mut(m).zip(self.rhs.chunks_exact(n)) {
             for (c, v) in col.iter_mut().enumerate() {
                 *v = perm[self.to_perm[c]];
             }

@@ -17,7 +17,7 @@ mod supernodal;
 #[cfg(test)]
 pub(crate) mod testutil;
 
-pub use iterate::{optimize, Solver};
+pub use iterate::{optimize, optimize_keeping, Solver};
 pub use linearization::Linearization;
 pub use options::{Algorithm, Callback, IterationInfo, Observer, Options, Prune, Report, Silent, Timings};
 pub use problem::{Problem, ScalarFactor, SwitchFunction};

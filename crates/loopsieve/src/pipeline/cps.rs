@@ -269,8 +269,12 @@ pub(super) fn cps_typed<P: Pose<D>, const D: usize>(
         false => None,
     };
     let mut b = switchable::run(g, &a, &pen, &opts, progress, warm, start.as_deref())?;
-    // stage B's structure serves the final least squares (no analysis of its own)
-    let mut structure = b.structure.take();
+    // in an online update stage B's structure serves the final least squares: one or two steps,
+    // whose analysis would be most of their time. Not in a batch run: there the final solve's
+    // iterations outweigh its analysis, and stage B's structure may hold the fill of rejected
+    // loop closures whose switches are not yet off (garage with 20 % random outliers: the final
+    // least squares 1.6 → 11.8 s on it)
+    let mut structure = b.structure.take().filter(|_| memo.online_update);
     memo.cps_switches = (b.variable.iter().enumerate())
         .filter_map(|(k, v)| v.map(|s| (k, s)))
         .collect();

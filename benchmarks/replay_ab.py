@@ -7,7 +7,8 @@ seed 1; the clean one for l2).
 DIR holds the earlier build (``pip install --no-deps --target DIR WHEEL``). Per pair: the earlier build,
 then this one, on the same stream; the ratio of a pair's p99 (now ÷ before) is far steadier on a shared
 machine than one run's p99 (docs/online.md). Checks that both builds end with the same verdicts and
-poses (bit for bit). Writes the ``replay-ab`` section of RESULTS.md.
+poses (bit for bit), or else the same verdicts (a change that rounds otherwise). Writes the ``replay-ab``
+section of RESULTS.md.
 """
 
 from __future__ import annotations
@@ -36,8 +37,14 @@ def child(dataset: str, method: str, every: int) -> dict:
     g, _ = _graph(dataset, method)
     rep = ls.replay(g, method, every=every)
     r = rep.result
-    digest = hashlib.sha256(r.poses.tobytes() + np.asarray(r.accepted).tobytes()).hexdigest()
-    return {"latency": rep.latency(), "solves": rep.solves, "answer": digest}
+    verdicts = np.asarray(r.accepted).tobytes()
+    digest = hashlib.sha256(r.poses.tobytes() + verdicts).hexdigest()
+    return {
+        "latency": rep.latency(),
+        "solves": rep.solves,
+        "answer": digest,
+        "verdicts": hashlib.sha256(verdicts).hexdigest(),
+    }
 
 
 def main() -> None:
@@ -77,7 +84,13 @@ def main() -> None:
                 "range": (min(ratios), max(ratios)),
                 "p50": statistics.median(p50),
                 "total": statistics.median(total),
-                "same": all(b["answer"] == n["answer"] for b, n in runs),
+                "same": (
+                    "yes"
+                    if all(b["answer"] == n["answer"] for b, n in runs)
+                    else "verdicts only"
+                    if all(b.get("verdicts") == n.get("verdicts") for b, n in runs)
+                    else "no"
+                ),
             }
         )
     lines = [
@@ -91,14 +104,14 @@ def main() -> None:
         "this one, each in a fresh process; ratios: now ÷ before, the median of the pairs (range).",
         "",
         "| case | p99 ms before | p99 ms now | p99 ratio (range) | p50 ratio | total time ratio "
-        "| same answer |",
+        "| same answer (poses and verdicts bit for bit; or verdicts only) |",
         "|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lo, hi = r["range"]
         lines.append(
             f"| {r['case']} | {r['before_p99']:.1f} | {r['now_p99']:.1f} | {r['ratio']:.2f} "
-            f"({lo:.2f}–{hi:.2f}) | {r['p50']:.2f} | {r['total']:.2f} | {'yes' if r['same'] else 'no'} |"
+            f"({lo:.2f}–{hi:.2f}) | {r['p50']:.2f} | {r['total']:.2f} | {r['same']} |"
         )
     write_section("replay-ab", "\n".join(lines))
 

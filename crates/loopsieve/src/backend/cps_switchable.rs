@@ -43,8 +43,8 @@ pub struct StageB<P> {
     /// Pairs of switches tied by cluster factors (with the cluster mean, the pairs it represents).
     pub cluster_factors: usize,
     /// The analysed structure the solve ended on: the accepted loop closures' blocks are in it
-    /// (their switches are far from off), so CPS's final least squares needs no analysis of its
-    /// own ([`crate::solve::optimize_keeping`]).
+    /// (their switches are far from off), so an online update's final least squares needs no
+    /// analysis of its own ([`crate::solve::optimize_keeping`]; `pipeline::cps`).
     pub structure: Option<SparseSystem>,
 }
 

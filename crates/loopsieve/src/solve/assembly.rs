@@ -174,10 +174,13 @@ impl Assembly {
         layout: &Layout,
         mut system: SparseSystem,
     ) -> Option<Assembly> {
-        let pose_columns = layout.pose_offset.iter().flatten();
         if !p.scalars.is_empty()
             || layout.dim > system.dim()
-            || !pose_columns.clone().all(|&c| system.is_block(c, D))
+            || !layout
+                .pose_offset
+                .iter()
+                .flatten()
+                .all(|&c| system.is_block(c, D))
         {
             return None;
         }

@@ -21,6 +21,9 @@
 //!   and solve of the graph per iteration, and by default one iteration per update, as ISAM2
 //!   takes one Gauss–Newton step per update ([`Online::set_update_iterations`]): an update that
 //!   stops short of convergence leaves the rest to the next one.
+//! - **Odometry only since a solve that stopped at its budget**: the next step of that solve, on
+//!   the graph it saw and the structure it ended on (no analysis); the poses added since hang
+//!   off that graph and are placed by their odometry from the new estimate.
 //!
 //! Each update reports the loop closures judged for the first time and those whose verdict
 //! flipped. [`Online::result`] is the method's outcome on everything added so far (solving first
@@ -51,7 +54,7 @@ use crate::graph::{AnyGraph, Edge, Origin, PoseGraph, Role};
 use crate::io::is_spd;
 use crate::pipeline::{self, Memo, Outcome, Value};
 use crate::solve::IterationInfo;
-use crate::{on_graph, Error, Result};
+use crate::{map_graph, on_graph, Error, Result};
 use std::collections::HashMap;
 use std::time::Instant;
 
@@ -93,6 +96,8 @@ pub struct Online {
     stale: bool,
     /// The last solve was a result's (with pruning's final check), not an update's.
     checked: bool,
+    /// The poses and edges of the graph the last solve saw (the first of the session's).
+    solved_at: (usize, usize),
     last: Option<Outcome>,
     /// Updates and solves so far.
     pub updates: usize,
@@ -171,6 +176,7 @@ impl Online {
             pending: false,
             stale: false,
             checked: false,
+            solved_at: (0, 0),
             last: None,
             updates: 0,
             solves: 0,
@@ -444,10 +450,35 @@ impl Online {
         self.memo.continuing = update && self.unsolved == 0;
         self.memo.capped = false;
         self.memo.cps_tests.open_after = update.then(|| self.graph.num_poses().saturating_sub(1));
-        let out = pipeline::run_memo(&self.graph, &self.method, &self.given, progress, &mut self.memo);
+        // an update that only continues the last solves the graph that one saw: the poses added
+        // since hang off it by the odometry that created them (each at its optimum given the one
+        // before it, pulling on nothing), and are placed from the new estimate afterwards — the
+        // same answer, on the last update's structure (no new analysis)
+        let (n, m) = self.solved_at;
+        let prefix = (update && self.unsolved == 0 && n < self.graph.num_poses()).then(|| {
+            map_graph!(&self.graph, g => PoseGraph {
+                ids: g.ids[..n].to_vec(),
+                poses: g.poses[..n].to_vec(),
+                edges: g.edges[..m].to_vec(),
+                fixed: g.fixed.clone(),
+            })
+        });
+        let out = pipeline::run_memo(
+            prefix.as_ref().unwrap_or(&self.graph),
+            &self.method,
+            &self.given,
+            progress,
+            &mut self.memo,
+        );
         self.memo.online_update = false;
         self.memo.cps_tests.open_after = None;
-        let out = out?;
+        let mut out = out?;
+        if prefix.is_some() {
+            // (the next continuing update solves that graph again: the poses hung stay hung)
+            self.hang_tail(&mut out, m);
+        } else {
+            self.solved_at = (self.graph.num_poses(), self.graph.num_edges());
+        }
         let iterations = out.report.iterations;
         // stopped at the update's budget: the next update goes on
         self.pending = self.memo.capped && !out.report.converged;
@@ -559,6 +590,22 @@ impl Online {
         Ok(())
     }
 
+    /// Extends `out`, an outcome on the session's graph up to its first `m` edges, to the whole
+    /// graph: the edges after them are the odometry that created the poses after its own, each
+    /// placed where its odometry puts it from the estimate of the pose before (weight 1,
+    /// accepted).
+    fn hang_tail(&self, out: &mut Outcome, m: usize) {
+        match (&mut out.graph, &self.graph) {
+            (AnyGraph::Planar(o), AnyGraph::Planar(g)) => hang(o, g, m),
+            (AnyGraph::Spatial(o), AnyGraph::Spatial(g)) => hang(o, g, m),
+            _ => unreachable!("an outcome has its graph's dimension"),
+        }
+        let edges = self.graph.num_edges();
+        out.weights.resize(edges, 1.0);
+        out.basis.resize(edges, 1.0);
+        out.accepted.resize(edges, true);
+    }
+
     /// Makes `out` the session's state (its poses the estimate, its verdicts the loop closures'),
     /// and returns the loop closures judged for the first time and those whose verdict flipped.
     fn adopt(&mut self, out: Outcome) -> (Vec<usize>, Vec<usize>) {
@@ -590,6 +637,19 @@ impl Online {
 /// more than this fraction of the other (well above the solver's tolerance), and by more than this
 /// much in absolute terms (costs below 1, a χ² unit, are all the optimum's rounding).
 const BASIN_MARGIN: f64 = 1e-4;
+
+/// Extends `solved`, the first poses and `m` edges of `g`, by `g`'s other poses and edges, each
+/// pose placed where the edge that created it (odometry from the pose before) puts it.
+fn hang<P: Pose<D>, const D: usize>(solved: &mut PoseGraph<P, D>, g: &PoseGraph<P, D>, m: usize) {
+    let n = solved.poses.len();
+    solved.ids.extend_from_slice(&g.ids[n..]);
+    solved.edges.extend_from_slice(&g.edges[m..]);
+    for e in &g.edges[m..] {
+        debug_assert!(e.to == e.from + 1 && e.to == solved.poses.len());
+        let next = solved.poses[e.from].compose(&e.measurement);
+        solved.poses.push(next);
+    }
+}
 
 /// Sets `g`'s poses to the spanning-tree initialisation (dead reckoning); false (poses unchanged
 /// or partly set) when poses other than the root are held — a fresh start would move them; the
@@ -984,6 +1044,62 @@ mod tests {
             assert!(gap < 1e-4, "{method}: {gap} m from the converged session");
             let gap = max_position_gap(&s.result().unwrap().graph, &full.result().unwrap().graph);
             assert!(gap < 1e-9, "{method}: results {gap} m apart");
+        }
+    }
+
+    /// An update that only continues the last (odometry arrived since, the last one stopped at
+    /// its budget) solves the graph the last one saw, on the structure that solve ended on (CPS:
+    /// stage B's) without an analysis, and places the new poses where their odometry puts them
+    /// from the new estimate; the session converges to the batch answer.
+    #[test]
+    fn a_continuing_update_leaves_the_new_poses_out_of_its_solve() {
+        // odometry that turns 10 % too little, a loop closure that closes the 36° gap: one step
+        // per update does not converge at once
+        let n = 30;
+        let turn = std::f64::consts::TAU / n as f64;
+        let info = [100.0, 0.0, 0.0, 0.0, 100.0, 0.0, 0.0, 0.0, 1000.0];
+        for method in ["cps", "l2", "dcs"] {
+            let mut s = Online::new(2, method, &[]).unwrap();
+            s.set_update_iterations(1);
+            s.add_pose(0, &[0.0, 0.0, 0.0]).unwrap();
+            for i in 0..n - 1 {
+                s.add_odometry(i, i + 1, &[1.0, 0.0, 0.9 * turn], &info).unwrap();
+            }
+            s.add_loop_closure(n - 1, 0, &[1.0, 0.0, turn], &info, false)
+                .unwrap();
+            assert!(!s.update().unwrap().converged, "{method}: converged at once");
+            let mut poses = n;
+            let mut continued = 0;
+            loop {
+                // two poses more by odometry, then an update that only continues the last
+                for _ in 0..2 {
+                    s.add_odometry(poses - 1, poses, &[1.0, 0.0, 0.9 * turn], &info)
+                        .unwrap();
+                    poses += 1;
+                }
+                let taken = crate::solve::KEPT_TAKEN.with(|c| c.get());
+                let u = s.update().unwrap();
+                assert!(u.solved, "{method}: a continuing update did not solve");
+                continued += 1;
+                let now = crate::solve::KEPT_TAKEN.with(|c| c.get());
+                assert!(now > taken, "{method}: the solve analysed its structure again");
+                // the new poses sit where their odometry puts them from the new estimate
+                let AnyGraph::Planar(g) = s.graph() else {
+                    unreachable!()
+                };
+                for e in &g.edges[g.edges.len() - 2..] {
+                    assert_eq!(g.poses[e.to], g.poses[e.from].compose(&e.measurement), "{method}");
+                }
+                if u.converged {
+                    break;
+                }
+                assert!(continued < 30, "{method}: no convergence in {continued} updates");
+            }
+            let batch = pipeline::run(s.graph(), method, &[], &mut |_| true).unwrap();
+            let ours = s.result().unwrap();
+            assert_eq!(ours.accepted, batch.accepted, "{method}");
+            let gap = max_position_gap(&ours.graph, &batch.graph);
+            assert!(gap < 1e-6, "{method}: {gap} m from batch");
         }
     }
 

@@ -48,20 +48,36 @@ pub struct StageB<P> {
     pub structure: Option<SparseSystem>,
 }
 
-/// Runs stage B on `graph` (from its current poses, or from `start` where stage B's cost is lower
-/// there) with stage A's verdicts on the loop closures. `warm`: per edge, a switch variable to
-/// start from instead of the prior mean (an online session's previous solve; loop closures
-/// without one start at the mean); `start`: other poses to start from (an online session's
-/// previous stage B, continued).
+/// What an online session's previous update hands to stage B ([`run`]).
+pub struct Warm<'a, P> {
+    /// Per edge, a switch variable to start from instead of the prior mean (loop closures without
+    /// one start at the mean).
+    pub switches: &'a std::collections::HashMap<usize, f64>,
+    /// Other poses to start from where stage B's cost is lower there (the previous stage B,
+    /// continued).
+    pub poses: Option<&'a [P]>,
+    /// The structure the previous update ended on: the solve takes it when it holds this one's
+    /// pattern ([`crate::solve::optimize_keeping`]: an update that only continues the last needs
+    /// no analysis).
+    pub structure: Option<SparseSystem>,
+}
+
+/// Runs stage B on `graph` (from its current poses, or from `warm.poses` where stage B's cost is
+/// lower there) with stage A's verdicts on the loop closures, from `warm`'s switches (a batch run:
+/// none).
 pub fn run<P: Pose<D>, const D: usize>(
     graph: &PoseGraph<P, D>,
     stage_a: &StageA,
     pen: &Penalties,
     opts: &Options,
     progress: &mut dyn FnMut(&IterationInfo) -> bool,
-    warm: &std::collections::HashMap<usize, f64>,
-    start: Option<&[P]>,
+    warm: Warm<'_, P>,
 ) -> Result<StageB<P>> {
+    let Warm {
+        switches: warm,
+        poses: start,
+        structure: mut kept,
+    } = warm;
     // stage A's rejections get no factor: they leave the structure too (their fill would cost
     // every factorisation)
     let rejected: Vec<bool> = {
@@ -142,8 +158,8 @@ pub fn run<P: Pose<D>, const D: usize>(
     if let Some(alt) = start {
         problem.start_at_lower(alt);
     }
-    let mut structure = None;
-    let report = optimize_keeping(&mut problem, opts, &mut Callback(progress), &mut structure)?;
+    let report = optimize_keeping(&mut problem, opts, &mut Callback(progress), &mut kept)?;
+    let structure = kept;
     let variable: Vec<Option<f64>> = var_of_edge
         .iter()
         .map(|v| v.map(|s| problem.scalars[s]))

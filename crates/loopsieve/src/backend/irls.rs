@@ -6,7 +6,8 @@ use super::stretch::Stretch;
 use super::{Backend, Basis, Solved};
 use crate::geometry::Pose;
 use crate::graph::PoseGraph;
-use crate::solve::{optimize, IterationInfo, Observer, Options, Problem};
+use crate::solve::linear::SparseSystem;
+use crate::solve::{optimize_keeping, IterationInfo, Observer, Options, Problem};
 use crate::Result;
 
 /// A method that reweights loop closures by their χ².
@@ -120,6 +121,7 @@ pub(crate) fn solve<R: Reweighting, P: Pose<D>, const D: usize>(
     g: &PoseGraph<P, D>,
     opts: &Options,
     progress: &mut dyn FnMut(&IterationInfo) -> bool,
+    kept: &mut Option<SparseSystem>,
 ) -> Result<Solved<P, D>> {
     let lcs = g.loop_closures();
     let mut problem = Problem::new(&g.ids, g.poses.clone(), &g.edges, &g.fixed);
@@ -138,7 +140,7 @@ pub(crate) fn solve<R: Reweighting, P: Pose<D>, const D: usize>(
     observer.apply(&mut problem);
     let initial_offset = observer.offsets(&problem);
     let opts = opts.with_off_scale(rule.off_scale());
-    let mut report = optimize(&mut problem, &opts, &mut observer)?;
+    let mut report = optimize_keeping(&mut problem, &opts, &mut observer, kept)?;
     // weights, verdicts and cost at the final poses
     observer.apply(&mut problem);
     report.final_cost = problem.cost() + observer.offsets(&problem);
@@ -164,7 +166,17 @@ impl<R: Reweighting> Backend for R {
         opts: &Options,
         progress: &mut dyn FnMut(&IterationInfo) -> bool,
     ) -> Result<Solved<P, D>> {
-        solve(self, g, opts, progress)
+        solve(self, g, opts, progress, &mut None)
+    }
+
+    fn solve_keeping<P: Pose<D>, const D: usize>(
+        &self,
+        g: &PoseGraph<P, D>,
+        opts: &Options,
+        progress: &mut dyn FnMut(&IterationInfo) -> bool,
+        kept: &mut Option<SparseSystem>,
+    ) -> Result<Solved<P, D>> {
+        solve(self, g, opts, progress, kept)
     }
 }
 
@@ -175,6 +187,7 @@ mod tests {
     use super::super::Value;
     use super::*;
     use crate::geometry::{SE2, SE3};
+    use crate::solve::optimize;
 
     /// Plain reweighting, no extrapolation: the reference fixed point.
     struct Plain<'f, R>(&'f R, &'f [usize]);
@@ -202,10 +215,16 @@ mod tests {
         let mut plain = Problem::new(&g.ids, g.poses.clone(), &g.edges, &g.fixed);
         let reference = optimize(&mut plain, &tight, &mut Plain(&dcs, &lcs)).unwrap();
         let mut calls = 0;
-        let ours = solve(&dcs, &g, &tight, &mut |_| {
-            calls += 1;
-            true
-        })
+        let ours = solve(
+            &dcs,
+            &g,
+            &tight,
+            &mut |_| {
+                calls += 1;
+                true
+            },
+            &mut None,
+        )
         .unwrap();
         let gap = ours
             .graph

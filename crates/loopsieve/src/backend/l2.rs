@@ -4,7 +4,8 @@ use super::{Backend, Basis, Solved};
 use crate::geometry::Pose;
 use crate::graph::PoseGraph;
 use crate::params::{solver_params, MethodDoc};
-use crate::solve::{optimize, Callback, IterationInfo, Options, Problem};
+use crate::solve::linear::SparseSystem;
+use crate::solve::{optimize_keeping, Callback, IterationInfo, Options, Problem};
 use crate::Result;
 
 pub(crate) fn doc() -> MethodDoc {
@@ -31,8 +32,18 @@ impl Backend for L2 {
         opts: &Options,
         progress: &mut dyn FnMut(&IterationInfo) -> bool,
     ) -> Result<Solved<P, D>> {
+        self.solve_keeping(g, opts, progress, &mut None)
+    }
+
+    fn solve_keeping<P: Pose<D>, const D: usize>(
+        &self,
+        g: &PoseGraph<P, D>,
+        opts: &Options,
+        progress: &mut dyn FnMut(&IterationInfo) -> bool,
+        kept: &mut Option<SparseSystem>,
+    ) -> Result<Solved<P, D>> {
         let mut problem = Problem::new(&g.ids, g.poses.clone(), &g.edges, &g.fixed);
-        let report = optimize(&mut problem, opts, &mut Callback(progress))?;
+        let report = optimize_keeping(&mut problem, opts, &mut Callback(progress), kept)?;
         Ok(Solved::at(g, problem, report, &[], |_, _, w| w, |b| b > 0.5))
     }
 }

@@ -40,6 +40,7 @@ pub use crate::params::{Params, Value};
 
 use crate::geometry::Pose;
 use crate::graph::PoseGraph;
+use crate::solve::linear::SparseSystem;
 use crate::solve::{IterationInfo, Options, Problem, Report};
 use crate::{Error, Result};
 
@@ -120,6 +121,20 @@ pub(crate) trait Backend {
         opts: &Options,
         progress: &mut dyn FnMut(&IterationInfo) -> bool,
     ) -> Result<Solved<P, D>>;
+
+    /// [`Backend::solve`] on the analysed structure in `kept` where it holds the solve's pattern
+    /// (an online session's previous update's: [`crate::solve::optimize_keeping`]), leaving in
+    /// `kept` the one the solve ended on. The back-ends whose solve is one loop of iterations take
+    /// it; `gnc`, whose iterations are solves, analyses its own.
+    fn solve_keeping<P: Pose<D>, const D: usize>(
+        &self,
+        g: &PoseGraph<P, D>,
+        opts: &Options,
+        progress: &mut dyn FnMut(&IterationInfo) -> bool,
+        _kept: &mut Option<SparseSystem>,
+    ) -> Result<Solved<P, D>> {
+        self.solve(g, opts, progress)
+    }
 }
 
 /// Declares [`Named`], the back-end a method name selects (static dispatch over the method
@@ -160,6 +175,18 @@ macro_rules! backends {
             ) -> Result<Solved<P, D>> {
                 match self {
                     $(Named::$variant(b) => b.solve(g, opts, progress),)+
+                }
+            }
+
+            fn solve_keeping<P: Pose<D>, const D: usize>(
+                &self,
+                g: &PoseGraph<P, D>,
+                opts: &Options,
+                progress: &mut dyn FnMut(&IterationInfo) -> bool,
+                kept: &mut Option<SparseSystem>,
+            ) -> Result<Solved<P, D>> {
+                match self {
+                    $(Named::$variant(b) => b.solve_keeping(g, opts, progress, kept),)+
                 }
             }
         }

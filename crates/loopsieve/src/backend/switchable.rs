@@ -8,7 +8,8 @@ use super::{Backend, Basis, Params, Solved};
 use crate::geometry::Pose;
 use crate::graph::{Origin, PoseGraph};
 use crate::params::{with_solver, MethodDoc, Range};
-use crate::solve::{optimize, IterationInfo, Observer, Options, Problem, SwitchFunction};
+use crate::solve::linear::SparseSystem;
+use crate::solve::{optimize_keeping, IterationInfo, Observer, Options, Problem, SwitchFunction};
 use crate::Result;
 
 /// The χ² beyond which a false loop closure, its linear switch at its equilibrium under the prior,
@@ -118,6 +119,16 @@ impl Backend for Switchable {
         opts: &Options,
         progress: &mut dyn FnMut(&IterationInfo) -> bool,
     ) -> Result<Solved<P, D>> {
+        self.solve_keeping(g, opts, progress, &mut None)
+    }
+
+    fn solve_keeping<P: Pose<D>, const D: usize>(
+        &self,
+        g: &PoseGraph<P, D>,
+        opts: &Options,
+        progress: &mut dyn FnMut(&IterationInfo) -> bool,
+        kept: &mut Option<SparseSystem>,
+    ) -> Result<Solved<P, D>> {
         let lcs = g.loop_closures();
         let mut problem = Problem::new(&g.ids, g.poses.clone(), &g.edges, &g.fixed);
         problem.switch_function = self.function;
@@ -139,7 +150,7 @@ impl Backend for Switchable {
             damped: false,
         };
         let opts = &opts.with_off_scale(off_scale(self.function, sigma_max));
-        let mut report = optimize(&mut problem, opts, &mut observer)?;
+        let mut report = optimize_keeping(&mut problem, opts, &mut observer, kept)?;
         report.final_cost = problem.cost();
         let function = self.function;
         Ok(Solved::at(

@@ -268,7 +268,14 @@ pub(super) fn cps_typed<P: Pose<D>, const D: usize>(
             .and_then(|last| continued(g, last)),
         false => None,
     };
-    let mut b = switchable::run(g, &a, &pen, &opts, progress, warm, start.as_deref())?;
+    // the previous update's structure (a batch run's memo has none)
+    let kept = memo.structure.0.take().filter(|_| memo.online_update);
+    let warm = switchable::Warm {
+        switches: warm,
+        poses: start.as_deref(),
+        structure: kept,
+    };
+    let mut b = switchable::run(g, &a, &pen, &opts, progress, warm)?;
     // in an online update stage B's structure serves the final least squares: one or two steps,
     // whose analysis would be most of their time. Not in a batch run: there the final solve's
     // iterations outweigh its analysis, and stage B's structure may hold the fill of rejected
@@ -331,6 +338,9 @@ pub(super) fn cps_typed<P: Pose<D>, const D: usize>(
         report.timings.evaluate += t.evaluate;
         report.timings.setup += t.setup;
         report.timings.total += t.total;
+    }
+    if memo.online_update {
+        memo.structure.0 = structure;
     }
     let final_seconds = t3.elapsed().as_secs_f64();
     let stage_a_seconds = chain_seconds + a.clustering_seconds + a.testing_seconds;

@@ -74,6 +74,12 @@ pub struct Memo {
     /// track (stage B's optimum is not the least-squares one: started from the other's optimum,
     /// neither ever converged in an update's one step).
     pub(crate) cps_poses: Option<crate::kept::Kept>,
+    /// The analysed structure of the last online update's solve (CPS: stage B's, restricted to
+    /// the poses by its final least squares): the next update's solve (CPS: stage B) takes it when
+    /// it holds that update's pattern — one that only continues the last, on the same graph
+    /// ([`crate::online::Online`] leaves the poses added since out of its solve) — instead of
+    /// analysing its own. Back-ends whose solve is one loop of iterations (not `gnc`).
+    pub(crate) structure: KeptSystem,
     /// The online update only continues the last one (nothing judged arrived since: it stopped
     /// at its budget).
     pub continuing: bool,
@@ -93,6 +99,28 @@ pub struct Memo {
     pub update_iterations: usize,
     /// Set by [`Memo::adjust`] when it gave a solve [`Memo::update_iterations`]' budget.
     pub(crate) capped: bool,
+}
+
+/// An analysed structure kept between the runs of a [`Memo`]: a cache, which a clone of the
+/// memo does not share (the clone analyses its own; where the kept structure held couplings of
+/// loop closures since off, the clone's steps leave them out and round otherwise).
+#[derive(Default)]
+pub(crate) struct KeptSystem(pub(crate) Option<SparseSystem>);
+
+impl Clone for KeptSystem {
+    fn clone(&self) -> Self {
+        KeptSystem(None)
+    }
+}
+
+impl std::fmt::Debug for KeptSystem {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(if self.0.is_some() {
+            "KeptSystem(Some)"
+        } else {
+            "KeptSystem(None)"
+        })
+    }
 }
 
 impl Memo {
@@ -154,9 +182,11 @@ pub fn run_memo(
     let backend = Named::of(&params)?;
     let mut opts = params.solver_options()?;
     memo.adjust(&mut opts, !matches!(backend, Named::Gnc(_)));
+    // an online update solves on the previous update's structure where it holds its pattern
+    let mut kept = memo.structure.0.take().filter(|_| memo.online_update);
     let mut once = |graph: &AnyGraph| -> Result<Outcome> {
         let (graph, (report, weights, basis, accepted)) = on_graph!(graph, g => {
-            let s = backend.solve(g, &opts, progress)?;
+            let s = backend.solve_keeping(g, &opts, progress, &mut kept)?;
             (AnyGraph::from(s.graph), (s.report, s.weights, s.basis, s.accepted))
         });
         Ok(Outcome {
@@ -176,7 +206,11 @@ pub fn run_memo(
     if calibrate::applies(&doc) && !memo.online_update {
         return calibrate::run(graph, &params, &mut once, calibrate::factor_of);
     }
-    once(graph)
+    let out = once(graph);
+    if memo.online_update {
+        memo.structure.0 = kept;
+    }
+    out
 }
 
 /// Plain least squares (`l2`) from the graph's current poses.

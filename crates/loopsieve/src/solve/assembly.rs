@@ -2,7 +2,7 @@
 //! edge's and scalar factor's scatter positions precomputed ([`Assembly::new`]), and their
 //! assembly at the problem's current state ([`Assembly::assemble`]).
 
-use super::linear::{BlockSlots, SparseSystem};
+use super::linear::{BlockPattern, BlockSlots, SparseSystem};
 use super::problem::{EdgeTerms, Layout, Problem, ScalarFactor};
 use crate::geometry::Pose;
 use crate::{Error, Result};
@@ -19,7 +19,7 @@ pub(super) struct Assembly {
     /// adds its cost and its gradient; its Hessian blocks are kept aside, in `coupling`, and
     /// applied by the linear solve's refinement ([`Assembly::apply_coupling`]): all of them
     /// (`lift`), or only its couplings between two variables the structure does not couple.
-    out: Vec<bool>,
+    pub(super) out: Vec<bool>,
     /// Whether the edges out leave the factorised matrix entirely, their diagonal blocks too (so
     /// that it is the system of the graph without them): only when the edges in still tie every
     /// pose to an anchored one or a prior — otherwise that matrix would be singular, and the
@@ -32,6 +32,12 @@ pub(super) struct Assembly {
 }
 
 const NONE: u32 = u32::MAX;
+
+#[cfg(test)]
+thread_local! {
+    /// Test counter: structures [`Assembly::on_kept`] took (on this thread).
+    pub(crate) static KEPT_TAKEN: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
+}
 
 /// Where the blocks of an edge over `[x_from, x_to, s]` (first columns in `cols`) live:
 /// ff, ft, tt, fs, ts, ss.
@@ -75,6 +81,15 @@ fn edge_columns<P: Pose<D>, const D: usize>(
         .collect()
 }
 
+/// The first column of each block (one per free pose, D columns, then one per scalar), and the
+/// dimension.
+fn block_starts(layout: &Layout) -> Vec<usize> {
+    let mut starts: Vec<usize> = layout.pose_offset.iter().flatten().copied().collect();
+    starts.extend(&layout.scalar_offset);
+    starts.push(layout.dim);
+    starts
+}
+
 /// Per scalar factor, the slots of its `(a, a)`, `(a, b)` and `(b, b)` entries.
 fn scalar_slots<P: Pose<D>, const D: usize>(
     p: &Problem<'_, P, D>,
@@ -110,11 +125,67 @@ impl Assembly {
             Some(o) => o.to_vec(),
             None => vec![false; p.edges.len()],
         };
-        let edge_cols = edge_columns(p, layout);
-        // blocks: one per free pose (D columns), one per scalar
-        let mut block_starts: Vec<usize> = layout.pose_offset.iter().flatten().copied().collect();
-        block_starts.extend(&layout.scalar_offset);
-        block_starts.push(layout.dim);
+        let pattern = Self::pattern(p, layout, &out, block_starts(layout));
+        let system =
+            SparseSystem::from_pattern(pattern).map_err(|_| Error::Singular("out of memory".into()))?;
+        Ok(Self::on(p, layout, out, system))
+    }
+
+    /// [`Assembly::new`] on `kept`, a structure analysed before, when it holds the pattern of
+    /// `p`'s edges but those in `out` (the same blocks; its analysis then is this one's or has
+    /// more couplings: no new analysis). The edges in `out` whose blocks it holds come back into
+    /// the structure: the returned assembly's `out` is the edges it lacks. Otherwise `kept` is
+    /// left as it was and `None` returned.
+    pub(super) fn on_kept<P: Pose<D>, const D: usize>(
+        p: &Problem<'_, P, D>,
+        layout: &Layout,
+        out: Option<&[bool]>,
+        kept: &mut Option<SparseSystem>,
+    ) -> Option<Assembly> {
+        let held = kept.as_ref()?;
+        // (the blocks first: a structure of other blocks needs no pairs to be refused)
+        let starts = block_starts(layout);
+        if held.pattern().starts != starts {
+            return None;
+        }
+        let mut out: Vec<bool> = match out {
+            Some(o) => o.to_vec(),
+            None => vec![false; p.edges.len()],
+        };
+        if !held.holds(&Self::pattern(p, layout, &out, starts)) {
+            return None;
+        }
+        // (the same blocks: every column is the caller's again, none a placeholder)
+        let mut system = kept.take()?;
+        system.restrict(layout.dim);
+        let mut asm = Self::on(p, layout, vec![false; p.edges.len()], system);
+        // an edge out whose blocks are all in the structure is back in it
+        for (k, o) in out.iter_mut().enumerate() {
+            if *o {
+                // (every block's diagonal is in any structure: the couplings decide)
+                let [f, t, s] = asm.edge_cols[k];
+                let [_, ft, _, fs, ts, _] = asm.edge_blocks[k];
+                let held = |a: Option<usize>, b: Option<usize>, x: Option<BlockSlots>| {
+                    a.is_none() || b.is_none() || x.is_some()
+                };
+                *o = !(held(f, t, ft) && held(f, s, fs) && held(t, s, ts));
+            }
+        }
+        asm.lift = out.contains(&true) && p.ungrounded_vertex(Some(&out)).is_none();
+        asm.out = out;
+        #[cfg(test)]
+        KEPT_TAKEN.with(|c| c.set(c.get() + 1));
+        Some(asm)
+    }
+
+    /// The canonical block pattern of `p`'s edges but those in `out` over `block_starts`
+    /// ([`block_starts`]: one block per free pose, D columns, and per scalar).
+    fn pattern<P: Pose<D>, const D: usize>(
+        p: &Problem<'_, P, D>,
+        layout: &Layout,
+        out: &[bool],
+        block_starts: Vec<usize>,
+    ) -> BlockPattern {
         let pose_block: Vec<Option<usize>> = {
             let mut k = 0;
             layout
@@ -135,7 +206,7 @@ impl Assembly {
                 pairs.push((a.min(b), a.max(b)));
             }
         };
-        for ((e, s), _) in p.edges.iter().zip(&p.edge_switch).zip(&out).filter(|(_, o)| !**o) {
+        for ((e, s), _) in p.edges.iter().zip(&p.edge_switch).zip(out).filter(|(_, o)| !**o) {
             let bf = pose_block[e.from];
             let bt = if e.is_prior() { None } else { pose_block[e.to] };
             let bs = s.map(|s| n_pose_blocks + s);
@@ -147,11 +218,20 @@ impl Assembly {
             let [a, b] = scalar_vars(f).map(|v| n_pose_blocks + v);
             couple(Some(a), Some(b));
         }
-        let system = SparseSystem::from_blocks(&block_starts, pairs)
-            .map_err(|_| Error::Singular("out of memory".into()))?;
+        BlockPattern::new(&block_starts, pairs)
+    }
+
+    /// The assembly of `p` on `system`, `out` the edges outside it.
+    fn on<P: Pose<D>, const D: usize>(
+        p: &Problem<'_, P, D>,
+        layout: &Layout,
+        out: Vec<bool>,
+        system: SparseSystem,
+    ) -> Assembly {
+        let edge_cols = edge_columns(p, layout);
         let edge_blocks = edge_cols.iter().map(|cols| edge_blocks(&system, *cols)).collect();
         let scalar_slots = scalar_slots(p, layout, &system);
-        Ok(Assembly {
+        Assembly {
             gradient: vec![0.0; layout.dim],
             system,
             edge_blocks,
@@ -160,7 +240,7 @@ impl Assembly {
             lift: out.contains(&true) && p.ungrounded_vertex(Some(&out)).is_none(),
             out,
             coupling: Vec::new(),
-        })
+        }
     }
 
     /// The structure of all of `p`'s edges on `system`, a structure analysed for another problem

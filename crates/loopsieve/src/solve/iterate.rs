@@ -112,6 +112,19 @@ impl Pruning {
         pruning
     }
 
+    /// Takes the edges out of the structure to be those marked in `out` (a subset of this
+    /// state's: a kept structure holds the others, [`Assembly::on_kept`]); their counters stay.
+    fn keep_in(&mut self, out: &[bool]) {
+        for (k, &o) in out.iter().enumerate() {
+            if self.out[k] && !o {
+                self.out[k] = false;
+                self.n_out -= 1;
+            }
+        }
+        self.peak = self.n_out;
+        self.started = self.n_out > 0;
+    }
+
     /// Consecutive linearisations off before an edge is a candidate: `rule.iterations`, or 1 at
     /// the first update of a warm rule (its history is the previous solves').
     fn needed(rule: &Prune, started: bool) -> usize {
@@ -301,9 +314,23 @@ impl Solver {
             Some(rule) => Pruning::off_at_start(rule, p),
             None => Pruning::new(p.edges.len()),
         };
-        let reused = reuse
-            .filter(|_| pruning.n_out == 0)
-            .and_then(|sys| Assembly::on_system(p, &layout, sys));
+        let mut reuse = reuse;
+        // a structure analysed for this pattern (or one holding it) serves as it is; the edges
+        // out that it holds are back in
+        let same = Assembly::on_kept(
+            p,
+            &layout,
+            (pruning.n_out > 0).then_some(&pruning.out[..]),
+            &mut reuse,
+        );
+        if let Some(asm) = &same {
+            pruning.keep_in(&asm.out);
+        }
+        let reused = same.or_else(|| {
+            reuse
+                .filter(|_| pruning.n_out == 0)
+                .and_then(|sys| Assembly::on_system(p, &layout, sys))
+        });
         let mut asm = match reused {
             Some(asm) => asm,
             None => Assembly::new(p, &layout, (pruning.n_out > 0).then_some(&pruning.out[..]))?,
@@ -1198,6 +1225,85 @@ mod tests {
         assert_eq!(kept.unwrap().placeholders(), 0);
         assert_eq!(again.poses, own.poses);
         assert_eq!((c.iterations, c.final_cost), (b.iterations, b.final_cost));
+    }
+
+    /// A structure kept from a solve of the same pattern — also after it served a smaller problem
+    /// with placeholders — is taken without an analysis and gives the fresh solve's answer bit for
+    /// bit; one that holds more couplings (loop closures off at a warm start, out of a fresh
+    /// structure) is taken with those edges back in, and gives the same optimum.
+    fn kept_structure_again_case<P: Pose<D>, const D: usize>() {
+        let (g, _) = synthetic::<P, D>(120, 9);
+        let opts = Options::default();
+        let lcs: Vec<usize> = (0..g.edges.len())
+            .filter(|&k| g.edges[k].is_loop_closure())
+            .collect();
+        let switched = || {
+            let mut p = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
+            for &k in &lcs {
+                p.add_switch(k, 1.0);
+            }
+            p
+        };
+        let mut kept = None;
+        optimize_keeping(&mut switched(), &opts, &mut Silent, &mut kept).unwrap();
+        // served a smaller problem (the odometry and every loop closure, no switches)
+        let mut plain = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
+        optimize_keeping(&mut plain, &opts, &mut Silent, &mut kept).unwrap();
+        assert_eq!(kept.as_ref().unwrap().placeholders(), lcs.len());
+        let (mut a, mut b) = (switched(), switched());
+        let ra = optimize_keeping(&mut a, &opts, &mut Silent, &mut kept).unwrap();
+        let rb = optimize(&mut b, &opts, &mut Silent).unwrap();
+        assert_eq!(
+            kept.as_ref().unwrap().placeholders(),
+            0,
+            "every column the caller's"
+        );
+        assert_eq!((ra.iterations, ra.final_cost), (rb.iterations, rb.final_cost));
+        assert_eq!((&a.poses, &a.scalars), (&b.poses, &b.scalars), "bit for bit");
+        // warm starts: with every other loop closure off (weight 1e-9) a fresh structure leaves
+        // them out; with one more off, the kept structure holds that one's blocks and takes it back
+        // in (one edge, below pruning's growth of the many out: no analysis), a fresh one leaves
+        // it out too
+        assert!(lcs.len() >= 24, "{} loop closures", lcs.len());
+        let weighted = |extra: usize| {
+            let mut p = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
+            for (i, &k) in lcs.iter().enumerate() {
+                if i % 2 == 0 || i / 2 < extra {
+                    p.weights[k] = 1e-9;
+                }
+            }
+            p
+        };
+        let warm = Options {
+            prune: Some(Prune {
+                warm: true,
+                ..Prune::on_any_size()
+            }),
+            ..opts
+        };
+        let mut kept = None;
+        optimize_keeping(&mut weighted(0), &warm, &mut Silent, &mut kept).unwrap();
+        let nnz = kept.as_ref().unwrap().nnz();
+        let (mut c, mut d) = (weighted(1), weighted(1));
+        let rc = optimize_keeping(&mut c, &warm, &mut Silent, &mut kept).unwrap();
+        let mut fresh = None;
+        let rd = optimize_keeping(&mut d, &warm, &mut Silent, &mut fresh).unwrap();
+        assert!(
+            fresh.unwrap().nnz() < nnz,
+            "a fresh analysis leaves the new one out"
+        );
+        assert_eq!(kept.unwrap().nnz(), nnz, "the kept structure served");
+        assert!(rc.converged && rd.converged);
+        assert!((rc.final_cost - rd.final_cost).abs() <= 1e-9 * rd.final_cost.max(1.0));
+        for (x, y) in c.poses.iter().zip(&d.poses) {
+            assert!(x.local(y).norm() < 1e-7, "{}", x.local(y).norm());
+        }
+    }
+
+    #[test]
+    fn a_kept_structure_serves_its_own_pattern_again_2d_and_3d() {
+        kept_structure_again_case::<SE2, 3>();
+        kept_structure_again_case::<SE3, 6>();
     }
 
     #[test]

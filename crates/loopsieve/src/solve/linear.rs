@@ -221,6 +221,47 @@ pub struct SparseSystem {
     /// Scratch of the single right-hand-side solve (a supernode's rows below its diagonal block).
     solve_work: Vec<f64>,
     marked: Vec<bool>,
+    /// The block pattern the structure was analysed for ([`SparseSystem::holds`]).
+    pattern: BlockPattern,
+}
+
+/// A block sparsity pattern in canonical form: the blocks' first columns (`starts`, ascending,
+/// first 0, last the dimension) and the coupled block pairs `(row, column)`, row < column, sorted
+/// by (column, row), without duplicates. Its analysis ([`SparseSystem::from_pattern`]) is a
+/// function of it alone, so two equal patterns have the same structure bit for bit.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct BlockPattern {
+    pub starts: Vec<usize>,
+    pub pairs: Vec<(u32, u32)>,
+}
+
+impl BlockPattern {
+    /// The canonical form of `block_pairs` (either order, duplicates and diagonal pairs
+    /// allowed) over the blocks `starts`: two stable counting sorts, linear in the pairs.
+    pub fn new(starts: &[usize], block_pairs: Vec<(usize, usize)>) -> BlockPattern {
+        let nb = starts.len() - 1;
+        let pairs: Vec<(usize, usize)> = block_pairs
+            .into_iter()
+            .filter(|(a, b)| a != b)
+            .map(|(a, b)| (a.min(b), a.max(b)))
+            .collect();
+        let mut pairs = sort_pairs(nb, &pairs);
+        pairs.dedup();
+        BlockPattern {
+            starts: starts.to_vec(),
+            pairs: pairs.into_iter().map(|(a, b)| (a as u32, b as u32)).collect(),
+        }
+    }
+
+    /// Whether every pair of this pattern is one of `other`'s (both sorted by (column, row)).
+    pub fn within(&self, other: &BlockPattern) -> bool {
+        let key = |p: &(u32, u32)| (p.1, p.0);
+        let mut theirs = other.pairs.iter().map(key).peekable();
+        self.pairs.iter().map(key).all(|mine| {
+            while theirs.next_if(|t| *t < mine).is_some() {}
+            theirs.next_if_eq(&mine).is_some()
+        })
+    }
 }
 
 /// `Y = L⁻¹ P V` of a right-hand side `V` (`n × k`) with few non-zero rows, on its support
@@ -375,18 +416,19 @@ impl SparseSystem {
         block_starts: &[usize],
         block_pairs: Vec<(usize, usize)>,
     ) -> Result<SparseSystem, FactorError> {
+        let pattern = BlockPattern::new(block_starts, block_pairs);
+        Self::from_pattern(pattern)
+    }
+
+    /// [`SparseSystem::from_blocks`] of a pattern already in its canonical form.
+    pub fn from_pattern(blocks: BlockPattern) -> Result<SparseSystem, FactorError> {
+        let block_starts = &blocks.starts[..];
         let nb = block_starts.len() - 1;
         let n = block_starts[nb];
         let size = |b: usize| block_starts[b + 1] - block_starts[b];
-        // the coupled pairs (row < column) sorted by (column, row), without duplicates: two
-        // stable counting sorts, linear in the pairs
-        let pairs: Vec<(usize, usize)> = block_pairs
-            .into_iter()
-            .filter(|(a, b)| a != b)
-            .map(|(a, b)| (a.min(b), a.max(b)))
+        let pairs: Vec<(usize, usize)> = (blocks.pairs.iter())
+            .map(|&(a, b)| (a as usize, b as usize))
             .collect();
-        let mut pairs = sort_pairs(nb, &pairs);
-        pairs.dedup();
         // the fill-reducing block order, then the permuted block numbering
         let sizes: Vec<usize> = (0..nb).map(size).collect();
         let bperm = super::ordering::fill_reducing(nb, &sizes, &pairs)?;
@@ -520,7 +562,20 @@ impl SparseSystem {
             split,
             split_work: Vec::new(),
             faer_numeric: flops >= OURS_BELOW_FLOPS,
+            pattern: blocks,
         })
+    }
+
+    /// Whether this structure was analysed for a pattern holding `pattern` (the same blocks,
+    /// every coupled pair of `pattern` among its own): the factorisation of a matrix with the
+    /// pattern `pattern` then needs no new analysis — its other entries stay 0.
+    pub fn holds(&self, pattern: &BlockPattern) -> bool {
+        self.pattern.starts == pattern.starts && pattern.within(&self.pattern)
+    }
+
+    /// The canonical block pattern this structure was analysed for.
+    pub fn pattern(&self) -> &BlockPattern {
+        &self.pattern
     }
 
     /// Estimated floating-point operations of one numeric factorisation (from the factor's

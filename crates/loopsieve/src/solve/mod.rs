@@ -7,6 +7,8 @@
 //! callers that iterate themselves).
 
 mod assembly;
+#[cfg(test)]
+pub(crate) use assembly::KEPT_TAKEN;
 mod iterate;
 pub mod linear;
 mod linearization;

@@ -121,11 +121,21 @@ impl Assembly {
         layout: &Layout,
         out: Option<&[bool]>,
     ) -> Result<Assembly> {
+        Self::analysed(p, layout, out, None)
+    }
+
+    /// [`Assembly::new`], its pattern given when already built ([`Assembly::on_kept`]'s).
+    pub(super) fn analysed<P: Pose<D>, const D: usize>(
+        p: &Problem<'_, P, D>,
+        layout: &Layout,
+        out: Option<&[bool]>,
+        pattern: Option<BlockPattern>,
+    ) -> Result<Assembly> {
         let out: Vec<bool> = match out {
             Some(o) => o.to_vec(),
             None => vec![false; p.edges.len()],
         };
-        let pattern = Self::pattern(p, layout, &out, block_starts(layout));
+        let pattern = pattern.unwrap_or_else(|| Self::pattern(p, layout, &out, block_starts(layout)));
         let system =
             SparseSystem::from_pattern(pattern).map_err(|_| Error::Singular("out of memory".into()))?;
         Ok(Self::on(p, layout, out, system))
@@ -135,28 +145,34 @@ impl Assembly {
     /// `p`'s edges but those in `out` (the same blocks; its analysis then is this one's or has
     /// more couplings: no new analysis). The edges in `out` whose blocks it holds come back into
     /// the structure: the returned assembly's `out` is the edges it lacks. Otherwise `kept` is
-    /// left as it was and `None` returned.
+    /// left as it was, and the error is the pattern when it was built (for
+    /// [`Assembly::analysed`]: not built twice).
     pub(super) fn on_kept<P: Pose<D>, const D: usize>(
         p: &Problem<'_, P, D>,
         layout: &Layout,
         out: Option<&[bool]>,
         kept: &mut Option<SparseSystem>,
-    ) -> Option<Assembly> {
-        let held = kept.as_ref()?;
+    ) -> std::result::Result<Assembly, Option<BlockPattern>> {
+        let Some(held) = kept.as_ref() else {
+            return Err(None);
+        };
         // (the blocks first: a structure of other blocks needs no pairs to be refused)
         let starts = block_starts(layout);
         if held.pattern().starts != starts {
-            return None;
+            return Err(None);
         }
         let mut out: Vec<bool> = match out {
             Some(o) => o.to_vec(),
             None => vec![false; p.edges.len()],
         };
-        if !held.holds(&Self::pattern(p, layout, &out, starts)) {
-            return None;
+        let wanted = Self::pattern(p, layout, &out, starts);
+        if !held.holds(&wanted) {
+            return Err(Some(wanted));
         }
         // (the same blocks: every column is the caller's again, none a placeholder)
-        let mut system = kept.take()?;
+        let Some(mut system) = kept.take() else {
+            return Err(None);
+        };
         system.restrict(layout.dim);
         let mut asm = Self::on(p, layout, vec![false; p.edges.len()], system);
         // an edge out whose blocks are all in the structure is back in it
@@ -175,7 +191,7 @@ impl Assembly {
         asm.out = out;
         #[cfg(test)]
         KEPT_TAKEN.with(|c| c.set(c.get() + 1));
-        Some(asm)
+        Ok(asm)
     }
 
     /// The canonical block pattern of `p`'s edges but those in `out` over `block_starts`

@@ -18,13 +18,18 @@ pub fn optimize<P: Pose<D>, const D: usize>(
     optimize_keeping(p, opts, observer, &mut None)
 }
 
-/// [`optimize`] on the analysed structure in `kept` when it serves `p` — it holds every block
-/// `p` writes to, `p`'s variables are its first columns in whole blocks and `p` has no scalars
-/// (its other columns stay as decoupled placeholders, [`SparseSystem::restrict`]) — instead of
-/// analysing `p`'s own; `kept` is left holding the structure the solve ended on. The steps are
-/// those of `p`'s matrix (the factorisation of a sub-pattern, other rounding), with the
-/// structure's fill (CPS's final least squares on stage B's structure: one analysis fewer per
-/// online update).
+/// [`optimize`] on the analysed structure in `kept` when it serves `p`, instead of analysing
+/// `p`'s own; `kept` is left holding the structure the solve ended on. It serves when
+///
+/// - it was analysed for `p`'s blocks and a pattern holding `p`'s ([`SparseSystem::holds`]; the
+///   loop closures off at a warm start whose couplings it holds stay in): the same structure bit
+///   for bit when the patterns are equal (an online update that only continues the last, on the
+///   structure that one ended on);
+/// - or it holds every block `p` writes to, `p`'s variables are its first columns in whole blocks,
+///   `p` has no scalars and nothing is off at the start (its other columns stay as decoupled
+///   placeholders, [`SparseSystem::restrict`]): the steps are those of `p`'s matrix (the
+///   factorisation of a sub-pattern, other rounding), with the structure's fill (CPS's final
+///   least squares on stage B's structure: one analysis fewer per online update).
 pub fn optimize_keeping<P: Pose<D>, const D: usize>(
     p: &mut Problem<'_, P, D>,
     opts: &Options,
@@ -299,8 +304,7 @@ impl Solver {
     /// would prune to — instead of analysing the full structure and re-analysing it without them
     /// at once (an online update's solve, from switches already off: the same iterations bit for
     /// bit, one symbolic analysis fewer, and none of the false loop closures' fill in it).
-    /// `reuse`: a structure analysed for another problem, taken when it serves this one and
-    /// nothing is pruned at the start ([`optimize_keeping`]).
+    /// `reuse`: a structure analysed before, taken when it serves this one ([`optimize_keeping`]).
     fn build<P: Pose<D>, const D: usize>(
         p: &Problem<'_, P, D>,
         first: Option<&Prune>,
@@ -315,25 +319,24 @@ impl Solver {
             None => Pruning::new(p.edges.len()),
         };
         let mut reuse = reuse;
-        // a structure analysed for this pattern (or one holding it) serves as it is; the edges
-        // out that it holds are back in
-        let same = Assembly::on_kept(
-            p,
-            &layout,
-            (pruning.n_out > 0).then_some(&pruning.out[..]),
-            &mut reuse,
-        );
-        if let Some(asm) = &same {
-            pruning.keep_in(&asm.out);
-        }
-        let reused = same.or_else(|| {
-            reuse
-                .filter(|_| pruning.n_out == 0)
-                .and_then(|sys| Assembly::on_system(p, &layout, sys))
-        });
-        let mut asm = match reused {
-            Some(asm) => asm,
-            None => Assembly::new(p, &layout, (pruning.n_out > 0).then_some(&pruning.out[..]))?,
+        let out = (pruning.n_out > 0).then_some(&pruning.out[..]);
+        // a structure analysed for this pattern (or one holding it) serves as it is, the edges out
+        // that it holds back in; else one analysed for a bigger problem (CPS's final least
+        // squares on stage B's), else a new analysis
+        let mut asm = match Assembly::on_kept(p, &layout, out, &mut reuse) {
+            Ok(asm) => {
+                pruning.keep_in(&asm.out);
+                asm
+            }
+            Err(pattern) => {
+                let bigger = reuse
+                    .filter(|_| pruning.n_out == 0)
+                    .and_then(|sys| Assembly::on_system(p, &layout, sys));
+                match bigger {
+                    Some(asm) => asm,
+                    None => Assembly::analysed(p, &layout, out, pattern)?,
+                }
+            }
         };
         // a batch solve whose structure without the edges off is cheap to factorise analyses the
         // full one (for `Prune::min_flops`; it is pruned again only if that is costly). An online

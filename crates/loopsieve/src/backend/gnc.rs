@@ -10,6 +10,7 @@ use super::{Backend, Basis, Params, Solved};
 use crate::geometry::Pose;
 use crate::graph::PoseGraph;
 use crate::params::{with_solver_tolerance, MethodDoc, Range};
+use crate::solve::linear::SparseSystem;
 use crate::solve::{IterationInfo, Observer, Options, Problem, Report, Solver};
 use crate::stats::chi2_quantile;
 use crate::{Error, Result};
@@ -349,11 +350,12 @@ impl Backend for Gnc {
         Basis::Weight
     }
 
-    fn solve<P: Pose<D>, const D: usize>(
+    fn solve_keeping<P: Pose<D>, const D: usize>(
         &self,
         g: &PoseGraph<P, D>,
         opts: &Options,
         progress: &mut dyn FnMut(&IterationInfo) -> bool,
+        _kept: &mut Option<SparseSystem>,
     ) -> Result<Solved<P, D>> {
         let cfg = self.config(D)?;
         let lcs = g.loop_closures();

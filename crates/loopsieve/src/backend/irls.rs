@@ -160,15 +160,6 @@ impl<R: Reweighting> Backend for R {
     fn basis(&self) -> Basis {
         Reweighting::basis(self)
     }
-    fn solve<P: Pose<D>, const D: usize>(
-        &self,
-        g: &PoseGraph<P, D>,
-        opts: &Options,
-        progress: &mut dyn FnMut(&IterationInfo) -> bool,
-    ) -> Result<Solved<P, D>> {
-        solve(self, g, opts, progress, &mut None)
-    }
-
     fn solve_keeping<P: Pose<D>, const D: usize>(
         &self,
         g: &PoseGraph<P, D>,

@@ -26,15 +26,6 @@ impl Backend for L2 {
         Basis::Weight
     }
 
-    fn solve<P: Pose<D>, const D: usize>(
-        &self,
-        g: &PoseGraph<P, D>,
-        opts: &Options,
-        progress: &mut dyn FnMut(&IterationInfo) -> bool,
-    ) -> Result<Solved<P, D>> {
-        self.solve_keeping(g, opts, progress, &mut None)
-    }
-
     fn solve_keeping<P: Pose<D>, const D: usize>(
         &self,
         g: &PoseGraph<P, D>,

@@ -120,7 +120,9 @@ pub(crate) trait Backend {
         g: &PoseGraph<P, D>,
         opts: &Options,
         progress: &mut dyn FnMut(&IterationInfo) -> bool,
-    ) -> Result<Solved<P, D>>;
+    ) -> Result<Solved<P, D>> {
+        self.solve_keeping(g, opts, progress, &mut None)
+    }
 
     /// [`Backend::solve`] on the analysed structure in `kept` where it holds the solve's pattern
     /// (an online session's previous update's: [`crate::solve::optimize_keeping`]), leaving in
@@ -131,10 +133,8 @@ pub(crate) trait Backend {
         g: &PoseGraph<P, D>,
         opts: &Options,
         progress: &mut dyn FnMut(&IterationInfo) -> bool,
-        _kept: &mut Option<SparseSystem>,
-    ) -> Result<Solved<P, D>> {
-        self.solve(g, opts, progress)
-    }
+        kept: &mut Option<SparseSystem>,
+    ) -> Result<Solved<P, D>>;
 }
 
 /// Declares [`Named`], the back-end a method name selects (static dispatch over the method
@@ -164,17 +164,6 @@ macro_rules! backends {
             fn basis(&self) -> Basis {
                 match self {
                     $(Named::$variant(b) => b.basis(),)+
-                }
-            }
-
-            fn solve<P: Pose<D>, const D: usize>(
-                &self,
-                g: &PoseGraph<P, D>,
-                opts: &Options,
-                progress: &mut dyn FnMut(&IterationInfo) -> bool,
-            ) -> Result<Solved<P, D>> {
-                match self {
-                    $(Named::$variant(b) => b.solve(g, opts, progress),)+
                 }
             }
 

@@ -113,15 +113,6 @@ impl Backend for Switchable {
         Basis::Switch
     }
 
-    fn solve<P: Pose<D>, const D: usize>(
-        &self,
-        g: &PoseGraph<P, D>,
-        opts: &Options,
-        progress: &mut dyn FnMut(&IterationInfo) -> bool,
-    ) -> Result<Solved<P, D>> {
-        self.solve_keeping(g, opts, progress, &mut None)
-    }
-
     fn solve_keeping<P: Pose<D>, const D: usize>(
         &self,
         g: &PoseGraph<P, D>,

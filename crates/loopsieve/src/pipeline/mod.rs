@@ -123,6 +123,11 @@ impl std::fmt::Debug for KeptSystem {
     }
 }
 
+/// An online update's Gauss–Newton steps without a new lowest cost before Levenberg–Marquardt
+/// takes over ([`Options::gn_grace_iterations`], 10 in a batch run): one rising step from a
+/// far-off start is often followed by a good one, ten rarely.
+const UPDATE_GRACE: usize = 2;
+
 impl Memo {
     /// The relative cost tolerance of an online update (an update is one of many: the next one
     /// starts where it stopped, and the result converges to the method's tolerance).
@@ -141,6 +146,10 @@ impl Memo {
         opts.relative_cost_tolerance = opts.relative_cost_tolerance.max(Self::UPDATE_TOLERANCE);
         if cap && self.update_iterations > 0 {
             opts.stop_after = self.update_iterations;
+            // a second Gauss–Newton step without a new lowest cost hands over to Levenberg–
+            // Marquardt (from the lowest state): its first accepted step lowers the cost and ends
+            // the update, where ten rising steps could come first
+            opts.gn_grace_iterations = opts.gn_grace_iterations.min(UPDATE_GRACE);
             self.capped = true;
         }
         if let Some(rule) = opts.prune.as_mut() {

@@ -1493,6 +1493,28 @@ mod tests {
     }
 
     #[test]
+    fn a_structure_holds_the_patterns_within_its_own() {
+        let starts = [0, 3, 4, 6, 9];
+        let s = SparseSystem::from_blocks(&starts, vec![(1, 0), (2, 1), (0, 2), (3, 2), (1, 1)]).unwrap();
+        assert_eq!(
+            s.pattern().pairs,
+            vec![(0, 1), (0, 2), (1, 2), (2, 3)],
+            "canonical"
+        );
+        let sub = BlockPattern::new(&starts, vec![(2, 3), (1, 0), (0, 1)]);
+        assert!(s.holds(&sub) && s.holds(s.pattern()));
+        assert!(
+            !s.holds(&BlockPattern::new(&starts, vec![(0, 3)])),
+            "a coupling it lacks"
+        );
+        assert!(
+            !s.holds(&BlockPattern::new(&[0, 3, 4, 6], vec![(0, 1)])),
+            "other blocks"
+        );
+        assert!(!s.pattern().within(&sub), "not the other way round");
+    }
+
+    #[test]
     fn block_pattern_solves_like_a_dense_matrix() {
         // blocks of sizes 3, 1, 2: columns 0-2, 3, 4-5; couple (0,2) and (1,2)
         let mut s = SparseSystem::from_blocks(&[0, 3, 4, 6], vec![(2, 0), (1, 2)]).unwrap();

@@ -57,6 +57,25 @@ fn edge_blocks(sys: &SparseSystem, cols: [Option<usize>; 3]) -> [Option<BlockSlo
     ]
 }
 
+/// Whether a structure holds every block of an edge over `cols` (`[from, to, switch]`), given
+/// where its blocks are there (`blocks`, from [`edge_blocks`]).
+fn holds_edge(cols: &[Option<usize>; 3], blocks: &[Option<BlockSlots>; 6]) -> bool {
+    let [f, t, s] = *cols;
+    let pairs = [(f, f), (f, t), (t, t), (f, s), (t, s), (s, s)];
+    pairs
+        .iter()
+        .zip(blocks)
+        .all(|((a, b), slot)| a.is_none() || b.is_none() || slot.is_some())
+}
+
+/// The mask of the edges out of a structure (`None`: none out).
+fn out_mask<P: Pose<D>, const D: usize>(p: &Problem<'_, P, D>, out: Option<&[bool]>) -> Vec<bool> {
+    match out {
+        Some(o) => o.to_vec(),
+        None => vec![false; p.edges.len()],
+    }
+}
+
 /// Per edge, the first columns of its `[from, to, switch]` (`None`: anchored, a prior's `to`, no
 /// switch).
 fn edge_columns<P: Pose<D>, const D: usize>(
@@ -131,10 +150,7 @@ impl Assembly {
         out: Option<&[bool]>,
         pattern: Option<BlockPattern>,
     ) -> Result<Assembly> {
-        let out: Vec<bool> = match out {
-            Some(o) => o.to_vec(),
-            None => vec![false; p.edges.len()],
-        };
+        let out = out_mask(p, out);
         let pattern = pattern.unwrap_or_else(|| Self::pattern(p, layout, &out, block_starts(layout)));
         let system =
             SparseSystem::from_pattern(pattern).map_err(|_| Error::Singular("out of memory".into()))?;
@@ -153,39 +169,24 @@ impl Assembly {
         out: Option<&[bool]>,
         kept: &mut Option<SparseSystem>,
     ) -> std::result::Result<Assembly, Option<BlockPattern>> {
-        let Some(held) = kept.as_ref() else {
-            return Err(None);
-        };
+        let held = kept.as_ref().ok_or(None)?;
         // (the blocks first: a structure of other blocks needs no pairs to be refused)
         let starts = block_starts(layout);
         if held.pattern().starts != starts {
             return Err(None);
         }
-        let mut out: Vec<bool> = match out {
-            Some(o) => o.to_vec(),
-            None => vec![false; p.edges.len()],
-        };
+        let mut out = out_mask(p, out);
         let wanted = Self::pattern(p, layout, &out, starts);
         if !held.holds(&wanted) {
             return Err(Some(wanted));
         }
         // (the same blocks: every column is the caller's again, none a placeholder)
-        let Some(mut system) = kept.take() else {
-            return Err(None);
-        };
+        let mut system = kept.take().ok_or(None)?;
         system.restrict(layout.dim);
         let mut asm = Self::on(p, layout, vec![false; p.edges.len()], system);
         // an edge out whose blocks are all in the structure is back in it
         for (k, o) in out.iter_mut().enumerate() {
-            if *o {
-                // (every block's diagonal is in any structure: the couplings decide)
-                let [f, t, s] = asm.edge_cols[k];
-                let [_, ft, _, fs, ts, _] = asm.edge_blocks[k];
-                let held = |a: Option<usize>, b: Option<usize>, x: Option<BlockSlots>| {
-                    a.is_none() || b.is_none() || x.is_some()
-                };
-                *o = !(held(f, t, ft) && held(f, s, fs) && held(t, s, ts));
-            }
+            *o = *o && !holds_edge(&asm.edge_cols[k], &asm.edge_blocks[k]);
         }
         asm.lift = out.contains(&true) && p.ungrounded_vertex(Some(&out)).is_none();
         asm.out = out;
@@ -283,15 +284,7 @@ impl Assembly {
         let edge_cols = edge_columns(p, layout);
         let edge_blocks: Vec<[Option<BlockSlots>; 6]> =
             edge_cols.iter().map(|cols| edge_blocks(&system, *cols)).collect();
-        let held = edge_cols
-            .iter()
-            .zip(&edge_blocks)
-            .all(|([f, t, _], [ff, ft, tt, ..])| {
-                f.is_none_or(|_| ff.is_some())
-                    && t.is_none_or(|_| tt.is_some())
-                    && (f.is_none() || t.is_none() || ft.is_some())
-            });
-        if !held {
+        if !edge_cols.iter().zip(&edge_blocks).all(|(c, b)| holds_edge(c, b)) {
             return None;
         }
         system.restrict(layout.dim);

@@ -1186,9 +1186,7 @@ mod tests {
     fn kept_structure_case<P: Pose<D>, const D: usize>() {
         let (g, _) = synthetic::<P, D>(120, 7);
         let opts = Options::default();
-        let lcs: Vec<usize> = (0..g.edges.len())
-            .filter(|&k| g.edges[k].is_loop_closure())
-            .collect();
+        let lcs = g.loop_closures();
         let mut switched = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
         for &k in &lcs {
             switched.add_switch(k, 1.0);
@@ -1237,9 +1235,7 @@ mod tests {
     fn kept_structure_again_case<P: Pose<D>, const D: usize>() {
         let (g, _) = synthetic::<P, D>(120, 9);
         let opts = Options::default();
-        let lcs: Vec<usize> = (0..g.edges.len())
-            .filter(|&k| g.edges[k].is_loop_closure())
-            .collect();
+        let lcs = g.loop_closures();
         let switched = || {
             let mut p = Problem::new(&g.ids, g.poses.clone(), &g.edges, &[]);
             for &k in &lcs {

@@ -455,7 +455,7 @@ impl Online {
         // before it, pulling on nothing), and are placed from the new estimate afterwards — the
         // same answer, on the last update's structure (no new analysis)
         let (n, m) = self.solved_at;
-        let prefix = (update && self.unsolved == 0 && n < self.graph.num_poses()).then(|| {
+        let prefix = (self.memo.continuing && n < self.graph.num_poses()).then(|| {
             map_graph!(&self.graph, g => PoseGraph {
                 ids: g.ids[..n].to_vec(),
                 poses: g.poses[..n].to_vec(),

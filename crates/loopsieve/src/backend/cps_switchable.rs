@@ -159,7 +159,6 @@ pub fn run<P: Pose<D>, const D: usize>(
         problem.start_at_lower(alt);
     }
     let report = optimize_keeping(&mut problem, opts, &mut Callback(progress), &mut kept)?;
-    let structure = kept;
     let variable: Vec<Option<f64>> = var_of_edge
         .iter()
         .map(|v| v.map(|s| problem.scalars[s]))
@@ -179,6 +178,6 @@ pub fn run<P: Pose<D>, const D: usize>(
         variable,
         weights,
         cluster_factors: n_factors,
-        structure,
+        structure: kept,
     })
 }

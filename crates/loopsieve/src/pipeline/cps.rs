@@ -19,7 +19,7 @@ use crate::backend::{cps_switchable as switchable, Basis};
 use crate::geometry::Pose;
 use crate::graph::{AnyGraph, PoseGraph};
 use crate::params::{with_solver, MethodDoc, Params, Range, SolverParams};
-use crate::select::cps::{consistency, Class, ClusterReport, StageASelector};
+use crate::select::cps::{consistency, Class, ClusterReport, StageA, StageASelector};
 use crate::select::ofcc::Ofcc;
 use crate::select::Selector;
 use crate::solve::{
@@ -68,6 +68,10 @@ pub struct TestDiagnostics {
     pub test_rechecks: usize,
     /// Cluster factors of stage B.
     pub cluster_factors: usize,
+    /// `cps+` (`singletons_off_fill`): how many times the untested singletons multiply stage B's
+    /// estimated factorisation cost, and whether its switches started off for that (`cps`,
+    /// `ofcc`: `None`).
+    pub singletons: Option<(f64, bool)>,
     /// `cps+`: the answers verified and compared (`cps`, `ofcc`: `None`).
     pub verification: Option<super::verify::Comparison>,
     /// `cps+`: the information's variance factor at its answers and the scale it applied
@@ -208,6 +212,7 @@ pub(super) fn cps_typed<P: Pose<D>, const D: usize>(
     p: &Params,
     progress: &mut dyn FnMut(&IterationInfo) -> bool,
     memo: &mut Memo,
+    singletons_fill: f64,
 ) -> Result<Typed<P, D>> {
     let (c, solver) = (CpsParams::from_params(p)?, SolverParams::from_params(p)?);
     let settings = test_settings(
@@ -253,12 +258,30 @@ pub(super) fn cps_typed<P: Pose<D>, const D: usize>(
     let chain_seconds = a.chain_seconds;
     let t2 = Instant::now();
     // an online update starts from the last run's switches; a result (and a batch run) from the mean
+    // — and (cps+) the untested singletons from off, wherever they have no switch of the last run,
+    // when at the mean they would multiply the first factorisations' cost by `singletons_fill`
+    let singletons = match singletons_fill > 0.0 {
+        true => {
+            let fill = singleton_fill(g, &a)?;
+            Some((fill, fill >= singletons_fill))
+        }
+        false => None,
+    };
+    let singletons_off = singletons.is_some_and(|(_, off)| off);
     let none = std::collections::HashMap::new();
-    let warm = if memo.online_update {
+    let mut warm = std::borrow::Cow::Borrowed(if memo.online_update {
         &memo.cps_switches
     } else {
         &none
-    };
+    });
+    if singletons_off {
+        let (_, (off, _)) = function.start_and_bounds();
+        for lc in a.lcs.iter().filter(|lc| lc.class == Some(Class::Singleton)) {
+            if !warm.contains_key(&lc.edge) {
+                warm.to_mut().insert(lc.edge, off);
+            }
+        }
+    }
     // an update that only continues the last: stage B and the final least squares each on its
     // own track where that is lower
     let continuing = memo.online_update && memo.continuing;
@@ -271,7 +294,7 @@ pub(super) fn cps_typed<P: Pose<D>, const D: usize>(
     // the previous update's structure (a batch run's memo has none)
     let kept = memo.structure.0.take().filter(|_| memo.online_update);
     let warm = switchable::Warm {
-        switches: warm,
+        switches: &warm,
         poses: start.as_deref(),
         structure: kept,
     };
@@ -373,10 +396,38 @@ pub(super) fn cps_typed<P: Pose<D>, const D: usize>(
             test_folds: a.folds,
             test_rechecks: 0,
             cluster_factors: b.cluster_factors,
+            singletons,
             verification: None,
             calibration: None,
         },
     })
+}
+
+/// Stage B's estimated factorisation cost with the untested singletons in its structure over the
+/// cost without them: AMD's counts on the pose graph of the edges stage A did not reject (a
+/// switch couples only its loop closure's two poses, which that loop closure couples already).
+fn singleton_fill<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>, a: &StageA) -> Result<f64> {
+    // (odometry and priors: in both)
+    let mut class = vec![Some(Class::Pro); g.edges.len()];
+    for lc in &a.lcs {
+        class[lc.edge] = lc.class;
+    }
+    let (mut with, mut without) = (Vec::new(), Vec::new());
+    for (e, c) in g.edges.iter().zip(&class) {
+        match c {
+            None => {}
+            Some(Class::Singleton) => with.push((e.from, e.to)),
+            Some(_) => {
+                with.push((e.from, e.to));
+                without.push((e.from, e.to));
+            }
+        }
+    }
+    let n = g.poses.len();
+    let oom = |_| crate::Error::Singular("out of memory".into());
+    let with = crate::solve::estimated_flops(n, with).map_err(oom)?;
+    let without = crate::solve::estimated_flops(n, without).map_err(oom)?;
+    Ok(with / without.max(1.0))
 }
 
 /// The `ofcc` pipeline on one graph: the walk, then least squares on the accepted graph.
@@ -477,6 +528,7 @@ fn ofcc_typed<P: Pose<D>, const D: usize>(
             test_factorizations: w.factorizations,
             test_folds: w.folds,
             test_rechecks: w.rechecks,
+            singletons: None,
             cluster_factors: 0,
             verification: None,
             calibration: None,
@@ -491,7 +543,7 @@ pub(super) fn run_cps(
     progress: &mut dyn FnMut(&IterationInfo) -> bool,
     memo: &mut Memo,
 ) -> Result<Outcome> {
-    let (graph, t) = on_graph!(graph, g => cps_typed(g, &params, progress, memo)?.split());
+    let (graph, t) = on_graph!(graph, g => cps_typed(g, &params, progress, memo, 0.0)?.split());
     Ok(t.outcome(graph, params, Basis::Switch, Diagnostics::Cps))
 }
 
@@ -626,7 +678,7 @@ mod tests {
     fn run_cps<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>, given: &[(&str, Value)]) -> Typed<P, D> {
         let given: Vec<(String, Value)> = given.iter().map(|(n, v)| (n.to_string(), v.clone())).collect();
         let p = crate::pipeline::params("cps", &given).unwrap();
-        cps_typed(g, &p, &mut |_| true, &mut Memo::default()).unwrap()
+        cps_typed(g, &p, &mut |_| true, &mut Memo::default(), 0.0).unwrap()
     }
 
     fn row(t: &TestDiagnostics, k: usize) -> &LcDiagnostics {
@@ -804,7 +856,7 @@ mod tests {
         let (mut g, _) = case::<SE2, 3>();
         g.edges.remove(10); // odometry 10 → 11
         let p = crate::pipeline::params("cps", &[]).unwrap();
-        let e = cps_typed(&g, &p, &mut |_| true, &mut Memo::default())
+        let e = cps_typed(&g, &p, &mut |_| true, &mut Memo::default(), 0.0)
             .err()
             .unwrap()
             .to_string();

@@ -2,7 +2,10 @@
 //! an independent one (issue 12).
 //!
 //! 1. `cps` as it is (stage A, stage B, least squares on the accepted graph), every `cps` parameter
-//!    with its meaning and default.
+//!    with its meaning and default, but for where stage B starts the switches of its untested
+//!    singletons (`singletons_off_fill`): off, out of the factor's structure, instead of at the prior
+//!    mean, where random false loop closures (each a singleton) would fill the first
+//!    factorisations.
 //! 2. *Second opinions* (`second_opinion`): `dcs` with Φ = `second_phi` and `sc` with σ =
 //!    `second_sigma`, from the graph's poses; on graphs with at most `pcm_opinion` loop closures
 //!    also PCM's largest pairwise-consistent set, solved by least squares (its tests are quadratic
@@ -26,8 +29,8 @@
 //!    factor at the answers is far below 1 (information far looser than the residuals), the
 //!    information is scaled up and steps 1–5 run again.
 //!
-//! With `verify = false`, `second_opinion = none` and `calibrate_below = 0`, `cps+` is `cps` (same
-//! poses, verdicts and diagnostics).
+//! With `verify = false`, `second_opinion = none`, `calibrate_below = 0` and `singletons_off_fill
+//! = 0`, `cps+` is `cps` (same poses, verdicts and diagnostics).
 
 use super::calibrate::{variance_factor, CalibrationParams};
 use super::cps::{cps_typed, Calibration, CpsParams, Typed};
@@ -119,6 +122,8 @@ crate::typed_params! {
         pcm_opinion: usize = "1000", unit "count (loop closures)", range Range::NonNegative,
         /// with dcs+sc: cps's and dcs's verified answers agree, and need neither sc's opinion nor PCM's, when they differ in at most this many loop closures' verdicts (the lower truncated cost decides between the two); on csail they differ in 2 in each of the robustness grid's 30 configurations, and no third opinion won on that grid where they differed in fewer than 7 (docs/methods.md)
         agree_within: usize = "2", unit "count (loop closures)", range Range::NonNegative,
+        /// cps's stage B starts the switches of its untested singletons (loop closures stage A found no cluster for: every random false one) off, and so out of its factor's structure, instead of at the prior mean, when having them in the structure would multiply its factorisation's estimated operations (AMD's counts on the pose graph) by at least this; the first step turns on those the map fits. On a 100,000-pose grid with 30 % random outliers (×24,500) stage B 219 → 22 s and 5.1 → 0.5 GB; garage with 20 % random outliers (×50) is left at the mean, where its stage B is twice as fast (docs/methods.md) (0: never, cps's start)
+        singletons_off_fill: f64 = "100", unit "ratio of operations (0: never)", range Range::NonNegative,
     }
 }
 
@@ -235,7 +240,7 @@ fn cps_plus_typed<P: Pose<D>, const D: usize>(
     let pcm = own.pcm_opinion > 0 && g.loop_closures().len() <= own.pcm_opinion;
     let opinions = own.second_opinion.methods(own.second_phi, own.second_sigma, pcm);
     if !own.verify && opinions.is_empty() {
-        return Ok((cps_typed(g, p, progress, memo)?, false));
+        return Ok((cps_typed(g, p, progress, memo, own.singletons_off_fill)?, false));
     }
     let mut opts = solver.options();
     memo.adjust(&mut opts, false);
@@ -307,7 +312,7 @@ fn cps_plus_answers<P: Pose<D>, const D: usize>(
     opinions: &[(&'static str, &'static str, f64)],
     wait: &mut dyn FnMut(usize) -> Option<Opinion<P, D>>,
 ) -> Result<(Typed<P, D>, bool)> {
-    let mut cps = cps_typed(g, p, progress, memo)?;
+    let mut cps = cps_typed(g, p, progress, memo, own.singletons_off_fill)?;
     let after_cps = Instant::now();
     let gate = chi2_quantile(own.verify_confidence, D as f64).unwrap_or(f64::NAN);
     let settings = VerifySettings {
@@ -516,6 +521,7 @@ mod tests {
             ("verify".into(), Value::Bool(false)),
             ("second_opinion".into(), Value::Str("none".into())),
             ("calibrate_below".into(), Value::Float(0.0)),
+            ("singletons_off_fill".into(), Value::Float(0.0)),
         ]
     }
 

@@ -22,6 +22,7 @@ pub(crate) mod testutil;
 pub use iterate::{optimize, optimize_keeping, Solver};
 pub use linearization::Linearization;
 pub use options::{Algorithm, Callback, IterationInfo, Observer, Options, Prune, Report, Silent, Timings};
+pub(crate) use ordering::estimated_flops;
 pub use problem::{Problem, ScalarFactor, SwitchFunction};
 
 /// The solver's items under their former path (`solve::optimizer::…`); the same as at

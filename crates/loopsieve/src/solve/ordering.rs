@@ -73,6 +73,19 @@ fn amd_bound(nb: usize, sizes: &[usize], counts: &FlopCount) -> f64 {
     s.powi(3) * (nb as f64 + counts.n_div + 2.0 * counts.n_mult_subs_ldl)
 }
 
+/// Multiply-adds of the Cholesky factorisation of `nb` blocks of one column coupled by `pairs`
+/// (either order, duplicates and diagonal pairs allowed) in AMD's order, bounded from AMD's own
+/// counts ([`amd_bound`]): what a structure would cost, without its symbolic analysis.
+pub(crate) fn estimated_flops(nb: usize, pairs: Vec<(usize, usize)>) -> Result<f64, FactorError> {
+    let starts: Vec<usize> = (0..=nb).collect();
+    let pattern = super::linear::BlockPattern::new(&starts, pairs);
+    let pairs: Vec<(usize, usize)> = (pattern.pairs.iter())
+        .map(|&(a, b)| (a as usize, b as usize))
+        .collect();
+    let (_, counts) = block_amd_counted(nb, &pairs)?;
+    Ok(amd_bound(nb, &[1], &counts))
+}
+
 /// AMD on the block graph given by its strictly upper pairs sorted by (column, row); returns
 /// the block order (position → block).
 fn block_amd(nb: usize, pairs: &[(usize, usize)]) -> Result<Vec<usize>, FactorError> {
@@ -397,6 +410,53 @@ mod tests {
             }
         }
         flops
+    }
+
+    /// The estimate of a structure's cost takes its pairs in any order, with duplicates and
+    /// diagonal pairs, bounds the elimination count of AMD's order from above, and grows with
+    /// the fill: random long-range pairs on a chain (false loop closures) cost far more than
+    /// the same number of short ones.
+    #[test]
+    fn estimated_flops_bound_the_elimination_and_follow_the_fill() {
+        let n = 1000;
+        let chain: Vec<(usize, usize)> = (0..n - 1).map(|v| (v + 1, v)).collect();
+        let mut rng = crate::geometry::testutil::Rng(3);
+        let mut far = chain.clone();
+        let mut near = chain.clone();
+        for k in 0..300 {
+            let mut pick = || (rng.next_u64() % n as u64) as usize;
+            far.push((pick(), pick()));
+            near.push(((k * 3) % (n - 5), (k * 3) % (n - 5) + 4));
+        }
+        // duplicates and diagonal pairs change nothing
+        let mut noisy = far.clone();
+        noisy.extend(far.iter().take(50).map(|&(a, b)| (b, a)));
+        noisy.push((7, 7));
+        let est = |p: &[(usize, usize)]| estimated_flops(n, p.to_vec()).unwrap();
+        assert_eq!(est(&noisy), est(&far));
+        for pairs in [&chain, &near, &far] {
+            let canonical =
+                crate::solve::linear::BlockPattern::new(&(0..=n).collect::<Vec<_>>(), pairs.to_vec());
+            let upper: Vec<(usize, usize)> = (canonical.pairs.iter())
+                .map(|&(a, b)| (a as usize, b as usize))
+                .collect();
+            let g = Adjacency::new(n, &upper);
+            let amd = block_amd(n, &upper).unwrap();
+            let exact = block_flops(&g, &vec![1; n], &amd, f64::INFINITY);
+            assert!(est(pairs) >= exact, "{} < {exact}", est(pairs));
+        }
+        assert!(
+            est(&far) > 10.0 * est(&near),
+            "far {} near {}",
+            est(&far),
+            est(&near)
+        );
+        assert!(
+            est(&near) < 3.0 * est(&chain),
+            "near {} chain {}",
+            est(&near),
+            est(&chain)
+        );
     }
 
     /// AMD's counts bound the block elimination's count of AMD's order from above (the skip in

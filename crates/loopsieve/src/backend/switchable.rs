@@ -92,6 +92,9 @@ pub(crate) struct Switchable {
     function: SwitchFunction,
     /// Take each loop closure's σ from its Vertigo switch prior when it has one.
     file_priors: bool,
+    /// Per edge: its switch starts off instead of at the prior mean (empty: none; `cps+`'s sc
+    /// opinion, `pipeline::cps_plus`).
+    start_off: Vec<bool>,
 }
 
 impl Switchable {
@@ -104,6 +107,16 @@ impl Switchable {
             sigma: p.sigma,
             function: p.switch,
             file_priors: p.file_priors,
+            start_off: Vec::new(),
+        }
+    }
+
+    /// The same, with the switches of the edges in `off` starting off (at the switch function's
+    /// lower bound, so out of the first analysis) instead of at the prior mean.
+    pub fn starting_off(self, off: Vec<bool>) -> Switchable {
+        Switchable {
+            start_off: off,
+            ..self
         }
     }
 }
@@ -133,7 +146,10 @@ impl Backend for Switchable {
                 _ => self.sigma,
             };
             sigma_max = sigma_max.max(sigma);
-            problem.add_switch(k, sigma);
+            let v = problem.add_switch(k, sigma);
+            if self.start_off.get(k) == Some(&true) {
+                problem.scalars[v] = self.function.start_and_bounds().1 .0;
+            }
         }
         let mut observer = Stretched {
             stretch: Stretch::new(),
@@ -236,6 +252,31 @@ mod tests {
 
     /// The structure's threshold is the scale of a switch at its equilibrium for χ² = 3000: 1e-3
     /// at σ = 0.1, below the rule's 1e-6 at σ = 1 (the rule's then), none for sigmoid switches.
+    /// Switches started off: the false loop closure stays off, the true ones come back on, and
+    /// the answer is the one from the prior mean (2D and 3D).
+    fn starting_off_turns_on_what_fits<P: Pose<D>, const D: usize>() {
+        let (g, bad) = square::<P, D>(20.0, 5);
+        let bad = bad.unwrap();
+        let params = crate::pipeline::params("sc", &[]).unwrap();
+        let opts = params.solver_options().unwrap();
+        let mean = run_on(&g, "sc", &[]);
+        let off: Vec<bool> = (0..g.edges.len()).map(|k| g.edges[k].is_loop_closure()).collect();
+        let from_off = (Switchable::of(&params).unwrap().starting_off(off))
+            .solve(&g, &opts, &mut |_| true)
+            .unwrap();
+        assert!(!from_off.accepted[bad]);
+        assert_eq!(from_off.accepted, mean.accepted);
+        for (a, b) in from_off.graph.poses.iter().zip(&mean.graph.poses) {
+            assert!(a.between(b).log().norm() < 1e-6);
+        }
+    }
+
+    #[test]
+    fn starting_off_turns_on_what_fits_2d_3d() {
+        starting_off_turns_on_what_fits::<SE2, 3>();
+        starting_off_turns_on_what_fits::<SE3, 6>();
+    }
+
     #[test]
     fn the_off_scale_follows_the_switch_prior() {
         let at = |sigma: f64| off_scale(SwitchFunction::Linear, sigma);

@@ -404,23 +404,29 @@ pub(super) fn cps_typed<P: Pose<D>, const D: usize>(
 }
 
 /// Stage B's estimated factorisation cost with the untested singletons in its structure over the
-/// cost without them: AMD's counts on the pose graph of the edges stage A did not reject (a
-/// switch couples only its loop closure's two poses, which that loop closure couples already).
+/// cost without them (the edges stage A rejected in neither; [`fill_ratio`]).
 fn singleton_fill<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>, a: &StageA) -> Result<f64> {
-    // (odometry and priors: in both)
-    let mut class = vec![Some(Class::Pro); g.edges.len()];
+    let (mut out, mut singleton) = (vec![false; g.edges.len()], vec![false; g.edges.len()]);
     for lc in &a.lcs {
-        class[lc.edge] = lc.class;
+        out[lc.edge] = lc.class.is_none();
+        singleton[lc.edge] = lc.class == Some(Class::Singleton);
     }
+    fill_ratio(g, &out, &singleton)
+}
+
+/// The estimated factorisation cost of `g`'s edges but those in `out` over the cost without those
+/// in `extra` too: AMD's counts on the pose graph ([`crate::solve::estimated_flops`]; a switch
+/// couples only its loop closure's two poses, which that loop closure couples already).
+pub(super) fn fill_ratio<P: Pose<D>, const D: usize>(
+    g: &PoseGraph<P, D>,
+    out: &[bool],
+    extra: &[bool],
+) -> Result<f64> {
     let (mut with, mut without) = (Vec::new(), Vec::new());
-    for (e, c) in g.edges.iter().zip(&class) {
-        match c {
-            None => {}
-            Some(Class::Singleton) => with.push((e.from, e.to)),
-            Some(_) => {
-                with.push((e.from, e.to));
-                without.push((e.from, e.to));
-            }
+    for ((e, _), &x) in g.edges.iter().zip(out).zip(extra).filter(|((_, o), _)| !**o) {
+        with.push((e.from, e.to));
+        if !x {
+            without.push((e.from, e.to));
         }
     }
     let n = g.poses.len();
@@ -428,6 +434,20 @@ fn singleton_fill<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>, a: &StageA) -
     let with = crate::solve::estimated_flops(n, with).map_err(oom)?;
     let without = crate::solve::estimated_flops(n, without).map_err(oom)?;
     Ok(with / without.max(1.0))
+}
+
+/// Per edge of `g`: a loop closure alone in its cluster (stage A's clustering with index window
+/// `window`: an untested singleton of a batch run).
+pub(super) fn singletons<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>, window: usize) -> Vec<bool> {
+    let lcs = g.loop_closures();
+    let pairs: Vec<(usize, usize)> = lcs.iter().map(|&k| (g.edges[k].from, g.edges[k].to)).collect();
+    let mut alone = vec![false; g.edges.len()];
+    for c in crate::select::cps::clustering::cluster(&pairs, window) {
+        if let [i] = c.members[..] {
+            alone[lcs[i]] = true;
+        }
+    }
+    alone
 }
 
 /// The `ofcc` pipeline on one graph: the walk, then least squares on the accepted graph.

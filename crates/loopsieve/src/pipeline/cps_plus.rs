@@ -5,7 +5,7 @@
 //!    with its meaning and default, but for where stage B starts the switches of its untested
 //!    singletons (`singletons_off_fill`): off, out of the factor's structure, instead of at the prior
 //!    mean, where random false loop closures (each a singleton) would fill the first
-//!    factorisations.
+//!    factorisations; sc's opinion (below) starts the same ones off on the same condition.
 //! 2. *Second opinions* (`second_opinion`): `dcs` with Φ = `second_phi` and `sc` with σ =
 //!    `second_sigma`, from the graph's poses; on graphs with at most `pcm_opinion` loop closures
 //!    also PCM's largest pairwise-consistent set, solved by least squares (its tests are quadratic
@@ -39,6 +39,7 @@ use super::verify::{
     VerifySettings,
 };
 use super::{Diagnostics, Memo, Outcome};
+use crate::backend::switchable::Switchable;
 use crate::backend::{Backend, Basis, Named, Solved};
 use crate::geometry::Pose;
 use crate::graph::{AnyGraph, PoseGraph};
@@ -122,7 +123,7 @@ crate::typed_params! {
         pcm_opinion: usize = "1000", unit "count (loop closures)", range Range::NonNegative,
         /// with dcs+sc: cps's and dcs's verified answers agree, and need neither sc's opinion nor PCM's, when they differ in at most this many loop closures' verdicts (the lower truncated cost decides between the two); on csail they differ in 2 in each of the robustness grid's 30 configurations, and no third opinion won on that grid where they differed in fewer than 7 (docs/methods.md)
         agree_within: usize = "2", unit "count (loop closures)", range Range::NonNegative,
-        /// cps's stage B starts the switches of its untested singletons (loop closures stage A found no cluster for: every random false one) off, and so out of its factor's structure, instead of at the prior mean, when having them in the structure would multiply its factorisation's estimated operations (AMD's counts on the pose graph) by at least this; the first step turns on those the map fits. On a 100,000-pose grid with 30 % random outliers (×24,500) stage B 219 → 22 s and 5.1 → 0.5 GB; garage with 20 % random outliers (×50) is left at the mean, where its stage B is twice as fast (docs/methods.md) (0: never, cps's start)
+        /// cps's stage B starts the switches of its untested singletons (loop closures stage A found no cluster for: every random false one) off, and so out of its factor's structure, instead of at the prior mean, when having them in the structure would multiply its factorisation's estimated operations (AMD's counts on the pose graph) by at least this; the first step turns on those the map fits. sc's opinion starts the same loop closures (alone in their cluster) off on the same condition. On a 100,000-pose grid with 30 % random outliers (×24,500) stage B 219 → 22 s and 5.1 → 0.5 GB; garage with 20 % random outliers (×50) is left at the mean, where its stage B is twice as fast (docs/methods.md) (0: never, cps's start)
         singletons_off_fill: f64 = "100", unit "ratio of operations (0: never)", range Range::NonNegative,
     }
 }
@@ -183,6 +184,7 @@ fn second_opinion<P: Pose<D>, const D: usize>(
     (method, param, value): (&'static str, &'static str, f64),
     solver: &SolverParams,
     opts: &Options,
+    sc_off: Option<&[bool]>,
     go: &mut dyn FnMut(&IterationInfo) -> bool,
 ) -> Result<(Solved<P, D>, f64)> {
     let t = Instant::now();
@@ -192,7 +194,12 @@ fn second_opinion<P: Pose<D>, const D: usize>(
     let mut given: Vec<(String, Value)> = vec![(param.into(), Value::Float(value))];
     given.extend(solver.values().into_iter().map(|(n, v)| (n.to_string(), v)));
     let mp = super::params(method, &given)?;
-    let other = Named::of(&mp)?.solve(g, opts, go)?;
+    let other = match (method, sc_off) {
+        ("sc", Some(off)) => Switchable::of(&mp)?
+            .starting_off(off.to_vec())
+            .solve(g, opts, go)?,
+        _ => Named::of(&mp)?.solve(g, opts, go)?,
+    };
     Ok((other, t.elapsed().as_secs_f64()))
 }
 
@@ -244,6 +251,8 @@ fn cps_plus_typed<P: Pose<D>, const D: usize>(
     }
     let mut opts = solver.options();
     memo.adjust(&mut opts, false);
+    let sc_off = sc_start(g, p, &own, &opinions)?;
+    let sc_off = sc_off.as_deref();
     let total = threads();
     let helpers = if total >= 2 {
         (total - 1).min(opinions.len())
@@ -271,8 +280,9 @@ fn cps_plus_typed<P: Pose<D>, const D: usize>(
                         if stop.load(Relaxed) {
                             return;
                         }
-                        let solved =
-                            second_opinion(g, opinions[i], solver, opts, &mut |_| !stop.load(Relaxed));
+                        let solved = second_opinion(g, opinions[i], solver, opts, sc_off, &mut |_| {
+                            !stop.load(Relaxed)
+                        });
                         // (the receiver is gone when the run ended before it: nothing to do)
                         let _ = tx.send(solved);
                     }
@@ -290,12 +300,38 @@ fn cps_plus_typed<P: Pose<D>, const D: usize>(
             }))
         };
         let outcome = with_threads(each, || {
-            cps_plus_answers(g, p, progress, memo, (&own, &solver, &opts), &opinions, &mut wait)
+            cps_plus_answers(
+                g,
+                p,
+                progress,
+                memo,
+                (&own, &solver, &opts, sc_off),
+                &opinions,
+                &mut wait,
+            )
         });
         // the opinions not waited for are not needed: stopped at their next iteration
         stop.store(true, Relaxed);
         outcome
     })
+}
+
+/// Where sc's opinion starts switches off (`singletons_off_fill`, as cps's stage B): the loop
+/// closures alone in their cluster (stage A's clustering, cps's `window`), when they multiply the
+/// estimated factorisation cost by `singletons_off_fill` or more; `None`: every switch at the mean
+/// (also when sc is not among the opinions).
+fn sc_start<P: Pose<D>, const D: usize>(
+    g: &PoseGraph<P, D>,
+    p: &Params,
+    own: &CpsPlusParams,
+    opinions: &[(&'static str, &'static str, f64)],
+) -> Result<Option<Vec<bool>>> {
+    if own.singletons_off_fill <= 0.0 || !opinions.iter().any(|o| o.0 == "sc") {
+        return Ok(None);
+    }
+    let alone = super::cps::singletons(g, CpsParams::from_params(p)?.window);
+    let fill = super::cps::fill_ratio(g, &vec![false; g.edges.len()], &alone)?;
+    Ok((fill >= own.singletons_off_fill).then_some(alone))
 }
 
 /// A second opinion's solve and its seconds.
@@ -308,7 +344,7 @@ fn cps_plus_answers<P: Pose<D>, const D: usize>(
     p: &Params,
     progress: &mut dyn FnMut(&IterationInfo) -> bool,
     memo: &mut Memo,
-    (own, solver, opts): (&CpsPlusParams, &SolverParams, &Options),
+    (own, solver, opts, sc_off): (&CpsPlusParams, &SolverParams, &Options, Option<&[bool]>),
     opinions: &[(&'static str, &'static str, f64)],
     wait: &mut dyn FnMut(usize) -> Option<Opinion<P, D>>,
 ) -> Result<(Typed<P, D>, bool)> {
@@ -356,7 +392,7 @@ fn cps_plus_answers<P: Pose<D>, const D: usize>(
         }
         let (other, seconds) = match wait(i) {
             Some(solved) => solved?,
-            None => second_opinion(g, opinion, solver, opts, &mut |_| true)?,
+            None => second_opinion(g, opinion, solver, opts, sc_off, &mut |_| true)?,
         };
         stages.push((stage_name(method, false), seconds));
         let t = Instant::now();

@@ -148,7 +148,8 @@ impl Backend for Switchable {
             sigma_max = sigma_max.max(sigma);
             let v = problem.add_switch(k, sigma);
             if self.start_off.get(k) == Some(&true) {
-                problem.scalars[v] = self.function.start_and_bounds().1 .0;
+                let (_, (off, _)) = self.function.start_and_bounds();
+                problem.scalars[v] = off;
             }
         }
         let mut observer = Stretched {
@@ -250,8 +251,6 @@ mod tests {
         }
     }
 
-    /// The structure's threshold is the scale of a switch at its equilibrium for χ² = 3000: 1e-3
-    /// at σ = 0.1, below the rule's 1e-6 at σ = 1 (the rule's then), none for sigmoid switches.
     /// Switches started off: the false loop closure stays off, the true ones come back on, and
     /// the answer is the one from the prior mean (2D and 3D).
     fn starting_off_turns_on_what_fits<P: Pose<D>, const D: usize>() {
@@ -277,6 +276,8 @@ mod tests {
         starting_off_turns_on_what_fits::<SE3, 6>();
     }
 
+    /// The structure's threshold is the scale of a switch at its equilibrium for χ² = 3000: 1e-3
+    /// at σ = 0.1, below the rule's 1e-6 at σ = 1 (the rule's then), none for sigmoid switches.
     #[test]
     fn the_off_scale_follows_the_switch_prior() {
         let at = |sigma: f64| off_scale(SwitchFunction::Linear, sigma);

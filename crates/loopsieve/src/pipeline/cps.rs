@@ -423,9 +423,9 @@ pub(super) fn fill_ratio<P: Pose<D>, const D: usize>(
     extra: &[bool],
 ) -> Result<f64> {
     let (mut with, mut without) = (Vec::new(), Vec::new());
-    for ((e, _), &x) in g.edges.iter().zip(out).zip(extra).filter(|((_, o), _)| !**o) {
+    for (k, e) in g.edges.iter().enumerate().filter(|&(k, _)| !out[k]) {
         with.push((e.from, e.to));
-        if !x {
+        if !extra[k] {
             without.push((e.from, e.to));
         }
     }
@@ -440,9 +440,8 @@ pub(super) fn fill_ratio<P: Pose<D>, const D: usize>(
 /// `window`: an untested singleton of a batch run).
 pub(super) fn singletons<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>, window: usize) -> Vec<bool> {
     let lcs = g.loop_closures();
-    let pairs: Vec<(usize, usize)> = lcs.iter().map(|&k| (g.edges[k].from, g.edges[k].to)).collect();
     let mut alone = vec![false; g.edges.len()];
-    for c in crate::select::cps::clustering::cluster(&pairs, window) {
+    for c in crate::select::cps::clustering::cluster_edges(&g.edges, &lcs, window) {
         if let [i] = c.members[..] {
             alone[lcs[i]] = true;
         }

@@ -7,6 +7,8 @@
 //! with `(|a − a_high| < T or |a − a_low| < T)` and `(|b − b_high| < T or |b − b_low| < T)` and
 //! widens its bounds, otherwise it starts a new cluster. Clusters never merge.
 
+use crate::graph::Edge;
+
 /// One spatial cluster: its members (indices into the caller's list, in visiting order) and the
 /// index bounds of their larger (`a`) and smaller (`b`) endpoints.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -89,6 +91,13 @@ pub fn cluster(pairs: &[(usize, usize)], window: usize) -> Vec<Cluster> {
         }
     }
     clusters
+}
+
+/// [`cluster`] of the loop closures `lcs` (indices into `edges`) by their endpoints; members
+/// index `lcs`.
+pub fn cluster_edges<P, const D: usize>(edges: &[Edge<P, D>], lcs: &[usize], window: usize) -> Vec<Cluster> {
+    let pairs: Vec<(usize, usize)> = lcs.iter().map(|&k| (edges[k].from, edges[k].to)).collect();
+    cluster(&pairs, window)
 }
 
 /// The clusters by the bucket (`value / width`) of their `a_low` and of their `a_high`.

@@ -14,7 +14,7 @@
 //!
 //! Singleton clusters are not tested and count as against-odometry (class `singleton`).
 
-use super::clustering::cluster;
+use super::clustering::cluster_edges;
 use super::consistency::{replay_order, Decision, System, TestSettings, Tester};
 use crate::geometry::Pose;
 use crate::graph::PoseGraph;
@@ -154,11 +154,7 @@ pub(crate) fn run<P: Pose<D>, const D: usize>(
     cache: &mut TestCache,
 ) -> Result<StageA> {
     let t0 = Instant::now();
-    let pairs: Vec<(usize, usize)> = lcs
-        .iter()
-        .map(|&k| (graph.edges[k].from, graph.edges[k].to))
-        .collect();
-    let clusters = cluster(&pairs, window);
+    let clusters = cluster_edges(&graph.edges, lcs, window);
     let clustering_seconds = t0.elapsed().as_secs_f64();
     let t1 = Instant::now();
     let mut out: Vec<LcStage> = lcs

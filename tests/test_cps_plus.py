@@ -37,7 +37,7 @@ OWN = {
     "calibrate_below": "5e-3",
     "calibrate_to": "2e-2",
     "calibrate_runs": "5",
-    "singletons_off_fill": "100",
+    "start_off_fill": "100",
 }
 
 
@@ -67,7 +67,7 @@ def test_registry_has_cps_parameters_and_its_own():
 def test_extensions_off_is_cps(intel_random):
     g, _ = intel_random
     a = ls.optimize(g, "cps")
-    off = dict(verify=False, second_opinion="none", calibrate_below=0.0, singletons_off_fill=0.0)
+    off = dict(verify=False, second_opinion="none", calibrate_below=0.0, start_off_fill=0.0)
     b = ls.optimize(g, "cps+", **off)
     assert np.array_equal(a.poses, b.poses)
     assert np.array_equal(a.accepted, b.accepted) and np.array_equal(a.weights, b.weights)
@@ -83,23 +83,48 @@ def test_singletons_start_off_where_they_would_fill_the_structure():
     g, labels = ls.inject(g, scheme="random", outliers=30, seed=1)
     bare = dict(verify=False, second_opinion="none", calibrate_below=0.0)
     cps = ls.optimize(g, "cps")
-    mean = ls.optimize(g, "cps+", singletons_off_fill=0.0, **bare)
-    off = ls.optimize(g, "cps+", singletons_off_fill=1.0, **bare)
+    mean = ls.optimize(g, "cps+", start_off_fill=0.0, **bare)
+    off = ls.optimize(g, "cps+", start_off_fill=1.0, **bare)
     assert np.array_equal(cps.accepted, mean.accepted)
     d = off.to_dict()
-    assert d["stage_b_singletons_off"] is True and d["stage_b_singleton_fill"] > 20
-    assert "stage_b_singleton_fill" not in mean.to_dict()
+    assert d["stage_b_start_off"] is True and d["stage_b_start_off_fill"] > 20
+    assert "stage_b_start_off_fill" not in mean.to_dict()
     assert off.system["factor_flops_peak"] * 20 < mean.system["factor_flops_peak"]
     out = _outliers(labels, g)
     lc = np.asarray(g.roles) == "loop_closure"
     for r in (mean, off):
         assert not (r.accepted & out).any()
-    # as many true loop closures kept, within 1 % of them
-    assert abs(int((off.accepted & lc).sum()) - int((mean.accepted & lc).sum())) <= 0.01 * (lc & ~out).sum()
+    # as many true loop closures kept, within 2 % of them (cps+'s verification takes them back:
+    # test_against_odometry_clusters_start_off_where_they_would_fill_the_structure)
+    assert abs(int((off.accepted & lc).sum()) - int((mean.accepted & lc).sum())) <= 0.02 * (lc & ~out).sum()
     # a fill far below the threshold leaves the start at the mean: the same answer
-    high = ls.optimize(g, "cps+", singletons_off_fill=1e12, **bare)
+    high = ls.optimize(g, "cps+", start_off_fill=1e12, **bare)
     assert np.array_equal(high.poses, mean.poses)
-    assert high.to_dict()["stage_b_singletons_off"] is False
+    assert high.to_dict()["stage_b_start_off"] is False
+
+
+def test_against_odometry_clusters_start_off_where_they_would_fill_the_structure():
+    # grouped false loop closures form clusters that stage A finds consistent only among
+    # themselves (against-odometry); at cps's start (on) they fill stage B's first factorisations
+    g, _ = ls.generate("grid", poses=3000, dim=2, seed=1)
+    g, labels = ls.inject(g, scheme="mixed", outliers=50, seed=1)
+    bare = dict(verify=False, second_opinion="none", calibrate_below=0.0)
+    mean = ls.optimize(g, "cps+", start_off_fill=0.0, **bare)
+    off = ls.optimize(g, "cps+", start_off_fill=1.0, **bare)
+    classes = np.asarray(mean.diagnostics["lc_class"])
+    assert (classes == "against-odometry").sum() > 20
+    d = off.to_dict()
+    assert d["stage_b_start_off"] is True and d["stage_b_start_off_fill"] > 5
+    assert off.system["factor_flops_peak"] * 5 < mean.system["factor_flops_peak"]
+    out = _outliers(labels, g)
+    lc = np.asarray(g.roles) == "loop_closure"
+    for r in (mean, off):
+        assert not (r.accepted & out).any()
+    assert abs(int((off.accepted & lc).sum()) - int((mean.accepted & lc).sum())) <= 0.02 * (lc & ~out).sum()
+    # the whole of cps+ gives the same verdicts from either start: every true one, no false one
+    full = [ls.optimize(g, "cps+", start_off_fill=f) for f in (0.0, 1.0)]
+    assert np.array_equal(full[0].accepted, full[1].accepted)
+    assert np.array_equal(full[0].accepted & lc, lc & ~out)
 
 
 def test_verdicts_are_the_fixed_point_of_the_gate(intel_random):

@@ -294,9 +294,9 @@ class Result:
         if d["clusters"]:
             out["cluster_factors"] = int(d["cluster_factors"])
             out["clusters"] = self.clusters()
-        if "singleton_fill" in d:
-            out["stage_b_singleton_fill"] = float(d["singleton_fill"])
-            out["stage_b_singletons_off"] = bool(d["singletons_off"])
+        if "start_off_fill" in d:
+            out["stage_b_start_off_fill"] = float(d["start_off_fill"])
+            out["stage_b_start_off"] = bool(d["start_off"])
         if "verification" in d:
             out["verification"] = d["verification"]
         if "calibration" in d:

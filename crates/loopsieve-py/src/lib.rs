@@ -424,9 +424,9 @@ fn diagnostics_dict<'py>(py: Python<'py>, g: &pipeline::TestDiagnostics) -> PyRe
     d.set_item("test_folds", g.test_folds)?;
     d.set_item("test_rechecks", g.test_rechecks)?;
     d.set_item("cluster_factors", g.cluster_factors)?;
-    if let Some((fill, off)) = g.singletons {
-        d.set_item("singleton_fill", fill)?;
-        d.set_item("singletons_off", off)?;
+    if let Some((fill, off)) = g.start_off {
+        d.set_item("start_off_fill", fill)?;
+        d.set_item("start_off", off)?;
     }
     if let Some(v) = &g.verification {
         let e = PyDict::new(py);

@@ -68,10 +68,10 @@ pub struct TestDiagnostics {
     pub test_rechecks: usize,
     /// Cluster factors of stage B.
     pub cluster_factors: usize,
-    /// `cps+` (`singletons_off_fill`): how many times the untested singletons multiply stage B's
-    /// estimated factorisation cost, and whether its switches started off for that (`cps`,
-    /// `ofcc`: `None`).
-    pub singletons: Option<(f64, bool)>,
+    /// `cps+` (`start_off_fill`): how many times the loop closures stage A did not class
+    /// pro-odometry multiply stage B's estimated factorisation cost, and whether their switches
+    /// started off for that (`cps`, `ofcc`: `None`).
+    pub start_off: Option<(f64, bool)>,
     /// `cps+`: the answers verified and compared (`cps`, `ofcc`: `None`).
     pub verification: Option<super::verify::Comparison>,
     /// `cps+`: the information's variance factor at its answers and the scale it applied
@@ -212,7 +212,7 @@ pub(super) fn cps_typed<P: Pose<D>, const D: usize>(
     p: &Params,
     progress: &mut dyn FnMut(&IterationInfo) -> bool,
     memo: &mut Memo,
-    singletons_fill: f64,
+    off_fill: f64,
 ) -> Result<Typed<P, D>> {
     let (c, solver) = (CpsParams::from_params(p)?, SolverParams::from_params(p)?);
     let settings = test_settings(
@@ -258,25 +258,26 @@ pub(super) fn cps_typed<P: Pose<D>, const D: usize>(
     let chain_seconds = a.chain_seconds;
     let t2 = Instant::now();
     // an online update starts from the last run's switches; a result (and a batch run) from the mean
-    // — and (cps+) the untested singletons from off, wherever they have no switch of the last run,
-    // when at the mean they would multiply the first factorisations' cost by `singletons_fill`
-    let singletons = match singletons_fill > 0.0 {
+    // — and (cps+) the loop closures not classed pro-odometry from off, wherever they have no
+    // switch of the last run, when at the mean they would multiply the first factorisations' cost
+    // by `off_fill`
+    let start_off = match off_fill > 0.0 {
         true => {
-            let fill = singleton_fill(g, &a)?;
-            Some((fill, fill >= singletons_fill))
+            let fill = unproven_fill(g, &a)?;
+            Some((fill, fill >= off_fill))
         }
         false => None,
     };
-    let singletons_off = singletons.is_some_and(|(_, off)| off);
+    let starts_off = start_off.is_some_and(|(_, off)| off);
     let none = std::collections::HashMap::new();
     let mut warm = std::borrow::Cow::Borrowed(if memo.online_update {
         &memo.cps_switches
     } else {
         &none
     });
-    if singletons_off {
+    if starts_off {
         let (_, (off, _)) = function.start_and_bounds();
-        for lc in a.lcs.iter().filter(|lc| lc.class == Some(Class::Singleton)) {
+        for lc in a.lcs.iter().filter(|lc| unproven(lc.class)) {
             if !warm.contains_key(&lc.edge) {
                 warm.to_mut().insert(lc.edge, off);
             }
@@ -396,32 +397,49 @@ pub(super) fn cps_typed<P: Pose<D>, const D: usize>(
             test_folds: a.folds,
             test_rechecks: 0,
             cluster_factors: b.cluster_factors,
-            singletons,
+            start_off,
             verification: None,
             calibration: None,
         },
     })
 }
 
-/// Stage B's estimated factorisation cost with the untested singletons in its structure over the
-/// cost without them (the edges stage A rejected in neither; [`fill_ratio`]).
-fn singleton_fill<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>, a: &StageA) -> Result<f64> {
-    let (mut out, mut singleton) = (vec![false; g.edges.len()], vec![false; g.edges.len()]);
+/// A loop closure that survived stage A without being classed pro-odometry: an against-odometry
+/// cluster's (consistent only among themselves) or an untested singleton.
+fn unproven(class: Option<Class>) -> bool {
+    matches!(class, Some(Class::Against | Class::Singleton))
+}
+
+/// Stage B's estimated factorisation cost with the [`unproven`] loop closures in its structure
+/// over the cost without them (the edges stage A rejected in neither; [`fill_ratio`]).
+fn unproven_fill<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>, a: &StageA) -> Result<f64> {
+    let (mut out, mut extra) = (vec![false; g.edges.len()], vec![false; g.edges.len()]);
     for lc in &a.lcs {
         out[lc.edge] = lc.class.is_none();
-        singleton[lc.edge] = lc.class == Some(Class::Singleton);
+        extra[lc.edge] = unproven(lc.class);
     }
-    fill_ratio(g, &out, &singleton)
+    fill_ratio(g, &out, &extra)
 }
 
 /// The estimated factorisation cost of `g`'s edges but those in `out` over the cost without those
-/// in `extra` too: AMD's counts on the pose graph ([`crate::solve::estimated_flops`]; a switch
-/// couples only its loop closure's two poses, which that loop closure couples already).
+/// in `extra` too ([`fill_flops`]).
 pub(super) fn fill_ratio<P: Pose<D>, const D: usize>(
     g: &PoseGraph<P, D>,
     out: &[bool],
     extra: &[bool],
 ) -> Result<f64> {
+    let (with, without) = fill_flops(g, out, extra)?;
+    Ok(with / without.max(1.0))
+}
+
+/// The estimated operations of factorising `g`'s edges but those in `out`, with and without those
+/// in `extra` too: AMD's counts on the pose graph ([`crate::solve::estimated_flops`]; a switch
+/// couples only its loop closure's two poses, which that loop closure couples already).
+pub(super) fn fill_flops<P: Pose<D>, const D: usize>(
+    g: &PoseGraph<P, D>,
+    out: &[bool],
+    extra: &[bool],
+) -> Result<(f64, f64)> {
     let (mut with, mut without) = (Vec::new(), Vec::new());
     for (k, e) in g.edges.iter().enumerate().filter(|&(k, _)| !out[k]) {
         with.push((e.from, e.to));
@@ -433,7 +451,7 @@ pub(super) fn fill_ratio<P: Pose<D>, const D: usize>(
     let oom = |_| crate::Error::Singular("out of memory".into());
     let with = crate::solve::estimated_flops(n, with).map_err(oom)?;
     let without = crate::solve::estimated_flops(n, without).map_err(oom)?;
-    Ok(with / without.max(1.0))
+    Ok((with, without))
 }
 
 /// Per edge of `g`: a loop closure alone in its cluster (stage A's clustering with index window
@@ -547,7 +565,7 @@ fn ofcc_typed<P: Pose<D>, const D: usize>(
             test_factorizations: w.factorizations,
             test_folds: w.folds,
             test_rechecks: w.rechecks,
-            singletons: None,
+            start_off: None,
             cluster_factors: 0,
             verification: None,
             calibration: None,

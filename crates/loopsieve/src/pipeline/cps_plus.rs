@@ -2,10 +2,11 @@
 //! an independent one (issue 12).
 //!
 //! 1. `cps` as it is (stage A, stage B, least squares on the accepted graph), every `cps` parameter
-//!    with its meaning and default, but for where stage B starts the switches of its untested
-//!    singletons (`singletons_off_fill`): off, out of the factor's structure, instead of at the prior
-//!    mean, where random false loop closures (each a singleton) would fill the first
-//!    factorisations; sc's opinion (below) starts the same ones off on the same condition.
+//!    with its meaning and default, but for where stage B starts the switches of the loop closures
+//!    stage A did not class pro-odometry (`start_off_fill`): off, out of the factor's structure,
+//!    instead of at the prior mean, where false loop closures (random ones are singletons, grouped
+//!    ones against-odometry clusters) would fill the first factorisations; sc's opinion (below)
+//!    starts the singletons off on the same condition.
 //! 2. *Second opinions* (`second_opinion`): `dcs` with Φ = `second_phi` and `sc` with σ =
 //!    `second_sigma`, from the graph's poses; on graphs with at most `pcm_opinion` loop closures
 //!    also PCM's largest pairwise-consistent set, solved by least squares (its tests are quadratic
@@ -29,7 +30,7 @@
 //!    factor at the answers is far below 1 (information far looser than the residuals), the
 //!    information is scaled up and steps 1–5 run again.
 //!
-//! With `verify = false`, `second_opinion = none`, `calibrate_below = 0` and `singletons_off_fill
+//! With `verify = false`, `second_opinion = none`, `calibrate_below = 0` and `start_off_fill
 //! = 0`, `cps+` is `cps` (same poses, verdicts and diagnostics).
 
 use super::calibrate::{variance_factor, CalibrationParams};
@@ -123,8 +124,8 @@ crate::typed_params! {
         pcm_opinion: usize = "1000", unit "count (loop closures)", range Range::NonNegative,
         /// with dcs+sc: cps's and dcs's verified answers agree, and need neither sc's opinion nor PCM's, when they differ in at most this many loop closures' verdicts (the lower truncated cost decides between the two); on csail they differ in 2 in each of the robustness grid's 30 configurations, and no third opinion won on that grid where they differed in fewer than 7 (docs/methods.md)
         agree_within: usize = "2", unit "count (loop closures)", range Range::NonNegative,
-        /// cps's stage B starts the switches of its untested singletons (loop closures stage A found no cluster for: every random false one) off, and so out of its factor's structure, instead of at the prior mean, when having them in the structure would multiply its factorisation's estimated operations (AMD's counts on the pose graph) by at least this; the first step turns on those the map fits. sc's opinion starts the same loop closures (alone in their cluster) off on the same condition. On a 100,000-pose grid with 30 % random outliers (×24,500) stage B 219 → 22 s and 5.1 → 0.5 GB; garage with 20 % random outliers (×50) is left at the mean, where its stage B is twice as fast (docs/methods.md) (0: never, cps's start)
-        singletons_off_fill: f64 = "100", unit "ratio of operations (0: never)", range Range::NonNegative,
+        /// cps's stage B starts the switches of the loop closures stage A did not class pro-odometry (against-odometry clusters, consistent only among themselves, and untested singletons: every random false one) off, and so out of its factor's structure, instead of at the prior mean, when having them in the structure would multiply its factorisation's estimated operations (AMD's counts on the pose graph) by at least this; the first step turns on those the map fits. sc's opinion starts the loop closures alone in their cluster off on the same condition. On a 100,000-pose grid with 30 % random outliers (×24,500) stage B 219 → 22 s and 5.1 → 0.5 GB; city10000 with 50 % mixed outliers (×417) 13.7 → 1.0 s; garage with 20 % random outliers (×43) is left at the mean, where its stage B is twice as fast (docs/methods.md) (0: never, cps's start)
+        start_off_fill: f64 = "100", unit "ratio of operations (0: never)", range Range::NonNegative,
     }
 }
 
@@ -235,7 +236,9 @@ fn pcm_opinion<P: Pose<D>, const D: usize>(
 /// helper solves them one after the other; with more, one each), every solve's factorisations on
 /// `T ÷ (helpers + 1)` threads so that they share the cores. Each solve is the sequential one, so
 /// the answer is the same bit for bit; an opinion that turns out not to be needed (`dcs+sc` when
-/// cps's and dcs's verified answers agree within `agree_within`) is stopped and dropped.
+/// cps's and dcs's verified answers agree within `agree_within`) is stopped and dropped. An sc
+/// whose first factorisation is estimated at [`SPECULATE_BELOW_FLOPS`] or more (and the opinions
+/// after it) is not handed to a helper: it is solved on every thread once it is asked for.
 fn cps_plus_typed<P: Pose<D>, const D: usize>(
     g: &PoseGraph<P, D>,
     p: &Params,
@@ -247,15 +250,22 @@ fn cps_plus_typed<P: Pose<D>, const D: usize>(
     let pcm = own.pcm_opinion > 0 && g.loop_closures().len() <= own.pcm_opinion;
     let opinions = own.second_opinion.methods(own.second_phi, own.second_sigma, pcm);
     if !own.verify && opinions.is_empty() {
-        return Ok((cps_typed(g, p, progress, memo, own.singletons_off_fill)?, false));
+        return Ok((cps_typed(g, p, progress, memo, own.start_off_fill)?, false));
     }
     let mut opts = solver.options();
     memo.adjust(&mut opts, false);
-    let sc_off = sc_start(g, p, &own, &opinions)?;
+    let (sc_off, sc_flops) = sc_start(g, p, &own, &opinions)?;
     let sc_off = sc_off.as_deref();
     let total = threads();
+    // the opinions handed to helpers before they are known to be needed: those before an sc whose
+    // first factorisation is estimated at SPECULATE_BELOW_FLOPS or more (a factorisation cannot
+    // be stopped halfway, and an unneeded one would be waited for); the rest are solved here, on
+    // every thread, when asked for
+    let speculative = (opinions.iter())
+        .position(|o| o.0 == "sc" && sc_flops >= SPECULATE_BELOW_FLOPS)
+        .unwrap_or(opinions.len());
     let helpers = if total >= 2 {
-        (total - 1).min(opinions.len())
+        (total - 1).min(speculative)
     } else {
         0
     };
@@ -267,7 +277,7 @@ fn cps_plus_typed<P: Pose<D>, const D: usize>(
         let mut senders: Vec<Vec<(usize, Sender<Opinion<P, D>>)>> =
             (0..helpers).map(|_| Vec::new()).collect();
         // opinion i goes to helper i mod helpers (none without helpers: each is solved when needed)
-        for i in (0..opinions.len()).filter(|_| helpers > 0) {
+        for i in (0..speculative).filter(|_| helpers > 0) {
             let (tx, rx) = channel();
             senders[i % helpers].push((i, tx));
             running.push(Some((rx, i % helpers)));
@@ -305,7 +315,7 @@ fn cps_plus_typed<P: Pose<D>, const D: usize>(
                 p,
                 progress,
                 memo,
-                (&own, &solver, &opts, sc_off),
+                (&own, &solver, &opts, sc_off, total),
                 &opinions,
                 &mut wait,
             )
@@ -316,23 +326,39 @@ fn cps_plus_typed<P: Pose<D>, const D: usize>(
     })
 }
 
-/// Where sc's opinion starts switches off (`singletons_off_fill`, as cps's stage B): the loop
+/// Where sc's opinion starts switches off (`start_off_fill`, as cps's stage B): the loop
 /// closures alone in their cluster (stage A's clustering, cps's `window`), when they multiply the
-/// estimated factorisation cost by `singletons_off_fill` or more; `None`: every switch at the mean
-/// (also when sc is not among the opinions).
+/// estimated factorisation cost by `start_off_fill` or more (`None`: every switch at the mean);
+/// and the estimated operations of sc's first factorisation from that start (0 when sc is not
+/// among the opinions).
 fn sc_start<P: Pose<D>, const D: usize>(
     g: &PoseGraph<P, D>,
     p: &Params,
     own: &CpsPlusParams,
     opinions: &[(&'static str, &'static str, f64)],
-) -> Result<Option<Vec<bool>>> {
-    if own.singletons_off_fill <= 0.0 || !opinions.iter().any(|o| o.0 == "sc") {
-        return Ok(None);
+) -> Result<(Option<Vec<bool>>, f64)> {
+    if !opinions.iter().any(|o| o.0 == "sc") {
+        return Ok((None, 0.0));
     }
     let alone = super::cps::singletons(g, CpsParams::from_params(p)?.window);
-    let fill = super::cps::fill_ratio(g, &vec![false; g.edges.len()], &alone)?;
-    Ok((fill >= own.singletons_off_fill).then_some(alone))
+    let (with, without) = super::cps::fill_flops(g, &vec![false; g.edges.len()], &alone)?;
+    let off = own.start_off_fill > 0.0 && with / without.max(1.0) >= own.start_off_fill;
+    // (counted on the pose graph: a pose is a block of D columns)
+    let blocks = (D as f64).powi(3);
+    Ok(match off {
+        true => (Some(alone), without * blocks),
+        false => (None, with * blocks),
+    })
 }
+
+/// Estimated operations of sc's first factorisation ([`sc_start`]) from which its opinion is not
+/// solved beside cps before it is known to be needed (cps's and dcs's verified answers differ
+/// in more than `agree_within` verdicts). A factorisation cannot be stopped halfway: on city10000
+/// with 50 % mixed outliers (1.3e11 estimated) the run waited 11 s for an unneeded one. Below it,
+/// one factorisation takes about half a second at most (garage with 20 % random outliers: 9.1e9
+/// operations, 0.56 s on one thread). Of the bundled graphs with injected outliers only city10000
+/// reaches it (30–50 % mixed, 50 % random).
+const SPECULATE_BELOW_FLOPS: f64 = 1e10;
 
 /// A second opinion's solve and its seconds.
 type Opinion<P, const D: usize> = Result<(Solved<P, D>, f64)>;
@@ -344,11 +370,11 @@ fn cps_plus_answers<P: Pose<D>, const D: usize>(
     p: &Params,
     progress: &mut dyn FnMut(&IterationInfo) -> bool,
     memo: &mut Memo,
-    (own, solver, opts, sc_off): (&CpsPlusParams, &SolverParams, &Options, Option<&[bool]>),
+    (own, solver, opts, sc_off, total): (&CpsPlusParams, &SolverParams, &Options, Option<&[bool]>, usize),
     opinions: &[(&'static str, &'static str, f64)],
     wait: &mut dyn FnMut(usize) -> Option<Opinion<P, D>>,
 ) -> Result<(Typed<P, D>, bool)> {
-    let mut cps = cps_typed(g, p, progress, memo, own.singletons_off_fill)?;
+    let mut cps = cps_typed(g, p, progress, memo, own.start_off_fill)?;
     let after_cps = Instant::now();
     let gate = chi2_quantile(own.verify_confidence, D as f64).unwrap_or(f64::NAN);
     let settings = VerifySettings {
@@ -392,7 +418,10 @@ fn cps_plus_answers<P: Pose<D>, const D: usize>(
         }
         let (other, seconds) = match wait(i) {
             Some(solved) => solved?,
-            None => second_opinion(g, opinion, solver, opts, sc_off, &mut |_| true)?,
+            // (no helper is running any more: the opinions before it were waited for)
+            None => with_threads(total, || {
+                second_opinion(g, opinion, solver, opts, sc_off, &mut |_| true)
+            })?,
         };
         stages.push((stage_name(method, false), seconds));
         let t = Instant::now();
@@ -557,7 +586,7 @@ mod tests {
             ("verify".into(), Value::Bool(false)),
             ("second_opinion".into(), Value::Str("none".into())),
             ("calibrate_below".into(), Value::Float(0.0)),
-            ("singletons_off_fill".into(), Value::Float(0.0)),
+            ("start_off_fill".into(), Value::Float(0.0)),
         ]
     }
 

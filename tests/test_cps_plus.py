@@ -76,29 +76,38 @@ def test_extensions_off_is_cps(intel_random):
     assert a.to_dict()["verdicts"] == b.to_dict()["verdicts"]
 
 
-def test_singletons_start_off_where_they_would_fill_the_structure():
-    # random false loop closures are singletons, and at cps's start (on) they fill stage B's
-    # first factorisations; started off they stay out, and the first step turns on the true ones
+_BARE = dict(verify=False, second_opinion="none", calibrate_below=0.0)
+
+
+def _starts(scheme, outliers, ratio):
+    """A 3000-pose grid with `scheme` outliers, and cps's part of cps+ from the mean and from off
+    (where the unproven loop closures multiply the cost by `ratio` or more), both checked: off
+    reports its fill, its largest factorisation is `ratio`× cheaper, neither accepts a false loop
+    closure, and both keep as many true ones within 2 % of them."""
     g, _ = ls.generate("grid", poses=3000, dim=2, seed=1)
-    g, labels = ls.inject(g, scheme="random", outliers=30, seed=1)
-    bare = dict(verify=False, second_opinion="none", calibrate_below=0.0)
-    cps = ls.optimize(g, "cps")
-    mean = ls.optimize(g, "cps+", start_off_fill=0.0, **bare)
-    off = ls.optimize(g, "cps+", start_off_fill=1.0, **bare)
-    assert np.array_equal(cps.accepted, mean.accepted)
+    g, labels = ls.inject(g, scheme=scheme, outliers=outliers, seed=1)
+    mean = ls.optimize(g, "cps+", start_off_fill=0.0, **_BARE)
+    off = ls.optimize(g, "cps+", start_off_fill=1.0, **_BARE)
     d = off.to_dict()
-    assert d["stage_b_start_off"] is True and d["stage_b_start_off_fill"] > 20
+    assert d["stage_b_start_off"] is True and d["stage_b_start_off_fill"] > ratio
     assert "stage_b_start_off_fill" not in mean.to_dict()
-    assert off.system["factor_flops_peak"] * 20 < mean.system["factor_flops_peak"]
+    assert off.system["factor_flops_peak"] * ratio < mean.system["factor_flops_peak"]
     out = _outliers(labels, g)
     lc = np.asarray(g.roles) == "loop_closure"
     for r in (mean, off):
         assert not (r.accepted & out).any()
-    # as many true loop closures kept, within 2 % of them (cps+'s verification takes them back:
-    # test_against_odometry_clusters_start_off_where_they_would_fill_the_structure)
+    # (cps+'s verification takes the few lost back: the against-odometry test below)
     assert abs(int((off.accepted & lc).sum()) - int((mean.accepted & lc).sum())) <= 0.02 * (lc & ~out).sum()
+    return g, out, lc, mean
+
+
+def test_singletons_start_off_where_they_would_fill_the_structure():
+    # random false loop closures are singletons, and at cps's start (on) they fill stage B's
+    # first factorisations; started off they stay out, and the first step turns on the true ones
+    g, _, _, mean = _starts("random", 30, 20)
+    assert np.array_equal(ls.optimize(g, "cps").accepted, mean.accepted)
     # a fill far below the threshold leaves the start at the mean: the same answer
-    high = ls.optimize(g, "cps+", start_off_fill=1e12, **bare)
+    high = ls.optimize(g, "cps+", start_off_fill=1e12, **_BARE)
     assert np.array_equal(high.poses, mean.poses)
     assert high.to_dict()["stage_b_start_off"] is False
 
@@ -106,21 +115,8 @@ def test_singletons_start_off_where_they_would_fill_the_structure():
 def test_against_odometry_clusters_start_off_where_they_would_fill_the_structure():
     # grouped false loop closures form clusters that stage A finds consistent only among
     # themselves (against-odometry); at cps's start (on) they fill stage B's first factorisations
-    g, _ = ls.generate("grid", poses=3000, dim=2, seed=1)
-    g, labels = ls.inject(g, scheme="mixed", outliers=50, seed=1)
-    bare = dict(verify=False, second_opinion="none", calibrate_below=0.0)
-    mean = ls.optimize(g, "cps+", start_off_fill=0.0, **bare)
-    off = ls.optimize(g, "cps+", start_off_fill=1.0, **bare)
-    classes = np.asarray(mean.diagnostics["lc_class"])
-    assert (classes == "against-odometry").sum() > 20
-    d = off.to_dict()
-    assert d["stage_b_start_off"] is True and d["stage_b_start_off_fill"] > 5
-    assert off.system["factor_flops_peak"] * 5 < mean.system["factor_flops_peak"]
-    out = _outliers(labels, g)
-    lc = np.asarray(g.roles) == "loop_closure"
-    for r in (mean, off):
-        assert not (r.accepted & out).any()
-    assert abs(int((off.accepted & lc).sum()) - int((mean.accepted & lc).sum())) <= 0.02 * (lc & ~out).sum()
+    g, out, lc, mean = _starts("mixed", 50, 5)
+    assert (np.asarray(mean.diagnostics["lc_class"]) == "against-odometry").sum() > 20
     # the whole of cps+ gives the same verdicts from either start: every true one, no false one
     full = [ls.optimize(g, "cps+", start_off_fill=f) for f in (0.0, 1.0)]
     assert np.array_equal(full[0].accepted, full[1].accepted)

@@ -411,25 +411,28 @@ fn unproven(class: Option<Class>) -> bool {
 }
 
 /// Stage B's estimated factorisation cost with the [`unproven`] loop closures in its structure
-/// over the cost without them (the edges stage A rejected in neither; [`fill_ratio`]).
+/// over the cost without them (the edges stage A rejected in neither; [`fill_flops`]).
 fn unproven_fill<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>, a: &StageA) -> Result<f64> {
     let (mut out, mut extra) = (vec![false; g.edges.len()], vec![false; g.edges.len()]);
     for lc in &a.lcs {
         out[lc.edge] = lc.class.is_none();
         extra[lc.edge] = unproven(lc.class);
     }
-    fill_ratio(g, &out, &extra)
+    Ok(fill_flops(g, &out, &extra)?.ratio())
 }
 
-/// The estimated factorisation cost of `g`'s edges but those in `out` over the cost without those
-/// in `extra` too ([`fill_flops`]).
-pub(super) fn fill_ratio<P: Pose<D>, const D: usize>(
-    g: &PoseGraph<P, D>,
-    out: &[bool],
-    extra: &[bool],
-) -> Result<f64> {
-    let (with, without) = fill_flops(g, out, extra)?;
-    Ok(with / without.max(1.0))
+/// Estimated operations of factorising a structure with and without some of its edges.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct Fill {
+    pub with: f64,
+    pub without: f64,
+}
+
+impl Fill {
+    /// How many times the edges multiply the cost.
+    pub fn ratio(self) -> f64 {
+        self.with / self.without.max(1.0)
+    }
 }
 
 /// The estimated operations of factorising `g`'s edges but those in `out`, with and without those
@@ -439,7 +442,7 @@ pub(super) fn fill_flops<P: Pose<D>, const D: usize>(
     g: &PoseGraph<P, D>,
     out: &[bool],
     extra: &[bool],
-) -> Result<(f64, f64)> {
+) -> Result<Fill> {
     let (mut with, mut without) = (Vec::new(), Vec::new());
     for (k, e) in g.edges.iter().enumerate().filter(|&(k, _)| !out[k]) {
         with.push((e.from, e.to));
@@ -449,9 +452,10 @@ pub(super) fn fill_flops<P: Pose<D>, const D: usize>(
     }
     let n = g.poses.len();
     let oom = |_| crate::Error::Singular("out of memory".into());
-    let with = crate::solve::estimated_flops(n, with).map_err(oom)?;
-    let without = crate::solve::estimated_flops(n, without).map_err(oom)?;
-    Ok((with, without))
+    Ok(Fill {
+        with: crate::solve::estimated_flops(n, with).map_err(oom)?,
+        without: crate::solve::estimated_flops(n, without).map_err(oom)?,
+    })
 }
 
 /// Per edge of `g`: a loop closure alone in its cluster (stage A's clustering with index window

@@ -341,13 +341,13 @@ fn sc_start<P: Pose<D>, const D: usize>(
         return Ok((None, 0.0));
     }
     let alone = super::cps::singletons(g, CpsParams::from_params(p)?.window);
-    let (with, without) = super::cps::fill_flops(g, &vec![false; g.edges.len()], &alone)?;
-    let off = own.start_off_fill > 0.0 && with / without.max(1.0) >= own.start_off_fill;
+    let fill = super::cps::fill_flops(g, &vec![false; g.edges.len()], &alone)?;
+    let off = own.start_off_fill > 0.0 && fill.ratio() >= own.start_off_fill;
     // (counted on the pose graph: a pose is a block of D columns)
     let blocks = (D as f64).powi(3);
     Ok(match off {
-        true => (Some(alone), without * blocks),
-        false => (None, with * blocks),
+        true => (Some(alone), fill.without * blocks),
+        false => (None, fill.with * blocks),
     })
 }
 

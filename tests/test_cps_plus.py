@@ -25,7 +25,7 @@ OWN = {
     "admit": "10",
     "admit_confidence": "0.999999999999",
     "verify_rounds": "20",
-    "verify_iterations": "10",
+    "verify_iterations": "2",
     "second_opinion": "dcs+sc",
     "second_phi": "1.0",
     "second_sigma": "1.0",
@@ -235,7 +235,11 @@ def test_second_opinion_wins_when_cps_locks_a_false_answer_in():
     assert costs["dcs"] < costs["cps"]
     alone = ls.optimize(g, "cps+", second_opinion="none")
     assert [a["name"] for a in alone.to_dict()["verification"]["answers"]] == ["cps"]
-    assert alone.to_dict()["verification"]["answers"][0]["truncated_cost"] == pytest.approx(costs["cps"])
+    # alone, cps's answer leads and is made exact (polished); beside dcs's it was not within the
+    # polish margin, so its cost there is an upper bound of the same fixed point's
+    own = alone.to_dict()["verification"]["answers"][0]["truncated_cost"]
+    assert costs["dcs"] < own <= costs["cps"]
+    assert own == pytest.approx(costs["cps"], rel=1e-4)
 
 
 def test_pcm_opinion_wins_on_real_outliers():

@@ -106,8 +106,8 @@ crate::typed_params! {
         admit_confidence: f64 = "0.999999999999", unit "probability in (0, 1]", range Range::Interval { low: 0.0, low_open: true, high: 1.0, high_open: false },
         /// most least-squares solves of one answer's verification
         verify_rounds: usize = "20", unit "count", range Range::Interval { low: 1.0, low_open: false, high: f64::INFINITY, high_open: true },
-        /// most iterations of a verification solve before its set is gated again; a set that repeats after such a solve is solved to the solver's tolerance and gated once more (0: every solve to the tolerance)
-        verify_iterations: usize = "10", unit "count", range Range::NonNegative,
+        /// most iterations of a verification solve before its set is gated again; a set that repeats after such a solve is solved to the solver's tolerance and gated once more (0: every solve to the tolerance); 2 against 10: the same verdicts and chosen answer on the robustness preset's 131 graphs, Bicocca 0.94 → 0.71 s (docs/methods.md)
+        verify_iterations: usize = "2", unit "count", range Range::NonNegative,
         /// also solve with these methods from the graph's poses (dcs with Φ = second_phi, sc with σ = second_sigma; dcs+sc: sc only when cps's and dcs's verified answers differ in more than agree_within loop closures; all: both always); the answer with the lowest truncated cost wins
         second_opinion: Opinions = "dcs+sc", unit "none | dcs | sc | dcs+sc | all", range Range::Any,
         /// Φ of the second opinion's dcs

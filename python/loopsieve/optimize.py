@@ -36,7 +36,7 @@ WHICH_METHOD: list[tuple[str, str, str]] = [
         "cps+",
         "best or within 5 % / 1 mm of the best in 71 of 71 configurations of the robustness sweep (five "
         "generators, 10–50 %, 2D and 3D, Bicocca), never catastrophic, precision 0.9999, recall 1.0; "
-        "1.4× cps's time (median, 2 cores; 2.0× on one core)",
+        "1.4× cps's time (median, 2 cores; 2.2× on one core)",
     ),
     (
         "real place-recognition loop closures",

@@ -24,7 +24,8 @@
 
 use crate::geometry::{Matrix, Pose};
 use crate::graph::PoseGraph;
-use crate::solve::{Linearization, Options, Problem, Report, Silent};
+use crate::solve::linear::SparseSystem;
+use crate::solve::{Linearization, Options, Problem, Report, Silent, Solver};
 use crate::Result;
 use nalgebra::Cholesky;
 
@@ -187,6 +188,9 @@ struct Run<'a, P: Pose<D>, const D: usize> {
     opts: &'a Options,
     solves: usize,
     report: Option<Report>,
+    /// The analysed structure the solves start from ([`Run::hold`]): a solve whose set it holds
+    /// takes it as it is; one it does not hold analyses its own, which is kept instead.
+    kept: Option<SparseSystem>,
 }
 
 impl<'a, P: Pose<D>, const D: usize> Run<'a, P, D> {
@@ -197,7 +201,25 @@ impl<'a, P: Pose<D>, const D: usize> Run<'a, P, D> {
             opts,
             solves: 0,
             report: None,
+            kept: None,
         }
+    }
+
+    /// Analyses the structure of `keep` with the loop closures that could join it (χ² below the
+    /// admission's `admit · c` at poses of `chi2`) for the solves to come: the alternation's sets
+    /// grow and shrink by a few loop closures a step, and an analysis (ordering, symbolic
+    /// factorisation) of each set is 25–30 % of a solve of two iterations (Bicocca, intel, a
+    /// 100,000-pose grid). The solves' steps are their own sets' (the structure's other loop
+    /// closures are not assembled), in another rounding.
+    fn hold(&mut self, poses: &[P], keep: &[bool], chi2: &[f64]) -> Result<()> {
+        let reach = self.s.admit.max(1.0) * self.s.threshold;
+        let wider: Vec<bool> = (self.g.edges.iter().enumerate())
+            .map(|(k, e)| keep[k] || (e.is_loop_closure() && chi2[k] < reach))
+            .collect();
+        let edges = self.g.edges_where(&wider);
+        let problem = Problem::new(&self.g.ids, poses.to_vec(), &edges, &self.g.fixed);
+        self.kept = Some(Solver::new(&problem)?.into_system());
+        Ok(())
     }
 
     /// The verified answer of the alternation's end `st`, after `earlier` solves of a run before
@@ -232,7 +254,8 @@ impl<'a, P: Pose<D>, const D: usize> Run<'a, P, D> {
         if capped && self.s.inner_iterations > 0 {
             opts.max_iterations = opts.max_iterations.min(self.s.inner_iterations);
         }
-        let (poses, report) = super::least_squares_on(self.g, keep, poses, &opts, &mut Silent)?;
+        let (poses, report) =
+            super::least_squares_from(self.g, keep, poses, None, &opts, &mut Silent, &mut self.kept)?;
         let exact = report.converged || opts.max_iterations == self.opts.max_iterations;
         self.report = Some(report);
         self.solves += 1;
@@ -341,6 +364,7 @@ pub fn verify<P: Pose<D>, const D: usize>(
         return Ok(known_after(k, 0));
     }
     let already = solved && keep == accepted;
+    run.hold(&poses, &keep, &chi2)?;
     let (mut best, mut converged, mut exact) = run.fixed_point(poses, keep, already, true)?;
     while s.admit > 0.0 && converged && run.solves < s.max_rounds {
         let mut candidates: Vec<bool> = (g.edges.iter().enumerate())
@@ -384,6 +408,7 @@ pub fn polish<P: Pose<D>, const D: usize>(
         return Ok(v);
     }
     let mut run = Run::new(g, s, opts);
+    run.hold(&v.poses, &v.accepted, &chi2_at(g, &v.poses))?;
     let (st, converged, _) = run.fixed_point(v.poses, v.accepted, false, false)?;
     Ok(run.verified(st, accepted, converged, true, v.solves))
 }
@@ -677,6 +702,45 @@ mod tests {
         );
         assert_eq!(again.poses, on.poses);
         assert_eq!((again.admitted, again.demoted, again.solves), (1, 0, 1));
+    }
+
+    /// The structure held for a verification ([`Run::hold`]: the answer's set and the loop
+    /// closures within the admission's reach) serves the solves of the set and of the set with
+    /// its admission: no analysis of their own, the same optima (within rounding) as solves on
+    /// their own structures. A loop closure beyond the reach is not held: its set analyses anew.
+    #[test]
+    fn the_held_structure_serves_the_set_and_its_admission() {
+        let (g, k, keep, poses, opts) = rejected_true_one();
+        let s = settings::<3>(10.0);
+        let chi2 = chi2_at(&g, &poses);
+        assert!(chi2[k] < s.admit * s.threshold);
+        let taken = || crate::solve::KEPT_TAKEN.with(|c| c.get());
+        let own = |set: &[bool]| super::super::least_squares_on(&g, set, poses.clone(), &opts, &mut Silent);
+        let mut with_k = keep.clone();
+        with_k[k] = true;
+        let mut run = Run::new(&g, &s, &opts);
+        run.hold(&poses, &keep, &chi2).unwrap();
+        for set in [&keep, &with_k] {
+            let before = taken();
+            let (held, _) = run.solve(poses.clone(), set, false).unwrap();
+            assert_eq!(taken(), before + 1, "the held structure serves");
+            let (alone, _) = own(set).unwrap();
+            let gap = (held.iter().zip(&alone))
+                .map(|(a, b)| a.between(b).log().norm())
+                .fold(0.0, f64::max);
+            assert!(gap < 1e-9, "{gap}");
+        }
+        // without the admission's reach the held structure is the set's own: k's set is not held
+        let no_admission = settings::<3>(0.0);
+        let mut narrow = Run::new(&g, &no_admission, &opts);
+        narrow.hold(&poses, &keep, &chi2).unwrap();
+        let before = taken();
+        narrow.solve(poses.clone(), &with_k, false).unwrap();
+        assert_eq!(
+            taken(),
+            before,
+            "a set the structure does not hold analyses its own"
+        );
     }
 
     /// Solves capped at one iteration reach a fixed point that is not exact (the poses short of

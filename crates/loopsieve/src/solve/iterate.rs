@@ -298,6 +298,11 @@ impl Solver {
         Self::build(p, None, None)
     }
 
+    /// The analysed structure, for [`optimize_keeping`] on problems whose pattern it holds.
+    pub fn into_system(self) -> SparseSystem {
+        self.asm.into_system()
+    }
+
     /// [`Solver::new`], and with `first` (a [`Prune`] rule that prunes at the first
     /// linearisation: warm, or `iterations` 1) the loop closures whose scale is already at or
     /// below its threshold are left out of the first analysis — the structure that linearisation

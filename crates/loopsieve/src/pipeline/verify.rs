@@ -188,8 +188,10 @@ struct Run<'a, P: Pose<D>, const D: usize> {
     opts: &'a Options,
     solves: usize,
     report: Option<Report>,
-    /// The analysed structure the solves start from ([`Run::hold`]): a solve whose set it holds
-    /// takes it as it is; one it does not hold analyses its own, which is kept instead.
+    /// The edges of the structure to analyse at the first solve ([`Run::hold`]), then the
+    /// analysed structure the solves start from: a solve whose set it holds takes it as it is;
+    /// one it does not hold analyses its own, which is kept instead.
+    wider: Option<Vec<bool>>,
     kept: Option<SparseSystem>,
 }
 
@@ -201,25 +203,22 @@ impl<'a, P: Pose<D>, const D: usize> Run<'a, P, D> {
             opts,
             solves: 0,
             report: None,
+            wider: None,
             kept: None,
         }
     }
 
-    /// Analyses the structure of `keep` with the loop closures that could join it (χ² below the
-    /// admission's `admit · c` at poses of `chi2`) for the solves to come: the alternation's sets
-    /// grow and shrink by a few loop closures a step, and an analysis (ordering, symbolic
-    /// factorisation) of each set is 25–30 % of a solve of two iterations (Bicocca, intel, a
-    /// 100,000-pose grid). The solves' steps are their own sets' (the structure's other loop
-    /// closures are not assembled), in another rounding.
-    fn hold(&mut self, poses: &[P], keep: &[bool], chi2: &[f64]) -> Result<()> {
-        let reach = self.s.admit.max(1.0) * self.s.threshold;
-        let wider: Vec<bool> = (self.g.edges.iter().enumerate())
+    /// The solves to come (if any) start from one analysed structure: `keep` with the loop
+    /// closures that could join it (χ² below `reach` at the poses of `chi2`), analysed at the
+    /// first solve. The alternation's sets grow and shrink by a few loop closures a step, and an
+    /// analysis (ordering, symbolic factorisation) of each set was 25–30 % of a solve of two
+    /// iterations (Bicocca, intel, a 100,000-pose grid). The solves' steps are their own sets'
+    /// (the structure's other loop closures are not assembled), in another rounding.
+    fn hold(&mut self, keep: &[bool], chi2: &[f64], reach: f64) {
+        let wider = (self.g.edges.iter().enumerate())
             .map(|(k, e)| keep[k] || (e.is_loop_closure() && chi2[k] < reach))
             .collect();
-        let edges = self.g.edges_where(&wider);
-        let problem = Problem::new(&self.g.ids, poses.to_vec(), &edges, &self.g.fixed);
-        self.kept = Some(Solver::new(&problem)?.into_system());
-        Ok(())
+        self.wider = Some(wider);
     }
 
     /// The verified answer of the alternation's end `st`, after `earlier` solves of a run before
@@ -253,6 +252,11 @@ impl<'a, P: Pose<D>, const D: usize> Run<'a, P, D> {
         let mut opts = *self.opts;
         if capped && self.s.inner_iterations > 0 {
             opts.max_iterations = opts.max_iterations.min(self.s.inner_iterations);
+        }
+        if let Some(wider) = self.wider.take() {
+            let edges = self.g.edges_where(&wider);
+            let problem = Problem::new(&self.g.ids, poses.clone(), &edges, &self.g.fixed);
+            self.kept = Some(Solver::new(&problem)?.into_system());
         }
         let (poses, report) =
             super::least_squares_from(self.g, keep, poses, None, &opts, &mut Silent, &mut self.kept)?;
@@ -364,7 +368,8 @@ pub fn verify<P: Pose<D>, const D: usize>(
         return Ok(known_after(k, 0));
     }
     let already = solved && keep == accepted;
-    run.hold(&poses, &keep, &chi2)?;
+    // (the alternation gates at c, the admission reaches admit · c)
+    run.hold(&keep, &chi2, s.admit.max(1.0) * s.threshold);
     let (mut best, mut converged, mut exact) = run.fixed_point(poses, keep, already, true)?;
     while s.admit > 0.0 && converged && run.solves < s.max_rounds {
         let mut candidates: Vec<bool> = (g.edges.iter().enumerate())
@@ -408,7 +413,7 @@ pub fn polish<P: Pose<D>, const D: usize>(
         return Ok(v);
     }
     let mut run = Run::new(g, s, opts);
-    run.hold(&v.poses, &v.accepted, &chi2_at(g, &v.poses))?;
+    run.hold(&v.accepted, &chi2_at(g, &v.poses), s.threshold);
     let (st, converged, _) = run.fixed_point(v.poses, v.accepted, false, false)?;
     Ok(run.verified(st, accepted, converged, true, v.solves))
 }
@@ -705,9 +710,10 @@ mod tests {
     }
 
     /// The structure held for a verification ([`Run::hold`]: the answer's set and the loop
-    /// closures within the admission's reach) serves the solves of the set and of the set with
-    /// its admission: no analysis of their own, the same optima (within rounding) as solves on
-    /// their own structures. A loop closure beyond the reach is not held: its set analyses anew.
+    /// closures within the admission's reach, analysed at the first solve) serves the solves of
+    /// the set and of the set with its admission: no analysis of their own, the same optima
+    /// (within rounding) as solves on their own structures. A loop closure beyond the reach is
+    /// not held: its set analyses anew.
     #[test]
     fn the_held_structure_serves_the_set_and_its_admission() {
         let (g, k, keep, poses, opts) = rejected_true_one();
@@ -719,7 +725,7 @@ mod tests {
         let mut with_k = keep.clone();
         with_k[k] = true;
         let mut run = Run::new(&g, &s, &opts);
-        run.hold(&poses, &keep, &chi2).unwrap();
+        run.hold(&keep, &chi2, s.admit * s.threshold);
         for set in [&keep, &with_k] {
             let before = taken();
             let (held, _) = run.solve(poses.clone(), set, false).unwrap();
@@ -730,10 +736,10 @@ mod tests {
                 .fold(0.0, f64::max);
             assert!(gap < 1e-9, "{gap}");
         }
-        // without the admission's reach the held structure is the set's own: k's set is not held
-        let no_admission = settings::<3>(0.0);
-        let mut narrow = Run::new(&g, &no_admission, &opts);
-        narrow.hold(&poses, &keep, &chi2).unwrap();
+        // within the gate's reach alone the held structure is the set's own: k's set is not held
+        let mut narrow = Run::new(&g, &s, &opts);
+        narrow.hold(&keep, &chi2, s.threshold);
+        narrow.solve(poses.clone(), &keep, false).unwrap();
         let before = taken();
         narrow.solve(poses.clone(), &with_k, false).unwrap();
         assert_eq!(

@@ -85,10 +85,14 @@ def main() -> None:
         print(case, f"{a[0]:.3f} → {b[0]:.3f} s", f"ATE {a[1]:.4g} → {b[1]:.4g}", a[3], b[3], differ)
 
     ratios = np.array([b[0] / a[0] for _, a, b, _ in rows])
-    same = [r for r in rows if r[3] == 0 and r[1][3] == r[2][3]]
     shown = [r for r in rows if r[3] or r[1][3] != r[2][3]]
+    same = len(rows) - len(shown)
     order = sorted(rows, key=lambda r: r[2][0] / r[1][0])
-    shown += [r for r in order[:5] + order[-5:] if r not in shown]
+    named = {r[0] for r in shown}
+    for r in order[:5] + order[-5:]:
+        if r[0] not in named:
+            shown.append(r)
+            named.add(r[0])
     lines = [
         "## cps+: one parameter at two values (issue 12)",
         "",
@@ -102,7 +106,7 @@ def main() -> None:
         "`loopsieve.truth`. Rows: the graphs whose verdicts or chosen answer differ, then the five "
         "largest changes of time either way.",
         "",
-        f"Same verdicts and chosen answer: {len(same)} of {len(rows)}. Time B ÷ A: median "
+        f"Same verdicts and chosen answer: {same} of {len(rows)}. Time B ÷ A: median "
         f"{np.median(ratios):.2f}, min {ratios.min():.2f}, max {ratios.max():.2f}; "
         f"in all {sum(r[2][0] for r in rows):.1f} s against {sum(r[1][0] for r in rows):.1f} s.",
         "",

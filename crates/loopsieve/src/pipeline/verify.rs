@@ -174,6 +174,18 @@ fn gate<P: Pose<D>, const D: usize>(g: &PoseGraph<P, D>, chi2: &[f64], c: f64) -
         .collect()
 }
 
+/// `keep` with the loop closures of `χ² < reach`: an admission's candidates, a held structure.
+fn widened<P: Pose<D>, const D: usize>(
+    g: &PoseGraph<P, D>,
+    keep: &[bool],
+    chi2: &[f64],
+    reach: f64,
+) -> Vec<bool> {
+    (g.edges.iter().enumerate())
+        .map(|(k, e)| keep[k] || (e.is_loop_closure() && chi2[k] < reach))
+        .collect()
+}
+
 /// One state of the alternation.
 struct State<P> {
     poses: Vec<P>,
@@ -208,16 +220,12 @@ impl<'a, P: Pose<D>, const D: usize> Run<'a, P, D> {
         }
     }
 
-    /// The solves to come (if any) start from one analysed structure: `keep` with the loop
-    /// closures that could join it (χ² below `reach` at the poses of `chi2`), analysed at the
-    /// first solve. The alternation's sets grow and shrink by a few loop closures a step, and an
+    /// The solves to come (if any) start from one analysed structure: `wider`'s edges (a set with
+    /// the loop closures that could join it, [`widened`]), analysed at the first solve. The alternation's sets grow and shrink by a few loop closures a step, and an
     /// analysis (ordering, symbolic factorisation) of each set was 25–30 % of a solve of two
     /// iterations (Bicocca, intel, a 100,000-pose grid). The solves' steps are their own sets'
     /// (the structure's other loop closures are not assembled), in another rounding.
-    fn hold(&mut self, keep: &[bool], chi2: &[f64], reach: f64) {
-        let wider = (self.g.edges.iter().enumerate())
-            .map(|(k, e)| keep[k] || (e.is_loop_closure() && chi2[k] < reach))
-            .collect();
+    fn hold(&mut self, wider: Vec<bool>) {
         self.wider = Some(wider);
     }
 
@@ -369,12 +377,10 @@ pub fn verify<P: Pose<D>, const D: usize>(
     }
     let already = solved && keep == accepted;
     // (the alternation gates at c, the admission reaches admit · c)
-    run.hold(&keep, &chi2, s.admit.max(1.0) * s.threshold);
+    run.hold(widened(g, &keep, &chi2, s.admit.max(1.0) * s.threshold));
     let (mut best, mut converged, mut exact) = run.fixed_point(poses, keep, already, true)?;
     while s.admit > 0.0 && converged && run.solves < s.max_rounds {
-        let mut candidates: Vec<bool> = (g.edges.iter().enumerate())
-            .map(|(k, e)| best.keep[k] || (e.is_loop_closure() && best.chi2[k] < s.admit * s.threshold))
-            .collect();
+        let mut candidates = widened(g, &best.keep, &best.chi2, s.admit * s.threshold);
         if candidates != best.keep && s.admit_bound.is_finite() {
             bar_unlikely(g, &best, &mut candidates, s.admit_bound)?;
         }
@@ -413,7 +419,7 @@ pub fn polish<P: Pose<D>, const D: usize>(
         return Ok(v);
     }
     let mut run = Run::new(g, s, opts);
-    run.hold(&v.accepted, &chi2_at(g, &v.poses), s.threshold);
+    run.hold(widened(g, &v.accepted, &chi2_at(g, &v.poses), s.threshold));
     let (st, converged, _) = run.fixed_point(v.poses, v.accepted, false, false)?;
     Ok(run.verified(st, accepted, converged, true, v.solves))
 }
@@ -725,7 +731,7 @@ mod tests {
         let mut with_k = keep.clone();
         with_k[k] = true;
         let mut run = Run::new(&g, &s, &opts);
-        run.hold(&keep, &chi2, s.admit * s.threshold);
+        run.hold(widened(&g, &keep, &chi2, s.admit * s.threshold));
         for set in [&keep, &with_k] {
             let before = taken();
             let (held, _) = run.solve(poses.clone(), set, false).unwrap();
@@ -738,7 +744,7 @@ mod tests {
         }
         // within the gate's reach alone the held structure is the set's own: k's set is not held
         let mut narrow = Run::new(&g, &s, &opts);
-        narrow.hold(&keep, &chi2, s.threshold);
+        narrow.hold(widened(&g, &keep, &chi2, s.threshold));
         narrow.solve(poses.clone(), &keep, false).unwrap();
         let before = taken();
         narrow.solve(poses.clone(), &with_k, false).unwrap();

@@ -28,6 +28,7 @@ L2_PARAMS = [
     "initial_lambda",
     "fixed_iterations",
     "gn_grace_iterations",
+    "gn_cycle_steps",
     "prune",
     "reuse_factorization",
 ]
@@ -281,6 +282,7 @@ def test_result_to_dict(csail, csail_result):
         "initial_lambda": 1e-5,
         "fixed_iterations": False,
         "gn_grace_iterations": 10,
+        "gn_cycle_steps": 3,
         "prune": True,
         "reuse_factorization": 1e-6,
     }

@@ -29,6 +29,7 @@ L2_DEFAULTS = {
     "initial_lambda": "1e-5",
     "fixed_iterations": "false",
     "gn_grace_iterations": "10",
+    "gn_cycle_steps": "3",
     "prune": "true",
     "reuse_factorization": "1e-6",
 }

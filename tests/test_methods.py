@@ -26,6 +26,7 @@ SOLVER = {
     "initial_lambda",
     "fixed_iterations",
     "gn_grace_iterations",
+    "gn_cycle_steps",
     "prune",
     "reuse_factorization",
 }
@@ -249,6 +250,22 @@ def test_linearly_converging_solves_are_stretched(name, method, most_iterations)
     )
     assert np.abs(tight.poses - r.poses).max() < 1e-4
     np.testing.assert_array_equal(tight.accepted, r.accepted)
+
+
+def test_a_gauss_newton_cycle_hands_over_to_levenberg_marquardt():
+    """gnc's inner Gauss–Newton solves on csail with 30 % random outliers step back and forth between
+    two states (solver auto, docs/conventions.md): the cycle rule hands over to Levenberg–Marquardt
+    and reaches the same optimum in fewer iterations (measured: 195 → 157)."""
+    graph, labels = ls.inject(ls.read("csail"), scheme="random", outliers="30%", seed=1)
+    off = ls.optimize(graph, method="gnc", gn_cycle_steps=0)
+    on = ls.optimize(graph, method="gnc")
+    assert on.params["gn_cycle_steps"] == 3 and off.params["gn_cycle_steps"] == 0
+    assert on.converged and off.converged
+    assert on.iterations < 0.9 * off.iterations, (on.iterations, off.iterations)
+    np.testing.assert_array_equal(on.accepted, off.accepted)
+    assert np.abs(on.poses - off.poses).max() < 1e-6
+    a = ls.evaluate(on, None, labels)["acceptance"]
+    assert a["accepted_outliers_count"] == 0 and a["rejected_inliers_count"] == 0, a
 
 
 def test_seeded_random_outliers_3d_sphere2500_dcs():

@@ -286,6 +286,8 @@ crate::typed_params! {
         fixed_iterations: bool = "false", unit "bool", range Range::Any,
         /// solver auto: consecutive Gauss–Newton steps without a new lowest cost (rises included) after which Levenberg–Marquardt takes over from the best state
         gn_grace_iterations: usize = "10", unit "count", range Range::Any,
+        /// solver auto: Gauss–Newton steps in a row that each nearly reverse the one before (cosine < −0.9, length within 2×: a cycle between two states) after which Levenberg–Marquardt takes over from the best state; 0: never
+        gn_cycle_steps: usize = "3", unit "count", range Range::Any,
         /// loop closures whose scale (weight, DCS scale², switch²) is ≤ 1e-6 at a linearisation leave the factor's structure; their couplings still enter every step (conjugate gradients) and one whose scale rises comes back: the same fixed point, faster with many outliers (docs/methods.md)
         prune: bool = "true", unit "bool", range Range::Any,
         /// chord method near the optimum: after a Gauss–Newton step that lowered the cost by at most this fraction and was a tenth of the one before or less, the next steps reuse the last factorisation while they keep lowering it by at most this fraction, tenfold less and shorter each time (same optimum and stop tests; no scalar variables, unchanged weights); 0: factorise every iteration
@@ -304,6 +306,7 @@ impl SolverParams {
             initial_lambda: self.initial_lambda,
             fixed_iterations: self.fixed_iterations,
             gn_grace_iterations: self.gn_grace_iterations,
+            gn_cycle_steps: self.gn_cycle_steps,
             stop_after: 0,
             prune: self.prune.then(Prune::default),
             reuse_factorization: self.reuse_factorization,

@@ -245,6 +245,10 @@ pub fn least_squares(
             "gn_grace_iterations".to_string(),
             Value::Int(opts.gn_grace_iterations as i64),
         ),
+        (
+            "gn_cycle_steps".to_string(),
+            Value::Int(opts.gn_cycle_steps as i64),
+        ),
         ("prune".to_string(), Value::Bool(opts.prune.is_some())),
     ];
     run(graph, "l2", &params, progress)

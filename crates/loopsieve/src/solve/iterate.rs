@@ -412,6 +412,42 @@ impl Solver {
     }
 }
 
+/// [`Algorithm::Auto`]'s watch for a two-state cycle of its Gauss–Newton phase: each accepted step
+/// nearly the reverse of the one before (cosine below −0.9) and about as long (within a factor 2),
+/// [`Options::gn_cycle_steps`] steps in a row. Reweighting methods fall into one: the weights at
+/// one state send the step to the other state, whose weights send it back, while the cost at each
+/// state's own weights keeps edging down, so the grace rule ([`Options::gn_grace_iterations`]) does
+/// not end it (gnc on sphere2500 with 10 % random outliers; dcs on city10000 with 30 % random
+/// outliers: steps of 17.6 m back and forth from iteration 27 to 245). Gauss–Newton's own
+/// convergence shrinks its steps, and an overshoot it corrects is one reversal, not three.
+#[derive(Default)]
+struct Cycle {
+    last: Vec<f64>,
+    reversals: usize,
+}
+
+impl Cycle {
+    /// Records an accepted step; true when the last `steps` (≥ 1) each reversed the one before.
+    fn observe(&mut self, step: &[f64], steps: usize) -> bool {
+        if steps == 0 {
+            return false;
+        }
+        let reversed = self.last.len() == step.len() && {
+            let (mut ab, mut aa, mut bb) = (0.0f64, 0.0f64, 0.0f64);
+            for (x, y) in step.iter().zip(&self.last) {
+                ab += x * y;
+                aa += x * x;
+                bb += y * y;
+            }
+            aa > 0.0 && bb > 0.0 && ab < -0.9 * (aa * bb).sqrt() && aa <= 4.0 * bb && bb <= 4.0 * aa
+        };
+        self.reversals = if reversed { self.reversals + 1 } else { 0 };
+        self.last.clear();
+        self.last.extend_from_slice(step);
+        self.reversals >= steps
+    }
+}
+
 /// The best state seen by [`Algorithm::Auto`]'s Gauss–Newton phase: cost, poses, scalars.
 type Best<P> = Option<(f64, Vec<P>, Vec<f64>)>;
 
@@ -446,8 +482,9 @@ fn run<P: Pose<D>, const D: usize>(
         _ => None,
     };
     let mut nu = 2.0;
-    // "auto": consecutive Gauss–Newton steps without a new lowest cost
+    // "auto": consecutive Gauss–Newton steps without a new lowest cost, and the steps' cycle
     let mut stale = 0usize;
+    let mut cycle = Cycle::default();
     let mut delta = vec![0.0; layout.dim];
     let mut trial_poses = p.poses.clone();
     let mut trial_scalars = p.scalars.clone();
@@ -611,7 +648,15 @@ fn run<P: Pose<D>, const D: usize>(
                 cost = new_cost;
                 if !damped {
                     if let Some(b) = best.as_mut() {
-                        if cost < b.0 {
+                        if cycle.observe(&delta, opts.gn_cycle_steps) {
+                            // "auto": Gauss–Newton steps back and forth between two states
+                            // (each step undoes the last): damp from the best state
+                            cost = restore_best(p, &mut best);
+                            damped = true;
+                            lambda = opts.initial_lambda;
+                            let _ = cost;
+                            continue 'outer;
+                        } else if cost < b.0 {
                             *b = (cost, p.poses.clone(), p.scalars.clone());
                             stale = 0;
                         } else if {
@@ -1589,6 +1634,41 @@ mod tests {
             assert!(r_on.pruned_peak > 0);
             let gap = largest_gap(&on.poses, &off.poses);
             assert!(gap < 1e-6, "bridge kept {keep:?}: {gap}");
+        }
+    }
+
+    /// A cycle is three steps in a row each reversing the one before at about its length; an
+    /// overshoot corrected once, steps that shrink as they alternate (Gauss–Newton's own
+    /// convergence) or that keep one direction are not; 0 turns the watch off.
+    #[test]
+    fn a_cycle_is_three_reversals_of_like_steps() {
+        let a = [1.0, -2.0, 0.5];
+        let back = |x: &[f64; 3], scale: f64| [-x[0] * scale, -x[1] * scale, -x[2] * scale];
+        let mut c = Cycle::default();
+        assert!(!c.observe(&a, 3));
+        assert!(!c.observe(&back(&a, 1.1), 3));
+        assert!(!c.observe(&a, 3));
+        assert!(c.observe(&back(&a, 0.9), 3), "the third reversal");
+        // shrinking fourfold or more per step: converging, not cycling
+        let mut c = Cycle::default();
+        let mut step = a;
+        for _ in 0..10 {
+            assert!(!c.observe(&step, 3));
+            step = back(&step, 0.2);
+        }
+        // one reversal between steps of one direction
+        let mut c = Cycle::default();
+        for s in [a, back(&a, 1.0), a, a, back(&a, 1.0), a, a] {
+            assert!(!c.observe(&s, 3));
+        }
+        // a step mostly sideways (cosine −0.3) breaks the run
+        let mut c = Cycle::default();
+        for s in [a, back(&a, 1.0), a, [-1.0, 2.0, 4.0], a] {
+            assert!(!c.observe(&s, 3));
+        }
+        let mut c = Cycle::default();
+        for s in [a, back(&a, 1.0), a, back(&a, 1.0), a] {
+            assert!(!c.observe(&s, 0));
         }
     }
 

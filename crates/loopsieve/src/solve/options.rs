@@ -64,6 +64,10 @@ pub struct Options {
     /// With [`Algorithm::Auto`]: consecutive Gauss–Newton steps without a new lowest cost
     /// after which Levenberg–Marquardt takes over (from the best state). Default 10.
     pub gn_grace_iterations: usize,
+    /// With [`Algorithm::Auto`]: Gauss–Newton steps in a row that each nearly reverse the one
+    /// before (cosine below −0.9, within a factor 2 in length) after which Levenberg–Marquardt
+    /// takes over from the best state: the steps cycle between two states. 0: never. Default 3.
+    pub gn_cycle_steps: usize,
     /// Loop closures whose scale has stayed negligible leave the factor's structure and are
     /// re-admitted before the solve may stop ([`Prune`]); `None`: never. Default `None` (the
     /// methods' `prune` parameter turns it on). Ignored with `fixed_iterations`.
@@ -187,6 +191,7 @@ impl Default for Options {
             fixed_iterations: false,
             stop_after: 0,
             gn_grace_iterations: 10,
+            gn_cycle_steps: 3,
             prune: None,
             reuse_factorization: 1e-6,
         }

@@ -9,7 +9,7 @@
 //! is the same.
 
 use crate::geometry::{Pose, Vector};
-use crate::solve::Problem;
+use crate::solve::{alignment, Problem};
 
 /// The most the last step is stretched by.
 const MAX_STRETCH: f64 = 16.0;
@@ -28,16 +28,7 @@ pub(crate) struct Stretch<P> {
 /// at least half as long (Gauss–Newton's own quadratic convergence shrinks steps much faster and
 /// is left alone).
 fn slow_and_parallel(now: &[f64], before: &[f64]) -> bool {
-    if now.len() != before.len() {
-        return false;
-    }
-    let (mut ab, mut aa, mut bb) = (0.0, 0.0, 0.0);
-    for (x, y) in now.iter().zip(before) {
-        ab += x * y;
-        aa += x * x;
-        bb += y * y;
-    }
-    aa > 0.0 && bb > 0.0 && ab > 0.9 * (aa * bb).sqrt() && aa >= 0.25 * bb
+    alignment(now, before).is_some_and(|(cosine, ratio)| cosine > 0.9 && ratio >= 0.25)
 }
 
 impl<P> Stretch<P> {

@@ -426,21 +426,29 @@ struct Cycle {
     reversals: usize,
 }
 
+/// How step `now` lies against step `before`: the cosine of their angle and the ratio of their
+/// squared lengths `|now|² / |before|²`; `None` when their lengths differ or one is zero.
+pub(crate) fn alignment(now: &[f64], before: &[f64]) -> Option<(f64, f64)> {
+    if now.len() != before.len() {
+        return None;
+    }
+    let (mut ab, mut aa, mut bb) = (0.0f64, 0.0f64, 0.0f64);
+    for (x, y) in now.iter().zip(before) {
+        ab += x * y;
+        aa += x * x;
+        bb += y * y;
+    }
+    (aa > 0.0 && bb > 0.0).then(|| (ab / (aa * bb).sqrt(), aa / bb))
+}
+
 impl Cycle {
     /// Records an accepted step; true when the last `steps` (≥ 1) each reversed the one before.
     fn observe(&mut self, step: &[f64], steps: usize) -> bool {
         if steps == 0 {
             return false;
         }
-        let reversed = self.last.len() == step.len() && {
-            let (mut ab, mut aa, mut bb) = (0.0f64, 0.0f64, 0.0f64);
-            for (x, y) in step.iter().zip(&self.last) {
-                ab += x * y;
-                aa += x * x;
-                bb += y * y;
-            }
-            aa > 0.0 && bb > 0.0 && ab < -0.9 * (aa * bb).sqrt() && aa <= 4.0 * bb && bb <= 4.0 * aa
-        };
+        let reversed = alignment(step, &self.last)
+            .is_some_and(|(cosine, ratio)| cosine < -0.9 && (0.25..=4.0).contains(&ratio));
         self.reversals = if reversed { self.reversals + 1 } else { 0 };
         self.last.clear();
         self.last.extend_from_slice(step);
@@ -1649,7 +1657,7 @@ mod tests {
         assert!(!c.observe(&back(&a, 1.1), 3));
         assert!(!c.observe(&a, 3));
         assert!(c.observe(&back(&a, 0.9), 3), "the third reversal");
-        // shrinking fourfold or more per step: converging, not cycling
+        // shrinking fivefold per step: converging, not cycling
         let mut c = Cycle::default();
         let mut step = a;
         for _ in 0..10 {

@@ -19,6 +19,7 @@ mod supernodal;
 #[cfg(test)]
 pub(crate) mod testutil;
 
+pub(crate) use iterate::alignment;
 pub use iterate::{optimize, optimize_keeping, Solver};
 pub use linearization::Linearization;
 pub use options::{Algorithm, Callback, IterationInfo, Observer, Options, Prune, Report, Silent, Timings};

@@ -412,20 +412,6 @@ impl Solver {
     }
 }
 
-/// [`Algorithm::Auto`]'s watch for a two-state cycle of its Gauss–Newton phase: each accepted step
-/// nearly the reverse of the one before (cosine below −0.9) and about as long (within a factor 2),
-/// [`Options::gn_cycle_steps`] steps in a row. Reweighting methods fall into one: the weights at
-/// one state send the step to the other state, whose weights send it back, while the cost at each
-/// state's own weights keeps edging down, so the grace rule ([`Options::gn_grace_iterations`]) does
-/// not end it (gnc on sphere2500 with 10 % random outliers; dcs on city10000 with 30 % random
-/// outliers: steps of 17.6 m back and forth from iteration 27 to 245). Gauss–Newton's own
-/// convergence shrinks its steps, and an overshoot it corrects is one reversal, not three.
-#[derive(Default)]
-struct Cycle {
-    last: Vec<f64>,
-    reversals: usize,
-}
-
 /// How step `now` lies against step `before`: the cosine of their angle and the ratio of their
 /// squared lengths `|now|² / |before|²`; `None` when their lengths differ or one is zero.
 pub(crate) fn alignment(now: &[f64], before: &[f64]) -> Option<(f64, f64)> {
@@ -439,6 +425,20 @@ pub(crate) fn alignment(now: &[f64], before: &[f64]) -> Option<(f64, f64)> {
         bb += y * y;
     }
     (aa > 0.0 && bb > 0.0).then(|| (ab / (aa * bb).sqrt(), aa / bb))
+}
+
+/// [`Algorithm::Auto`]'s watch for a two-state cycle of its Gauss–Newton phase: each accepted step
+/// nearly the reverse of the one before (cosine below −0.9) and about as long (within a factor 2),
+/// [`Options::gn_cycle_steps`] steps in a row. Reweighting methods fall into one: the weights at
+/// one state send the step to the other state, whose weights send it back, while the cost at each
+/// state's own weights keeps edging down, so the grace rule ([`Options::gn_grace_iterations`]) does
+/// not end it (gnc on sphere2500 with 10 % random outliers; dcs on city10000 with 30 % random
+/// outliers: steps of 17.6 m back and forth from iteration 27 to 245). Gauss–Newton's own
+/// convergence shrinks its steps, and an overshoot it corrects is one reversal, not three.
+#[derive(Default)]
+struct Cycle {
+    last: Vec<f64>,
+    reversals: usize,
 }
 
 impl Cycle {
@@ -656,23 +656,20 @@ fn run<P: Pose<D>, const D: usize>(
                 cost = new_cost;
                 if !damped {
                     if let Some(b) = best.as_mut() {
-                        if cycle.observe(&delta, opts.gn_cycle_steps) {
-                            // "auto": Gauss–Newton steps back and forth between two states
-                            // (each step undoes the last): damp from the best state
-                            cost = restore_best(p, &mut best);
-                            damped = true;
-                            lambda = opts.initial_lambda;
-                            let _ = cost;
-                            continue 'outer;
-                        } else if cost < b.0 {
+                        // a cycle: Gauss–Newton steps back and forth between two states
+                        let cycling = cycle.observe(&delta, opts.gn_cycle_steps);
+                        if !cycling && cost < b.0 {
                             *b = (cost, p.poses.clone(), p.scalars.clone());
                             stale = 0;
-                        } else if {
-                            stale += 1;
-                            stale >= opts.gn_grace_iterations
-                        } || !cost.is_finite()
+                        } else if cycling
+                            || {
+                                stale += 1;
+                                stale >= opts.gn_grace_iterations
+                            }
+                            || !cost.is_finite()
                         {
-                            // "auto": Gauss–Newton has stopped helping; damp from the best state
+                            // "auto": Gauss–Newton has stopped helping (or cycles); damp from the
+                            // best state
                             cost = restore_best(p, &mut best);
                             damped = true;
                             lambda = opts.initial_lambda;
